@@ -1,0 +1,81 @@
+"""The online stepper a controller runs: fixed-step RK4 on the compiled model, one call a step.
+
+    cpg = OnlineCPG(limits, gains, motion, period=10.0, y0=q_measured)
+    while running:
+        y, ydot = cpg.step(0.001)          # joint position and velocity references
+        if new_motion_requested:
+            cpg.switch(other_motion, period=7.0)
+
+The state (s1, s2, phi) is continuous across ``switch``; only the desired motion changes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .conditions import require_playable
+from .engine import compiled_oscillator
+from .errors import CpgtoolError
+from .gains import Gains
+from .initial_state import state_from_robot
+from .limits import JointLimits
+from .motion import Motion
+from .oscillator import harmonics_bucket, variant_for
+
+
+class OnlineCPG:
+    """Bounded-output CPG advanced by ``step(dt)``; ``switch`` changes the motion at any step."""
+
+    def __init__(self, limits: JointLimits, gains: Gains, motion: Motion,
+                 period: float | None = None, *, y0=None, ydot0=None, phi0: float = 0.0,
+                 state=None, harmonics: int | None = None, clip_margin: float | None = None):
+        self.limits = limits
+        self.gains = gains.for_joints(limits.n).check()
+        self.variant = variant_for(self.gains)
+        self._harmonics = harmonics_bucket(max(harmonics or 0, motion.n_harmonics))
+        self._build()
+        if state is None:
+            y0 = motion.evaluate([phi0], period)[0][0] if y0 is None else y0
+            ydot0 = np.zeros(limits.n) if ydot0 is None else ydot0
+            state = state_from_robot(y0, ydot0, limits, phi0, clip_margin=clip_margin)
+        state = np.asarray(state, dtype=float).ravel()
+        if state.size != 2 * limits.n + 1 or not np.all(np.isfinite(state)):
+            raise CpgtoolError(f"state must be {2 * limits.n + 1} finite numbers", field="state")
+        self._step.inputs[0][:] = state
+        self.t = 0.0
+        self.switch(motion, period)
+
+    def _build(self):
+        self._engine = compiled_oscillator(self.limits.n, self._harmonics, self.variant)
+        self._step = self._engine.stepper()
+
+    def switch(self, motion: Motion, period: float | None = None) -> None:
+        """Track ``motion`` played with ``period`` from the next step on."""
+        require_playable(motion, self.limits, period, relaxed=self.variant == "eq17",
+                         field="motion")
+        if motion.n_harmonics > self._harmonics:
+            state = self.state
+            self._harmonics = harmonics_bucket(motion.n_harmonics)
+            self._build()
+            self._step.inputs[0][:] = state
+        self._step.inputs[1][:] = self._engine.model.layout.pack(motion, period, self.limits,
+                                                                 self.gains)
+        self.motion, self.period = motion, motion.period(period)
+
+    def step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance by dt seconds; return (y, ydot) at the new time (copies)."""
+        s = self._step
+        s.inputs[2][0] = dt
+        s()
+        s.inputs[0][:] = s.outputs[0]
+        self.t += dt
+        return s.outputs[1].copy(), s.outputs[2].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """(s1, s2, phi), a copy."""
+        return self._step.inputs[0].copy()
+
+    @property
+    def phi(self) -> float:
+        return float(self._step.inputs[0][-1])
