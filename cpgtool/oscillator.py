@@ -147,15 +147,16 @@ class OscillatorModel:
             y, ydot = c + dy * t1, dv * t2
             bound_distance = 2 * dy / (1 + ca.exp(2 * ca.fabs(s1)))
         phidot = 1 + gamma * W                                          # (8c)
-        xdot = ca.vertcat(s1dot, s2dot, phidot)
+        xdot = ca.densify(ca.vertcat(s1dot, s2dot, phidot))
         dV_dt = ca.jtimes(V, x, xdot)
         self.x, self.p, self.xdot = x, p, xdot
         self.rhs = ca.Function("rhs", [x, p], [xdot], ["x", "p"], ["xdot"])
         self.outputs = ca.Function(
             "outputs", [x, p],
-            [ca.vertcat(y, ydot, e1, e2, V, W, psi, phidot, bound_distance, dV_dt)],
+            [ca.densify(ca.vertcat(y, ydot, e1, e2, V, W, psi, phidot, bound_distance, dV_dt))],
             ["x", "p"], ["out"])
-        self.psi_terms = ca.Function("psi_terms", [x, p], [psi, psi_phi, psi_s1],
+        self.psi_terms = ca.Function("psi_terms", [x, p], [ca.densify(v) for v in
+                                                           (psi, psi_phi, psi_s1)],
                                      ["x", "p"], ["psi", "psi_phi", "psi_s1"])
         self.desired = ca.Function("desired", [phi, p], [f, fp, fpp], ["phi", "p"],
                                    ["f", "fp", "fpp"])
