@@ -48,6 +48,23 @@ def demo(out: Annotated[Path, typer.Option(help="output folder")] = Path("result
         typer.echo(f"wrote {p}")
 
 
+@app.command("build-library")
+@user_errors
+def build_library_cmd(
+    recipe: Annotated[Path, typer.Argument(help="recipe TOML, e.g. libraries/iiwa.toml")],
+    out: Annotated[Path, typer.Option(help="library HDF5 to write")],
+):
+    """Compute a motion library from a recipe into an HDF5 file (written atomically)."""
+    import time
+
+    from .build import build_library_file
+
+    t0 = time.perf_counter()
+    lib = build_library_file(recipe, out, progress=lambda m: typer.echo(m, err=True))
+    typer.echo(f"wrote {out}: {len(lib)} motions ({', '.join(lib.names)}) in "
+               f"{time.perf_counter() - t0:.1f} s")
+
+
 def main() -> None:
     try:
         app()

@@ -1,0 +1,95 @@
+"""The iiwa URDF against the spec's table, and CasADi kinematics against pinocchio."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.linalg import expm
+
+from cpgtool.kinematics import CasadiKinematics
+from cpgtool.robots import load_model
+
+# shared/spec/scenarios.md, section A
+AXIS_POINTS = np.array([[0, 0, 0.1525], [0, -0.0130, 0.3600], [0, 0, 0.5925],
+                        [0, 0.0110, 0.7800], [0, 0, 0.9925], [0, -0.0620, 1.1800],
+                        [0, 0, 1.2596]])
+AXES = np.array([[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1]],
+                dtype=float)
+FLANGE = np.array([0, 0, 1.306])
+MASSES = [6.404, 7.89, 2.54, 4.82, 1.76, 2.5, 0.42]
+COMS = np.array([[0, -0.014, 0.2545], [0, 0.003, 0.424], [0, 0.019, 0.6905], [0, -0.009, 0.866],
+                 [0, -0.013, 1.0585], [0, -0.002, 1.196], [0, 0, 1.2706]])
+LIMITS_DEG = [170, 120, 170, 120, 170, 120, 170]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model("iiwa14")
+
+
+def test_zero_configuration_matches_the_spec(model):
+    data = model.createData()
+    pin.computeJointJacobians(model, data, np.zeros(7))
+    pin.updateFramePlacements(model, data)
+    np.testing.assert_allclose(data.oMf[model.getFrameId("flange")].translation, FLANGE,
+                               atol=1e-12)
+    for i in range(7):
+        M = data.oMi[i + 1]
+        np.testing.assert_allclose(M.rotation, np.eye(3), atol=1e-12)
+        axis_world = np.array(pin.getJointJacobian(model, data, i + 1, pin.WORLD))[3:, i]
+        np.testing.assert_allclose(axis_world, AXES[i], atol=1e-12)
+        # the spec's point lies on the joint axis through the joint origin
+        d = AXIS_POINTS[i] - M.translation
+        assert np.linalg.norm(np.cross(d, AXES[i])) < 1e-12
+    np.testing.assert_allclose([model.inertias[i + 1].mass for i in range(7)], MASSES)
+    for i in range(7):
+        com = data.oMi[i + 1].act(model.inertias[i + 1].lever)
+        np.testing.assert_allclose(com, COMS[i], atol=1e-12)
+    np.testing.assert_allclose(model.upperPositionLimit, np.radians(LIMITS_DEG))
+    np.testing.assert_allclose(model.lowerPositionLimit, -np.radians(LIMITS_DEG))
+
+
+def _twist(axis, point):
+    w = axis
+    v = -np.cross(w, point)
+    X = np.zeros((4, 4))
+    X[:3, :3] = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    X[:3, 3] = v
+    return X
+
+
+def test_forward_kinematics_matches_product_of_exponentials(model):
+    """T(q) = exp(xi_1 q_1) ... exp(xi_7 q_7) M, from the spec's table alone."""
+    rng = np.random.default_rng(7)
+    data = model.createData()
+    fid = model.getFrameId("flange")
+    M0 = np.eye(4)
+    M0[:3, 3] = FLANGE
+    for _ in range(50):
+        q = rng.uniform(-np.radians(LIMITS_DEG), np.radians(LIMITS_DEG))
+        T = np.eye(4)
+        for i in range(7):
+            T = T @ expm(_twist(AXES[i], AXIS_POINTS[i]) * q[i])
+        T = T @ M0
+        pin.framesForwardKinematics(model, data, q)
+        np.testing.assert_allclose(data.oMf[fid].homogeneous, T, atol=1e-12)
+
+
+def test_casadi_kinematics_agree_with_pinocchio(model):
+    kin = CasadiKinematics(model)
+    data = model.createData()
+    rng = np.random.default_rng(3)
+    for frame in ("flange", "iiwa_link_4"):
+        fk, jac = kin.functions(frame)
+        fid = model.getFrameId(frame)
+        for _ in range(50):
+            q = rng.uniform(-np.pi, np.pi, 7)
+            p, R = (np.asarray(v) for v in fk(q))
+            J = np.asarray(jac(q))
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            np.testing.assert_allclose(p.ravel(), data.oMf[fid].translation, atol=1e-9)
+            np.testing.assert_allclose(R, data.oMf[fid].rotation, atol=1e-9)
+            Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            np.testing.assert_allclose(J, Jp, atol=1e-9)
