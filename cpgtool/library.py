@@ -245,11 +245,12 @@ class MotionLibrary:
         if "names" not in j:
             raise CpgtoolError("missing dataset", field="/joints/names")
         names = [n.decode() if isinstance(n, bytes) else str(n) for n in j["names"][()]]
+        lower, upper = array(j, "lower", "/joints", 1), array(j, "upper", "/joints", 1)
+        velocity = array(j, "velocity_limit", "/joints", 1)
         try:
-            limits = JointLimits(array(j, "lower", "/joints", 1), array(j, "upper", "/joints", 1),
-                                 array(j, "velocity_limit", "/joints", 1), names)
+            limits = JointLimits(lower, upper, velocity, names)
         except CpgtoolError as err:
-            raise err.located(field="/joints") from None
+            raise CpgtoolError(err.message, field=f"/joints/{err.field}") from None
         if "motions" not in h5:
             raise CpgtoolError("missing group", field="/motions")
         motions = []

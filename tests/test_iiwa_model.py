@@ -93,3 +93,47 @@ def test_casadi_kinematics_agree_with_pinocchio(model):
             np.testing.assert_allclose(R, data.oMf[fid].rotation, atol=1e-9)
             Jp = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
             np.testing.assert_allclose(J, Jp, atol=1e-9)
+
+
+def random_chain(seed: int) -> pin.Model:
+    """A tree of revolute (aligned and unaligned) and prismatic joints with random placements."""
+    rng = np.random.default_rng(seed)
+    model = pin.Model()
+    parent = 0
+    for i in range(6):
+        placement = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3) * 0.3)
+        kind = i % 3
+        if kind == 0:
+            joint = pin.JointModelRevoluteUnaligned(*(rng.normal(size=3)))
+        elif kind == 1:
+            joint = pin.JointModelRY()
+        else:
+            joint = pin.JointModelPrismaticUnaligned(*(rng.normal(size=3)))
+        jid = model.addJoint(parent if i != 4 else 2, joint, placement, f"j{i}")
+        model.appendBodyToJoint(jid, pin.Inertia.Random(), pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"tip{i}", jid, pin.SE3(pin.exp3(rng.normal(size=3)),
+                                                          rng.normal(size=3)),
+                                 pin.FrameType.OP_FRAME))
+        parent = jid
+    return model
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_casadi_kinematics_agree_with_pinocchio_on_random_trees(seed):
+    model = random_chain(seed)
+    kin = CasadiKinematics(model)
+    data = model.createData()
+    rng = np.random.default_rng(seed + 10)
+    for frame in ("tip5", "tip3"):
+        fk, jac = kin.functions(frame)
+        fid = model.getFrameId(frame)
+        for _ in range(20):
+            q = rng.uniform(-np.pi, np.pi, model.nq)
+            p, R = (np.asarray(v) for v in fk(q))
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            np.testing.assert_allclose(p.ravel(), data.oMf[fid].translation, atol=1e-9)
+            np.testing.assert_allclose(R, data.oMf[fid].rotation, atol=1e-9)
+            np.testing.assert_allclose(
+                np.asarray(jac(q)), pin.getFrameJacobian(model, data, fid,
+                                                         pin.LOCAL_WORLD_ALIGNED), atol=1e-9)
