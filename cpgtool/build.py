@@ -11,7 +11,8 @@ from .library import MotionLibrary
 
 def _builders() -> dict[str, Callable]:
     from .arm_circles import build_arm_circle_library
-    return {"arm_circles": build_arm_circle_library}
+    from .biped.gait_library import build_biped_gait_library
+    return {"arm_circles": build_arm_circle_library, "biped_gaits": build_biped_gait_library}
 
 
 def build_library(recipe_path: str | Path, progress: Callable[[str], None] = print

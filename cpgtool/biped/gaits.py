@@ -71,6 +71,7 @@ class GaitDesign:
     speed_fraction: float = 0.9
     condition16_margin: float = 0.02
     torso_weight: float = 10.0
+    hip_height_weight: float = 0.0       # objective weight on (z_hip - seed hip height)^2
     extra: dict = field(default_factory=dict)
 
     @property
@@ -108,6 +109,16 @@ def _two_link(base, target, l_a, l_b, forward_sign):
     return a1, a2
 
 
+def seed_hip_height(design: GaitDesign) -> float:
+    """The hip height of the seed: the recipe's, or 0.80 m lowered until the stance leg reaches
+    half a step ahead and behind with 4 % of its length to spare."""
+    g = GEOMETRY
+    if design.hip_height is not None:
+        return design.hip_height
+    return float(min(0.80, np.sqrt((0.96 * (g.shank + g.thigh)) ** 2
+                                   - (design.step_length / 2 + 0.05) ** 2)))
+
+
 def seed_samples(design: GaitDesign, n_stride: int = 256) -> np.ndarray:
     """q over one stride (n_stride samples from t = 0) by the paper's construction."""
     g = GEOMETRY
@@ -118,8 +129,7 @@ def seed_samples(design: GaitDesign, n_stride: int = 256) -> np.ndarray:
     s_ds = np.clip(t / (d * T), 0, 1)
     blend = 0.5 - 0.5 * np.cos(np.pi * s_ds)
     zmp = (-L + foot_mid) + L * blend
-    h = design.hip_height or min(0.80, np.sqrt((0.96 * (g.shank + g.thigh)) ** 2
-                                               - (L / 2 + 0.05) ** 2))
+    h = seed_hip_height(design)
     com_h = h + 0.2
     r = zmp - L * t / T
     rk = np.fft.rfft(r)
@@ -174,7 +184,9 @@ def sample_function(design: GaitDesign) -> ca.Function:
     m16 = 1 - r**2 - ca.sqrt(qd**2 + 1e-12) / SPEED_LIMIT
     out = ca.vertcat(bm.zmp_expression(q, qd, qdd, 1, 0.0), heel2[0], heel2[1], toe2[1],
                      q, qd, m16, heel1[0], heel1[1], toe1[1])
-    cost = ca.sumsqr(qdd) + design.torso_weight * (q[5] - np.pi / 2) ** 2
+    hip_z = fr[1, 8]
+    cost = (ca.sumsqr(qdd) + design.torso_weight * (q[5] - np.pi / 2) ** 2
+            + design.hip_height_weight * (hip_z - seed_hip_height(design)) ** 2)
     return ca.Function("gait_sample", [q, qd, qdd], [out, cost])
 
 
@@ -213,6 +225,11 @@ def sample_bounds(design: GaitDesign, t: np.ndarray) -> tuple[np.ndarray, np.nda
     return lo, hi
 
 
+def _sample_map(rows_k: np.ndarray) -> ca.DM:
+    """A_k with z_k = (q, qd, qdd) = A_k vec(C): kron(Fourier rows at t_k, I_6), sparse."""
+    return ca.sparsify(ca.DM(np.kron(rows_k, np.eye(6))))
+
+
 def _block_hessian(design: GaitDesign, ncoef: int, rows: np.ndarray) -> ca.Function:
     """The exact Hessian of the Lagrangian, assembled from per-sample blocks.
 
@@ -237,7 +254,7 @@ def _block_hessian(design: GaitDesign, ncoef: int, rows: np.ndarray) -> ca.Funct
     Hs = block(Z, Lam, lam_f)
     H = 0
     for k in range(N):
-        A = ca.sparsify(ca.DM(np.kron(rows[k], np.eye(6))))
+        A = _sample_map(rows[k])
         H = H + A.T @ Hs[:, 18 * k:18 * (k + 1)] @ A
     return ca.Function("hess_lag", [x, ca.MX.sym("p", 0), lam_f, lam_g], [ca.triu(H)],
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
@@ -268,7 +285,7 @@ def _block_jacobian(design: GaitDesign, ncoef: int, rows: np.ndarray, sym: ca.DM
     Z = ca.vertcat(*(C @ ca.DM(rows[:, i, :].T) for i in range(3)))
     outs, Js = block(Z)
     m = fn.size1_out(0)
-    blocks = [Js[:, 18 * k:18 * (k + 1)] @ ca.sparsify(ca.DM(np.kron(rows[k], np.eye(6)))) for k in range(N)]
+    blocks = [Js[:, 18 * k:18 * (k + 1)] @ _sample_map(rows[k]) for k in range(N)]
     g = ca.vertcat(sym @ x - _symmetry_offset(ncoef), ca.vec(outs))
     J = ca.vertcat(sym, *blocks)
     assert J.shape == (6 * ncoef + N * m, 6 * ncoef)
@@ -288,9 +305,9 @@ def _symmetry_offset(ncoef: int) -> ca.DM:
 
 
 def design_gait(design: GaitDesign) -> GaitSolution:
-    """Solve the gait NLP of the module docstring (MX over a mapped, expanded sample
-    function: the Hessian is exact and cheap to build)."""
-    T, H, N = design.step_time, design.harmonics, design.samples
+    """Solve the gait NLP of the module docstring: MX over a mapped SX sample function, with
+    the exact Hessian and constraint Jacobian assembled from per-sample SX blocks."""
+    H = design.harmonics
     w = 2 * np.pi / design.stride
     ncoef = 2 * H + 1
     C = ca.MX.sym("C", 6, ncoef)
@@ -420,3 +437,50 @@ def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict
         "knee_flexion_max_deg": float(max(flex1.max(), flex2.max())),
         "condition16_min_margin": float(m16.min()),
     }
+
+
+ACCEPTANCE = {
+    "stance_foot_still_max_deviation_m": ("<=", 0.001),
+    "stance_foot_flat_max_angle_deg": ("<=", 0.5),
+    "swing_foot_min_height_m": (">", 0.0),
+    "swing_foot_mid_swing_clearance_m": (">=", 0.02),
+    "landing_error_m": ("<=", 0.001),
+    "zmp_min_margin_m": (">=", 0.02),
+    "bound_min_margin_deg": (">", 0.0),
+    "max_speed_deg_s": ("<", 180.0),
+    "knee_flexion_min_deg": (">=", 5.0),
+    "knee_flexion_max_deg": ("<=", 100.0),
+    "condition16_min_margin": (">=", 0.0),
+}
+
+
+def acceptance_failures(report: dict[str, float]) -> list[str]:
+    """The acceptance criteria of a gait that its verification report does not meet."""
+    ops = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal, ">": np.greater}
+    return [f"{key} = {report[key]:.4g} (needs {op} {limit:g})"
+            for key, (op, limit) in ACCEPTANCE.items() if not ops[op](report[key], limit)]
+
+
+def standing_posture(reference: np.ndarray, com_x: float | None = None
+                     ) -> tuple[np.ndarray, dict]:
+    """Both feet flat side by side, the centre of mass over the middle of the feet, knees bent
+    (flexion in the design range), as close as possible to ``reference`` (IPOPT)."""
+    bm = biped_model()
+    g = GEOMETRY
+    target = (g.toe - g.heel) / 2 if com_x is None else com_x
+    q = ca.SX.sym("q", 6)
+    zero = ca.SX.zeros(6)
+    cons = ca.vertcat(q[2] - np.pi, q[3] - (2 * np.pi - q[1]), q[4] - q[0],
+                      bm.zmp_expression(q, zero, zero, 1, 0.0) - target)
+    lo = LOWER + 3 * DEG
+    hi = UPPER - 3 * DEG
+    lo[1], hi[1] = np.pi - KNEE_FLEXION_NLP[1], np.pi - KNEE_FLEXION_NLP[0]
+    lo[3], hi[3] = np.pi + KNEE_FLEXION_NLP[0], np.pi + KNEE_FLEXION_NLP[1]
+    solver = ca.nlpsol("stand", "ipopt", {"x": q, "f": ca.sumsqr(q - reference), "g": cons},
+                       {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                        "ipopt.tol": 1e-12})
+    res = solver(x0=np.clip(reference, lo, hi), lbx=lo, ubx=hi, lbg=0, ubg=0)
+    st = solver.stats()
+    return np.asarray(res["x"]).ravel(), {"solver_status": st["return_status"],
+                                          "iterations": st["iter_count"],
+                                          "success": bool(st["success"])}
