@@ -64,7 +64,7 @@ def test_library_holds_table_iv_and_the_paper_bounds(lib):
     np.testing.assert_allclose(lib.upper, lim.upper)
     np.testing.assert_allclose(lib.velocity_limit, np.radians(180))
     assert lib.joint_names == ["theta1", "theta2", "theta3", "theta4", "theta5", "theta0"]
-    for name, (L, T) in TABLE_IV.items():
+    for name, (_, T) in TABLE_IV.items():
         assert lib[name].nominal_period == pytest.approx(2 * T)
 
 

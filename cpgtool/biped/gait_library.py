@@ -10,8 +10,16 @@ from ..errors import CpgtoolError
 from ..library import MotionLibrary
 from ..limits import JointLimits
 from ..motion import Motion
-from .gaits import (LOWER, SPEED_LIMIT, UPPER, GaitDesign, acceptance_failures, design_gait,
-                    standing_posture, verify_gait)
+from .gaits import (
+    LOWER,
+    SPEED_LIMIT,
+    UPPER,
+    GaitDesign,
+    acceptance_failures,
+    design_gait,
+    standing_posture,
+    verify_gait,
+)
 from .model import GEOMETRY, JOINT_NAMES, biped_model
 
 DESIGN_FIELDS = {f.name: f for f in dataclasses.fields(GaitDesign)
