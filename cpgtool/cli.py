@@ -65,6 +65,64 @@ def build_library_cmd(
                f"{time.perf_counter() - t0:.1f} s")
 
 
+@app.command()
+def validate(
+    library: Annotated[Path, typer.Argument(help="motion library (HDF5)")],
+    schedule: Annotated[Path | None, typer.Option(help="schedule TOML to check too")] = None,
+    csv: Annotated[Path | None, typer.Option(help="also write the table as CSV")] = None,
+):
+    """Check a library (and a schedule): bounds, speeds, condition (16), A3.2.
+
+    Exit status 0 when every check holds, 1 when one fails, 2 on unreadable input."""
+    from .library import MotionLibrary
+    from .schedule import Schedule
+    from .validate import validate as run_validation
+
+    try:
+        lib = MotionLibrary.load(library)
+        sched = Schedule.load(schedule, library=lib) if schedule else None
+    except CpgtoolError as err:
+        typer.echo(f"error: {err.one_line()}", err=True)
+        raise typer.Exit(2) from None
+    report = run_validation(lib, sched)
+    typer.echo(report.text())
+    if csv:
+        from .atomic_files import atomic_path
+
+        with atomic_path(csv) as tmp:
+            report.motions.to_csv(tmp, index=False, float_format="%.10g", lineterminator="\n")
+    raise typer.Exit(0 if report.ok else 1)
+
+
+@app.command()
+@user_errors
+def simulate(
+    schedule: Annotated[Path, typer.Option(help="schedule TOML")],
+    out: Annotated[Path, typer.Option(help="output folder")],
+):
+    """Run the CPG through a schedule: trajectory.csv, summary.csv, run.h5, provenance.json."""
+    from .schedule import Schedule
+    from .simulation import simulate as run_simulation
+
+    result = run_simulation(Schedule.load(schedule), progress=lambda m: typer.echo(m, err=True))
+    for p in result.write(out):
+        typer.echo(f"wrote {p}")
+    typer.echo(result.summary().to_string(index=False))
+
+
+@app.command("report")
+@user_errors
+def report_cmd(
+    run: Annotated[Path, typer.Argument(help="a run folder written by cpgtool simulate")],
+    out: Annotated[Path | None, typer.Option(help="where to write (default: the run)")] = None,
+):
+    """Figures (PNG and PDF) and CSV tables of a run."""
+    from .report import report
+
+    for p in report(run, out, progress=lambda m: typer.echo(m, err=True)):
+        typer.echo(f"wrote {p}")
+
+
 def main() -> None:
     try:
         app()

@@ -29,7 +29,8 @@ from .motion import Motion, fourier_series_sx
 VARIANTS = ("eq11", "eq17", "unbounded")
 
 #: Names of the rows returned by :attr:`OscillatorModel.outputs`, in order.
-OUTPUT_NAMES = ("y", "ydot", "e1", "e2", "V", "W", "psi", "phidot", "bound_distance", "dV_dt")
+OUTPUT_NAMES = ("y", "ydot", "yddot", "e1", "e2", "V", "W", "psi", "phidot", "bound_distance",
+                "dV_dt")
 
 
 def variant_for(gains: Gains, *, bounded: bool = True) -> str:
@@ -122,6 +123,7 @@ class OscillatorModel:
             W = ca.dot(e1, K * fp) + ca.dot(e2, fpp)
             V = 0.5 * ca.dot(K * e1, e1) + 0.5 * ca.dot(e2, e2)
             y, ydot, psi = s1, s2, fp
+            yddot = s2dot
             bound_distance = ca.DM.inf(n)
             psi_phi = ca.jacobian(psi, phi)
             psi_s1 = ca.DM.zeros(n)
@@ -145,6 +147,7 @@ class OscillatorModel:
             W = ca.dot(D * e1 + B * e2, g_p_dot) + ca.dot(B * e1 + K * e2, psi_phi)
             V = 0.5 * (ca.dot(D * e1, e1) + 2 * ca.dot(B * e1, e2) + ca.dot(K * e2, e2))
             y, ydot = c + dy * t1, dv * t2
+            yddot = dv * (1 - t2**2) * s2dot
             bound_distance = 2 * dy / (1 + ca.exp(2 * ca.fabs(s1)))
         phidot = 1 + gamma * W                                          # (8c)
         xdot = ca.densify(ca.vertcat(s1dot, s2dot, phidot))
@@ -153,7 +156,8 @@ class OscillatorModel:
         self.rhs = ca.Function("rhs", [x, p], [xdot], ["x", "p"], ["xdot"])
         self.outputs = ca.Function(
             "outputs", [x, p],
-            [ca.densify(ca.vertcat(y, ydot, e1, e2, V, W, psi, phidot, bound_distance, dV_dt))],
+            [ca.densify(ca.vertcat(y, ydot, yddot, e1, e2, V, W, psi, phidot, bound_distance,
+                                   dV_dt))],
             ["x", "p"], ["out"])
         self.psi_terms = ca.Function("psi_terms", [x, p], [ca.densify(v) for v in
                                                            (psi, psi_phi, psi_s1)],

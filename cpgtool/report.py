@@ -1,0 +1,52 @@
+"""``cpgtool report``: the figures and CSV tables of a simulated run."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from .atomic_files import atomic_path
+from .figures.condition16 import condition16_figure
+from .simulation import FLOAT_FORMAT, SimulationResult, load_result
+
+
+def scheduled_periods(result: SimulationResult) -> dict[str, set]:
+    periods: dict[str, set] = {}
+    for seg in result.trajectory.segments:
+        periods.setdefault(seg.motion.name, set()).add(seg.played_period)
+    return periods
+
+
+def write_table(df, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+    return path
+
+
+def report_result(result: SimulationResult, out: str | Path,
+                  progress: Callable[[str], None] = print) -> list[Path]:
+    """Figures (PNG and PDF) and tables for a run, chosen by the library's robot."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    lib = result.schedule.library
+    paths = [write_table(result.summary(), out / "summary.csv")]
+    progress("figure: condition (16) region")
+    paths += condition16_figure(lib, out / "fig03_condition16", scheduled_periods(result))
+    if lib.robot == "iiwa14":
+        from .figures.iiwa import flange_figure, joints_figure
+
+        progress("figure 7: joints")
+        paths += joints_figure(result, out / "fig07_joints")
+        progress("figure 8: flange path")
+        paths += flange_figure(result, out / "fig08_flange_path")
+    elif lib.robot == "biped7":
+        from .figures.biped import biped_figures
+
+        paths += biped_figures(result, out, progress)
+    return paths
+
+
+def report(run_dir: str | Path, out: str | Path | None = None,
+           progress: Callable[[str], None] = print) -> list[Path]:
+    """The report of a written run (``cpgtool simulate --out run_dir``)."""
+    return report_result(load_result(run_dir), out or run_dir, progress)
