@@ -101,13 +101,10 @@ def simulate(
     out: Annotated[Path, typer.Option(help="output folder")],
 ):
     """Run the CPG through a schedule: trajectory.csv, summary.csv, run.h5, provenance.json."""
-    from .schedule import Schedule
-    from .simulation import simulate as run_simulation
+    from .simulation import simulate_file
 
-    result = run_simulation(Schedule.load(schedule), progress=lambda m: typer.echo(m, err=True))
-    for p in result.write(out):
+    for p in simulate_file(schedule, out, progress=lambda m: typer.echo(m, err=True)):
         typer.echo(f"wrote {p}")
-    typer.echo(result.summary().to_string(index=False))
 
 
 @app.command("report")
@@ -121,6 +118,19 @@ def report_cmd(
 
     for p in report(run, out, progress=lambda m: typer.echo(m, err=True)):
         typer.echo(f"wrote {p}")
+
+
+@app.command()
+@user_errors
+def reproduce(
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
+    rebuild: Annotated[bool, typer.Option(help="rebuild the libraries first")] = False,
+):
+    """Every result of the paper (validation, runs, figures, tables) into one folder."""
+    from .reproduce import reproduce as run_all
+
+    paths = run_all(out, rebuild=rebuild, progress=lambda m: typer.echo(m, err=True))
+    typer.echo(f"wrote {len(paths)} files under {out}")
 
 
 def main() -> None:

@@ -49,4 +49,25 @@ def report_result(result: SimulationResult, out: str | Path,
 def report(run_dir: str | Path, out: str | Path | None = None,
            progress: Callable[[str], None] = print) -> list[Path]:
     """The report of a written run (``cpgtool simulate --out run_dir``)."""
+    run_dir = Path(run_dir)
+    if (run_dir / "comparison.csv").is_file():
+        return report_comparison(run_dir, out or run_dir, progress)
     return report_result(load_result(run_dir), out or run_dir, progress)
+
+
+def report_comparison(run_dir: Path, out: str | Path, progress) -> list[Path]:
+    """Fig. 16 and its table from the AOS and AS runs of a comparison folder."""
+    from .comparison import Comparison, ComparisonSettings, torque_norm
+    from .figures.comparison import as_aos_figure
+
+    runs = {name: load_result(run_dir / name) for name in ("AOS", "AS")}
+    sched = runs["AOS"].schedule
+    settings = ComparisonSettings.from_table(sched.comparison or {}, sched.path)
+    scale = float(runs["AS"].schedule.gains.B[0] / sched.gains.B[0])
+    comp = Comparison(settings, runs, {n: torque_norm(r) for n, r in runs.items()}, scale)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    progress("figure 16: AS against AOS")
+    paths = as_aos_figure(comp, out / "fig16_as_vs_aos")
+    paths.append(write_table(comp.table(), out / "comparison.csv"))
+    return paths

@@ -37,7 +37,8 @@ from .integrate import Segment
 from .library import MotionLibrary
 
 TOP_KEYS = {"library", "duration", "sample_rate", "method", "rtol", "atol", "step_rate",
-            "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin"}
+            "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin",
+            "comparison"}
 
 
 @dataclass
@@ -60,6 +61,7 @@ class Schedule:
     library_path: Path | None = None
     initial: dict = field(default_factory=dict)
     text: str = ""
+    comparison: dict | None = None
 
     @property
     def times(self) -> np.ndarray:
@@ -156,4 +158,5 @@ class Schedule:
                    step_rate=f.number("step_rate", 1000.0, positive=True),
                    title=f.string("title", ""),
                    convergence_tolerance=f.number("convergence_tolerance", 1e-3, positive=True),
-                   path=path.resolve(), library_path=lib_path, initial=initial, text=text)
+                   path=path.resolve(), library_path=lib_path, initial=initial, text=text,
+                   comparison=table.get("comparison"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -11,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from .atomic_files import atomic_path, write_text
+from .gains import Gains
 from .integrate import Integrator, Trajectory
 from .library import canonical_json, software_versions
 from .schedule import Schedule
@@ -182,6 +184,9 @@ def load_result(run_dir: str | Path) -> SimulationResult:
         raise CpgtoolError(f"the run's schedule {sched_path} is gone", file=str(prov_path),
                            field="schedule")
     schedule = Schedule.load(sched_path)
+    g = prov["gains"]
+    gains = Gains(g["B"], g["K"], g["D"], g["gamma"], g["p"])
+    schedule = dataclasses.replace(schedule, gains=gains)
     with h5py.File(h5_path, "r") as h5:
         if h5.attrs.get("schedule") != schedule.text:
             raise CpgtoolError("the schedule changed since this run was made: simulate again",
@@ -191,3 +196,22 @@ def load_result(run_dir: str | Path) -> SimulationResult:
                           tuple(schedule.segments), schedule.library.limits, schedule.gains,
                           prov["variant"], outputs, prov.get("solver_stats", {}))
         return SimulationResult(schedule, traj, h5["desired"][()], h5["desired_dot"][()])
+
+
+def simulate_file(schedule_path: str | Path, out: str | Path,
+                  progress: Callable[[str], None] | None = None) -> list[Path]:
+    """``cpgtool simulate``: one run, or the two runs of a ``[comparison]`` schedule."""
+    schedule = Schedule.load(schedule_path)
+    out = Path(out)
+    if schedule.comparison is not None:
+        from .comparison import ComparisonSettings, run_comparison, write_comparison
+
+        settings = ComparisonSettings.from_table(schedule.comparison, schedule.path)
+        comp = run_comparison(schedule, settings, progress)
+        if progress:
+            progress(comp.table().to_string(index=False))
+        return write_comparison(comp, out)
+    result = simulate(schedule, progress)
+    if progress:
+        progress(result.summary().to_string(index=False))
+    return result.write(out)

@@ -1,0 +1,33 @@
+"""Fig. 16: |e1| and the joint-torque norm against time, AS against AOS."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..comparison import Comparison, e1_norm
+from .style import new_figure, save_figure
+
+
+def as_aos_figure(comp: Comparison, stem):
+    fig, axes = new_figure(1, 2, figsize=(10, 3.8))
+    colors = {"AOS": "tab:green", "AS": "tab:blue"}
+    table = comp.table().set_index("mode")
+    for name, r in comp.runs.items():
+        row = table.loc[name]
+        label = (f"{name}: gamma = {row.gamma:g}, B = {row.B:.3g}, converged "
+                 f"{row.convergence_time_s:.2f} s")
+        axes[0].semilogy(r.t, np.maximum(e1_norm(r), 1e-12), color=colors[name], label=label)
+        axes[1].plot(r.t, comp.torque[name], color=colors[name], lw=0.8,
+                     label=f"{name}: RMS {row.rms_torque_norm_Nm:.1f} N m")
+    axes[0].axhline(comp.settings.convergence_tolerance, color="0.5", ls=":",
+                    label="convergence tolerance")
+    axes[0].set_xlabel("t (s)")
+    axes[0].set_ylabel("|e1| = |s1 - g_p|")
+    axes[1].set_xlabel("t (s)")
+    axes[1].set_ylabel("|tau| (N m)")
+    axes[1].set_ylim(0, np.percentile(np.concatenate(list(comp.torque.values())), 99.5) * 1.2)
+    axes[0].legend(fontsize=7)
+    axes[1].legend(fontsize=7)
+    fig.suptitle("Fig. 16: AS against AOS from standing to walk_L50_T2, alike RMS effort")
+    fig.tight_layout()
+    return save_figure(fig, stem)
