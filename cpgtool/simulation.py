@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from .atomic_files import atomic_path, write_text
+from .errors import CpgtoolError
 from .gains import Gains
 from .integrate import Integrator, Trajectory
 from .library import canonical_json, software_versions
@@ -153,8 +154,12 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
     if progress:
         progress(f"simulating {schedule.duration:g} s, {len(schedule.segments)} segments, "
                  f"{integ.variant}, {schedule.method}")
-    traj = integ.run(schedule.segments, schedule.x0, schedule.times, method=schedule.method,
-                     rtol=schedule.rtol, atol=schedule.atol, dt=1.0 / schedule.step_rate)
+    try:
+        traj = integ.run(schedule.segments, schedule.x0, schedule.times,
+                         method=schedule.method, rtol=schedule.rtol, atol=schedule.atol,
+                         dt=1.0 / schedule.step_rate)
+    except CpgtoolError as err:
+        raise err.located(file=None if schedule.path is None else str(schedule.path)) from None
     desired = np.empty_like(traj.y)
     desired_dot = np.empty_like(traj.y)
     for i, seg in enumerate(traj.segments):

@@ -1,0 +1,142 @@
+"""The paper's experiments end to end: schedules, validate, simulate, report."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pinocchio as pin
+import pytest
+
+from cpgtool.reproduce import reproduce
+from cpgtool.schedule import Schedule
+from cpgtool.simulation import load_result
+
+ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = ROOT / "experiments"
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    base = tmp_path_factory.mktemp("repro")
+    outs = [base / "a", base / "b"]
+    for out in outs:
+        reproduce(out, progress=lambda m: None)
+    return outs
+
+
+def test_pipeline_is_byte_reproducible(results):
+    a, b = results
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.suffix in (".csv", ".png",
+                                                                           ".txt"))
+    assert len(files) >= 20
+    for rel in files:
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+    assert not list(a.rglob("*.part"))
+
+
+def test_iiwa_run_stays_inside_and_converges_to_each_circle(results):
+    run = load_result(results[0] / "iiwa_rehab")
+    lim = run.schedule.library.limits
+    assert np.all(run.y > lim.lower) and np.all(run.y < lim.upper)
+    assert np.all(np.abs(np.degrees(run.ydot)) < 40.0)
+    summary = pd.read_csv(results[0] / "iiwa_rehab" / "summary.csv")
+    assert summary["converge_time_s"].notna().all()
+    assert (summary["peak_speed_ratio"] < 1).all()
+    # after the stated convergence, the flange is on the new desired path (pinocchio)
+    model = pin.buildModelFromUrdf(str(ROOT / "cpgtool" / "robots" / "iiwa14.urdf"))
+    data = model.createData()
+    fid = model.getFrameId("flange")
+    for i, row in summary.iterrows():
+        idx = np.flatnonzero((run.trajectory.segment == i)
+                             & (run.t >= row.start + row.converge_time_s))
+        for k in idx[::50]:
+            pin.framesForwardKinematics(model, data, run.y[k])
+            p = data.oMf[fid].translation.copy()
+            pin.framesForwardKinematics(model, data, run.desired[k])
+            assert np.linalg.norm(p - data.oMf[fid].translation) < 2e-3
+
+
+def test_biped_zmp_report_covers_every_segment(results):
+    table = pd.read_csv(results[0] / "biped_walk" / "zmp_margins.csv")
+    assert list(table["motion"]) == ["walk_L50_T2", "walk_L50_T1", "walk_L80_T1.7",
+                                     "walk_L50_T2", "walk_L20_T4", "walk_L10_T4", "stand"]
+    # once a gait is tracked (a second after each switch) the zero moment point is inside
+    assert (table["min_margin_after_first_second_m"] > 0.015).all()
+
+
+def test_as_aos_comparison_matches_effort(results):
+    table = pd.read_csv(results[0] / "biped_as_vs_aos" / "comparison.csv").set_index("mode")
+    assert table.loc["AS", "gamma"] == 0 and table.loc["AOS", "gamma"] == 10
+    aos, as_ = table.loc["AOS", "rms_torque_norm_Nm"], table.loc["AS", "rms_torque_norm_Nm"]
+    assert abs(aos - as_) <= 2e-3 * aos
+    assert np.isfinite(table["convergence_time_s"]).all()
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "cpgtool", *map(str, args)],
+                          capture_output=True, text=True)
+
+
+def bad_schedule(tmp_path, old, new, name="iiwa_rehab"):
+    text = (EXPERIMENTS / f"{name}.toml").read_text()
+    assert old in text
+    path = tmp_path / f"{name}.toml"
+    shutil.copy(ROOT / "libraries" / "iiwa.h5", tmp_path / "iiwa.h5")
+    path.write_text(text.replace(old, new, 1).replace("../libraries/iiwa.h5", "iiwa.h5"))
+    return path
+
+
+@pytest.mark.parametrize("old,new,field,message", [
+    ('motion = "vertical_circle"', 'motion = "spiral"', "segment[2].motion", "unknown motion"),
+    ("D = 25.0", "D = 10.0", "cpg", "A3.2 fails"),
+    ("period = 7.0", "period = nan", "segment[1].period", "finite"),
+    ("start = 48.0", "start = 20.0", "segment[2].start", "must increase"),
+    ('motion = "vertical_circle_center"      # at rest on the rest posture',
+     'y = [0, 0, 0, 2.5, 0, 0, 0]',
+     "initial.y", "on or outside"),
+    ("duration = 120.0", "duration = 120.0\nspeed = 3", "speed", "unknown key"),
+    ("period = 10.0", "period = 1.0", "segment[0]", "over its limit"),
+])
+def test_bad_schedules_get_one_line_errors(tmp_path, old, new, field, message):
+    path = bad_schedule(tmp_path, old, new)
+    out = tmp_path / "out"
+    proc = run_cli("simulate", "--schedule", path, "--out", out)
+    assert proc.returncode == 1, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"error: {path}: {field}: "), line
+    assert message in line
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_validate_exit_status(tmp_path):
+    lib = ROOT / "libraries" / "iiwa.h5"
+    ok = run_cli("validate", lib, "--schedule", EXPERIMENTS / "iiwa_rehab.toml")
+    assert ok.returncode == 0 and "all checks hold" in ok.stdout
+    fast = bad_schedule(tmp_path, "period = 15.0", "period = 1.5")
+    # a period that breaks the speed limit: validate reports it (exit 1); simulate refuses it
+    fails = run_cli("validate", tmp_path / "iiwa.h5", "--schedule", fast)
+    assert fails.returncode == 1 and "over the speed limit" in fails.stdout
+    broken = tmp_path / "broken.h5"
+    broken.write_bytes(b"not hdf5")
+    bad = run_cli("validate", broken)
+    assert bad.returncode == 2 and bad.stderr.startswith(f"error: {broken}: ")
+
+
+def test_schedule_api(tmp_path):
+    from cpgtool import simulate
+
+    sched = Schedule.load(EXPERIMENTS / "iiwa_rehab.toml")
+    assert [s.motion.name for s in sched.segments][:2] == ["horizontal_circle"] * 2
+    assert sched.segments[1].period == 7.0
+    res = simulate(sched)
+    assert res.t.shape == (12001,) and res.y.shape == (12001, 7)
+    assert res.phi.shape == res.t.shape and res.ydot.shape == res.y.shape
+    res.write(tmp_path / "run")
+    header = (tmp_path / "run" / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[:5] == ["t", "phi", "motion", "A1", "A1_dot"]
