@@ -133,6 +133,23 @@ def reproduce(
     typer.echo(f"wrote {len(paths)} files under {out}")
 
 
+@app.command()
+@user_errors
+def sweep(
+    schedule: Annotated[Path, typer.Option(help="schedule TOML")],
+    grid: Annotated[Path, typer.Option(help="grid TOML (gains, gamma, p, periods, states)")],
+    out: Annotated[Path, typer.Option(help="output folder (resumes what is there)")],
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address")] = None,
+    workers: Annotated[int | None, typer.Option(help="local processes (default: cores)")] = None,
+):
+    """Run a parameter sweep of a schedule: runs.parquet, runs.csv and summary figures."""
+    from .sweep import run_sweep
+
+    table = run_sweep(schedule, grid, out, scheduler=scheduler, workers=workers,
+                      progress=lambda m: typer.echo(m, err=True))
+    typer.echo(f"wrote {out / 'runs.parquet'} and {out / 'runs.csv'}: {len(table)} runs")
+
+
 def main() -> None:
     try:
         app()

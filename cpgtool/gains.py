@@ -25,13 +25,11 @@ class Gains:
     p: float | None = None
 
     def __init__(self, B, K, D, gamma, p=None, *, n: int | None = None):
+        if n is None:
+            n = max(np.atleast_1d(np.asarray(v, dtype=float)).size for v in (B, K, D))
         b = _vector(B, n, "cpg.B")
-        n = b.size if n is None else n
         k = _vector(K, n, "cpg.K")
         d = _vector(D, n, "cpg.D")
-        if b.size != k.size or b.size != d.size:
-            b, k, d = (_vector(v, max(b.size, k.size, d.size), f) for v, f in
-                       ((b, "cpg.B"), (k, "cpg.K"), (d, "cpg.D")))
         g = float(gamma)
         if not np.isfinite(g):
             raise CpgtoolError("gamma must be finite", field="cpg.gamma")

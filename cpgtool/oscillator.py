@@ -30,7 +30,7 @@ VARIANTS = ("eq11", "eq17", "unbounded")
 
 #: Names of the rows returned by :attr:`OscillatorModel.outputs`, in order.
 OUTPUT_NAMES = ("y", "ydot", "yddot", "e1", "e2", "V", "W", "psi", "phidot", "bound_distance",
-                "dV_dt")
+                "dV_dt", "f", "fp")
 
 
 def variant_for(gains: Gains, *, bounded: bool = True) -> str:
@@ -157,7 +157,7 @@ class OscillatorModel:
         self.outputs = ca.Function(
             "outputs", [x, p],
             [ca.densify(ca.vertcat(y, ydot, yddot, e1, e2, V, W, psi, phidot, bound_distance,
-                                   dV_dt))],
+                                   dV_dt, f, fp))],
             ["x", "p"], ["out"])
         self.psi_terms = ca.Function("psi_terms", [x, p], [ca.densify(v) for v in
                                                            (psi, psi_phi, psi_s1)],

@@ -1,0 +1,120 @@
+"""Sweeps: batched integration against the single-run engine, resuming, Dask, bad grids."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cpgtool import CpgtoolError
+from cpgtool.sweep import plan_sweep, run_batch, run_single, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SCHEDULE = ROOT / "experiments" / "iiwa_rehab.toml"
+
+GRID = """
+seed = 3
+runs = "grid"
+initial_states = 2
+initial_fraction = 0.95
+batch = 4
+dt = 0.005
+[parameters]
+gamma = [0.0, 10.0]
+B = [15.0]
+K = [10.0]
+D = [25.0, 40.0]
+"""
+
+
+@pytest.fixture
+def grid(tmp_path):
+    path = tmp_path / "grid.toml"
+    path.write_text(GRID)
+    return path
+
+
+def test_batched_rows_agree_with_the_single_run_engine(grid):
+    plan = plan_sweep(SCHEDULE, grid)
+    assert len(plan.specs) == 8
+    rows = run_batch(str(plan.schedule_path), plan.settings, plan.specs[:4])
+    for row, spec in zip(rows, plan.specs[:4], strict=True):
+        ref = run_single(str(plan.schedule_path), plan.settings, spec)
+        assert row["finite"] and ref["finite"]
+        assert row["closest_bound_distance_rad"] == pytest.approx(
+            ref["closest_bound_distance_rad"], abs=1e-5)
+        assert row["peak_speed_over_limit_rad_s"] == pytest.approx(
+            ref["peak_speed_over_limit_rad_s"], abs=1e-5)
+        assert row["final_phi_minus_t"] == pytest.approx(ref["final_phi_minus_t"], abs=1e-4)
+        for i in range(5):
+            key = f"converge_time_s_{i}"
+            assert row[key] == pytest.approx(ref[key], abs=0.02)   # two output samples
+        # bounds hold from random states anywhere inside them
+        assert row["closest_bound_distance_rad"] > 0
+        assert row["peak_speed_over_limit_rad_s"] < 0
+
+
+def test_results_do_not_depend_on_the_batch_they_ran_in(grid):
+    plan = plan_sweep(SCHEDULE, grid)
+    together = run_batch(str(plan.schedule_path), plan.settings, plan.specs[:4])
+    alone = run_batch(str(plan.schedule_path), plan.settings, plan.specs[2:3])
+    assert together[2] == alone[0] | {"batch_columns": together[2]["batch_columns"]}
+
+
+def test_sweep_resumes_without_recomputing(tmp_path, grid):
+    out = tmp_path / "sweep"
+    full = run_sweep(SCHEDULE, grid, out, workers=2)
+    assert len(full) == 8 and (out / "runs.parquet").is_file()
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "runs.parquet"), full)
+    # an interruption after three runs (and half a line)
+    lines = (out / "runs.partial.jsonl").read_text().splitlines()
+    (out / "runs.partial.jsonl").write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])
+    messages = []
+    again = run_sweep(SCHEDULE, grid, out, workers=1, progress=messages.append)
+    assert messages[0] == "8 runs, 3 already done, 5 to run"
+    pd.testing.assert_frame_equal(again, full)
+    keys = [json.loads(x)["key"] for x in (out / "runs.partial.jsonl").read_text().splitlines()
+            if x.startswith("{") and x.endswith("}")]
+    assert len(set(keys)) == 8
+    messages.clear()
+    run_sweep(SCHEDULE, grid, out, workers=1, progress=messages.append)
+    assert messages[0] == "8 runs, 8 already done, 0 to run"
+
+
+def test_dask_local_cluster_gives_the_local_results(tmp_path, grid):
+    distributed = pytest.importorskip("distributed")
+    local = run_sweep(SCHEDULE, grid, tmp_path / "local", workers=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None, processes=True) as cluster:
+        remote = run_sweep(SCHEDULE, grid, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    pd.testing.assert_frame_equal(remote, local)
+
+
+def test_bad_grids_name_file_and_field(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(GRID.replace("D = [25.0, 40.0]", "D = [5.0]"))
+    with pytest.raises(CpgtoolError, match="A3.2") as err:
+        plan_sweep(SCHEDULE, bad)
+    assert err.value.file == str(bad) and err.value.field == "parameters.cpg"
+    bad.write_text(GRID.replace("dt = 0.005", "dt = 0.003"))
+    with pytest.raises(CpgtoolError, match="divide") as err:
+        plan_sweep(SCHEDULE, bad)
+    assert err.value.field == "dt"
+    bad.write_text(GRID + "\nspeed = 2\n")
+    with pytest.raises(CpgtoolError, match="unknown key"):
+        plan_sweep(SCHEDULE, bad)
+
+
+def test_random_sampling_is_seeded(tmp_path):
+    path = tmp_path / "random.toml"
+    path.write_text(GRID.replace('runs = "grid"', 'runs = "random"\nsamples = 3')
+                    .replace("gamma = [0.0, 10.0]", "gamma = [0.0, 20.0]")
+                    .replace("D = [25.0, 40.0]", "D = [25.0, 40.0]"))
+    a, b = plan_sweep(SCHEDULE, path), plan_sweep(SCHEDULE, path)
+    assert [s["key"] for s in a.specs] == [s["key"] for s in b.specs]
+    gammas = {s["gamma"] for s in a.specs}
+    assert len(gammas) == 3 and all(0 <= g <= 20 for g in gammas)
+    assert np.all([np.all(np.abs(s["y0"]) < np.radians(170)) for s in a.specs])
