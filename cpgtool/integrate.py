@@ -178,7 +178,8 @@ class Integrator:
             xs[0] = x
             first = 1
         if first < times.size:
-            opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000}
+            opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000,
+                    "linear_solver": "csparse"}
             integ = ca.integrator("cpg", "cvodes", self.engine.dae, t0, times[first:], opts)
             res = integ(x0=x, p=p)
             xs[first:] = np.asarray(res["xf"]).T

@@ -82,3 +82,22 @@ def test_refuses_segments_that_cannot_be_tracked():
         integrate([Segment(0, edge)], lim, Gains(15, 10, 20, 10), x0, [0, 1])
     with pytest.raises(CpgtoolError, match="increase"):
         integrate([Segment(0, edge, 3), Segment(0, edge, 3)], lim, relaxed, x0, [0, 1])
+
+
+def test_denormal_scale_gamma_integrates():
+    """Found by hypothesis: gamma = 3.6e-150 made CVODES' default dense linear solver return
+    NaN (denormal Jacobian entries); the sparse LU (csparse) handles it."""
+    lim = JointLimits([-1.55638769, -1.11253693e-308, -1.41348635],
+                      [-0.05638769, 2.11140096, -0.43890082], [0.61457044, 2.12026344, 2.9152939])
+    m = Motion.fourier("m", 2.0, [-0.79906169, 0.93263405, -0.91749769],
+                       [[0.35769263, -0.04276889], [0.50057921, -0.1068697],
+                        [0.03108286, 0.03580795]],
+                       [[0.08110124, -0.01451113], [0.22157727, 0.04864272],
+                        [0.16993272, -0.03935906]])
+    x0 = state_from_robot([-1.39932487, 0.88530494, -1.39432434],
+                          [6.14570436e-4, -1.58654552, -1.18410097e-281], lim)
+    for gamma in (3.604261917444091e-150, 0.0):
+        g = Gains(20.49497992, 12.42053895, 43.95285526, gamma, n=3)
+        tr = integrate([Segment(0, m, 11.991044298798917)], lim, g, x0, np.arange(301) / 10)
+        assert np.all(np.isfinite(tr.y))
+        assert np.all(tr.y > lim.lower) and np.all(tr.y < lim.upper)
