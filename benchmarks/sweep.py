@@ -20,9 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 SCHEDULE = ROOT / "experiments" / "iiwa_rehab.toml"
 
 
-def grid_file(folder: Path, runs: int) -> Path:
-    path = folder / "grid.toml"
+def grid_file(folder: Path, runs: int, engine: str = "batched") -> Path:
+    path = folder / f"grid_{engine}.toml"
     path.write_text(f"""
+engine = "{engine}"
 seed = 11
 runs = "random"
 samples = {runs}
@@ -59,6 +60,10 @@ def main():
         run_sweep(SCHEDULE, grid, tmp / "local", workers=cores)
         local = time.perf_counter() - t0
         rows.append((f"batched RK4, {cores} local processes", local, runs / local))
+        t0 = time.perf_counter()
+        run_sweep(SCHEDULE, grid_file(tmp, runs, "single"), tmp / "single", workers=cores)
+        single = time.perf_counter() - t0
+        rows.append((f"single-run CVODES, {cores} local processes", single, runs / single))
         from distributed import LocalCluster
 
         with LocalCluster(n_workers=cores, threads_per_worker=1, host="127.0.0.1",

@@ -40,9 +40,9 @@ PARAMETERS = ("B", "K", "D", "gamma", "p", "period_scale")
 COLUMNS = ("run", "key", "B", "K", "D", "gamma", "p", "period_scale", "variant", "y0", "ydot0",
            "finite", "closest_bound_distance_rad", "peak_speed_over_limit_rad_s",
            "peak_acceleration_rad_s2", "final_phi_minus_t", "method", "dt", "rk4_steps",
-           "batch_columns")
+           "batch_columns", "cvodes_steps")
 GRID_KEYS = {"seed", "runs", "samples", "initial_states", "initial_fraction", "batch", "dt",
-             "convergence_tolerance", "parameters"}
+             "convergence_tolerance", "parameters", "engine"}
 
 
 @dataclass
@@ -55,6 +55,7 @@ class SweepSettings:
     batch: int = 64
     dt: float = 0.005
     convergence_tolerance: float = 1e-3
+    engine: str = "batched"
 
 
 @dataclass
@@ -94,7 +95,10 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path) -> SweepPlan:
         initial_fraction=f.number("initial_fraction", 0.95, positive=True),
         batch=f.integer("batch", 64, minimum=1), dt=f.number("dt", 0.005, positive=True),
         convergence_tolerance=f.number("convergence_tolerance",
-                                       sched.convergence_tolerance, positive=True))
+                                       sched.convergence_tolerance, positive=True),
+        engine=f.string("engine", "batched"))
+    if s.engine not in ("batched", "single"):
+        raise f.error(f"engine is batched or single, got {s.engine!r}", "engine")
     if s.runs not in ("grid", "random"):
         raise f.error(f"runs is grid or random, got {s.runs!r}", "runs")
     if s.initial_fraction >= 1:
@@ -251,7 +255,7 @@ def run_batch(schedule_path: str, settings: SweepSettings, specs: list[dict]) ->
                "peak_acceleration_rad_s2": float(accel[c]),
                "final_phi_minus_t": float(phi_t[c]),
                "method": "batched RK4", "dt": settings.dt, "rk4_steps": int(
-                   (t.size - 1) * steps), "batch_columns": C}
+                   (t.size - 1) * steps), "batch_columns": C, "cvodes_steps": 0}
         for i in range(nseg):
             idx = np.flatnonzero(seg_of == i)
             lb = last_bad[i, c]
@@ -326,6 +330,13 @@ def run_sweep(schedule_path: str | Path, grid_path: str | Path, out: str | Path,
     return table
 
 
+def run_specs(schedule_path: str, settings: SweepSettings, specs: list[dict]) -> list[dict]:
+    """One unit of work: a batch (``engine = "batched"``) or single adaptive runs."""
+    if settings.engine == "single":
+        return [run_single(schedule_path, settings, spec) for spec in specs]
+    return run_batch(schedule_path, settings, specs)
+
+
 def _execute(plan: SweepPlan, batches, scheduler, workers):
     args = [(str(plan.schedule_path), plan.settings, b) for b in batches]
     if not args:
@@ -343,17 +354,17 @@ def _execute(plan: SweepPlan, batches, scheduler, workers):
             raise CpgtoolError(f"cannot reach the Dask scheduler ({err})",
                                field="--scheduler") from None
         with client:
-            futures = [client.submit(run_batch, *a, pure=False) for a in args]
+            futures = [client.submit(run_specs, *a, pure=False) for a in args]
             for fut in dask_completed(futures):
                 yield fut.result()
         return
     workers = workers or os.cpu_count() or 1
     if workers == 1 or len(args) == 1:
         for a in args:
-            yield run_batch(*a)
+            yield run_specs(*a)
         return
     with ProcessPoolExecutor(max_workers=min(workers, len(args))) as pool:
-        for fut in as_completed([pool.submit(run_batch, *a) for a in args]):
+        for fut in as_completed([pool.submit(run_specs, *a) for a in args]):
             yield fut.result()
 
 
@@ -373,10 +384,14 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     err = np.abs(tr.y - tr.f).max(axis=1)
     row = {"run": spec["run"], "key": spec["key"], "variant": tr.variant,
            "finite": bool(np.all(np.isfinite(tr.y))),
+           "B": spec["B"], "K": spec["K"], "D": spec["D"], "gamma": spec["gamma"],
+           "p": np.nan if spec["p"] is None else spec["p"], "period_scale": spec["period_scale"],
+           "y0": json.dumps(spec.get("y0")), "ydot0": json.dumps(spec.get("ydot0")),
            "closest_bound_distance_rad": float(tr.bound_distance.min()),
            "peak_speed_over_limit_rad_s": float((np.abs(tr.ydot) - lim.velocity).max()),
            "peak_acceleration_rad_s2": float(np.abs(tr.yddot).max()),
            "final_phi_minus_t": float(tr.phi[-1] - tr.t[-1]), "method": "cvodes",
+           "dt": np.nan, "rk4_steps": 0, "batch_columns": 1,
            "cvodes_steps": int(tr.stats["steps"])}
     tol = settings.convergence_tolerance
     for i, seg in enumerate(tr.segments):

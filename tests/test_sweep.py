@@ -118,3 +118,17 @@ def test_random_sampling_is_seeded(tmp_path):
     gammas = {s["gamma"] for s in a.specs}
     assert len(gammas) == 3 and all(0 <= g <= 20 for g in gammas)
     assert np.all([np.all(np.abs(s["y0"]) < np.radians(170)) for s in a.specs])
+
+
+def test_single_engine_sweep_rows_match_the_batched_ones(tmp_path, grid):
+    single = tmp_path / "single.toml"
+    single.write_text('engine = "single"\n' + GRID)
+    a = run_sweep(SCHEDULE, grid, tmp_path / "a", workers=1)
+    b = run_sweep(SCHEDULE, single, tmp_path / "b", workers=1)
+    assert list(a.columns) == list(b.columns)
+    assert (b["method"] == "cvodes").all()
+    np.testing.assert_allclose(a["closest_bound_distance_rad"], b["closest_bound_distance_rad"],
+                               atol=1e-5)
+    for i in range(5):
+        np.testing.assert_allclose(a[f"converge_time_s_{i}"], b[f"converge_time_s_{i}"],
+                                   atol=0.02)
