@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .compiled import CFunction, VMFunction, compile_functions
+from .engine import rk4_update
 from .oscillator import oscillator_model
 
 
@@ -22,12 +23,7 @@ def batch_function(n: int, harmonics: int, variant: str, columns: int, steps: in
     """(X, P, dt) -> (X after `steps` RK4 steps, outputs at the new X), N = columns."""
     model = oscillator_model(n, harmonics, variant)
     x, p, dt = model.x, model.p, ca.SX.sym("dt")
-    f = model.rhs
-    k1 = f(x, p)
-    k2 = f(x + dt / 2 * k1, p)
-    k3 = f(x + dt / 2 * k2, p)
-    k4 = f(x + dt * k3, p)
-    step = ca.Function("rk4_one", [x, p, dt], [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    step = ca.Function("rk4_one", [x, p, dt], [rk4_update(model.rhs, x, p, dt)])
     X = ca.MX.sym("X", x.shape[0])
     P = ca.MX.sym("P", p.shape[0])
     DT = ca.MX.sym("DT")

@@ -15,15 +15,19 @@ from .compiled import CFunction, VMFunction, compile_functions
 from .oscillator import OscillatorModel, oscillator_model
 
 
+def rk4_update(rhs: ca.Function, x, p, dt):
+    """One classical Runge-Kutta step of ``rhs(x, p)`` of length dt, symbolically."""
+    k1 = rhs(x, p)
+    k2 = rhs(x + dt / 2 * k1, p)
+    k3 = rhs(x + dt / 2 * k2, p)
+    k4 = rhs(x + dt * k3, p)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 def rk4_step_function(model: OscillatorModel, name: str = "rk4_step") -> ca.Function:
     """x_next = one classical RK4 step of length dt, with the outputs y, ydot at x_next."""
     x, p, dt = model.x, model.p, ca.SX.sym("dt")
-    f = model.rhs
-    k1 = f(x, p)
-    k2 = f(x + dt / 2 * k1, p)
-    k3 = f(x + dt / 2 * k2, p)
-    k4 = f(x + dt * k3, p)
-    x_next = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x_next = rk4_update(model.rhs, x, p, dt)
     out = model.outputs(x_next, p)
     n = model.n
     return ca.Function(name, [x, p, dt], [x_next, out[:n], out[n:2 * n]],

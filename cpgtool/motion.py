@@ -183,7 +183,3 @@ class Motion:
         """max over phi of |f'| per joint, at the played period."""
         _, df, _ = self.evaluate(self.phase_grid(samples, period), period)
         return np.abs(df).max(axis=0)
-
-    def with_name(self, name: str) -> Motion:
-        return Motion(name, self.kind, self.a0, self.a, self.b, self.nominal_period,
-                      self.metadata)
