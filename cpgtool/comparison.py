@@ -21,7 +21,7 @@ import pandas as pd
 from .errors import CpgtoolError
 from .gains import Gains
 from .schedule import Schedule
-from .simulation import SimulationResult, simulate
+from .simulation import SimulationResult, simulate, time_to_converge
 
 
 @dataclass
@@ -68,14 +68,6 @@ def e1_norm(result: SimulationResult) -> np.ndarray:
     return np.linalg.norm(result.trajectory.e1, axis=1)
 
 
-def convergence_time(t, err, tol) -> float:
-    above = np.flatnonzero(err >= tol)
-    if above.size == 0:
-        return float(t[0])
-    if above[-1] == err.size - 1:
-        return float("nan")
-    return float(t[above[-1] + 1])
-
 
 @dataclass
 class Comparison:
@@ -96,8 +88,8 @@ class Comparison:
                          "gain_scale": self.scale if name == "AS" else 1.0,
                          "rms_torque_norm_Nm": float(np.sqrt(np.mean(tau[inside] ** 2))),
                          "peak_torque_norm_Nm": float(tau[inside].max()),
-                         "convergence_time_s": convergence_time(
-                             t, e1_norm(r), self.settings.convergence_tolerance),
+                         "convergence_time_s": time_to_converge(
+                             t, e1_norm(r), self.settings.convergence_tolerance, 0.0),
                          "convergence_tolerance": self.settings.convergence_tolerance,
                          "window_s": w})
         return pd.DataFrame(rows)

@@ -21,6 +21,17 @@ from .schedule import Schedule
 FLOAT_FORMAT = "%.10g"
 
 
+def time_to_converge(t: np.ndarray, err: np.ndarray, tol: float, start: float) -> float:
+    """Time after ``start`` from which ``err`` stays under ``tol`` over the samples ``t``:
+    0 if it never reaches tol, NaN if it is still at or over tol on the last sample."""
+    above = np.flatnonzero(err >= tol)
+    if above.size == 0:
+        return 0.0
+    if above[-1] == err.size - 1:
+        return float("nan")
+    return float(t[above[-1] + 1] - start)
+
+
 @dataclass
 class SimulationResult:
     """A simulated schedule: the trajectory plus the desired motion along it."""
@@ -68,13 +79,7 @@ class SimulationResult:
             bd = tr.bound_distance[idx]
             k, j = np.unravel_index(np.argmin(bd), bd.shape)
             ratio = np.abs(tr.ydot[idx]) / lim.velocity
-            over = np.flatnonzero(err[idx] >= tol)
-            if over.size == 0:
-                conv = 0.0
-            elif over[-1] == idx.size - 1:
-                conv = np.nan
-            else:
-                conv = float(tr.t[idx[over[-1] + 1]] - seg.start)
+            conv = time_to_converge(tr.t[idx], err[idx], tol, seg.start)
             rows.append({
                 "start": seg.start, "end": end, "motion": seg.motion.name,
                 "period": np.nan if seg.played_period is None else seg.played_period,

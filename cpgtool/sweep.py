@@ -225,11 +225,12 @@ def run_batch(schedule_path: str, settings: SweepSettings, specs: list[dict]) ->
     cache[0] = P0
     out0 = np.asarray(model_out(X.T, P0.T)).T
     observe(0, out0)
+    integ.set_parameters(P0)
     current = 0
     phi_t = np.zeros(k_runs)
     for k in range(1, t.size):
         i = int(seg_of[k - 1])
-        if i != current or k == 1:
+        if i != current:
             if i not in cache:
                 cache[i] = params_for(i)
             integ.set_parameters(cache[i])
@@ -372,6 +373,7 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     """The same metrics row as :func:`run_batch`, from one run of the single-run engine
     (adaptive CVODES on the schedule's output grid): the reference the batches are held to."""
     from .integrate import Integrator
+    from .simulation import time_to_converge
 
     sched = Schedule.load(schedule_path)
     lib = sched.library
@@ -396,12 +398,5 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     tol = settings.convergence_tolerance
     for i, seg in enumerate(tr.segments):
         idx = np.flatnonzero(tr.segment == i)
-        bad = idx[err[idx] >= tol]
-        if bad.size == 0:
-            conv = 0.0
-        elif bad[-1] == idx[-1]:
-            conv = np.nan
-        else:
-            conv = float(tr.t[bad[-1] + 1] - seg.start)
-        row[f"converge_time_s_{i}"] = conv
+        row[f"converge_time_s_{i}"] = time_to_converge(tr.t[idx], err[idx], tol, seg.start)
     return row
