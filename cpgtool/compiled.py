@@ -13,6 +13,7 @@ with a warning.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -121,8 +122,12 @@ class CFunction:
         self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res),
                       ctypes.addressof(self._iw), ctypes.addressof(self._w), 0)
 
+        #: the bare call, returning the generated function's status (0 on success): no
+        #: Python frame, for loops where a call costs microseconds
+        self.call_status = functools.partial(self._fn, *self._args)
+
     def __call__(self) -> None:
-        if self._fn(*self._args) != 0:
+        if self._fn(*self._args):
             raise FloatingPointError("generated function reported an error")
 
 
@@ -138,3 +143,7 @@ class VMFunction:
         res = self._fn.call(self.inputs)
         for buf, r in zip(self.outputs, res, strict=True):
             buf[:] = np.asarray(r).ravel(order="F")
+
+    def call_status(self) -> int:
+        self()
+        return 0

@@ -1,7 +1,12 @@
-"""The compiled hot path of one oscillator model: CVODES right-hand side and the RK4 step.
+"""The compiled hot path of one oscillator model: the CVODES right-hand side, the guarded
+fixed-step RK4 step and the L-stable Rosenbrock substep it falls back on.
 
 :func:`compiled_oscillator` returns a :class:`CompiledOscillator` per (shape, variant), built
 once per process and compiled once per machine (see :mod:`cpgtool.compiled`).
+
+Every step function also returns ``err``, a scaled local error estimate: a step is acceptable
+when ``err <= 1``. ``err`` is ``inf`` where the trial state is not finite or leaves the range
+|s1|, |s2| <= :data:`STATE_LIMIT`, so a NaN can never be accepted (NaN compares false).
 """
 
 from __future__ import annotations
@@ -24,14 +29,71 @@ def rk4_update(rhs: ca.Function, x, p, dt):
     return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def rk4_step_function(model: OscillatorModel, name: str = "rk4_step") -> ca.Function:
-    """x_next = one classical RK4 step of length dt, with the outputs y, ydot at x_next."""
-    x, p, dt = model.x, model.p, ca.SX.sym("dt")
-    x_next = rk4_update(model.rhs, x, p, dt)
-    out = model.outputs(x_next, p)
+#: Absolute local error (in s1, s2 and phi) a guarded step may commit. An ordinary RK4 step
+#: at 1 kHz errs by about 1e-12, so the guard only acts where the step would be unstable:
+#: near a bound, where the oscillator is stiff, or at a dt too long for the gains.
+STEP_TOLERANCE = 1e-4
+
+#: |s1| and |s2| are kept at or below this: there cosh(s)^2 = 1e130 and the distance to the
+#: bound 2 dy exp(-2 |s1|) ~ 1e-130 dy are still normal float64 numbers. States from robot
+#: states never exceed about 19 (float64 cannot place y closer to a bound than that).
+STATE_LIMIT = 150.0
+
+#: gamma of the L-stable two-stage Rosenbrock method ROS2 (Verwer et al., 1999).
+ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+
+
+def error_norm(model: OscillatorModel, error, x_next):
+    """max |error| / STEP_TOLERANCE, or inf where x_next (or the error) is not finite or
+    leaves the state range. NaN is tested by a sum: fmax, and so mmax, would ignore it."""
     n = model.n
-    return ca.Function(name, [x, p, dt], [x_next, out[:n], out[n:2 * n]],
-                       ["x", "p", "dt"], ["x_next", "y", "ydot"])
+    total = ca.sum1(ca.fabs(x_next)) + ca.sum1(ca.fabs(error))
+    s_max = ca.mmax(ca.fabs(x_next[:2 * n])) if n else ca.SX(0)
+    ok = ca.logic_and(total < np.inf, s_max <= STATE_LIMIT)
+    return ca.if_else(ok, ca.mmax(ca.fabs(error)) / STEP_TOLERANCE, np.inf)
+
+
+def rk4_step_function(model: OscillatorModel, name: str = "rk4_step") -> ca.Function:
+    """One classical RK4 step of length dt from z = (x, k1), k1 = rhs(x) (first same as last):
+    returns z_next = (x_next, rhs(x_next)), y and ydot at x_next, and err, the scaled
+    difference to the embedded third-order solution (weights 1/6, 1/3, 1/3, 0, 1/6 on
+    k1, k2, k3, k4, rhs(x_next)): err = |dt/6 (k4 - rhs(x_next))| / STEP_TOLERANCE.
+    x and k1 share one buffer so that a step is followed by a single copy."""
+    x, p, dt = model.x, model.p, ca.SX.sym("dt")
+    k1 = ca.SX.sym("k1", x.shape[0])
+    k2 = model.rhs(x + dt / 2 * k1, p)
+    k3 = model.rhs(x + dt / 2 * k2, p)
+    k4 = model.rhs(x + dt * k3, p)
+    x_next = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    k_next = model.rhs(x_next, p)
+    err = error_norm(model, dt / 6 * (k4 - k_next), x_next)
+    n = model.n
+    out = model.outputs(x_next, p)
+    z = ca.vertcat(x, k1)
+    return ca.Function(name, [z, p, dt], ca.cse([ca.vertcat(x_next, k_next), out[:n],
+                                                 out[n:2 * n], err]),
+                       ["z", "p", "dt"], ["z_next", "y", "ydot", "err"])
+
+
+def rosenbrock_step_function(model: OscillatorModel, name: str = "ros2_step") -> ca.Function:
+    """One step of the L-stable Rosenbrock method ROS2 with the Jacobian of the right-hand side
+    by automatic differentiation (M = I - gamma dt J):
+
+        M k1 = f(x),   M k2 = f(x + dt k1) - 2 k1,   x_next = x + 3/2 dt k1 + 1/2 dt k2,
+
+    and err from the embedded first-order solution x + dt k1. Returns x_next, y, ydot, err."""
+    x, p, dt = model.x, model.p, ca.SX.sym("dt")
+    J = ca.jacobian(model.xdot, x)
+    M = ca.SX.eye(x.shape[0]) - ROS2_GAMMA * dt * J
+    k1 = ca.solve(M, model.xdot)
+    k2 = ca.solve(M, model.rhs(x + dt * k1, p) - 2 * k1)
+    x_next = x + 1.5 * dt * k1 + 0.5 * dt * k2
+    err = error_norm(model, 0.5 * dt * (k1 + k2), x_next)
+    n = model.n
+    out = model.outputs(x_next, p)
+    x_next, y, ydot, err = ca.cse([x_next, out[:n], out[n:2 * n], err])
+    return ca.Function(name, [x, p, dt], [x_next, y, ydot, err],
+                       ["x", "p", "dt"], ["x_next", "y", "ydot", "err"])
 
 
 OUTPUT_CHUNK = 256
@@ -49,15 +111,18 @@ class CompiledOscillator:
         dae = ca.Function(f"{tag}_dae", [t, model.x, empty, model.p, ca.SX.sym("u", 0)],
                           [model.xdot, none, none, none], ca.dyn_in(), ca.dyn_out())
         step = rk4_step_function(model, f"{tag}_step")
+        ros = rosenbrock_step_function(model, f"{tag}_ros2")
+        rhs = ca.Function(f"{tag}_rhs", [model.x, model.p], [model.xdot], ["x", "p"], ["xdot"])
         outputs = ca.Function(f"{tag}_out", [model.x, model.p],
                               [model.outputs(model.x, model.p)], ["x", "p"], ["out"])
         chunk = outputs.map(f"{tag}_outmap", "serial", OUTPUT_CHUNK, [1], [])
-        self.library = compile_functions(tag, [dae, step, chunk], jacobians=(dae.name(),))
+        self.library = compile_functions(tag, [dae, step, ros, rhs, chunk],
+                                         jacobians=(dae.name(),))
         self.compiled = self.library is not None
         self.dae = ca.external(dae.name(), str(self.library)) if self.compiled else dae
         self._outputs = outputs
         self._chunk = CFunction(self.library, chunk) if self.compiled else None
-        self._step_fn = step
+        self._step_fn, self._ros_fn, self._rhs_fn = step, ros, rhs
 
     def outputs(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Model outputs (rows of OUTPUT_NAMES stacked) at the states X (N, 2n+1): (N, m)."""
@@ -78,11 +143,15 @@ class CompiledOscillator:
             res[i:i + k] = out.reshape(OUTPUT_CHUNK, m)[:k]
         return res
 
-    def stepper(self) -> CFunction | VMFunction:
-        """A fresh RK4 stepper with its own buffers: inputs (x, p, dt), outputs (x, y, ydot)."""
-        if self.compiled:
-            return CFunction(self.library, self._step_fn)
-        return VMFunction(self._step_fn)
+    def _callable(self, fn: ca.Function) -> CFunction | VMFunction:
+        return CFunction(self.library, fn) if self.compiled else VMFunction(fn)
+
+    def step_functions(self) -> tuple[CFunction | VMFunction, ...]:
+        """Fresh callables with their own buffers: the RK4 step ((x, k1), p, dt) -> ((x_next,
+        k_next), y, ydot, err), the ROS2 substep (x, p, dt) -> (x_next, y, ydot, err) and the
+        right-hand side (x, p) -> xdot. See :class:`cpgtool.guarded_stepper.GuardedStepper`."""
+        return (self._callable(self._step_fn), self._callable(self._ros_fn),
+                self._callable(self._rhs_fn))
 
 
 @functools.lru_cache(maxsize=64)

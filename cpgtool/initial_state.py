@@ -12,6 +12,7 @@ import warnings
 
 import numpy as np
 
+from .engine import STATE_LIMIT
 from .errors import CpgtoolError
 from .limits import JointLimits
 
@@ -50,3 +51,15 @@ def state_from_robot(y0, ydot0, limits: JointLimits, phi0: float = 0.0, *,
             f"{(limits.center[j] if name == 'y' else 0) + ratio[j] * scale[j]:.6g} {unit})",
             RuntimeWarning, stacklevel=2)
     return np.concatenate([np.arctanh(r), np.arctanh(rv), [float(phi0)]])
+
+
+def checked_state(state, n: int, *, field: str = "initial") -> np.ndarray:
+    """An oscillator state (s1, s2, phi) given directly: 2n+1 finite numbers with |s1|, |s2|
+    within the range the engine keeps (:data:`cpgtool.engine.STATE_LIMIT`)."""
+    x = np.asarray(state, dtype=float).ravel()
+    if x.size != 2 * n + 1 or not np.all(np.isfinite(x)):
+        raise CpgtoolError(f"state must be {2 * n + 1} finite numbers", field=field)
+    if np.any(np.abs(x[:2 * n]) > STATE_LIMIT):
+        raise CpgtoolError(f"|s1| and |s2| must not exceed {STATE_LIMIT:g} (y would be within "
+                           f"2 dy exp(-{2 * STATE_LIMIT:g}) of a bound)", field=field)
+    return x

@@ -23,6 +23,8 @@ from .conditions import require_playable
 from .engine import CompiledOscillator, compiled_oscillator
 from .errors import CpgtoolError
 from .gains import Gains
+from .guarded_stepper import GuardedStepper
+from .initial_state import checked_state
 from .limits import JointLimits
 from .motion import Motion
 from .oscillator import harmonics_bucket, variant_for
@@ -125,6 +127,8 @@ class Integrator:
         if x0.size != self.model.state_size or not np.all(np.isfinite(x0)):
             raise CpgtoolError(f"initial state must be {self.model.state_size} finite numbers",
                                field="initial")
+        if self.model.bounded:
+            x0 = checked_state(x0, self.model.n)
         params = [self.parameters(s, i) for i, s in enumerate(segs)]
         starts = np.array([s.start for s in segs])
         seg_of = np.searchsorted(starts, t_grid, side="right") - 1
@@ -189,23 +193,25 @@ class Integrator:
         return xs
 
     def _rk4(self, x, t0, times, p, dt, stats) -> np.ndarray:
-        step = self.engine.stepper()
-        step.inputs[0][:] = x
-        step.inputs[1][:] = p
+        stepper = GuardedStepper(self.engine)
+        stepper.set_state(x)
+        stepper.set_parameters(p)
+        advance = stepper.advance
         xs = np.empty((times.size, x.size))
         t = t0
         for k, tk in enumerate(times):
             span = tk - t
             if span > 0:
                 m = max(1, math.ceil(span / dt - 1e-9))
-                step.inputs[2][0] = span / m
+                h = span / m
                 for _ in range(m):
-                    step()
-                    step.inputs[0][:] = step.outputs[0]
+                    advance(h)
                 stats["steps"] += m
                 stats["rhs_evaluations"] += 4 * m
-            xs[k] = step.inputs[0]
+            xs[k] = stepper.x
             t = tk
+        for key, value in stepper.stats.items():
+            stats[key] = stats.get(key, 0) + value
         return xs
 
 

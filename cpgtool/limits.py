@@ -40,6 +40,10 @@ class JointLimits:
         if np.any(up <= lo):
             j = int(np.argmax(up <= lo))
             raise CpgtoolError(f"upper bound must exceed lower bound (joint {j})", field="upper")
+        if np.any(np.nextafter(lo, np.inf) >= np.nextafter(up, -np.inf)):
+            j = int(np.argmax(np.nextafter(lo, np.inf) >= np.nextafter(up, -np.inf)))
+            raise CpgtoolError(f"joint {j}: the bounds are too close to hold a value strictly "
+                               "inside in float64", field="upper")
         if np.any(vel <= 0):
             raise CpgtoolError("speed limits must be positive", field="velocity_limit")
         names = tuple(names) if names is not None else tuple(f"q{i + 1}" for i in range(n))
@@ -64,10 +68,23 @@ class JointLimits:
         """dy = (y_max - y_min) / 2."""
         return 0.5 * (self.upper - self.lower)
 
+    def inner_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outermost float64 values strictly inside the bounds: nextafter(lower, +inf),
+        nextafter(upper, -inf) and nextafter(velocity, 0). The output map never leaves them."""
+        return (np.nextafter(self.lower, np.inf), np.nextafter(self.upper, -np.inf),
+                np.nextafter(self.velocity, 0.0))
+
     def output(self, s1, s2) -> tuple[np.ndarray, np.ndarray]:
-        """The output map: y = y_avg + dy tanh(s1), ydot = dv tanh(s2)."""
-        return (self.center + self.half_range * np.tanh(s1), self.velocity * np.tanh(s2))
+        """The output map y = y_avg + dy tanh(s1), ydot = dv tanh(s2), evaluated as the model
+        does (:func:`cpgtool.oscillator.output_map`): from the bound-relative distance, rounded
+        inwards, at least one ulp strictly inside the bounds."""
+        s1, s2 = np.asarray(s1, dtype=float), np.asarray(s2, dtype=float)
+        d = self.bound_distance(s1)
+        inner_lower, inner_upper, inner_velocity = self.inner_bounds()
+        y = np.clip(np.where(s1 >= 0, self.upper - d, self.lower + d), inner_lower, inner_upper)
+        return y, np.clip(self.velocity * np.tanh(s2), -inner_velocity, inner_velocity)
 
     def bound_distance(self, s1) -> np.ndarray:
         """Distance from y(s1) to the nearest bound, dy (1 - |tanh s1|), without cancellation."""
-        return 2.0 * self.half_range / (1.0 + np.exp(2.0 * np.abs(s1)))
+        e = np.exp(-2.0 * np.abs(s1))
+        return 2.0 * self.half_range * e / (1.0 + e)

@@ -7,9 +7,14 @@
             cpg.switch(other_motion, period=7.0)
 
 The state (s1, s2, phi) is continuous across ``switch``; only the desired motion changes.
+Each ``step`` is one RK4 step when that is accurate, else adaptive L-stable substeps
+(:mod:`cpgtool.guarded_stepper`): the references are never NaN or inf and always at least
+one ulp strictly inside the bounds; a dt that is not positive and finite is refused.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -17,10 +22,14 @@ from .conditions import require_playable
 from .engine import compiled_oscillator
 from .errors import CpgtoolError
 from .gains import Gains
-from .initial_state import state_from_robot
+from .guarded_stepper import GuardedStepper
+from .initial_state import checked_state, state_from_robot
 from .limits import JointLimits
 from .motion import Motion
 from .oscillator import harmonics_bucket, variant_for
+
+
+_INF = math.inf
 
 
 class OnlineCPG:
@@ -38,16 +47,14 @@ class OnlineCPG:
             y0 = motion.evaluate([phi0], period)[0][0] if y0 is None else y0
             ydot0 = np.zeros(limits.n) if ydot0 is None else ydot0
             state = state_from_robot(y0, ydot0, limits, phi0, clip_margin=clip_margin)
-        state = np.asarray(state, dtype=float).ravel()
-        if state.size != 2 * limits.n + 1 or not np.all(np.isfinite(state)):
-            raise CpgtoolError(f"state must be {2 * limits.n + 1} finite numbers", field="state")
-        self._step.inputs[0][:] = state
+        self._stepper.set_state(checked_state(state, limits.n, field="state"))
         self.t = 0.0
         self.switch(motion, period)
 
     def _build(self):
         self._engine = compiled_oscillator(self.limits.n, self._harmonics, self.variant)
-        self._step = self._engine.stepper()
+        self._stepper = GuardedStepper(self._engine)
+        self._advance = self._stepper.advance
 
     def switch(self, motion: Motion, period: float | None = None) -> None:
         """Track ``motion`` played with ``period`` from the next step on."""
@@ -57,25 +64,31 @@ class OnlineCPG:
             state = self.state
             self._harmonics = harmonics_bucket(motion.n_harmonics)
             self._build()
-            self._step.inputs[0][:] = state
-        self._step.inputs[1][:] = self._engine.model.layout.pack(motion, period, self.limits,
-                                                                 self.gains)
+            self._stepper.set_state(state)
+        self._stepper.set_parameters(self._engine.model.layout.pack(motion, period, self.limits,
+                                                                    self.gains))
         self.motion, self.period = motion, motion.period(period)
 
     def step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Advance by dt seconds; return (y, ydot) at the new time (copies)."""
-        s = self._step
-        s.inputs[2][0] = dt
-        s()
-        s.inputs[0][:] = s.outputs[0]
+        """Advance by dt seconds (positive and finite); return (y, ydot) at the new time
+        (copies), finite and at least one ulp strictly inside the bounds."""
+        if not 0.0 < dt < _INF:
+            raise CpgtoolError(f"the step must be a positive, finite number of seconds, got "
+                               f"{dt!r}", field="dt")
+        y, ydot = self._advance(dt)
         self.t += dt
-        return s.outputs[1].copy(), s.outputs[2].copy()
+        return y.copy(), ydot.copy()
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Counts of RK4 steps refused by the guard, ROS2 substeps and forced substeps."""
+        return dict(self._stepper.stats)
 
     @property
     def state(self) -> np.ndarray:
         """(s1, s2, phi), a copy."""
-        return self._step.inputs[0].copy()
+        return self._stepper.x.copy()
 
     @property
     def phi(self) -> float:
-        return float(self._step.inputs[0][-1])
+        return float(self._stepper.x[-1])

@@ -52,7 +52,8 @@ class ParameterLayout:
         n, h = self.n, self.harmonics
         sizes = [("a0", n), ("a", n * h), ("b", n * h), ("w", 1), ("center", n),
                  ("half_range", n), ("velocity", n), ("B", n), ("K", n), ("D", n),
-                 ("gamma", 1), ("p", 1)]
+                 ("gamma", 1), ("p", 1), ("lower", n), ("upper", n), ("inner_lower", n),
+                 ("inner_upper", n), ("inner_velocity", n)]
         out, i = {}, 0
         for name, size in sizes:
             out[name] = slice(i, i + size)
@@ -61,7 +62,7 @@ class ParameterLayout:
 
     @property
     def size(self) -> int:
-        return self.slices["p"].stop
+        return self.slices["inner_velocity"].stop
 
     def pack(self, motion: Motion, period: float | None, limits: JointLimits,
              gains: Gains) -> np.ndarray:
@@ -83,7 +84,42 @@ class ParameterLayout:
         v[s["B"]], v[s["K"]], v[s["D"]] = gains.B, gains.K, gains.D
         v[s["gamma"]] = gains.gamma
         v[s["p"]] = 0.0 if gains.p is None else gains.p
+        v[s["lower"]], v[s["upper"]] = limits.lower, limits.upper
+        inner_lower, inner_upper, inner_velocity = limits.inner_bounds()
+        v[s["inner_lower"]], v[s["inner_upper"]] = inner_lower, inner_upper
+        v[s["inner_velocity"]] = inner_velocity
         return v
+
+
+#: The largest float64 below 1: the clamp of u in eq. (11) (see OscillatorModel).
+U_MAX = float(np.nextafter(1.0, 0.0))
+
+
+def output_map(s1, s2, par):
+    """y, ydot and the distance of y to its nearer bound, in float64 without cancellation.
+
+    The distance d = dy (1 - |tanh s1|) = 2 dy / (1 + exp(2 |s1|)) is computed directly from
+    s1, and y = upper - d (s1 >= 0) or lower + d (s1 < 0), so y is exact to rounding where it
+    is close to a bound. Where the exact y is closer to a bound than float64 can resolve, it
+    is rounded *inwards*: y lies in [nextafter(lower, +inf), nextafter(upper, -inf)] and |ydot|
+    is at most nextafter(dv, 0), so the output is at least one ulp strictly inside its bounds.
+    The distance returned is the exact one (not the rounded y's).
+    """
+    dy, dv = par["half_range"], par["velocity"]
+    e = ca.exp(-2 * ca.fabs(s1))
+    d = 2 * dy * e / (1 + e)
+    y = ca.if_else(s1 >= 0, par["upper"] - d, par["lower"] + d)
+    y = ca.fmin(ca.fmax(y, par["inner_lower"]), par["inner_upper"])
+    v = par["inner_velocity"]
+    ydot = ca.fmin(ca.fmax(dv * ca.tanh(s2), -v), v)
+    return y, ydot, d
+
+
+def sech2(s):
+    """1 / cosh(s)^2 = 4 e / (1 + e)^2 with e = exp(-2 |s|): one exponential (cosh would
+    bring sinh in its derivative), no overflow for any |s| (it underflows past |s| = 372)."""
+    e = ca.exp(-2 * ca.fabs(s))
+    return 4 * e / (1 + e) ** 2
 
 
 def sat_p(u, p):
@@ -132,10 +168,15 @@ class OscillatorModel:
             r = (f - c) / dy
             g_p = ca.atanh(r)
             J_gp = dy * (1 - r**2)                       # dy (1 - tanh(g_p)^2)
-            t1, t2 = ca.tanh(s1), ca.tanh(s2)
-            J_s1 = dy / ca.cosh(s1) ** 2                 # dy (1 - tanh(s1)^2), no cancellation
+            t2 = ca.tanh(s2)
+            J_s1 = dy * sech2(s1)                        # dy (1 - tanh(s1)^2), no cancellation
             u = (J_s1 / J_gp) * (fp / dv)                # tanh(g_v) = f' / dv
-            tanh_psi = u if variant == "eq11" else sat_p(u, par["p"])
+            if variant == "eq11":
+                # eq. (11) is defined for |u| < 1, which condition (16) gives on the whole
+                # state space; the clamp only continues psi where rounding puts |u| on 1.
+                tanh_psi = ca.fmin(ca.fmax(u, -U_MAX), U_MAX)
+            else:
+                tanh_psi = sat_p(u, par["p"])
             psi = ca.atanh(tanh_psi)
             s1dot = dv * t2 / J_s1                       # (8a)
             psi_phi = ca.jacobian(psi, phi)
@@ -146,11 +187,12 @@ class OscillatorModel:
             g_p_dot = fp / J_gp
             W = ca.dot(D * e1 + B * e2, g_p_dot) + ca.dot(B * e1 + K * e2, psi_phi)
             V = 0.5 * (ca.dot(D * e1, e1) + 2 * ca.dot(B * e1, e2) + ca.dot(K * e2, e2))
-            y, ydot = c + dy * t1, dv * t2
+            y, ydot, bound_distance = output_map(s1, s2, par)
             yddot = dv * (1 - t2**2) * s2dot
-            bound_distance = 2 * dy / (1 + ca.exp(2 * ca.fabs(s1)))
         phidot = 1 + gamma * W                                          # (8c)
-        xdot = ca.densify(ca.vertcat(s1dot, s2dot, phidot))
+        # cse: AD of the Fourier series and of psi repeats subexpressions (about 20 % of the
+        # right-hand side with 8 harmonics); merging them changes no value, only the cost
+        xdot = ca.cse(ca.densify(ca.vertcat(s1dot, s2dot, phidot)))
         dV_dt = ca.jtimes(V, x, xdot)
         self.x, self.p, self.xdot = x, p, xdot
         self.rhs = ca.Function("rhs", [x, p], [xdot], ["x", "p"], ["xdot"])

@@ -1,0 +1,125 @@
+"""Fixed-interval stepping of one oscillator that never produces NaN, inf or a bound.
+
+Near a bound the oscillator is stiff: ds1/dt = ydot / J_s1 with J_s1 = dy sech^2(s1) ~ twice
+the distance to the bound, and the speed relaxes at a rate ~ (D/B) dv / J_s1. An explicit step
+of fixed length overshoots there. :class:`GuardedStepper` advances by any interval dt:
+
+1. one classical RK4 step of length dt (the step an online controller runs; at 1 kHz on the
+   paper's robots it is always taken), kept when its embedded third-order error estimate is
+   within :data:`cpgtool.engine.STEP_TOLERANCE` and the new state is finite and in range;
+2. otherwise the interval is covered by adaptive substeps of the L-stable Rosenbrock method
+   ROS2 (linearly implicit, with the Jacobian of the right-hand side by automatic
+   differentiation), step size controlled by its embedded first-order estimate, at most
+   :data:`MAX_SUBSTEPS` attempts an interval;
+3. past that budget the rest of the interval is covered by ROS2 substeps accepted on finiteness
+   and state range alone (doubling in length after each accepted one, halving after each
+   refused one), so every call returns. ``stats["forced_substeps"]`` counts them: in the
+   hostile-case benchmark (``benchmarks/float_guarantee.py``) they never occur.
+
+Worst-case cost of one interval: one RK4 step plus MAX_SUBSTEPS ROS2 substeps plus the forced
+substeps (at most about 2 log2(dt / smallest substep)).
+
+Outputs are y and ydot at the end of the interval, from the model's output map, which rounds
+inwards: they are at least one ulp strictly inside the bounds for every finite state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .engine import CompiledOscillator
+
+#: ROS2 attempts allowed in one interval before the error test is waived (see module doc).
+MAX_SUBSTEPS = 5000
+
+
+class GuardedStepper:
+    """The state (s1, s2, phi) of one oscillator and the guarded step over an interval."""
+
+    def __init__(self, engine: CompiledOscillator):
+        self._rk4, self._ros, self._rhs = engine.step_functions()
+        nx = engine.model.state_size
+        self._z = self._rk4.inputs[0]             # (x, k1)
+        self._x, self._k1 = self._z[:nx], self._z[nx:]
+        # the fast path touches these only (attribute look-ups cost as much as the checks)
+        self._dt, self._err = self._rk4.inputs[2], self._rk4.outputs[3]
+        self._z_next, self._y, self._ydot = self._rk4.outputs[:3]
+        self._rk4_status = self._rk4.call_status
+        self._h = math.inf                    # last accepted substep length, reused
+        self.stats = {"rk4_steps": 0, "rk4_rejected": 0, "substeps": 0,
+                      "substep_rejections": 0, "forced_substeps": 0}
+
+    # -- state and parameters --------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """The state buffer (s1, s2, phi); read it, do not keep it (use :meth:`set_state`)."""
+        return self._x
+
+    @property
+    def z(self) -> np.ndarray:
+        """The buffer (x, rhs(x)) the RK4 step starts from (the batched integrator's layout)."""
+        return self._z
+
+    def set_state(self, x) -> None:
+        self._x[:] = x
+        self._first_stage()
+
+    def set_parameters(self, p) -> None:
+        for fn in (self._rk4, self._ros, self._rhs):
+            fn.inputs[1][:] = p
+        self._first_stage()
+
+    def _first_stage(self) -> None:
+        """k1 = rhs(x), kept beside x (the RK4 step returns the next one)."""
+        rhs = self._rhs
+        rhs.inputs[0][:] = self._x
+        rhs()
+        self._k1[:] = rhs.outputs[0]
+
+    # -- stepping ----------------------------------------------------------------------------
+    def advance(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Advance by dt > 0 (not checked here: callers validate) and return (y, ydot) at the
+        new state, as views of internal buffers valid until the next call."""
+        self._dt[0] = dt
+        if self._rk4_status():
+            raise FloatingPointError("the generated RK4 step reported an error")
+        if self._err[0] <= 1.0:            # False for NaN too
+            self._z[:] = self._z_next
+            return self._y, self._ydot
+        self.stats["rk4_rejected"] += 1
+        return self._substeps(dt)
+
+    def _substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        ros, stats = self._ros, self.stats
+        x, y, ydot = ros.inputs[0], None, None
+        x[:] = self._x
+        done, h, attempts = 0.0, min(self._h, dt), 0
+        while True:
+            last = h >= (dt - done) * (1.0 - 1e-12)
+            if last:
+                h = dt - done
+            ros.inputs[2][0] = h
+            ros()
+            err = float(ros.outputs[3][0])
+            attempts += 1
+            forced = attempts > MAX_SUBSTEPS
+            if err <= 1.0 or (forced and err < math.inf):
+                x[:] = ros.outputs[0]
+                y, ydot = ros.outputs[1].copy(), ros.outputs[2].copy()
+                stats["substeps"] += 1
+                stats["forced_substeps"] += forced
+                if not forced:
+                    self._h = h
+                if last:
+                    break
+                done += h
+                grow = 2.0 if forced else min(5.0, 0.9 / math.sqrt(max(err, 1e-10)))
+                h *= grow
+            else:
+                stats["substep_rejections"] += 1
+                h *= 0.5 if forced else max(0.1, 0.9 / math.sqrt(err))
+        self._x[:] = x
+        self._first_stage()
+        return y, ydot

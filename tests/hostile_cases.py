@@ -1,0 +1,174 @@
+"""Hostile cases for the floating-point guarantee (issue 9): random limits, gains, motions,
+periods, switches and starts on the edge of the bounds, drawn as a hostile user would.
+
+Distribution: limits of width 1e-3 to 10 rad (log-uniform) and speed limits of 1e-2 to 10
+rad/s; B and K log-uniform in [0.1, 100] with one K D / B^2 log-uniform in [0.05, 11] (A3.2 fails
+below 1: those cases must be refused); gamma uniform in [0, 100]; eq. (17) in 30 % of cases (p
+log-uniform in [0.5, 20]); Fourier motions of 0-4 harmonics (0: a posture) reaching up to
+1 - 1e-6 of the half-range; periods log-uniform 1 ms to 1e4 s; 1-3 segments; 30 % of starts
+within 1e-12 to 1e-9 rad of a bound and 20 % with the speed within 1e-12 to 1e-9 rad/s of its
+limit; 15 % of offline runs on RK4.
+
+Used by ``tests/test_float_guarantee.py`` (a derandomized CI count) and by
+``benchmarks/float_guarantee.py`` (100,000 cases).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cpgtool import CpgtoolError, Gains, JointLimits, Motion, Segment
+
+OUTCOMES = ("ok", "refused", "solver_error", "nonfinite", "on_bound", "crash")
+
+
+def _log_uniform(rng, lo, hi, size=None):
+    return 10.0 ** rng.uniform(np.log10(lo), np.log10(hi), size)
+
+
+def draw_limits(rng) -> JointLimits:
+    n = int(rng.integers(1, 4))
+    width = _log_uniform(rng, 1e-3, 10.0, n)
+    lower = rng.uniform(-3.0, 3.0, n)
+    return JointLimits(lower, lower + width, _log_uniform(rng, 1e-2, 10.0, n))
+
+
+def draw_gains(rng, n: int) -> Gains:
+    B = _log_uniform(rng, 0.1, 100.0, n)
+    K = _log_uniform(rng, 0.1, 100.0, n)
+    D = float(_log_uniform(rng, 0.05, 11.0)) * B**2 / K
+    p = float(_log_uniform(rng, 0.5, 20.0)) if rng.random() < 0.3 else None
+    return Gains(B, K, D, float(rng.uniform(0.0, 100.0)), p)
+
+
+def draw_motion(rng, lim: JointLimits, name: str) -> tuple[Motion, float | None]:
+    """A motion reaching up to 1 - 1e-6 of the half-range, with a random period and a peak
+    speed of 1 % to 120 % of the limit (so some are refused)."""
+    n = lim.n
+    H = int(rng.integers(0, 5))
+    reach = 1.0 - _log_uniform(rng, 1e-6, 1.0, n)
+    center = rng.uniform(-1.0, 1.0, n) * reach
+    a0 = lim.center + lim.half_range * center
+    if H == 0:
+        return Motion.constant(name, a0), None
+    k = np.arange(1, H + 1)
+    a = rng.normal(size=(n, H)) / k**2
+    b = rng.normal(size=(n, H)) / k**2
+    T = float(_log_uniform(rng, 1e-3, 1e4))
+    shape = Motion.fourier(name, T, np.zeros(n), a, b)
+    f, df, _ = shape.evaluate(shape.phase_grid(256))
+    room = (reach - np.abs(center)) * lim.half_range
+    amp = np.minimum(room / np.abs(f).max(axis=0),
+                     rng.uniform(0.01, 1.2, n) * lim.velocity / np.abs(df).max(axis=0))
+    return Motion.fourier(name, T, a0, a * amp[:, None], b * amp[:, None]), T
+
+
+def draw_robot_state(rng, lim: JointLimits) -> tuple[np.ndarray, np.ndarray]:
+    n = lim.n
+    y0 = lim.center + lim.half_range * rng.uniform(-0.999, 0.999, n)
+    if rng.random() < 0.3:
+        side = rng.choice([-1.0, 1.0], n)
+        gap = _log_uniform(rng, 1e-12, 1e-9, n)
+        y0 = np.where(side > 0, lim.upper - gap, lim.lower + gap)
+    v0 = lim.velocity * rng.uniform(-0.99, 0.99, n)
+    if rng.random() < 0.2:
+        v0 = rng.choice([-1.0, 1.0], n) * (lim.velocity - _log_uniform(rng, 1e-12, 1e-9, n))
+    return y0, v0
+
+
+@dataclass
+class Case:
+    seed: int
+    limits: JointLimits
+    gains: Gains
+    segments: list[Segment]
+    y0: np.ndarray
+    ydot0: np.ndarray
+    phi0: float
+    t: np.ndarray
+    method: str
+    dt: float
+
+
+def draw_case(seed: int) -> Case:
+    rng = np.random.default_rng(seed)
+    lim = draw_limits(rng)
+    gains = draw_gains(rng, lim.n)
+    n_seg = int(rng.integers(1, 4))
+    duration = float(_log_uniform(rng, 1.0, 60.0))
+    starts = np.sort(rng.uniform(0.0, duration, n_seg))
+    starts[0] = 0.0
+    segments = []
+    for i, s in enumerate(starts):
+        m, T = draw_motion(rng, lim, f"m{i}")
+        segments.append(Segment(float(s), m, T))
+    y0, v0 = draw_robot_state(rng, lim)
+    method = "rk4" if rng.random() < 0.15 else "cvodes"
+    t = np.linspace(0.0, duration, int(rng.integers(50, 400)))
+    dt = float(_log_uniform(rng, 1e-4, 1e-2))
+    return Case(seed, lim, gains, segments, y0, v0, float(rng.uniform(0, 10)), t, method, dt)
+
+
+def outputs_inside(lim: JointLimits, y, ydot, distance=None) -> str:
+    """'ok', 'nonfinite' or 'on_bound' for output samples (N, n)."""
+    y, ydot = np.atleast_2d(y), np.atleast_2d(ydot)
+    if not (np.all(np.isfinite(y)) and np.all(np.isfinite(ydot))):
+        return "nonfinite"
+    if distance is not None and not (np.all(np.isfinite(distance)) and np.all(distance > 0)):
+        return "on_bound"
+    if np.any(y <= lim.lower) or np.any(y >= lim.upper) or np.any(np.abs(ydot) >= lim.velocity):
+        return "on_bound"
+    return "ok"
+
+
+def run_offline(case: Case, method: str | None = None) -> tuple[str, str]:
+    """Integrate a case; return (outcome, detail)."""
+    from cpgtool import integrate, state_from_robot
+
+    try:
+        x0 = state_from_robot(case.y0, case.ydot0, case.limits, case.phi0)
+        tr = integrate(case.segments, case.limits, case.gains, x0, case.t,
+                       method=method or case.method, dt=case.dt)
+    except CpgtoolError as err:
+        msg = str(err)
+        kind = "solver_error" if "integration" in msg or "solver" in msg else "refused"
+        return kind, msg
+    except Exception as err:  # noqa: BLE001 - what the test counts
+        return "crash", f"{type(err).__name__}: {err}"
+    return outputs_inside(case.limits, tr.y, tr.ydot, tr.bound_distance), ""
+
+
+def run_online(seed: int, steps: int = 20_000) -> tuple[str, str]:
+    """OnlineCPG from a hostile start, random dt in [1e-4, 1e-2], a random switch every
+    500-5000 steps; every output checked."""
+    from cpgtool import OnlineCPG
+
+    rng = np.random.default_rng(10_000_000 + seed)
+    lim = draw_limits(rng)
+    gains = draw_gains(rng, lim.n)
+    motions = [draw_motion(rng, lim, f"m{i}") for i in range(3)]
+    y0, v0 = draw_robot_state(rng, lim)
+    dt = float(_log_uniform(rng, 1e-4, 1e-2))
+    try:
+        m, T = motions[0]
+        cpg = OnlineCPG(lim, gains, m, T, y0=y0, ydot0=v0, harmonics=4)
+        next_switch = int(rng.integers(500, 5000))
+        for k in range(steps):
+            if k == next_switch:
+                m, T = motions[int(rng.integers(0, 3))]
+                try:
+                    cpg.switch(m, T)
+                except CpgtoolError:
+                    pass
+                next_switch += int(rng.integers(500, 5000))
+            y, ydot = cpg.step(dt)
+            verdict = outputs_inside(lim, y, ydot)
+            if verdict != "ok":
+                return verdict, f"step {k}"
+    except CpgtoolError as err:
+        return "refused", str(err)
+    except Exception as err:  # noqa: BLE001
+        return "crash", f"{type(err).__name__}: {err}"
+    return "ok", ""
