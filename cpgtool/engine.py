@@ -5,8 +5,8 @@ fixed-step RK4 step and the L-stable Rosenbrock substep it falls back on.
 once per process and compiled once per machine (see :mod:`cpgtool.compiled`).
 
 Every step function also returns ``err``, a scaled local error estimate: a step is acceptable
-when ``err <= 1``. ``err`` is ``inf`` where the trial state is not finite or leaves the range
-|s1|, |s2| <= :data:`STATE_LIMIT`, so a NaN can never be accepted (NaN compares false).
+when ``err <= 1``. ``err`` is ``inf`` where the trial state is not finite, so a NaN can never
+be accepted (NaN compares false). Steps keep |s1|, |s2| <= :data:`STATE_LIMIT`.
 """
 
 from __future__ import annotations
@@ -34,23 +34,32 @@ def rk4_update(rhs: ca.Function, x, p, dt):
 #: near a bound, where the oscillator is stiff, or at a dt too long for the gains.
 STEP_TOLERANCE = 1e-4
 
-#: |s1| and |s2| are kept at or below this: there cosh(s)^2 = 1e130 and the distance to the
-#: bound 2 dy exp(-2 |s1|) ~ 1e-130 dy are still normal float64 numbers. States from robot
-#: states never exceed about 19 (float64 cannot place y closer to a bound than that).
+#: Steps clip |s1| and |s2| to this: there cosh(s)^2 = 1e130 and the distance to the bound
+#: 2 dy exp(-2 |s1|) ~ 1e-130 dy are still normal float64 numbers, so the right-hand side is
+#: finite. States from robot states never exceed about 19 (float64 cannot place y closer to a
+#: bound than that); the dynamics can push s2 further (the speed pinned at its limit).
 STATE_LIMIT = 150.0
 
 #: gamma of the L-stable two-stage Rosenbrock method ROS2 (Verwer et al., 1999).
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
 
 
-def error_norm(model: OscillatorModel, error, x_next):
-    """max |error| / STEP_TOLERANCE, or inf where x_next (or the error) is not finite or
-    leaves the state range. NaN is tested by a sum: fmax, and so mmax, would ignore it."""
-    n = model.n
+def error_norm(error, x_next):
+    """max |error| / STEP_TOLERANCE, or inf where x_next or the error is not finite. NaN is
+    tested by a sum: fmax, and so mmax, would ignore it."""
     total = ca.sum1(ca.fabs(x_next)) + ca.sum1(ca.fabs(error))
-    s_max = ca.mmax(ca.fabs(x_next[:2 * n])) if n else ca.SX(0)
-    ok = ca.logic_and(total < np.inf, s_max <= STATE_LIMIT)
-    return ca.if_else(ok, ca.mmax(ca.fabs(error)) / STEP_TOLERANCE, np.inf)
+    return ca.if_else(total < np.inf, ca.mmax(ca.fabs(error)) / STEP_TOLERANCE, np.inf)
+
+
+def in_state_range(model: OscillatorModel, x):
+    """x with s1 and s2 clipped to [-STATE_LIMIT, STATE_LIMIT] (phi untouched). The clip is
+    invisible in the output: at |s| = STATE_LIMIT, y is within 1e-130 dy of its bound and
+    ydot within 1e-130 dv of its limit, far below one ulp, and the map's slope is 1e-130."""
+    n = model.n
+    if not model.bounded or n == 0:
+        return x
+    s = ca.fmin(ca.fmax(x[:2 * n], -STATE_LIMIT), STATE_LIMIT)
+    return ca.vertcat(s, x[2 * n:])
 
 
 def rk4_step_function(model: OscillatorModel, name: str = "rk4_step") -> ca.Function:
@@ -64,9 +73,9 @@ def rk4_step_function(model: OscillatorModel, name: str = "rk4_step") -> ca.Func
     k2 = model.rhs(x + dt / 2 * k1, p)
     k3 = model.rhs(x + dt / 2 * k2, p)
     k4 = model.rhs(x + dt * k3, p)
-    x_next = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x_next = in_state_range(model, x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
     k_next = model.rhs(x_next, p)
-    err = error_norm(model, dt / 6 * (k4 - k_next), x_next)
+    err = error_norm(dt / 6 * (k4 - k_next), x_next)
     n = model.n
     out = model.outputs(x_next, p)
     z = ca.vertcat(x, k1)
@@ -87,8 +96,8 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "ros2_step") ->
     M = ca.SX.eye(x.shape[0]) - ROS2_GAMMA * dt * J
     k1 = ca.solve(M, model.xdot)
     k2 = ca.solve(M, model.rhs(x + dt * k1, p) - 2 * k1)
-    x_next = x + 1.5 * dt * k1 + 0.5 * dt * k2
-    err = error_norm(model, 0.5 * dt * (k1 + k2), x_next)
+    x_next = in_state_range(model, x + 1.5 * dt * k1 + 0.5 * dt * k2)
+    err = error_norm(0.5 * dt * (k1 + k2), x_next)
     n = model.n
     out = model.outputs(x_next, p)
     x_next, y, ydot, err = ca.cse([x_next, out[:n], out[n:2 * n], err])

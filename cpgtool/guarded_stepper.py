@@ -12,8 +12,8 @@ of fixed length overshoots there. :class:`GuardedStepper` advances by any interv
    differentiation), step size controlled by its embedded first-order estimate, at most
    :data:`MAX_SUBSTEPS` attempts an interval;
 3. past that budget the rest of the interval is covered by ROS2 substeps accepted on finiteness
-   and state range alone (doubling in length after each accepted one, halving after each
-   refused one), so every call returns. ``stats["forced_substeps"]`` counts them: in the
+   alone (doubling in length after each accepted one, halving after each refused one), so
+   every call returns. ``stats["forced_substeps"]`` counts them: in the
    hostile-case benchmark (``benchmarks/float_guarantee.py``) they never occur.
 
 Worst-case cost of one interval: one RK4 step plus MAX_SUBSTEPS ROS2 substeps plus the forced
@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from .engine import CompiledOscillator
+from .errors import CpgtoolError
 
 #: ROS2 attempts allowed in one interval before the error test is waived (see module doc).
 MAX_SUBSTEPS = 5000
@@ -120,6 +121,10 @@ class GuardedStepper:
             else:
                 stats["substep_rejections"] += 1
                 h *= 0.5 if forced else max(0.1, 0.9 / math.sqrt(err))
+                if h < dt * 1e-15:
+                    raise CpgtoolError(
+                        "the oscillator's right-hand side is not finite at the state "
+                        f"{np.array2string(x, precision=6)}; no step can leave it", field="state")
         self._x[:] = x
         self._first_stage()
         return y, ydot

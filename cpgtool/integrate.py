@@ -13,6 +13,7 @@ new segment. Two methods:
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -20,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from .conditions import require_playable
-from .engine import CompiledOscillator, compiled_oscillator
+from .engine import STEP_TOLERANCE, CompiledOscillator, compiled_oscillator
 from .errors import CpgtoolError
 from .gains import Gains
 from .guarded_stepper import GuardedStepper
@@ -146,14 +147,21 @@ class Integrator:
                 stop_times = times
             if stop_times.size == 0:
                 continue
-            if method == "cvodes":
-                xs = self._cvodes(x, t, stop_times, params[i], rtol, atol, stats)
-            elif method == "rk4":
-                xs = self._rk4(x, t, stop_times, params[i], dt, stats)
-            else:
-                raise CpgtoolError(f"unknown method {method!r} (cvodes or rk4)", field="method")
+            try:
+                if method == "cvodes":
+                    xs = self._cvodes(x, t, stop_times, params[i], rtol, atol, stats, i)
+                elif method == "rk4":
+                    xs = self._rk4(x, t, stop_times, params[i], dt, stats)
+                else:
+                    raise CpgtoolError(f"unknown method {method!r} (cvodes or rk4)",
+                                       field="method")
+            except CpgtoolError as err:
+                if err.field == "method":
+                    raise
+                raise CpgtoolError(f"integration from t = {t:.9g} s: {err.message}",
+                                   field=f"segment[{i}]") from None
             if not np.all(np.isfinite(xs)):
-                raise CpgtoolError(f"integration produced non-finite values in segment {i}",
+                raise CpgtoolError(f"integration produced non-finite values from t = {t:.9g} s",
                                    field=f"segment[{i}]")
             X[idx] = xs[:idx.size]
             x, t = xs[-1], float(stop_times[-1])
@@ -175,21 +183,47 @@ class Integrator:
             out[name] = block[:, 0] if name in ("V", "W", "phidot", "dV_dt") else block
         return out
 
-    def _cvodes(self, x, t0, times, p, rtol, atol, stats) -> np.ndarray:
+    def _cvodes(self, x, t0, times, p, rtol, atol, stats, index) -> np.ndarray:
+        """CVODES (BDF up to order 5); where it fails, again limited to BDF2 (A-stable: fast
+        oscillating modes can make orders 3-5 unstable); where that fails too, the guarded
+        stepper (RK4, else L-stable ROS2 substeps at local error STEP_TOLERANCE), with a
+        warning."""
         xs = np.empty((times.size, x.size))
         first = 0
         if times[0] <= t0:
             xs[0] = x
             first = 1
-        if first < times.size:
-            opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000,
-                    "linear_solver": "csparse"}
-            integ = ca.integrator("cpg", "cvodes", self.engine.dae, t0, times[first:], opts)
-            res = integ(x0=x, p=p)
+        if first == times.size:
+            return xs
+        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000,
+                "linear_solver": "csparse", "verbose": False}
+        for extra in ({}, {"max_order": 2}):
+            try:
+                integ = ca.integrator("cpg", "cvodes", self.engine.dae, t0, times[first:],
+                                      {**opts, **extra})
+                res = integ(x0=x, p=p)
+            except RuntimeError:
+                stats["cvodes_failures"] = stats.get("cvodes_failures", 0) + 1
+                continue
             xs[first:] = np.asarray(res["xf"]).T
             st = integ.stats()
             stats["steps"] += st.get("nsteps", 0)
             stats["rhs_evaluations"] += st.get("nfevals", 0)
+            return xs
+        warnings.warn(f"segment[{index}]: CVODES failed from t = {t0:.9g} s, also at BDF order "
+                      f"2; integrated with the guarded ROS2 stepper (local error "
+                      f"{STEP_TOLERANCE:g}) instead", RuntimeWarning, stacklevel=4)
+        stats["guarded_segments"] = stats.get("guarded_segments", 0) + 1
+        stepper = GuardedStepper(self.engine)
+        stepper.set_state(x)
+        stepper.set_parameters(p)
+        t = t0
+        for k in range(first, times.size):
+            stepper.advance(times[k] - t)
+            xs[k] = stepper.x
+            t = times[k]
+        for key, value in stepper.stats.items():
+            stats[key] = stats.get(key, 0) + value
         return xs
 
     def _rk4(self, x, t0, times, p, dt, stats) -> np.ndarray:

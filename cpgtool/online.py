@@ -28,7 +28,6 @@ from .limits import JointLimits
 from .motion import Motion
 from .oscillator import harmonics_bucket, variant_for
 
-
 _INF = math.inf
 
 
