@@ -34,11 +34,14 @@ def rk4_update(rhs: ca.Function, x, p, dt):
 #: near a bound, where the oscillator is stiff, or at a dt too long for the gains.
 STEP_TOLERANCE = 1e-4
 
-#: Steps clip |s1| and |s2| to this: there cosh(s)^2 = 1e130 and the distance to the bound
-#: 2 dy exp(-2 |s1|) ~ 1e-130 dy are still normal float64 numbers, so the right-hand side is
-#: finite. States from robot states never exceed about 19 (float64 cannot place y closer to a
-#: bound than that); the dynamics can push s2 further (the speed pinned at its limit).
-STATE_LIMIT = 150.0
+#: Steps clip |s1| and |s2| to this. At |s| = 40 the distance to the bound is
+#: 2 dy exp(-80) = 3.6e-35 dy, below one ulp of any bound larger than 1e-19 in magnitude, and
+#: the map's slope dy sech^2(s) = 7e-35 dy; powers of it up to the third (which the Jacobian
+#: of the right-hand side holds) are still normal float64 numbers, so the right-hand side and
+#: its Jacobian stay finite (at 150 they did not: 1e-132 cubed underflows). States from robot
+#: states never exceed about 19 (float64 cannot place y closer to a bound than that); the
+#: dynamics can push further (a speed pinned at its limit drives s2 on).
+STATE_LIMIT = 40.0
 
 #: gamma of the L-stable two-stage Rosenbrock method ROS2 (Verwer et al., 1999).
 ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
@@ -52,9 +55,8 @@ def error_norm(error, x_next):
 
 
 def in_state_range(model: OscillatorModel, x):
-    """x with s1 and s2 clipped to [-STATE_LIMIT, STATE_LIMIT] (phi untouched). The clip is
-    invisible in the output: at |s| = STATE_LIMIT, y is within 1e-130 dy of its bound and
-    ydot within 1e-130 dv of its limit, far below one ulp, and the map's slope is 1e-130."""
+    """x with s1 and s2 clipped to [-STATE_LIMIT, STATE_LIMIT] (phi untouched): at the limit
+    y is within 3.6e-35 dy of its bound and ydot within 3.6e-35 dv of its limit."""
     n = model.n
     if not model.bounded or n == 0:
         return x

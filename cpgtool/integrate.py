@@ -196,7 +196,7 @@ class Integrator:
         if first == times.size:
             return xs
         opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000,
-                "linear_solver": "csparse", "verbose": False}
+                "linear_solver": "csparse", "disable_internal_warnings": True}
         for extra in ({}, {"max_order": 2}):
             try:
                 integ = ca.integrator("cpg", "cvodes", self.engine.dae, t0, times[first:],

@@ -172,3 +172,51 @@ def run_online(seed: int, steps: int = 20_000) -> tuple[str, str]:
     except Exception as err:  # noqa: BLE001
         return "crash", f"{type(err).__name__}: {err}"
     return "ok", ""
+
+
+def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
+    """The case's schedule on the batched integrator: the case's start plus columns - 1 more
+    hostile starts, RK4 at the case's dt (rounded to divide the output interval)."""
+    from cpgtool import state_from_robot
+    from cpgtool.batch import BatchIntegrator
+    from cpgtool.conditions import require_playable
+    from cpgtool.oscillator import harmonics_bucket, variant_for
+
+    rng = np.random.default_rng(20_000_000 + case.seed)
+    lim = case.limits
+    try:
+        gains = case.gains.for_joints(lim.n).check()
+        variant = variant_for(gains)
+        harmonics = harmonics_bucket(max(s.motion.n_harmonics for s in case.segments))
+        starts = [(case.y0, case.ydot0)] + [draw_robot_state(rng, lim)
+                                            for _ in range(columns - 1)]
+        X = np.array([state_from_robot(y, v, lim, case.phi0) for y, v in starts])
+        interval = float(case.t[1] - case.t[0])
+        steps = max(1, int(np.ceil(interval / case.dt)))
+        integ = BatchIntegrator(lim.n, harmonics, variant, columns, steps)
+        params = []
+        for i, s in enumerate(case.segments):
+            require_playable(s.motion, lim, s.period, variant == "eq17", f"segment[{i}]")
+            params.append(integ.model.layout.pack(s.motion, s.period, lim, gains))
+    except CpgtoolError as err:
+        return "refused", str(err)
+    sl = integ.model.output_slices()
+    seg_starts = np.array([s.start for s in case.segments])
+    try:
+        integ.set_state(X)
+        current = -1
+        for k in range(1, case.t.size):
+            i = int(np.searchsorted(seg_starts, case.t[k - 1], side="right") - 1)
+            if i != current:
+                integ.set_parameters(np.tile(params[i], (columns, 1)))
+                current = i
+            out = integ.advance(interval / steps)
+            verdict = outputs_inside(lim, out[:, sl["y"]], out[:, sl["ydot"]],
+                                     out[:, sl["bound_distance"]])
+            if verdict != "ok":
+                return verdict, f"sample {k}"
+    except CpgtoolError as err:
+        return "solver_error", str(err)
+    except Exception as err:  # noqa: BLE001
+        return "crash", f"{type(err).__name__}: {err}"
+    return "ok", ""

@@ -1,0 +1,142 @@
+"""The bounded-output guarantee in float64 (issue 9): never NaN or inf, never on a bound,
+never a raw solver error, on CVODES, RK4, the batched integrator and the online stepper."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hostile_cases import run_batched, run_offline, run_online
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cpgtool import (
+    CpgtoolError,
+    Gains,
+    JointLimits,
+    Motion,
+    OnlineCPG,
+    Segment,
+    integrate,
+    oscillator_model,
+    state_from_robot,
+)
+from cpgtool.engine import STATE_LIMIT
+
+LIM = JointLimits(lower=[-1.0, -0.5], upper=[1.0, 1.5], velocity=[1.2, 1.2])
+CIRCLE = Motion.fourier("circle", 10.0, a0=[0.0, 0.5], a=[[0.5], [0.0]], b=[[0.0], [0.5]])
+GAINS = Gains(B=15, K=10, D=25, gamma=10)
+
+ACCEPTABLE = ("ok", "refused")
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6))
+def test_hostile_cases_stay_finite_and_strictly_inside(seed):
+    from hostile_cases import draw_case
+
+    case = draw_case(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        offline = run_offline(case)
+        batched = run_batched(case)
+    assert offline[0] in ACCEPTABLE, offline
+    assert batched[0] in ACCEPTABLE, batched
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6))
+def test_online_hostile_runs_with_switches_stay_finite_and_strictly_inside(seed):
+    outcome = run_online(seed, steps=5000)
+    assert outcome[0] in ACCEPTABLE, outcome
+
+
+@pytest.mark.parametrize("gap", [1e-5, 1e-12])
+def test_readme_example_from_just_inside_a_bound(gap):
+    """The README's OnlineCPG from rest `gap` rad inside both upper bounds, 60 s at 1 ms."""
+    cpg = OnlineCPG(LIM, GAINS, CIRCLE, period=10.0, y0=[1.0 - gap, 1.5 - gap])
+    out = np.array([np.concatenate(cpg.step(1e-3)) for _ in range(60_000)])
+    y, ydot = out[:, :2], out[:, 2:]
+    assert np.all(np.isfinite(out))
+    assert np.all(y > LIM.lower) and np.all(y < LIM.upper)
+    assert np.all(np.abs(ydot) < LIM.velocity)
+    f, df, _ = CIRCLE.evaluate([cpg.phi], 10.0)
+    assert np.abs(y[-1] - f[0]).max() < 1e-6
+    assert np.abs(ydot[-1] - df[0]).max() < 1e-6
+    assert cpg.stats["forced_substeps"] == 0
+
+
+def test_guarded_online_steps_agree_with_cvodes_through_the_stiff_start():
+    """From 1e-9 rad inside a bound the first steps are ROS2 substeps: they must follow the
+    adaptive CVODES solution, not merely stay finite."""
+    y0 = [1.0 - 1e-9, 0.5]
+    x0 = state_from_robot(y0, [0.0, 0.0], LIM)
+    t = np.arange(0, 5001) * 1e-3
+    ref = integrate([Segment(0.0, CIRCLE, 10.0)], LIM, GAINS, x0, t, rtol=1e-12, atol=1e-12)
+    cpg = OnlineCPG(LIM, GAINS, CIRCLE, period=10.0, state=x0)
+    ys = np.array([cpg.step(1e-3)[0] for _ in range(5000)])
+    assert cpg.stats["substeps"] > 0
+    assert np.abs(ys - ref.y[1:]).max() < 1e-5
+
+
+def test_ordinary_steps_are_plain_rk4():
+    """Away from the bounds the guard never acts: no substep on the iiwa-like schedule."""
+    cpg = OnlineCPG(LIM, GAINS, CIRCLE, period=10.0)
+    for _ in range(20_000):
+        cpg.step(1e-3)
+    assert cpg.stats["rk4_rejected"] == 0 and cpg.stats["substeps"] == 0
+
+
+@pytest.mark.parametrize("dt", [0.0, -1e-3, float("nan"), float("inf"), -float("inf")])
+def test_online_step_refuses_a_bad_dt(dt):
+    cpg = OnlineCPG(LIM, GAINS, CIRCLE, period=10.0)
+    before = cpg.state
+    with pytest.raises(CpgtoolError, match="dt: the step must be a positive, finite"):
+        cpg.step(dt)
+    np.testing.assert_array_equal(cpg.state, before)
+
+
+def test_output_map_rounds_inwards_and_reports_the_exact_distance():
+    """Where tanh(s1) rounds to 1 the output is the last float64 inside the bound, and the
+    reported distance is 2 dy exp(-2|s1|) / (1 + exp(-2|s1|)) to rounding (checked in
+    extended precision), down to the state limit."""
+    lim = JointLimits([0.25], [0.75], [0.5])
+    model = oscillator_model(1, 0, "eq11")
+    p = model.layout.pack(Motion.constant("c", [0.5]), None, lim, Gains(15, 10, 25, 0))
+    s = np.concatenate([np.linspace(-STATE_LIMIT, STATE_LIMIT, 801), [18.7, 19.0, 25.0]])
+    X = np.column_stack([s, s, np.zeros_like(s)])
+    out = model.evaluate_outputs(X, p)
+    y, ydot, d = out["y"][:, 0], out["ydot"][:, 0], out["bound_distance"][:, 0]
+    assert np.all(y > 0.25) and np.all(y < 0.75) and np.all(np.abs(ydot) < 0.5)
+    far = np.abs(s) > 19
+    assert np.all(y[far & (s > 0)] == np.nextafter(0.75, 0))
+    assert np.all(y[far & (s < 0)] == np.nextafter(0.25, 1))
+    e = np.exp(-2 * np.abs(s).astype(np.longdouble))
+    exact = 2 * np.longdouble(0.25) * e / (1 + e)
+    assert np.all(d > 0)
+    assert np.max(np.abs((d - exact) / exact)) < 1e-14
+    # the NumPy mirror of the map agrees to an ulp (NumPy's exp is not the C library's)
+    y_np, v_np = lim.output(s[:, None], s[:, None])
+    np.testing.assert_array_max_ulp(y_np[:, 0], y, maxulp=1)
+    np.testing.assert_array_max_ulp(v_np[:, 0], ydot, maxulp=1)
+
+
+def test_a_state_beyond_the_range_is_refused_and_bounds_too_close_for_float64():
+    with pytest.raises(CpgtoolError, match="must not exceed"):
+        OnlineCPG(LIM, GAINS, CIRCLE, period=10.0,
+                  state=[STATE_LIMIT + 1, 0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(CpgtoolError, match="too close"):
+        JointLimits([1.0], [np.nextafter(np.nextafter(1.0, 2), 2)], [1.0])
+
+
+def test_posture_under_eq17_has_a_finite_jacobian():
+    """|u|^p with a symbolic p: its derivative must not be 0 * -inf at u = 0 (a posture)."""
+    import casadi as ca
+
+    model = oscillator_model(2, 0, "eq17")
+    p = model.layout.pack(Motion.constant("c", [0.0, 0.5]), None, LIM,
+                          Gains(15, 10, 25, 10, p=1.4))
+    J = ca.Function("J", [model.x, model.p], [ca.jacobian(model.xdot, model.x)])
+    for x in ([0.1, -0.2, 0.3, 0.0, 1.0], [-9.5, -9.0, -11.0, 12.5, 3.2]):
+        assert np.all(np.isfinite(np.array(J(x, p))))
