@@ -6,18 +6,17 @@ of fixed length overshoots there. :class:`GuardedStepper` advances by any interv
 
 1. one classical RK4 step of length dt (the step an online controller runs; at 1 kHz on the
    paper's robots it is always taken), kept when its embedded third-order error estimate is
-   within :data:`cpgtool.engine.STEP_TOLERANCE` and the new state is finite and in range;
+   within :data:`cpgtool.engine.STEP_TOLERANCE` and the new state is finite;
 2. otherwise the interval is covered by adaptive substeps of the L-stable Rosenbrock method
    ROS2 (linearly implicit, with the Jacobian of the right-hand side by automatic
-   differentiation), step size controlled by its embedded first-order estimate, at most
-   :data:`MAX_SUBSTEPS` attempts an interval;
-3. past that budget the rest of the interval is covered by ROS2 substeps accepted on finiteness
-   alone (doubling in length after each accepted one, halving after each refused one), so
-   every call returns. ``stats["forced_substeps"]`` counts them: in the
-   hostile-case benchmark (``benchmarks/float_guarantee.py``) they never occur.
+   differentiation), step size controlled by its embedded first-order estimate.
 
-Worst-case cost of one interval: one RK4 step plus MAX_SUBSTEPS ROS2 substeps plus the forced
-substeps (at most about 2 log2(dt / smallest substep)).
+Every step keeps |s1|, |s2| <= :data:`cpgtool.engine.STATE_LIMIT` (40: y within 3.6e-35 dy
+of its bound). An interval that cannot be completed raises :class:`CpgtoolError`, never
+returns NaN: when more than ``max_substeps`` ROS2 attempts would be needed (the online
+stepper allows :data:`ONLINE_MAX_SUBSTEPS`, so one call costs at most one RK4 step and that
+many ROS2 substeps), or when no substep is finite (a state that float64 cannot resolve, met
+only by hostile starts driven into the state limit).
 
 Outputs are y and ydot at the end of the interval, from the model's output map, which rounds
 inwards: they are at least one ulp strictly inside the bounds for every finite state.
@@ -32,15 +31,17 @@ import numpy as np
 from .engine import CompiledOscillator
 from .errors import CpgtoolError
 
-#: ROS2 attempts allowed in one interval before the error test is waived (see module doc).
-MAX_SUBSTEPS = 5000
+#: ROS2 attempts the online stepper allows in one interval (see module doc).
+ONLINE_MAX_SUBSTEPS = 2000
 
 
 class GuardedStepper:
     """The state (s1, s2, phi) of one oscillator and the guarded step over an interval."""
 
-    def __init__(self, engine: CompiledOscillator):
+    def __init__(self, engine: CompiledOscillator, max_substeps: int | None = None):
         self._rk4, self._ros, self._rhs = engine.step_functions()
+        #: ROS2 attempts allowed in one interval (None: no limit); past it, CpgtoolError
+        self.max_substeps = max_substeps
         nx = engine.model.state_size
         self._z = self._rk4.inputs[0]             # (x, k1)
         self._x, self._k1 = self._z[:nx], self._z[nx:]
@@ -49,8 +50,7 @@ class GuardedStepper:
         self._z_next, self._y, self._ydot = self._rk4.outputs[:3]
         self._rk4_status = self._rk4.call_status
         self._h = math.inf                    # last accepted substep length, reused
-        self.stats = {"rk4_steps": 0, "rk4_rejected": 0, "substeps": 0,
-                      "substep_rejections": 0, "forced_substeps": 0}
+        self.stats = {"rk4_rejected": 0, "substeps": 0, "substep_rejections": 0}
 
     # -- state and parameters --------------------------------------------------------------
     @property
@@ -105,26 +105,27 @@ class GuardedStepper:
             ros()
             err = float(ros.outputs[3][0])
             attempts += 1
-            forced = attempts > MAX_SUBSTEPS
-            if err <= 1.0 or (forced and err < math.inf):
+            if self.max_substeps is not None and attempts > self.max_substeps:
+                raise CpgtoolError(
+                    f"the step of {dt:.6g} s needs more than {self.max_substeps} substeps "
+                    f"from the state {np.array2string(self._x, precision=6)}", field="dt")
+            if err <= 1.0:
                 x[:] = ros.outputs[0]
                 y, ydot = ros.outputs[1].copy(), ros.outputs[2].copy()
                 stats["substeps"] += 1
-                stats["forced_substeps"] += forced
-                if not forced:
-                    self._h = h
+                self._h = h
                 if last:
                     break
                 done += h
-                grow = 2.0 if forced else min(5.0, 0.9 / math.sqrt(max(err, 1e-10)))
-                h *= grow
+                h *= min(5.0, 0.9 / math.sqrt(max(err, 1e-10)))
             else:
                 stats["substep_rejections"] += 1
-                h *= 0.5 if forced else max(0.1, 0.9 / math.sqrt(err))
+                h *= max(0.1, 0.9 / math.sqrt(err))
                 if h < dt * 1e-15:
                     raise CpgtoolError(
-                        "the oscillator's right-hand side is not finite at the state "
-                        f"{np.array2string(x, precision=6)}; no step can leave it", field="state")
+                        "no step of the oscillator is finite from the state "
+                        f"{np.array2string(x, precision=6)} (float64 cannot resolve it)",
+                        field="state")
         self._x[:] = x
         self._first_stage()
         return y, ydot

@@ -22,7 +22,7 @@ from .conditions import require_playable
 from .engine import compiled_oscillator
 from .errors import CpgtoolError
 from .gains import Gains
-from .guarded_stepper import GuardedStepper
+from .guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
 from .initial_state import checked_state, state_from_robot
 from .limits import JointLimits
 from .motion import Motion
@@ -52,7 +52,7 @@ class OnlineCPG:
 
     def _build(self):
         self._engine = compiled_oscillator(self.limits.n, self._harmonics, self.variant)
-        self._stepper = GuardedStepper(self._engine)
+        self._stepper = GuardedStepper(self._engine, max_substeps=ONLINE_MAX_SUBSTEPS)
         self._advance = self._stepper.advance
 
     def switch(self, motion: Motion, period: float | None = None) -> None:
@@ -80,7 +80,7 @@ class OnlineCPG:
 
     @property
     def stats(self) -> dict[str, int]:
-        """Counts of RK4 steps refused by the guard, ROS2 substeps and forced substeps."""
+        """Counts of RK4 steps refused by the guard, ROS2 substeps and refused substeps."""
         return dict(self._stepper.stats)
 
     @property

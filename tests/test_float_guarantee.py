@@ -64,7 +64,6 @@ def test_readme_example_from_just_inside_a_bound(gap):
     f, df, _ = CIRCLE.evaluate([cpg.phi], 10.0)
     assert np.abs(y[-1] - f[0]).max() < 1e-6
     assert np.abs(ydot[-1] - df[0]).max() < 1e-6
-    assert cpg.stats["forced_substeps"] == 0
 
 
 def test_guarded_online_steps_agree_with_cvodes_through_the_stiff_start():
