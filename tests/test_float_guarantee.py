@@ -139,3 +139,25 @@ def test_posture_under_eq17_has_a_finite_jacobian():
     J = ca.Function("J", [model.x, model.p], [ca.jacobian(model.xdot, model.x)])
     for x in ([0.1, -0.2, 0.3, 0.0, 1.0], [-9.5, -9.0, -11.0, 12.5, 3.2]):
         assert np.all(np.isfinite(np.array(J(x, p))))
+
+
+def test_batched_columns_fall_back_to_the_guarded_stepper_and_match_single_runs():
+    """A column started 1e-9 rad inside a bound, moving towards it at 99 % of the speed limit,
+    is recomputed by the guarded stepper; both columns equal the single-run RK4 path."""
+    from cpgtool.batch import BatchIntegrator
+
+    starts = [([0.2, 0.5], [0.0, 0.0]), ([1.0 - 1e-9, 0.5], [0.99 * 1.2, 0.0])]
+    X = np.array([state_from_robot(y, v, LIM) for y, v in starts])
+    integ = BatchIntegrator(2, 1, "eq11", 2, 10)
+    p = integ.model.layout.pack(CIRCLE, 10.0, LIM, GAINS)
+    integ.set_state(X)
+    integ.set_parameters(np.tile(p, (2, 1)))
+    sl = integ.model.output_slices()
+    ys = np.array([integ.advance(1e-3)[:, sl["y"]].copy() for _ in range(300)])
+    assert integ.fallbacks > 0
+    assert np.all(np.isfinite(ys)) and np.all(ys < LIM.upper) and np.all(ys > LIM.lower)
+    t = np.arange(301) * 1e-2
+    for c in range(2):
+        single = integrate([Segment(0.0, CIRCLE, 10.0)], LIM, GAINS, X[c], t, method="rk4",
+                           dt=1e-3)
+        np.testing.assert_allclose(ys[:, c], single.y[1:], rtol=0, atol=1e-12)
