@@ -12,11 +12,12 @@ of fixed length overshoots there. :class:`GuardedStepper` advances by any interv
    differentiation), step size controlled by its embedded first-order estimate.
 
 Every step keeps |s1|, |s2| <= :data:`cpgtool.engine.STATE_LIMIT` (40: y within 3.6e-35 dy
-of its bound). An interval that cannot be completed raises :class:`CpgtoolError`, never
-returns NaN: when more than ``max_substeps`` ROS2 attempts would be needed (the online
-stepper allows :data:`ONLINE_MAX_SUBSTEPS`, so one call costs at most one RK4 step and that
-many ROS2 substeps), or when no substep is finite (a state that float64 cannot resolve, met
-only by hostile starts driven into the state limit).
+of its bound). Where ROS2 cannot complete the interval (more than ``max_substeps`` attempts;
+the online stepper allows :data:`ONLINE_MAX_SUBSTEPS`), or no substep is finite (hostile
+starts pressed against a bound, where the Jacobian's 2x2 blocks are nearly rank one and its
+pivot-free symbolic solve loses their small eigenvalue), the interval is handed to CVODES
+(pivoting sparse LU, at most :data:`CVODES_MAX_STEPS` steps). If that fails too the call
+raises :class:`CpgtoolError` and leaves the state as it was: it never returns NaN.
 
 Outputs are y and ydot at the end of the interval, from the model's output map, which rounds
 inwards: they are at least one ulp strictly inside the bounds for every finite state.
@@ -28,17 +29,21 @@ import math
 
 import numpy as np
 
-from .engine import CompiledOscillator
+from .engine import STATE_LIMIT, CompiledOscillator
 from .errors import CpgtoolError
 
 #: ROS2 attempts the online stepper allows in one interval (see module doc).
 ONLINE_MAX_SUBSTEPS = 2000
+
+#: CVODES steps allowed when it covers an interval ROS2 could not (see _cvodes).
+CVODES_MAX_STEPS = 100_000
 
 
 class GuardedStepper:
     """The state (s1, s2, phi) of one oscillator and the guarded step over an interval."""
 
     def __init__(self, engine: CompiledOscillator, max_substeps: int | None = None):
+        self._engine = engine
         self._rk4, self._ros, self._rhs = engine.step_functions()
         #: ROS2 attempts allowed in one interval (None: no limit); past it, CpgtoolError
         self.max_substeps = max_substeps
@@ -93,6 +98,41 @@ class GuardedStepper:
         return self._substeps(dt)
 
     def _substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        try:
+            return self._ros2_substeps(dt)
+        except CpgtoolError as err:
+            x = self._cvodes(dt)
+            if x is None:
+                raise err from None
+        self.stats["cvodes_intervals"] = self.stats.get("cvodes_intervals", 0) + 1
+        self._x[:] = x
+        self._first_stage()
+        out = self._engine.outputs(x[None, :], self._rhs.inputs[1])[0]
+        n = self._engine.model.n
+        return out[:n], out[n:2 * n]
+
+    def _cvodes(self, dt: float) -> np.ndarray | None:
+        """The interval by CVODES (BDF, Newton with a pivoting sparse LU), the last resort
+        where ROS2 cannot proceed: its linear solves lose the small eigenvalue of the
+        near-rank-one Jacobian blocks of joints pressed against a bound. None if it fails."""
+        import casadi as ca
+
+        opts = {"abstol": 1e-10, "reltol": 1e-10, "max_num_steps": CVODES_MAX_STEPS,
+                "linear_solver": "csparse", "disable_internal_warnings": True}
+        for extra in ({}, {"max_order": 2}):
+            try:
+                integ = ca.integrator("guard", "cvodes", self._engine.dae, 0.0, dt,
+                                      {**opts, **extra})
+                x = np.asarray(integ(x0=self._x, p=self._rhs.inputs[1])["xf"]).ravel()
+            except RuntimeError:
+                continue
+            n = self._engine.model.n
+            x[:2 * n] = np.clip(x[:2 * n], -STATE_LIMIT, STATE_LIMIT)
+            if np.all(np.isfinite(x)):
+                return x
+        return None
+
+    def _ros2_substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         ros, stats = self._ros, self.stats
         x, y, ydot = ros.inputs[0], None, None
         x[:] = self._x
