@@ -4,7 +4,9 @@ A 7-joint motion set with the iiwa limits and gains runs for 120 s through 5 seg
 at 100 Hz. Rows: the compiled CVODES engine, the online RK4 stepper at 1 kHz (offline loop),
 and a naive SciPy solve_ivp (DOP853) on a NumPy right-hand side, at tolerances chosen so its
 error against the tight reference is no larger than the engine's. Plus the cost of one
-``OnlineCPG.step`` from Python. Times are the best of several repeats, after compilation.
+``OnlineCPG.step`` from Python, and its per-call cost (median and worst) from a start just
+inside a bound, where the guard takes ROS2 substeps. Times are the best of several repeats,
+after compilation.
 """
 
 from __future__ import annotations
@@ -97,6 +99,33 @@ def main():
         print(f"speed-up over naive SciPy at equal accuracy (engine rtol={label}): "
               f"{sec / row[1]:.0f}x (baseline rtol={tol:g}, errors {row[2]:.1e} vs {e:.1e})")
     print(f"online step (OnlineCPG.step at 1 kHz, from Python): {step_us:.2f} us")
+    for gap in (1e-5, 1e-12):
+        calls, worst, substeps = stiff_start_costs(gap)
+        print(f"online step from rest {gap:g} rad inside both upper bounds (README example, "
+              f"60 s at 1 kHz): median {np.median(calls) * 1e6:.2f} us, worst call "
+              f"{calls.max() * 1e6:.0f} us, {substeps} ROS2 substeps in all, "
+              f"{worst} in the worst call")
+
+
+def stiff_start_costs(gap: float):
+    """Per-call cost of OnlineCPG.step for the README's two-joint example started at rest
+    `gap` rad inside both upper bounds: each call timed, 60,000 calls of 1 ms."""
+    from cpgtool import Gains, JointLimits, Motion
+
+    lim = JointLimits(lower=[-1.0, -0.5], upper=[1.0, 1.5], velocity=[1.2, 1.2])
+    circle = Motion.fourier("circle", 10.0, a0=[0.0, 0.5], a=[[0.5], [0.0]], b=[[0.0], [0.5]])
+    cpg = OnlineCPG(lim, Gains(B=15, K=10, D=25, gamma=10), circle, period=10.0,
+                    y0=[1.0 - gap, 1.5 - gap])
+    calls = np.empty(60_000)
+    worst = 0
+    clock = time.perf_counter
+    for k in range(calls.size):
+        before = cpg.stats["substeps"]
+        t0 = clock()
+        cpg.step(1e-3)
+        calls[k] = clock() - t0
+        worst = max(worst, cpg.stats["substeps"] - before)
+    return calls, worst, cpg.stats["substeps"]
 
 
 if __name__ == "__main__":

@@ -31,13 +31,13 @@ def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: i
     (X, P) -> rhs, which refills the rhs part of Z after a change of state or parameters."""
     model = oscillator_model(n, harmonics, variant)
     nx = model.state_size
-    step = rk4_step_function(model, "rk4_guarded")
+    step = rk4_step_function(model, "rk4_guarded", with_outputs=False)
     Z0 = ca.MX.sym("Z0", 2 * nx)
     P = ca.MX.sym("P", model.layout.size)
     DT = ca.MX.sym("DT")
     Zs, err = Z0, ca.MX(0)
     for _ in range(steps):
-        Zs, _, _, e = step(Zs, P, DT)
+        Zs, e = step(Zs, P, DT)
         err = ca.fmax(err, e)              # e is never NaN (inf where not finite)
     tag = f"batch_{variant}_n{n}_h{harmonics}_c{columns}_s{steps}"
     single = ca.Function(f"{tag}_col", [Z0, P, DT], [Zs, model.outputs(Zs[:nx], P), err])
@@ -84,14 +84,17 @@ class BatchIntegrator:
 
     def advance(self, dt: float) -> np.ndarray:
         """`steps` RK4 steps of dt; returns the outputs (columns, n_out) at the new state."""
-        before = self._Z.copy()
         self.fn.inputs[2][0] = dt
         self.fn()
         out = self.fn.outputs[1].reshape(self.columns, self.n_out)
-        bad = np.flatnonzero(~(self.fn.outputs[2] <= 1.0))
-        self._Z[:] = self.fn.outputs[0].reshape(self.columns, 2 * self.nx)
-        for c in bad:
-            self._Z[c] = self._guarded(before[c, :self.nx], self._P[c], dt)
+        err = self.fn.outputs[2]
+        redone = []
+        if not (err <= 1.0).all():          # the input buffer still holds the old states
+            for c in np.flatnonzero(~(err <= 1.0)):
+                redone.append((c, self._guarded(self._Z[c, :self.nx], self._P[c], dt)))
+        self.fn.inputs[0][:] = self.fn.outputs[0]
+        for c, z in redone:
+            self._Z[c] = z
             out[c] = self._engine.outputs(self._Z[c:c + 1, :self.nx], self._P[c])[0]
             self.fallbacks += 1
         return out

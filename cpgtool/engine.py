@@ -64,25 +64,34 @@ def in_state_range(model: OscillatorModel, x):
     return ca.vertcat(s, x[2 * n:])
 
 
-def rk4_step_function(model: OscillatorModel, name: str = "rk4_step") -> ca.Function:
-    """One classical RK4 step of length dt from z = (x, k1), k1 = rhs(x) (first same as last):
-    returns z_next = (x_next, rhs(x_next)), y and ydot at x_next, and err, the scaled
-    difference to the embedded third-order solution (weights 1/6, 1/3, 1/3, 0, 1/6 on
-    k1, k2, k3, k4, rhs(x_next)): err = |dt/6 (k4 - rhs(x_next))| / STEP_TOLERANCE.
-    x and k1 share one buffer so that a step is followed by a single copy."""
-    x, p, dt = model.x, model.p, ca.SX.sym("dt")
-    k1 = ca.SX.sym("k1", x.shape[0])
+def rk4_guarded_update(model: OscillatorModel, z, p, dt):
+    """One classical RK4 step of length dt from z = (x, k1), k1 = rhs(x) (first same as last),
+    symbolically: returns z_next = (x_next, rhs(x_next)) and err, the scaled difference to the
+    embedded third-order solution (weights 1/6, 1/3, 1/3, 0, 1/6 on k1, k2, k3, k4,
+    rhs(x_next)): err = |dt/6 (k4 - rhs(x_next))| / STEP_TOLERANCE. x and k1 share one
+    buffer so that a step is followed by a single copy."""
+    nx = model.state_size
+    x, k1 = z[:nx], z[nx:]
     k2 = model.rhs(x + dt / 2 * k1, p)
     k3 = model.rhs(x + dt / 2 * k2, p)
     k4 = model.rhs(x + dt * k3, p)
     x_next = in_state_range(model, x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
     k_next = model.rhs(x_next, p)
-    err = error_norm(dt / 6 * (k4 - k_next), x_next)
+    return ca.vertcat(x_next, k_next), error_norm(dt / 6 * (k4 - k_next), x_next)
+
+
+def rk4_step_function(model: OscillatorModel, name: str = "rk4_step", *,
+                      with_outputs: bool = True) -> ca.Function:
+    """:func:`rk4_guarded_update` as a Function (z, p, dt) -> (z_next, y, ydot, err), with y
+    and ydot at x_next; without them (the batched integrator) (z, p, dt) -> (z_next, err)."""
+    z, p, dt = ca.SX.sym("z", 2 * model.state_size), model.p, ca.SX.sym("dt")
+    z_next, err = rk4_guarded_update(model, z, p, dt)
+    if not with_outputs:
+        return ca.Function(name, [z, p, dt], ca.cse([z_next, err]), ["z", "p", "dt"],
+                           ["z_next", "err"])
     n = model.n
-    out = model.outputs(x_next, p)
-    z = ca.vertcat(x, k1)
-    return ca.Function(name, [z, p, dt], ca.cse([ca.vertcat(x_next, k_next), out[:n],
-                                                 out[n:2 * n], err]),
+    out = model.outputs(z_next[:model.state_size], p)
+    return ca.Function(name, [z, p, dt], ca.cse([z_next, out[:n], out[n:2 * n], err]),
                        ["z", "p", "dt"], ["z_next", "y", "ydot", "err"])
 
 

@@ -204,8 +204,8 @@ class OscillatorModel:
         self.rhs = ca.Function("rhs", [x, p], [xdot], ["x", "p"], ["xdot"])
         self.outputs = ca.Function(
             "outputs", [x, p],
-            [ca.densify(ca.vertcat(y, ydot, yddot, e1, e2, V, W, psi, phidot, bound_distance,
-                                   dV_dt, f, fp))],
+            [ca.cse(ca.densify(ca.vertcat(y, ydot, yddot, e1, e2, V, W, psi, phidot, bound_distance,
+                                   dV_dt, f, fp)))],
             ["x", "p"], ["out"])
         self.psi_terms = ca.Function("psi_terms", [x, p], [ca.densify(v) for v in
                                                            (psi, psi_phi, psi_s1)],
