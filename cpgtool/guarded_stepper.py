@@ -118,7 +118,8 @@ class GuardedStepper:
         import casadi as ca
 
         opts = {"abstol": 1e-10, "reltol": 1e-10, "max_num_steps": CVODES_MAX_STEPS,
-                "linear_solver": "csparse", "disable_internal_warnings": True}
+                "linear_solver": "csparse", "disable_internal_warnings": True,
+                "show_eval_warnings": False}
         for extra in ({}, {"max_order": 2}):
             try:
                 integ = ca.integrator("guard", "cvodes", self._engine.dae, 0.0, dt,

@@ -196,7 +196,8 @@ class Integrator:
         if first == times.size:
             return xs
         opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000,
-                "linear_solver": "csparse", "disable_internal_warnings": True}
+                "linear_solver": "csparse", "disable_internal_warnings": True,
+                "show_eval_warnings": False}
         for extra in ({}, {"max_order": 2}):
             try:
                 integ = ca.integrator("cpg", "cvodes", self.engine.dae, t0, times[first:],
