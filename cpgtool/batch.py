@@ -63,8 +63,8 @@ class BatchIntegrator:
         self.n_out = self.fn.outputs[1].size // columns
         self._Z = self.fn.inputs[0].reshape(columns, 2 * self.nx)
         self._P = self.fn.inputs[1].reshape(columns, self.np_)
-        self._engine = compiled_oscillator(n, harmonics, variant)
-        self._stepper: GuardedStepper | None = None
+        self._shape = (n, harmonics, variant)
+        self._stepper: GuardedStepper | None = None     # built at the first fallback
         #: columns and samples recomputed by the guarded single-run stepper
         self.fallbacks = 0
 
@@ -95,14 +95,14 @@ class BatchIntegrator:
         self.fn.inputs[0][:] = self.fn.outputs[0]
         for c, z in redone:
             self._Z[c] = z
-            out[c] = self._engine.outputs(self._Z[c:c + 1, :self.nx], self._P[c])[0]
+            out[c] = self._stepper.engine.outputs(self._Z[c:c + 1, :self.nx], self._P[c])[0]
             self.fallbacks += 1
         return out
 
     def _guarded(self, x: np.ndarray, p: np.ndarray, dt: float) -> np.ndarray:
         """One sample of one column by the guarded stepper: the new (x, rhs(x))."""
         if self._stepper is None:
-            self._stepper = GuardedStepper(self._engine)
+            self._stepper = GuardedStepper(compiled_oscillator(*self._shape))
         st = self._stepper
         st.set_parameters(p)
         st.set_state(x)

@@ -19,16 +19,6 @@ import numpy as np
 from .compiled import CFunction, VMFunction, compile_functions
 from .oscillator import OscillatorModel, oscillator_model
 
-
-def rk4_update(rhs: ca.Function, x, p, dt):
-    """One classical Runge-Kutta step of ``rhs(x, p)`` of length dt, symbolically."""
-    k1 = rhs(x, p)
-    k2 = rhs(x + dt / 2 * k1, p)
-    k3 = rhs(x + dt / 2 * k2, p)
-    k4 = rhs(x + dt * k3, p)
-    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
 #: Absolute local error (in s1, s2 and phi) a guarded step may commit. An ordinary RK4 step
 #: at 1 kHz errs by about 1e-12, so the guard only acts where the step would be unstable:
 #: near a bound, where the oscillator is stiff, or at a dt too long for the gains.
@@ -143,6 +133,30 @@ class CompiledOscillator:
         self._outputs = outputs
         self._chunk = CFunction(self.library, chunk) if self.compiled else None
         self._step_fn, self._ros_fn, self._rhs_fn = step, ros, rhs
+
+    def cvodes(self, x0, p, t0: float, times, *, rtol: float, atol: float,
+               max_steps: int) -> tuple[np.ndarray | None, dict[str, int]]:
+        """States at ``times`` (> t0) by CVODES (BDF up to order 5, Newton with the generated
+        Jacobian and a pivoting sparse LU); where that fails, again limited to BDF2 (A-stable:
+        fast oscillating modes can make orders 3-5 unstable). Returns (X of shape
+        (len(times), 2n+1), or None where both fail; counts of failures, steps, evaluations).
+        """
+        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps,
+                "linear_solver": "csparse", "disable_internal_warnings": True,
+                "show_eval_warnings": False}
+        stats = {"cvodes_failures": 0, "steps": 0, "rhs_evaluations": 0}
+        for extra in ({}, {"max_order": 2}):
+            try:
+                integ = ca.integrator("cpg", "cvodes", self.dae, t0, times, {**opts, **extra})
+                X = np.asarray(integ(x0=x0, p=p)["xf"]).T
+            except RuntimeError:
+                stats["cvodes_failures"] += 1
+                continue
+            st = integ.stats()
+            stats["steps"] += st.get("nsteps", 0)
+            stats["rhs_evaluations"] += st.get("nfevals", 0)
+            return X, stats
+        return None, stats
 
     def outputs(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Model outputs (rows of OUTPUT_NAMES stacked) at the states X (N, 2n+1): (N, m)."""

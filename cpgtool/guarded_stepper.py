@@ -43,7 +43,7 @@ class GuardedStepper:
     """The state (s1, s2, phi) of one oscillator and the guarded step over an interval."""
 
     def __init__(self, engine: CompiledOscillator, max_substeps: int | None = None):
-        self._engine = engine
+        self.engine = engine
         self._rk4, self._ros, self._rhs = engine.step_functions()
         #: ROS2 attempts allowed in one interval (None: no limit); past it, CpgtoolError
         self.max_substeps = max_substeps
@@ -107,31 +107,22 @@ class GuardedStepper:
         self.stats["cvodes_intervals"] = self.stats.get("cvodes_intervals", 0) + 1
         self._x[:] = x
         self._first_stage()
-        out = self._engine.outputs(x[None, :], self._rhs.inputs[1])[0]
-        n = self._engine.model.n
+        out = self.engine.outputs(x[None, :], self._rhs.inputs[1])[0]
+        n = self.engine.model.n
         return out[:n], out[n:2 * n]
 
     def _cvodes(self, dt: float) -> np.ndarray | None:
         """The interval by CVODES (BDF, Newton with a pivoting sparse LU), the last resort
         where ROS2 cannot proceed: its linear solves lose the small eigenvalue of the
         near-rank-one Jacobian blocks of joints pressed against a bound. None if it fails."""
-        import casadi as ca
-
-        opts = {"abstol": 1e-10, "reltol": 1e-10, "max_num_steps": CVODES_MAX_STEPS,
-                "linear_solver": "csparse", "disable_internal_warnings": True,
-                "show_eval_warnings": False}
-        for extra in ({}, {"max_order": 2}):
-            try:
-                integ = ca.integrator("guard", "cvodes", self._engine.dae, 0.0, dt,
-                                      {**opts, **extra})
-                x = np.asarray(integ(x0=self._x, p=self._rhs.inputs[1])["xf"]).ravel()
-            except RuntimeError:
-                continue
-            n = self._engine.model.n
-            x[:2 * n] = np.clip(x[:2 * n], -STATE_LIMIT, STATE_LIMIT)
-            if np.all(np.isfinite(x)):
-                return x
-        return None
+        X, _ = self.engine.cvodes(self._x, self._rhs.inputs[1], 0.0, [dt], rtol=1e-10,
+                                   atol=1e-10, max_steps=CVODES_MAX_STEPS)
+        if X is None:
+            return None
+        x = X[0]
+        n = self.engine.model.n
+        x[:2 * n] = np.clip(x[:2 * n], -STATE_LIMIT, STATE_LIMIT)
+        return x if np.all(np.isfinite(x)) else None
 
     def _ros2_substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         ros, stats = self._ros, self.stats

@@ -17,7 +17,6 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from .conditions import require_playable
@@ -83,6 +82,11 @@ class Trajectory:
     @property
     def motion_names(self) -> list[str]:
         return [self.segments[i].motion.name for i in self.segment]
+
+
+def _add_counts(stats: dict, counts: dict) -> None:
+    for key, value in counts.items():
+        stats[key] = stats.get(key, 0) + value
 
 
 def _validated_segments(segments: Sequence[Segment], t0: float) -> tuple[Segment, ...]:
@@ -195,21 +199,11 @@ class Integrator:
             first = 1
         if first == times.size:
             return xs
-        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 1_000_000,
-                "linear_solver": "csparse", "disable_internal_warnings": True,
-                "show_eval_warnings": False}
-        for extra in ({}, {"max_order": 2}):
-            try:
-                integ = ca.integrator("cpg", "cvodes", self.engine.dae, t0, times[first:],
-                                      {**opts, **extra})
-                res = integ(x0=x, p=p)
-            except RuntimeError:
-                stats["cvodes_failures"] = stats.get("cvodes_failures", 0) + 1
-                continue
-            xs[first:] = np.asarray(res["xf"]).T
-            st = integ.stats()
-            stats["steps"] += st.get("nsteps", 0)
-            stats["rhs_evaluations"] += st.get("nfevals", 0)
+        X, counts = self.engine.cvodes(x, p, t0, times[first:], rtol=rtol, atol=atol,
+                                       max_steps=1_000_000)
+        _add_counts(stats, counts)
+        if X is not None:
+            xs[first:] = X
             return xs
         warnings.warn(f"segment[{index}]: CVODES failed from t = {t0:.9g} s, also at BDF order "
                       f"2; integrated with the guarded ROS2 stepper (local error "
@@ -223,8 +217,7 @@ class Integrator:
             stepper.advance(times[k] - t)
             xs[k] = stepper.x
             t = times[k]
-        for key, value in stepper.stats.items():
-            stats[key] = stats.get(key, 0) + value
+        _add_counts(stats, stepper.stats)
         return xs
 
     def _rk4(self, x, t0, times, p, dt, stats) -> np.ndarray:
@@ -245,8 +238,7 @@ class Integrator:
                 stats["rhs_evaluations"] += 4 * m
             xs[k] = stepper.x
             t = tk
-        for key, value in stepper.stats.items():
-            stats[key] = stats.get(key, 0) + value
+        _add_counts(stats, stepper.stats)
         return xs
 
 

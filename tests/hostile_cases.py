@@ -140,9 +140,21 @@ def run_offline(case: Case, method: str | None = None) -> tuple[str, str]:
     return outputs_inside(case.limits, tr.y, tr.ydot, tr.bound_distance), ""
 
 
+def classified_run(run) -> tuple[str, str]:
+    """(outcome, detail) of ``run()``, which returns them for a finished run: a CpgtoolError
+    raised while running is a located solver error, any other exception a crash."""
+    try:
+        return run()
+    except CpgtoolError as err:
+        return "solver_error", str(err)
+    except Exception as err:  # noqa: BLE001 - what the tests count
+        return "crash", f"{type(err).__name__}: {err}"
+
+
 def run_online(seed: int, steps: int = 20_000) -> tuple[str, str]:
     """OnlineCPG from a hostile start, random dt in [1e-4, 1e-2], a random switch every
-    500-5000 steps; every output checked."""
+    500-5000 steps (a switch to a motion the limits refuse is skipped); every output
+    checked."""
     from cpgtool import OnlineCPG
 
     rng = np.random.default_rng(10_000_000 + seed)
@@ -154,6 +166,10 @@ def run_online(seed: int, steps: int = 20_000) -> tuple[str, str]:
     try:
         m, T = motions[0]
         cpg = OnlineCPG(lim, gains, m, T, y0=y0, ydot0=v0, harmonics=4)
+    except CpgtoolError as err:
+        return "refused", str(err)
+
+    def run():
         next_switch = int(rng.integers(500, 5000))
         for k in range(steps):
             if k == next_switch:
@@ -167,11 +183,9 @@ def run_online(seed: int, steps: int = 20_000) -> tuple[str, str]:
             verdict = outputs_inside(lim, y, ydot)
             if verdict != "ok":
                 return verdict, f"step {k}"
-    except CpgtoolError as err:
-        return "refused", str(err)
-    except Exception as err:  # noqa: BLE001
-        return "crash", f"{type(err).__name__}: {err}"
-    return "ok", ""
+        return "ok", ""
+
+    return classified_run(run)
 
 
 def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
@@ -202,7 +216,8 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
         return "refused", str(err)
     sl = integ.model.output_slices()
     seg_starts = np.array([s.start for s in case.segments])
-    try:
+
+    def run():
         integ.set_state(X)
         current = -1
         for k in range(1, case.t.size):
@@ -215,8 +230,6 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
                                      out[:, sl["bound_distance"]])
             if verdict != "ok":
                 return verdict, f"sample {k}"
-    except CpgtoolError as err:
-        return "solver_error", str(err)
-    except Exception as err:  # noqa: BLE001
-        return "crash", f"{type(err).__name__}: {err}"
-    return "ok", ""
+        return "ok", ""
+
+    return classified_run(run)
