@@ -19,8 +19,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from cpgtool import Integrator, OnlineCPG, state_from_robot
-from cpgtool.reference_numpy import bounded_rhs
-from cpgtool.synthetic import IIWA_GAINS, IIWA_LIMITS, table2_like_segments
+from cpgtool.core.reference_numpy import bounded_rhs
+from cpgtool.engine.synthetic import IIWA_GAINS, IIWA_LIMITS, table2_like_segments
 
 DURATION = 120.0
 

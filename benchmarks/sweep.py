@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cpgtool.sweep import plan_sweep, run_single, run_sweep
+from cpgtool.runs.sweep import plan_sweep, run_single, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEDULE = ROOT / "experiments" / "iiwa_rehab.toml"

@@ -4,24 +4,23 @@ Pasandi, Sadeghian, Keshmiri, Pucci. The oscillator equations as implemented are
 ``oscillator.md``; see the README for the command-line tools.
 """
 
-from .conditions import MotionCheck, check_motion, minimum_period
-from .errors import CpgtoolError
-from .gains import Gains
-from .initial_state import state_from_robot
-from .integrate import Integrator, Segment, Trajectory, integrate
-from .library import MotionLibrary
-from .limits import JointLimits
-from .motion import Motion
-from .online import OnlineCPG
-from .oscillator import OscillatorModel, oscillator_model
-from .schedule import Schedule
-from .simulation import SimulationResult, simulate
-from .validate import validate
-
-__version__ = "0.1.0"
+from cpgtool.core.conditions import MotionCheck, check_motion, minimum_period
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.gains import Gains
+from cpgtool.core.initial_state import state_from_robot
+from cpgtool.core.limits import JointLimits
+from cpgtool.core.motion import Motion
+from cpgtool.core.oscillator import OscillatorModel, oscillator_model
+from cpgtool.core.version import __version__
+from cpgtool.engine.integrator import Integrator, Segment, Trajectory, integrate
+from cpgtool.engine.online import OnlineCPG
+from cpgtool.library.store import MotionLibrary
+from cpgtool.runs.schedule import Schedule
+from cpgtool.runs.simulation import SimulationResult, simulate
+from cpgtool.runs.validate import validate
 
 __all__ = [
-    "CpgtoolError", "Gains", "Integrator", "JointLimits", "Motion", "MotionCheck",
+    "__version__", "CpgtoolError", "Gains", "Integrator", "JointLimits", "Motion", "MotionCheck",
     "MotionLibrary", "OnlineCPG", "OscillatorModel", "Schedule", "Segment", "SimulationResult",
     "Trajectory", "check_motion", "integrate", "minimum_period", "oscillator_model", "simulate",
     "state_from_robot", "validate",

@@ -1,3 +1,3 @@
-from .cli import main
+from cpgtool.cli import main
 
 main()

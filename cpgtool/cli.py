@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from .errors import CpgtoolError
+from cpgtool.core.errors import CpgtoolError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Bounded-output programmable CPG: libraries, validation, simulation.")
@@ -38,7 +38,7 @@ def user_errors(fn):
 @user_errors
 def demo(out: Annotated[Path, typer.Option(help="output folder")] = Path("results/demo")):
     """Run the two-joint demonstration and write its figure (PNG and PDF)."""
-    from .demo import demo_figure, run_demo
+    from cpgtool.reports.demo import demo_figure, run_demo
 
     traj = run_demo()
     paths = demo_figure(traj, out / "demo")
@@ -57,7 +57,7 @@ def build_library_cmd(
     """Compute a motion library from a recipe into an HDF5 file (written atomically)."""
     import time
 
-    from .build import build_library_file
+    from cpgtool.library.build import build_library_file
 
     t0 = time.perf_counter()
     lib = build_library_file(recipe, out, progress=lambda m: typer.echo(m, err=True))
@@ -74,9 +74,9 @@ def validate(
     """Check a library (and a schedule): bounds, speeds, condition (16), A3.2.
 
     Exit status 0 when every check holds, 1 when one fails, 2 on unreadable input."""
-    from .library import MotionLibrary
-    from .schedule import Schedule
-    from .validate import validate as run_validation
+    from cpgtool.library.store import MotionLibrary
+    from cpgtool.runs.schedule import Schedule
+    from cpgtool.runs.validate import validate as run_validation
 
     try:
         lib = MotionLibrary.load(library)
@@ -87,10 +87,9 @@ def validate(
     report = run_validation(lib, sched)
     typer.echo(report.text())
     if csv:
-        from .atomic_files import atomic_path
+        from cpgtool.core.tables import write_table
 
-        with atomic_path(csv) as tmp:
-            report.motions.to_csv(tmp, index=False, float_format="%.10g", lineterminator="\n")
+        write_table(report.motions, csv)
     raise typer.Exit(0 if report.ok else 1)
 
 
@@ -101,7 +100,7 @@ def simulate(
     out: Annotated[Path, typer.Option(help="output folder")],
 ):
     """Run the CPG through a schedule: trajectory.csv, summary.csv, run.h5, provenance.json."""
-    from .simulation import simulate_file
+    from cpgtool.runs.simulate_file import simulate_file
 
     for p in simulate_file(schedule, out, progress=lambda m: typer.echo(m, err=True)):
         typer.echo(f"wrote {p}")
@@ -114,7 +113,7 @@ def report_cmd(
     out: Annotated[Path | None, typer.Option(help="where to write (default: the run)")] = None,
 ):
     """Figures (PNG and PDF) and CSV tables of a run."""
-    from .report import report
+    from cpgtool.reports.report import report
 
     for p in report(run, out, progress=lambda m: typer.echo(m, err=True)):
         typer.echo(f"wrote {p}")
@@ -127,7 +126,7 @@ def reproduce(
     rebuild: Annotated[bool, typer.Option(help="rebuild the libraries first")] = False,
 ):
     """Every result of the paper (validation, runs, figures, tables) into one folder."""
-    from .reproduce import reproduce as run_all
+    from cpgtool.reports.reproduce import reproduce as run_all
 
     paths = run_all(out, rebuild=rebuild, progress=lambda m: typer.echo(m, err=True))
     typer.echo(f"wrote {len(paths)} files under {out}")
@@ -143,9 +142,9 @@ def sweep(
     workers: Annotated[int | None, typer.Option(help="local processes (default: cores)")] = None,
 ):
     """Run a parameter sweep of a schedule: runs.parquet, runs.csv and summary figures."""
-    from .sweep import run_sweep
+    from cpgtool.reports.sweep_report import sweep_report
 
-    table = run_sweep(schedule, grid, out, scheduler=scheduler, workers=workers,
+    table = sweep_report(schedule, grid, out, scheduler=scheduler, workers=workers,
                       progress=lambda m: typer.echo(m, err=True))
     typer.echo(f"wrote {out / 'runs.parquet'} and {out / 'runs.csv'}: {len(table)} runs")
 

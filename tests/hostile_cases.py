@@ -192,9 +192,9 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
     """The case's schedule on the batched integrator: the case's start plus columns - 1 more
     hostile starts, RK4 at the case's dt (rounded to divide the output interval)."""
     from cpgtool import state_from_robot
-    from cpgtool.batch import BatchIntegrator
-    from cpgtool.conditions import require_playable
-    from cpgtool.oscillator import harmonics_bucket, variant_for
+    from cpgtool.core.conditions import require_playable
+    from cpgtool.core.oscillator import harmonics_bucket, variant_for
+    from cpgtool.engine.batch import BatchIntegrator
 
     rng = np.random.default_rng(20_000_000 + case.seed)
     lim = case.limits

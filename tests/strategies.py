@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import strategies as st
 
 from cpgtool import Gains, JointLimits, Motion
-from cpgtool.conditions import check_motion
+from cpgtool.core.conditions import check_motion
 
 finite = dict(allow_nan=False, allow_infinity=False)
 

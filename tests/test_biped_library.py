@@ -9,11 +9,11 @@ import pinocchio as pin
 import pytest
 
 from cpgtool import check_motion
-from cpgtool.biped.gait_library import biped_limits
-from cpgtool.biped.gaits import GaitDesign, support_polygon
-from cpgtool.biped.model import GEOMETRY, GRAVITY, biped_model
-from cpgtool.build import build_library_file
-from cpgtool.library import MotionLibrary
+from cpgtool.library.biped_gait_library import biped_limits
+from cpgtool.library.biped_gaits import GaitDesign, support_polygon
+from cpgtool.library.build import build_library_file
+from cpgtool.library.store import MotionLibrary
+from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_model
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "libraries" / "biped.h5"

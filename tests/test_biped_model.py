@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cpgtool.biped.model import GEOMETRY, GRAVITY, biped_model, points
+from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_model, points
 
 STAND = np.radians([90, 160, 180, 200, 90, 90])
 

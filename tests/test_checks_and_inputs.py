@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from strategies import limits, motions
 
 from cpgtool import CpgtoolError, Gains, JointLimits, Motion, check_motion, state_from_robot
-from cpgtool.conditions import minimum_period
+from cpgtool.core.conditions import minimum_period
 
 
 @settings(max_examples=30, deadline=None)

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from cpgtool.demo import run_demo
+from cpgtool.reports.demo import run_demo
 
 
 def test_demo_run_stays_inside_bounds():

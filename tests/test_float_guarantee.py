@@ -22,7 +22,7 @@ from cpgtool import (
     oscillator_model,
     state_from_robot,
 )
-from cpgtool.engine import STATE_LIMIT
+from cpgtool.engine.compiled_oscillator import STATE_LIMIT
 
 LIM = JointLimits(lower=[-1.0, -0.5], upper=[1.0, 1.5], velocity=[1.2, 1.2])
 CIRCLE = Motion.fourier("circle", 10.0, a0=[0.0, 0.5], a=[[0.5], [0.0]], b=[[0.0], [0.5]])
@@ -147,7 +147,7 @@ def test_posture_under_eq17_has_a_finite_jacobian():
 def test_batched_columns_fall_back_to_the_guarded_stepper_and_match_single_runs():
     """A column started 1e-9 rad inside a bound, moving towards it at 99 % of the speed limit,
     is recomputed by the guarded stepper; both columns equal the single-run RK4 path."""
-    from cpgtool.batch import BatchIntegrator
+    from cpgtool.engine.batch import BatchIntegrator
 
     starts = [([0.2, 0.5], [0.0, 0.0]), ([1.0 - 1e-9, 0.5], [0.99 * 1.2, 0.0])]
     X = np.array([state_from_robot(y, v, LIM) for y, v in starts])

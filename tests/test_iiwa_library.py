@@ -12,11 +12,11 @@ import pinocchio as pin
 import pytest
 
 from cpgtool import CpgtoolError, check_motion
-from cpgtool.arm_circles import Circle
-from cpgtool.build import build_library_file
-from cpgtool.config_fields import Fields, read_toml
-from cpgtool.library import MotionLibrary
-from cpgtool.robots import load_model
+from cpgtool.core.fields import Fields, read_toml
+from cpgtool.library.arm_circles import Circle
+from cpgtool.library.build import build_library_file
+from cpgtool.library.store import MotionLibrary
+from cpgtool.robots.shipped import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "libraries" / "iiwa.toml"
@@ -181,7 +181,7 @@ def test_save_is_atomic_even_when_the_process_is_killed(tmp_path):
     before = target.read_bytes()
     script = f"""
 import os, signal
-from cpgtool.library import MotionLibrary
+from cpgtool.library.store import MotionLibrary
 lib = MotionLibrary.load({str(LIBRARY)!r})
 original = MotionLibrary._write
 def dying_write(self, h5):

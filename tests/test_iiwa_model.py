@@ -7,8 +7,8 @@ import pinocchio as pin
 import pytest
 from scipy.linalg import expm
 
-from cpgtool.kinematics import CasadiKinematics
-from cpgtool.robots import load_model
+from cpgtool.robots.kinematics import CasadiKinematics
+from cpgtool.robots.shipped import load_model
 
 # shared/spec/scenarios.md, section A
 AXIS_POINTS = np.array([[0, 0, 0.1525], [0, -0.0130, 0.3600], [0, 0, 0.5925],

@@ -15,8 +15,8 @@ from cpgtool import (
     integrate,
     state_from_robot,
 )
-from cpgtool.synthetic import IIWA_GAINS, IIWA_LIMITS
-from cpgtool.synthetic import table2_like_segments as iiwa_like_segments
+from cpgtool.engine.synthetic import IIWA_GAINS, IIWA_LIMITS
+from cpgtool.engine.synthetic import table2_like_segments as iiwa_like_segments
 
 
 def test_rk4_at_1khz_agrees_with_cvodes_over_120s_on_iiwa_gains():

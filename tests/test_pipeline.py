@@ -12,9 +12,9 @@ import pandas as pd
 import pinocchio as pin
 import pytest
 
-from cpgtool.reproduce import reproduce
-from cpgtool.schedule import Schedule
-from cpgtool.simulation import load_result
+from cpgtool.reports.reproduce import reproduce
+from cpgtool.runs.schedule import Schedule
+from cpgtool.runs.simulation import load_result
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"

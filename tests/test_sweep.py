@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from cpgtool import CpgtoolError
-from cpgtool.sweep import plan_sweep, run_batch, run_single, run_sweep
+from cpgtool.runs.sweep import plan_sweep, run_batch, run_single, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEDULE = ROOT / "experiments" / "iiwa_rehab.toml"

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..biped.model import GEOMETRY
-from ..biped.walking_view import WalkingView, walking_view
-from ..simulation import SimulationResult
-from .style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.robots.biped_model import GEOMETRY
+from cpgtool.runs.simulation import SimulationResult
+from cpgtool.runs.walking_view import WalkingView, walking_view
 
 LABELS = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta0")
 
@@ -166,7 +166,7 @@ def zmp_table(result: SimulationResult, view: WalkingView) -> pd.DataFrame:
 
 
 def biped_figures(result: SimulationResult, out: Path, progress) -> list[Path]:
-    from ..report import write_table
+    from cpgtool.core.tables import write_table
 
     view = walking_view(result)
     paths = []

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..comparison import Comparison, e1_norm
-from .style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.runs.comparison import Comparison, e1_norm
 
 
 def as_aos_figure(comp: Comparison, stem):

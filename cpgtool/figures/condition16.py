@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..library import MotionLibrary
-from .style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.library.store import MotionLibrary
 
 
 def condition16_figure(library: MotionLibrary, stem, periods: dict[str, set] | None = None):

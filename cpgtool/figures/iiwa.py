@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..simulation import SimulationResult
-from .style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.runs.simulation import SimulationResult
 
 
 def joints_figure(result: SimulationResult, stem):
@@ -51,7 +51,7 @@ def flange_positions(model: pin.Model, frame: str, q: np.ndarray) -> np.ndarray:
 
 def flange_figure(result: SimulationResult, stem, frame: str = "flange"):
     """Fig. 8: flange path in Cartesian space per interval, previous and new desired paths."""
-    from ..robots import load_model
+    from cpgtool.robots.shipped import load_model
 
     lib = result.schedule.library
     model = load_model(lib.robot)

@@ -5,12 +5,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import matplotlib
+import matplotlib as mpl
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from ..atomic_files import atomic_path  # noqa: E402
+from cpgtool.core.atomic_files import atomic_path
 
 RC = {
     "font.family": "DejaVu Sans",
@@ -27,15 +26,20 @@ RC = {
 
 
 def new_figure(*args, **kwargs):
-    """plt.subplots under the project's fixed style."""
-    with plt.rc_context(RC):
-        return plt.subplots(*args, **kwargs)
+    """``(figure, axes)`` like ``plt.subplots``, under the project's fixed style, as a bare
+    :class:`~matplotlib.figure.Figure` drawn by Agg: no pyplot state and no backend switch,
+    whatever backend the user's process has chosen."""
+    figsize = kwargs.pop("figsize", None)
+    with mpl.rc_context(RC):
+        fig = Figure(figsize=figsize)
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(*args, **kwargs)
 
 
 def save_figure(fig, stem: str | os.PathLike, formats=("png", "pdf")) -> list[Path]:
     """Write ``stem.png`` and ``stem.pdf`` atomically, byte-reproducibly; close the figure."""
     paths = []
-    with plt.rc_context(RC):
+    with mpl.rc_context(RC):
         for fmt in formats:
             target = Path(f"{stem}.{fmt}")
             metadata = {"Software": None} if fmt == "png" else {"Creator": None,
@@ -44,5 +48,4 @@ def save_figure(fig, stem: str | os.PathLike, formats=("png", "pdf")) -> list[Pa
             with atomic_path(target) as tmp:
                 fig.savefig(tmp, format=fmt, metadata=metadata)
             paths.append(target)
-    plt.close(fig)
     return paths

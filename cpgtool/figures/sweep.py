@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure
 
 
 def sweep_figures(table, out):

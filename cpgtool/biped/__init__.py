@@ -1,1 +1,0 @@
-"""The seven-link planar biped: model, zero moment point, inverse dynamics and gait design."""

@@ -1,0 +1,152 @@
+"""Checks of a motion against the bounds (eq. 3), the speed limit, and condition (16).
+
+Condition (16), per joint and phase, in normalised form (divide by dy^2 dv)::
+
+    m(phi) = 1 - ((f - y_avg) / dy)^2 - |f'| / dv  >= 0
+
+m is dimensionless; the report gives its minimum per joint and the phase where it occurs,
+located on a dense grid and refined by a bounded scalar search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.limits import JointLimits
+from cpgtool.core.motion import Motion
+
+DEFAULT_SAMPLES = 4096
+
+
+@dataclass(frozen=True)
+class JointCheck:
+    """Worst values of one joint over a period (phases in seconds)."""
+
+    joint: str
+    condition16_margin: float      # min of m(phi), dimensionless; >= 0 where (16) holds
+    condition16_phase: float
+    lower_margin: float            # min of f - y_min (rad)
+    upper_margin: float            # min of y_max - f (rad)
+    speed_margin: float            # min of dv - |f'| (rad/s)
+    peak_speed: float              # max |f'| (rad/s)
+
+    @property
+    def inside_bounds(self) -> bool:
+        return self.lower_margin > 0 and self.upper_margin > 0 and self.speed_margin > 0
+
+    @property
+    def condition16(self) -> bool:
+        return self.condition16_margin >= 0
+
+
+@dataclass(frozen=True)
+class MotionCheck:
+    motion: str
+    period: float | None
+    joints: tuple[JointCheck, ...]
+
+    @property
+    def inside_bounds(self) -> bool:
+        return all(j.inside_bounds for j in self.joints)
+
+    @property
+    def condition16(self) -> bool:
+        return all(j.condition16 for j in self.joints)
+
+    @property
+    def condition16_margin(self) -> float:
+        return min(j.condition16_margin for j in self.joints)
+
+    def worst_joint(self) -> JointCheck:
+        return min(self.joints, key=lambda j: j.condition16_margin)
+
+    def first_violation(self) -> str | None:
+        """A one-line description of the first bound or speed violation, or None."""
+        for j in self.joints:
+            if j.lower_margin <= 0 or j.upper_margin <= 0:
+                return (f"joint {j.joint} leaves its position bounds by "
+                        f"{-min(j.lower_margin, j.upper_margin):.4g} rad")
+            if j.speed_margin <= 0:
+                return (f"joint {j.joint} reaches {j.peak_speed:.4g} rad/s, over its limit "
+                        f"by {-j.speed_margin:.4g} rad/s")
+        return None
+
+
+def condition16_margin(f, df, limits: JointLimits) -> np.ndarray:
+    """m = 1 - ((f - y_avg)/dy)^2 - |f'|/dv for arrays (N, n)."""
+    r = (f - limits.center) / limits.half_range
+    return 1.0 - r**2 - np.abs(df) / limits.velocity
+
+
+def _refined_minimum(motion, limits, T, phi, m):
+    """Per joint, the minimum of m over the period: the grid minimum refined by one parabola
+    through it and its neighbours (kept only where it lowers the value, checked exactly)."""
+    k = np.argmin(m, axis=0)
+    cols = np.arange(m.shape[1])
+    worst, phase = m[k, cols], phi[k]
+    if T is None:
+        return worst, phase
+    N, h = m.shape[0], T / m.shape[0]
+    lo, mid, hi = m[(k - 1) % N, cols], worst, m[(k + 1) % N, cols]
+    curv = lo - 2 * mid + hi
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = np.where(curv > 0, 0.5 * (lo - hi) / curv, 0.0)
+    cand = phase + np.clip(shift, -1, 1) * h
+    for j in cols:
+        f, df, _ = motion.evaluate([cand[j]], T)
+        value = condition16_margin(f, df, limits)[0, j]
+        if value < worst[j]:
+            worst[j], phase[j] = value, cand[j] % T
+    return worst, phase
+
+
+def check_motion(motion: Motion, limits: JointLimits, period: float | None = None,
+                 samples: int = DEFAULT_SAMPLES) -> MotionCheck:
+    """Bounds, speed and condition (16) of a motion played with ``period``."""
+    if motion.n_joints != limits.n:
+        raise CpgtoolError(f"motion has {motion.n_joints} joints, the limits {limits.n}",
+                           field=f"motions/{motion.name}")
+    T = motion.period(period)
+    phi = motion.phase_grid(samples, T)
+    f, df, _ = motion.evaluate(phi, T)
+    m = condition16_margin(f, df, limits)
+    worst, phase = _refined_minimum(motion, limits, T, phi, m)
+    joints = []
+    for j in range(limits.n):
+        joints.append(JointCheck(
+            joint=limits.names[j], condition16_margin=float(worst[j]),
+            condition16_phase=float(phase[j]),
+            lower_margin=float((f[:, j] - limits.lower[j]).min()),
+            upper_margin=float((limits.upper[j] - f[:, j]).min()),
+            speed_margin=float(limits.velocity[j] - np.abs(df[:, j]).max()),
+            peak_speed=float(np.abs(df[:, j]).max())))
+    return MotionCheck(motion.name, T, tuple(joints))
+
+
+def minimum_period(motion: Motion, limits: JointLimits, samples: int = DEFAULT_SAMPLES) -> float:
+    """The shortest period at which the motion respects the speed limits:
+    T >= T_n max |f_n'| / dv, per joint (``oscillator.md`` section 1)."""
+    if motion.is_constant:
+        return 0.0
+    peak = motion.peak_speed(None, samples)
+    return float(motion.nominal_period * np.max(peak / limits.velocity))
+
+
+def require_playable(motion: Motion, limits: JointLimits, period: float | None,
+                     relaxed: bool, field: str) -> MotionCheck:
+    """Raise a clear error when the oscillator cannot track this motion at this period."""
+    report = check_motion(motion, limits, period)
+    problem = report.first_violation()
+    if problem:
+        raise CpgtoolError(f"motion {motion.name!r} at period {report.period}: {problem}",
+                           field=field)
+    if not relaxed and not report.condition16:
+        j = report.worst_joint()
+        raise CpgtoolError(
+            f"motion {motion.name!r} at period {report.period} breaks condition (16) at joint "
+            f"{j.joint} (margin {j.condition16_margin:.3g} at phase {j.condition16_phase:.3g} s):"
+            f" psi of eq. (11) is undefined there; set cpg.p to use eq. (17)", field=field)
+    return report

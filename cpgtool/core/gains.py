@@ -1,0 +1,86 @@
+"""CPG gains B, K, D, gamma and the relaxation exponent p, with the check of assumption A3.2."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.limits import _vector
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Diagonal gains of eq. (8). ``p`` selects psi: None for eq. (11), a number for eq. (17).
+
+    A3.2 asks B, K, D > 0 and K D / B - B > 0 per joint (K D > B^2); gamma >= 0.
+    The unbounded oscillator (eq. 1) uses B, K and gamma only.
+    """
+
+    B: np.ndarray
+    K: np.ndarray
+    D: np.ndarray
+    gamma: float
+    p: float | None = None
+
+    def __init__(self, B, K, D, gamma, p=None, *, n: int | None = None):
+        if n is None:
+            n = max(np.atleast_1d(np.asarray(v, dtype=float)).size for v in (B, K, D))
+        b = _vector(B, n, "cpg.B")
+        k = _vector(K, n, "cpg.K")
+        d = _vector(D, n, "cpg.D")
+        g = float(gamma)
+        if not np.isfinite(g):
+            raise CpgtoolError("gamma must be finite", field="cpg.gamma")
+        if p is not None:
+            p = float(p)
+            if not np.isfinite(p) or p <= 0:
+                raise CpgtoolError(f"p must be a positive number, got {p}", field="cpg.p")
+        for name, v in (("B", b), ("K", k), ("D", d)):
+            v.setflags(write=False)
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "gamma", g)
+        object.__setattr__(self, "p", p)
+
+    @property
+    def n(self) -> int:
+        return self.B.size
+
+    def for_joints(self, n: int) -> Gains:
+        """The same gains broadcast to n joints (scalars are repeated)."""
+        if self.n == n:
+            return self
+        if self.n != 1:
+            raise CpgtoolError(f"gains are given for {self.n} joints, the motion has {n}",
+                               field="cpg")
+        return Gains(self.B, self.K, self.D, self.gamma, self.p, n=n)
+
+    def a32_margin(self) -> np.ndarray:
+        """K D / B - B per joint: positive where A3.2 holds."""
+        return self.K * self.D / self.B - self.B
+
+    def problems(self, *, bounded: bool = True) -> list[tuple[str, str]]:
+        """Every way these gains break A3.2 (bounded) or eq. (1)'s needs, as (field, message)."""
+        out = []
+        for name in ("B", "K") + (("D",) if bounded else ()):
+            v = getattr(self, name)
+            if np.any(v <= 0):
+                out.append((f"cpg.{name}", f"must be positive, got {v.min():g}"))
+        if self.gamma < 0:
+            out.append(("cpg.gamma", f"must be >= 0, got {self.gamma:g}"))
+        if bounded and not out:
+            m = self.a32_margin()
+            if np.any(m <= 0):
+                j = int(np.argmin(m))
+                out.append(("cpg", f"A3.2 fails at joint {j}: K D = {self.K[j] * self.D[j]:g} "
+                                   f"must exceed B^2 = {self.B[j] ** 2:g}"))
+        return out
+
+    def check(self, *, bounded: bool = True) -> Gains:
+        """Raise CpgtoolError naming the first gain that breaks A3.2; return self otherwise."""
+        problems = self.problems(bounded=bounded)
+        if problems:
+            field, message = problems[0]
+            raise CpgtoolError(message, field=field)
+        return self

@@ -1,0 +1,90 @@
+"""Joint position bounds and speed limits (paper eq. 3) and the bounded output map (eq. 4, 6)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from cpgtool.core.errors import CpgtoolError
+
+
+def _vector(value, n: int | None, field: str) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.ndim != 1:
+        raise CpgtoolError("expected a number or a list of numbers", field=field)
+    if n is not None and arr.size == 1 and n != 1:
+        arr = np.full(n, float(arr[0]))
+    if n is not None and arr.size != n:
+        raise CpgtoolError(f"expected {n} values, got {arr.size}", field=field)
+    if not np.all(np.isfinite(arr)):
+        raise CpgtoolError("values must be finite (no NaN or inf)", field=field)
+    return arr
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Bounds y_min < y < y_max and |ydot| < ydot_max per joint, in SI units (rad, rad/s)."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    names: tuple[str, ...]
+
+    def __init__(self, lower, upper, velocity, names: Sequence[str] | None = None):
+        lo = _vector(lower, None, "lower")
+        n = lo.size
+        up = _vector(upper, n, "upper")
+        vel = _vector(velocity, n, "velocity_limit")
+        if np.any(up <= lo):
+            j = int(np.argmax(up <= lo))
+            raise CpgtoolError(f"upper bound must exceed lower bound (joint {j})", field="upper")
+        if np.any(np.nextafter(lo, np.inf) >= np.nextafter(up, -np.inf)):
+            j = int(np.argmax(np.nextafter(lo, np.inf) >= np.nextafter(up, -np.inf)))
+            raise CpgtoolError(f"joint {j}: the bounds are too close to hold a value strictly "
+                               "inside in float64", field="upper")
+        if np.any(vel <= 0):
+            raise CpgtoolError("speed limits must be positive", field="velocity_limit")
+        names = tuple(names) if names is not None else tuple(f"q{i + 1}" for i in range(n))
+        if len(names) != n:
+            raise CpgtoolError(f"expected {n} joint names, got {len(names)}", field="joint_names")
+        for k, v in (("lower", lo), ("upper", up), ("velocity", vel)):
+            v.setflags(write=False)
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "names", names)
+
+    @property
+    def n(self) -> int:
+        return self.lower.size
+
+    @property
+    def center(self) -> np.ndarray:
+        """y_avg = (y_max + y_min) / 2."""
+        return 0.5 * (self.upper + self.lower)
+
+    @property
+    def half_range(self) -> np.ndarray:
+        """dy = (y_max - y_min) / 2."""
+        return 0.5 * (self.upper - self.lower)
+
+    def inner_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The outermost float64 values strictly inside the bounds: nextafter(lower, +inf),
+        nextafter(upper, -inf) and nextafter(velocity, 0). The output map never leaves them."""
+        return (np.nextafter(self.lower, np.inf), np.nextafter(self.upper, -np.inf),
+                np.nextafter(self.velocity, 0.0))
+
+    def output(self, s1, s2) -> tuple[np.ndarray, np.ndarray]:
+        """The output map y = y_avg + dy tanh(s1), ydot = dv tanh(s2), evaluated as the model
+        does (:func:`cpgtool.core.oscillator.output_map`): from the bound-relative distance, rounded
+        inwards, at least one ulp strictly inside the bounds."""
+        s1, s2 = np.asarray(s1, dtype=float), np.asarray(s2, dtype=float)
+        d = self.bound_distance(s1)
+        inner_lower, inner_upper, inner_velocity = self.inner_bounds()
+        y = np.clip(np.where(s1 >= 0, self.upper - d, self.lower + d), inner_lower, inner_upper)
+        return y, np.clip(self.velocity * np.tanh(s2), -inner_velocity, inner_velocity)
+
+    def bound_distance(self, s1) -> np.ndarray:
+        """Distance from y(s1) to the nearest bound, dy (1 - |tanh s1|), without cancellation."""
+        e = np.exp(-2.0 * np.abs(s1))
+        return 2.0 * self.half_range * e / (1.0 + e)

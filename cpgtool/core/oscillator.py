@@ -1,0 +1,263 @@
+"""The oscillators of ``oscillator.md`` built once as CasADi expressions.
+
+One :class:`OscillatorModel` serves every motion of a given shape (number of joints, number of
+harmonics) and variant: the motion's Fourier coefficients, its played frequency, the bounds and
+the gains are *parameters* of the model, so a motion switch or a gain sweep changes numbers,
+never the compiled code. psi_phi and psi_s1 come from automatic differentiation of psi.
+
+Variants:
+- ``"eq11"``: bounded-output oscillator (eq. 8) with psi of eq. (11);
+- ``"eq17"``: the same with the relaxed psi of eq. (17, 18), exponent ``p`` (a parameter);
+- ``"unbounded"``: the programmable oscillator of eq. (1).
+
+State x = (s1, s2, phi) in R^(2n+1); for ``"unbounded"`` s1 = s and s2 = sdot.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.gains import Gains
+from cpgtool.core.limits import JointLimits
+from cpgtool.core.motion import Motion, fourier_series_sx
+
+#: Steps clip |s1| and |s2| to this. At |s| = 40 the distance to the bound is
+#: 2 dy exp(-80) = 3.6e-35 dy, below one ulp of any bound larger than 1e-19 in magnitude, and
+#: the map's slope dy sech^2(s) = 7e-35 dy; powers of it up to the third (which the Jacobian
+#: of the right-hand side holds) are still normal float64 numbers, so the right-hand side and
+#: its Jacobian stay finite (at 150 they did not: 1e-132 cubed underflows). States from robot
+#: states never exceed about 19 (float64 cannot place y closer to a bound than that); the
+#: dynamics can push further (a speed pinned at its limit drives s2 on).
+STATE_LIMIT = 40.0
+
+VARIANTS = ("eq11", "eq17", "unbounded")
+
+#: Names of the rows returned by :attr:`OscillatorModel.outputs`, in order.
+OUTPUT_NAMES = ("y", "ydot", "yddot", "e1", "e2", "V", "W", "psi", "phidot", "bound_distance",
+                "dV_dt", "f", "fp")
+
+
+def variant_for(gains: Gains, *, bounded: bool = True) -> str:
+    """The model variant the gains ask for: eq. 17 when p is set."""
+    if not bounded:
+        return "unbounded"
+    return "eq11" if gains.p is None else "eq17"
+
+
+@dataclass(frozen=True)
+class ParameterLayout:
+    """Where each quantity sits in the model's parameter vector."""
+
+    n: int
+    harmonics: int
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        n, h = self.n, self.harmonics
+        sizes = [("a0", n), ("a", n * h), ("b", n * h), ("w", 1), ("center", n),
+                 ("half_range", n), ("velocity", n), ("B", n), ("K", n), ("D", n),
+                 ("gamma", 1), ("p", 1), ("lower", n), ("upper", n), ("inner_lower", n),
+                 ("inner_upper", n), ("inner_velocity", n)]
+        out, i = {}, 0
+        for name, size in sizes:
+            out[name] = slice(i, i + size)
+            i += size
+        return out
+
+    @property
+    def size(self) -> int:
+        return self.slices["inner_velocity"].stop
+
+    def pack(self, motion: Motion, period: float | None, limits: JointLimits,
+             gains: Gains) -> np.ndarray:
+        if motion.n_joints != self.n or limits.n != self.n:
+            raise CpgtoolError(
+                f"motion {motion.name!r} has {motion.n_joints} joints, the model {self.n}, "
+                f"the limits {limits.n}", field=f"motions/{motion.name}")
+        gains = gains.for_joints(self.n)
+        a0, a, b = motion.padded_coefficients(self.harmonics)
+        v = np.empty(self.size)
+        s = self.slices
+        v[s["a0"]] = a0
+        v[s["a"]] = a.ravel(order="F")
+        v[s["b"]] = b.ravel(order="F")
+        v[s["w"]] = motion.angular_frequency(period)
+        v[s["center"]] = limits.center
+        v[s["half_range"]] = limits.half_range
+        v[s["velocity"]] = limits.velocity
+        v[s["B"]], v[s["K"]], v[s["D"]] = gains.B, gains.K, gains.D
+        v[s["gamma"]] = gains.gamma
+        v[s["p"]] = 0.0 if gains.p is None else gains.p
+        v[s["lower"]], v[s["upper"]] = limits.lower, limits.upper
+        inner_lower, inner_upper, inner_velocity = limits.inner_bounds()
+        v[s["inner_lower"]], v[s["inner_upper"]] = inner_lower, inner_upper
+        v[s["inner_velocity"]] = inner_velocity
+        return v
+
+
+#: The largest float64 below 1: the clamp of u in eq. (11) (see OscillatorModel).
+U_MAX = float(np.nextafter(1.0, 0.0))
+
+
+def output_map(s1, s2, par):
+    """y, ydot and the distance of y to its nearer bound, in float64 without cancellation.
+
+    The distance d = dy (1 - |tanh s1|) = 2 dy / (1 + exp(2 |s1|)) is computed directly from
+    s1, and y = upper - d (s1 >= 0) or lower + d (s1 < 0), so y is exact to rounding where it
+    is close to a bound. Where the exact y is closer to a bound than float64 can resolve, it
+    is rounded *inwards*: y lies in [nextafter(lower, +inf), nextafter(upper, -inf)] and |ydot|
+    is at most nextafter(dv, 0), so the output is at least one ulp strictly inside its bounds.
+    The distance returned is the exact one (not the rounded y's).
+    """
+    dy, dv = par["half_range"], par["velocity"]
+    e = ca.exp(-2 * ca.fabs(s1))
+    d = 2 * dy * e / (1 + e)
+    y = ca.if_else(s1 >= 0, par["upper"] - d, par["lower"] + d)
+    y = ca.fmin(ca.fmax(y, par["inner_lower"]), par["inner_upper"])
+    v = par["inner_velocity"]
+    ydot = ca.fmin(ca.fmax(dv * ca.tanh(s2), -v), v)
+    return y, ydot, d
+
+
+def sech2(s):
+    """1 / cosh(s)^2 = 4 e / (1 + e)^2 with e = exp(-2 |s|): one exponential (cosh would
+    bring sinh in its derivative), no overflow for any |s| (it underflows past |s| = 372)."""
+    e = ca.exp(-2 * ca.fabs(s))
+    return 4 * e / (1 + e) ** 2
+
+
+def sat_p(u, p):
+    """sat_p(u) = u / (1 + |u|^p)^(1/p)  (eq. 18).
+
+    |u|^p is taken as 0 at u = 0 by an if_else: p is a symbol, and the derivative of a^p
+    carries a^p log(a) (for p), which is 0 * -inf = NaN at a = 0 even with a zero seed; that
+    NaN reached the Jacobian (and so CVODES and ROS2) at every state of a posture."""
+    a = ca.fabs(u)
+    a_p = ca.if_else(a > 0, a ** p, 0)
+    return u / (1 + a_p) ** (1 / p)
+
+
+class OscillatorModel:
+    """Symbolic right-hand side and outputs of one oscillator variant for (n joints, H harmonics).
+
+    Attributes (CasADi Functions of (x, p)): ``rhs`` -> xdot; ``outputs`` -> the rows of
+    :data:`OUTPUT_NAMES` stacked (each n long, except the scalars V, W, phidot, dV_dt);
+    ``psi_terms`` -> (psi, psi_phi, diag psi_s1) for checks.
+    """
+
+    def __init__(self, n_joints: int, n_harmonics: int, variant: str = "eq11"):
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown variant {variant!r}; one of {VARIANTS}")
+        self.n, self.harmonics, self.variant = int(n_joints), int(n_harmonics), variant
+        self.layout = ParameterLayout(self.n, self.harmonics)
+        n = self.n
+        x = ca.SX.sym("x", 2 * n + 1)
+        p = ca.SX.sym("p", self.layout.size)
+        s1, s2, phi = x[:n], x[n:2 * n], x[2 * n]
+        sl = self.layout.slices
+        par = {k: p[v] for k, v in sl.items()}
+        A = ca.reshape(par["a"], n, self.harmonics)
+        Bc = ca.reshape(par["b"], n, self.harmonics)
+        f = fourier_series_sx(phi, par["a0"], A, Bc, par["w"])
+        fp = ca.jacobian(f, phi)
+        fpp = ca.jacobian(fp, phi)
+        B, K, D, gamma = par["B"], par["K"], par["D"], par["gamma"]
+        if variant == "unbounded":
+            e1, e2 = s1 - f, s2 - fp
+            s1dot = s2
+            s2dot = fpp - B * e2 - K * e1
+            W = ca.dot(e1, K * fp) + ca.dot(e2, fpp)
+            V = 0.5 * ca.dot(K * e1, e1) + 0.5 * ca.dot(e2, e2)
+            y, ydot, psi = s1, s2, fp
+            yddot = s2dot
+            bound_distance = ca.DM.inf(n)
+            psi_phi = ca.jacobian(psi, phi)
+            psi_s1 = ca.DM.zeros(n)
+        else:
+            c, dy, dv = par["center"], par["half_range"], par["velocity"]
+            r = (f - c) / dy
+            g_p = ca.atanh(r)
+            J_gp = dy * (1 - r**2)                       # dy (1 - tanh(g_p)^2)
+            t2 = ca.tanh(s2)
+            J_s1 = dy * sech2(s1)                        # dy (1 - tanh(s1)^2), no cancellation
+            u = (J_s1 / J_gp) * (fp / dv)                # tanh(g_v) = f' / dv
+            if variant == "eq11":
+                # eq. (11) is defined for |u| < 1, which condition (16) gives on the whole
+                # state space; the clamp only continues psi where rounding puts |u| on 1.
+                tanh_psi = ca.fmin(ca.fmax(u, -U_MAX), U_MAX)
+            else:
+                tanh_psi = sat_p(u, par["p"])
+            psi = ca.atanh(tanh_psi)
+            s1dot = dv * t2 / J_s1                       # (8a)
+            psi_phi = ca.jacobian(psi, phi)
+            psi_s1 = ca.diag(ca.jacobian(psi, s1))
+            e1, e2 = s1 - g_p, s2 - psi
+            s2dot = (psi_phi + ca.jtimes(psi, s1, s1dot) - B * e1 - K * e2
+                     - (D / B) * dv * (t2 - tanh_psi) / J_s1)          # (8b)
+            g_p_dot = fp / J_gp
+            W = ca.dot(D * e1 + B * e2, g_p_dot) + ca.dot(B * e1 + K * e2, psi_phi)
+            V = 0.5 * (ca.dot(D * e1, e1) + 2 * ca.dot(B * e1, e2) + ca.dot(K * e2, e2))
+            y, ydot, bound_distance = output_map(s1, s2, par)
+            yddot = dv * (1 - t2**2) * s2dot
+        phidot = 1 + gamma * W                                          # (8c)
+        # cse: AD of the Fourier series and of psi repeats subexpressions (about 20 % of the
+        # right-hand side with 8 harmonics); merging them changes no value, only the cost
+        xdot = ca.cse(ca.densify(ca.vertcat(s1dot, s2dot, phidot)))
+        dV_dt = ca.jtimes(V, x, xdot)
+        self.x, self.p, self.xdot = x, p, xdot
+        self.rhs = ca.Function("rhs", [x, p], [xdot], ["x", "p"], ["xdot"])
+        self.outputs = ca.Function(
+            "outputs", [x, p],
+            [ca.cse(ca.densify(ca.vertcat(y, ydot, yddot, e1, e2, V, W, psi, phidot, bound_distance,
+                                   dV_dt, f, fp)))],
+            ["x", "p"], ["out"])
+        self.psi_terms = ca.Function("psi_terms", [x, p], [ca.densify(v) for v in
+                                                           (psi, psi_phi, psi_s1)],
+                                     ["x", "p"], ["psi", "psi_phi", "psi_s1"])
+        self.desired = ca.Function("desired", [phi, p], [f, fp, fpp], ["phi", "p"],
+                                   ["f", "fp", "fpp"])
+
+    @property
+    def bounded(self) -> bool:
+        return self.variant != "unbounded"
+
+    @property
+    def state_size(self) -> int:
+        return 2 * self.n + 1
+
+    def output_slices(self) -> dict[str, slice]:
+        n, out, i = self.n, {}, 0
+        for name in OUTPUT_NAMES:
+            size = 1 if name in ("V", "W", "phidot", "dV_dt") else n
+            out[name] = slice(i, i + size)
+            i += size
+        return out
+
+    def evaluate_outputs(self, x: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """Outputs at states x of shape (N, 2n+1) with one parameter vector: arrays (N, ...)."""
+        x = np.atleast_2d(x)
+        res = np.asarray(self.outputs(x.T, p)).T
+        out = {}
+        for name, sl in self.output_slices().items():
+            block = res[:, sl]
+            out[name] = block[:, 0] if sl.stop - sl.start == 1 and name in (
+                "V", "W", "phidot", "dV_dt") else block
+        return out
+
+
+@functools.lru_cache(maxsize=64)
+def oscillator_model(n_joints: int, n_harmonics: int, variant: str = "eq11") -> OscillatorModel:
+    """The shared model for a shape and variant (built once per process)."""
+    return OscillatorModel(n_joints, n_harmonics, variant)
+
+
+def harmonics_bucket(n_harmonics: int) -> int:
+    """Models are shared by motions padded to the next power of two harmonics (0 stays 0)."""
+    if n_harmonics <= 0:
+        return 0
+    return 1 << (int(n_harmonics) - 1).bit_length()

@@ -1,0 +1,3 @@
+"""The cpgtool version, recorded in every output file."""
+
+__version__ = "0.1.0"

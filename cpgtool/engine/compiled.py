@@ -1,0 +1,180 @@
+"""Code generation of CasADi Functions to C, compiled once and cached on disk.
+
+Two consumers: CasADi's CVODES interface loads the library as an ``external`` Function (its
+Jacobian is generated alongside as ``jac_<name>``), and the online stepper calls a generated
+function directly through ctypes, with preallocated buffers, for microsecond-scale steps.
+
+The cache lives in ``$CPGTOOL_CACHE`` (default ``$XDG_CACHE_HOME/cpgtool``, else
+``~/.cache/cpgtool``), keyed by a hash of the generated source and compiler command, each
+library verified against its recorded digest before use. Set ``CPGTOOL_COMPILE=0`` to use
+CasADi's virtual machine instead (slower, same numbers to rounding); without a C compiler, or
+with an unusable cache, that happens anyway, with a warning.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
+
+
+def cache_dir() -> Path:
+    """``$CPGTOOL_CACHE``, else ``$XDG_CACHE_HOME/cpgtool``, else ``~/.cache/cpgtool``."""
+    if os.environ.get("CPGTOOL_CACHE"):
+        return Path(os.environ["CPGTOOL_CACHE"])
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
+    return base / "cpgtool"
+
+
+def compiler() -> str | None:
+    """The C compiler to use, or None where compilation is off or impossible."""
+    if os.environ.get("CPGTOOL_COMPILE", "1") == "0":
+        return None
+    cc = os.environ.get("CC", "cc")
+    return shutil.which(cc) or shutil.which("gcc")
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _cached(target: Path) -> bool:
+    """The cached library exists and matches the digest recorded when it was built."""
+    digest = target.with_suffix(".sha256")
+    try:
+        return target.is_file() and digest.read_text().strip() == _digest(target)
+    except OSError:
+        return False
+
+
+def _install(src: Path, target: Path) -> None:
+    fd, partial = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
+    os.close(fd)
+    shutil.copyfile(src, partial)
+    os.replace(partial, target)
+
+
+def _fall_back(message: str) -> None:
+    warnings.warn(f"{message}: cpgtool runs this model in CasADi's virtual machine (slower, "
+                  "same numbers to rounding)", RuntimeWarning, stacklevel=4)
+
+
+def compile_functions(name: str, functions: list[ca.Function],
+                      jacobians: tuple[str, ...] = ()) -> Path | None:
+    """Generate C for ``functions`` (plus the Jacobians of those named) and build a shared
+    library in the cache; return its path, or None (with a warning) where no compiler is
+    available or the library cannot be built or loaded.
+
+    The cache keeps ``<name>_<key>.c``, ``.h``, ``.so`` and ``.sha256`` (the digest of the
+    ``.so``) side by side; the key hashes the generated source, the compiler command and the
+    CasADi version. A library whose digest does not match (damaged, truncated) is rebuilt."""
+    cc = compiler()
+    if cc is None:
+        if os.environ.get("CPGTOOL_COMPILE", "1") != "0":
+            _fall_back("no C compiler found")
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_dir = Path(tmp)
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
+        for fn in functions:
+            cg.add(fn)
+            if fn.name() in jacobians:
+                cg.add(fn.jacobian())
+        cg.generate(str(tmp_dir) + os.sep)
+        src = tmp_dir / f"{name}.c"
+        code = src.read_bytes()
+        key = hashlib.sha256(code + " ".join((cc, *CFLAGS, ca.__version__)).encode())
+        target = cache_dir() / f"{name}_{key.hexdigest()[:20]}.so"
+        if _cached(target):
+            return target
+        out = tmp_dir / "out.so"
+        proc = subprocess.run([cc, *CFLAGS, str(src), "-o", str(out), "-lm"],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            _fall_back(f"compiling {name} failed ({proc.stderr.strip()[:300]})")
+            return None
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            _install(src, target.with_suffix(".c"))
+            _install(tmp_dir / f"{name}.h", target.with_suffix(".h"))
+            _install(out, target)
+            partial = target.with_suffix(".sha256.part")
+            partial.write_text(_digest(out) + "\n")
+            os.replace(partial, target.with_suffix(".sha256"))
+            ctypes.CDLL(str(target))
+        except OSError as err:
+            _fall_back(f"the compile cache {target.parent} is unusable ({err})")
+            return None
+        return target
+
+
+class CFunction:
+    """A generated CasADi function called through ctypes with fixed, preallocated buffers.
+
+    ``inputs[i]`` and ``outputs[j]`` are NumPy arrays (dense, column-major order of the
+    CasADi shapes) owned by this object: write the inputs, call, read the outputs.
+    """
+
+    def __init__(self, library: Path, fn: ca.Function):
+        self._lib = ctypes.CDLL(str(library))
+        name = fn.name()
+        self._fn = getattr(self._lib, name)
+        int_size = getattr(self._lib, f"{name}_casadi_int_size", None)
+        itype = ctypes.c_longlong
+        if int_size is not None and int_size() == 4:
+            itype = ctypes.c_int
+        for i in range(fn.n_in()):
+            if fn.sparsity_in(i).nnz() != fn.numel_in(i):
+                raise ValueError(f"{name}: input {i} is not dense")
+        for i in range(fn.n_out()):
+            if fn.sparsity_out(i).nnz() != fn.numel_out(i):
+                raise ValueError(f"{name}: output {i} is not dense")
+        self.inputs = [np.zeros(fn.numel_in(i)) for i in range(fn.n_in())]
+        self.outputs = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
+        dptr = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dptr * max(fn.sz_arg(), 1))(*[a.ctypes.data_as(dptr) for a in self.inputs])
+        self._res = (dptr * max(fn.sz_res(), 1))(*[r.ctypes.data_as(dptr) for r in self.outputs])
+        self._iw = (itype * max(fn.sz_iw(), 1))()
+        self._w = (ctypes.c_double * max(fn.sz_w(), 1))()
+        self._fn.restype = ctypes.c_int
+        self._fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res),
+                      ctypes.addressof(self._iw), ctypes.addressof(self._w), 0)
+
+        #: the bare call, returning the generated function's status (0 on success): no
+        #: Python frame, for loops where a call costs microseconds
+        self.call_status = functools.partial(self._fn, *self._args)
+
+    def __call__(self) -> None:
+        if self._fn(*self._args):
+            raise FloatingPointError("generated function reported an error")
+
+
+class VMFunction:
+    """The same calling convention as :class:`CFunction`, on CasADi's virtual machine."""
+
+    def __init__(self, fn: ca.Function):
+        self._fn = fn
+        self.inputs = [np.zeros(fn.numel_in(i)) for i in range(fn.n_in())]
+        self.outputs = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
+
+    def __call__(self) -> None:
+        res = self._fn.call(self.inputs)
+        for buf, r in zip(self.outputs, res, strict=True):
+            buf[:] = np.asarray(r).ravel(order="F")
+
+    def call_status(self) -> int:
+        self()
+        return 0

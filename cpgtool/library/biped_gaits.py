@@ -1,0 +1,486 @@
+"""ZMP-constrained Fourier gaits for the seven-link biped, by IPOPT over the coefficients.
+
+A gait is a truncated Fourier series of q(t) with the stride period 2T. The two steps of a
+stride are mirror images (imposed as linear constraints on the coefficients):
+
+    q(t + T) = S(q(t)),   S(q) = (theta5, 2pi - theta4, 2pi - theta3, 2pi - theta2, theta1, theta0)
+
+which is the same posture seen from the other foot. So the constraints are imposed on step 1
+only, t in [0, T), with foot 1 the stance foot at x = 0:
+
+- double support, t in [0, d T]: foot 2 flat and still at x_ankle = -L (heel, toe on the ground);
+- single support, t in (d T, T): foot 2 above the clearance profile c sin(pi s), s the
+  swing fraction (so strictly above the ground between lift-off and touch-down); by the
+  symmetry it lands flat L ahead of foot 1 at t = T;
+- zmp_x of eq. (21) inside the support polygon by a margin: [-b1, b2] in single support, from
+  the rear heel to the front toe in double support;
+- every coordinate inside the paper's bounds by a margin, knee flexion in [5, 100] deg, speeds
+  under a fraction of 180 deg/s, and condition (16) with a margin.
+
+The objective is the mean squared joint acceleration plus a torso-upright term. The seed is the
+paper's construction: a ZMP path through the feet, the centre of mass from the cart-table
+model (eq. 20: g zmp = g x - h xdd, solved periodically), the hip on it at constant height, a
+swing-foot path, and two-link inverse kinematics of both legs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from cpgtool.core.motion import Motion
+from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_model
+
+DEG = np.pi / 180
+LOWER = np.radians([0, 0, 90, 180, 0, 60])
+UPPER = np.radians([180, 180, 270, 360, 180, 120])
+SPEED_LIMIT = np.radians(180.0)
+KNEE_FLEXION = (5 * DEG, 100 * DEG)      # the spec's range
+KNEE_FLEXION_NLP = (5.5 * DEG, 99.5 * DEG)  # imposed on the samples, inside it
+
+
+def mirror(q: np.ndarray) -> np.ndarray:
+    """S(q): the posture with the roles of the legs exchanged (works on (..., 6) arrays)."""
+    q = np.asarray(q, dtype=float)
+    return np.stack([q[..., 4], 2 * np.pi - q[..., 3], 2 * np.pi - q[..., 2],
+                     2 * np.pi - q[..., 1], q[..., 0], q[..., 5]], axis=-1)
+
+
+MIRROR_P = mirror(np.eye(6)) - mirror(np.zeros((1, 6)))   # S(q) = q @ MIRROR_P + MIRROR_C
+MIRROR_C = mirror(np.zeros(6))
+
+
+@dataclass(frozen=True)
+class GaitDesign:
+    """What one gait must satisfy, and how the problem is discretised."""
+
+    name: str
+    step_length: float
+    step_time: float
+    double_support: float = 0.3          # fraction of the step
+    harmonics: int = 12
+    samples: int = 80                    # per step, for the NLP
+    hip_height: float | None = None      # seed only
+    zmp_margin: float = 0.025            # m, NLP (acceptance: 0.02)
+    clearance: float = 0.025             # m at mid-swing, NLP (acceptance: 0.02)
+    foot_tolerance: float = 0.0004       # m, band of the rear heel's x in double support
+    foot_height_tolerance: float = 0.0004  # m, band of the rear heel's and toe's z
+    bound_margin: float = 3 * DEG
+    speed_fraction: float = 0.9
+    condition16_margin: float = 0.02
+    torso_weight: float = 10.0
+    hip_height_weight: float = 0.0       # objective weight on (z_hip - seed hip height)^2
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def stride(self) -> float:
+        return 2 * self.step_time
+
+
+def _fourier_rows(t, H, w):
+    """Rows [1, cos(k w t), sin(k w t)] and their first and second time derivatives."""
+    t = np.atleast_1d(t)[:, None]
+    k = np.arange(1, H + 1)[None, :]
+    c, s = np.cos(k * w * t), np.sin(k * w * t)
+    z = np.zeros((t.shape[0], 1))
+    kw = k * w
+    return (np.hstack([z + 1, c, s]), np.hstack([z, -kw * s, kw * c]),
+            np.hstack([z, -kw**2 * c, -kw**2 * s]))
+
+
+def coefficients_to_motion(C: np.ndarray, design: GaitDesign, meta: dict) -> Motion:
+    H = design.harmonics
+    return Motion.fourier(design.name, design.stride, C[:, 0], C[:, 1:H + 1], C[:, H + 1:],
+                          meta)
+
+
+# -- the paper's construction, used as the seed -------------------------------------------------
+def _two_link(base, target, l_a, l_b, forward_sign):
+    d = target - base
+    D = np.linalg.norm(d, axis=1)
+    D = np.minimum(D, 0.999 * (l_a + l_b))
+    alpha = np.arccos(np.clip((l_a**2 + D**2 - l_b**2) / (2 * l_a * D), -1, 1))
+    a1 = np.arctan2(d[:, 1], d[:, 0]) + forward_sign * alpha
+    mid = base + l_a * np.stack([np.cos(a1), np.sin(a1)], axis=1)
+    e = target - mid
+    a2 = np.arctan2(e[:, 1], e[:, 0])
+    return a1, a2
+
+
+def seed_hip_height(design: GaitDesign) -> float:
+    """The hip height of the seed: the recipe's, or 0.80 m lowered until the stance leg reaches
+    half a step ahead and behind with 4 % of its length to spare."""
+    g = GEOMETRY
+    if design.hip_height is not None:
+        return design.hip_height
+    return float(min(0.80, np.sqrt((0.96 * (g.shank + g.thigh)) ** 2
+                                   - (design.step_length / 2 + 0.05) ** 2)))
+
+
+def seed_samples(design: GaitDesign, n_stride: int = 256) -> np.ndarray:
+    """q over one stride (n_stride samples from t = 0) by the paper's construction."""
+    g = GEOMETRY
+    L, T, d = design.step_length, design.step_time, design.double_support
+    n = n_stride // 2
+    t = np.arange(n) * T / n
+    foot_mid = (g.toe - g.heel) / 2
+    s_ds = np.clip(t / (d * T), 0, 1)
+    blend = 0.5 - 0.5 * np.cos(np.pi * s_ds)
+    zmp = (-L + foot_mid) + L * blend
+    h = seed_hip_height(design)
+    com_h = h + 0.2
+    r = zmp - L * t / T
+    rk = np.fft.rfft(r)
+    k = np.arange(rk.size)
+    x_com = np.fft.irfft(rk / (1 + com_h / GRAVITY * (2 * np.pi * k / T) ** 2), n) + L * t / T
+    hip = np.stack([x_com, np.full(n, h)], axis=1)
+    s_sw = np.clip((t - d * T) / ((1 - d) * T), 0, 1)
+    foot_x = -L + 2 * L * (s_sw - np.sin(2 * np.pi * s_sw) / (2 * np.pi))
+    foot_z = 0.06 * (0.5 - 0.5 * np.cos(2 * np.pi * s_sw))
+    ankle1 = np.zeros((n, 2))
+    ankle2 = np.stack([foot_x, foot_z], axis=1)
+    aS1, aT1 = _two_link(ankle1, hip, g.shank, g.thigh, -1.0)
+    aT2, aS2 = _two_link(hip, ankle2, g.thigh, g.shank, +1.0)
+    aF2 = np.zeros(n)
+    q = np.stack([aS1, np.pi - (aT1 - aS1), aT2 - aT1, np.pi - (aS2 - aT2),
+                  aS2 + np.pi - aF2, np.full(n, np.pi / 2)], axis=1)
+    centre = (LOWER + UPPER) / 2
+    q = centre + np.mod(q - centre + np.pi, 2 * np.pi) - np.pi
+    return np.vstack([q, mirror(q)])
+
+
+def seed_coefficients(design: GaitDesign) -> np.ndarray:
+    q = seed_samples(design)
+    m = Motion.fit(design.name, q, design.stride, design.harmonics)
+    return np.hstack([m.a0[:, None], m.a, m.b])
+
+
+# -- the NLP ------------------------------------------------------------------------------------
+@dataclass
+class GaitSolution:
+    motion: Motion
+    seed: Motion
+    status: str
+    iterations: int
+    success: bool
+
+
+def sample_function(design: GaitDesign) -> ca.Function:
+    """Per sample (q, qd, qdd) of step 1 -> the constrained quantities and the cost term:
+    [zmp_x, heel2_x, heel2_z, toe2_z, q (6), qd (6), condition-16 margin (6),
+    heel1_x, heel1_z, toe1_z], cost. The feet are seen from foot 1 (at x = 0) and, the last
+    three, foot 1 from foot 2 (at x = -L): in double support both views must hold, which
+    bounds the relative rotation of the feet, not only their offsets."""
+    bm = biped_model()
+    q, qd, qdd = (ca.SX.sym(n, 6) for n in ("q", "qd", "qdd"))
+    fr = bm.frame_expression(q, 1, 0.0)
+    heel2, toe2 = fr[:, 2], fr[:, 3]
+    back = bm.frame_expression(q, 2, -design.step_length)
+    heel1, toe1 = back[:, 0], back[:, 1]
+    center, half = (LOWER + UPPER) / 2, (UPPER - LOWER) / 2
+    r = (q - center) / half
+    m16 = 1 - r**2 - ca.sqrt(qd**2 + 1e-12) / SPEED_LIMIT
+    out = ca.vertcat(bm.zmp_expression(q, qd, qdd, 1, 0.0), heel2[0], heel2[1], toe2[1],
+                     q, qd, m16, heel1[0], heel1[1], toe1[1])
+    hip_z = fr[1, 8]
+    cost = (ca.sumsqr(qdd) + design.torso_weight * (q[5] - np.pi / 2) ** 2
+            + design.hip_height_weight * (hip_z - seed_hip_height(design)) ** 2)
+    return ca.Function("gait_sample", [q, qd, qdd], [out, cost])
+
+
+def sample_bounds(design: GaitDesign, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds (N, 25) of the sample function's outputs at step times t."""
+    g = GEOMETRY
+    L, T, d = design.step_length, design.step_time, design.double_support
+    N = t.size
+    lo, hi = np.full((N, 25), -np.inf), np.full((N, 25), np.inf)
+    ds = t <= d * T + 1e-12
+    ss = ~ds
+    # at the end of double support the zero moment point must already be on the front foot
+    zmp_ds = t < d * T - 1e-12
+    lo[:, 0] = np.where(zmp_ds, -L - g.heel, -g.heel) + design.zmp_margin
+    hi[:, 0] = g.toe - design.zmp_margin
+    tol = design.foot_tolerance
+    s = np.clip((t - d * T) / ((1 - d) * T), 0, 1)
+    clearance = design.clearance * np.sin(np.pi * s)
+    lo[ds, 1], hi[ds, 1] = -L - g.heel - tol, -L - g.heel + tol
+    ztol = design.foot_height_tolerance
+    lo[ds, 2], hi[ds, 2] = -ztol, ztol
+    lo[ds, 3], hi[ds, 3] = -ztol, ztol
+    lo[ss, 2] = clearance[ss]
+    lo[ss, 3] = clearance[ss]
+    lo_q = LOWER + design.bound_margin
+    hi_q = UPPER - design.bound_margin
+    lo_q[1], hi_q[1] = np.pi - KNEE_FLEXION_NLP[1], np.pi - KNEE_FLEXION_NLP[0]
+    lo_q[3], hi_q[3] = np.pi + KNEE_FLEXION_NLP[0], np.pi + KNEE_FLEXION_NLP[1]
+    lo[:, 4:10], hi[:, 4:10] = lo_q, hi_q
+    vmax = design.speed_fraction * SPEED_LIMIT
+    lo[:, 10:16], hi[:, 10:16] = -vmax, vmax
+    lo[:, 16:22] = design.condition16_margin
+    lo[ds, 22], hi[ds, 22] = -g.heel - tol, -g.heel + tol
+    lo[ds, 23], hi[ds, 23] = -ztol, ztol
+    lo[ds, 24], hi[ds, 24] = -ztol, ztol
+    return lo, hi
+
+
+def _sample_map(rows_k: np.ndarray) -> ca.DM:
+    """A_k with z_k = (q, qd, qdd) = A_k vec(C): kron(Fourier rows at t_k, I_6), sparse."""
+    return ca.sparsify(ca.DM(np.kron(rows_k, np.eye(6))))
+
+
+def _block_hessian(design: GaitDesign, ncoef: int, rows: np.ndarray) -> ca.Function:
+    """The exact Hessian of the Lagrangian, assembled from per-sample blocks.
+
+    Sample k sees z_k = (q, qd, qdd) = A_k c with A_k = kron(rows_k, I_6) (c the column-major
+    coefficients), so H = sum_k A_k^T H_k A_k, with H_k the 18 x 18 Hessian of
+    lam_f cost_k / N + lam_k^T out_k (symbolic, per sample); the symmetry constraints are
+    linear and add nothing."""
+    N = rows.shape[0]
+    fn = sample_function(design)
+    z = ca.SX.sym("z", 18)
+    lam = ca.SX.sym("lam", fn.size1_out(0))
+    sigma = ca.SX.sym("sigma")
+    out, cost = fn(z[:6], z[6:12], z[12:])
+    Hk = ca.hessian(sigma * cost / N + ca.dot(lam, out), z)[0]
+    block = ca.Function("gait_hessian_block", [z, lam, sigma], [Hk]).map(N, "serial")
+    x = ca.MX.sym("x", 6 * ncoef)
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", 6 * ncoef + N * fn.size1_out(0))
+    C = ca.reshape(x, 6, ncoef)
+    Z = ca.vertcat(*(C @ ca.DM(rows[:, i, :].T) for i in range(3)))
+    Lam = ca.reshape(lam_g[6 * ncoef:], fn.size1_out(0), N)
+    Hs = block(Z, Lam, lam_f)
+    H = 0
+    for k in range(N):
+        A = _sample_map(rows[k])
+        H = H + A.T @ Hs[:, 18 * k:18 * (k + 1)] @ A
+    return ca.Function("hess_lag", [x, ca.MX.sym("p", 0), lam_f, lam_g], [ca.triu(H)],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
+def sample_times(design: GaitDesign) -> np.ndarray:
+    """Step-1 times where the NLP constrains the gait: a uniform grid over [0, T), refined to a
+    quarter interval around the end of double support and over the last two intervals up to
+    T itself (where the support polygon changes and the zero moment point moves fastest)."""
+    T, N = design.step_time, design.samples
+    h = T / N
+    tail = T - 2 * h + np.arange(1, 9) * h / 4
+    lift = design.double_support * T + np.arange(-4, 5) * h / 4
+    return np.unique(np.round(np.r_[np.arange(N) * h, tail, lift], 12))
+
+
+def _block_jacobian(design: GaitDesign, ncoef: int, rows: np.ndarray, sym: ca.DM
+                    ) -> ca.Function:
+    """The constraint Jacobian from per-sample blocks J_k A_k (see :func:`_block_hessian`),
+    below the constant Jacobian of the linear symmetry constraints."""
+    N = rows.shape[0]
+    fn = sample_function(design)
+    z = ca.SX.sym("z", 18)
+    out, _ = fn(z[:6], z[6:12], z[12:])
+    block = ca.Function("gait_jacobian_block", [z], [out, ca.jacobian(out, z)]).map(N, "serial")
+    x = ca.MX.sym("x", 6 * ncoef)
+    C = ca.reshape(x, 6, ncoef)
+    Z = ca.vertcat(*(C @ ca.DM(rows[:, i, :].T) for i in range(3)))
+    outs, Js = block(Z)
+    m = fn.size1_out(0)
+    blocks = [Js[:, 18 * k:18 * (k + 1)] @ _sample_map(rows[k]) for k in range(N)]
+    g = ca.vertcat(sym @ x - _symmetry_offset(ncoef), ca.vec(outs))
+    J = ca.vertcat(sym, *blocks)
+    assert J.shape == (6 * ncoef + N * m, 6 * ncoef)
+    return ca.Function("jac_g", [x, ca.MX.sym("p", 0)], [g, J], ["x", "p"], ["g", "jac_g_x"])
+
+
+def _symmetry_matrix(H: int) -> ca.DM:
+    """The linear map c -> vec((-1)^k a_k - P a_k) of the step symmetry (c = vec(C))."""
+    ncoef = 2 * H + 1
+    sign = np.r_[1.0, (-1.0) ** np.arange(1, H + 1), (-1.0) ** np.arange(1, H + 1)]
+    P = MIRROR_P.T
+    return ca.sparsify(ca.DM(np.kron(np.diag(sign), np.eye(6)) - np.kron(np.eye(ncoef), P)))
+
+
+def _symmetry_offset(ncoef: int) -> ca.DM:
+    return ca.DM(np.r_[MIRROR_C, np.zeros(6 * (ncoef - 1))])
+
+
+def design_gait(design: GaitDesign) -> GaitSolution:
+    """Solve the gait NLP of the module docstring: MX over a mapped SX sample function, with
+    the exact Hessian and constraint Jacobian assembled from per-sample SX blocks."""
+    H = design.harmonics
+    w = 2 * np.pi / design.stride
+    ncoef = 2 * H + 1
+    C = ca.MX.sym("C", 6, ncoef)
+    t = sample_times(design)
+    N = t.size
+    F0, F1, F2 = _fourier_rows(t, H, w)
+    fn = sample_function(design).map(N, "serial")
+    out, cost = fn(C @ ca.DM(F0.T), C @ ca.DM(F1.T), C @ ca.DM(F2.T))
+    lo, hi = sample_bounds(design, t)
+    # symmetry between the steps: (-1)^k a_k = P a_k, a0 = P a0 + c (linear in vec(C))
+    sym = _symmetry_matrix(H)
+    g = ca.vertcat(sym @ ca.vec(C) - _symmetry_offset(ncoef), ca.vec(out))
+    lbg = np.concatenate([np.zeros(6 * ncoef), lo.T.ravel(order="F")])
+    ubg = np.concatenate([np.zeros(6 * ncoef), hi.T.ravel(order="F")])
+    nlp = {"x": ca.vec(C), "f": ca.sum2(cost) / N, "g": g}
+    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            "ipopt.max_iter": 3000, "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6,
+            "ipopt.mu_strategy": "adaptive",
+            "hess_lag": _block_hessian(design, ncoef, np.stack([F0, F1, F2], axis=1)),
+            "jac_g": _block_jacobian(design, ncoef, np.stack([F0, F1, F2], axis=1), sym)}
+    solver = ca.nlpsol("gait", "ipopt", nlp, opts)
+    C0 = seed_coefficients(design)
+    res = solver(x0=C0.ravel(order="F"), lbg=lbg, ubg=ubg)
+    st = solver.stats()
+    Copt = np.asarray(res["x"]).reshape(6, ncoef, order="F")
+    meta = {"solver_status": st["return_status"], "iterations": st["iter_count"]}
+    seed = coefficients_to_motion(C0, design, {})
+    return GaitSolution(coefficients_to_motion(Copt, design, meta), seed, st["return_status"],
+                        st["iter_count"], bool(st["success"]))
+
+
+# -- verification on a dense grid ----------------------------------------------------------------
+def support_polygon(t: np.ndarray, design: GaitDesign) -> tuple[np.ndarray, np.ndarray]:
+    """(rear, front) x of the support polygon over the stride: step 1 stance foot 1 at 0, step 2
+    stance foot 2 at L; double support spans from the rear heel to the front toe."""
+    g = GEOMETRY
+    L, T, d = design.step_length, design.step_time, design.double_support
+    tau = np.mod(t, 2 * T)
+    second = tau >= T
+    local = tau - T * second
+    base = np.where(second, L, 0.0)
+    ds = local <= d * T
+    rear = base - g.heel - np.where(ds, L, 0.0)
+    front = base + g.toe
+    return rear, front
+
+
+def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict:
+    """Frames, zero moment points (both ways) and the support polygon over one stride, world
+    frame fixed on foot 1 at x = 0 (step 1) and foot 2 at x = L (step 2)."""
+    bm = biped_model()
+    T, L = design.step_time, design.step_length
+    t = np.arange(samples) * design.stride / samples
+    q, qd, qdd = motion.evaluate(t)
+    second = t >= T
+    out = {"t": t, "q": q, "qd": qd, "qdd": qdd, "second_step": second}
+    frames = {}
+    zmp = np.empty(samples)
+    zmp_c = np.empty(samples)
+    for stance, mask, x0 in ((1, ~second, 0.0), (2, second, L)):
+        fr = bm.frames(q[mask], stance, x0)
+        for name, v in fr.items():
+            frames.setdefault(name, np.empty((samples, 2)))[mask] = v
+        zmp[mask] = bm.zmp_point_mass(q[mask], qd[mask], qdd[mask], stance, x0)
+        zmp_c[mask] = bm.zmp_centroidal(q[mask], qd[mask], qdd[mask], stance, x0)
+    out["frames"], out["zmp"], out["zmp_centroidal"] = frames, zmp, zmp_c
+    out["polygon"] = support_polygon(t, design)
+    return out
+
+
+def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict[str, float]:
+    """The acceptance margins of a stored gait (see the issue): distances in m, angles in deg."""
+    g = GEOMETRY
+    T, L, d = design.step_time, design.step_length, design.double_support
+    k = stride_kinematics(motion, design, samples)
+    t, fr = k["t"], k["frames"]
+    local = np.mod(t, T)
+    second = k["second_step"]
+
+    def foot(i):
+        heel, toe = fr[f"heel{i}"], fr[f"toe{i}"]
+        angle = np.degrees(np.arctan2(toe[:, 1] - heel[:, 1], toe[:, 0] - heel[:, 0]))
+        return heel, toe, angle
+
+    h1, t1, ang1 = foot(1)
+    h2, t2, ang2 = foot(2)
+    # foot 1 is down from its landing (t = 0) until it lifts (t = T + d T); foot 2 lands at T
+    down1 = (~second) | (local <= d * T)
+    dev1 = np.max(np.abs(np.c_[h1[down1] - [-g.heel, 0.0], t1[down1, 1]]))
+    down2_ds = (~second) & (local <= d * T)
+    dev2 = np.max(np.abs(np.c_[h2[down2_ds] - [-L - g.heel, 0.0], t2[down2_ds, 1]]))
+    still = max(dev1, dev2)
+    flat = max(np.abs(ang1[down1]).max(), np.abs(ang2[down2_ds]).max())
+    swing = (~second) & (local > d * T)
+    lowest = np.minimum(h2[swing, 1], t2[swing, 1])
+    s = (local[swing] - d * T) / ((1 - d) * T)
+    mid = np.abs(s - 0.5) < 0.02
+    # landing, seen from foot 1 (the frame before the switch of reference foot)
+    landing = second & (local <= d * T)
+    seen = biped_model().frames(k["q"][landing], 1, 0.0)
+    landing_error = np.max(np.abs(np.c_[seen["heel2"] - [L - g.heel, 0.0],
+                                        seen["toe2"][:, 1]]))
+    rear, front = k["polygon"]
+    zmp = k["zmp"]
+    zmp_margin = np.minimum(zmp - rear, front - zmp)
+    q, qd = k["q"], k["qd"]
+    bound_margin = np.degrees(np.minimum(q - LOWER, UPPER - q).min())
+    flex1 = np.degrees(np.pi - q[:, 1])
+    flex2 = np.degrees(q[:, 3] - np.pi)
+    center, half = (LOWER + UPPER) / 2, (UPPER - LOWER) / 2
+    m16 = 1 - ((q - center) / half) ** 2 - np.abs(qd) / SPEED_LIMIT
+    imin = int(np.argmin(zmp_margin))
+    return {
+        "samples": samples,
+        "stance_foot_still_max_deviation_m": float(still),
+        "stance_foot_flat_max_angle_deg": float(flat),
+        "swing_foot_min_height_m": float(lowest.min()),
+        "swing_foot_min_height_interior_m": float(lowest[(s > 0.02) & (s < 0.98)].min()),
+        "swing_foot_mid_swing_clearance_m": float(lowest[mid].min()),
+        "landing_error_m": float(landing_error),
+        "zmp_min_margin_m": float(zmp_margin.min()),
+        "zmp_min_margin_time_s": float(t[imin]),
+        "zmp_point_mass_vs_centroidal_max_m": float(np.abs(zmp - k["zmp_centroidal"]).max()),
+        "bound_min_margin_deg": float(bound_margin),
+        "max_speed_deg_s": float(np.degrees(np.abs(qd).max())),
+        "knee_flexion_min_deg": float(min(flex1.min(), flex2.min())),
+        "knee_flexion_max_deg": float(max(flex1.max(), flex2.max())),
+        "condition16_min_margin": float(m16.min()),
+    }
+
+
+ACCEPTANCE = {
+    "stance_foot_still_max_deviation_m": ("<=", 0.001),
+    "stance_foot_flat_max_angle_deg": ("<=", 0.5),
+    "swing_foot_min_height_m": (">", 0.0),
+    "swing_foot_mid_swing_clearance_m": (">=", 0.02),
+    "landing_error_m": ("<=", 0.001),
+    "zmp_min_margin_m": (">=", 0.02),
+    "bound_min_margin_deg": (">", 0.0),
+    "max_speed_deg_s": ("<", 180.0),
+    "knee_flexion_min_deg": (">=", 5.0),
+    "knee_flexion_max_deg": ("<=", 100.0),
+    "condition16_min_margin": (">=", 0.0),
+}
+
+
+def acceptance_failures(report: dict[str, float]) -> list[str]:
+    """The acceptance criteria of a gait that its verification report does not meet."""
+    ops = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal, ">": np.greater}
+    return [f"{key} = {report[key]:.4g} (needs {op} {limit:g})"
+            for key, (op, limit) in ACCEPTANCE.items() if not ops[op](report[key], limit)]
+
+
+def standing_posture(reference: np.ndarray, com_x: float | None = None
+                     ) -> tuple[np.ndarray, dict]:
+    """Both feet flat side by side, the centre of mass over the middle of the feet, knees bent
+    (flexion in the design range), as close as possible to ``reference`` (IPOPT)."""
+    bm = biped_model()
+    g = GEOMETRY
+    target = (g.toe - g.heel) / 2 if com_x is None else com_x
+    q = ca.SX.sym("q", 6)
+    zero = ca.SX.zeros(6)
+    cons = ca.vertcat(q[2] - np.pi, q[3] - (2 * np.pi - q[1]), q[4] - q[0],
+                      bm.zmp_expression(q, zero, zero, 1, 0.0) - target)
+    lo = LOWER + 3 * DEG
+    hi = UPPER - 3 * DEG
+    lo[1], hi[1] = np.pi - KNEE_FLEXION_NLP[1], np.pi - KNEE_FLEXION_NLP[0]
+    lo[3], hi[3] = np.pi + KNEE_FLEXION_NLP[0], np.pi + KNEE_FLEXION_NLP[1]
+    solver = ca.nlpsol("stand", "ipopt", {"x": q, "f": ca.sumsqr(q - reference), "g": cons},
+                       {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                        "ipopt.tol": 1e-12})
+    res = solver(x0=np.clip(reference, lo, hi), lbx=lo, ubx=hi, lbg=0, ubg=0)
+    st = solver.stats()
+    return np.asarray(res["x"]).ravel(), {"solver_status": st["return_status"],
+                                          "iterations": st["iter_count"],
+                                          "success": bool(st["success"])}

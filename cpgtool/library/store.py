@@ -1,0 +1,290 @@
+"""Motion libraries in self-describing HDF5 files.
+
+Schema, format version 1 (documented in ``docs/library_format.md``)::
+
+    /                       attrs: format, format_version, name, robot, description, units (JSON),
+                                   series (the Fourier convention), recipe (TOML text),
+                                   recipe_sha256, software (JSON versions)
+    /joints/names           joint names (strings), library order
+    /joints/lower, upper    position bounds, rad            attrs: units
+    /joints/velocity_limit  speed limits, rad/s             attrs: units
+    /motions/<name>         attrs: kind ("fourier" | "constant"), nominal_period (s, NaN for
+                                   a posture), n_harmonics, index (library order), description,
+                                   provenance (JSON: how it was made, solver status, errors)
+        a0 (n), a (n, H), b (n, H)                  Fourier coefficients, rad
+        preview/phase (N), q, dq, ddq (N, n)        the series sampled over one nominal period
+        condition16/margin (n), phase (n)            worst margin of (16) per joint and where,
+                                                     at the nominal period; attrs: holds, period
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cpgtool.core.atomic_files import atomic_path
+from cpgtool.core.conditions import check_motion
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.limits import JointLimits
+from cpgtool.core.motion import CONSTANT, FOURIER, Motion
+
+FORMAT = "cpgtool.motion_library"
+FORMAT_VERSION = 1
+PREVIEW_SAMPLES = 200
+UNITS = {"position": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "time": "s",
+         "phase": "s"}
+SERIES = ("f(phi) = a0 + sum_{k=1..H} a_k cos(2 pi k phi / T) + b_k sin(2 pi k phi / T), "
+          "phi in s; played with period T (nominal T_n unless a schedule says otherwise)")
+
+
+def software_versions() -> dict[str, str]:
+    import casadi
+    import h5py
+    import pinocchio
+
+    from cpgtool.core.version import __version__
+    return {"cpgtool": __version__, "casadi": casadi.__version__,
+            "pinocchio": pinocchio.__version__, "numpy": np.__version__,
+            "h5py": h5py.__version__, "python": platform.python_version()}
+
+
+def canonical_json(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=_jsonable)
+
+
+def _jsonable(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"not JSON serialisable: {type(v).__name__}")
+
+
+class MotionLibrary:
+    """A set of motions for one robot's joints, with their bounds and speed limits."""
+
+    def __init__(self, name: str, robot: str, limits: JointLimits,
+                 motions: Mapping[str, Motion] | list[Motion], *, description: str = "",
+                 recipe: str = "", metadata: Mapping[str, Any] | None = None):
+        self.name, self.robot, self.limits = name, robot, limits
+        items = list(motions.values()) if isinstance(motions, Mapping) else list(motions)
+        self._motions: dict[str, Motion] = {}
+        for m in items:
+            if m.name in self._motions:
+                raise CpgtoolError(f"motion {m.name!r} appears twice", field="motions")
+            if m.n_joints != limits.n:
+                raise CpgtoolError(f"motion has {m.n_joints} joints, the library {limits.n}",
+                                   field=f"motions/{m.name}")
+            self._motions[m.name] = m
+        self.description, self.recipe = description, recipe
+        self.metadata = dict(metadata or {})
+
+    # -- access -------------------------------------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        return list(self._motions)
+
+    def __getitem__(self, name: str) -> Motion:
+        try:
+            return self._motions[name]
+        except KeyError:
+            known = ", ".join(self._motions)
+            raise CpgtoolError(f"unknown motion {name!r} (library has: {known})",
+                               field="motion") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._motions
+
+    def __iter__(self) -> Iterator[Motion]:
+        return iter(self._motions.values())
+
+    def __len__(self) -> int:
+        return len(self._motions)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.limits.names)
+
+    @property
+    def lower(self) -> np.ndarray:
+        return self.limits.lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self.limits.upper
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        return self.limits.velocity
+
+    @property
+    def max_harmonics(self) -> int:
+        return max((m.n_harmonics for m in self), default=0)
+
+    # -- files --------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the library atomically (a temporary file renamed into place)."""
+        import h5py
+
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True) as h5:
+                self._write(h5)
+        return path
+
+    def _write(self, h5) -> None:
+        def dset(group, name, data, **attrs):
+            d = group.create_dataset(name, data=np.asarray(data, dtype=float),
+                                     track_times=False)
+            for k, v in attrs.items():
+                d.attrs[k] = v
+            return d
+
+        root = h5.attrs
+        root["format"] = FORMAT
+        root["format_version"] = FORMAT_VERSION
+        root["name"] = self.name
+        root["robot"] = self.robot
+        root["description"] = self.description
+        root["units"] = canonical_json(UNITS)
+        root["series"] = SERIES
+        root["recipe"] = self.recipe
+        root["recipe_sha256"] = hashlib.sha256(self.recipe.encode()).hexdigest()
+        root["software"] = canonical_json(self.metadata.get("software", software_versions()))
+        root["metadata"] = canonical_json({k: v for k, v in self.metadata.items()
+                                           if k != "software"})
+        joints = h5.create_group("joints", track_order=True)
+        joints.create_dataset("names", data=np.array(self.joint_names, dtype=object),
+                              dtype=_str_dtype(), track_times=False)
+        dset(joints, "lower", self.lower, units="rad")
+        dset(joints, "upper", self.upper, units="rad")
+        dset(joints, "velocity_limit", self.velocity_limit, units="rad/s")
+        motions = h5.create_group("motions", track_order=True)
+        for index, m in enumerate(self):
+            g = motions.create_group(m.name, track_order=True)
+            g.attrs["kind"] = m.kind
+            g.attrs["nominal_period"] = np.nan if m.nominal_period is None else m.nominal_period
+            g.attrs["n_harmonics"] = m.n_harmonics
+            g.attrs["index"] = index
+            g.attrs["description"] = str(m.metadata.get("description", ""))
+            g.attrs["provenance"] = canonical_json({k: v for k, v in m.metadata.items()
+                                                    if k != "description"})
+            dset(g, "a0", m.a0, units="rad")
+            dset(g, "a", m.a, units="rad")
+            dset(g, "b", m.b, units="rad")
+            pv = g.create_group("preview", track_order=True)
+            phase = m.phase_grid(PREVIEW_SAMPLES)
+            f, df, ddf = m.evaluate(phase)
+            dset(pv, "phase", phase, units="s")
+            dset(pv, "q", f, units="rad")
+            dset(pv, "dq", df, units="rad/s")
+            dset(pv, "ddq", ddf, units="rad/s^2")
+            report = check_motion(m, self.limits)
+            c16 = g.create_group("condition16", track_order=True)
+            c16.attrs["holds"] = bool(report.condition16)
+            c16.attrs["period"] = np.nan if report.period is None else report.period
+            c16.attrs["definition"] = "m = 1 - ((f - y_avg)/dy)^2 - |f'|/dv, >= 0 where (16) holds"
+            dset(c16, "margin", [j.condition16_margin for j in report.joints])
+            dset(c16, "phase", [j.condition16_phase for j in report.joints], units="s")
+
+    @classmethod
+    def load(cls, path: str | Path) -> MotionLibrary:
+        """Read and check a library file; faults name the file and the field."""
+        import h5py
+
+        path = Path(path)
+        if not path.is_file():
+            raise CpgtoolError("no such file", file=str(path))
+        try:
+            h5 = h5py.File(path, "r")
+        except OSError as err:
+            raise CpgtoolError(f"not an HDF5 file ({err})", file=str(path)) from None
+        try:
+            with h5:
+                return cls._read(h5)
+        except CpgtoolError as err:
+            raise err.located(file=str(path)) from None
+        except (KeyError, ValueError, TypeError) as err:
+            raise CpgtoolError(f"malformed library ({err})", file=str(path)) from None
+
+    @classmethod
+    def _read(cls, h5) -> MotionLibrary:
+        def attr(obj, key, where):
+            if key not in obj.attrs:
+                raise CpgtoolError("missing attribute", field=f"{where}@{key}")
+            v = obj.attrs[key]
+            return v.decode() if isinstance(v, bytes) else v
+
+        def array(group, key, where, ndim):
+            if key not in group:
+                raise CpgtoolError("missing dataset", field=f"{where}/{key}")
+            v = np.asarray(group[key][()], dtype=float)
+            if v.ndim != ndim:
+                raise CpgtoolError(f"expected {ndim} dimension(s), got {v.ndim}",
+                                   field=f"{where}/{key}")
+            if not np.all(np.isfinite(v)):
+                raise CpgtoolError("contains NaN or inf", field=f"{where}/{key}")
+            return v
+
+        if attr(h5, "format", "/") != FORMAT:
+            raise CpgtoolError(f"not a cpgtool motion library (format {h5.attrs['format']!r})",
+                               field="/@format")
+        version = int(attr(h5, "format_version", "/"))
+        if version != FORMAT_VERSION:
+            raise CpgtoolError(f"format version {version} is not supported (this cpgtool "
+                               f"reads {FORMAT_VERSION})", field="/@format_version")
+        if "joints" not in h5:
+            raise CpgtoolError("missing group", field="/joints")
+        j = h5["joints"]
+        if "names" not in j:
+            raise CpgtoolError("missing dataset", field="/joints/names")
+        names = [n.decode() if isinstance(n, bytes) else str(n) for n in j["names"][()]]
+        lower, upper = array(j, "lower", "/joints", 1), array(j, "upper", "/joints", 1)
+        velocity = array(j, "velocity_limit", "/joints", 1)
+        try:
+            limits = JointLimits(lower, upper, velocity, names)
+        except CpgtoolError as err:
+            raise CpgtoolError(err.message, field=f"/joints/{err.field}") from None
+        if "motions" not in h5:
+            raise CpgtoolError("missing group", field="/motions")
+        motions = []
+        groups = sorted(h5["motions"].items(), key=lambda kv: int(kv[1].attrs.get("index", 0)))
+        for name, g in groups:
+            where = f"/motions/{name}"
+            kind = attr(g, "kind", where)
+            period = float(attr(g, "nominal_period", where))
+            meta = json.loads(attr(g, "provenance", where) or "{}")
+            desc = attr(g, "description", where) if "description" in g.attrs else ""
+            if desc:
+                meta["description"] = desc
+            a0 = array(g, "a0", where, 1)
+            a, b = array(g, "a", where, 2), array(g, "b", where, 2)
+            if a0.size != limits.n or a.shape[0] != limits.n or a.shape != b.shape:
+                raise CpgtoolError(f"coefficients do not match the {limits.n} joints",
+                                   field=f"{where}/a")
+            try:
+                if kind == FOURIER:
+                    m = Motion.fourier(name, period, a0, a, b, meta)
+                elif kind == CONSTANT:
+                    m = Motion.constant(name, a0, meta)
+                else:
+                    raise CpgtoolError(f"unknown kind {kind!r}", field=f"{where}@kind")
+            except CpgtoolError as err:
+                raise CpgtoolError(err.message, field=f"{where}") from None
+            motions.append(m)
+        meta = json.loads(attr(h5, "metadata", "/") or "{}")
+        meta["software"] = json.loads(attr(h5, "software", "/") or "{}")
+        return cls(str(attr(h5, "name", "/")), str(attr(h5, "robot", "/")), limits, motions,
+                   description=str(attr(h5, "description", "/")),
+                   recipe=str(attr(h5, "recipe", "/")), metadata=meta)
+
+
+def _str_dtype():
+    import h5py
+    return h5py.string_dtype(encoding="utf-8")

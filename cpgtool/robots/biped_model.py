@@ -1,0 +1,215 @@
+"""The seven-link planar biped of Table III in the paper's coordinates, on a pinocchio model.
+
+Coordinates q = [theta1, theta2, theta3, theta4, theta5, theta0] (``scenarios.md`` section B):
+absolute link directions follow from the stance foot, which is flat (a_F = 0) and fixes the
+world frame. :func:`to_pinocchio` maps (q, stance foot, stance ankle x) to the configuration of
+``robots/biped7.urdf`` (planar root at the hip: x, z, pitch; then hip, knee, ankle of each leg),
+symbolically, so velocities and accelerations follow by automatic differentiation.
+
+Zero moment point two ways: eq. (21) with point masses at the link centres (positions from
+the pinocchio model, generated into CasADi), and from pinocchio's rate of change of centroidal
+momentum with the full link inertias. Joint torques by RNEA on the floating model with the
+stance foot's ground wrench solved so that the root carries no force.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from cpgtool.robots.kinematics import CasadiKinematics
+from cpgtool.robots.shipped import load_model
+
+JOINT_NAMES = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta0")
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class BipedGeometry:
+    """Table III and the spec's choices (m, kg)."""
+
+    shank: float = 0.4428      # l1 = l3
+    thigh: float = 0.441       # l2 = l4
+    torso: float = 0.846       # l0
+    torso_com: float = 0.423   # above the hip
+    heel: float = 0.10         # b1, behind the ankle
+    toe: float = 0.205         # b2, ahead of the ankle
+    m_shank: float = 3.72
+    m_thigh: float = 8.0
+    m_torso: float = 46.24
+    m_foot: float = 1.16
+
+    @property
+    def total_mass(self) -> float:
+        return 2 * (self.m_shank + self.m_thigh + self.m_foot) + self.m_torso
+
+
+GEOMETRY = BipedGeometry()
+
+
+def _u(a):
+    return ca.vertcat(ca.cos(a), ca.sin(a))
+
+
+def absolute_angles(q, stance: int) -> dict:
+    """Directions (rad, counter-clockwise from +x) of the links, stance foot flat."""
+    t1, t2, t3, t4, t5, t0 = (q[i] for i in range(6))
+    if stance == 1:
+        aF1 = 0
+        aS1 = aF1 + t1
+        aT1 = aS1 + np.pi - t2
+        aT2 = aT1 + t3
+        aS2 = aT2 + np.pi - t4
+        aF2 = aS2 + np.pi - t5
+    elif stance == 2:
+        aF2 = 2 * np.pi
+        aS2 = aF2 - np.pi + t5
+        aT2 = aS2 - np.pi + t4
+        aT1 = aT2 - t3
+        aS1 = aT1 - np.pi + t2
+        aF1 = aS1 - t1
+    else:
+        raise ValueError("stance foot is 1 or 2")
+    return {"F1": aF1, "S1": aS1, "T1": aT1, "T2": aT2, "S2": aS2, "F2": aF2, "torso": t0}
+
+
+def points(q, stance: int, x0=0.0, g: BipedGeometry = GEOMETRY) -> dict:
+    """Joint and foot points (x, z) from the spec's formulas, stance ankle at (x0, 0)."""
+    a = absolute_angles(q, stance)
+    if stance == 1:
+        ankle1 = ca.vertcat(x0, 0)
+        knee1 = ankle1 + g.shank * _u(a["S1"])
+        hip = knee1 + g.thigh * _u(a["T1"])
+        knee2 = hip + g.thigh * _u(a["T2"])
+        ankle2 = knee2 + g.shank * _u(a["S2"])
+    else:
+        ankle2 = ca.vertcat(x0, 0)
+        knee2 = ankle2 - g.shank * _u(a["S2"])
+        hip = knee2 - g.thigh * _u(a["T2"])
+        knee1 = hip - g.thigh * _u(a["T1"])
+        ankle1 = knee1 - g.shank * _u(a["S1"])
+    return {"ankle1": ankle1, "knee1": knee1, "hip": hip, "knee2": knee2, "ankle2": ankle2,
+            "heel1": ankle1 - g.heel * _u(a["F1"]), "toe1": ankle1 + g.toe * _u(a["F1"]),
+            "heel2": ankle2 - g.heel * _u(a["F2"]), "toe2": ankle2 + g.toe * _u(a["F2"]),
+            "head": hip + g.torso * _u(a["torso"])}
+
+
+def to_pinocchio(q, stance: int, x0=0.0):
+    """The configuration of ``biped7.urdf``: [x_hip, z_hip, pitch, hip1, knee1, ankle1, hip2,
+    knee2, ankle2] (every revolute axis is -y, so angles are counter-clockwise)."""
+    a = absolute_angles(q, stance)
+    hip = points(q, stance, x0)["hip"]
+    t1, t2, t4, t5, t0 = q[0], q[1], q[3], q[4], q[5]
+    return ca.vertcat(hip[0], hip[1], t0 - np.pi / 2,
+                      a["T1"] - t0, t2 - np.pi, np.pi / 2 - t1,
+                      a["T2"] - t0 - np.pi, np.pi - t4, np.pi / 2 - t5)
+
+
+class BipedModel:
+    """The pinocchio biped with CasADi functions generated from it (see module docstring)."""
+
+    def __init__(self):
+        self.model = load_model("biped7")
+        self.data = self.model.createData()
+        self.kin = CasadiKinematics(self.model)
+        self.mass = float(sum(I.mass for I in self.model.inertias))
+        q, qd, qdd = (ca.SX.sym(n, 6) for n in ("q", "qd", "qdd"))
+        x0 = ca.SX.sym("x0")
+        self._map, self._zmp, self._frames = {}, {}, {}
+        for stance in (1, 2):
+            qp = to_pinocchio(q, stance, x0)
+            vp = ca.jtimes(qp, q, qd)
+            ap = ca.jtimes(vp, q, qd) + ca.jtimes(qp, q, qdd)
+            self._map[stance] = ca.Function(f"map{stance}", [q, qd, qdd, x0], [qp, vp, ap])
+            coms = self.point_masses(qp)
+            num = 0
+            den = 0
+            for m, c in coms:
+                v = ca.jtimes(c, q, qd)
+                acc = ca.jtimes(v, q, qd) + ca.jtimes(c, q, qdd)
+                num += m * ((acc[2] + GRAVITY) * c[0] - acc[0] * c[2])
+                den += m * (acc[2] + GRAVITY)
+            self._zmp[stance] = ca.Function(f"zmp{stance}", [q, qd, qdd, x0], [num / den])
+            frames = {}
+            for name in ("heel1", "toe1", "heel2", "toe2", "ankle1", "ankle2", "knee1",
+                         "knee2", "hip1"):
+                _, p = self.kin.placement(qp, name)
+                frames[name] = p[[0, 2]]
+            self._frames[stance] = ca.Function(f"frames{stance}", [q, x0],
+                                               [ca.horzcat(*frames.values())])
+            self.frame_names = tuple(frames)
+
+    def point_masses(self, qp) -> list[tuple[float, ca.SX]]:
+        """(mass, centre of mass in the world) of every body of the pinocchio model."""
+        placements = self.kin.joint_placements(qp)
+        out = []
+        for i in range(1, self.model.njoints):
+            inertia = self.model.inertias[i]
+            if inertia.mass > 0:
+                R, p = placements[i]
+                out.append((float(inertia.mass), p + R @ ca.DM(np.array(inertia.lever))))
+        return out
+
+    # -- symbolic -----------------------------------------------------------------------
+    def zmp_expression(self, q, qd, qdd, stance: int, x0=0.0):
+        """zmp_x of eq. (21) (point masses) as a CasADi expression."""
+        return self._zmp[stance](q, qd, qdd, x0)
+
+    def frame_expression(self, q, stance: int, x0=0.0):
+        """(2, 9) matrix of the (x, z) of heel1, toe1, heel2, toe2, ankle1, ankle2, knee1,
+        knee2, hip (pinocchio frames), as a CasADi expression."""
+        return self._frames[stance](q, x0)
+
+    # -- numeric, along arrays of samples (N, 6) ------------------------------------------
+    def zmp_point_mass(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
+        return np.asarray(self._zmp[stance](q.T, qd.T, qdd.T, x0)).ravel()
+
+    def frames(self, q, stance, x0=0.0) -> dict[str, np.ndarray]:
+        """Per frame name, an (N, 2) array of (x, z)."""
+        q = np.atleast_2d(q)
+        res = np.asarray(self._frames[stance].map(q.shape[0])(q.T, x0))
+        k = len(self.frame_names)
+        return {n: res[:, i::k].T for i, n in enumerate(self.frame_names)}
+
+    def pinocchio_state(self, q, qd, qdd, stance, x0=0.0):
+        qp, vp, ap = (np.asarray(v).ravel() for v in self._map[stance](q, qd, qdd, x0))
+        return qp, vp, ap
+
+    def zmp_centroidal(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
+        """zmp_x from pinocchio's centroidal momentum rate (full link inertias)."""
+        out = np.empty(len(q))
+        for k in range(len(q)):
+            qp, vp, ap = self.pinocchio_state(q[k], qd[k], qdd[k], stance, x0)
+            pin.computeCentroidalMomentumTimeVariation(self.model, self.data, qp, vp, ap)
+            pin.centerOfMass(self.model, self.data, qp, vp, ap)
+            c = self.data.com[0]
+            F = self.mass * self.data.acom[0] + self.mass * np.array([0, 0, GRAVITY])
+            dL_y = self.data.dhg.angular[1]
+            out[k] = c[0] - (dL_y + c[2] * F[0]) / F[2]
+        return out
+
+    def joint_torques(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
+        """Actuator torques (N m) of hip1, knee1, ankle1, hip2, knee2, ankle2, from RNEA with
+        the whole ground wrench on the stance foot (in double support this assigns it all to
+        the reference foot: the indeterminate split is not resolved)."""
+        foot = self.model.getFrameId(f"foot{stance}")
+        out = np.empty((len(q), 6))
+        for k in range(len(q)):
+            qp, vp, ap = self.pinocchio_state(q[k], qd[k], qdd[k], stance, x0)
+            tau = pin.rnea(self.model, self.data, qp, vp, ap)
+            pin.computeJointJacobians(self.model, self.data, qp)
+            pin.updateFramePlacements(self.model, self.data)
+            J = pin.getFrameJacobian(self.model, self.data, foot, pin.LOCAL_WORLD_ALIGNED)
+            Jc = J[[0, 2, 4], :]           # x, z force; moment about y, planar
+            f = np.linalg.solve(Jc[:, :3].T, tau[:3])
+            out[k] = (tau - Jc.T @ f)[3:]
+        return out
+
+
+@functools.lru_cache(maxsize=1)
+def biped_model() -> BipedModel:
+    return BipedModel()

@@ -1,0 +1,162 @@
+"""Switching schedules: which motion of a library the CPG tracks when, with which gains.
+
+TOML format (paths relative to the schedule file; see ``docs/schedule_format.md``)::
+
+    library = "../libraries/iiwa.h5"
+    duration = 120.0                # s
+    sample_rate = 100.0             # Hz, output grid
+    method = "cvodes"               # or "rk4" (fixed step, dt = 1 / step_rate)
+    [cpg]
+    B = 15.0                        # a number, or one per joint
+    K = 10.0
+    D = 25.0
+    gamma = 10.0
+    # p = 20                        # optional: eq. (17) instead of eq. (11)
+    [initial]
+    motion = "vertical_circle_center"   # at rest on a motion's posture at phase phi (0) ...
+    # y = [...]; ydot = [...]; phi = 0  # ... or an explicit robot state (rad, rad/s)
+    [[segment]]
+    start = 0.0
+    motion = "horizontal_circle"
+    period = 10.0                   # s; omit for the nominal period (or a posture)
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.fields import Fields, read_toml
+from cpgtool.core.gains import Gains
+from cpgtool.core.initial_state import state_from_robot
+from cpgtool.engine.integrator import Segment
+from cpgtool.library.store import MotionLibrary
+
+TOP_KEYS = {"library", "duration", "sample_rate", "method", "rtol", "atol", "step_rate",
+            "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin",
+            "comparison"}
+
+
+@dataclass
+class Schedule:
+    """A run of the CPG: a library, gains, an initial state and segments."""
+
+    library: MotionLibrary
+    gains: Gains
+    segments: list[Segment]
+    x0: np.ndarray
+    duration: float
+    sample_rate: float = 100.0
+    method: str = "cvodes"
+    rtol: float = 1e-10
+    atol: float = 1e-10
+    step_rate: float = 1000.0
+    title: str = ""
+    convergence_tolerance: float = 1e-3
+    path: Path | None = None
+    library_path: Path | None = None
+    initial: dict = field(default_factory=dict)
+    text: str = ""
+    comparison: dict | None = None
+
+    @property
+    def times(self) -> np.ndarray:
+        n = int(round(self.duration * self.sample_rate))
+        return np.arange(n + 1) / self.sample_rate
+
+    def input_hashes(self) -> dict[str, str]:
+        out = {}
+        if self.path is not None:
+            out[str(self.path)] = hashlib.sha256(self.path.read_bytes()).hexdigest()
+        if self.library_path is not None:
+            out[str(self.library_path)] = hashlib.sha256(
+                self.library_path.read_bytes()).hexdigest()
+        return out
+
+    @classmethod
+    def load(cls, path: str | Path, *, library: MotionLibrary | None = None) -> Schedule:
+        path = Path(path)
+        table, text = read_toml(path)
+        f = Fields(table, path)
+        f.reject_unknown(TOP_KEYS)
+        lib_path = None
+        if library is None:
+            lib_path = (path.parent / f.string("library")).resolve()
+            try:
+                library = MotionLibrary.load(lib_path)
+            except CpgtoolError as err:
+                raise CpgtoolError(f"library {lib_path}: {err.one_line()}", file=str(path),
+                                   field="library") from None
+        n = library.limits.n
+        duration = f.number("duration", positive=True)
+        cpg = f.subtable("cpg")
+        cpg.reject_unknown({"B", "K", "D", "gamma", "p"})
+        try:
+            gains = Gains(cpg.vector("B", n, allow_scalar=True),
+                          cpg.vector("K", n, allow_scalar=True),
+                          cpg.vector("D", n, allow_scalar=True),
+                          cpg.number("gamma", minimum=0.0),
+                          cpg.number("p", None, positive=True) if cpg.has("p") else None)
+            gains.check()
+        except CpgtoolError as err:
+            if err.file:
+                raise
+            raise CpgtoolError(err.message, file=str(path), field=err.field) from None
+        segments = []
+        for seg in f.tables("segment"):
+            seg.reject_unknown({"start", "motion", "period"})
+            name = seg.string("motion")
+            if name not in library:
+                raise seg.error(f"unknown motion {name!r} (library has: "
+                                f"{', '.join(library.names)})", "motion")
+            motion = library[name]
+            period = seg.number("period", None, positive=True) if seg.has("period") else None
+            if period is not None and motion.is_constant:
+                raise seg.error(f"{name} is a posture: it has no period", "period")
+            segments.append(Segment(seg.number("start", minimum=0.0), motion, period))
+        for i, (a, b) in enumerate(zip(segments, segments[1:], strict=False)):
+            if not b.start > a.start:
+                raise CpgtoolError(f"starts must increase ({a.start} then {b.start})",
+                                   file=str(path), field=f"segment[{i + 1}].start")
+        if segments[0].start != 0.0:
+            raise CpgtoolError("the first segment must start at 0", file=str(path),
+                               field="segment[0].start")
+        if segments[-1].start >= duration:
+            raise CpgtoolError(f"starts at {segments[-1].start} s, after the end ({duration} s)",
+                               file=str(path), field=f"segment[{len(segments) - 1}].start")
+        init = f.subtable("initial")
+        init.reject_unknown({"motion", "phase", "y", "ydot", "phi"})
+        clip = f.number("clip_margin", None, positive=True) if f.has("clip_margin") else None
+        phi0 = init.number("phi", 0.0)
+        try:
+            if init.has("motion"):
+                name = init.string("motion")
+                if name not in library:
+                    raise init.error(f"unknown motion {name!r}", "motion")
+                q, _, _ = library[name].evaluate([init.number("phase", 0.0)])
+                y0, v0 = q[0], np.zeros(n)
+                initial = {"motion": name}
+            else:
+                y0, v0 = init.vector("y", n), init.vector("ydot", n, np.zeros(n).tolist())
+                initial = {"y": y0.tolist(), "ydot": v0.tolist()}
+            x0 = state_from_robot(y0, v0, library.limits, phi0, clip_margin=clip)
+        except CpgtoolError as err:
+            if err.file:
+                raise
+            raise CpgtoolError(err.message, file=str(path), field=err.field) from None
+        method = f.string("method", "cvodes")
+        if method not in ("cvodes", "rk4"):
+            raise f.error(f"unknown method {method!r} (cvodes or rk4)", "method")
+        return cls(library=library, gains=gains, segments=segments, x0=x0, duration=duration,
+                   sample_rate=f.number("sample_rate", 100.0, positive=True), method=method,
+                   rtol=f.number("rtol", 1e-10, positive=True),
+                   atol=f.number("atol", 1e-10, positive=True),
+                   step_rate=f.number("step_rate", 1000.0, positive=True),
+                   title=f.string("title", ""),
+                   convergence_tolerance=f.number("convergence_tolerance", 1e-3, positive=True),
+                   path=path.resolve(), library_path=lib_path, initial=initial, text=text,
+                   comparison=table.get("comparison"))

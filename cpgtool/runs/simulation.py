@@ -1,0 +1,206 @@
+"""``cpgtool simulate``: run a schedule and write its trajectory, everything, and a summary."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cpgtool.core.atomic_files import atomic_path, write_text
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.gains import Gains
+from cpgtool.core.tables import write_table
+from cpgtool.engine.integrator import Integrator, Trajectory
+from cpgtool.library.store import canonical_json, software_versions
+from cpgtool.runs.schedule import Schedule
+
+
+def time_to_converge(t: np.ndarray, err: np.ndarray, tol: float, start: float) -> float:
+    """Time after ``start`` from which ``err`` stays under ``tol`` over the samples ``t``:
+    0 if it never reaches tol, NaN if it is still at or over tol on the last sample."""
+    above = np.flatnonzero(err >= tol)
+    if above.size == 0:
+        return 0.0
+    if above[-1] == err.size - 1:
+        return float("nan")
+    return float(t[above[-1] + 1] - start)
+
+
+@dataclass
+class SimulationResult:
+    """A simulated schedule: the trajectory plus the desired motion along it."""
+
+    schedule: Schedule
+    trajectory: Trajectory
+    desired: np.ndarray          # f(phi) of the active motion, (N, n)
+    desired_dot: np.ndarray      # f'(phi)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.trajectory.t
+
+    @property
+    def phi(self) -> np.ndarray:
+        return self.trajectory.phi
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.trajectory.y
+
+    @property
+    def ydot(self) -> np.ndarray:
+        return self.trajectory.ydot
+
+    @property
+    def joint_names(self) -> list[str]:
+        return self.schedule.library.joint_names
+
+    def tracking_error(self) -> np.ndarray:
+        """max over joints of |y - f(phi)| per sample (rad): distance to the desired orbit."""
+        return np.abs(self.y - self.desired).max(axis=1)
+
+    def summary(self) -> pd.DataFrame:
+        tr, sched = self.trajectory, self.schedule
+        lim = sched.library.limits
+        tol = sched.convergence_tolerance
+        err = self.tracking_error()
+        rows = []
+        for i, seg in enumerate(tr.segments):
+            idx = np.flatnonzero(tr.segment == i)
+            if idx.size == 0:
+                continue
+            end = tr.segments[i + 1].start if i + 1 < len(tr.segments) else sched.duration
+            bd = tr.bound_distance[idx]
+            k, j = np.unravel_index(np.argmin(bd), bd.shape)
+            ratio = np.abs(tr.ydot[idx]) / lim.velocity
+            conv = time_to_converge(tr.t[idx], err[idx], tol, seg.start)
+            rows.append({
+                "start": seg.start, "end": end, "motion": seg.motion.name,
+                "period": np.nan if seg.played_period is None else seg.played_period,
+                "closest_bound_distance_rad": float(bd.min()),
+                "closest_bound_joint": lim.names[j],
+                "closest_bound_time": float(tr.t[idx[k]]),
+                "peak_speed_ratio": float(ratio.max()),
+                "peak_speed_over_limit_rad_s": float((np.abs(tr.ydot[idx]) - lim.velocity).max()),
+                "converge_time_s": conv,
+                "convergence_tolerance_rad": tol,
+                "final_tracking_error_rad": float(err[idx[-1]]),
+                "final_phi_minus_t": float(tr.phi[idx[-1]] - tr.t[idx[-1]]),
+            })
+        return pd.DataFrame(rows)
+
+    def trajectory_table(self) -> pd.DataFrame:
+        cols = {"t": self.t, "phi": self.phi, "motion": self.trajectory.motion_names}
+        for j, name in enumerate(self.joint_names):
+            cols[name] = self.y[:, j]
+            cols[f"{name}_dot"] = self.ydot[:, j]
+        return pd.DataFrame(cols)
+
+    def provenance(self) -> dict:
+        s = self.schedule
+        return {"software": software_versions(), "inputs_sha256": s.input_hashes(),
+                "schedule": str(s.path) if s.path else None,
+                "library": str(s.library_path) if s.library_path else None,
+                "method": s.method, "rtol": s.rtol, "atol": s.atol,
+                "gains": {"B": s.gains.B, "K": s.gains.K, "D": s.gains.D,
+                          "gamma": s.gains.gamma, "p": s.gains.p},
+                "variant": self.trajectory.variant, "solver_stats": self.trajectory.stats}
+
+    def write(self, out: str | Path) -> list[Path]:
+        """trajectory.csv, summary.csv, run.h5 and provenance.json in ``out`` (atomically)."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = [out / "trajectory.csv", out / "summary.csv", out / "run.h5",
+                 out / "provenance.json"]
+        write_table(self.trajectory_table(), paths[0])
+        write_table(self.summary(), paths[1])
+        self._write_h5(paths[2])
+        write_text(paths[3], json.dumps(json.loads(canonical_json(self.provenance())),
+                                        indent=2, sort_keys=True) + "\n")
+        return paths
+
+    def _write_h5(self, path: Path) -> None:
+        import h5py
+
+        tr = self.trajectory
+        with atomic_path(path) as tmp, h5py.File(tmp, "w", libver=("earliest", "v110"),
+                                                 track_order=True) as h5:
+            h5.attrs["format"] = "cpgtool.run"
+            h5.attrs["format_version"] = 1
+            h5.attrs["schedule"] = self.schedule.text
+            h5.attrs["provenance"] = canonical_json(self.provenance())
+            h5.attrs["units"] = canonical_json({"t": "s", "phi": "s", "y": "rad",
+                                                "ydot": "rad/s", "yddot": "rad/s^2"})
+            h5.create_dataset("joint_names", data=np.array(self.joint_names, dtype=object),
+                              dtype=h5py.string_dtype(), track_times=False)
+            h5.create_dataset("motion_names", data=np.array([s.motion.name for s in
+                                                             tr.segments], dtype=object),
+                              dtype=h5py.string_dtype(), track_times=False)
+            arrays = {"t": tr.t, "x": tr.x, "segment": tr.segment, "desired": self.desired,
+                      "desired_dot": self.desired_dot,
+                      "segment_start": [s.start for s in tr.segments]}
+            arrays.update(tr.outputs)
+            for name, value in arrays.items():
+                h5.create_dataset(name, data=np.asarray(value), track_times=False)
+
+
+def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
+             ) -> SimulationResult:
+    """Run the schedule's segments from its initial state on its output grid."""
+    lib = schedule.library
+    integ = Integrator(lib.limits, schedule.gains, lib.max_harmonics)
+    if progress:
+        progress(f"simulating {schedule.duration:g} s, {len(schedule.segments)} segments, "
+                 f"{integ.variant}, {schedule.method}")
+    try:
+        traj = integ.run(schedule.segments, schedule.x0, schedule.times,
+                         method=schedule.method, rtol=schedule.rtol, atol=schedule.atol,
+                         dt=1.0 / schedule.step_rate)
+    except CpgtoolError as err:
+        raise err.located(file=None if schedule.path is None else str(schedule.path)) from None
+    desired = np.empty_like(traj.y)
+    desired_dot = np.empty_like(traj.y)
+    for i, seg in enumerate(traj.segments):
+        idx = np.flatnonzero(traj.segment == i)
+        f, df, _ = seg.motion.evaluate(traj.phi[idx], seg.period)
+        desired[idx], desired_dot[idx] = f, df
+    return SimulationResult(schedule, traj, desired, desired_dot)
+
+
+def load_result(run_dir: str | Path) -> SimulationResult:
+    """A written run back as a :class:`SimulationResult` (no re-integration): the schedule is
+    re-read from the path its provenance records, the arrays from ``run.h5``."""
+    import h5py
+
+    from cpgtool.core.errors import CpgtoolError
+    from cpgtool.core.oscillator import OUTPUT_NAMES
+    from cpgtool.engine.integrator import Trajectory
+
+    run_dir = Path(run_dir)
+    prov_path, h5_path = run_dir / "provenance.json", run_dir / "run.h5"
+    if not prov_path.is_file() or not h5_path.is_file():
+        raise CpgtoolError("not a run folder (needs provenance.json and run.h5)",
+                           file=str(run_dir))
+    prov = json.loads(prov_path.read_text())
+    sched_path = Path(prov.get("schedule") or "")
+    if not sched_path.is_file():
+        raise CpgtoolError(f"the run's schedule {sched_path} is gone", file=str(prov_path),
+                           field="schedule")
+    schedule = Schedule.load(sched_path)
+    g = prov["gains"]
+    gains = Gains(g["B"], g["K"], g["D"], g["gamma"], g["p"])
+    schedule = dataclasses.replace(schedule, gains=gains)
+    with h5py.File(h5_path, "r") as h5:
+        if h5.attrs.get("schedule") != schedule.text:
+            raise CpgtoolError("the schedule changed since this run was made: simulate again",
+                               file=str(sched_path))
+        outputs = {k: h5[k][()] for k in OUTPUT_NAMES}
+        traj = Trajectory(h5["t"][()], h5["x"][()], h5["segment"][()],
+                          tuple(schedule.segments), schedule.library.limits, schedule.gains,
+                          prov["variant"], outputs, prov.get("solver_stats", {}))
+        return SimulationResult(schedule, traj, h5["desired"][()], h5["desired_dot"][()])

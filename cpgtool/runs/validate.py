@@ -1,0 +1,99 @@
+"""``cpgtool validate``: a library (and a schedule) against the bounds, the speed limits,
+condition (16) and assumption A3.2, as one table with a verdict per row."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from cpgtool.core.conditions import check_motion
+from cpgtool.library.store import MotionLibrary
+from cpgtool.runs.schedule import Schedule
+
+
+@dataclass
+class ValidationReport:
+    motions: pd.DataFrame        # one row per motion, period and joint
+    gains: pd.DataFrame          # one row per joint (A3.2), empty without a schedule
+    relaxed: bool                # the schedule uses eq. (17)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.motions["ok"].all() and (self.gains.empty or self.gains["ok"].all()))
+
+    def failures(self) -> list[str]:
+        out = [f"{r.motion} (T = {r.period:g} s) joint {r.joint}: {r.verdict}"
+               for r in self.motions.itertuples() if not r.ok]
+        out += [f"gains joint {r.joint}: {r.verdict}" for r in self.gains.itertuples()
+                if not r.ok]
+        return out
+
+    def text(self) -> str:
+        deg = np.degrees
+        m = self.motions.copy()
+        table = pd.DataFrame({
+            "motion": m["motion"], "T (s)": m["period"].map(lambda v: f"{v:g}"),
+            "joint": m["joint"],
+            "bound margin (deg)": deg(np.minimum(m["lower_margin"], m["upper_margin"])).map(
+                lambda v: f"{v:.2f}"),
+            "peak speed (deg/s)": deg(m["peak_speed"]).map(lambda v: f"{v:.2f}"),
+            "limit (deg/s)": deg(m["speed_limit"]).map(lambda v: f"{v:.0f}"),
+            "(16) margin": m["condition16_margin"].map(lambda v: f"{v:.4f}"),
+            "at phase (s)": m["condition16_phase"].map(lambda v: f"{v:.3f}"),
+            "verdict": m["verdict"]})
+        parts = [table.to_string(index=False)]
+        if not self.gains.empty:
+            g = self.gains
+            parts.append(pd.DataFrame({
+                "joint": g["joint"], "B": g["B"], "K": g["K"], "D": g["D"],
+                "KD/B - B": g["a32_margin"].map(lambda v: f"{v:.4g}"),
+                "verdict": g["verdict"]}).to_string(index=False))
+        fails = self.failures()
+        parts.append("all checks hold" if not fails else
+                     f"{len(fails)} check(s) fail:\n  " + "\n  ".join(fails))
+        return "\n\n".join(parts)
+
+
+def validate(library: MotionLibrary, schedule: Schedule | None = None) -> ValidationReport:
+    """Every motion at its nominal period and at every period the schedule plays it."""
+    periods: dict[str, set] = {m.name: {m.nominal_period} for m in library}
+    relaxed = False
+    gains_rows = []
+    if schedule is not None:
+        relaxed = schedule.gains.p is not None
+        for seg in schedule.segments:
+            periods[seg.motion.name].add(seg.played_period)
+        g = schedule.gains.for_joints(library.limits.n)
+        margin = g.a32_margin()
+        for j, name in enumerate(library.joint_names):
+            ok = bool(g.B[j] > 0 and g.K[j] > 0 and g.D[j] > 0 and margin[j] > 0)
+            gains_rows.append({"joint": name, "B": g.B[j], "K": g.K[j], "D": g.D[j],
+                               "a32_margin": margin[j], "ok": ok,
+                               "verdict": "A3.2 holds" if ok else "A3.2 FAILS (K D <= B^2)"})
+    rows = []
+    for m in library:
+        for period in sorted(periods[m.name], key=lambda v: -1 if v is None else v):
+            rep = check_motion(m, library.limits, period)
+            for j, jc in enumerate(rep.joints):
+                problems = []
+                if jc.lower_margin <= 0 or jc.upper_margin <= 0:
+                    problems.append("leaves its bounds")
+                if jc.speed_margin <= 0:
+                    problems.append("over the speed limit")
+                c16 = jc.condition16
+                if not c16 and not relaxed:
+                    problems.append("breaks (16): needs eq. (17), set cpg.p")
+                verdict = "; ".join(problems) if problems else (
+                    "ok" if c16 else "breaks (16), eq. (17) in use")
+                rows.append({"motion": m.name,
+                             "period": np.nan if period is None else period,
+                             "joint": library.joint_names[j],
+                             "lower_margin": jc.lower_margin, "upper_margin": jc.upper_margin,
+                             "peak_speed": jc.peak_speed,
+                             "speed_limit": library.velocity_limit[j],
+                             "condition16_margin": jc.condition16_margin,
+                             "condition16_phase": jc.condition16_phase,
+                             "ok": not problems, "verdict": verdict})
+    return ValidationReport(pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed)

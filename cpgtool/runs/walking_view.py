@@ -1,0 +1,110 @@
+"""The biped seen walking: which foot stands, where, and the zero moment point against the
+support polygon, along any joint trajectory (the CPG output, or a library gait).
+
+Stance rule (documented in the README): while a gait of played stride period P is active, the
+phase phi of the oscillator says where in the stride the robot is: foot 1 stands for
+(phi mod P) < P/2, foot 2 otherwise, and the first fraction d of each step (d = the gait's
+double-support fraction) is double support. While a posture is active, the last stance foot
+keeps standing and both feet are taken as down (double support). The stance foot is flat on
+the ground; when the stance passes to the other foot, that foot's ankle x (seen from the old
+stance foot) becomes the new stance position. Support polygon: the stance foot [x - b1, x + b2]
+in single support; from the rear heel to the front toe in double support.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cpgtool.robots.biped_model import GEOMETRY, biped_model
+from cpgtool.runs.simulation import SimulationResult
+
+
+@dataclass
+class WalkingView:
+    t: np.ndarray
+    stance: np.ndarray          # 1 or 2 per sample
+    stance_x: np.ndarray        # x of the stance ankle (m)
+    double_support: np.ndarray  # bool
+    frames: dict                # name -> (N, 2) world (x, z)
+    zmp: np.ndarray             # eq. (21), world x (m)
+    rear: np.ndarray
+    front: np.ndarray
+
+    @property
+    def margin(self) -> np.ndarray:
+        """Signed distance of the zero moment point inside the support polygon (m)."""
+        return np.minimum(self.zmp - self.rear, self.front - self.zmp)
+
+    def outside_intervals(self) -> list[tuple[float, float]]:
+        """Time intervals where the zero moment point leaves the support polygon."""
+        out = self.margin < 0
+        intervals, start = [], None
+        for k, o in enumerate(out):
+            if o and start is None:
+                start = self.t[k]
+            if not o and start is not None:
+                intervals.append((float(start), float(self.t[k - 1])))
+                start = None
+        if start is not None:
+            intervals.append((float(start), float(self.t[-1])))
+        return intervals
+
+
+def gait_phase(motion, period, phi):
+    """(stance foot, in double support) per phase for a gait; None for a posture."""
+    if motion.is_constant:
+        return None
+    P = motion.period(period)
+    d = float(motion.metadata.get("design", {}).get("double_support", 0.0))
+    local = np.mod(phi, P)
+    stance = np.where(local < P / 2, 1, 2)
+    ds = np.mod(local, P / 2) <= d * P / 2
+    return stance, ds
+
+
+def walking_view(result: SimulationResult) -> WalkingView:
+    tr = result.trajectory
+    return view_of(tr.t, tr.y, tr.ydot, tr.yddot, tr.phi, tr.segment, tr.segments)
+
+
+def view_of(t, q, qd, qdd, phi, segment_index, segments) -> WalkingView:
+    bm = biped_model()
+    g = GEOMETRY
+    N = t.size
+    stance = np.empty(N, dtype=int)
+    ds = np.empty(N, dtype=bool)
+    last = 1
+    for i, seg in enumerate(segments):
+        idx = np.flatnonzero(segment_index == i)
+        if idx.size == 0:
+            continue
+        ph = gait_phase(seg.motion, seg.period, phi[idx])
+        if ph is None:
+            stance[idx], ds[idx] = last, True
+        else:
+            stance[idx], ds[idx] = ph
+        last = int(stance[idx[-1]])
+    stance_x = np.empty(N)
+    frames = {}
+    zmp = np.empty(N)
+    runs = np.flatnonzero(np.diff(stance)) + 1
+    bounds = np.r_[0, runs, N]
+    x0 = 0.0
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        s = int(stance[a])
+        if a > 0:
+            prev = int(stance[a - 1])
+            seen = bm.frames(q[a:a + 1], prev, stance_x[a - 1])
+            x0 = float(seen[f"ankle{s}"][0, 0])
+        stance_x[a:b] = x0
+        fr = bm.frames(q[a:b], s, x0)
+        for name, v in fr.items():
+            frames.setdefault(name, np.empty((N, 2)))[a:b] = v
+        zmp[a:b] = bm.zmp_point_mass(q[a:b], qd[a:b], qdd[a:b], s, x0)
+    rear = np.where(ds, np.minimum(frames["heel1"][:, 0], frames["heel2"][:, 0]),
+                    stance_x - g.heel)
+    front = np.where(ds, np.maximum(frames["toe1"][:, 0], frames["toe2"][:, 0]),
+                     stance_x + g.toe)
+    return WalkingView(t, stance, stance_x, ds, frames, zmp, rear, front)

@@ -1,0 +1,62 @@
+"""The house: layers in folders, imports only downwards, no import cycle between modules.
+
+The layers contract itself is import-linter's (``lint-imports`` in ``.ci/run``, the contract in
+``pyproject.toml``); these tests state the same from the import graph so a failure names the
+modules."""
+
+from __future__ import annotations
+
+import grimp
+
+LAYERS = ["cpgtool.cli", "cpgtool.reports", "cpgtool.figures", "cpgtool.runs",
+          "cpgtool.library", "cpgtool.robots", "cpgtool.engine", "cpgtool.core"]
+
+
+def _graph():
+    return grimp.build_graph("cpgtool", include_external_packages=False)
+
+
+def _layer(module: str) -> int | None:
+    for i, layer in enumerate(LAYERS):
+        if module == layer or module.startswith(layer + "."):
+            return i
+    return None
+
+
+def test_every_module_lives_in_a_layer_and_imports_only_downwards():
+    graph = _graph()
+    upward = []
+    for module in graph.modules:
+        here = _layer(module)
+        if module in ("cpgtool", "cpgtool.__main__"):
+            continue
+        assert here is not None, f"{module} is in no layer"
+        for target in graph.find_modules_directly_imported_by(module):
+            there = _layer(target)
+            if target == "cpgtool":
+                upward.append((module, target))
+            elif there is not None and there < here:
+                upward.append((module, target))
+    assert not upward, f"imports upwards (or of the package root): {upward}"
+
+
+def test_no_import_cycle_between_modules():
+    graph = _graph()
+    edges = {m: set(graph.find_modules_directly_imported_by(m)) for m in graph.modules}
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(node, path):
+        state[node] = 1
+        for nxt in sorted(edges.get(node, ())):
+            if state.get(nxt) == 1:
+                cycles.append(path[path.index(nxt):] + [nxt] if nxt in path else [node, nxt])
+            elif nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = 2
+
+    for module in sorted(edges):
+        if module not in state and module != "cpgtool":
+            visit(module, [module])
+    cycles = [c for c in cycles if "cpgtool" not in c]
+    assert not cycles, f"import cycles: {cycles[:5]}"
