@@ -1,13 +1,18 @@
 """``cpgtool reproduce``: every result of the paper into one folder.
 
-For each experiment of ``experiments/``: validate its library against its schedule, simulate,
-and report. With ``rebuild=True`` the libraries are first rebuilt from their recipes (about a
-minute for the biped); by default the committed libraries are used.
+For each experiment shipped in the package (``cpgtool/data/experiments``, the top-level
+``experiments/`` of a source checkout): validate its library against its schedule, simulate,
+and report. By default the shipped libraries are played. With ``rebuild=True`` the libraries
+are first rebuilt from their shipped recipes into ``OUT/libraries`` (about a minute for the
+biped) and the experiments, copied to ``OUT/experiments``, play those: nothing inside the
+installed package is written.
 """
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Callable
+from importlib import resources
 from pathlib import Path
 
 from cpgtool.core.atomic_files import write_text
@@ -16,23 +21,35 @@ from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulate_file import simulate_file
 from cpgtool.runs.validate import validate
 
-PROJECT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ("iiwa_rehab", "biped_walk", "biped_as_vs_aos")
-RECIPES = {"iiwa": "iiwa", "biped": "biped"}
+RECIPES = ("iiwa", "biped")
+
+
+def shipped_data(folder: str) -> Path:
+    """A folder of the package's shipped data: ``"experiments"`` or ``"libraries"``."""
+    return Path(str(resources.files("cpgtool") / "data" / folder))
 
 
 def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path | None = None,
               progress: Callable[[str], None] = print) -> list[Path]:
     out = Path(out)
-    exp_dir = experiments_dir or PROJECT / "experiments"
+    exp_dir = Path(experiments_dir) if experiments_dir else shipped_data("experiments")
     paths: list[Path] = []
     if rebuild:
         from cpgtool.library.build import build_library_file
 
-        for name in RECIPES.values():
-            progress(f"building libraries/{name}.h5")
-            build_library_file(PROJECT / "libraries" / f"{name}.toml",
-                               PROJECT / "libraries" / f"{name}.h5", progress)
+        recipes = shipped_data("libraries")
+        for name in RECIPES:
+            progress(f"building {out / 'libraries' / f'{name}.h5'}")
+            shutil.copyfile(recipes / f"{name}.toml", _writable(out / "libraries",
+                                                                f"{name}.toml"))
+            build_library_file(out / "libraries" / f"{name}.toml",
+                               out / "libraries" / f"{name}.h5", progress)
+            paths.append(out / "libraries" / f"{name}.h5")
+        for name in EXPERIMENTS:
+            shutil.copyfile(exp_dir / f"{name}.toml", _writable(out / "experiments",
+                                                                f"{name}.toml"))
+        exp_dir = out / "experiments"
     for name in EXPERIMENTS:
         schedule_path = exp_dir / f"{name}.toml"
         run_dir = out / name
@@ -47,3 +64,8 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
         progress(f"[{name}] reporting")
         paths += report(run_dir, run_dir, progress)
     return paths
+
+
+def _writable(folder: Path, name: str) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder / name
