@@ -132,3 +132,41 @@ def test_single_engine_sweep_rows_match_the_batched_ones(tmp_path, grid):
     for i in range(5):
         np.testing.assert_allclose(a[f"converge_time_s_{i}"], b[f"converge_time_s_{i}"],
                                    atol=0.02)
+
+
+def test_per_joint_gains_of_the_schedule_are_swept_per_joint(tmp_path):
+    """A schedule with per-joint gains, swept over gamma only, keeps every joint's gains (the
+    sweep once kept joint 0's value for all): rows agree with the single-run engine given the
+    schedule's own Gains, and differ from a run with joint 0's gains everywhere."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.integrator import Integrator
+    from cpgtool.runs.schedule import Schedule
+
+    text = SCHEDULE.read_text().replace('"../libraries/iiwa.h5"',
+                                        json.dumps(str(ROOT / "libraries" / "iiwa.h5")))
+    text = text.replace("B = 15.0\nK = 10.0\nD = 25.0",
+                        "B = [15.0, 12.0, 15.0, 9.0, 15.0, 15.0, 6.0]\nK = 10.0\n"
+                        "D = [25.0, 25.0, 30.0, 25.0, 25.0, 40.0, 25.0]")
+    sched_path = tmp_path / "per_joint.toml"
+    sched_path.write_text(text)
+    grid = tmp_path / "grid.toml"
+    grid.write_text("batch = 2\ndt = 0.005\n[parameters]\ngamma = [0.0, 10.0]\n")
+    plan = plan_sweep(sched_path, grid)
+    sched = Schedule.load(sched_path)
+    for spec in plan.specs:
+        assert spec["B"] == [15.0, 12.0, 15.0, 9.0, 15.0, 15.0, 6.0]
+        assert spec["D"] == [25.0, 25.0, 30.0, 25.0, 25.0, 40.0, 25.0]
+    rows = run_batch(str(plan.schedule_path), plan.settings, plan.specs)
+    lim = sched.library.limits
+    segments = [s for s in sched.segments]
+    for row, spec in zip(rows, plan.specs, strict=True):
+        assert json.loads(row["B"]) == spec["B"]
+        full = Gains(sched.gains.B, sched.gains.K, sched.gains.D, spec["gamma"])
+        joint0 = Gains(15.0, 10.0, 25.0, spec["gamma"], n=lim.n)
+        ref, wrong = (Integrator(lim, g, sched.library.max_harmonics).run(
+            segments, sched.x0, sched.times, rtol=1e-10, atol=1e-12) for g in (full, joint0))
+        assert row["closest_bound_distance_rad"] == pytest.approx(
+            float(ref.bound_distance.min()), abs=1e-5)
+        assert row["peak_acceleration_rad_s2"] == pytest.approx(
+            float(np.abs(ref.yddot).max()), rel=1e-3)
+        assert abs(float(np.abs(wrong.yddot).max()) - row["peak_acceleration_rad_s2"]) > 1e-2

@@ -43,6 +43,36 @@ class Gains:
         object.__setattr__(self, "gamma", g)
         object.__setattr__(self, "p", p)
 
+    FIELDS = ("B", "K", "D", "gamma", "p")
+
+    def to_dict(self) -> dict:
+        """The gains as JSON-ready data: B, K and D a number where every joint has the same
+        value, else a list per joint; gamma; p (None for eq. 11). Inverse: :meth:`from_dict`."""
+        def compact(v: np.ndarray):
+            return float(v[0]) if np.all(v == v[0]) else [float(x) for x in v]
+        return {"B": compact(self.B), "K": compact(self.K), "D": compact(self.D),
+                "gamma": self.gamma, "p": self.p}
+
+    @classmethod
+    def from_dict(cls, data, n: int | None = None, *, file: str | None = None,
+                  field: str = "gains") -> Gains:
+        """Gains from :meth:`to_dict`'s form; a missing, unknown or malformed entry raises a
+        located :class:`CpgtoolError` (``field.B`` and so on)."""
+        if not isinstance(data, dict):
+            raise CpgtoolError("must be a table of B, K, D, gamma, p", file=file, field=field)
+        unknown = sorted(set(data) - set(cls.FIELDS))
+        missing = [k for k in cls.FIELDS if k not in data]
+        if unknown or missing:
+            what = f"unknown {unknown}" if unknown else f"missing {missing}"
+            raise CpgtoolError(f"{what} (expected {list(cls.FIELDS)})", file=file, field=field)
+        try:
+            return cls(data["B"], data["K"], data["D"], data["gamma"], data["p"], n=n)
+        except CpgtoolError as err:
+            raise CpgtoolError(err.message, file=file,
+                               field=f"{field}.{(err.field or '').split('.')[-1]}") from None
+        except (TypeError, ValueError) as err:
+            raise CpgtoolError(f"not numbers ({err})", file=file, field=field) from None
+
     @property
     def n(self) -> int:
         return self.B.size

@@ -107,8 +107,7 @@ class SimulationResult:
                 "schedule": str(s.path) if s.path else None,
                 "library": str(s.library_path) if s.library_path else None,
                 "method": s.method, "rtol": s.rtol, "atol": s.atol,
-                "gains": {"B": s.gains.B, "K": s.gains.K, "D": s.gains.D,
-                          "gamma": s.gains.gamma, "p": s.gains.p},
+                "gains": s.gains.to_dict(),
                 "variant": self.trajectory.variant, "solver_stats": self.trajectory.stats}
 
     def write(self, out: str | Path) -> list[Path]:
@@ -192,8 +191,7 @@ def load_result(run_dir: str | Path) -> SimulationResult:
         raise CpgtoolError(f"the run's schedule {sched_path} is gone", file=str(prov_path),
                            field="schedule")
     schedule = Schedule.load(sched_path)
-    g = prov["gains"]
-    gains = Gains(g["B"], g["K"], g["D"], g["gamma"], g["p"])
+    gains = Gains.from_dict(prov.get("gains"), schedule.library.limits.n, file=str(prov_path))
     schedule = dataclasses.replace(schedule, gains=gains)
     with h5py.File(h5_path, "r") as h5:
         if h5.attrs.get("schedule") != schedule.text:

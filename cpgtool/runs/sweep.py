@@ -111,8 +111,7 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path) -> SweepPlan:
     params = f.subtable("parameters", {})
     params.reject_unknown(set(PARAMETERS))
     g = sched.gains
-    base = {"B": float(g.B[0]), "K": float(g.K[0]), "D": float(g.D[0]), "gamma": g.gamma,
-            "p": g.p, "period_scale": 1.0}
+    base = {**g.to_dict(), "period_scale": 1.0}
     axes = {k: _values(params, k, s.runs, rng, s.samples) for k in PARAMETERS}
     if s.runs == "grid":
         names = [k for k in PARAMETERS if axes[k] is not None]
@@ -125,7 +124,7 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path) -> SweepPlan:
     specs = []
     for point in points:
         spec = {**base, **point}
-        gains = Gains(spec["B"], spec["K"], spec["D"], spec["gamma"], spec["p"], n=lim.n)
+        gains = _gains(spec, lim.n)
         problems = gains.problems()
         if problems:
             field, message = problems[0]
@@ -152,6 +151,18 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path) -> SweepPlan:
     return SweepPlan(schedule_path.resolve(), s, specs, inputs)
 
 
+def _gains(spec: dict, n: int) -> Gains:
+    return Gains.from_dict({k: spec[k] for k in Gains.FIELDS}, n)
+
+
+def _gain_cells(spec: dict) -> dict:
+    """The run's gains as table cells: a number, or a JSON list where joints differ."""
+    cells = {k: json.dumps(spec[k]) if isinstance(spec[k], list) else spec[k]
+             for k in ("B", "K", "D", "gamma")}
+    cells["p"] = np.nan if spec["p"] is None else spec["p"]
+    return cells
+
+
 def _segments(sched: Schedule, scale: float) -> list[Segment]:
     return [Segment(s.start, s.motion, None if s.motion.is_constant else
                     s.motion.period(s.period) * scale) for s in sched.segments]
@@ -167,7 +178,7 @@ def run_batch(schedule_path: str, settings: SweepSettings, specs: list[dict]) ->
     lim = lib.limits
     n = lim.n
     C = settings.batch
-    gains = [Gains(r["B"], r["K"], r["D"], r["gamma"], r["p"], n=n) for r in specs]
+    gains = [_gains(r, n) for r in specs]
     variant = variant_for(gains[0])
     steps = int(round(1.0 / (sched.sample_rate * settings.dt)))
     integ = BatchIntegrator(n, harmonics_bucket(lib.max_harmonics), variant, C, steps)
@@ -247,8 +258,7 @@ def run_batch(schedule_path: str, settings: SweepSettings, specs: list[dict]) ->
             phi_t = integ.state[:k_runs, -1] - t[k]
     rows = []
     for c, r in enumerate(specs):
-        row = {"run": r["run"], "key": r["key"], "B": r["B"], "K": r["K"], "D": r["D"],
-               "gamma": r["gamma"], "p": np.nan if r["p"] is None else r["p"],
+        row = {"run": r["run"], "key": r["key"], **_gain_cells(r),
                "period_scale": r["period_scale"], "variant": variant,
                "y0": json.dumps(r.get("y0")), "ydot0": json.dumps(r.get("ydot0")),
                "finite": bool(finite[c]),
@@ -376,7 +386,7 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     sched = Schedule.load(schedule_path)
     lib = sched.library
     lim = lib.limits
-    g = Gains(spec["B"], spec["K"], spec["D"], spec["gamma"], spec["p"], n=lim.n)
+    g = _gains(spec, lim.n)
     x0 = state_from_robot(spec["y0"], spec["ydot0"], lim) if "y0" in spec else sched.x0
     integ = Integrator(lim, g, lib.max_harmonics)
     tr = integ.run(_segments(sched, spec["period_scale"]), x0, sched.times,
@@ -384,8 +394,7 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     err = np.abs(tr.y - tr.f).max(axis=1)
     row = {"run": spec["run"], "key": spec["key"], "variant": tr.variant,
            "finite": bool(np.all(np.isfinite(tr.y))),
-           "B": spec["B"], "K": spec["K"], "D": spec["D"], "gamma": spec["gamma"],
-           "p": np.nan if spec["p"] is None else spec["p"], "period_scale": spec["period_scale"],
+           **_gain_cells(spec), "period_scale": spec["period_scale"],
            "y0": json.dumps(spec.get("y0")), "ydot0": json.dumps(spec.get("ydot0")),
            "closest_bound_distance_rad": float(tr.bound_distance.min()),
            "peak_speed_over_limit_rad_s": float((np.abs(tr.ydot) - lim.velocity).max()),
