@@ -6,6 +6,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cpgtool.core.tables import write_table
+from cpgtool.figures.arm import joints_figure, task_frame_figure
+from cpgtool.figures.biped import biped_figures
 from cpgtool.figures.condition16 import condition16_figure
 from cpgtool.runs.simulation import SimulationResult, load_result
 
@@ -19,25 +21,35 @@ def scheduled_periods(result: SimulationResult) -> dict[str, set]:
 
 def report_result(result: SimulationResult, out: str | Path,
                   progress: Callable[[str], None] = print) -> list[Path]:
-    """Figures (PNG and PDF) and tables for a run, chosen by the library's robot."""
+    """Figures (PNG and PDF) and tables for a run: the summary, the condition (16) region,
+    and the figure set of the kind of library (its builder's metadata; joints against time for
+    any other library)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lib = result.schedule.library
     paths = [write_table(result.summary(), out / "summary.csv")]
     progress("figure: condition (16) region")
     paths += condition16_figure(lib, out / "fig03_condition16", scheduled_periods(result))
-    if lib.robot == "iiwa14":
-        from cpgtool.figures.iiwa import flange_figure, joints_figure
+    figure_set = FIGURE_SETS.get(lib.metadata.get("builder"), joint_figures)
+    return paths + figure_set(result, out, progress)
 
-        progress("figure 7: joints")
-        paths += joints_figure(result, out / "fig07_joints")
-        progress("figure 8: flange path")
-        paths += flange_figure(result, out / "fig08_flange_path")
-    elif lib.robot == "biped7":
-        from cpgtool.figures.biped import biped_figures
 
-        paths += biped_figures(result, out, progress)
-    return paths
+def joint_figures(result: SimulationResult, out: Path, progress) -> list[Path]:
+    """Any library: joint positions and speeds against time, with the limits."""
+    progress("figure 7: joints")
+    return joints_figure(result, out / "fig07_joints")
+
+
+def arm_task_figures(result: SimulationResult, out: Path, progress) -> list[Path]:
+    """A library of task-space paths of an arm frame: joints, and the frame's path."""
+    frame = result.schedule.library.metadata["frame"]
+    paths = joint_figures(result, out, progress)
+    progress(f"figure 8: {frame} path")
+    return paths + task_frame_figure(result, out / "fig08_flange_path", frame)
+
+
+#: the figure set of a library, keyed by the builder its metadata records
+FIGURE_SETS = {"arm_circles": arm_task_figures, "biped_gaits": biped_figures}
 
 
 def report(run_dir: str | Path, out: str | Path | None = None,

@@ -50,8 +50,8 @@ def torque_norm(result: SimulationResult) -> np.ndarray:
     from cpgtool.robots.biped_model import biped_model
     from cpgtool.runs.walking_view import walking_view
 
-    if result.schedule.library.robot != "biped7":
-        raise CpgtoolError("the AS/AOS effort comparison needs the biped library",
+    if result.schedule.library.metadata.get("builder") != "biped_gaits":
+        raise CpgtoolError("the AS/AOS effort comparison needs a library of biped gaits",
                            field="comparison")
     view = walking_view(result)
     tr = result.trajectory

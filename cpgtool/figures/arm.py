@@ -1,5 +1,6 @@
-"""Figures of the iiwa rehabilitation run: Fig. 7 (joints against time) and Fig. 8 (the flange
-path from pinocchio along the CPG output, one panel per schedule interval)."""
+"""Figures of a run on an arm: joints against time (the paper's Fig. 7 for the iiwa) and the path
+of the library's task frame, from pinocchio along the CPG output, one panel per schedule
+interval (Fig. 8). The frame and the robot come from the library's metadata."""
 
 from __future__ import annotations
 
@@ -49,8 +50,9 @@ def flange_positions(model: pin.Model, frame: str, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def flange_figure(result: SimulationResult, stem, frame: str = "flange"):
-    """Fig. 8: flange path in Cartesian space per interval, previous and new desired paths."""
+def task_frame_figure(result: SimulationResult, stem, frame: str):
+    """Fig. 8: the path of ``frame`` in Cartesian space per interval, with the previous and new
+    desired paths."""
     from cpgtool.robots.shipped import load_model
 
     lib = result.schedule.library
