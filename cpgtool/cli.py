@@ -1,157 +1,237 @@
-"""The ``cpgtool`` command line: a thin layer over the library functions."""
+"""The ``cpgtool`` command line: a thin layer over the library functions.
+
+Exit status, for every command: 0 done; 1 a check failed (``validate``); 2 bad input (one line
+``error: FILE: FIELD: message`` on stderr, nothing written); 3 an internal error (a bug: one
+line, the traceback with ``CPGTOOL_DEBUG=1``); 130 interrupted (Ctrl-C, nothing half-written).
+"""
 
 from __future__ import annotations
 
-import functools
+import os
 import sys
+import traceback
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from typer.exceptions import TyperException
 
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.version import __version__
+
+EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  rich_markup_mode=None,
                   help="Bounded-output programmable CPG: libraries, validation, simulation.")
 
 
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"cpgtool {__version__}")
+        raise typer.Exit(EXIT_OK)
+
+
 @app.callback()
-def root() -> None:
-    """cpgtool: integrated programmable CPG with bounded output (Pasandi et al.)."""
+def root(
+    ctx: typer.Context,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress messages")] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="print the version and exit")] = False,
+) -> None:
+    """cpgtool: integrated programmable CPG with bounded output (Pasandi et al.).
+
+    Example: cpgtool simulate --schedule experiments/iiwa_rehab.toml --out results/iiwa"""
+    ctx.obj = {"quiet": quiet}
 
 
-def user_errors(fn):
-    """Turn a CpgtoolError into one line on stderr and exit status 1 (no traceback)."""
+def _progress(ctx: typer.Context) -> Callable[[str], None]:
+    if (ctx.obj or {}).get("quiet"):
+        return lambda message: None
+    return lambda message: typer.echo(message, err=True)
 
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except CpgtoolError as err:
-            typer.echo(f"error: {err.one_line()}", err=True)
-            raise typer.Exit(getattr(err, "exit_code", 1)) from None
 
-    return wrapper
+def _say(ctx: typer.Context, message: str) -> None:
+    if not (ctx.obj or {}).get("quiet"):
+        typer.echo(message)
 
 
 @app.command()
-@user_errors
-def demo(out: Annotated[Path, typer.Option(help="output folder")] = Path("results/demo")):
-    """Run the two-joint demonstration and write its figure (PNG and PDF)."""
+def demo(ctx: typer.Context,
+         out: Annotated[Path, typer.Option(help="output folder")] = Path("results/demo")):
+    """Run the two-joint demonstration and write its figure (PNG and PDF).
+
+    Example: cpgtool demo --out results/demo"""
+    from cpgtool.core.output_paths import check_output_folder
     from cpgtool.reports.demo import demo_figure, run_demo
 
+    check_output_folder(out)
     traj = run_demo()
     paths = demo_figure(traj, out / "demo")
-    typer.echo(f"closest approach to a bound: {traj.bound_distance.min():.3e} rad; "
-               f"peak |ydot|/limit: {(abs(traj.ydot) / traj.limits.velocity).max():.4f}")
+    _say(ctx, f"closest approach to a bound: {traj.bound_distance.min():.3e} rad; "
+              f"peak |ydot|/limit: {(abs(traj.ydot) / traj.limits.velocity).max():.4f}")
     for p in paths:
-        typer.echo(f"wrote {p}")
+        _say(ctx, f"wrote {p}")
 
 
 @app.command("build-library")
-@user_errors
 def build_library_cmd(
+    ctx: typer.Context,
     recipe: Annotated[Path, typer.Argument(help="recipe TOML, e.g. libraries/iiwa.toml")],
     out: Annotated[Path, typer.Option(help="library HDF5 to write")],
 ):
-    """Compute a motion library from a recipe into an HDF5 file (written atomically)."""
+    """Compute a motion library from a recipe into an HDF5 file (written atomically).
+
+    Example: cpgtool build-library libraries/iiwa.toml --out iiwa.h5"""
     import time
 
     from cpgtool.library.build import build_library_file
 
     t0 = time.perf_counter()
-    lib = build_library_file(recipe, out, progress=lambda m: typer.echo(m, err=True))
-    typer.echo(f"wrote {out}: {len(lib)} motions ({', '.join(lib.names)}) in "
-               f"{time.perf_counter() - t0:.1f} s")
+    lib = build_library_file(recipe, out, progress=_progress(ctx))
+    _say(ctx, f"wrote {out}: {len(lib)} motions ({', '.join(lib.names)}) in "
+              f"{time.perf_counter() - t0:.1f} s")
 
 
 @app.command()
 def validate(
+    ctx: typer.Context,
     library: Annotated[Path, typer.Argument(help="motion library (HDF5)")],
     schedule: Annotated[Path | None, typer.Option(help="schedule TOML to check too")] = None,
     csv: Annotated[Path | None, typer.Option(help="also write the table as CSV")] = None,
 ):
-    """Check a library (and a schedule): bounds, speeds, condition (16), A3.2.
+    """Check a library (and a schedule): bounds, speeds, condition (16), A3.2, and that the
+    stored preview samples match the coefficients.
 
-    Exit status 0 when every check holds, 1 when one fails, 2 on unreadable input."""
+    Exit status 0 when every check holds, 1 when one fails, 2 on unreadable input.
+    Example: cpgtool validate libraries/iiwa.h5 --schedule experiments/iiwa_rehab.toml"""
+    from cpgtool.core.output_paths import check_output_file
     from cpgtool.library.store import MotionLibrary
     from cpgtool.runs.schedule import Schedule
     from cpgtool.runs.validate import validate as run_validation
 
-    try:
-        lib = MotionLibrary.load(library)
-        sched = Schedule.load(schedule, library=lib) if schedule else None
-    except CpgtoolError as err:
-        typer.echo(f"error: {err.one_line()}", err=True)
-        raise typer.Exit(2) from None
+    if csv:
+        check_output_file(csv)
+    lib = MotionLibrary.load(library)
+    sched = Schedule.load(schedule, library=lib) if schedule else None
     report = run_validation(lib, sched)
     typer.echo(report.text())
     if csv:
         from cpgtool.core.tables import write_table
 
         write_table(report.motions, csv)
-    raise typer.Exit(0 if report.ok else 1)
+    raise typer.Exit(EXIT_OK if report.ok else EXIT_CHECK_FAILED)
 
 
 @app.command()
-@user_errors
 def simulate(
+    ctx: typer.Context,
     schedule: Annotated[Path, typer.Option(help="schedule TOML")],
     out: Annotated[Path, typer.Option(help="output folder")],
 ):
-    """Run the CPG through a schedule: trajectory.csv, summary.csv, run.h5, provenance.json."""
+    """Run the CPG through a schedule: trajectory.csv, summary.csv, run.h5, provenance.json.
+
+    Example: cpgtool simulate --schedule experiments/iiwa_rehab.toml --out results/iiwa"""
     from cpgtool.runs.simulate_file import simulate_file
 
-    for p in simulate_file(schedule, out, progress=lambda m: typer.echo(m, err=True)):
-        typer.echo(f"wrote {p}")
+    for p in simulate_file(schedule, out, progress=_progress(ctx)):
+        _say(ctx, f"wrote {p}")
 
 
 @app.command("report")
-@user_errors
 def report_cmd(
+    ctx: typer.Context,
     run: Annotated[Path, typer.Argument(help="a run folder written by cpgtool simulate")],
     out: Annotated[Path | None, typer.Option(help="where to write (default: the run)")] = None,
 ):
-    """Figures (PNG and PDF) and CSV tables of a run."""
+    """Figures (PNG and PDF) and CSV tables of a run.
+
+    Example: cpgtool report results/iiwa"""
     from cpgtool.reports.report import report
 
-    for p in report(run, out, progress=lambda m: typer.echo(m, err=True)):
-        typer.echo(f"wrote {p}")
+    for p in report(run, out, progress=_progress(ctx)):
+        _say(ctx, f"wrote {p}")
 
 
 @app.command()
-@user_errors
 def reproduce(
+    ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
     rebuild: Annotated[bool, typer.Option(help="rebuild the libraries first")] = False,
 ):
-    """Every result of the paper (validation, runs, figures, tables) into one folder."""
+    """Every result of the paper (validation, runs, figures, tables) into one folder.
+
+    Example: cpgtool reproduce --out results"""
     from cpgtool.reports.reproduce import reproduce as run_all
 
-    paths = run_all(out, rebuild=rebuild, progress=lambda m: typer.echo(m, err=True))
-    typer.echo(f"wrote {len(paths)} files under {out}")
+    paths = run_all(out, rebuild=rebuild, progress=_progress(ctx))
+    _say(ctx, f"wrote {len(paths)} files under {out}")
 
 
 @app.command()
-@user_errors
 def sweep(
+    ctx: typer.Context,
     schedule: Annotated[Path, typer.Option(help="schedule TOML")],
     grid: Annotated[Path, typer.Option(help="grid TOML (gains, gamma, p, periods, states)")],
     out: Annotated[Path, typer.Option(help="output folder (resumes what is there)")],
-    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address")] = None,
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address "
+                                                       "(tcp://HOST:PORT)")] = None,
     workers: Annotated[int | None, typer.Option(help="local processes (default: cores)")] = None,
+    yes: Annotated[bool, typer.Option("--yes", help="run a sweep above "
+                                                    "the size that needs confirming")] = False,
 ):
-    """Run a parameter sweep of a schedule: runs.parquet, runs.csv and summary figures."""
+    """Run a parameter sweep of a schedule: runs.parquet, runs.csv and summary figures.
+
+    Exit status 1 when a run's output is not finite.
+    Example: cpgtool sweep --schedule experiments/iiwa_rehab.toml
+    --grid experiments/iiwa_gamma_sweep.toml --out results/sweep"""
     from cpgtool.reports.sweep_report import sweep_report
 
     table = sweep_report(schedule, grid, out, scheduler=scheduler, workers=workers,
-                      progress=lambda m: typer.echo(m, err=True))
-    typer.echo(f"wrote {out / 'runs.parquet'} and {out / 'runs.csv'}: {len(table)} runs")
+                         confirmed=yes, progress=_progress(ctx))
+    _say(ctx, f"wrote {out / 'runs.parquet'} and {out / 'runs.csv'}: {len(table)} runs")
+    bad = int((~table["finite"].astype(bool)).sum())
+    if bad:
+        typer.echo(f"{bad} of {len(table)} runs are not finite (see runs.csv, column finite)",
+                   err=True)
+        raise typer.Exit(EXIT_CHECK_FAILED)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return its exit status.
+    This is the one error boundary: nothing escapes it but the status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if not argv:
+            argv = ["--help"]
+        status = app(args=argv, prog_name="cpgtool", standalone_mode=False)
+        return EXIT_OK if status is None else int(status)
+    except CpgtoolError as err:
+        typer.echo(f"error: {err.one_line()}", err=True)
+        return EXIT_BAD_INPUT
+    except typer.Exit as err:
+        return int(err.exit_code)
+    except TyperException as err:               # command-line usage: a missing option ...
+        typer.echo(f"error: {_one_line(err.format_message())} (see cpgtool "
+                   f"{argv[0] if argv and not argv[0].startswith('-') else ''} --help)"
+                   .replace("cpgtool  --help", "cpgtool --help"), err=True)
+        return EXIT_BAD_INPUT
+    except (KeyboardInterrupt, typer.Abort):
+        typer.echo("interrupted: nothing half-written is left", err=True)
+        return EXIT_INTERRUPTED
+    except Exception as err:  # the boundary: a bug, reported in one line
+        if os.environ.get("CPGTOOL_DEBUG"):
+            traceback.print_exc()
+        typer.echo(f"error: internal error ({type(err).__name__}: {_one_line(err)[:300]}); "
+                   "please report it with the command (CPGTOOL_DEBUG=1 shows the traceback)",
+                   err=True)
+        return EXIT_INTERNAL
 
 
 def main() -> None:
-    try:
-        app()
-    except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        sys.exit(130)
+    sys.exit(run())

@@ -7,6 +7,8 @@ options, deep TOML, sizes with no sanity check), run in-process through the CLI.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import shutil
 from pathlib import Path
@@ -14,9 +16,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from cpgtool.cli import app
+from cpgtool.cli import run
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "libraries" / "iiwa.h5"
@@ -25,8 +26,17 @@ GRID_TEXT = (ROOT / "experiments" / "iiwa_gamma_sweep.toml").read_text()
 RECIPE_TEXT = (ROOT / "libraries" / "iiwa.toml").read_text()
 
 
+class Result:
+    def __init__(self, exit_code, stdout, stderr):
+        self.exit_code, self.stdout, self.stderr, self.exception = exit_code, stdout, stderr, None
+
+
 def invoke(*args):
-    return CliRunner().invoke(app, [str(a) for a in args])
+    """The command line in-process, through the same boundary as ``cpgtool`` (``cli.run``)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = run([str(a) for a in args])
+    return Result(code, out.getvalue(), err.getvalue())
 
 
 def assert_input_error(result, file, out: Path | None = None, field: str | None = None):
@@ -248,7 +258,7 @@ def test_bad_sweep_options(work, option, value):
     out = work / "out"
     result = invoke("sweep", "--schedule", work / "schedule.toml", "--grid", work / "grid.toml",
                     "--out", out, option, value)
-    assert_input_error(result, option.lstrip("-"), out)
+    assert_input_error(result, option, out)
 
 
 def test_negative_seed_in_a_grid(work):

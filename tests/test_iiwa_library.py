@@ -12,7 +12,9 @@ import pinocchio as pin
 import pytest
 
 from cpgtool import CpgtoolError, check_motion
-from cpgtool.core.fields import Fields, read_toml
+from cpgtool.core.fields import Fields
+from cpgtool.core.hdf5_integrity import seal
+from cpgtool.core.input_files import read_toml
 from cpgtool.library.arm_circles import Circle
 from cpgtool.library.build import build_library_file
 from cpgtool.library.store import MotionLibrary
@@ -146,6 +148,7 @@ def corrupt_copy(tmp_path, edit):
     path.write_bytes(LIBRARY.read_bytes())
     with h5py.File(path, "r+") as h5:
         edit(h5)
+    seal(path)       # as if a faulty tool wrote it: the reader's structural checks must name it
     return path
 
 
@@ -168,11 +171,18 @@ def test_load_names_file_and_field_of_a_fault(tmp_path, edit, field):
     assert err.value.field == field
 
 
-def test_load_refuses_a_truncated_file(tmp_path):
+def test_load_refuses_a_truncated_or_edited_file_before_hdf5_reads_it(tmp_path):
     path = tmp_path / "cut.h5"
     path.write_bytes(LIBRARY.read_bytes()[:5000])
-    with pytest.raises(CpgtoolError, match="not an HDF5 file"):
+    with pytest.raises(CpgtoolError, match="damaged") as err:
         MotionLibrary.load(path)
+    assert err.value.file == str(path)
+    edited = tmp_path / "edited.h5"
+    edited.write_bytes(LIBRARY.read_bytes())
+    with h5py.File(edited, "r+") as h5:          # a valid HDF5 edit, not re-sealed
+        h5["motions/vertical_circle/b"][0, 0] = 0.5
+    with pytest.raises(CpgtoolError, match="SHA-256"):
+        MotionLibrary.load(edited)
 
 
 def test_save_is_atomic_even_when_the_process_is_killed(tmp_path):
@@ -203,7 +213,7 @@ def test_build_library_cli_reports_a_bad_recipe_in_one_line(tmp_path):
     out = tmp_path / "out.h5"
     proc = subprocess.run([sys.executable, "-m", "cpgtool", "build-library", str(bad), "--out",
                            str(out)], capture_output=True, text=True)
-    assert proc.returncode == 1
+    assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1] == \
         f"error: {bad}: motion[0].radius: must be positive, got -0.1"
     assert "Traceback" not in proc.stderr

@@ -106,7 +106,7 @@ def test_bad_schedules_get_one_line_errors(tmp_path, old, new, field, message):
     path = bad_schedule(tmp_path, old, new)
     out = tmp_path / "out"
     proc = run_cli("simulate", "--schedule", path, "--out", out)
-    assert proc.returncode == 1, proc.stderr
+    assert proc.returncode == 2, proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert line.startswith(f"error: {path}: {field}: "), line
     assert message in line

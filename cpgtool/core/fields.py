@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -11,19 +10,6 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 
 _MISSING = object()
-
-
-def read_toml(path: str | Path) -> tuple[dict, str]:
-    """(parsed table, raw text) of a TOML file; unreadable or malformed files raise one line."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise CpgtoolError(f"cannot read ({err.strerror})", file=str(path)) from None
-    try:
-        return tomllib.loads(text), text
-    except tomllib.TOMLDecodeError as err:
-        raise CpgtoolError(f"invalid TOML: {err}", file=str(path)) from None
 
 
 class Fields:
@@ -58,7 +44,8 @@ class Fields:
             raise self.error(f"expected a string, got {v!r}", key)
         return v
 
-    def number(self, key: str, default=_MISSING, *, positive=False, minimum=None) -> float:
+    def number(self, key: str, default=_MISSING, *, positive=False, minimum=None,
+               maximum=None) -> float:
         v = self.raw(key, default)
         if v is None and default is None:
             return None
@@ -71,14 +58,18 @@ class Fields:
             raise self.error(f"must be positive, got {v:g}", key)
         if minimum is not None and v < minimum:
             raise self.error(f"must be >= {minimum:g}, got {v:g}", key)
+        if maximum is not None and v > maximum:
+            raise self.error(f"must be <= {maximum:g}, got {v:g}", key)
         return v
 
-    def integer(self, key: str, default=_MISSING, *, minimum=None) -> int:
+    def integer(self, key: str, default=_MISSING, *, minimum=None, maximum=None) -> int:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.error(f"expected an integer, got {v!r}", key)
         if minimum is not None and v < minimum:
             raise self.error(f"must be >= {minimum}, got {v}", key)
+        if maximum is not None and v > maximum:
+            raise self.error(f"must be <= {maximum}, got {v}", key)
         return v
 
     def vector(self, key: str, size: int | None = None, default=_MISSING, *,

@@ -9,6 +9,14 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.limits import _vector
 
+#: The range accepted for each of B, K and D (1/s and so on). Outside it the oscillator's time
+#: scales leave what float64 integration can follow (1e300 gains gave raw CVODES failures).
+GAIN_RANGE = (1e-6, 1e6)
+#: The largest gamma accepted (the paper's runs use up to 10; sweeps up to 100).
+GAMMA_MAX = 1e6
+#: The largest eq. (17) exponent p accepted (p = 20 is already within 1e-9 of eq. 11's psi).
+P_MAX = 1e3
+
 
 @dataclass(frozen=True)
 class Gains:
@@ -93,12 +101,20 @@ class Gains:
     def problems(self, *, bounded: bool = True) -> list[tuple[str, str]]:
         """Every way these gains break A3.2 (bounded) or eq. (1)'s needs, as (field, message)."""
         out = []
+        low, high = GAIN_RANGE
         for name in ("B", "K") + (("D",) if bounded else ()):
             v = getattr(self, name)
             if np.any(v <= 0):
                 out.append((f"cpg.{name}", f"must be positive, got {v.min():g}"))
+            elif np.any(v < low) or np.any(v > high):
+                bad = v[(v < low) | (v > high)][0]
+                out.append((f"cpg.{name}", f"must be in [{low:g}, {high:g}], got {bad:g}"))
         if self.gamma < 0:
             out.append(("cpg.gamma", f"must be >= 0, got {self.gamma:g}"))
+        elif self.gamma > GAMMA_MAX:
+            out.append(("cpg.gamma", f"must be <= {GAMMA_MAX:g}, got {self.gamma:g}"))
+        if self.p is not None and self.p > P_MAX:
+            out.append(("cpg.p", f"must be <= {P_MAX:g}, got {self.p:g}"))
         if bounded and not out:
             m = self.a32_margin()
             if np.any(m <= 0):

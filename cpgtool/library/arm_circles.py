@@ -143,6 +143,10 @@ def verify_pose_tracking(model: pin.Model, frame: str, motion: Motion, orientati
 
 
 VERIFY_SAMPLES = 4000
+#: Largest IK sample count and Fourier harmonics per joint a recipe may ask (300 harmonics once
+#: compiled 39 MB of C; the shipped libraries use 128 samples and 8 harmonics).
+MAX_SAMPLES = 4096
+MAX_HARMONICS = 64
 
 
 def build_arm_circle_library(recipe, text: str, progress=print):
@@ -152,42 +156,58 @@ def build_arm_circle_library(recipe, text: str, progress=print):
     from cpgtool.library.store import MotionLibrary
     from cpgtool.robots.shipped import load_model
 
+    recipe.reject_unknown({"library", "joints", "ik", "motion"})
     lib = recipe.subtable("library")
+    lib.reject_unknown({"name", "builder", "robot", "description"})
     robot = lib.string("robot")
     model = load_model(robot)
     n = model.nq
     joints = recipe.subtable("joints")
+    joints.reject_unknown({"names", "position_limit_deg", "velocity_limit_deg"})
     names = joints.strings("names", [str(nm) for nm in model.names[1:]])
     pos_deg = joints.vector("position_limit_deg", n, allow_scalar=True) if joints.has(
         "position_limit_deg") else np.degrees(model.upperPositionLimit)
     vel = np.radians(joints.vector("velocity_limit_deg", n, allow_scalar=True))
     limits = JointLimits(-np.radians(pos_deg), np.radians(pos_deg), vel, names)
     ik = recipe.subtable("ik")
+    ik.reject_unknown({"frame", "orientation_rpy_deg", "reference_posture_deg",
+                       "joint_margin_deg", "samples", "harmonics", "smoothness_weight"})
     frame = ik.string("frame")
     if not model.existFrame(frame):
         raise ik.error(f"no frame {frame!r} in robot {robot}", "frame")
     orientation = pin.rpy.rpyToMatrix(*np.radians(ik.vector("orientation_rpy_deg", 3)))
+    margin = np.radians(ik.number("joint_margin_deg", positive=True))
+    if margin >= limits.half_range.min():
+        j = int(np.argmin(limits.half_range))
+        raise ik.error(f"{np.degrees(margin):g} deg leaves no room inside joint {names[j]}'s "
+                       f"half-range of {np.degrees(limits.half_range[j]):g} deg",
+                       "joint_margin_deg")
+    samples = ik.integer("samples", 128, minimum=16, maximum=MAX_SAMPLES)
+    harmonics = ik.integer("harmonics", 8, minimum=1, maximum=MAX_HARMONICS)
+    if 2 * harmonics >= samples:
+        raise ik.error(f"{harmonics} harmonics need more than {2 * harmonics} samples "
+                       f"(samples = {samples})", "harmonics")
     solver = ArmInverseKinematics(
-        model, frame, limits.lower, limits.upper,
-        margin=np.radians(ik.number("joint_margin_deg", positive=True)),
+        model, frame, limits.lower, limits.upper, margin=margin,
         orientation=orientation,
         reference=np.radians(ik.vector("reference_posture_deg", n)),
-        samples=ik.integer("samples", 128, minimum=16),
-        harmonics=ik.integer("harmonics", 8, minimum=1),
+        samples=samples, harmonics=harmonics,
         smoothness=ik.number("smoothness_weight", 1.0, minimum=0.0))
     circles: dict[str, Circle] = {}
     motions = []
     entries = recipe.tables("motion")
     for entry in entries:
+        entry.reject_unknown({"name", "type", "description", "center", "normal", "start",
+                              "radius", "nominal_period", "position", "center_of"})
         if entry.string("type") == "circle":
             c = Circle(entry.string("name"), tuple(entry.vector("center", 3)),
                        tuple(entry.vector("normal", 3)), tuple(entry.vector("start", 3)),
                        entry.number("radius", positive=True),
                        entry.number("nominal_period", positive=True))
             circles[c.name] = c
-    for entry in entries:
+    for k, entry in enumerate(entries, 1):
         name, kind = entry.string("name"), entry.string("type")
-        progress(f"solving {name} ({kind})")
+        progress(f"[{k}/{len(entries)}] solving {name} ({kind}, IPOPT)")
         if kind == "circle":
             c = circles[name]
             q_c, _ = solver.posture(c.center, name)

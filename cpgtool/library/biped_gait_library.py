@@ -31,30 +31,47 @@ def biped_limits() -> JointLimits:
     return JointLimits(LOWER, UPPER, np.full(6, SPEED_LIMIT), JOINT_NAMES)
 
 
-def _design(entry, defaults: dict) -> GaitDesign:
+#: Ranges of the integer design fields (harmonics per joint, NLP samples per step).
+INTEGER_RANGES = {"harmonics": (1, 64), "samples": (8, 2000)}
+
+
+def _design_values(table, defaults: dict) -> dict:
     values = dict(defaults)
     for key, f in DESIGN_FIELDS.items():
-        if entry.has(key):
-            values[key] = entry.integer(key) if f.type in (int, "int") else entry.number(key)
+        if table.has(key):
+            if f.type in (int, "int"):
+                low, high = INTEGER_RANGES.get(key, (0, None))
+                values[key] = table.integer(key, minimum=low, maximum=high)
+            else:
+                values[key] = table.number(key, minimum=0.0)
+    return values
+
+
+def _design(entry, defaults: dict) -> GaitDesign:
+    entry.reject_unknown(set(DESIGN_FIELDS) | {"name", "step_length", "step_time",
+                                               "description"})
+    values = _design_values(entry, defaults)
     return GaitDesign(entry.string("name"), entry.number("step_length", positive=True),
                       entry.number("step_time", positive=True), **values)
 
 
 def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary:
+    recipe.reject_unknown({"library", "design", "gait", "stand"})
     lib = recipe.subtable("library")
+    lib.reject_unknown({"name", "builder", "robot", "description", "allow_failures"})
     defaults = {}
     if recipe.has("design"):
         d = recipe.subtable("design")
         d.reject_unknown(set(DESIGN_FIELDS))
-        for key, f in DESIGN_FIELDS.items():
-            if d.has(key):
-                defaults[key] = d.integer(key) if f.type in (int, "int") else d.number(key)
+        defaults = _design_values(d, {})
     motions: list[Motion] = []
     gaits = {}
     summary = []
-    for entry in recipe.tables("gait"):
+    entries = recipe.tables("gait")
+    for k, entry in enumerate(entries, 1):
         design = _design(entry, defaults)
-        progress(f"solving {design.name} (L = {design.step_length} m, T = {design.step_time} s)")
+        progress(f"[{k}/{len(entries) + 1}] solving {design.name} (L = {design.step_length} m, "
+                 f"T = {design.step_time} s, IPOPT)")
         sol = design_gait(design)
         report = verify_gait(sol.motion, design)
         failures = acceptance_failures(report)
@@ -82,11 +99,13 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
                  + (f"; FAILS: {'; '.join(meta['acceptance_failures'])}"
                     if meta["acceptance_failures"] else ""))
     stand = recipe.subtable("stand")
+    stand.reject_unknown({"name", "near", "description"})
     name = stand.string("name")
     near = stand.string("near")
     if near not in gaits:
         raise stand.error(f"no gait named {near!r}", "near")
-    progress(f"solving {name} (posture near the mean of {near})")
+    progress(f"[{len(entries) + 1}/{len(entries) + 1}] solving {name} (posture near the mean "
+             f"of {near}, IPOPT)")
     q, info = standing_posture(gaits[near].a0)
     if not info["success"]:
         raise stand.error(f"IPOPT did not converge ({info['solver_status']})")

@@ -5,7 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from cpgtool.core.fields import Fields, read_toml
+from cpgtool.core.fields import Fields
+from cpgtool.core.input_files import read_toml
+from cpgtool.core.output_paths import check_output_file
 from cpgtool.library.store import MotionLibrary
 
 
@@ -30,7 +32,8 @@ def build_library(recipe_path: str | Path, progress: Callable[[str], None] = pri
 
 def build_library_file(recipe_path: str | Path, out: str | Path,
                        progress: Callable[[str], None] = print) -> MotionLibrary:
-    """Build and save atomically."""
+    """Build and save atomically (the output path is checked before the build starts)."""
+    check_output_file(out)
     lib = build_library(recipe_path, progress)
     lib.save(out)
     return lib

@@ -31,6 +31,7 @@ import numpy as np
 from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.conditions import check_motion
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.hdf5_integrity import USERBLOCK_SIZE, seal, verify
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import CONSTANT, FOURIER, Motion
 
@@ -84,6 +85,9 @@ class MotionLibrary:
             self._motions[m.name] = m
         self.description, self.recipe = description, recipe
         self.metadata = dict(metadata or {})
+        #: per motion, the largest difference (rad, rad/s, rad/s^2) between the preview samples
+        #: stored in the file and the coefficients evaluated again (filled by :meth:`load`)
+        self.preview_error: dict[str, float] = {}
 
     # -- access -------------------------------------------------------------------------
     @property
@@ -134,16 +138,19 @@ class MotionLibrary:
 
         path = Path(path)
         with atomic_path(path) as tmp:
-            with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True) as h5:
+            with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True,
+                           userblock_size=USERBLOCK_SIZE) as h5:
                 self._write(h5)
+            seal(tmp)
         return path
 
     def _write(self, h5) -> None:
         def dset(group, name, data, **attrs):
-            d = group.create_dataset(name, data=np.asarray(data, dtype=float),
-                                     track_times=False)
+            data = np.asarray(data, dtype=float)
+            d = group.create_dataset(name, data=data, track_times=False)
             for k, v in attrs.items():
                 d.attrs[k] = v
+            d.attrs["sha256"] = dataset_digest(data)
             return d
 
         root = h5.attrs
@@ -201,6 +208,7 @@ class MotionLibrary:
         path = Path(path)
         if not path.is_file():
             raise CpgtoolError("no such file", file=str(path))
+        verify(path)
         try:
             h5 = h5py.File(path, "r")
         except OSError as err:
@@ -210,8 +218,10 @@ class MotionLibrary:
                 return cls._read(h5)
         except CpgtoolError as err:
             raise err.located(file=str(path)) from None
-        except (KeyError, ValueError, TypeError) as err:
-            raise CpgtoolError(f"malformed library ({err})", file=str(path)) from None
+        except (KeyError, ValueError, TypeError, AttributeError, OSError, RuntimeError,
+                json.JSONDecodeError, RecursionError) as err:
+            raise CpgtoolError(f"damaged or malformed library ({' '.join(str(err).split())})",
+                               file=str(path)) from None
 
     @classmethod
     def _read(cls, h5) -> MotionLibrary:
@@ -222,9 +232,7 @@ class MotionLibrary:
             return v.decode() if isinstance(v, bytes) else v
 
         def array(group, key, where, ndim):
-            if key not in group:
-                raise CpgtoolError("missing dataset", field=f"{where}/{key}")
-            v = np.asarray(group[key][()], dtype=float)
+            v = read_dataset(group, key, where)
             if v.ndim != ndim:
                 raise CpgtoolError(f"expected {ndim} dimension(s), got {v.ndim}",
                                    field=f"{where}/{key}")
@@ -254,6 +262,7 @@ class MotionLibrary:
         if "motions" not in h5:
             raise CpgtoolError("missing group", field="/motions")
         motions = []
+        preview_error: dict[str, float] = {}
         groups = sorted(h5["motions"].items(), key=lambda kv: int(kv[1].attrs.get("index", 0)))
         for name, g in groups:
             where = f"/motions/{name}"
@@ -278,11 +287,63 @@ class MotionLibrary:
             except CpgtoolError as err:
                 raise CpgtoolError(err.message, field=f"{where}") from None
             motions.append(m)
+            if "preview" in g:
+                preview_error[name] = _preview_error(m, g["preview"], f"{where}/preview")
         meta = json.loads(attr(h5, "metadata", "/") or "{}")
         meta["software"] = json.loads(attr(h5, "software", "/") or "{}")
-        return cls(str(attr(h5, "name", "/")), str(attr(h5, "robot", "/")), limits, motions,
-                   description=str(attr(h5, "description", "/")),
-                   recipe=str(attr(h5, "recipe", "/")), metadata=meta)
+        lib = cls(str(attr(h5, "name", "/")), str(attr(h5, "robot", "/")), limits, motions,
+                  description=str(attr(h5, "description", "/")),
+                  recipe=str(attr(h5, "recipe", "/")), metadata=meta)
+        lib.preview_error = preview_error
+        return lib
+
+
+def dataset_digest(data: np.ndarray) -> str:
+    """SHA-256 of a float64 array's little-endian bytes, in C order, with its shape."""
+    arr = np.ascontiguousarray(data, dtype="<f8")
+    return hashlib.sha256(repr(arr.shape).encode() + arr.tobytes()).hexdigest()
+
+
+def read_dataset(group, key: str, where: str) -> np.ndarray:
+    """A float dataset ``where/key``, refused (located) if missing, behind a soft or external
+    link, unreadable, or not matching the SHA-256 stored when it was written."""
+    import h5py
+
+    field = f"{where}/{key}"
+    link = group.get(key, getlink=True)
+    if link is None:
+        raise CpgtoolError("missing dataset", field=field)
+    if not isinstance(link, h5py.HardLink):
+        raise CpgtoolError(f"is a {type(link).__name__}, expected a dataset", field=field)
+    try:
+        obj = group[key]
+        if not isinstance(obj, h5py.Dataset):
+            raise CpgtoolError("is a group, expected a dataset", field=field)
+        v = np.asarray(obj[()], dtype=float)
+        stored = obj.attrs.get("sha256")
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
+        raise CpgtoolError(f"cannot be read ({' '.join(str(err).split())})",
+                           field=field) from None
+    if stored is not None:
+        stored = stored.decode() if isinstance(stored, bytes) else str(stored)
+        if stored != dataset_digest(v):
+            raise CpgtoolError("does not match its stored SHA-256: the file is damaged",
+                               field=field)
+    return v
+
+
+def _preview_error(motion: Motion, group, where: str) -> float:
+    """max |stored preview - motion evaluated at the stored phases| over q, dq and ddq."""
+    phase = read_dataset(group, "phase", where)
+    f, df, ddf = motion.evaluate(phase)
+    worst = 0.0
+    for key, value in (("q", f), ("dq", df), ("ddq", ddf)):
+        stored = read_dataset(group, key, where)
+        if stored.shape != value.shape:
+            raise CpgtoolError(f"shape {stored.shape}, expected {value.shape}",
+                               field=f"{where}/{key}")
+        worst = max(worst, float(np.abs(stored - value).max(initial=0.0)))
+    return worst
 
 
 def _str_dtype():

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
 from cpgtool.core.tables import write_table
 from cpgtool.figures.arm import joints_figure, task_frame_figure
 from cpgtool.figures.biped import biped_figures
@@ -56,13 +57,22 @@ def report(run_dir: str | Path, out: str | Path | None = None,
            progress: Callable[[str], None] = print) -> list[Path]:
     """The report of a written run (``cpgtool simulate --out run_dir``)."""
     run_dir = Path(run_dir)
+    out = check_output_folder(out or run_dir)
     if (run_dir / "comparison.csv").is_file():
-        return report_comparison(run_dir, out or run_dir, progress)
-    return report_result(load_result(run_dir), out or run_dir, progress)
+        make = report_comparison(run_dir)
+    else:
+        result = load_result(run_dir)
+
+        def make(folder, progress):
+            return report_result(result, folder, progress)
+    with staged_folder(out) as stage:
+        paths = make(stage, progress)
+    return moved(paths, stage, out)
 
 
-def report_comparison(run_dir: Path, out: str | Path, progress) -> list[Path]:
-    """Fig. 16 and its table from the AOS and AS runs of a comparison folder."""
+def report_comparison(run_dir: Path) -> Callable[[Path, Callable[[str], None]], list[Path]]:
+    """Read the AOS and AS runs of a comparison folder; return the writer of Fig. 16 and its
+    table into a folder."""
     from cpgtool.figures.comparison import as_aos_figure
     from cpgtool.runs.comparison import Comparison, ComparisonSettings, torque_norm
 
@@ -71,9 +81,10 @@ def report_comparison(run_dir: Path, out: str | Path, progress) -> list[Path]:
     settings = ComparisonSettings.from_table(sched.comparison or {}, sched.path)
     scale = float(runs["AS"].schedule.gains.B[0] / sched.gains.B[0])
     comp = Comparison(settings, runs, {n: torque_norm(r) for n, r in runs.items()}, scale)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    progress("figure 16: AS against AOS")
-    paths = as_aos_figure(comp, out / "fig16_as_vs_aos")
-    paths.append(write_table(comp.table(), out / "comparison.csv"))
-    return paths
+
+    def write(out: Path, progress: Callable[[str], None]) -> list[Path]:
+        progress("figure 16: AS against AOS")
+        paths = as_aos_figure(comp, out / "fig16_as_vs_aos")
+        paths.append(write_table(comp.table(), out / "comparison.csv"))
+        return paths
+    return write

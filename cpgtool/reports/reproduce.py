@@ -16,6 +16,7 @@ from importlib import resources
 from pathlib import Path
 
 from cpgtool.core.atomic_files import write_text
+from cpgtool.core.output_paths import check_output_folder
 from cpgtool.reports.report import report
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulate_file import simulate_file
@@ -32,7 +33,7 @@ def shipped_data(folder: str) -> Path:
 
 def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path | None = None,
               progress: Callable[[str], None] = print) -> list[Path]:
-    out = Path(out)
+    out = check_output_folder(out)
     exp_dir = Path(experiments_dir) if experiments_dir else shipped_data("experiments")
     paths: list[Path] = []
     if rebuild:

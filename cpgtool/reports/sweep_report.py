@@ -14,9 +14,10 @@ from cpgtool.runs.sweep import run_sweep
 
 def sweep_report(schedule_path: str | Path, grid_path: str | Path, out: str | Path, *,
                  scheduler: str | None = None, workers: int | None = None,
-                 progress: Callable[[str], None] | None = None) -> pd.DataFrame:
+                 confirmed: bool = False,
+              progress: Callable[[str], None] | None = None) -> pd.DataFrame:
     """Run (or resume) the sweep, write runs.parquet, runs.csv and the figures; the table."""
     table = run_sweep(schedule_path, grid_path, out, scheduler=scheduler, workers=workers,
-                      progress=progress)
+                      confirmed=confirmed, progress=progress)
     sweep_figures(table, Path(out))
     return table

@@ -30,11 +30,19 @@ from pathlib import Path
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields, read_toml
+from cpgtool.core.fields import Fields
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
+from cpgtool.core.input_files import read_toml
 from cpgtool.engine.integrator import Segment
 from cpgtool.library.store import MotionLibrary
+
+#: Documented ranges of a schedule's numbers (docs/schedule_format.md), checked before any work.
+MAX_DURATION = 1e6             # s
+MAX_SAMPLE_RATE = 1e5          # Hz
+MAX_STEP_RATE = 1e7            # Hz (RK4)
+MAX_SAMPLES = 5e6              # duration x sample_rate: the rows of trajectory.csv
+TOLERANCE_RANGE = (1e-14, 1e-2)  # rtol and atol of CVODES
 
 TOP_KEYS = {"library", "duration", "sample_rate", "method", "rtol", "atol", "step_rate",
             "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin",
@@ -92,7 +100,7 @@ class Schedule:
                 raise CpgtoolError(f"library {lib_path}: {err.one_line()}", file=str(path),
                                    field="library") from None
         n = library.limits.n
-        duration = f.number("duration", positive=True)
+        duration = f.number("duration", positive=True, maximum=MAX_DURATION)
         cpg = f.subtable("cpg")
         cpg.reject_unknown({"B", "K", "D", "gamma", "p"})
         try:
@@ -148,15 +156,22 @@ class Schedule:
             if err.file:
                 raise
             raise CpgtoolError(err.message, file=str(path), field=err.field) from None
+        sample_rate = f.number("sample_rate", 100.0, positive=True, maximum=MAX_SAMPLE_RATE)
+        if duration * sample_rate > MAX_SAMPLES:
+            raise f.error(f"{duration:g} s at {sample_rate:g} Hz is {duration * sample_rate:.3g} "
+                          f"samples, more than the {MAX_SAMPLES:g} a run may hold", "sample_rate")
+        step_rate = f.number("step_rate", 1000.0, positive=True, maximum=MAX_STEP_RATE)
         method = f.string("method", "cvodes")
         if method not in ("cvodes", "rk4"):
             raise f.error(f"unknown method {method!r} (cvodes or rk4)", "method")
         return cls(library=library, gains=gains, segments=segments, x0=x0, duration=duration,
-                   sample_rate=f.number("sample_rate", 100.0, positive=True), method=method,
-                   rtol=f.number("rtol", 1e-10, positive=True),
-                   atol=f.number("atol", 1e-10, positive=True),
-                   step_rate=f.number("step_rate", 1000.0, positive=True),
-                   title=f.string("title", ""),
-                   convergence_tolerance=f.number("convergence_tolerance", 1e-3, positive=True),
+                   sample_rate=sample_rate, method=method,
+                   rtol=f.number("rtol", 1e-10, minimum=TOLERANCE_RANGE[0],
+                                 maximum=TOLERANCE_RANGE[1]),
+                   atol=f.number("atol", 1e-10, minimum=TOLERANCE_RANGE[0],
+                                 maximum=TOLERANCE_RANGE[1]),
+                   step_rate=step_rate, title=f.string("title", ""),
+                   convergence_tolerance=f.number("convergence_tolerance", 1e-3, positive=True,
+                                                  maximum=1.0),
                    path=path.resolve(), library_path=lib_path, initial=initial, text=text,
                    comparison=table.get("comparison"))

@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
 from cpgtool.runs.comparison import ComparisonSettings, run_comparison, write_comparison
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulation import simulate
@@ -13,16 +14,22 @@ from cpgtool.runs.simulation import simulate
 
 def simulate_file(schedule_path: str | Path, out: str | Path,
                   progress: Callable[[str], None] | None = None) -> list[Path]:
-    """``cpgtool simulate``: one run, or the two runs of a ``[comparison]`` schedule."""
+    """``cpgtool simulate``: one run, or the two runs of a ``[comparison]`` schedule, written
+    together into ``out`` (staged, then moved into place: see
+    :func:`cpgtool.core.output_paths.staged_folder`)."""
+    out = check_output_folder(out)
     schedule = Schedule.load(schedule_path)
-    out = Path(out)
     if schedule.comparison is not None:
         settings = ComparisonSettings.from_table(schedule.comparison, schedule.path)
         comp = run_comparison(schedule, settings, progress)
         if progress:
             progress(comp.table().to_string(index=False))
-        return write_comparison(comp, out)
+        with staged_folder(out) as stage:
+            paths = write_comparison(comp, stage)
+        return moved(paths, stage, out)
     result = simulate(schedule, progress)
     if progress:
         progress(result.summary().to_string(index=False))
-    return result.write(out)
+    with staged_folder(out) as stage:
+        paths = result.write(stage)
+    return moved(paths, stage, out)

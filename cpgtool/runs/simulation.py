@@ -14,9 +14,17 @@ import pandas as pd
 from cpgtool.core.atomic_files import atomic_path, write_text
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
+from cpgtool.core.hdf5_integrity import USERBLOCK_SIZE, seal, verify
+from cpgtool.core.input_files import read_json
+from cpgtool.core.oscillator import VARIANTS
 from cpgtool.core.tables import write_table
 from cpgtool.engine.integrator import Integrator, Trajectory
-from cpgtool.library.store import canonical_json, software_versions
+from cpgtool.library.store import (
+    canonical_json,
+    dataset_digest,
+    read_dataset,
+    software_versions,
+)
 from cpgtool.runs.schedule import Schedule
 
 
@@ -124,11 +132,16 @@ class SimulationResult:
         return paths
 
     def _write_h5(self, path: Path) -> None:
+        with atomic_path(path) as tmp:
+            self._write_h5_data(tmp)
+            seal(tmp)
+
+    def _write_h5_data(self, tmp: Path) -> None:
         import h5py
 
         tr = self.trajectory
-        with atomic_path(path) as tmp, h5py.File(tmp, "w", libver=("earliest", "v110"),
-                                                 track_order=True) as h5:
+        with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True,
+                       userblock_size=USERBLOCK_SIZE) as h5:
             h5.attrs["format"] = "cpgtool.run"
             h5.attrs["format_version"] = 1
             h5.attrs["schedule"] = self.schedule.text
@@ -145,7 +158,8 @@ class SimulationResult:
                       "segment_start": [s.start for s in tr.segments]}
             arrays.update(tr.outputs)
             for name, value in arrays.items():
-                h5.create_dataset(name, data=np.asarray(value), track_times=False)
+                d = h5.create_dataset(name, data=np.asarray(value), track_times=False)
+                d.attrs["sha256"] = dataset_digest(np.asarray(value, dtype=float))
 
 
 def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
@@ -173,10 +187,11 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
 
 def load_result(run_dir: str | Path) -> SimulationResult:
     """A written run back as a :class:`SimulationResult` (no re-integration): the schedule is
-    re-read from the path its provenance records, the arrays from ``run.h5``."""
+    re-read from the path its provenance records, the arrays from ``run.h5``. A damaged
+    folder (provenance not JSON or missing fields, run.h5 truncated, a dataset missing, not
+    finite or not matching its digest) raises a located :class:`CpgtoolError`."""
     import h5py
 
-    from cpgtool.core.errors import CpgtoolError
     from cpgtool.core.oscillator import OUTPUT_NAMES
     from cpgtool.engine.integrator import Trajectory
 
@@ -185,20 +200,59 @@ def load_result(run_dir: str | Path) -> SimulationResult:
     if not prov_path.is_file() or not h5_path.is_file():
         raise CpgtoolError("not a run folder (needs provenance.json and run.h5)",
                            file=str(run_dir))
-    prov = json.loads(prov_path.read_text())
-    sched_path = Path(prov.get("schedule") or "")
+    prov = read_json(prov_path)
+    if not isinstance(prov, dict):
+        raise CpgtoolError("expected a JSON object", file=str(prov_path))
+    sched_text = prov.get("schedule")
+    if not isinstance(sched_text, str):
+        raise CpgtoolError("expected the schedule's path", file=str(prov_path),
+                           field="schedule")
+    variant = prov.get("variant")
+    if variant not in VARIANTS:
+        raise CpgtoolError(f"expected one of {', '.join(VARIANTS)}", file=str(prov_path),
+                           field="variant")
+    stats = prov.get("solver_stats", {})
+    if not isinstance(stats, dict):
+        raise CpgtoolError("expected a table", file=str(prov_path), field="solver_stats")
+    sched_path = Path(sched_text)
     if not sched_path.is_file():
         raise CpgtoolError(f"the run's schedule {sched_path} is gone", file=str(prov_path),
                            field="schedule")
     schedule = Schedule.load(sched_path)
     gains = Gains.from_dict(prov.get("gains"), schedule.library.limits.n, file=str(prov_path))
     schedule = dataclasses.replace(schedule, gains=gains)
-    with h5py.File(h5_path, "r") as h5:
-        if h5.attrs.get("schedule") != schedule.text:
-            raise CpgtoolError("the schedule changed since this run was made: simulate again",
-                               file=str(sched_path))
-        outputs = {k: h5[k][()] for k in OUTPUT_NAMES}
-        traj = Trajectory(h5["t"][()], h5["x"][()], h5["segment"][()],
-                          tuple(schedule.segments), schedule.library.limits, schedule.gains,
-                          prov["variant"], outputs, prov.get("solver_stats", {}))
-        return SimulationResult(schedule, traj, h5["desired"][()], h5["desired_dot"][()])
+    verify(h5_path)
+    try:
+        h5 = h5py.File(h5_path, "r")
+    except OSError as err:
+        raise CpgtoolError(f"not a readable HDF5 file ({' '.join(str(err).split())})",
+                           file=str(h5_path)) from None
+    try:
+        with h5:
+            if h5.attrs.get("schedule") != schedule.text:
+                raise CpgtoolError("the schedule changed since this run was made: simulate "
+                                   "again", file=str(sched_path))
+            arrays = {k: read_dataset(h5, k, "") for k in
+                      ("t", "x", "segment", "desired", "desired_dot", *OUTPUT_NAMES)}
+    except CpgtoolError as err:
+        raise err.located(file=str(h5_path)) from None
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
+        raise CpgtoolError(f"damaged run file ({' '.join(str(err).split())})",
+                           file=str(h5_path)) from None
+    n_samples = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
+    for key, value in arrays.items():
+        if value.ndim == 0 or value.shape[0] != n_samples:
+            raise CpgtoolError(f"has {value.shape[0] if value.ndim else 0} samples, t has "
+                               f"{n_samples}", file=str(h5_path), field=f"/{key}")
+        if not np.all(np.isfinite(value)):
+            raise CpgtoolError("contains NaN or inf", file=str(h5_path), field=f"/{key}")
+    segment = arrays.pop("segment")
+    if np.any(segment != np.round(segment)) or np.any(segment < 0) or np.any(
+            segment >= len(schedule.segments)):
+        raise CpgtoolError("segment indices do not match the schedule", file=str(h5_path),
+                           field="/segment")
+    outputs = {k: arrays[k] for k in OUTPUT_NAMES}
+    traj = Trajectory(arrays["t"], arrays["x"], segment.astype(int),
+                      tuple(schedule.segments), schedule.library.limits, schedule.gains,
+                      variant, outputs, stats)
+    return SimulationResult(schedule, traj, arrays["desired"], arrays["desired_dot"])

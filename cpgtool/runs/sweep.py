@@ -28,10 +28,12 @@ import pandas as pd
 
 from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields, read_toml
+from cpgtool.core.fields import Fields
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
+from cpgtool.core.input_files import read_text, read_toml
 from cpgtool.core.oscillator import harmonics_bucket, variant_for
+from cpgtool.core.output_paths import check_output_folder, output_lock
 from cpgtool.core.tables import write_table
 from cpgtool.engine.integrator import Segment
 from cpgtool.library.store import canonical_json
@@ -42,6 +44,17 @@ COLUMNS = ("run", "key", "B", "K", "D", "gamma", "p", "period_scale", "variant",
            "finite", "closest_bound_distance_rad", "peak_speed_over_limit_rad_s",
            "peak_acceleration_rad_s2", "final_phi_minus_t", "method", "dt", "rk4_steps",
            "batch_columns", "cvodes_steps")
+#: A sweep of more runs than this needs confirming (``--yes``, ``confirmed=True``).
+CONFIRM_RUNS = 10_000
+#: No sweep plans more runs than this (their inputs alone would fill gigabytes).
+MAX_RUNS = 2_000_000
+#: Measured cost of one batched RK4 step of one run (core-seconds, iiwa, 2 cores): the basis
+#: of the time estimate shown before a large sweep (``benchmarks/sweep.py``).
+BATCHED_STEP_SECONDS = 3.6e-6
+#: Measured cost of one second of schedule of one single-engine (CVODES) run (core-seconds).
+SINGLE_SECOND_SECONDS = 3.5e-4
+MAX_WORKERS = 1024
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
 GRID_KEYS = {"seed", "runs", "samples", "initial_states", "initial_fraction", "batch", "dt",
              "convergence_tolerance", "parameters", "engine"}
 
@@ -82,21 +95,72 @@ def _values(f: Fields, key: str, mode: str, rng, n_points: int):
     return v
 
 
-def plan_sweep(schedule_path: str | Path, grid_path: str | Path) -> SweepPlan:
-    """Read the schedule and the grid; list every run's inputs (seeded, deterministic)."""
+def check_workers(workers: int | None) -> int:
+    """The number of local processes: ``workers`` or the cores; a located error if absurd."""
+    if workers is None:
+        return os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or not (
+            1 <= workers <= MAX_WORKERS):
+        raise CpgtoolError(f"must be a whole number from 1 to {MAX_WORKERS}, got {workers!r}",
+                           field="--workers")
+    return workers
+
+
+def check_scheduler(address: str) -> str:
+    """A Dask scheduler address ``SCHEME://HOST:PORT``; a located error otherwise."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address)
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if parts.scheme not in SCHEDULER_SCHEMES or not parts.hostname or (
+            parts.scheme != "inproc" and port is None):
+        raise CpgtoolError(f"expected SCHEME://HOST:PORT with SCHEME one of "
+                           f"{', '.join(SCHEDULER_SCHEMES)}, got {address!r}",
+                           field="--scheduler")
+    return address
+
+
+def estimated_seconds(runs: int, sched: Schedule, settings: SweepSettings,
+                      workers: int) -> float:
+    """A rough wall time of ``runs`` runs on ``workers`` processes, from measured costs."""
+    if settings.engine == "batched":
+        per_run = sched.duration / settings.dt * BATCHED_STEP_SECONDS * sched.library.limits.n / 7
+    else:
+        per_run = sched.duration * SINGLE_SECOND_SECONDS
+    return runs * per_run / max(workers, 1)
+
+
+def _duration_text(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: bool = True,
+               workers: int | None = None) -> SweepPlan:
+    """Read the schedule and the grid; list every run's inputs (seeded, deterministic).
+
+    A sweep of more than :data:`CONFIRM_RUNS` runs is refused unless ``confirmed`` (the error
+    gives the run count and an estimated time); more than :data:`MAX_RUNS` always is."""
     schedule_path, grid_path = Path(schedule_path), Path(grid_path)
     sched = Schedule.load(schedule_path)
     table, _ = read_toml(grid_path)
     f = Fields(table, grid_path)
     f.reject_unknown(GRID_KEYS)
     s = SweepSettings(
-        seed=f.integer("seed", 0), runs=f.string("runs", "grid"),
-        samples=f.integer("samples", 10, minimum=1),
-        initial_states=f.integer("initial_states", 0, minimum=0),
+        seed=f.integer("seed", 0, minimum=0), runs=f.string("runs", "grid"),
+        samples=f.integer("samples", 10, minimum=1, maximum=MAX_RUNS),
+        initial_states=f.integer("initial_states", 0, minimum=0, maximum=MAX_RUNS),
         initial_fraction=f.number("initial_fraction", 0.95, positive=True),
-        batch=f.integer("batch", 64, minimum=1), dt=f.number("dt", 0.005, positive=True),
+        batch=f.integer("batch", 64, minimum=1, maximum=4096),
+        dt=f.number("dt", 0.005, minimum=1e-6, maximum=1.0),
         convergence_tolerance=f.number("convergence_tolerance",
-                                       sched.convergence_tolerance, positive=True),
+                                       sched.convergence_tolerance, positive=True, maximum=1.0),
         engine=f.string("engine", "batched"))
     if s.engine not in ("batched", "single"):
         raise f.error(f"engine is batched or single, got {s.engine!r}", "engine")
@@ -112,6 +176,18 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path) -> SweepPlan:
     params.reject_unknown(set(PARAMETERS))
     g = sched.gains
     base = {**g.to_dict(), "period_scale": 1.0}
+    points_count = s.samples if s.runs == "random" else int(np.prod(
+        [params.vector(k, None).size or 1 if params.has(k) else 1 for k in PARAMETERS],
+        dtype=float))
+    count = points_count * max(s.initial_states, 1)
+    if count > MAX_RUNS:
+        raise f.error(f"{count} runs: more than the {MAX_RUNS} a sweep may plan",
+                      "samples" if s.runs == "random" else "runs")
+    if count > CONFIRM_RUNS and not confirmed:
+        wall = estimated_seconds(count, sched, s, check_workers(workers))
+        raise f.error(f"{count} runs, about {_duration_text(wall)} on "
+                      f"{check_workers(workers)} processes: pass --yes (confirmed=True) to run "
+                      "them", "runs")
     axes = {k: _values(params, k, s.runs, rng, s.samples) for k in PARAMETERS}
     if s.runs == "grid":
         names = [k for k in PARAMETERS if axes[k] is not None]
@@ -294,28 +370,75 @@ def _batches(specs: list[dict], size: int) -> list[list[dict]]:
 
 def run_sweep(schedule_path: str | Path, grid_path: str | Path, out: str | Path, *,
               scheduler: str | None = None, workers: int | None = None,
+              confirmed: bool = False,
               progress: Callable[[str], None] | None = None) -> pd.DataFrame:
     """Plan, run what is not done yet, and write runs.parquet and runs.csv (the figures are
-    :func:`cpgtool.reports.sweep_report.sweep_report`'s)."""
-    plan = plan_sweep(schedule_path, grid_path)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    partial = out / "runs.partial.jsonl"
+    :func:`cpgtool.reports.sweep_report.sweep_report`'s). One sweep writes in ``out`` at a
+    time (a lock); a run whose output is not finite has no convergence time."""
+    workers = check_workers(workers)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    out = check_output_folder(out)
+    plan = plan_sweep(schedule_path, grid_path, confirmed=confirmed, workers=workers)
+    with output_lock(out):
+        out.mkdir(parents=True, exist_ok=True)
+        return _run_plan(plan, out, scheduler, workers, progress)
+
+
+def _resumed_rows(partial: Path, plan: SweepPlan) -> tuple[dict[str, dict], int]:
+    """The rows of ``runs.partial.jsonl`` that belong to this plan and are whole (a row cut by
+    an interruption, damaged, or of other inputs is dropped and its run computed again)."""
+    keys = {r["key"] for r in plan.specs}
+    nseg = None
     done: dict[str, dict] = {}
-    if partial.is_file():
-        for line in partial.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue                       # a line cut by an interruption
-            done[row["key"]] = row
-        # keep only whole lines, so that appending starts on a fresh one
-        with atomic_path(partial) as tmp:
-            tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in done.values()))
+    dropped = 0
+    try:
+        lines = read_text(partial).splitlines()
+    except CpgtoolError:
+        lines = []
+    for line in lines:
+        try:
+            row = json.loads(line)
+        except (json.JSONDecodeError, RecursionError):
+            dropped += 1
+            continue
+        if not _whole_row(row, keys):
+            dropped += 1
+            continue
+        conv = sorted(k for k in row if k.startswith("converge_time_s_"))
+        if nseg is None:
+            nseg = len(conv)
+        if len(conv) != nseg:
+            dropped += 1
+            continue
+        done[row["key"]] = row
+    with atomic_path(partial) as tmp:
+        tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in done.values()))
+    return done, dropped
+
+
+def _whole_row(row, keys: set[str]) -> bool:
+    if not isinstance(row, dict) or row.get("key") not in keys:
+        return False
+    if any(c not in row for c in COLUMNS):
+        return False
+    if not isinstance(row["finite"], bool) or not isinstance(row["run"], int):
+        return False
+    numeric = ("closest_bound_distance_rad", "peak_speed_over_limit_rad_s",
+               "peak_acceleration_rad_s2", "final_phi_minus_t")
+    return all(isinstance(row[c], int | float) and not isinstance(row[c], bool)
+               for c in numeric)
+
+
+def _run_plan(plan: SweepPlan, out: Path, scheduler, workers, progress) -> pd.DataFrame:
+    partial = out / "runs.partial.jsonl"
+    done, dropped = _resumed_rows(partial, plan) if partial.is_file() else ({}, 0)
     todo = [r for r in plan.specs if r["key"] not in done]
     if progress:
         progress(f"{len(plan.specs)} runs, {len(plan.specs) - len(todo)} already done, "
                  f"{len(todo)} to run")
+        if dropped:
+            progress(f"  ({dropped} cut, damaged or foreign lines of {partial.name} dropped)")
     batches = _batches(todo, plan.settings.batch)
     total = len(todo)
     finished = 0
@@ -333,6 +456,7 @@ def run_sweep(schedule_path: str | Path, grid_path: str | Path, out: str | Path,
     conv = sorted((c for c in table.columns if c.startswith("converge_time_s_")),
                   key=lambda c: int(c.rsplit("_", 1)[1]))
     table = table[[c for c in COLUMNS if c in table.columns] + conv].reset_index(drop=True)
+    table.loc[~table["finite"].astype(bool), conv] = np.nan
     with atomic_path(out / "runs.parquet") as tmp:
         table.to_parquet(tmp, index=False)
     write_table(table, out / "runs.csv")
@@ -367,14 +491,36 @@ def _execute(plan: SweepPlan, batches, scheduler, workers):
             for fut in dask_completed(futures):
                 yield fut.result()
         return
-    workers = workers or os.cpu_count() or 1
     if workers == 1 or len(args) == 1:
         for a in args:
             yield run_specs(*a)
         return
-    with ProcessPoolExecutor(max_workers=min(workers, len(args))) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(args)),
+                               initializer=_end_with_parent)
+    try:
         for fut in as_completed([pool.submit(run_specs, *a) for a in args]):
             yield fut.result()
+    except BaseException:
+        # Ctrl-C or a failed batch: stop every worker now, not after the running batches
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _end_with_parent() -> None:
+    """In a worker: receive SIGTERM when the parent process dies (Linux), so that a killed
+    sweep leaves no orphan computing; Ctrl-C is the parent's to handle."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:

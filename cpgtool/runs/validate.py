@@ -56,6 +56,11 @@ class ValidationReport:
         return "\n\n".join(parts)
 
 
+#: Largest difference between a library's stored preview samples and its coefficients
+#: evaluated again (both are float64 evaluations of the same series: equal to rounding).
+PREVIEW_TOLERANCE = 1e-9
+
+
 def validate(library: MotionLibrary, schedule: Schedule | None = None) -> ValidationReport:
     """Every motion at its nominal period and at every period the schedule plays it."""
     periods: dict[str, set] = {m.name: {m.nominal_period} for m in library}
@@ -82,6 +87,10 @@ def validate(library: MotionLibrary, schedule: Schedule | None = None) -> Valida
                     problems.append("leaves its bounds")
                 if jc.speed_margin <= 0:
                     problems.append("over the speed limit")
+                preview = library.preview_error.get(m.name, 0.0)
+                if preview > PREVIEW_TOLERANCE:
+                    problems.append(f"stored preview differs from its coefficients by "
+                                    f"{preview:.2g}: damaged file")
                 c16 = jc.condition16
                 if not c16 and not relaxed:
                     problems.append("breaks (16): needs eq. (17), set cpg.p")
@@ -95,5 +104,6 @@ def validate(library: MotionLibrary, schedule: Schedule | None = None) -> Valida
                              "speed_limit": library.velocity_limit[j],
                              "condition16_margin": jc.condition16_margin,
                              "condition16_phase": jc.condition16_phase,
+                             "preview_error": preview,
                              "ok": not problems, "verdict": verdict})
     return ValidationReport(pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed)

@@ -1,0 +1,187 @@
+"""Faults around the numerical core: outputs that appear together or not at all, one writer per
+folder, a verified compile cache, resumed sweep rows that are checked, a regular (non-editable)
+install that reproduces, and no process-wide side effects."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cpgtool.cli import run
+from cpgtool.core.output_paths import output_lock, staged_folder
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def invoke(*args) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = run([str(a) for a in args])
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_a_failed_write_leaves_nothing_and_a_good_one_appears_whole(tmp_path):
+    target = tmp_path / "run"
+    with pytest.raises(RuntimeError), staged_folder(target) as stage:
+        (stage / "trajectory.csv").write_text("half")
+        raise RuntimeError("killed mid-write")
+    assert not target.exists()
+    assert [p.name for p in tmp_path.iterdir() if "staging" in p.name] == []
+    with staged_folder(target) as stage:
+        (stage / "a.csv").write_text("a")
+        (stage / "sub").mkdir()
+        (stage / "sub" / "b.csv").write_text("b")
+        assert not target.exists()          # nothing visible until the end
+    assert (target / "a.csv").read_text() == "a" and (target / "sub" / "b.csv").is_file()
+
+
+def test_stale_staging_folders_are_cleaned_and_a_second_writer_is_refused(tmp_path):
+    target = tmp_path / "run"
+    stale = tmp_path / ".run.staging-killed"
+    stale.mkdir()
+    (stale / "x").write_text("left by a killed process")
+    with output_lock(target):
+        assert not stale.exists()
+        script = ("import sys; from cpgtool.core.output_paths import output_lock\n"
+                  "from cpgtool import CpgtoolError\n"
+                  f"try:\n    output_lock({str(target)!r}).__enter__()\n"
+                  "except CpgtoolError as e:\n    print(e); sys.exit(7)\n")
+        proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+        assert proc.returncode == 7 and "another cpgtool process" in proc.stdout
+
+
+def test_a_damaged_compile_cache_is_rebuilt(tmp_path, monkeypatch):
+    from cpgtool.core.oscillator import oscillator_model
+    from cpgtool.engine.compiled_oscillator import CompiledOscillator
+
+    monkeypatch.setenv("CPGTOOL_CACHE", str(tmp_path))
+    first = CompiledOscillator(oscillator_model(2, 1, "eq11"))
+    assert first.compiled
+    so = first.library
+    assert {p.suffix for p in tmp_path.iterdir() if p.stem == so.stem} == {
+        ".c", ".h", ".so", ".sha256"}
+    good = so.read_bytes()
+    damaged = tmp_path / "damaged"
+    damaged.write_bytes(good[: len(good) // 2])   # a truncated library (disk full, kill),
+    os.replace(damaged, so)                      # a new file: this process maps the old one
+    second = CompiledOscillator(oscillator_model(2, 1, "eq11"))
+    assert second.library == so and so.read_bytes() == good
+
+
+def test_an_unusable_cache_falls_back_to_the_virtual_machine(tmp_path, monkeypatch):
+    from cpgtool.core.oscillator import oscillator_model
+    from cpgtool.engine.compiled_oscillator import CompiledOscillator
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("CPGTOOL_CACHE", str(blocker / "cache"))
+    with pytest.warns(RuntimeWarning, match="unusable"):
+        engine = CompiledOscillator(oscillator_model(2, 1, "eq11"))
+    assert not engine.compiled
+
+
+def test_damaged_sweep_rows_are_recomputed_and_non_finite_runs_fail_the_sweep(tmp_path):
+    from cpgtool.runs.sweep import run_sweep
+
+    schedule = ROOT / "experiments" / "iiwa_rehab.toml"
+    grid = tmp_path / "grid.toml"
+    grid.write_text("batch = 2\ndt = 0.005\n[parameters]\ngamma = [0.0, 10.0]\n")
+    out = tmp_path / "sweep"
+    full = run_sweep(schedule, grid, out, workers=1)
+    lines = (out / "runs.partial.jsonl").read_text().splitlines()
+    row = json.loads(lines[0])
+    row["closest_bound_distance_rad"] = "not a number"
+    (out / "runs.partial.jsonl").write_text(json.dumps(row) + "\n" + lines[1] + "\n")
+    messages: list[str] = []
+    again = run_sweep(schedule, grid, out, workers=1, progress=messages.append)
+    assert messages[0] == "2 runs, 1 already done, 1 to run"
+    assert "1 cut, damaged or foreign" in messages[1]
+    np.testing.assert_array_equal(again["closest_bound_distance_rad"],
+                                  full["closest_bound_distance_rad"])
+    # a stored run that is not finite: no convergence time, and the command exits 1
+    rows = [json.loads(x) for x in (out / "runs.partial.jsonl").read_text().splitlines()]
+    rows[0]["finite"] = False
+    (out / "runs.partial.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    code, _, err = invoke("sweep", "--schedule", schedule, "--grid", grid, "--out", out,
+                          "--workers", "1")
+    assert code == 1 and "1 of 2 runs are not finite" in err
+    table = json.loads(json.dumps(run_sweep(schedule, grid, out, workers=1).to_dict("records"),
+                                  default=str))
+    bad = next(r for r in table if not r["finite"])
+    assert all(np.isnan(v) for k, v in bad.items() if k.startswith("converge_time_s_"))
+
+
+def test_version_quiet_and_help_examples():
+    code, out, _ = invoke("--version")
+    assert code == 0 and out.strip().startswith("cpgtool 0.")
+    for command in ("simulate", "validate", "report", "sweep", "reproduce", "build-library",
+                    "demo"):
+        code, out, _ = invoke(command, "--help")
+        assert code == 0 and "Example: cpgtool" in out, command
+    code, out, err = invoke("--quiet", "validate", ROOT / "libraries" / "iiwa.h5")
+    assert code == 0 and err == ""
+
+
+def test_bad_command_line_usage_is_one_line():
+    code, _, err = invoke("simulate", "--schedule")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and err.startswith("error: ")
+    code, _, err = invoke("sweep", "--workers", "many")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+def test_no_import_time_side_effects():
+    """Importing cpgtool (every layer) switches no matplotlib backend and changes no
+    directory."""
+    script = ("import os, matplotlib; cwd = os.getcwd(); b = matplotlib.get_backend()\n"
+              "import cpgtool, cpgtool.cli, cpgtool.reports.report, cpgtool.figures.biped\n"
+              "assert matplotlib.get_backend() == b and os.getcwd() == cwd\n"
+              "import matplotlib.pyplot\n")
+    env = dict(os.environ, MPLBACKEND="svg")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env)
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.slow
+def test_reproduce_from_a_regular_wheel_install(tmp_path):
+    """Build a wheel, install it (no editable link, no source tree on the path) and run
+    ``cpgtool reproduce`` from an unrelated folder: the shipped experiments and libraries
+    are found as package data."""
+    source = tmp_path / "source"       # a copy: an in-tree build would leave build/ behind
+    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(
+        ".venv", ".git", "results", "runs", "build", "*.egg-info", "__pycache__", ".*cache"))
+    wheels = tmp_path / "wheels"
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w",
+                           str(wheels), str(source)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    wheel = next(wheels.glob("cpgtool-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "cpgtool/data/experiments/iiwa_rehab.toml" in names
+    assert "cpgtool/data/libraries/biped.h5" in names
+    site = tmp_path / "site"
+    proc = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q",
+                           "--target", str(site), str(wheel)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = dict(os.environ, PYTHONPATH=str(site))
+    check = subprocess.run([sys.executable, "-c", "import cpgtool; print(cpgtool.__file__)"],
+                           capture_output=True, text=True, cwd=elsewhere, env=env)
+    assert check.stdout.strip().startswith(str(site)), check.stdout
+    proc = subprocess.run([sys.executable, "-m", "cpgtool", "--quiet", "reproduce", "--out",
+                           "results"], capture_output=True, text=True, cwd=elsewhere, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for name in ("iiwa_rehab", "biped_walk", "biped_as_vs_aos"):
+        assert (elsewhere / "results" / name / "validation.txt").is_file()
+    assert (elsewhere / "results" / "iiwa_rehab" / "fig08_flange_path.png").is_file()
+
