@@ -42,6 +42,11 @@ OUTPUT_NAMES = ("y", "ydot", "yddot", "e1", "e2", "V", "W", "psi", "phidot", "bo
                 "dV_dt", "f", "fp")
 
 
+def uses_relaxed_psi(variant: str) -> bool:
+    """Whether ``variant`` tracks with the relaxed psi of eq. (17) (condition 16 not needed)."""
+    return variant == "eq17"
+
+
 def variant_for(gains: Gains, *, bounded: bool = True) -> str:
     """The model variant the gains ask for: eq. 17 when p is set."""
     if not bounded:

@@ -25,7 +25,7 @@ from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import checked_state
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
-from cpgtool.core.oscillator import harmonics_bucket, variant_for
+from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
 from cpgtool.engine.compiled_oscillator import (
     STEP_TOLERANCE,
     CompiledOscillator,
@@ -123,7 +123,7 @@ class Integrator:
     def parameters(self, segment: Segment, index: int = 0) -> np.ndarray:
         if self.model.bounded:
             require_playable(segment.motion, self.limits, segment.period,
-                             relaxed=self.variant == "eq17", field=f"segment[{index}]")
+                             relaxed=uses_relaxed_psi(self.variant), field=f"segment[{index}]")
         return self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
 
     def run(self, segments: Sequence[Segment], x0, t_grid, *, method: str = "cvodes",

@@ -24,7 +24,7 @@ from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import checked_state, state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
-from cpgtool.core.oscillator import harmonics_bucket, variant_for
+from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
 
@@ -57,7 +57,7 @@ class OnlineCPG:
 
     def switch(self, motion: Motion, period: float | None = None) -> None:
         """Track ``motion`` played with ``period`` from the next step on."""
-        require_playable(motion, self.limits, period, relaxed=self.variant == "eq17",
+        require_playable(motion, self.limits, period, relaxed=uses_relaxed_psi(self.variant),
                          field="motion")
         if motion.n_harmonics > self._harmonics:
             state = self.state

@@ -20,8 +20,9 @@ import pandas as pd
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
+from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
-from cpgtool.runs.simulation import SimulationResult, simulate, time_to_converge
+from cpgtool.runs.simulation import SimulationResult, simulate
 
 
 @dataclass

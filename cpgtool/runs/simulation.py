@@ -25,18 +25,8 @@ from cpgtool.library.store import (
     read_dataset,
     software_versions,
 )
+from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
-
-
-def time_to_converge(t: np.ndarray, err: np.ndarray, tol: float, start: float) -> float:
-    """Time after ``start`` from which ``err`` stays under ``tol`` over the samples ``t``:
-    0 if it never reaches tol, NaN if it is still at or over tol on the last sample."""
-    above = np.flatnonzero(err >= tol)
-    if above.size == 0:
-        return 0.0
-    if above[-1] == err.size - 1:
-        return float("nan")
-    return float(t[above[-1] + 1] - start)
 
 
 @dataclass

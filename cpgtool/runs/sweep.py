@@ -29,15 +29,15 @@ import pandas as pd
 from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
-from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.input_files import read_text, read_toml
-from cpgtool.core.oscillator import harmonics_bucket, variant_for
+from cpgtool.core.oscillator import variant_for
 from cpgtool.core.output_paths import check_output_folder, output_lock
 from cpgtool.core.tables import write_table
-from cpgtool.engine.integrator import Segment
 from cpgtool.library.store import canonical_json
+from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
+from cpgtool.runs.sweep_batch import gain_cells, run_batch, scaled_segments, spec_gains
 
 PARAMETERS = ("B", "K", "D", "gamma", "p", "period_scale")
 COLUMNS = ("run", "key", "B", "K", "D", "gamma", "p", "period_scale", "variant", "y0", "ydot0",
@@ -200,7 +200,7 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: b
     specs = []
     for point in points:
         spec = {**base, **point}
-        gains = _gains(spec, lim.n)
+        gains = spec_gains(spec, lim.n)
         problems = gains.problems()
         if problems:
             field, message = problems[0]
@@ -227,141 +227,10 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: b
     return SweepPlan(schedule_path.resolve(), s, specs, inputs)
 
 
-def _gains(spec: dict, n: int) -> Gains:
-    return Gains.from_dict({k: spec[k] for k in Gains.FIELDS}, n)
-
-
-def _gain_cells(spec: dict) -> dict:
-    """The run's gains as table cells: a number, or a JSON list where joints differ."""
-    cells = {k: json.dumps(spec[k]) if isinstance(spec[k], list) else spec[k]
-             for k in ("B", "K", "D", "gamma")}
-    cells["p"] = np.nan if spec["p"] is None else spec["p"]
-    return cells
-
-
-def _segments(sched: Schedule, scale: float) -> list[Segment]:
-    return [Segment(s.start, s.motion, None if s.motion.is_constant else
-                    s.motion.period(s.period) * scale) for s in sched.segments]
-
-
-def run_batch(schedule_path: str, settings: SweepSettings, specs: list[dict]) -> list[dict]:
-    """Integrate one batch of runs (same variant) and return a metrics row per run."""
-    from cpgtool.core.conditions import require_playable
-    from cpgtool.engine.batch import BatchIntegrator
-
-    sched = Schedule.load(schedule_path)
-    lib = sched.library
-    lim = lib.limits
-    n = lim.n
-    C = settings.batch
-    gains = [_gains(r, n) for r in specs]
-    variant = variant_for(gains[0])
-    steps = int(round(1.0 / (sched.sample_rate * settings.dt)))
-    integ = BatchIntegrator(n, harmonics_bucket(lib.max_harmonics), variant, C, steps)
-    layout = integ.model.layout
-    sl = integ.model.output_slices()
-    seg_lists = [_segments(sched, r["period_scale"]) for r in specs]
-    pad = C - len(specs)
-    X = []
-    for r in specs:
-        if "y0" in r:
-            X.append(state_from_robot(r["y0"], r["ydot0"], lim))
-        else:
-            X.append(sched.x0)
-    X = np.array(X + [X[-1]] * pad)
-    integ.set_state(X)
-    t = sched.times
-    starts = np.array([s.start for s in sched.segments])
-    nseg = starts.size
-    seg_of = np.searchsorted(starts, t, side="right") - 1
-    tol = settings.convergence_tolerance
-    k_runs = len(specs)
-    bound = np.full(k_runs, np.inf)
-    speed_over = np.full(k_runs, -np.inf)
-    accel = np.zeros(k_runs)
-    last_bad = np.full((nseg, k_runs), -1)
-    finite = np.ones(k_runs, dtype=bool)
-
-    checked = set()
-
-    def params_for(i):
-        P = []
-        for g, segs in zip(gains, seg_lists, strict=True):
-            seg = segs[i]
-            if (i, seg.period) not in checked:
-                require_playable(seg.motion, lim, seg.period, variant == "eq17",
-                                 f"segment[{i}]")
-                checked.add((i, seg.period))
-            P.append(layout.pack(seg.motion, seg.period, lim, g))
-        return np.array(P + [P[-1]] * pad)
-
-    cache = {}
-
-    def observe(k, out):
-        nonlocal bound, speed_over, accel
-        o = out[:k_runs]
-        y, ydot = o[:, sl["y"]], o[:, sl["ydot"]]
-        finite[:] &= np.all(np.isfinite(o), axis=1)
-        bound = np.minimum(bound, o[:, sl["bound_distance"]].min(axis=1))
-        speed_over = np.maximum(speed_over, (np.abs(ydot) - lim.velocity).max(axis=1))
-        accel = np.maximum(accel, np.abs(o[:, sl["yddot"]]).max(axis=1))
-        err = np.abs(y - o[:, sl["f"]]).max(axis=1)
-        last_bad[seg_of[k], err >= tol] = k
-
-    model_out = integ.model.outputs
-    P0 = params_for(0)
-    cache[0] = P0
-    out0 = np.asarray(model_out(X.T, P0.T)).T
-    observe(0, out0)
-    integ.set_parameters(P0)
-    current = 0
-    phi_t = np.zeros(k_runs)
-    for k in range(1, t.size):
-        i = int(seg_of[k - 1])
-        if i != current:
-            if i not in cache:
-                cache[i] = params_for(i)
-            integ.set_parameters(cache[i])
-            current = i
-        out = integ.advance(settings.dt)
-        if seg_of[k] != i:
-            # a sample on a switch belongs to the new segment: evaluate it with its motion
-            if seg_of[k] not in cache:
-                cache[seg_of[k]] = params_for(int(seg_of[k]))
-            out = np.asarray(model_out(integ.state.T, cache[seg_of[k]].T)).T
-        observe(k, out)
-        if k == t.size - 1:
-            phi_t = integ.state[:k_runs, -1] - t[k]
-    rows = []
-    for c, r in enumerate(specs):
-        row = {"run": r["run"], "key": r["key"], **_gain_cells(r),
-               "period_scale": r["period_scale"], "variant": variant,
-               "y0": json.dumps(r.get("y0")), "ydot0": json.dumps(r.get("ydot0")),
-               "finite": bool(finite[c]),
-               "closest_bound_distance_rad": float(bound[c]),
-               "peak_speed_over_limit_rad_s": float(speed_over[c]),
-               "peak_acceleration_rad_s2": float(accel[c]),
-               "final_phi_minus_t": float(phi_t[c]),
-               "method": "batched RK4", "dt": settings.dt, "rk4_steps": int(
-                   (t.size - 1) * steps), "batch_columns": C, "cvodes_steps": 0}
-        for i in range(nseg):
-            idx = np.flatnonzero(seg_of == i)
-            lb = last_bad[i, c]
-            if lb < 0:
-                conv = 0.0
-            elif lb == idx[-1]:
-                conv = np.nan
-            else:
-                conv = float(t[lb + 1] - starts[i])
-            row[f"converge_time_s_{i}"] = conv
-        rows.append(row)
-    return rows
-
-
 def _batches(specs: list[dict], size: int) -> list[list[dict]]:
     groups: dict[str, list[dict]] = {}
     for r in specs:
-        groups.setdefault("eq17" if r["p"] is not None else "eq11", []).append(r)
+        groups.setdefault(variant_for(spec_gains(r, None)), []).append(r)
     out = []
     for group in groups.values():
         out += [group[i:i + size] for i in range(0, len(group), size)]
@@ -527,20 +396,19 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     """The same metrics row as :func:`run_batch`, from one run of the single-run engine
     (adaptive CVODES on the schedule's output grid): the reference the batches are held to."""
     from cpgtool.engine.integrator import Integrator
-    from cpgtool.runs.simulation import time_to_converge
 
     sched = Schedule.load(schedule_path)
     lib = sched.library
     lim = lib.limits
-    g = _gains(spec, lim.n)
+    g = spec_gains(spec, lim.n)
     x0 = state_from_robot(spec["y0"], spec["ydot0"], lim) if "y0" in spec else sched.x0
     integ = Integrator(lim, g, lib.max_harmonics)
-    tr = integ.run(_segments(sched, spec["period_scale"]), x0, sched.times,
+    tr = integ.run(scaled_segments(sched, spec["period_scale"]), x0, sched.times,
                    rtol=sched.rtol, atol=sched.atol)
     err = np.abs(tr.y - tr.f).max(axis=1)
     row = {"run": spec["run"], "key": spec["key"], "variant": tr.variant,
            "finite": bool(np.all(np.isfinite(tr.y))),
-           **_gain_cells(spec), "period_scale": spec["period_scale"],
+           **gain_cells(spec), "period_scale": spec["period_scale"],
            "y0": json.dumps(spec.get("y0")), "ydot0": json.dumps(spec.get("ydot0")),
            "closest_bound_distance_rad": float(tr.bound_distance.min()),
            "peak_speed_over_limit_rad_s": float((np.abs(tr.ydot) - lim.velocity).max()),

@@ -1,0 +1,134 @@
+"""One batch of a sweep: up to ``batch`` runs of one schedule (one variant), integrated
+together by :class:`cpgtool.engine.batch.BatchIntegrator`, reduced to one metrics row per run
+(the same row :func:`cpgtool.runs.sweep.run_single` computes with the single-run engine)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from cpgtool.core.conditions import require_playable
+from cpgtool.core.gains import Gains
+from cpgtool.core.initial_state import state_from_robot
+from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.engine.batch import BatchIntegrator
+from cpgtool.engine.integrator import Segment
+from cpgtool.runs.convergence import time_to_converge
+from cpgtool.runs.schedule import Schedule
+
+
+def scaled_segments(sched: Schedule, scale: float) -> list[Segment]:
+    """The schedule's segments with every period multiplied by ``scale``."""
+    return [Segment(s.start, s.motion, None if s.motion.is_constant else
+                    s.motion.period(s.period) * scale) for s in sched.segments]
+
+
+def spec_gains(spec: dict, n: int) -> Gains:
+    return Gains.from_dict({k: spec[k] for k in Gains.FIELDS}, n)
+
+
+def gain_cells(spec: dict) -> dict:
+    """The run's gains as table cells: a number, or a JSON list where joints differ."""
+    cells = {k: json.dumps(spec[k]) if isinstance(spec[k], list) else spec[k]
+             for k in ("B", "K", "D", "gamma")}
+    cells["p"] = np.nan if spec["p"] is None else spec["p"]
+    return cells
+
+
+class SegmentParameters:
+    """The packed parameter columns of every run for each segment, built (and the segment's
+    motion checked playable at each run's period) the first time the segment is needed."""
+
+    def __init__(self, layout, sched: Schedule, specs: list[dict], gains: list[Gains],
+                 columns: int, relaxed: bool):
+        self._layout, self._limits = layout, sched.library.limits
+        self._segments = [scaled_segments(sched, r["period_scale"]) for r in specs]
+        self._gains, self._columns, self._relaxed = gains, columns, relaxed
+        self._cache: dict[int, np.ndarray] = {}
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        if i not in self._cache:
+            packed = []
+            for g, segs in zip(self._gains, self._segments, strict=True):
+                seg = segs[i]
+                require_playable(seg.motion, self._limits, seg.period, self._relaxed,
+                                 f"segment[{i}]")
+                packed.append(self._layout.pack(seg.motion, seg.period, self._limits, g))
+            packed += [packed[-1]] * (self._columns - len(packed))   # padding columns
+            self._cache[i] = np.array(packed)
+        return self._cache[i]
+
+
+class BatchMetrics:
+    """Running per-run extremes of the outputs, and the tracking error on every sample."""
+
+    def __init__(self, slices: dict, velocity: np.ndarray, runs: int, samples: int):
+        self._sl, self._velocity, self._runs = slices, velocity, runs
+        self.finite = np.ones(runs, dtype=bool)
+        self.bound = np.full(runs, np.inf)
+        self.speed_over = np.full(runs, -np.inf)
+        self.accel = np.zeros(runs)
+        self.error = np.zeros((samples, runs))
+
+    def observe(self, k: int, outputs: np.ndarray) -> None:
+        o, sl = outputs[:self._runs], self._sl
+        self.finite &= np.all(np.isfinite(o), axis=1)
+        self.bound = np.minimum(self.bound, o[:, sl["bound_distance"]].min(axis=1))
+        self.speed_over = np.maximum(
+            self.speed_over, (np.abs(o[:, sl["ydot"]]) - self._velocity).max(axis=1))
+        self.accel = np.maximum(self.accel, np.abs(o[:, sl["yddot"]]).max(axis=1))
+        self.error[k] = np.abs(o[:, sl["y"]] - o[:, sl["f"]]).max(axis=1)
+
+
+def run_batch(schedule_path: str, settings, specs: list[dict]) -> list[dict]:
+    """Integrate one batch of runs (same variant) and return a metrics row per run."""
+    sched = Schedule.load(schedule_path)
+    lim = sched.library.limits
+    gains = [spec_gains(r, lim.n) for r in specs]
+    variant = variant_for(gains[0])
+    steps = int(round(1.0 / (sched.sample_rate * settings.dt)))
+    integ = BatchIntegrator(lim.n, harmonics_bucket(sched.library.max_harmonics), variant,
+                            settings.batch, steps)
+    params = SegmentParameters(integ.model.layout, sched, specs, gains, settings.batch,
+                               uses_relaxed_psi(variant))
+    x0 = [state_from_robot(r["y0"], r["ydot0"], lim) if "y0" in r else sched.x0
+          for r in specs]
+    integ.set_state(np.array(x0 + [x0[-1]] * (settings.batch - len(specs))))
+    t = sched.times
+    starts = np.array([s.start for s in sched.segments])
+    seg_of = np.searchsorted(starts, t, side="right") - 1
+    metrics = BatchMetrics(integ.model.output_slices(), lim.velocity, len(specs), t.size)
+    outputs = integ.model.outputs
+    metrics.observe(0, np.asarray(outputs(integ.state.T, params[0].T)).T)
+    integ.set_parameters(params[0])
+    current = 0
+    for k in range(1, t.size):
+        i = int(seg_of[k - 1])
+        if i != current:
+            integ.set_parameters(params[i])
+            current = i
+        out = integ.advance(settings.dt)
+        if seg_of[k] != i:
+            # a sample on a switch belongs to the new segment: evaluate it with its motion
+            out = np.asarray(outputs(integ.state.T, params[int(seg_of[k])].T)).T
+        metrics.observe(k, out)
+    phi_minus_t = integ.state[:len(specs), -1] - t[-1]
+    rows = []
+    for c, r in enumerate(specs):
+        row = {"run": r["run"], "key": r["key"], **gain_cells(r),
+               "period_scale": r["period_scale"], "variant": variant,
+               "y0": json.dumps(r.get("y0")), "ydot0": json.dumps(r.get("ydot0")),
+               "finite": bool(metrics.finite[c]),
+               "closest_bound_distance_rad": float(metrics.bound[c]),
+               "peak_speed_over_limit_rad_s": float(metrics.speed_over[c]),
+               "peak_acceleration_rad_s2": float(metrics.accel[c]),
+               "final_phi_minus_t": float(phi_minus_t[c]),
+               "method": "batched RK4", "dt": settings.dt, "rk4_steps": int(
+                   (t.size - 1) * steps), "batch_columns": settings.batch, "cvodes_steps": 0}
+        for i, start in enumerate(starts):
+            idx = np.flatnonzero(seg_of == i)
+            row[f"converge_time_s_{i}"] = time_to_converge(
+                t[idx], metrics.error[idx, c], settings.convergence_tolerance, start)
+        rows.append(row)
+    return rows
