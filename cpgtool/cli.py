@@ -7,8 +7,11 @@ line, the traceback with ``CPGTOOL_DEBUG=1``); 130 interrupted (Ctrl-C, nothing 
 
 from __future__ import annotations
 
+import contextvars
 import os
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -43,13 +46,22 @@ def root(
     """cpgtool: integrated programmable CPG with bounded output (Pasandi et al.).
 
     Example: cpgtool simulate --schedule experiments/iiwa_rehab.toml --out results/iiwa"""
-    ctx.obj = {"quiet": quiet}
+    ctx.obj = {"quiet": quiet, "interrupted": _INTERRUPTED.get(None)}
 
 
 def _progress(ctx: typer.Context) -> Callable[[str], None]:
-    if (ctx.obj or {}).get("quiet"):
-        return lambda message: None
-    return lambda message: typer.echo(message, err=True)
+    """The progress callback handed to the library: prints (unless ``--quiet``) and is where a
+    Ctrl-C that native code swallowed (IPOPT inside CasADi) stops the command: libraries call
+    it between solves and batches."""
+    quiet = (ctx.obj or {}).get("quiet")
+    interrupted = (ctx.obj or {}).get("interrupted")
+
+    def progress(message: str) -> None:
+        if interrupted is not None and interrupted.is_set():
+            raise KeyboardInterrupt
+        if not quiet:
+            typer.echo(message, err=True)
+    return progress
 
 
 def _say(ctx: typer.Context, message: str) -> None:
@@ -210,11 +222,15 @@ def run(argv: Sequence[str] | None = None) -> int:
         if not argv:
             argv = ["--help"]
         status = app(args=argv, prog_name="cpgtool", standalone_mode=False)
+        if status == EXIT_INTERRUPTED:               # typer's form of a KeyboardInterrupt
+            typer.echo("interrupted: nothing half-written is left", err=True)
         return EXIT_OK if status is None else int(status)
     except CpgtoolError as err:
         typer.echo(f"error: {err.one_line()}", err=True)
         return EXIT_BAD_INPUT
     except typer.Exit as err:
+        if err.exit_code == EXIT_INTERRUPTED:       # typer's form of a KeyboardInterrupt
+            typer.echo("interrupted: nothing half-written is left", err=True)
         return int(err.exit_code)
     except TyperException as err:               # command-line usage: a missing option ...
         typer.echo(f"error: {_one_line(err.format_message())} (see cpgtool "
@@ -233,5 +249,20 @@ def run(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERNAL
 
 
+#: the Ctrl-C flag of the running :func:`main` (a context variable, not a module global)
+_INTERRUPTED: contextvars.ContextVar[threading.Event] = contextvars.ContextVar("interrupted")
+
+
 def main() -> None:
+    """The ``cpgtool`` executable: :func:`run` with a Ctrl-C handler that also records the
+    interrupt, so that a Ctrl-C swallowed by native code still stops at the next progress
+    point (between IPOPT solves, between sweep batches)."""
+    interrupted = threading.Event()
+
+    def on_interrupt(signum, frame):
+        interrupted.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_interrupt)
+    _INTERRUPTED.set(interrupted)
     sys.exit(run())

@@ -185,3 +185,41 @@ def test_reproduce_from_a_regular_wheel_install(tmp_path):
         assert (elsewhere / "results" / name / "validation.txt").is_file()
     assert (elsewhere / "results" / "iiwa_rehab" / "fig08_flange_path.png").is_file()
 
+
+
+def _interrupt(args, cwd, after: float):
+    """Start ``cpgtool ARGS``, press Ctrl-C after ``after`` s; (exit status, stderr, seconds
+    from the Ctrl-C to the exit)."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "cpgtool", *map(str, args)], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(after)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.perf_counter()
+    _, err = proc.communicate(timeout=60)
+    return proc.returncode, err, time.perf_counter() - t0
+
+
+def test_ctrl_c_stops_a_build_at_once_with_nothing_written(tmp_path):
+    code, err, seconds = _interrupt(["build-library", ROOT / "libraries" / "biped.toml",
+                                     "--out", tmp_path / "biped.h5"], tmp_path, 5.0)
+    assert code == 130 and err.strip().splitlines()[-1].startswith("interrupted"), err
+    assert seconds < 5.0
+    assert list(tmp_path.iterdir()) == []           # no library, no temporary file
+
+
+def test_ctrl_c_stops_a_sweep_and_its_workers(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text("batch = 2\ndt = 0.005\ninitial_states = 16\n[parameters]\n"
+                    "gamma = [0.0, 5.0, 10.0, 20.0]\n")
+    out = tmp_path / "sweep"
+    code, err, seconds = _interrupt(["sweep", "--schedule", ROOT / "experiments" /
+                                     "iiwa_rehab.toml", "--grid", grid, "--out", out,
+                                     "--workers", "2"], tmp_path, 4.0)
+    assert code == 130, err
+    assert seconds < 5.0
+    assert not (out / "runs.csv").exists() and not (out / "runs.parquet").exists()
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert str(grid) not in ps           # no worker left computing
