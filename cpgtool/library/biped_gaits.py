@@ -25,12 +25,14 @@ swing-foot path, and two-link inverse kinematics of both legs.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from cpgtool.core.motion import Motion
+from cpgtool.library.solver_progress import with_progress
 from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_model
 
 DEG = np.pi / 180
@@ -304,9 +306,11 @@ def _symmetry_offset(ncoef: int) -> ca.DM:
     return ca.DM(np.r_[MIRROR_C, np.zeros(6 * (ncoef - 1))])
 
 
-def design_gait(design: GaitDesign) -> GaitSolution:
+def design_gait(design: GaitDesign, progress: Callable[[str], None] | None = None
+                ) -> GaitSolution:
     """Solve the gait NLP of the module docstring: MX over a mapped SX sample function, with
-    the exact Hessian and constraint Jacobian assembled from per-sample SX blocks."""
+    the exact Hessian and constraint Jacobian assembled from per-sample SX blocks. IPOPT's
+    iterations are reported to ``progress``; a KeyboardInterrupt it raises stops the solve."""
     H = design.harmonics
     w = 2 * np.pi / design.stride
     ncoef = 2 * H + 1
@@ -328,9 +332,12 @@ def design_gait(design: GaitDesign) -> GaitSolution:
             "ipopt.mu_strategy": "adaptive",
             "hess_lag": _block_hessian(design, ncoef, np.stack([F0, F1, F2], axis=1)),
             "jac_g": _block_jacobian(design, ncoef, np.stack([F0, F1, F2], axis=1), sym)}
+    opts, callback = with_progress(opts, nlp, progress, "gait_progress")
     solver = ca.nlpsol("gait", "ipopt", nlp, opts)
     C0 = seed_coefficients(design)
     res = solver(x0=C0.ravel(order="F"), lbg=lbg, ubg=ubg)
+    if callback is not None:
+        callback.reraise()
     st = solver.stats()
     Copt = np.asarray(res["x"]).reshape(6, ncoef, order="F")
     meta = {"solver_status": st["return_status"], "iterations": st["iter_count"]}

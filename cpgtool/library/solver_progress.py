@@ -1,0 +1,66 @@
+"""Live progress of an IPOPT solve (casadi.nlpsol ``iteration_callback``): the iteration count
+and objective every few iterations, and a Ctrl-C that stops the solve at the next iteration."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import casadi as ca
+
+
+class IpoptProgress(ca.Callback):
+    """Called by IPOPT after every iteration; reports every ``every`` iterations through
+    ``progress`` (a callback that may raise KeyboardInterrupt: the solve then stops at once
+    and :meth:`reraise` raises it again once the solver has returned)."""
+
+    def __init__(self, name: str, nx: int, ng: int, np_: int,
+                 progress: Callable[[str], None], every: int = 25):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
+        self._progress, self._every = progress, every
+        self.iterations = 0
+        self.interrupted = False
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = self._sizes.get(ca.nlpsol_out(i), 0)
+        return ca.Sparsity.scalar() if ca.nlpsol_out(i) == "f" else ca.Sparsity.dense(n)
+
+    def eval(self, arg):
+        self.iterations += 1
+        if self.iterations % self._every == 0:
+            try:
+                self._progress(f"    IPOPT iteration {self.iterations}: objective "
+                               f"{float(arg[1]):.6g}")
+            except KeyboardInterrupt:
+                self.interrupted = True
+                return [1]                    # non-zero: IPOPT stops (User_Requested_Stop)
+        return [0]
+
+    def reraise(self) -> None:
+        if self.interrupted:
+            raise KeyboardInterrupt
+
+
+def with_progress(opts: dict, nlp: dict, progress: Callable[[str], None] | None,
+                  name: str) -> tuple[dict, IpoptProgress | None]:
+    """``opts`` plus an iteration callback reporting to ``progress`` (None: unchanged)."""
+    if progress is None:
+        return opts, None
+    nx = nlp["x"].numel()
+    ng = nlp["g"].numel() if "g" in nlp else 0
+    np_ = nlp["p"].numel() if "p" in nlp else 0
+    callback = IpoptProgress(name, nx, ng, np_, progress)
+    return {**opts, "iteration_callback": callback}, callback
