@@ -11,8 +11,9 @@ from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import OscillatorModel, oscillator_model
+from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
 from cpgtool.core.version import __version__
-from cpgtool.engine.integrator import Integrator, Segment, Trajectory, integrate
+from cpgtool.engine.integrator import Integrator, Trajectory, integrate
 from cpgtool.engine.online import OnlineCPG
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
@@ -21,7 +22,7 @@ from cpgtool.runs.validate import validate
 
 __all__ = [
     "__version__", "CpgtoolError", "Gains", "Integrator", "JointLimits", "Motion", "MotionCheck",
-    "MotionLibrary", "OnlineCPG", "OscillatorModel", "Schedule", "Segment", "SimulationResult",
-    "Trajectory", "check_motion", "integrate", "minimum_period", "oscillator_model", "simulate",
-    "state_from_robot", "validate",
+    "MotionLibrary", "OnlineCPG", "OscillatorModel", "ReferenceTimeline", "Schedule",
+    "Segment", "SimulationResult", "Trajectory", "check_motion", "integrate", "minimum_period",
+    "oscillator_model", "simulate", "state_from_robot", "validate",
 ]

@@ -55,12 +55,23 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
     it between solves and batches."""
     quiet = (ctx.obj or {}).get("quiet")
     interrupted = (ctx.obj or {}).get("interrupted")
+    console = None
+    if not quiet and sys.stderr.isatty():
+        from rich.console import Console
+
+        console = Console(stderr=True, highlight=False)
 
     def progress(message: str) -> None:
         if interrupted is not None and interrupted.is_set():
             raise KeyboardInterrupt
-        if not quiet:
+        if quiet:
+            return
+        if console is None:                      # a log or a pipe: plain lines
             typer.echo(message, err=True)
+        else:                                    # a terminal: steps bold, solver detail dim
+            style = "bold" if message.startswith("[") else (
+                "dim" if message.startswith("    ") else None)
+            console.print(message, style=style, markup=False)
     return progress
 
 
@@ -125,7 +136,7 @@ def validate(
 
     if csv:
         check_output_file(csv)
-    lib = MotionLibrary.load(library)
+    lib = MotionLibrary.load(library, check_previews=True)
     sched = Schedule.load(schedule, library=lib) if schedule else None
     report = run_validation(lib, sched)
     typer.echo(report.text())

@@ -1,8 +1,8 @@
 """Integration of the oscillator through a list of motion segments.
 
-A segment is (start time, motion, period). The state (s1, s2, phi) is continuous across a
-switch; only the desired motion changes. A sample at exactly a switch time belongs to the
-new segment. Two methods:
+What is tracked when is a :class:`cpgtool.core.reference_timeline.ReferenceTimeline` (a list
+of segments: start time, motion, period). The state (s1, s2, phi) is continuous across a
+switch; only the desired motion changes. Two methods:
 
 - ``"cvodes"`` (default): CVODES (BDF, Newton with the generated Jacobian) on the compiled
   right-hand side, with dense output on the requested grid;
@@ -24,27 +24,14 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import checked_state
 from cpgtool.core.limits import JointLimits
-from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
 from cpgtool.engine.compiled_oscillator import (
     STEP_TOLERANCE,
     CompiledOscillator,
     compiled_oscillator,
 )
 from cpgtool.engine.guarded_stepper import GuardedStepper
-
-
-@dataclass(frozen=True)
-class Segment:
-    """From ``start`` (s) on, track ``motion`` played with ``period`` (nominal when None)."""
-
-    start: float
-    motion: Motion
-    period: float | None = None
-
-    @property
-    def played_period(self) -> float | None:
-        return self.motion.period(self.period)
 
 
 @dataclass
@@ -93,20 +80,6 @@ def _add_counts(stats: dict, counts: dict) -> None:
         stats[key] = stats.get(key, 0) + value
 
 
-def _validated_segments(segments: Sequence[Segment], t0: float) -> tuple[Segment, ...]:
-    if not segments:
-        raise CpgtoolError("at least one segment is needed", field="segment")
-    segs = tuple(segments)
-    for i, (a, b) in enumerate(zip(segs, segs[1:], strict=False)):
-        if not b.start > a.start:
-            raise CpgtoolError(f"segment starts must increase ({a.start} then {b.start})",
-                               field=f"segment[{i + 1}].start")
-    if segs[0].start > t0:
-        raise CpgtoolError(f"the first segment starts at {segs[0].start} s, after the first "
-                           f"output time {t0} s", field="segment[0].start")
-    return segs
-
-
 class Integrator:
     """Integrates one shape of oscillator through segments. Build once, run many times."""
 
@@ -126,12 +99,15 @@ class Integrator:
                              relaxed=uses_relaxed_psi(self.variant), field=f"segment[{index}]")
         return self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
 
-    def run(self, segments: Sequence[Segment], x0, t_grid, *, method: str = "cvodes",
-            rtol: float = 1e-10, atol: float = 1e-10, dt: float = 1e-3) -> Trajectory:
+    def run(self, segments: ReferenceTimeline | Sequence[Segment], x0, t_grid, *,
+            method: str = "cvodes", rtol: float = 1e-10, atol: float = 1e-10,
+            dt: float = 1e-3) -> Trajectory:
         t_grid = np.asarray(t_grid, dtype=float)
         if t_grid.ndim != 1 or t_grid.size < 1 or np.any(np.diff(t_grid) <= 0):
             raise CpgtoolError("the output grid must be strictly increasing", field="t")
-        segs = _validated_segments(segments, float(t_grid[0]))
+        timeline = ReferenceTimeline.of(segments)
+        timeline.require_covers(float(t_grid[0]))
+        segs = timeline.segments
         x0 = np.asarray(x0, dtype=float).ravel()
         if x0.size != self.model.state_size or not np.all(np.isfinite(x0)):
             raise CpgtoolError(f"initial state must be {self.model.state_size} finite numbers",
@@ -139,22 +115,13 @@ class Integrator:
         if self.model.bounded:
             x0 = checked_state(x0, self.model.n)
         params = [self.parameters(s, i) for i, s in enumerate(segs)]
-        starts = np.array([s.start for s in segs])
-        seg_of = np.searchsorted(starts, t_grid, side="right") - 1
+        seg_of = timeline.index_at(t_grid)
         X = np.empty((t_grid.size, x0.size))
         stats = {"steps": 0, "rhs_evaluations": 0}
         x = x0
         t = float(t_grid[0])
-        for i in range(len(segs)):
-            idx = np.flatnonzero(seg_of == i)
-            end = starts[i + 1] if i + 1 < len(segs) else None
-            times = t_grid[idx]
-            if end is not None and end <= t_grid[-1]:
-                stop_times = np.append(times, end)
-            else:
-                stop_times = times
-            if stop_times.size == 0:
-                continue
+        for piece in timeline.pieces(t_grid):
+            i, idx, stop_times = piece.index, piece.rows, piece.stop_times
             try:
                 if method == "cvodes":
                     xs = self._cvodes(x, t, stop_times, params[i], rtol, atol, stats, i)

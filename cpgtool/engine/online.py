@@ -25,6 +25,7 @@ from cpgtool.core.initial_state import checked_state, state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
 
@@ -66,6 +67,8 @@ class OnlineCPG:
             self._stepper.set_state(state)
         self._stepper.set_parameters(self._engine.model.layout.pack(motion, period, self.limits,
                                                                     self.gains))
+        #: what is tracked now: a segment from the time of this switch
+        self.segment = Segment(self.t, motion, period)
         self.motion, self.period = motion, motion.period(period)
 
     def step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:

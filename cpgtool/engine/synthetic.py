@@ -8,7 +8,7 @@ import numpy as np
 from cpgtool.core.gains import Gains
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
-from cpgtool.engine.integrator import Segment
+from cpgtool.core.reference_timeline import Segment
 
 IIWA_LIMITS = JointLimits(-np.radians([170, 120, 170, 120, 170, 120, 170]),
                           np.radians([170, 120, 170, 120, 170, 120, 170]),

@@ -201,8 +201,10 @@ class MotionLibrary:
             dset(c16, "phase", [j.condition16_phase for j in report.joints], units="s")
 
     @classmethod
-    def load(cls, path: str | Path) -> MotionLibrary:
-        """Read and check a library file; faults name the file and the field."""
+    def load(cls, path: str | Path, *, check_previews: bool = False) -> MotionLibrary:
+        """Read and check a library file; faults name the file and the field. With
+        ``check_previews`` (what ``validate`` does) also evaluate every motion at its stored
+        preview phases into :attr:`preview_error`."""
         import h5py
 
         path = Path(path)
@@ -215,7 +217,7 @@ class MotionLibrary:
             raise CpgtoolError(f"not an HDF5 file ({err})", file=str(path)) from None
         try:
             with h5:
-                return cls._read(h5)
+                return cls._read(h5, check_previews)
         except CpgtoolError as err:
             raise err.located(file=str(path)) from None
         except (KeyError, ValueError, TypeError, AttributeError, OSError, RuntimeError,
@@ -224,7 +226,7 @@ class MotionLibrary:
                                file=str(path)) from None
 
     @classmethod
-    def _read(cls, h5) -> MotionLibrary:
+    def _read(cls, h5, check_previews: bool) -> MotionLibrary:
         def attr(obj, key, where):
             if key not in obj.attrs:
                 raise CpgtoolError("missing attribute", field=f"{where}@{key}")
@@ -287,7 +289,7 @@ class MotionLibrary:
             except CpgtoolError as err:
                 raise CpgtoolError(err.message, field=f"{where}") from None
             motions.append(m)
-            if "preview" in g:
+            if check_previews and "preview" in g:
                 preview_error[name] = _preview_error(m, g["preview"], f"{where}/preview")
         meta = json.loads(attr(h5, "metadata", "/") or "{}")
         meta["software"] = json.loads(attr(h5, "software", "/") or "{}")

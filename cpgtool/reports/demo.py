@@ -11,7 +11,8 @@ from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
-from cpgtool.engine.integrator import Segment, Trajectory, integrate
+from cpgtool.core.reference_timeline import Segment
+from cpgtool.engine.integrator import Trajectory, integrate
 from cpgtool.figures.style import new_figure, save_figure
 
 DEMO_LIMITS = JointLimits([-1.0, -0.5], [1.0, 1.5], [1.2, 1.2], names=["joint_1", "joint_2"])

@@ -34,7 +34,7 @@ from cpgtool.core.fields import Fields
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.input_files import read_toml
-from cpgtool.engine.integrator import Segment
+from cpgtool.core.reference_timeline import Segment
 from cpgtool.library.store import MotionLibrary
 
 #: Documented ranges of a schedule's numbers (docs/schedule_format.md), checked before any work.

@@ -17,6 +17,7 @@ from cpgtool.core.gains import Gains
 from cpgtool.core.hdf5_integrity import USERBLOCK_SIZE, seal, verify
 from cpgtool.core.input_files import read_json
 from cpgtool.core.oscillator import VARIANTS
+from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.core.tables import write_table
 from cpgtool.engine.integrator import Integrator, Trajectory
 from cpgtool.library.store import (
@@ -166,12 +167,7 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
                          dt=1.0 / schedule.step_rate)
     except CpgtoolError as err:
         raise err.located(file=None if schedule.path is None else str(schedule.path)) from None
-    desired = np.empty_like(traj.y)
-    desired_dot = np.empty_like(traj.y)
-    for i, seg in enumerate(traj.segments):
-        idx = np.flatnonzero(traj.segment == i)
-        f, df, _ = seg.motion.evaluate(traj.phi[idx], seg.period)
-        desired[idx], desired_dot[idx] = f, df
+    desired, desired_dot = ReferenceTimeline(traj.segments).desired(traj.phi, traj.segment)
     return SimulationResult(schedule, traj, desired, desired_dot)
 
 

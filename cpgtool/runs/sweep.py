@@ -37,7 +37,7 @@ from cpgtool.core.tables import write_table
 from cpgtool.library.store import canonical_json
 from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
-from cpgtool.runs.sweep_batch import gain_cells, run_batch, scaled_segments, spec_gains
+from cpgtool.runs.sweep_batch import gain_cells, run_batch, scaled_timeline, spec_gains
 
 PARAMETERS = ("B", "K", "D", "gamma", "p", "period_scale")
 COLUMNS = ("run", "key", "B", "K", "D", "gamma", "p", "period_scale", "variant", "y0", "ydot0",
@@ -403,7 +403,7 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     g = spec_gains(spec, lim.n)
     x0 = state_from_robot(spec["y0"], spec["ydot0"], lim) if "y0" in spec else sched.x0
     integ = Integrator(lim, g, lib.max_harmonics)
-    tr = integ.run(scaled_segments(sched, spec["period_scale"]), x0, sched.times,
+    tr = integ.run(scaled_timeline(sched, spec["period_scale"]), x0, sched.times,
                    rtol=sched.rtol, atol=sched.atol)
     err = np.abs(tr.y - tr.f).max(axis=1)
     row = {"run": spec["run"], "key": spec["key"], "variant": tr.variant,

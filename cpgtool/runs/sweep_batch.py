@@ -12,16 +12,15 @@ from cpgtool.core.conditions import require_playable
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.engine.batch import BatchIntegrator
-from cpgtool.engine.integrator import Segment
 from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
 
 
-def scaled_segments(sched: Schedule, scale: float) -> list[Segment]:
-    """The schedule's segments with every period multiplied by ``scale``."""
-    return [Segment(s.start, s.motion, None if s.motion.is_constant else
-                    s.motion.period(s.period) * scale) for s in sched.segments]
+def scaled_timeline(sched: Schedule, scale: float) -> ReferenceTimeline:
+    """The schedule's timeline with every period multiplied by ``scale``."""
+    return ReferenceTimeline(sched.segments).with_periods_scaled(scale)
 
 
 def spec_gains(spec: dict, n: int) -> Gains:
@@ -43,15 +42,15 @@ class SegmentParameters:
     def __init__(self, layout, sched: Schedule, specs: list[dict], gains: list[Gains],
                  columns: int, relaxed: bool):
         self._layout, self._limits = layout, sched.library.limits
-        self._segments = [scaled_segments(sched, r["period_scale"]) for r in specs]
+        self._timelines = [scaled_timeline(sched, r["period_scale"]) for r in specs]
         self._gains, self._columns, self._relaxed = gains, columns, relaxed
         self._cache: dict[int, np.ndarray] = {}
 
     def __getitem__(self, i: int) -> np.ndarray:
         if i not in self._cache:
             packed = []
-            for g, segs in zip(self._gains, self._segments, strict=True):
-                seg = segs[i]
+            for g, timeline in zip(self._gains, self._timelines, strict=True):
+                seg = timeline[i]
                 require_playable(seg.motion, self._limits, seg.period, self._relaxed,
                                  f"segment[{i}]")
                 packed.append(self._layout.pack(seg.motion, seg.period, self._limits, g))
@@ -96,8 +95,8 @@ def run_batch(schedule_path: str, settings, specs: list[dict]) -> list[dict]:
           for r in specs]
     integ.set_state(np.array(x0 + [x0[-1]] * (settings.batch - len(specs))))
     t = sched.times
-    starts = np.array([s.start for s in sched.segments])
-    seg_of = np.searchsorted(starts, t, side="right") - 1
+    timeline = ReferenceTimeline(sched.segments)
+    seg_of = timeline.index_at(t)
     metrics = BatchMetrics(integ.model.output_slices(), lim.velocity, len(specs), t.size)
     outputs = integ.model.outputs
     metrics.observe(0, np.asarray(outputs(integ.state.T, params[0].T)).T)
@@ -126,7 +125,7 @@ def run_batch(schedule_path: str, settings, specs: list[dict]) -> list[dict]:
                "final_phi_minus_t": float(phi_minus_t[c]),
                "method": "batched RK4", "dt": settings.dt, "rk4_steps": int(
                    (t.size - 1) * steps), "batch_columns": settings.batch, "cvodes_steps": 0}
-        for i, start in enumerate(starts):
+        for i, start in enumerate(timeline.starts):
             idx = np.flatnonzero(seg_of == i)
             row[f"converge_time_s_{i}"] = time_to_converge(
                 t[idx], metrics.error[idx, c], settings.convergence_tolerance, start)
