@@ -50,8 +50,10 @@ def test_stale_staging_folders_are_cleaned_and_a_second_writer_is_refused(tmp_pa
     stale = tmp_path / ".run.staging-killed"
     stale.mkdir()
     (stale / "x").write_text("left by a killed process")
+    part = tmp_path / ".run.abc123.part"
+    part.write_text("a temporary file of a killed writer")
     with output_lock(target):
-        assert not stale.exists()
+        assert not stale.exists() and not part.exists()
         script = ("import sys; from cpgtool.core.output_paths import output_lock\n"
                   "from cpgtool import CpgtoolError\n"
                   f"try:\n    output_lock({str(target)!r}).__enter__()\n"
@@ -207,7 +209,8 @@ def test_ctrl_c_stops_a_build_at_once_with_nothing_written(tmp_path):
                                      "--out", tmp_path / "biped.h5"], tmp_path, 5.0)
     assert code == 130 and err.strip().splitlines()[-1].startswith("interrupted"), err
     assert seconds < 5.0
-    assert list(tmp_path.iterdir()) == []           # no library, no temporary file
+    left = [p.name for p in tmp_path.iterdir()]
+    assert left in ([], [".biped.h5.lock"]), left    # no library, no temporary file
 
 
 def test_ctrl_c_stops_a_sweep_and_its_workers(tmp_path):

@@ -73,7 +73,8 @@ def check_output_file(path: str | os.PathLike) -> Path:
 @contextlib.contextmanager
 def output_lock(target: str | os.PathLike) -> Iterator[None]:
     """Hold the lock of the output ``target`` (a hidden ``.NAME.lock`` beside it); a second
-    writer fails at once with a located error instead of mixing its files in."""
+    writer fails at once with a located error instead of mixing its files in. Taking the lock
+    removes what a killed writer of ``target`` left: staging folders and temporary files."""
     target = Path(os.path.abspath(target))
     target.parent.mkdir(parents=True, exist_ok=True)
     lock_path = target.parent / f".{target.name}.lock"
@@ -88,6 +89,8 @@ def output_lock(target: str | os.PathLike) -> Iterator[None]:
         try:
             for stale in target.parent.glob(f".{target.name}.staging-*"):
                 shutil.rmtree(stale, ignore_errors=True)
+            for stale in target.parent.glob(f".{target.name}.*.part"):
+                stale.unlink(missing_ok=True)      # a temporary file of a killed writer
             yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)

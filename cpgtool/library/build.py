@@ -7,7 +7,7 @@ from pathlib import Path
 
 from cpgtool.core.fields import Fields
 from cpgtool.core.input_files import read_toml
-from cpgtool.core.output_paths import check_output_file
+from cpgtool.core.output_paths import check_output_file, output_lock
 from cpgtool.library.store import MotionLibrary
 
 
@@ -34,6 +34,7 @@ def build_library_file(recipe_path: str | Path, out: str | Path,
                        progress: Callable[[str], None] = print) -> MotionLibrary:
     """Build and save atomically (the output path is checked before the build starts)."""
     check_output_file(out)
-    lib = build_library(recipe_path, progress)
-    lib.save(out)
+    with output_lock(out):
+        lib = build_library(recipe_path, progress)
+        lib.save(out)
     return lib
