@@ -209,8 +209,7 @@ def test_ctrl_c_stops_a_build_at_once_with_nothing_written(tmp_path):
                                      "--out", tmp_path / "biped.h5"], tmp_path, 5.0)
     assert code == 130 and err.strip().splitlines()[-1].startswith("interrupted"), err
     assert seconds < 5.0
-    left = [p.name for p in tmp_path.iterdir()]
-    assert left in ([], [".biped.h5.lock"]), left    # no library, no temporary file
+    assert list(tmp_path.iterdir()) == []           # no library, no temporary file
 
 
 def test_ctrl_c_stops_a_sweep_and_its_workers(tmp_path):

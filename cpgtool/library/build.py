@@ -34,7 +34,7 @@ def build_library_file(recipe_path: str | Path, out: str | Path,
                        progress: Callable[[str], None] = print) -> MotionLibrary:
     """Build and save atomically (the output path is checked before the build starts)."""
     check_output_file(out)
-    with output_lock(out):
-        lib = build_library(recipe_path, progress)
+    lib = build_library(recipe_path, progress)
+    with output_lock(out):          # one writer; removes what a killed save left
         lib.save(out)
     return lib
