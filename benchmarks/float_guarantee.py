@@ -93,6 +93,8 @@ def main():
                 progress.update(task, advance=CHUNK)
     except KeyboardInterrupt:
         print("interrupted: the table counts the cases finished so far")
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()                  # running chunks stop now, not 50 cases later
         pool.shutdown(wait=False, cancel_futures=True)
     else:
         pool.shutdown()
