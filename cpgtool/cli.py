@@ -244,7 +244,8 @@ def run(argv: Sequence[str] | None = None) -> int:
             typer.echo("interrupted: nothing half-written is left", err=True)
         return int(err.exit_code)
     except TyperException as err:               # command-line usage: a missing option ...
-        typer.echo(f"error: {_one_line(err.format_message())} (see cpgtool "
+        message = err.format_message() if hasattr(err, "format_message") else str(err)
+        typer.echo(f"error: {_one_line(message)} (see cpgtool "
                    f"{argv[0] if argv and not argv[0].startswith('-') else ''} --help)"
                    .replace("cpgtool  --help", "cpgtool --help"), err=True)
         return EXIT_BAD_INPUT
