@@ -233,25 +233,20 @@ def run(argv: Sequence[str] | None = None) -> int:
         if not argv:
             argv = ["--help"]
         status = app(args=argv, prog_name="cpgtool", standalone_mode=False)
-        if status == EXIT_INTERRUPTED:               # typer's form of a KeyboardInterrupt
-            typer.echo("interrupted: nothing half-written is left", err=True)
-        return EXIT_OK if status is None else int(status)
+        status = EXIT_OK if status is None else int(status)
     except CpgtoolError as err:
         typer.echo(f"error: {err.one_line()}", err=True)
         return EXIT_BAD_INPUT
     except typer.Exit as err:
-        if err.exit_code == EXIT_INTERRUPTED:       # typer's form of a KeyboardInterrupt
-            typer.echo("interrupted: nothing half-written is left", err=True)
-        return int(err.exit_code)
+        status = int(err.exit_code)
     except TyperException as err:               # command-line usage: a missing option ...
         message = err.format_message() if hasattr(err, "format_message") else str(err)
-        typer.echo(f"error: {_one_line(message)} (see cpgtool "
-                   f"{argv[0] if argv and not argv[0].startswith('-') else ''} --help)"
-                   .replace("cpgtool  --help", "cpgtool --help"), err=True)
+        subcommand = [] if argv[0].startswith("-") else argv[:1]
+        command = " ".join(["cpgtool", *subcommand, "--help"])
+        typer.echo(f"error: {_one_line(message)} (see {command})", err=True)
         return EXIT_BAD_INPUT
     except (KeyboardInterrupt, typer.Abort):
-        typer.echo("interrupted: nothing half-written is left", err=True)
-        return EXIT_INTERRUPTED
+        status = EXIT_INTERRUPTED
     except Exception as err:  # the boundary: a bug, reported in one line
         if os.environ.get("CPGTOOL_DEBUG"):
             traceback.print_exc()
@@ -259,6 +254,9 @@ def run(argv: Sequence[str] | None = None) -> int:
                    "please report it with the command (CPGTOOL_DEBUG=1 shows the traceback)",
                    err=True)
         return EXIT_INTERNAL
+    if status == EXIT_INTERRUPTED:      # also typer's own form of a KeyboardInterrupt
+        typer.echo("interrupted: nothing half-written is left", err=True)
+    return status
 
 
 #: the Ctrl-C flag of the running :func:`main` (a context variable, not a module global)

@@ -7,8 +7,6 @@ options, deep TOML, sizes with no sanity check), run in-process through the CLI.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import shutil
 from pathlib import Path
@@ -16,8 +14,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
-from cpgtool.cli import run
+from cli_runner import invoke
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "libraries" / "iiwa.h5"
@@ -26,24 +23,9 @@ GRID_TEXT = (ROOT / "experiments" / "iiwa_gamma_sweep.toml").read_text()
 RECIPE_TEXT = (ROOT / "libraries" / "iiwa.toml").read_text()
 
 
-class Result:
-    def __init__(self, exit_code, stdout, stderr):
-        self.exit_code, self.stdout, self.stderr, self.exception = exit_code, stdout, stderr, None
-
-
-def invoke(*args):
-    """The command line in-process, through the same boundary as ``cpgtool`` (``cli.run``)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = run([str(a) for a in args])
-    return Result(code, out.getvalue(), err.getvalue())
-
-
 def assert_input_error(result, file, out: Path | None = None, field: str | None = None):
     """Exit 2, the last stderr line ``error: FILE: ...`` (the only error line), no traceback,
     nothing written at ``out``."""
-    assert result.exception is None or isinstance(result.exception, SystemExit), (
-        f"uncaught {type(result.exception).__name__}: {result.exception}")
     stderr = result.stderr
     assert result.exit_code == 2, (result.exit_code, stderr)
     assert "Traceback" not in stderr

@@ -10,8 +10,6 @@ runs the same cases every time (``CPGTOOL_FUZZ_EXAMPLES`` sets the count per inp
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import re
@@ -21,10 +19,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from cli_runner import invoke
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cpgtool.cli import run
 from cpgtool.core.hdf5_integrity import seal
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,14 +112,8 @@ VALUES = ["nan", "inf", "-inf", "1e300", "-1e300", "1e-300", "-1", "0", '"text"'
           "[nan, 1]", "-0.0", "2.5"]
 
 
-def invoke(*args) -> tuple[int, str]:
-    err = io.StringIO()
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
-        code = run([str(a) for a in args])
-    return code, err.getvalue()
-
-
-def check_outcome(code: int, stderr: str, out: Path | None, files: list[Path]):
+def check_outcome(result, out: Path | None, files: list[Path]):
+    code, stderr = result.exit_code, result.stderr
     assert code in (0, 1, 2), (code, stderr)
     assert "Traceback" not in stderr
     if code == 2:
@@ -168,9 +160,9 @@ def base(tmp_path_factory):
     (d / "schedule.toml").write_text(SCHEDULE)
     (d / "grid.toml").write_text(GRID)
     (d / "recipe.toml").write_text(RECIPE)
-    code, err = invoke("simulate", "--schedule", d / "schedule.toml", "--out", d / "run")
+    code, _, err = invoke("simulate", "--schedule", d / "schedule.toml", "--out", d / "run")
     assert code == 0, err
-    code, err = invoke("validate", d / "iiwa.h5", "--schedule", d / "schedule.toml")
+    code, _, err = invoke("validate", d / "iiwa.h5", "--schedule", d / "schedule.toml")
     assert code == 0, err
     return d
 
@@ -192,9 +184,9 @@ def test_mutated_schedules(base, tmp_path_factory, data):
     path = work / "schedule.toml"
     path.write_bytes(data.draw(text_mutations(SCHEDULE)))
     out = work / "out"
-    check_outcome(*invoke("simulate", "--schedule", path, "--out", out), out, [path])
-    code, err = invoke("validate", work / "iiwa.h5", "--schedule", path)
-    check_outcome(code, err, None, [path])
+    check_outcome(invoke("simulate", "--schedule", path, "--out", out), out, [path])
+    result = invoke("validate", work / "iiwa.h5", "--schedule", path)
+    check_outcome(result, None, [path])
 
 
 @FUZZ
@@ -204,9 +196,9 @@ def test_mutated_grids(base, tmp_path_factory, data):
     path = work / "grid.toml"
     path.write_bytes(data.draw(text_mutations(GRID)))
     out = work / "out"
-    code, err = invoke("sweep", "--schedule", work / "schedule.toml", "--grid", path,
+    result = invoke("sweep", "--schedule", work / "schedule.toml", "--grid", path,
                        "--out", out, "--workers", "1")
-    check_outcome(code, err, out, [path])
+    check_outcome(result, out, [path])
 
 
 @settings(FUZZ, max_examples=max(EXAMPLES // 4, 5))
@@ -216,8 +208,8 @@ def test_mutated_recipes(base, tmp_path_factory, data):
     path = work / "recipe.toml"
     path.write_bytes(data.draw(text_mutations(RECIPE)))
     out = work / "out" / "lib.h5"
-    code, err = invoke("build-library", path, "--out", out)
-    check_outcome(code, err, out.parent, [path])
+    result = invoke("build-library", path, "--out", out)
+    check_outcome(result, out.parent, [path])
 
 
 def _h5_items(h5) -> list[str]:
@@ -277,11 +269,11 @@ def test_mutated_libraries(base, tmp_path_factory, data):
     work = fresh(base, tmp_path_factory.mktemp("l"))
     lib = work / "iiwa.h5"
     data.draw(h5_mutation(lib))
-    code, err = invoke("validate", lib)
-    check_outcome(code, err, None, [lib])
+    result = invoke("validate", lib)
+    check_outcome(result, None, [lib])
     out = work / "out"
-    code, err = invoke("simulate", "--schedule", work / "schedule.toml", "--out", out)
-    check_outcome(code, err, out, [work / "schedule.toml"])
+    result = invoke("simulate", "--schedule", work / "schedule.toml", "--out", out)
+    check_outcome(result, out, [work / "schedule.toml"])
 
 
 @st.composite
@@ -311,8 +303,8 @@ def test_mutated_run_folders(base, tmp_path_factory, data):
     else:
         data.draw(h5_mutation(run_dir / "run.h5"))
     out = work / "report"
-    code, err = invoke("report", run_dir, "--out", out)
-    check_outcome(code, err, out, [run_dir / "provenance.json", run_dir / "run.h5",
+    result = invoke("report", run_dir, "--out", out)
+    check_outcome(result, out, [run_dir / "provenance.json", run_dir / "run.h5",
                                    work / "schedule.toml", run_dir])
 
 

@@ -4,8 +4,6 @@ install that reproduces, and no process-wide side effects."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import shutil
@@ -16,18 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_runner import invoke
 
-from cpgtool.cli import run
 from cpgtool.core.output_paths import output_lock, staged_folder
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def invoke(*args) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = run([str(a) for a in args])
-    return code, out.getvalue(), err.getvalue()
 
 
 def test_a_failed_write_leaves_nothing_and_a_good_one_appears_whole(tmp_path):

@@ -45,9 +45,6 @@ def _check_parents(path: Path) -> None:
         raise CpgtoolError(f"{ancestor} is a file, not a folder", file=str(path))
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise CpgtoolError(f"cannot write in {ancestor} (permission denied)", file=str(path))
-    for parent in path.parents:
-        if parent.exists() and not parent.is_dir():
-            raise CpgtoolError(f"{parent} is a file, not a folder", file=str(path))
 
 
 def check_output_folder(path: str | os.PathLike) -> Path:

@@ -26,6 +26,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from cpgtool.core.atomic_files import atomic_path, write_text
+
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
 
 
@@ -57,13 +59,6 @@ def _cached(target: Path) -> bool:
         return target.is_file() and digest.read_text().strip() == _digest(target)
     except OSError:
         return False
-
-
-def _install(src: Path, target: Path) -> None:
-    fd, partial = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
-    os.close(fd)
-    shutil.copyfile(src, partial)
-    os.replace(partial, target)
 
 
 def _fall_back(message: str) -> None:
@@ -106,13 +101,11 @@ def compile_functions(name: str, functions: list[ca.Function],
             _fall_back(f"compiling {name} failed ({proc.stderr.strip()[:300]})")
             return None
         try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            _install(src, target.with_suffix(".c"))
-            _install(tmp_dir / f"{name}.h", target.with_suffix(".h"))
-            _install(out, target)
-            partial = target.with_suffix(".sha256.part")
-            partial.write_text(_digest(out) + "\n")
-            os.replace(partial, target.with_suffix(".sha256"))
+            for built, dest in ((src, target.with_suffix(".c")),
+                                (tmp_dir / f"{name}.h", target.with_suffix(".h")), (out, target)):
+                with atomic_path(dest) as partial:
+                    shutil.copyfile(built, partial)
+            write_text(target.with_suffix(".sha256"), _digest(out) + "\n")
             ctypes.CDLL(str(target))
         except OSError as err:
             _fall_back(f"the compile cache {target.parent} is unusable ({err})")
