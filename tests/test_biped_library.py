@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from biped_spec import spec_other_foot_motion, spec_points, spec_zmp
 
 from cpgtool import check_motion
 from cpgtool.library.biped_gait_library import biped_limits
@@ -106,7 +107,7 @@ def test_gait_acceptance_on_a_dense_grid(lib, name):
             if abs(s - 0.5) < 0.01:
                 clear_mid = min(clear_mid, low)
     assert zmp_margin >= 0.02
-    assert clear_mid >= 0.02
+    assert clear_mid >= 0.04
     lim = biped_limits()
     assert np.all(q > lim.lower) and np.all(q < lim.upper)
     assert np.degrees(np.minimum(q - lim.lower, lim.upper - q).min()) > 2.0
@@ -116,6 +117,53 @@ def test_gait_acceptance_on_a_dense_grid(lib, name):
     report = check_motion(motion, lim)
     assert report.condition16
     assert motion.metadata["acceptance_failures"] == []
+
+
+@pytest.mark.parametrize("name", list(TABLE_IV))
+def test_walkable_criteria_from_the_spec_formulas_with_rod_inertias(lib, name):
+    """Issue 14's criteria, recomputed from the spec's kinematics alone (numpy, rod inertias,
+    finite differences; tests/biped_spec.py) on 2000 samples per stride: the zero moment point
+    both ways in the stance rule's frame >= 2 cm inside the polygon, and >= 1.5 cm in the other
+    foot's frame during double support; the rear foot still in the front foot's frame (pose,
+    velocity, acceleration); mid-swing clearance >= 4 cm and heel and toe >= 1 cm over the
+    middle 60 % of the swing. The stored ``achieved`` values agree with this computation."""
+    L, T = TABLE_IV[name]
+    motion = lib[name]
+    d = motion.metadata["design"]["double_support"]
+    design = GaitDesign(name, L, T, double_support=d)
+
+    def q_of_t(s):
+        return motion.evaluate(np.atleast_1d(s))[0]
+
+    t = np.arange(SAMPLES) * 2 * T / SAMPLES
+    step1 = t < T                      # by the step symmetry step 2 is the mirror image
+    t1 = t[step1]
+    rear, front = support_polygon(t1, design)
+    ds = t1 <= d * T
+    pm, full = spec_zmp(q_of_t, t1, 1, 0.0)
+    pm_other, full_other = spec_zmp(q_of_t, t1[ds], 2, -L)
+    margins = {"point mass": np.minimum(pm - rear, front - pm),
+               "full": np.minimum(full - rear, front - full)}
+    assert min(m.min() for m in margins.values()) >= 0.02
+    other = [np.minimum(z - rear[ds], front[ds] - z) for z in (pm_other, full_other)]
+    assert min(m.min() for m in other) >= 0.015
+    pose, vel, acc = spec_other_foot_motion(q_of_t, t1[ds], 1)
+    assert np.abs(pose[:, :2] - [-L, 0.0]).max() <= 5e-4
+    assert np.degrees(np.abs(pose[:, 2]).max()) <= 0.05
+    assert np.abs(vel).max() <= 5e-3 and np.abs(acc).max() <= 0.05
+    assert np.abs(full[ds] - full_other).max() <= 0.01
+    p = spec_points(q_of_t(t1[~ds]), 1, 0.0)
+    low = np.minimum(p["heel2"][:, 1], p["toe2"][:, 1])
+    s = (t1[~ds] - d * T) / ((1 - d) * T)
+    assert low.min() > 0.0
+    assert low[np.abs(s - 0.5) < 0.02].min() >= 0.04
+    assert low[(s >= 0.2) & (s <= 0.8)].min() >= 0.01
+    achieved = motion.metadata["achieved"]
+    assert achieved["zmp_full_min_margin_m"] == pytest.approx(margins["full"].min(), abs=2e-4)
+    assert achieved["zmp_full_double_support_other_frame_min_margin_m"] == pytest.approx(
+        other[1].min(), abs=2e-4)
+    assert achieved["swing_foot_mid_swing_clearance_m"] == pytest.approx(
+        low[np.abs(s - 0.5) < 0.02].min(), abs=1e-6)
 
 
 def test_stand_is_feet_together_with_the_zmp_over_the_feet(lib):

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from biped_spec import spec_other_foot_motion, spec_zmp
+from biped_spec import spec_points as _spec_points
 
 from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_model, points
 
@@ -12,40 +14,9 @@ STAND = np.radians([90, 160, 180, 200, 90, 90])
 
 
 def spec_points(q, stance, x0):
-    """scenarios.md section B, written out with numpy only."""
-    t1, t2, t3, t4, t5, t0 = q
-    g = GEOMETRY
-
-    def u(a):
-        return np.array([np.cos(a), np.sin(a)])
-
-    if stance == 1:
-        aF1 = 0.0
-        aS1 = t1 + aF1
-        aT1 = np.pi - t2 + aS1
-        aT2 = t3 + aT1
-        aS2 = np.pi - t4 + aT2
-        aF2 = aS2 + np.pi - t5
-        a1 = np.array([x0, 0.0])
-        k1 = a1 + g.shank * u(aS1)
-        hip = k1 + g.thigh * u(aT1)
-        k2 = hip + g.thigh * u(aT2)
-        a2 = k2 + g.shank * u(aS2)
-    else:
-        aF2 = 0.0
-        aS2 = aF2 - np.pi + t5
-        aT2 = aS2 - np.pi + t4
-        aT1 = aT2 - t3
-        aS1 = aT1 - np.pi + t2
-        aF1 = aS1 - t1
-        a2 = np.array([x0, 0.0])
-        k2 = a2 - g.shank * u(aS2)
-        hip = k2 - g.thigh * u(aT2)
-        k1 = hip - g.thigh * u(aT1)
-        a1 = k1 - g.shank * u(aS1)
-    return {"ankle1": a1, "knee1": k1, "hip1": hip, "knee2": k2, "ankle2": a2,
-            "heel1": a1 - g.heel * u(aF1), "toe1": a1 + g.toe * u(aF1),
-            "heel2": a2 - g.heel * u(aF2), "toe2": a2 + g.toe * u(aF2)}
+    """scenarios.md section B, written out with numpy only (one posture; the frames the URDF
+    names)."""
+    return {k: v for k, v in _spec_points(np.asarray(q), stance, x0).items() if k != "head"}
 
 
 def test_total_mass_is_72_kg():
@@ -152,3 +123,52 @@ def test_centroidal_and_point_mass_zmp_differ_only_by_rotational_inertia():
         zmp = c[0] - (data.dhg.angular[1] + c[2] * F[0]) / F[2]
         ref = bm.zmp_point_mass(q[None], qd[None], qdd[None], 1)[0]
         assert zmp == pytest.approx(ref, abs=1e-10)
+
+
+def _sinusoid(stance_seed):
+    rng = np.random.default_rng(stance_seed)
+    A, w, ph = rng.normal(size=6) * 0.2, rng.uniform(1, 4, 6), rng.uniform(0, 6, 6)
+
+    def q_of_t(t):
+        t = np.asarray(t, dtype=float)[..., None]
+        return STAND + A * np.sin(w * t + ph)
+
+    def rates(t):
+        t = np.asarray(t, dtype=float)[..., None]
+        return A * w * np.cos(w * t + ph), -A * w**2 * np.sin(w * t + ph)
+
+    return q_of_t, rates
+
+
+@pytest.mark.parametrize("stance", [1, 2])
+def test_full_inertia_zmp_matches_pinocchio_and_the_spec_rods(stance):
+    """The CasADi zero moment point with rotational inertia (AD of R I R^T omega) against
+    pinocchio's centroidal momentum rate (to 1e-9 m) and against the spec's kinematics with
+    rod inertias m l^2 / 12 and finite differences (to 1e-6 m)."""
+    bm = biped_model()
+    q_of_t, rates = _sinusoid(20 + stance)
+    t = np.linspace(0, 2, 9)
+    q = q_of_t(t)
+    qd, qdd = rates(t)
+    x0 = 0.3
+    full = bm.zmp_full(q, qd, qdd, stance, x0)
+    np.testing.assert_allclose(full, bm.zmp_centroidal(q, qd, qdd, stance, x0), atol=1e-9)
+    point_mass, rods = spec_zmp(q_of_t, t, stance, x0)
+    np.testing.assert_allclose(full, rods, atol=1e-6)
+    np.testing.assert_allclose(bm.zmp_point_mass(q, qd, qdd, stance, x0), point_mass,
+                               atol=1e-6)
+    assert np.abs(full - point_mass).max() > 1e-3      # the rotational terms matter here
+    terms = np.asarray(bm._zmp_terms[stance](q.T, qd.T, qdd.T, x0))
+    np.testing.assert_allclose((terms[0] - terms[1]) / terms[2], full, atol=1e-12)
+
+
+@pytest.mark.parametrize("stance", [1, 2])
+def test_other_foot_motion_matches_the_spec_by_finite_differences(stance):
+    bm = biped_model()
+    q_of_t, rates = _sinusoid(30 + stance)
+    t = np.linspace(0, 2, 9)
+    q = q_of_t(t)
+    qd, qdd = rates(t)
+    got = bm.foot_motion(q, qd, qdd, stance, 0.0)        # (N, 3 quantities, 3 orders)
+    for order, expected in enumerate(spec_other_foot_motion(q_of_t, t, stance)):
+        np.testing.assert_allclose(got[:, :, order], expected, atol=2e-6, err_msg=str(order))

@@ -76,9 +76,11 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
         report = verify_gait(sol.motion, design)
         failures = acceptance_failures(report)
         meta = {
-            "method": "IPOPT over symmetric Fourier coefficients (casadi.nlpsol, exact Hessian)"
-                      ", seeded by the paper's construction (hip and swing-foot paths, "
-                      "two-link inverse kinematics, eq. 20)",
+            "method": "IPOPT over symmetric Fourier coefficients, lifted with the samples "
+                      "(casadi.nlpsol, exact Hessian), seeded by the paper's construction (hip "
+                      "and swing-foot paths, two-link inverse kinematics, eq. 20); ZMP of eq. "
+                      "21 and with rotational inertia, double support as a closed chain "
+                      "(docs/biped_gaits.md)",
             "design": {k: v for k, v in dataclasses.asdict(design).items() if k != "extra"},
             "solver_status": sol.status, "iterations": sol.iterations,
             "achieved": report, "acceptance_failures": failures,
@@ -92,10 +94,13 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
         gaits[design.name] = m
         summary.append((design.name, report, meta["acceptance_failures"]))
         progress(f"  {design.name}: {sol.status}, {sol.iterations} iterations; ZMP margin "
-                 f"{report['zmp_min_margin_m'] * 100:.2f} cm, clearance "
-                 f"{report['swing_foot_mid_swing_clearance_m'] * 100:.2f} cm, landing error "
-                 f"{report['landing_error_m'] * 1e3:.2f} mm, condition (16) margin "
-                 f"{report['condition16_min_margin']:.3f}"
+                 f"{report['zmp_min_margin_m'] * 100:.2f} cm (full inertia "
+                 f"{report['zmp_full_min_margin_m'] * 100:.2f} cm; other foot's frame "
+                 f"{report['zmp_full_double_support_other_frame_min_margin_m'] * 100:.2f} cm), "
+                 f"clearance {report['swing_foot_mid_swing_clearance_m'] * 100:.2f} cm, rear "
+                 f"foot in double support <= "
+                 f"{report['double_support_foot_acceleration_max_m_s2']:.3f} m/s^2, condition "
+                 f"(16) margin {report['condition16_min_margin']:.3f}"
                  + (f"; FAILS: {'; '.join(meta['acceptance_failures'])}"
                     if meta["acceptance_failures"] else ""))
     stand = recipe.subtable("stand")

@@ -6,14 +6,17 @@ stride are mirror images (imposed as linear constraints on the coefficients):
     q(t + T) = S(q(t)),   S(q) = (theta5, 2pi - theta4, 2pi - theta3, 2pi - theta2, theta1, theta0)
 
 which is the same posture seen from the other foot. So the constraints are imposed on step 1
-only, t in [0, T), with foot 1 the stance foot at x = 0:
+only, t in [0, T), with foot 1 the stance foot at x = 0 (``docs/biped_gaits.md``):
 
-- double support, t in [0, d T]: foot 2 flat and still at x_ankle = -L (heel, toe on the ground);
-- single support, t in (d T, T): foot 2 above the clearance profile c sin(pi s), s the
-  swing fraction (so strictly above the ground between lift-off and touch-down); by the
-  symmetry it lands flat L ahead of foot 1 at t = T;
-- zmp_x of eq. (21) inside the support polygon by a margin: [-b1, b2] in single support, from
-  the rear heel to the front toe in double support;
+- double support, t in [0, d T]: the feet a closed chain. Foot 2's pose in foot 1's frame
+  (ankle x, ankle z, sole angle) is held at (-L, 0, 0), and its velocity and acceleration at
+  zero, within small bands; so the zero moment point is the same in both feet's frames;
+- single support, t in (d T, T): foot 2's heel and toe above clearance sin^3(pi s) (s the
+  swing fraction), and above a floor over the middle of the swing; the cube because lift-off
+  and touch-down are at rest. By the symmetry foot 2 lands flat L ahead of foot 1 at t = T;
+- the zero moment point inside the support polygon by a margin, both from point masses
+  (eq. 21) and with the links' rotational inertias: [-b1, b2] in single support, from the
+  rear heel to the front toe in double support;
 - every coordinate inside the paper's bounds by a margin, knee flexion in [5, 100] deg, speeds
   under a fraction of 180 deg/s, and condition (16) with a margin.
 
@@ -65,10 +68,15 @@ class GaitDesign:
     harmonics: int = 12
     samples: int = 80                    # per step, for the NLP
     hip_height: float | None = None      # seed only
-    zmp_margin: float = 0.025            # m, NLP (acceptance: 0.02)
-    clearance: float = 0.025             # m at mid-swing, NLP (acceptance: 0.02)
-    foot_tolerance: float = 0.0004       # m, band of the rear heel's x in double support
-    foot_height_tolerance: float = 0.0004  # m, band of the rear heel's and toe's z
+    zmp_margin: float = 0.025            # m, NLP, both ways and both frames (acceptance: 0.02)
+    clearance: float = 0.042             # m at mid-swing, NLP (acceptance: 0.04)
+    clearance_floor: float = 0.012       # m over the middle 60 % of the swing (0.01)
+    foot_tolerance: float = 0.0003       # m: rear ankle's x and z in double support
+    foot_angle_tolerance: float = 0.0003  # rad: rear sole's angle in double support
+    foot_speed_tolerance: float = 0.002  # m/s, the rear ankle's in double support
+    foot_angular_speed_tolerance: float = 0.005    # rad/s
+    foot_acceleration_tolerance: float = 0.03      # m/s^2
+    foot_angular_acceleration_tolerance: float = 0.03  # rad/s^2
     bound_margin: float = 3 * DEG
     speed_fraction: float = 0.9
     condition16_margin: float = 0.02
@@ -169,97 +177,113 @@ class GaitSolution:
     success: bool
 
 
+#: The outputs of :func:`sample_function`, in order (each one row unless a count is given).
+SAMPLE_OUTPUTS = (("zmp_band", 4), ("heel2_z", 1), ("toe2_z", 1), ("foot_pose", 3),
+                  ("foot_velocity", 3), ("foot_acceleration", 3), ("q", 6), ("qd", 6),
+                  ("condition16", 6))
+
+
+def _output_slices() -> dict[str, slice]:
+    out, k = {}, 0
+    for name, n in SAMPLE_OUTPUTS:
+        out[name] = slice(k, k + n)
+        k += n
+    return out
+
+
+OUTPUT = _output_slices()
+N_OUTPUTS = sum(n for _, n in SAMPLE_OUTPUTS)
+
+
 def sample_function(design: GaitDesign) -> ca.Function:
-    """Per sample (q, qd, qdd) of step 1 -> the constrained quantities and the cost term:
-    [zmp_x, heel2_x, heel2_z, toe2_z, q (6), qd (6), condition-16 margin (6),
-    heel1_x, heel1_z, toe1_z], cost. The feet are seen from foot 1 (at x = 0) and, the last
-    three, foot 1 from foot 2 (at x = -L): in double support both views must hold, which
-    bounds the relative rotation of the feet, not only their offsets."""
+    """Per sample (q, qd, qdd) of step 1 and the zero moment point's band [lo, hi] there ->
+    the constrained quantities (``SAMPLE_OUTPUTS``) and the cost term.
+
+    ``zmp_band``: (zmp - lo) and (hi - zmp) for eq. (21) and for the full-inertia zero
+    moment point, each multiplied by den / (M g) (den the vertical ground force, M g the
+    weight), so they are >= 0 exactly when the point is in the band, and in metres near
+    static balance; then foot 2's heel and toe heights; foot 2's pose in foot 1's frame
+    (ankle x + L, ankle z, sole angle) with its velocity and acceleration, which double
+    support holds at zero: the feet then form a closed chain, and the zero moment point is
+    the same in both feet's frames; the coordinates, their speeds and the margins of
+    condition (16)."""
     bm = biped_model()
+    L = design.step_length
     q, qd, qdd = (ca.SX.sym(n, 6) for n in ("q", "qd", "qdd"))
+    band = ca.SX.sym("band", 2)
     fr = bm.frame_expression(q, 1, 0.0)
     heel2, toe2 = fr[:, 2], fr[:, 3]
-    back = bm.frame_expression(q, 2, -design.step_length)
-    heel1, toe1 = back[:, 0], back[:, 1]
+    foot = bm.foot_motion_expression(q, qd, qdd, 1, 0.0)
+    terms = bm.zmp_terms_expression(q, qd, qdd, 1, 0.0)
+    num, spin, den = terms[0], terms[1], terms[2]
+    weight = bm.mass * GRAVITY
+    zmp_rows = ca.vertcat(num - band[0] * den, band[1] * den - num,
+                          num - spin - band[0] * den, band[1] * den - num + spin) / weight
     center, half = (LOWER + UPPER) / 2, (UPPER - LOWER) / 2
     r = (q - center) / half
     m16 = 1 - r**2 - ca.sqrt(qd**2 + 1e-12) / SPEED_LIMIT
-    out = ca.vertcat(bm.zmp_expression(q, qd, qdd, 1, 0.0), heel2[0], heel2[1], toe2[1],
-                     q, qd, m16, heel1[0], heel1[1], toe1[1])
+    out = ca.vertcat(zmp_rows, heel2[1], toe2[1], foot[:, 0] + ca.DM([L, 0, 0]), foot[:, 1],
+                     foot[:, 2], q, qd, m16)
+    assert out.shape[0] == N_OUTPUTS
     hip_z = fr[1, 8]
     cost = (ca.sumsqr(qdd) + design.torso_weight * (q[5] - np.pi / 2) ** 2
             + design.hip_height_weight * (hip_z - seed_hip_height(design)) ** 2)
-    return ca.Function("gait_sample", [q, qd, qdd], [out, cost])
+    return ca.Function("gait_sample", [q, qd, qdd, band], [out, cost])
+
+
+def swing_clearance(design: GaitDesign, s: np.ndarray) -> np.ndarray:
+    """The height the swing foot's heel and toe must keep at swing fraction s:
+    clearance sin^3(pi s), at least ``clearance_floor`` over the middle 60 % of the swing.
+    The cube: lift-off and touch-down are at rest (double support holds the foot's velocity
+    and acceleration at zero), so the foot rises like s^3, which a profile growing like s
+    would forbid."""
+    lower = design.clearance * np.sin(np.pi * s) ** 3
+    middle = (s >= 0.17) & (s <= 0.83)       # the floor from a little before 20 % to 80 %
+    return np.where(middle, np.maximum(lower, design.clearance_floor), lower)
+
+
+def zmp_band(design: GaitDesign, t: np.ndarray) -> np.ndarray:
+    """(2, N): where the zero moment point must be at step times t, the support polygon
+    shrunk by the margin: from the rear heel (double support) or the stance heel to the
+    stance toe. At the end of double support it must already be on the front foot."""
+    g = GEOMETRY
+    L, T, d = design.step_length, design.step_time, design.double_support
+    rear = np.where(t < d * T - 1e-12, -L - g.heel, -g.heel) + design.zmp_margin
+    return np.stack([rear, np.full(t.size, g.toe - design.zmp_margin)])
 
 
 def sample_bounds(design: GaitDesign, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds (N, 25) of the sample function's outputs at step times t."""
-    g = GEOMETRY
-    L, T, d = design.step_length, design.step_time, design.double_support
+    """Lower and upper bounds (N, N_OUTPUTS) of the sample function's outputs at step times
+    t."""
+    T, d = design.step_time, design.double_support
     N = t.size
-    lo, hi = np.full((N, 25), -np.inf), np.full((N, 25), np.inf)
+    lo, hi = np.full((N, N_OUTPUTS), -np.inf), np.full((N, N_OUTPUTS), np.inf)
     ds = t <= d * T + 1e-12
     ss = ~ds
-    # at the end of double support the zero moment point must already be on the front foot
-    zmp_ds = t < d * T - 1e-12
-    lo[:, 0] = np.where(zmp_ds, -L - g.heel, -g.heel) + design.zmp_margin
-    hi[:, 0] = g.toe - design.zmp_margin
-    tol = design.foot_tolerance
+    lo[:, OUTPUT["zmp_band"]] = 0.0
     s = np.clip((t - d * T) / ((1 - d) * T), 0, 1)
-    clearance = design.clearance * np.sin(np.pi * s)
-    lo[ds, 1], hi[ds, 1] = -L - g.heel - tol, -L - g.heel + tol
-    ztol = design.foot_height_tolerance
-    lo[ds, 2], hi[ds, 2] = -ztol, ztol
-    lo[ds, 3], hi[ds, 3] = -ztol, ztol
-    lo[ss, 2] = clearance[ss]
-    lo[ss, 3] = clearance[ss]
+    clearance = swing_clearance(design, s)
+    for key in ("heel2_z", "toe2_z"):
+        lo[ss, OUTPUT[key]] = clearance[ss, None]
+    tol = design.foot_tolerance
+    bands = {"foot_pose": [tol, tol, design.foot_angle_tolerance],
+             "foot_velocity": [design.foot_speed_tolerance, design.foot_speed_tolerance,
+                               design.foot_angular_speed_tolerance],
+             "foot_acceleration": [design.foot_acceleration_tolerance,
+                                   design.foot_acceleration_tolerance,
+                                   design.foot_angular_acceleration_tolerance]}
+    for key, band in bands.items():
+        lo[ds, OUTPUT[key]] = -np.array(band)
+        hi[ds, OUTPUT[key]] = np.array(band)
     lo_q = LOWER + design.bound_margin
     hi_q = UPPER - design.bound_margin
     lo_q[1], hi_q[1] = np.pi - KNEE_FLEXION_NLP[1], np.pi - KNEE_FLEXION_NLP[0]
     lo_q[3], hi_q[3] = np.pi + KNEE_FLEXION_NLP[0], np.pi + KNEE_FLEXION_NLP[1]
-    lo[:, 4:10], hi[:, 4:10] = lo_q, hi_q
+    lo[:, OUTPUT["q"]], hi[:, OUTPUT["q"]] = lo_q, hi_q
     vmax = design.speed_fraction * SPEED_LIMIT
-    lo[:, 10:16], hi[:, 10:16] = -vmax, vmax
-    lo[:, 16:22] = design.condition16_margin
-    lo[ds, 22], hi[ds, 22] = -g.heel - tol, -g.heel + tol
-    lo[ds, 23], hi[ds, 23] = -ztol, ztol
-    lo[ds, 24], hi[ds, 24] = -ztol, ztol
+    lo[:, OUTPUT["qd"]], hi[:, OUTPUT["qd"]] = -vmax, vmax
+    lo[:, OUTPUT["condition16"]] = design.condition16_margin
     return lo, hi
-
-
-def _sample_map(rows_k: np.ndarray) -> ca.DM:
-    """A_k with z_k = (q, qd, qdd) = A_k vec(C): kron(Fourier rows at t_k, I_6), sparse."""
-    return ca.sparsify(ca.DM(np.kron(rows_k, np.eye(6))))
-
-
-def _block_hessian(design: GaitDesign, ncoef: int, rows: np.ndarray) -> ca.Function:
-    """The exact Hessian of the Lagrangian, assembled from per-sample blocks.
-
-    Sample k sees z_k = (q, qd, qdd) = A_k c with A_k = kron(rows_k, I_6) (c the column-major
-    coefficients), so H = sum_k A_k^T H_k A_k, with H_k the 18 x 18 Hessian of
-    lam_f cost_k / N + lam_k^T out_k (symbolic, per sample); the symmetry constraints are
-    linear and add nothing."""
-    N = rows.shape[0]
-    fn = sample_function(design)
-    z = ca.SX.sym("z", 18)
-    lam = ca.SX.sym("lam", fn.size1_out(0))
-    sigma = ca.SX.sym("sigma")
-    out, cost = fn(z[:6], z[6:12], z[12:])
-    Hk = ca.hessian(sigma * cost / N + ca.dot(lam, out), z)[0]
-    block = ca.Function("gait_hessian_block", [z, lam, sigma], [Hk]).map(N, "serial")
-    x = ca.MX.sym("x", 6 * ncoef)
-    lam_f = ca.MX.sym("lam_f")
-    lam_g = ca.MX.sym("lam_g", 6 * ncoef + N * fn.size1_out(0))
-    C = ca.reshape(x, 6, ncoef)
-    Z = ca.vertcat(*(C @ ca.DM(rows[:, i, :].T) for i in range(3)))
-    Lam = ca.reshape(lam_g[6 * ncoef:], fn.size1_out(0), N)
-    Hs = block(Z, Lam, lam_f)
-    H = 0
-    for k in range(N):
-        A = _sample_map(rows[k])
-        H = H + A.T @ Hs[:, 18 * k:18 * (k + 1)] @ A
-    return ca.Function("hess_lag", [x, ca.MX.sym("p", 0), lam_f, lam_g], [ca.triu(H)],
-                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
 def sample_times(design: GaitDesign) -> np.ndarray:
@@ -271,27 +295,6 @@ def sample_times(design: GaitDesign) -> np.ndarray:
     tail = T - 2 * h + np.arange(1, 9) * h / 4
     lift = design.double_support * T + np.arange(-4, 5) * h / 4
     return np.unique(np.round(np.r_[np.arange(N) * h, tail, lift], 12))
-
-
-def _block_jacobian(design: GaitDesign, ncoef: int, rows: np.ndarray, sym: ca.DM
-                    ) -> ca.Function:
-    """The constraint Jacobian from per-sample blocks J_k A_k (see :func:`_block_hessian`),
-    below the constant Jacobian of the linear symmetry constraints."""
-    N = rows.shape[0]
-    fn = sample_function(design)
-    z = ca.SX.sym("z", 18)
-    out, _ = fn(z[:6], z[6:12], z[12:])
-    block = ca.Function("gait_jacobian_block", [z], [out, ca.jacobian(out, z)]).map(N, "serial")
-    x = ca.MX.sym("x", 6 * ncoef)
-    C = ca.reshape(x, 6, ncoef)
-    Z = ca.vertcat(*(C @ ca.DM(rows[:, i, :].T) for i in range(3)))
-    outs, Js = block(Z)
-    m = fn.size1_out(0)
-    blocks = [Js[:, 18 * k:18 * (k + 1)] @ _sample_map(rows[k]) for k in range(N)]
-    g = ca.vertcat(sym @ x - _symmetry_offset(ncoef), ca.vec(outs))
-    J = ca.vertcat(sym, *blocks)
-    assert J.shape == (6 * ncoef + N * m, 6 * ncoef)
-    return ca.Function("jac_g", [x, ca.MX.sym("p", 0)], [g, J], ["x", "p"], ["g", "jac_g_x"])
 
 
 def _symmetry_matrix(H: int) -> ca.DM:
@@ -306,40 +309,99 @@ def _symmetry_offset(ncoef: int) -> ca.DM:
     return ca.DM(np.r_[MIRROR_C, np.zeros(6 * (ncoef - 1))])
 
 
-def design_gait(design: GaitDesign, progress: Callable[[str], None] | None = None
-                ) -> GaitSolution:
-    """Solve the gait NLP of the module docstring: MX over a mapped SX sample function, with
-    the exact Hessian and constraint Jacobian assembled from per-sample SX blocks. IPOPT's
-    iterations are reported to ``progress``; a KeyboardInterrupt it raises stops the solve."""
+def _lifted_derivatives(design: GaitDesign, band: np.ndarray, n_coef: int, A: ca.DM,
+                        sym: ca.DM, keep: np.ndarray) -> tuple[ca.Function, ca.Function]:
+    """The constraint Jacobian and the Lagrangian's Hessian of the lifted NLP (see
+    :func:`design_gait`), assembled from per-sample SX blocks (CasADi AD of the sample
+    function): the Jacobian is [[S, 0], [-A, I], [0, P blockdiag(J_k)]] with P the kept rows,
+    the Hessian blockdiag(0, H_1 .. H_N) with H_k the 18 x 18 Hessian of
+    sigma cost_k / N + lam_k^T out_k."""
+    N = band.shape[1]
+    fn = sample_function(design)
+    m = fn.size1_out(0)
+    z = ca.SX.sym("z", 18)
+    lam = ca.SX.sym("lam", m)
+    sigma = ca.SX.sym("sigma")
+    b = ca.SX.sym("band", 2)
+    out, cost = fn(z[:6], z[6:12], z[12:], b)
+    jac_block = ca.Function("gait_jacobian_block", [z, b], [out, ca.jacobian(out, z)]
+                            ).map(N, "serial")
+    hess_block = ca.Function("gait_hessian_block", [z, b, lam, sigma], [
+        ca.triu(ca.hessian(sigma * cost / N + ca.dot(lam, out), z)[0])]).map(N, "serial")
+    kept = np.flatnonzero(keep)
+    P = ca.DM(ca.Sparsity.triplet(kept.size, m * N, list(range(kept.size)), kept.tolist()),
+              1.0)
+    n_eq = sym.shape[0] + 18 * N
+    x = ca.MX.sym("x", n_coef + 18 * N)
+    p = ca.MX.sym("p", 0)
+    c, zs = x[:n_coef], x[n_coef:]
+    Z = ca.reshape(zs, 18, N)
+    outs, Js = jac_block(Z, ca.DM(band))
+    J_out = P @ ca.diagcat(*(Js[:, 18 * k:18 * (k + 1)] for k in range(N)))
+    J = ca.vertcat(ca.horzcat(sym, ca.DM(sym.shape[0], 18 * N)),
+                   ca.horzcat(-A, ca.DM.eye(18 * N)),
+                   ca.horzcat(ca.DM(kept.size, n_coef), J_out))
+    g = ca.vertcat(sym @ c - _symmetry_offset(n_coef // 6), zs - A @ c, P @ ca.vec(outs))
+    jac_g = ca.Function("jac_g", [x, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", n_eq + kept.size)
+    Lam = ca.reshape(P.T @ lam_g[n_eq:], m, N)
+    Hs = hess_block(Z, ca.DM(band), Lam, lam_f)
+    Hess = ca.diagcat(ca.DM(n_coef, n_coef), *(Hs[:, 18 * k:18 * (k + 1)] for k in range(N)))
+    hess = ca.Function("hess_lag", [x, p, lam_f, lam_g], [Hess],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    return jac_g, hess
+
+
+def design_gait(design: GaitDesign, progress: Callable[[str], None] | None = None,
+                solver_options: dict | None = None) -> GaitSolution:
+    """Solve the gait NLP of the module docstring with IPOPT (exact Hessian).
+
+    The problem is lifted: besides the Fourier coefficients c, the samples z_k = (q, qd, qdd)
+    at the constrained times are variables, tied to c by the linear equalities z_k = A_k c
+    (A_k = kron(Fourier rows at t_k, I_6)). Every nonlinear constraint and cost term then
+    depends on one z_k only, so the Jacobian and Hessian are sparse (18-wide blocks, see
+    :func:`_lifted_derivatives`) and the KKT system stays sparse for MUMPS, where the
+    coefficients alone would make every row dense. Constraint rows with no finite bound are
+    left out. IPOPT's iterations are reported to ``progress``; a KeyboardInterrupt it raises
+    stops the solve."""
     H = design.harmonics
     w = 2 * np.pi / design.stride
     ncoef = 2 * H + 1
-    C = ca.MX.sym("C", 6, ncoef)
+    n_coef = 6 * ncoef
     t = sample_times(design)
     N = t.size
-    F0, F1, F2 = _fourier_rows(t, H, w)
-    fn = sample_function(design).map(N, "serial")
-    out, cost = fn(C @ ca.DM(F0.T), C @ ca.DM(F1.T), C @ ca.DM(F2.T))
+    F = np.stack(_fourier_rows(t, H, w), axis=1)          # (N, 3, ncoef)
+    x = ca.MX.sym("x", n_coef + 18 * N)                     # vec(C) column-major, vec(Z)
+    Z = ca.reshape(x[n_coef:], 18, N)
+    band = zmp_band(design, t)
+    _, cost = sample_function(design).map(N, "serial")(Z[:6, :], Z[6:12, :], Z[12:, :],
+                                                        ca.DM(band))
     lo, hi = sample_bounds(design, t)
-    # symmetry between the steps: (-1)^k a_k = P a_k, a0 = P a0 + c (linear in vec(C))
+    lo, hi = lo.T.ravel(order="F"), hi.T.ravel(order="F")
+    keep = np.isfinite(lo) | np.isfinite(hi)
+    # z_k = A_k c: (q, qd, qdd)_k = C @ F[k, level] for level 0, 1, 2
+    A = ca.sparsify(ca.DM(np.concatenate([np.kron(F[k], np.eye(6)) for k in range(N)])))
     sym = _symmetry_matrix(H)
-    g = ca.vertcat(sym @ ca.vec(C) - _symmetry_offset(ncoef), ca.vec(out))
-    lbg = np.concatenate([np.zeros(6 * ncoef), lo.T.ravel(order="F")])
-    ubg = np.concatenate([np.zeros(6 * ncoef), hi.T.ravel(order="F")])
-    nlp = {"x": ca.vec(C), "f": ca.sum2(cost) / N, "g": g}
+    jac_g, hess = _lifted_derivatives(design, band, n_coef, A, sym, keep)
+    g = jac_g(x, ca.MX(0, 1))[0]
+    n_eq = sym.shape[0] + 18 * N
+    lbg = np.concatenate([np.zeros(n_eq), lo[keep]])
+    ubg = np.concatenate([np.zeros(n_eq), hi[keep]])
+    nlp = {"x": x, "f": ca.sum2(cost) / N, "g": g}
     opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
             "ipopt.max_iter": 3000, "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6,
-            "ipopt.mu_strategy": "adaptive",
-            "hess_lag": _block_hessian(design, ncoef, np.stack([F0, F1, F2], axis=1)),
-            "jac_g": _block_jacobian(design, ncoef, np.stack([F0, F1, F2], axis=1), sym)}
+            "ipopt.mu_strategy": "adaptive", "jac_g": jac_g, "hess_lag": hess}
+    opts.update(solver_options or {})
     opts, callback = with_progress(opts, nlp, progress, "gait_progress")
     solver = ca.nlpsol("gait", "ipopt", nlp, opts)
     C0 = seed_coefficients(design)
-    res = solver(x0=C0.ravel(order="F"), lbg=lbg, ubg=ubg)
+    c0 = C0.ravel(order="F")
+    res = solver(x0=np.concatenate([c0, np.asarray(A @ c0).ravel()]), lbg=lbg, ubg=ubg)
     if callback is not None:
         callback.reraise()
     st = solver.stats()
-    Copt = np.asarray(res["x"]).reshape(6, ncoef, order="F")
+    Copt = np.asarray(res["x"][:n_coef]).reshape(6, ncoef, order="F")
     meta = {"solver_status": st["return_status"], "iterations": st["iter_count"]}
     seed = coefficients_to_motion(C0, design, {})
     return GaitSolution(coefficients_to_motion(Copt, design, meta), seed, st["return_status"],
@@ -363,8 +425,10 @@ def support_polygon(t: np.ndarray, design: GaitDesign) -> tuple[np.ndarray, np.n
 
 
 def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict:
-    """Frames, zero moment points (both ways) and the support polygon over one stride, world
-    frame fixed on foot 1 at x = 0 (step 1) and foot 2 at x = L (step 2)."""
+    """Frames, zero moment points and the support polygon over one stride, in the stance
+    rule's frame (foot 1 flat at x = 0 in step 1, foot 2 at x = L in step 2) and, for the
+    double-support checks, in the other foot's frame (foot 2 at x = -L in step 1, foot 1 at
+    x = 0 in step 2), where it is computed as if that foot were the one fixed to the floor."""
     bm = biped_model()
     T, L = design.step_time, design.step_length
     t = np.arange(samples) * design.stride / samples
@@ -372,21 +436,31 @@ def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -
     second = t >= T
     out = {"t": t, "q": q, "qd": qd, "qdd": qdd, "second_step": second}
     frames = {}
-    zmp = np.empty(samples)
-    zmp_c = np.empty(samples)
-    for stance, mask, x0 in ((1, ~second, 0.0), (2, second, L)):
+    zmp = {key: np.empty(samples) for key in ("point_mass", "full", "point_mass_other",
+                                                "full_other", "centroidal")}
+    foot = np.empty((samples, 3, 3))
+    for stance, mask, x0, other_x0 in ((1, ~second, 0.0, -L), (2, second, L, 0.0)):
+        other = 3 - stance
         fr = bm.frames(q[mask], stance, x0)
         for name, v in fr.items():
             frames.setdefault(name, np.empty((samples, 2)))[mask] = v
-        zmp[mask] = bm.zmp_point_mass(q[mask], qd[mask], qdd[mask], stance, x0)
-        zmp_c[mask] = bm.zmp_centroidal(q[mask], qd[mask], qdd[mask], stance, x0)
-    out["frames"], out["zmp"], out["zmp_centroidal"] = frames, zmp, zmp_c
+        args = (q[mask], qd[mask], qdd[mask])
+        zmp["point_mass"][mask] = bm.zmp_point_mass(*args, stance, x0)
+        zmp["full"][mask] = bm.zmp_full(*args, stance, x0)
+        zmp["centroidal"][mask] = bm.zmp_centroidal(*args, stance, x0)
+        zmp["point_mass_other"][mask] = bm.zmp_point_mass(*args, other, other_x0)
+        zmp["full_other"][mask] = bm.zmp_full(*args, other, other_x0)
+        pose = bm.foot_motion(*args, stance, x0)
+        pose[:, 0, 0] -= other_x0            # deviation from where the other foot belongs
+        foot[mask] = pose
+    out["frames"], out["zmp"], out["foot_motion"] = frames, zmp, foot
     out["polygon"] = support_polygon(t, design)
     return out
 
 
 def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict[str, float]:
-    """The acceptance margins of a stored gait (see the issue): distances in m, angles in deg."""
+    """The acceptance margins of a stored gait on ``samples`` points per stride: distances in
+    m, angles in deg, rates in m/s (rad/s) and m/s^2 (rad/s^2)."""
     g = GEOMETRY
     T, L, d = design.step_time, design.step_length, design.double_support
     k = stride_kinematics(motion, design, samples)
@@ -412,14 +486,21 @@ def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict
     lowest = np.minimum(h2[swing, 1], t2[swing, 1])
     s = (local[swing] - d * T) / ((1 - d) * T)
     mid = np.abs(s - 0.5) < 0.02
+    middle = (s >= 0.2) & (s <= 0.8)
     # landing, seen from foot 1 (the frame before the switch of reference foot)
     landing = second & (local <= d * T)
     seen = biped_model().frames(k["q"][landing], 1, 0.0)
     landing_error = np.max(np.abs(np.c_[seen["heel2"] - [L - g.heel, 0.0],
                                         seen["toe2"][:, 1]]))
     rear, front = k["polygon"]
-    zmp = k["zmp"]
-    zmp_margin = np.minimum(zmp - rear, front - zmp)
+    z = k["zmp"]
+
+    def margin(x):
+        return np.minimum(x - rear, front - x)
+
+    ds = local <= d * T
+    zmp_margin = margin(z["point_mass"])
+    fm = k["foot_motion"][ds]
     q, qd = k["q"], k["qd"]
     bound_margin = np.degrees(np.minimum(q - LOWER, UPPER - q).min())
     flex1 = np.degrees(np.pi - q[:, 1])
@@ -434,10 +515,29 @@ def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict
         "swing_foot_min_height_m": float(lowest.min()),
         "swing_foot_min_height_interior_m": float(lowest[(s > 0.02) & (s < 0.98)].min()),
         "swing_foot_mid_swing_clearance_m": float(lowest[mid].min()),
+        "swing_heel_toe_min_height_middle_60_m": float(lowest[middle].min()),
         "landing_error_m": float(landing_error),
         "zmp_min_margin_m": float(zmp_margin.min()),
         "zmp_min_margin_time_s": float(t[imin]),
-        "zmp_point_mass_vs_centroidal_max_m": float(np.abs(zmp - k["zmp_centroidal"]).max()),
+        "zmp_full_min_margin_m": float(margin(z["full"]).min()),
+        "zmp_double_support_other_frame_min_margin_m": float(
+            margin(z["point_mass_other"])[ds].min()),
+        "zmp_full_double_support_other_frame_min_margin_m": float(
+            margin(z["full_other"])[ds].min()),
+        "zmp_double_support_frame_difference_max_m": float(max(
+            np.abs(z["point_mass"] - z["point_mass_other"])[ds].max(),
+            np.abs(z["full"] - z["full_other"])[ds].max())),
+        "zmp_point_mass_vs_centroidal_max_m": float(np.abs(z["point_mass"]
+                                                           - z["centroidal"]).max()),
+        "zmp_full_vs_pinocchio_centroidal_max_m": float(np.abs(z["full"]
+                                                               - z["centroidal"]).max()),
+        "double_support_foot_offset_max_m": float(np.abs(fm[:, :2, 0]).max()),
+        "double_support_foot_angle_max_deg": float(np.degrees(np.abs(fm[:, 2, 0]).max())),
+        "double_support_foot_speed_max_m_s": float(np.abs(fm[:, :2, 1]).max()),
+        "double_support_foot_angular_speed_max_rad_s": float(np.abs(fm[:, 2, 1]).max()),
+        "double_support_foot_acceleration_max_m_s2": float(np.abs(fm[:, :2, 2]).max()),
+        "double_support_foot_angular_acceleration_max_rad_s2": float(
+            np.abs(fm[:, 2, 2]).max()),
         "bound_min_margin_deg": float(bound_margin),
         "max_speed_deg_s": float(np.degrees(np.abs(qd).max())),
         "knee_flexion_min_deg": float(min(flex1.min(), flex2.min())),
@@ -450,9 +550,13 @@ ACCEPTANCE = {
     "stance_foot_still_max_deviation_m": ("<=", 0.001),
     "stance_foot_flat_max_angle_deg": ("<=", 0.5),
     "swing_foot_min_height_m": (">", 0.0),
-    "swing_foot_mid_swing_clearance_m": (">=", 0.02),
+    "swing_foot_mid_swing_clearance_m": (">=", 0.04),
+    "swing_heel_toe_min_height_middle_60_m": (">=", 0.01),
     "landing_error_m": ("<=", 0.001),
     "zmp_min_margin_m": (">=", 0.02),
+    "zmp_full_min_margin_m": (">=", 0.02),
+    "zmp_double_support_other_frame_min_margin_m": (">=", 0.015),
+    "zmp_full_double_support_other_frame_min_margin_m": (">=", 0.015),
     "bound_min_margin_deg": (">", 0.0),
     "max_speed_deg_s": ("<", 180.0),
     "knee_flexion_min_deg": (">=", 5.0),

@@ -119,21 +119,36 @@ class BipedModel:
         self.mass = float(sum(I.mass for I in self.model.inertias))
         q, qd, qdd = (ca.SX.sym(n, 6) for n in ("q", "qd", "qdd"))
         x0 = ca.SX.sym("x0")
-        self._map, self._zmp, self._frames = {}, {}, {}
+        self._map, self._zmp, self._zmp_full, self._zmp_terms, self._frames = {}, {}, {}, {}, {}
+        self._foot_motion = {}
+
+        def rate(e):
+            """d/dt of an expression of (q, qd) along (qd, qdd)."""
+            return ca.jtimes(e, q, qd) + ca.jtimes(e, qd, qdd)
+
         for stance in (1, 2):
             qp = to_pinocchio(q, stance, x0)
             vp = ca.jtimes(qp, q, qd)
             ap = ca.jtimes(vp, q, qd) + ca.jtimes(qp, q, qdd)
             self._map[stance] = ca.Function(f"map{stance}", [q, qd, qdd, x0], [qp, vp, ap])
-            coms = self.point_masses(qp)
             num = 0
             den = 0
-            for m, c in coms:
-                v = ca.jtimes(c, q, qd)
-                acc = ca.jtimes(v, q, qd) + ca.jtimes(c, q, qdd)
+            spin = 0
+            for m, c, R, inertia in self.bodies(qp):
+                acc = rate(rate(c))
                 num += m * ((acc[2] + GRAVITY) * c[0] - acc[0] * c[2])
                 den += m * (acc[2] + GRAVITY)
+                # the body's own angular momentum about its centre, R I R^T omega (world
+                # axes), omega from skew(omega) = Rdot R^T; its rate enters the moment
+                Rdot = ca.reshape(rate(ca.vec(R)), 3, 3)
+                W = Rdot @ R.T
+                omega = ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
+                spin += rate((R @ ca.DM(inertia) @ R.T @ omega)[1])
             self._zmp[stance] = ca.Function(f"zmp{stance}", [q, qd, qdd, x0], [num / den])
+            self._zmp_full[stance] = ca.Function(f"zmp_full{stance}", [q, qd, qdd, x0],
+                                                 [(num - spin) / den])
+            self._zmp_terms[stance] = ca.Function(f"zmp_terms{stance}", [q, qd, qdd, x0],
+                                                  [ca.vertcat(num, spin, den)])
             frames = {}
             for name in ("heel1", "toe1", "heel2", "toe2", "ankle1", "ankle2", "knee1",
                          "knee2", "hip1"):
@@ -142,22 +157,49 @@ class BipedModel:
             self._frames[stance] = ca.Function(f"frames{stance}", [q, x0],
                                                [ca.horzcat(*frames.values())])
             self.frame_names = tuple(frames)
+            other = 3 - stance
+            sole = frames[f"toe{other}"] - frames[f"heel{other}"]
+            pose = ca.vertcat(frames[f"ankle{other}"], ca.atan2(sole[1], sole[0]))
+            self._foot_motion[stance] = ca.Function(
+                f"foot_motion{stance}", [q, qd, qdd, x0],
+                [ca.horzcat(pose, rate(pose), rate(rate(pose)))])
 
-    def point_masses(self, qp) -> list[tuple[float, ca.SX]]:
-        """(mass, centre of mass in the world) of every body of the pinocchio model."""
+    def bodies(self, qp) -> list[tuple[float, ca.SX, ca.SX, np.ndarray]]:
+        """(mass, centre of mass in the world, rotation to the world, rotational inertia about
+        the centre in body axes) of every body of the pinocchio model that has mass."""
         placements = self.kin.joint_placements(qp)
         out = []
         for i in range(1, self.model.njoints):
             inertia = self.model.inertias[i]
             if inertia.mass > 0:
                 R, p = placements[i]
-                out.append((float(inertia.mass), p + R @ ca.DM(np.array(inertia.lever))))
+                out.append((float(inertia.mass), p + R @ ca.DM(np.array(inertia.lever)), R,
+                            np.array(inertia.inertia)))
         return out
 
     # -- symbolic -----------------------------------------------------------------------
     def zmp_expression(self, q, qd, qdd, stance: int, x0=0.0):
         """zmp_x of eq. (21) (point masses) as a CasADi expression."""
         return self._zmp[stance](q, qd, qdd, x0)
+
+    def zmp_full_expression(self, q, qd, qdd, stance: int, x0=0.0):
+        """zmp_x with the links' rotational inertias (the rate of the whole angular momentum),
+        as a CasADi expression: eq. (21) minus sum_i d/dt (I_i omega_i)_y / sum_i m_i
+        (zdd_i + g)."""
+        return self._zmp_full[stance](q, qd, qdd, x0)
+
+    def zmp_terms_expression(self, q, qd, qdd, stance: int, x0=0.0):
+        """(num, spin, den) with zmp_x = num / den (eq. 21) and (num - spin) / den (full
+        inertia); den = sum_i m_i (zdd_i + g) is the vertical ground force. A bound
+        lo <= zmp_x reads num - lo den >= 0 (den > 0), which is cheaper for second-order
+        optimisation than the ratio."""
+        return self._zmp_terms[stance](q, qd, qdd, x0)
+
+    def foot_motion_expression(self, q, qd, qdd, stance: int, x0=0.0):
+        """(3, 3): the other foot's pose in the stance foot's frame, [ankle x, ankle z, sole
+        angle (rad, 0 = flat)], in column 0, its velocity in column 1, its acceleration in
+        column 2. In double support the pose must be constant: the last two columns zero."""
+        return self._foot_motion[stance](q, qd, qdd, x0)
 
     def frame_expression(self, q, stance: int, x0=0.0):
         """(2, 9) matrix of the (x, z) of heel1, toe1, heel2, toe2, ankle1, ankle2, knee1,
@@ -167,6 +209,19 @@ class BipedModel:
     # -- numeric, along arrays of samples (N, 6) ------------------------------------------
     def zmp_point_mass(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         return np.asarray(self._zmp[stance](q.T, qd.T, qdd.T, x0)).ravel()
+
+    def zmp_full(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
+        """zmp_x with the rotational inertias (the CasADi expression; pinocchio's centroidal
+        computation, :meth:`zmp_centroidal`, is the independent check)."""
+        return np.asarray(self._zmp_full[stance](q.T, qd.T, qdd.T, x0)).ravel()
+
+    def foot_motion(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
+        """(N, 3, 3): per sample, the other foot's pose, velocity and acceleration in the
+        stance foot's frame (see :meth:`foot_motion_expression`)."""
+        q, qd, qdd = (np.atleast_2d(a) for a in (q, qd, qdd))
+        n = q.shape[0]
+        res = np.asarray(self._foot_motion[stance].map(n)(q.T, qd.T, qdd.T, x0))
+        return res.reshape(3, n, 3).transpose(1, 0, 2)
 
     def frames(self, q, stance, x0=0.0) -> dict[str, np.ndarray]:
         """Per frame name, an (N, 2) array of (x, z)."""
