@@ -17,7 +17,7 @@ from pathlib import Path
 from cpgtool.runs.sweep import plan_sweep, run_single, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
-SCHEDULE = ROOT / "experiments" / "iiwa_rehab.toml"
+SCHEDULE = ROOT / "experiments" / "iiwa_rehab_instant.toml"
 
 
 def grid_file(folder: Path, runs: int, engine: str = "batched") -> Path:

@@ -207,7 +207,7 @@ def sweep(
     """Run a parameter sweep of a schedule: runs.parquet, runs.csv and summary figures.
 
     Exit status 1 when a run's output is not finite.
-    Example: cpgtool sweep --schedule experiments/iiwa_rehab.toml
+    Example: cpgtool sweep --schedule experiments/iiwa_rehab_instant.toml
     --grid experiments/iiwa_gamma_sweep.toml --out results/sweep"""
     from cpgtool.reports.sweep_report import sweep_report
 

@@ -18,7 +18,7 @@ from cli_runner import invoke
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "libraries" / "iiwa.h5"
-SCHEDULE_TEXT = (ROOT / "experiments" / "iiwa_rehab.toml").read_text()
+SCHEDULE_TEXT = (ROOT / "experiments" / "iiwa_rehab_instant.toml").read_text()
 GRID_TEXT = (ROOT / "experiments" / "iiwa_gamma_sweep.toml").read_text()
 RECIPE_TEXT = (ROOT / "libraries" / "iiwa.toml").read_text()
 

@@ -86,7 +86,7 @@ def test_an_unusable_cache_falls_back_to_the_virtual_machine(tmp_path, monkeypat
 def test_damaged_sweep_rows_are_recomputed_and_non_finite_runs_fail_the_sweep(tmp_path):
     from cpgtool.runs.sweep import run_sweep
 
-    schedule = ROOT / "experiments" / "iiwa_rehab.toml"
+    schedule = ROOT / "experiments" / "iiwa_rehab_instant.toml"
     grid = tmp_path / "grid.toml"
     grid.write_text("batch = 2\ndt = 0.005\n[parameters]\ngamma = [0.0, 10.0]\n")
     out = tmp_path / "sweep"
@@ -209,7 +209,7 @@ def test_ctrl_c_stops_a_sweep_and_its_workers(tmp_path):
                     "gamma = [0.0, 5.0, 10.0, 20.0]\n")
     out = tmp_path / "sweep"
     code, err, seconds = _interrupt(["sweep", "--schedule", ROOT / "experiments" /
-                                     "iiwa_rehab.toml", "--grid", grid, "--out", out,
+                                     "iiwa_rehab_instant.toml", "--grid", grid, "--out", out,
                                      "--workers", "2"], tmp_path, 4.0)
     assert code == 130, err
     assert seconds < 5.0

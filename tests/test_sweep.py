@@ -13,7 +13,7 @@ from cpgtool import CpgtoolError
 from cpgtool.runs.sweep import plan_sweep, run_batch, run_single, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
-SCHEDULE = ROOT / "experiments" / "iiwa_rehab.toml"
+SCHEDULE = ROOT / "experiments" / "iiwa_rehab_instant.toml"
 
 GRID = """
 seed = 3

@@ -62,6 +62,12 @@ class Fields:
             raise self.error(f"must be <= {maximum:g}, got {v:g}", key)
         return v
 
+    def boolean(self, key: str, default=_MISSING) -> bool:
+        v = self.raw(key, default)
+        if not isinstance(v, bool):
+            raise self.error(f"expected true or false, got {v!r}", key)
+        return v
+
     def integer(self, key: str, default=_MISSING, *, minimum=None, maximum=None) -> int:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int):

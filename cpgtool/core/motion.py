@@ -145,6 +145,16 @@ class Motion:
         T = self.period(period)
         return 0.0 if T is None else 2.0 * np.pi / T
 
+    def rotated(self, shift: float) -> Motion:
+        """The same motion with its phase advanced by ``shift`` rad of its cycle: the series
+        g(theta) = f(theta + shift) (theta = w phi). A posture is returned unchanged."""
+        if self.is_constant or shift == 0.0:
+            return self
+        h = np.arange(1, self.n_harmonics + 1)[None, :] * shift
+        c, s = np.cos(h), np.sin(h)
+        return Motion(self.name, self.kind, self.a0, self.a * c + self.b * s,
+                      self.b * c - self.a * s, self.nominal_period, self.metadata)
+
     def padded_coefficients(self, n_harmonics: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(a0, a, b) with zero harmonics appended up to n_harmonics."""
         if n_harmonics < self.n_harmonics:

@@ -60,6 +60,7 @@ class ParameterLayout:
 
     n: int
     harmonics: int
+    blended: bool = False
 
     @property
     def slices(self) -> dict[str, slice]:
@@ -68,6 +69,11 @@ class ParameterLayout:
                  ("half_range", n), ("velocity", n), ("B", n), ("K", n), ("D", n),
                  ("gamma", 1), ("p", 1), ("lower", n), ("upper", n), ("inner_lower", n),
                  ("inner_upper", n), ("inner_velocity", n)]
+        if self.blended:
+            # a blend from the motion above (a0, a, b, played at w_from, evaluated at w) to
+            # (a0_to, a_to, b_to) over 1 / inv_tau seconds; see OscillatorModel
+            sizes += [("a0_to", n), ("a_to", n * h), ("b_to", n * h), ("w_from", 1),
+                      ("w_to", 1), ("inv_tau", 1), ("shape_start", 1), ("shape_end", 1)]
         out, i = {}, 0
         for name, size in sizes:
             out[name] = slice(i, i + size)
@@ -76,7 +82,7 @@ class ParameterLayout:
 
     @property
     def size(self) -> int:
-        return self.slices["inner_velocity"].stop
+        return max(s.stop for s in self.slices.values())
 
     def pack(self, motion: Motion, period: float | None, limits: JointLimits,
              gains: Gains) -> np.ndarray:
@@ -103,6 +109,96 @@ class ParameterLayout:
         v[s["inner_lower"]], v[s["inner_upper"]] = inner_lower, inner_upper
         v[s["inner_velocity"]] = inner_velocity
         return v
+
+    def pack_blend(self, blend: Blend, limits: JointLimits, gains: Gains) -> np.ndarray:
+        """The parameters of a blended model (``blended`` layout) for one :class:`Blend`."""
+        if not self.blended:
+            raise ValueError("pack_blend needs the blended layout")
+        plain = ParameterLayout(self.n, self.harmonics)
+        v = np.empty(self.size)
+        v[:plain.size] = plain.pack(blend.source.rotated(-blend.shift), blend.source_period,
+                                    limits, gains)
+        s = self.slices
+        a0, a, b = blend.target.padded_coefficients(self.harmonics)
+        if blend.target.n_joints != self.n:
+            raise CpgtoolError(f"motion {blend.target.name!r} has {blend.target.n_joints} "
+                               f"joints, the model {self.n}", field=f"motions/{blend.target.name}")
+        v[s["a0_to"]], v[s["a_to"]], v[s["b_to"]] = a0, a.ravel(order="F"), b.ravel(order="F")
+        v[s["w"]] = blend.reference_frequency
+        v[s["w_from"]] = blend.source.angular_frequency(blend.source_period)
+        v[s["w_to"]] = blend.target.angular_frequency(blend.target_period)
+        v[s["inv_tau"]] = 1.0 / blend.duration
+        v[s["shape_start"]], v[s["shape_end"]] = blend.shape_window
+        return v
+
+
+def smoothstep(u):
+    """The quintic smoothstep 10 u^3 - 15 u^4 + 6 u^5 on [0, 1] (0 below, 1 above): value 0 and
+    1 at the ends with zero first and second derivatives, so a target blended with it keeps
+    the right-hand side, and so y, ydot and yddot, continuous at both ends."""
+    u = ca.fmin(ca.fmax(u, 0), 1)
+    return u**3 * (10 + u * (-15 + 6 * u))
+
+
+def blend_profile(sigma, w_from, w_to, shape_start, shape_end):
+    """The shape weight and the played angular frequency at blend progress sigma.
+
+    The shape moves from source to target over [shape_start, shape_end] at the slower of the
+    two tempos; before it the tempo falls from w_from to that with the source alone, after it
+    it rises to w_to with the target alone (:attr:`Blend.shape_window` gives the window: the
+    whole blend when the tempos are equal, its second or first half otherwise). Each ramp is
+    a :func:`smoothstep`, so both profiles are C2. No motion is ever played faster than its
+    own tempo while it has weight, so, up to the blend's own term w' (f_to - f_from) / tau
+    (small for a long blend), the blended target keeps the speed limit and condition (16)
+    whenever both motions do (the region of (16) is convex in (f, f'))."""
+    slowest = ca.fmin(w_from, w_to)
+    weight = smoothstep((sigma - shape_start) / (shape_end - shape_start))
+    omega = (w_from + (slowest - w_from) * smoothstep(sigma / ca.fmax(shape_start, 1e-300))
+             + (w_to - slowest) * smoothstep((sigma - shape_end)
+                                             / ca.fmax(1 - shape_end, 1e-300)))
+    return weight, omega
+
+
+@dataclass(frozen=True)
+class Blend:
+    """A blend from ``source`` (played with ``source_period``) to ``target`` over ``duration``
+    seconds, the target's phase ``shift`` (rad of its cycle) ahead of the phase the source is
+    at (0: both at the same fraction of their cycles)."""
+
+    source: Motion
+    source_period: float | None
+    target: Motion
+    target_period: float | None
+    duration: float
+    shift: float = 0.0
+
+    @property
+    def shape_window(self) -> tuple[float, float]:
+        """Where in the blend (progress 0..1) the shape moves: all of it when both tempos
+        are equal; the second half when the source is faster (the first half slows it down);
+        the first half when the target is faster (the second half speeds it up)."""
+        wa = self.source.angular_frequency(self.source_period)
+        wb = self.target.angular_frequency(self.target_period)
+        if np.isclose(wa, wb, rtol=1e-12, atol=0.0):
+            return 0.0, 1.0
+        return (0.5, 1.0) if wa > wb else (0.0, 0.5)
+
+    @property
+    def reference_frequency(self) -> float:
+        """The frequency both series are evaluated at during the blend: the target's, else
+        the source's (blending into a posture), else 1 (posture to posture)."""
+        for motion, period in ((self.target, self.target_period),
+                               (self.source, self.source_period)):
+            w = motion.angular_frequency(period)
+            if w > 0:
+                return w
+        return 1.0
+
+    def entry_phase(self, phi: float) -> float:
+        """The blended model's phase at the start, from the source segment's phase phi:
+        (w_source phi + shift) / w_reference, so the source's target does not move."""
+        w = self.source.angular_frequency(self.source_period)
+        return (w * phi + self.shift) / self.reference_frequency
 
 
 #: The largest float64 below 1: the clamp of u in eq. (11) (see OscillatorModel).
@@ -155,33 +251,64 @@ class OscillatorModel:
     ``psi_terms`` -> (psi, psi_phi, diag psi_s1) for checks.
     """
 
-    def __init__(self, n_joints: int, n_harmonics: int, variant: str = "eq11"):
+    def __init__(self, n_joints: int, n_harmonics: int, variant: str = "eq11",
+                 blended: bool = False):
         if variant not in VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; one of {VARIANTS}")
         self.n, self.harmonics, self.variant = int(n_joints), int(n_harmonics), variant
-        self.layout = ParameterLayout(self.n, self.harmonics)
+        self.blended = bool(blended)
+        self.layout = ParameterLayout(self.n, self.harmonics, self.blended)
         n = self.n
-        x = ca.SX.sym("x", 2 * n + 1)
+        x = ca.SX.sym("x", 2 * n + 1 + self.blended)
         p = ca.SX.sym("p", self.layout.size)
         s1, s2, phi = x[:n], x[n:2 * n], x[2 * n]
         sl = self.layout.slices
         par = {k: p[v] for k, v in sl.items()}
-        A = ca.reshape(par["a"], n, self.harmonics)
-        Bc = ca.reshape(par["b"], n, self.harmonics)
-        f = fourier_series_sx(phi, par["a0"], A, Bc, par["w"])
-        fp = ca.jacobian(f, phi)
-        fpp = ca.jacobian(fp, phi)
+
+        def series(prefix):
+            return fourier_series_sx(phi, par[f"a0{prefix}"],
+                                     ca.reshape(par[f"a{prefix}"], n, self.harmonics),
+                                     ca.reshape(par[f"b{prefix}"], n, self.harmonics), par["w"])
+
+        f = series("")
+        if self.blended:
+            # docs/oscillator.md, "Blended switches": the target moves from the source series
+            # to the target series with the weight smoothstep(sigma), sigma = (t - t_s) / tau a
+            # state; the phase advances at r = w(sigma) / w_ref with the played frequency
+            # blended too, so neither the target's phase nor its tempo jumps
+            sigma = x[2 * n + 1]
+            weight, omega = blend_profile(sigma, par["w_from"], par["w_to"],
+                                          par["shape_start"], par["shape_end"])
+            f = (1 - weight) * f + weight * series("_to")
+            tempo = omega / par["w"]
+
+            def phase_rate(e):           # the rate of e along the phase at fixed sigma
+                return tempo * ca.jacobian(e, phi)
+
+            def rate(e):                 # the nominal rate of e: phase and blend clock
+                return phase_rate(e) + par["inv_tau"] * ca.jacobian(e, sigma)
+        else:
+            tempo = 1
+
+            def phase_rate(e):
+                return ca.jacobian(e, phi)
+
+            rate = phase_rate
+        fp = rate(f)
+        fpp = rate(fp)
+        fp_phase = fp if not self.blended else phase_rate(f)
         B, K, D, gamma = par["B"], par["K"], par["D"], par["gamma"]
         if variant == "unbounded":
             e1, e2 = s1 - f, s2 - fp
             s1dot = s2
             s2dot = fpp - B * e2 - K * e1
-            W = ca.dot(e1, K * fp) + ca.dot(e2, fpp)
+            W = ca.dot(e1, K * fp_phase) + ca.dot(e2, fpp if not self.blended
+                                                 else phase_rate(fp))
             V = 0.5 * ca.dot(K * e1, e1) + 0.5 * ca.dot(e2, e2)
             y, ydot, psi = s1, s2, fp
             yddot = s2dot
             bound_distance = ca.DM.inf(n)
-            psi_phi = ca.jacobian(psi, phi)
+            psi_phi = rate(psi)
             psi_s1 = ca.DM.zeros(n)
         else:
             c, dy, dv = par["center"], par["half_range"], par["velocity"]
@@ -199,20 +326,22 @@ class OscillatorModel:
                 tanh_psi = sat_p(u, par["p"])
             psi = ca.atanh(tanh_psi)
             s1dot = dv * t2 / J_s1                       # (8a)
-            psi_phi = ca.jacobian(psi, phi)
+            psi_phi = rate(psi)                          # the feed-forward: nominal rate
             psi_s1 = ca.diag(ca.jacobian(psi, s1))
             e1, e2 = s1 - g_p, s2 - psi
             s2dot = (psi_phi + ca.jtimes(psi, s1, s1dot) - B * e1 - K * e2
                      - (D / B) * dv * (t2 - tanh_psi) / J_s1)          # (8b)
-            g_p_dot = fp / J_gp
-            W = ca.dot(D * e1 + B * e2, g_p_dot) + ca.dot(B * e1 + K * e2, psi_phi)
+            g_p_dot = fp_phase / J_gp
+            psi_phase = psi_phi if not self.blended else phase_rate(psi)
+            W = ca.dot(D * e1 + B * e2, g_p_dot) + ca.dot(B * e1 + K * e2, psi_phase)
             V = 0.5 * (ca.dot(D * e1, e1) + 2 * ca.dot(B * e1, e2) + ca.dot(K * e2, e2))
             y, ydot, bound_distance = output_map(s1, s2, par)
             yddot = dv * (1 - t2**2) * s2dot
-        phidot = 1 + gamma * W                                          # (8c)
+        phidot = tempo * (1 + gamma * W) if self.blended else 1 + gamma * W  # (8c)
+        rows = [s1dot, s2dot, phidot] + ([par["inv_tau"]] if self.blended else [])
         # cse: AD of the Fourier series and of psi repeats subexpressions (about 20 % of the
         # right-hand side with 8 harmonics); merging them changes no value, only the cost
-        xdot = ca.cse(ca.densify(ca.vertcat(s1dot, s2dot, phidot)))
+        xdot = ca.cse(ca.densify(ca.vertcat(*rows)))
         dV_dt = ca.jtimes(V, x, xdot)
         self.x, self.p, self.xdot = x, p, xdot
         self.rhs = ca.Function("rhs", [x, p], [xdot], ["x", "p"], ["xdot"])
@@ -224,8 +353,9 @@ class OscillatorModel:
         self.psi_terms = ca.Function("psi_terms", [x, p], [ca.densify(v) for v in
                                                            (psi, psi_phi, psi_s1)],
                                      ["x", "p"], ["psi", "psi_phi", "psi_s1"])
-        self.desired = ca.Function("desired", [phi, p], [f, fp, fpp], ["phi", "p"],
-                                   ["f", "fp", "fpp"])
+        # f, its nominal rate and second rate: of (phi, p), or of (x, p) for a blend
+        self.desired = ca.Function("desired", [x if self.blended else phi, p], [f, fp, fpp],
+                                   ["x" if self.blended else "phi", "p"], ["f", "fp", "fpp"])
 
     @property
     def bounded(self) -> bool:
@@ -233,7 +363,7 @@ class OscillatorModel:
 
     @property
     def state_size(self) -> int:
-        return 2 * self.n + 1
+        return 2 * self.n + 1 + self.blended
 
     def output_slices(self) -> dict[str, slice]:
         n, out, i = self.n, {}, 0
@@ -256,9 +386,10 @@ class OscillatorModel:
 
 
 @functools.lru_cache(maxsize=64)
-def oscillator_model(n_joints: int, n_harmonics: int, variant: str = "eq11") -> OscillatorModel:
+def oscillator_model(n_joints: int, n_harmonics: int, variant: str = "eq11",
+                     blended: bool = False) -> OscillatorModel:
     """The shared model for a shape and variant (built once per process)."""
-    return OscillatorModel(n_joints, n_harmonics, variant)
+    return OscillatorModel(n_joints, n_harmonics, variant, blended)
 
 
 def harmonics_bucket(n_harmonics: int) -> int:

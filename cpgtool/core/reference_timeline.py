@@ -1,9 +1,14 @@
 """What the CPG tracks at time t: one object for every consumer of a switch.
 
-A :class:`ReferenceTimeline` is a sequence of :class:`Segment` (start time, motion, period).
-From a segment's start on, its motion is the target, played with its period; the oscillator
-state is continuous across a switch (the paper's instantaneous switch: only the target
-changes). A sample at exactly a switch time belongs to the new segment.
+A :class:`ReferenceTimeline` is a sequence of :class:`Segment` (start time, motion, period,
+blend time). From a segment's start on, its motion is the target, played with its period; the
+oscillator state is continuous across a switch. With blend time 0 this is the paper's
+instantaneous switch: only the target changes, and the acceleration steps. With blend time
+tau > 0 the target moves from the previous segment's motion (for the first segment: the
+initial posture) to this one over [start, start + tau] with a quintic weight, the tempo moving
+with it (``docs/oscillator.md``, "Blended switches"), so y, ydot and yddot stay continuous. A
+sample at exactly a switch time belongs to the new segment; a sample at exactly the end of a
+blend to the segment's steady part.
 
 The offline integrators (CVODES and RK4), the batched sweep integrator and ``simulate`` ask
 this object which segment is active and where the switches fall; the online stepper, whose
@@ -28,21 +33,28 @@ class Segment:
     start: float
     motion: Motion
     period: float | None = None
+    blend: float = 0.0       #: s over which the target moves in from the previous segment's
+    align: bool = False      #: choose this motion's entry phase to match the state
 
     @property
     def played_period(self) -> float | None:
         return self.motion.period(self.period)
 
+    @property
+    def blend_end(self) -> float:
+        return self.start + self.blend
+
 
 @dataclass(frozen=True)
 class Piece:
-    """The samples of one segment: its index, the rows of the output grid it owns, and the
-    times an integrator must stop at (those rows, then the next switch if it falls inside
-    the grid)."""
+    """The samples of one segment's blend or of its steady part: the segment's index, the
+    rows of the output grid it owns, the times an integrator must stop at (those rows, then
+    the piece's end if it falls inside the grid), and whether it is the blend."""
 
     index: int
     rows: np.ndarray
     stop_times: np.ndarray
+    blend: bool = False
 
 
 class ReferenceTimeline:
@@ -56,6 +68,14 @@ class ReferenceTimeline:
             if not b.start > a.start:
                 raise CpgtoolError(f"segment starts must increase ({a.start} then {b.start})",
                                    field=f"segment[{i + 1}].start")
+        for i, seg in enumerate(segs):
+            if not (np.isfinite(seg.blend) and seg.blend >= 0):
+                raise CpgtoolError(f"blend time must be >= 0 s, got {seg.blend}",
+                                   field=f"segment[{i}].blend")
+            if i + 1 < len(segs) and seg.blend_end > segs[i + 1].start:
+                raise CpgtoolError(f"the blend ends at {seg.blend_end:g} s, after the next "
+                                   f"switch ({segs[i + 1].start:g} s)",
+                                   field=f"segment[{i}].blend")
         self.segments = segs
         self.starts = np.array([s.start for s in segs], dtype=float)
 
@@ -92,13 +112,41 @@ class ReferenceTimeline:
         switch)."""
         t_grid = np.asarray(t_grid, dtype=float)
         owner = self.index_at(t_grid)
-        for i in range(len(self.segments)):
-            rows = np.flatnonzero(owner == i)
-            times = t_grid[rows]
+        last = t_grid[-1]
+        for i, seg in enumerate(self.segments):
+            mine = owner == i
             end = self.starts[i + 1] if i + 1 < len(self.segments) else None
-            stops = np.append(times, end) if end is not None and end <= t_grid[-1] else times
+            if seg.blend > 0:
+                in_blend = mine & (t_grid < seg.blend_end)
+                rows = np.flatnonzero(in_blend)
+                times = t_grid[rows]
+                stops = np.append(times, seg.blend_end) if seg.blend_end <= last else times
+                if stops.size:
+                    yield Piece(i, rows, stops, blend=True)
+                mine = mine & ~in_blend
+                if seg.blend_end > last:
+                    continue
+            rows = np.flatnonzero(mine)
+            times = t_grid[rows]
+            stops = np.append(times, end) if end is not None and end <= last else times
             if stops.size:
                 yield Piece(i, rows, stops)
+
+    @property
+    def blended(self) -> bool:
+        """Whether any switch is blended."""
+        return any(s.blend > 0 for s in self.segments)
+
+    def in_blend(self, t) -> np.ndarray:
+        """Whether each time of ``t`` lies in a blend window [start, start + blend)."""
+        t = np.asarray(t, dtype=float)
+        owner = self.index_at(t)
+        blend = np.array([s.blend for s in self.segments])
+        starts = self.starts
+        ok = owner >= 0
+        out = np.zeros(t.shape, dtype=bool)
+        out[ok] = t[ok] < starts[owner[ok]] + blend[owner[ok]]
+        return out
 
     def desired(self, phi: np.ndarray, owner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """f(phi) and f'(phi) of the segment each sample belongs to (``owner`` from
@@ -115,5 +163,6 @@ class ReferenceTimeline:
     def with_periods_scaled(self, factor: float) -> ReferenceTimeline:
         """The same switches with every periodic motion played ``factor`` times slower."""
         return ReferenceTimeline([Segment(s.start, s.motion, None if s.motion.is_constant else
-                                          s.motion.period(s.period) * factor)
+                                          s.motion.period(s.period) * factor, s.blend,
+                                          s.align)
                                   for s in self.segments])

@@ -108,7 +108,8 @@ class CompiledOscillator:
         t = ca.SX.sym("t")
         empty = ca.SX.sym("z", 0)
         none = ca.SX(0, 1)
-        tag = f"cpg_{model.variant}_n{model.n}_h{model.harmonics}"
+        tag = (f"cpg_{model.variant}{'_blend' if model.blended else ''}_n{model.n}"
+               f"_h{model.harmonics}")
         dae = ca.Function(f"{tag}_dae", [t, model.x, empty, model.p, ca.SX.sym("u", 0)],
                           [model.xdot, none, none, none], ca.dyn_in(), ca.dyn_out())
         step = rk4_step_function(model, f"{tag}_step")
@@ -181,5 +182,6 @@ class CompiledOscillator:
 
 
 @functools.lru_cache(maxsize=64)
-def compiled_oscillator(n_joints: int, n_harmonics: int, variant: str) -> CompiledOscillator:
-    return CompiledOscillator(oscillator_model(n_joints, n_harmonics, variant))
+def compiled_oscillator(n_joints: int, n_harmonics: int, variant: str,
+                        blended: bool = False) -> CompiledOscillator:
+    return CompiledOscillator(oscillator_model(n_joints, n_harmonics, variant, blended))

@@ -1,8 +1,11 @@
 """Integration of the oscillator through a list of motion segments.
 
 What is tracked when is a :class:`cpgtool.core.reference_timeline.ReferenceTimeline` (a list
-of segments: start time, motion, period). The state (s1, s2, phi) is continuous across a
-switch; only the desired motion changes. Two methods:
+of segments: start time, motion, period, blend time). The state (s1, s2) is continuous across
+a switch. An instantaneous switch changes only the desired motion; a blended one integrates
+the blend window with the blended model (state (s1, s2, phi, sigma), ``docs/oscillator.md``),
+entering it with the phase mapped so the target does not move and leaving it on the new
+motion's phase. Two methods:
 
 - ``"cvodes"`` (default): CVODES (BDF, Newton with the generated Jacobian) on the compiled
   right-hand side, with dense output on the requested grid;
@@ -19,12 +22,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cpgtool.core.blend_check import check_blend, require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import checked_state
 from cpgtool.core.limits import JointLimits
-from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.motion import Motion
+from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.phase_alignment import best_entry_angle
 from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
 from cpgtool.engine.compiled_oscillator import (
     STEP_TOLERANCE,
@@ -47,6 +53,10 @@ class Trajectory:
     variant: str
     outputs: dict[str, np.ndarray] = field(default_factory=dict)
     stats: dict[str, float] = field(default_factory=dict)
+    #: per sample, the blend progress sigma in [0, 1) inside a blend window, NaN outside
+    blend_progress: np.ndarray | None = None
+    #: per blended switch: segment index, entry shift (rad) and the blend's check margins
+    blends: list[dict] = field(default_factory=list)
 
     def __getattr__(self, name):
         outputs = self.__dict__.get("outputs", {})
@@ -92,6 +102,41 @@ class Integrator:
         self.engine: CompiledOscillator = compiled_oscillator(limits.n, self.harmonics,
                                                               self.variant)
         self.model = self.engine.model
+        self._blend_engine: CompiledOscillator | None = None
+
+    @property
+    def blend_engine(self) -> CompiledOscillator:
+        """The blended model of the same shape and variant (built on first use)."""
+        if self._blend_engine is None:
+            self._blend_engine = compiled_oscillator(self.limits.n, self.harmonics,
+                                                     self.variant, True)
+        return self._blend_engine
+
+    def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray) -> Blend:
+        """The blend into segment i from state x (at its start): from the previous segment's
+        motion, or for the first segment from the posture the state is at; the entry shift
+        0 (both motions at the same fraction of their cycles) or, with ``align``, chosen by
+        :func:`cpgtool.core.phase_alignment.best_entry_angle`."""
+        seg = timeline[i]
+        n = self.model.n
+        if i > 0:
+            source, source_period = timeline[i - 1].motion, timeline[i - 1].period
+        else:
+            y0 = self.engine.outputs(x[None, :], self.model.layout.pack(
+                seg.motion, seg.period, self.limits, self.gains))[0, :n]
+            source, source_period = Motion.constant("initial posture", y0), None
+        shift = 0.0
+        if seg.align and not seg.motion.is_constant:
+            out = self.engine.outputs(x[None, :], self.model.layout.pack(
+                source, source_period, self.limits, self.gains))[0]
+            angle = best_entry_angle(seg.motion, seg.period, out[:n], out[n:2 * n],
+                                     self.limits)
+            phase_angle = source.angular_frequency(source_period) * x[2 * n]
+            shift = float(np.mod(angle - phase_angle, 2 * np.pi))
+        blend = Blend(source, source_period, seg.motion, seg.period, seg.blend, shift)
+        require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
+                               not self.model.bounded, field=f"segment[{i}].blend")
+        return blend
 
     def parameters(self, segment: Segment, index: int = 0) -> np.ndarray:
         if self.model.bounded:
@@ -114,51 +159,53 @@ class Integrator:
                                field="initial")
         if self.model.bounded:
             x0 = checked_state(x0, self.model.n)
+        if method not in ("cvodes", "rk4"):
+            raise CpgtoolError(f"unknown method {method!r} (cvodes or rk4)", field="method")
         params = [self.parameters(s, i) for i, s in enumerate(segs)]
         seg_of = timeline.index_at(t_grid)
         X = np.empty((t_grid.size, x0.size))
+        sigma = np.full(t_grid.size, np.nan)
+        slices = self.model.output_slices()
+        res = np.empty((t_grid.size, max(s.stop for s in slices.values())))
         stats = {"steps": 0, "rhs_evaluations": 0}
+        blends = []
         x = x0
         t = float(t_grid[0])
         for piece in timeline.pieces(t_grid):
             i, idx, stop_times = piece.index, piece.rows, piece.stop_times
+            engine, p, state = self.engine, params[i], x
+            if piece.blend:
+                blend = self.blend_into(timeline, i, x)
+                engine = self.blend_engine
+                p = engine.model.layout.pack_blend(blend, self.limits, self.gains)
+                state = np.r_[x[:-1], blend.entry_phase(x[-1]), 0.0]
+                blends.append({"segment": i, "shift_rad": blend.shift,
+                               **check_blend(blend, self.limits).__dict__})
             try:
                 if method == "cvodes":
-                    xs = self._cvodes(x, t, stop_times, params[i], rtol, atol, stats, i)
-                elif method == "rk4":
-                    xs = self._rk4(x, t, stop_times, params[i], dt, stats)
+                    xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i)
                 else:
-                    raise CpgtoolError(f"unknown method {method!r} (cvodes or rk4)",
-                                       field="method")
+                    xs = self._rk4(engine, state, t, stop_times, p, dt, stats)
             except CpgtoolError as err:
-                if err.field == "method":
-                    raise
                 raise CpgtoolError(f"integration from t = {t:.9g} s: {err.message}",
                                    field=f"segment[{i}]") from None
             if not np.all(np.isfinite(xs)):
                 raise CpgtoolError(f"integration produced non-finite values from t = {t:.9g} s",
                                    field=f"segment[{i}]")
+            if idx.size:
+                res[idx] = engine.outputs(xs[:idx.size], p)
+            if piece.blend:
+                sigma[idx] = xs[:idx.size, -1]
+                xs = xs[:, :-1]          # leave the blend on the new motion's phase
             X[idx] = xs[:idx.size]
             x, t = xs[-1], float(stop_times[-1])
         traj = Trajectory(t_grid, X, seg_of, segs, self.limits, self.gains, self.variant,
-                          stats=stats)
-        traj.outputs = self._outputs(X, seg_of, params)
+                          stats=stats, blend_progress=sigma, blends=blends)
+        traj.outputs = {name: res[:, sl][:, 0] if name in ("V", "W", "phidot", "dV_dt")
+                        else res[:, sl] for name, sl in slices.items()}
         return traj
 
-    def _outputs(self, X, seg_of, params) -> dict[str, np.ndarray]:
-        out: dict[str, np.ndarray] = {}
-        slices = self.model.output_slices()
-        res = np.empty((X.shape[0], max(s.stop for s in slices.values())))
-        for i, p in enumerate(params):
-            idx = np.flatnonzero(seg_of == i)
-            if idx.size:
-                res[idx] = self.engine.outputs(X[idx], p)
-        for name, sl in slices.items():
-            block = res[:, sl]
-            out[name] = block[:, 0] if name in ("V", "W", "phidot", "dV_dt") else block
-        return out
-
-    def _cvodes(self, x, t0, times, p, rtol, atol, stats, index) -> np.ndarray:
+    def _cvodes(self, engine, x, t0, times, p, rtol, atol, stats, index) -> np.ndarray:
         """CVODES (BDF up to order 5); where it fails, again limited to BDF2 (A-stable: fast
         oscillating modes can make orders 3-5 unstable); where that fails too, the guarded
         stepper (RK4, else L-stable ROS2 substeps at local error STEP_TOLERANCE), with a
@@ -170,8 +217,8 @@ class Integrator:
             first = 1
         if first == times.size:
             return xs
-        X, counts = self.engine.cvodes(x, p, t0, times[first:], rtol=rtol, atol=atol,
-                                       max_steps=1_000_000)
+        X, counts = engine.cvodes(x, p, t0, times[first:], rtol=rtol, atol=atol,
+                                  max_steps=1_000_000)
         _add_counts(stats, counts)
         if X is not None:
             xs[first:] = X
@@ -180,7 +227,7 @@ class Integrator:
                       f"2; integrated with the guarded ROS2 stepper (local error "
                       f"{STEP_TOLERANCE:g}) instead", RuntimeWarning, stacklevel=4)
         stats["guarded_segments"] = stats.get("guarded_segments", 0) + 1
-        stepper = GuardedStepper(self.engine)
+        stepper = GuardedStepper(engine)
         stepper.set_state(x)
         stepper.set_parameters(p)
         t = t0
@@ -191,8 +238,8 @@ class Integrator:
         _add_counts(stats, stepper.stats)
         return xs
 
-    def _rk4(self, x, t0, times, p, dt, stats) -> np.ndarray:
-        stepper = GuardedStepper(self.engine)
+    def _rk4(self, engine, x, t0, times, p, dt, stats) -> np.ndarray:
+        stepper = GuardedStepper(engine)
         stepper.set_state(x)
         stepper.set_parameters(p)
         advance = stepper.advance

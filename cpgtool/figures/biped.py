@@ -143,7 +143,8 @@ def zmp_figure(result: SimulationResult, view: WalkingView, stem):
 
 
 def zmp_table(result: SimulationResult, view: WalkingView) -> pd.DataFrame:
-    """Per segment: the smallest ZMP margin, where, and the time spent outside."""
+    """Per segment: the smallest ZMP margin, where, and the time spent outside; inside the
+    segment's blend, and from a second after the switch (after the blend)."""
     rows = []
     tr = result.trajectory
     dt = np.diff(tr.t).mean() if tr.t.size > 1 else 0.0
@@ -159,10 +160,19 @@ def zmp_table(result: SimulationResult, view: WalkingView) -> pd.DataFrame:
                      "min_margin_m": float(m.min()), "min_margin_time_s": float(tr.t[idx[k]]),
                      "time_outside_s": float((m < 0).sum() * dt),
                      "intervals_outside": "; ".join(f"{a:.3f}-{b:.3f}" for a, b in outside),
-                     "min_margin_after_first_second_m": float(
-                         m[tr.t[idx] >= seg.start + 1.0].min()) if np.any(
-                         tr.t[idx] >= seg.start + 1.0) else np.nan})
+                     "min_margin_after_first_second_m": _min_after(m, tr.t[idx],
+                                                                   seg.start + 1.0),
+                     "blend_s": seg.blend,
+                     "min_margin_in_blend_m": float(m[tr.t[idx] < seg.blend_end].min())
+                     if seg.blend > 0 and np.any(tr.t[idx] < seg.blend_end) else np.nan,
+                     "min_margin_after_blend_and_one_second_m": _min_after(
+                         m, tr.t[idx], seg.blend_end + 1.0)})
     return pd.DataFrame(rows)
+
+
+def _min_after(margin: np.ndarray, t: np.ndarray, t0: float) -> float:
+    later = t >= t0
+    return float(margin[later].min()) if np.any(later) else np.nan
 
 
 def biped_figures(result: SimulationResult, out: Path, progress) -> list[Path]:

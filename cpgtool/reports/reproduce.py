@@ -22,7 +22,8 @@ from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulate_file import simulate_file
 from cpgtool.runs.validate import validate
 
-EXPERIMENTS = ("iiwa_rehab", "biped_walk", "biped_as_vs_aos")
+EXPERIMENTS = ("iiwa_rehab", "iiwa_rehab_instant", "biped_walk", "biped_walk_instant",
+               "biped_as_vs_aos")
 RECIPES = ("iiwa", "biped")
 
 

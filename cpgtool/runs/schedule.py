@@ -15,10 +15,14 @@ TOML format (paths relative to the schedule file; see ``docs/schedule_format.md`
     [initial]
     motion = "vertical_circle_center"   # at rest on a motion's posture at phase phi (0) ...
     # y = [...]; ydot = [...]; phi = 0  # ... or an explicit robot state (rad, rad/s)
+    [switching]                     # optional: how every switch is made
+    blend = 5.0                     # s: the target moves in over this time (0: instantaneous)
+    align = false                   # choose each periodic motion's entry phase from the state
     [[segment]]
     start = 0.0
     motion = "horizontal_circle"
     period = 10.0                   # s; omit for the nominal period (or a posture)
+    # blend = 3.0; align = true     # per segment, over [switching]
 """
 
 from __future__ import annotations
@@ -43,10 +47,11 @@ MAX_SAMPLE_RATE = 1e5          # Hz
 MAX_STEP_RATE = 1e7            # Hz (RK4)
 MAX_SAMPLES = 5e6              # duration x sample_rate: the rows of trajectory.csv
 TOLERANCE_RANGE = (1e-14, 1e-2)  # rtol and atol of CVODES
+MAX_BLEND = 600.0              # s, a switch's blend time
 
 TOP_KEYS = {"library", "duration", "sample_rate", "method", "rtol", "atol", "step_rate",
             "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin",
-            "comparison"}
+            "comparison", "switching"}
 
 
 @dataclass
@@ -114,9 +119,15 @@ class Schedule:
             if err.file:
                 raise
             raise CpgtoolError(err.message, file=str(path), field=err.field) from None
+        blend, align = 0.0, False
+        if f.has("switching"):
+            sw = f.subtable("switching")
+            sw.reject_unknown({"blend", "align"})
+            blend = sw.number("blend", 0.0, minimum=0.0, maximum=MAX_BLEND)
+            align = sw.boolean("align", False)
         segments = []
         for seg in f.tables("segment"):
-            seg.reject_unknown({"start", "motion", "period"})
+            seg.reject_unknown({"start", "motion", "period", "blend", "align"})
             name = seg.string("motion")
             if name not in library:
                 raise seg.error(f"unknown motion {name!r} (library has: "
@@ -125,11 +136,17 @@ class Schedule:
             period = seg.number("period", None, positive=True) if seg.has("period") else None
             if period is not None and motion.is_constant:
                 raise seg.error(f"{name} is a posture: it has no period", "period")
-            segments.append(Segment(seg.number("start", minimum=0.0), motion, period))
+            segments.append(Segment(seg.number("start", minimum=0.0), motion, period,
+                                    seg.number("blend", blend, minimum=0.0, maximum=MAX_BLEND),
+                                    seg.boolean("align", align)))
         for i, (a, b) in enumerate(zip(segments, segments[1:], strict=False)):
             if not b.start > a.start:
                 raise CpgtoolError(f"starts must increase ({a.start} then {b.start})",
                                    file=str(path), field=f"segment[{i + 1}].start")
+            if a.blend_end > b.start:
+                raise CpgtoolError(f"the blend ends at {a.blend_end:g} s, after the next "
+                                   f"switch ({b.start:g} s)", file=str(path),
+                                   field=f"segment[{i}].blend")
         if segments[0].start != 0.0:
             raise CpgtoolError("the first segment must start at 0", file=str(path),
                                field="segment[0].start")

@@ -168,6 +168,10 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
     except CpgtoolError as err:
         raise err.located(file=None if schedule.path is None else str(schedule.path)) from None
     desired, desired_dot = ReferenceTimeline(traj.segments).desired(traj.phi, traj.segment)
+    if traj.blend_progress is not None:
+        # inside a blend the target is the blended one the model tracked
+        rows = np.isfinite(traj.blend_progress)
+        desired[rows], desired_dot[rows] = traj.f[rows], traj.fp[rows]
     return SimulationResult(schedule, traj, desired, desired_dot)
 
 

@@ -3,12 +3,15 @@ condition (16) and assumption A3.2, as one table with a verdict per row."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+from cpgtool.core.blend_check import check_blend, shortest_blend
 from cpgtool.core.conditions import check_motion
+from cpgtool.core.motion import Motion
+from cpgtool.core.oscillator import Blend
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
 
@@ -18,16 +21,20 @@ class ValidationReport:
     motions: pd.DataFrame        # one row per motion, period and joint
     gains: pd.DataFrame          # one row per joint (A3.2), empty without a schedule
     relaxed: bool                # the schedule uses eq. (17)
+    blends: pd.DataFrame = field(default_factory=pd.DataFrame)  # one row per blended switch
 
     @property
     def ok(self) -> bool:
-        return bool(self.motions["ok"].all() and (self.gains.empty or self.gains["ok"].all()))
+        return bool(self.motions["ok"].all() and (self.gains.empty or self.gains["ok"].all())
+                    and (self.blends.empty or self.blends["ok"].all()))
 
     def failures(self) -> list[str]:
         out = [f"{r.motion} (T = {r.period:g} s) joint {r.joint}: {r.verdict}"
                for r in self.motions.itertuples() if not r.ok]
         out += [f"gains joint {r.joint}: {r.verdict}" for r in self.gains.itertuples()
                 if not r.ok]
+        out += [f"segment[{r.segment}] blend {r.blend:g} s ({r.source} -> {r.target}): "
+                f"{r.verdict}" for r in self.blends.itertuples() if not r.ok]
         return out
 
     def text(self) -> str:
@@ -50,6 +57,16 @@ class ValidationReport:
                 "joint": g["joint"], "B": g["B"], "K": g["K"], "D": g["D"],
                 "KD/B - B": g["a32_margin"].map(lambda v: f"{v:.4g}"),
                 "verdict": g["verdict"]}).to_string(index=False))
+        if not self.blends.empty:
+            b = self.blends
+            parts.append(pd.DataFrame({
+                "segment": b["segment"], "from": b["source"], "to": b["target"],
+                "blend (s)": b["blend"].map(lambda v: f"{v:g}"),
+                "speed margin (deg/s)": np.degrees(b["speed_margin"]).map(
+                    lambda v: f"{v:.2f}"),
+                "(16) margin": b["condition16_margin"].map(lambda v: f"{v:.4f}"),
+                "shortest (s)": b["shortest"].map(lambda v: "-" if np.isnan(v) else f"{v:.3g}"),
+                "verdict": b["verdict"]}).to_string(index=False))
         fails = self.failures()
         parts.append("all checks hold" if not fails else
                      f"{len(fails)} check(s) fail:\n  " + "\n  ".join(fails))
@@ -106,4 +123,41 @@ def validate(library: MotionLibrary, schedule: Schedule | None = None) -> Valida
                              "condition16_phase": jc.condition16_phase,
                              "preview_error": preview,
                              "ok": not problems, "verdict": verdict})
-    return ValidationReport(pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed)
+    blends = pd.DataFrame(_blend_rows(schedule, relaxed)) if schedule is not None else (
+        pd.DataFrame())
+    return ValidationReport(pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends)
+
+
+def _blend_rows(schedule: Schedule, relaxed: bool) -> list[dict]:
+    """The blended target of every blended switch over its whole window (entry shift 0; an
+    aligned switch's shift is chosen from the state and checked again when integrating)."""
+    lim = schedule.library.limits
+    n = lim.n
+    rows = []
+    for i, seg in enumerate(schedule.segments):
+        if seg.blend <= 0:
+            continue
+        if i == 0:
+            posture = lim.center + lim.half_range * np.tanh(schedule.x0[:n])
+            source, period = Motion.constant("initial posture", posture), None
+        else:
+            source, period = schedule.segments[i - 1].motion, schedule.segments[i - 1].period
+        blend = Blend(source, period, seg.motion, seg.period, seg.blend)
+        rep = check_blend(blend, lim)
+        ok = rep.ok(relaxed)
+        shortest = np.nan if ok else shortest_blend(blend, lim, relaxed)
+        if ok:
+            verdict = "ok" + (" (entry phase aligned when integrating)" if seg.align else "")
+        elif rep.speed_margin <= 0:
+            verdict = "over the speed limit"
+        else:
+            verdict = f"breaks (16) at joint {rep.joint}"
+        if not ok:
+            verdict += ("; no blend up to 600 s works" if shortest is None
+                        else f"; the shortest blend that works is {shortest:.3g} s")
+        rows.append({"segment": i, "source": source.name, "target": seg.motion.name,
+                     "blend": seg.blend, "speed_margin": rep.speed_margin,
+                     "condition16_margin": rep.condition16_margin,
+                     "shortest": np.nan if shortest is None else shortest, "ok": ok,
+                     "verdict": verdict})
+    return rows

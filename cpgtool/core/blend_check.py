@@ -1,0 +1,132 @@
+"""Speed limit and condition (16) of a blended target, over the whole blend window.
+
+During a blend from motion A to motion B (``docs/oscillator.md``, "Blended switches") the
+target is f = (1 - w) F_A(theta - shift) + w F_B(theta), with the shape weight w(sigma) and the
+played frequency omega(sigma) of :func:`cpgtool.core.oscillator.blend_profile`, and the
+nominal rate
+
+    f' = omega(sigma) [(1 - w) F_A'(theta - shift) + w F_B'(theta)] + w'(sigma) / tau (F_B - F_A),
+
+F' the derivative in the cycle angle theta. A convex blend of two motions inside the bounds
+stays inside them, but f' carries the blend's own term w' (F_B - F_A) / tau, so its speed,
+and condition (16), are not automatic. The check covers every blend
+progress sigma in [0, 1] and every cycle angle (the phase may drift with gamma > 0), on a grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cpgtool.core.conditions import condition16_margin
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.limits import JointLimits
+from cpgtool.core.oscillator import Blend
+
+SIGMA_SAMPLES = 65
+ANGLE_SAMPLES = 256
+
+
+def smoothstep_np(u):
+    """The quintic smoothstep and its derivative, for arrays."""
+    u = np.clip(u, 0.0, 1.0)
+    return u**3 * (10 + u * (-15 + 6 * u)), 30 * u**2 * (1 - u) ** 2
+
+
+def blend_profile_np(sigma, blend: Blend):
+    """:func:`cpgtool.core.oscillator.blend_profile` for arrays: (weight, dweight/dsigma,
+    omega)."""
+    w_from = blend.source.angular_frequency(blend.source_period)
+    w_to = blend.target.angular_frequency(blend.target_period)
+    start, end = blend.shape_window
+    slowest = min(w_from, w_to)
+    w, dw = smoothstep_np((sigma - start) / (end - start))
+    omega = (w_from + (slowest - w_from) * smoothstep_np(sigma / max(start, 1e-300))[0]
+             + (w_to - slowest) * smoothstep_np((sigma - end) / max(1 - end, 1e-300))[0])
+    return w, dw / (end - start), omega
+
+
+def blended_target(blend: Blend, sigma: np.ndarray, theta: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """f and its nominal rate f' (arrays (len(sigma) * len(theta), n), sigma-major) of the
+    blended target at blend progress ``sigma`` and cycle angle ``theta`` (rad, of the
+    target)."""
+    S, TH = np.meshgrid(sigma, theta, indexing="ij")
+    S, TH = S.ravel(), TH.ravel()
+    two_pi = 2 * np.pi
+    fa, dfa, _ = blend.source.evaluate(TH - blend.shift, None if blend.source.is_constant
+                                       else two_pi)
+    fb, dfb, _ = blend.target.evaluate(TH, None if blend.target.is_constant else two_pi)
+    w, dw, omega = blend_profile_np(S, blend)
+    omega = omega[:, None]
+    f = (1 - w)[:, None] * fa + w[:, None] * fb
+    df = omega * ((1 - w)[:, None] * dfa + w[:, None] * dfb) + (dw / blend.duration)[:, None] * (
+        fb - fa)
+    return f, df
+
+
+@dataclass(frozen=True)
+class BlendCheck:
+    """The worst speed margin (rad/s) and condition (16) margin of a blend, and where."""
+
+    speed_margin: float
+    condition16_margin: float
+    sigma: float           # blend progress of the worst condition (16) margin
+    joint: str
+
+    def ok(self, relaxed: bool) -> bool:
+        return self.speed_margin > 0 and (relaxed or self.condition16_margin >= 0)
+
+
+def check_blend(blend: Blend, limits: JointLimits) -> BlendCheck:
+    sigma = np.linspace(0.0, 1.0, SIGMA_SAMPLES)
+    theta = np.arange(ANGLE_SAMPLES) * 2 * np.pi / ANGLE_SAMPLES
+    f, df = blended_target(blend, sigma, theta)
+    m = condition16_margin(f, df, limits)
+    k, j = np.unravel_index(int(np.argmin(m)), m.shape)
+    speed = limits.velocity - np.abs(df)
+    return BlendCheck(float(speed.min()), float(m[k, j]), float(sigma[k // ANGLE_SAMPLES]),
+                      limits.names[j])
+
+
+def shortest_blend(blend: Blend, limits: JointLimits, relaxed: bool,
+                   longest: float = 600.0) -> float | None:
+    """The shortest blend time (to 1 %) from ``blend.duration`` up to ``longest`` that passes
+    :func:`check_blend`, or None."""
+    tau = blend.duration
+    while tau <= longest:
+        if check_blend(_with_duration(blend, tau), limits).ok(relaxed):
+            lo, hi = tau / 1.25, tau
+            while hi - lo > 0.01 * hi:
+                mid = 0.5 * (lo + hi)
+                if check_blend(_with_duration(blend, mid), limits).ok(relaxed):
+                    hi = mid
+                else:
+                    lo = mid
+            return hi
+        tau *= 1.25
+    return None
+
+
+def _with_duration(blend: Blend, tau: float) -> Blend:
+    return Blend(blend.source, blend.source_period, blend.target, blend.target_period, tau,
+                 blend.shift)
+
+
+def require_blend_playable(blend: Blend, limits: JointLimits, relaxed: bool, field: str
+                           ) -> BlendCheck:
+    """Raise a one-line error naming the segment (``field``) and the shortest blend that
+    works where the blended target breaks the speed limit, or condition (16) with eq. (11)."""
+    report = check_blend(blend, limits)
+    if report.ok(relaxed):
+        return report
+    what = (f"its target's speed exceeds the limit by {-report.speed_margin:.3g} rad/s"
+            if report.speed_margin <= 0 else
+            f"it breaks condition (16) at joint {report.joint} (margin "
+            f"{report.condition16_margin:.3g} at blend progress {report.sigma:.2f})")
+    shortest = shortest_blend(blend, limits, relaxed)
+    hint = (f"the shortest blend that works is {shortest:.3g} s" if shortest is not None
+            else "no blend up to 600 s works")
+    raise CpgtoolError(f"the blend of {blend.duration:g} s from {blend.source.name!r} to "
+                       f"{blend.target.name!r}: {what}; {hint}", field=field)
