@@ -9,7 +9,7 @@ import pandas as pd
 
 from cpgtool.figures.style import new_figure, save_figure
 from cpgtool.robots.biped_model import GEOMETRY
-from cpgtool.runs.simulation import SimulationResult
+from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult, transition_rows
 from cpgtool.runs.walking_view import WalkingView, walking_view
 
 LABELS = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta0")
@@ -166,8 +166,27 @@ def zmp_table(result: SimulationResult, view: WalkingView) -> pd.DataFrame:
                      "min_margin_in_blend_m": float(m[tr.t[idx] < seg.blend_end].min())
                      if seg.blend > 0 and np.any(tr.t[idx] < seg.blend_end) else np.nan,
                      "min_margin_after_blend_and_one_second_m": _min_after(
-                         m, tr.t[idx], seg.blend_end + 1.0)})
+                         m, tr.t[idx], seg.blend_end + 1.0),
+                     **_transition(view, tr, idx, i)})
     return pd.DataFrame(rows)
+
+
+def _transition(view: WalkingView, tr, idx: np.ndarray, i: int) -> dict:
+    """The switch into segment i: ZMP margins (eq. 21 and full inertia), peak joint torque
+    (RNEA) against the segment's steady peak, the lowest sole point and how far a foot that
+    should stand slides."""
+    seg = tr.segments[i]
+    end = tr.segments[i + 1].start if i + 1 < len(tr.segments) else tr.t[-1]
+    window = transition_rows(tr.t, idx, seg, end)[1 if idx[0] > 0 else 0:]
+    steady = idx[tr.t[idx] > seg.blend_end + TRANSITION_TAIL]
+    tau_w = np.abs(view.torques(window)).max()
+    tau_s = np.abs(view.torques(steady[::4])).max() if steady.size else np.nan
+    return {"transition_min_margin_m": float(view.margin[window].min()),
+            "transition_min_full_margin_m": float(view.full_margin[window].min()),
+            "transition_peak_torque_Nm": float(tau_w),
+            "steady_peak_torque_Nm": float(tau_s),
+            "transition_lowest_sole_point_m": float(view.lowest_sole_point()[window].min()),
+            "transition_foot_slide_m": view.other_foot_slide(window)}
 
 
 def _min_after(margin: np.ndarray, t: np.ndarray, t0: float) -> float:

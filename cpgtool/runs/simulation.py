@@ -78,6 +78,11 @@ class SimulationResult:
             k, j = np.unravel_index(np.argmin(bd), bd.shape)
             ratio = np.abs(tr.ydot[idx]) / lim.velocity
             conv = time_to_converge(tr.t[idx], err[idx], tol, seg.start)
+            # on the new motion's orbit: converged, and the blend (if any) over
+            orbit_err = np.where(tr.t[idx] < seg.blend_end, np.inf, err[idx])
+            window = transition_rows(tr.t, idx, seg, end)
+            acc = tr.yddot[window]
+            jerk = np.abs(np.diff(acc, axis=0)) / np.diff(tr.t[window])[:, None]
             rows.append({
                 "start": seg.start, "end": end, "motion": seg.motion.name,
                 "period": np.nan if seg.played_period is None else seg.played_period,
@@ -90,6 +95,10 @@ class SimulationResult:
                 "convergence_tolerance_rad": tol,
                 "final_tracking_error_rad": float(err[idx[-1]]),
                 "final_phi_minus_t": float(tr.phi[idx[-1]] - tr.t[idx[-1]]),
+                "blend_s": seg.blend,
+                "time_to_orbit_s": time_to_converge(tr.t[idx], orbit_err, tol, seg.start),
+                "transition_peak_yddot_rad_s2": float(np.abs(acc).max()),
+                "transition_peak_jerk_rad_s3": float(jerk.max()) if jerk.size else np.nan,
             })
         return pd.DataFrame(rows)
 
@@ -151,6 +160,18 @@ class SimulationResult:
             for name, value in arrays.items():
                 d = h5.create_dataset(name, data=np.asarray(value), track_times=False)
                 d.attrs["sha256"] = dataset_digest(np.asarray(value, dtype=float))
+
+
+#: The transition after a switch reported in summary.csv: the blend and this much after it.
+TRANSITION_TAIL = 1.0
+
+
+def transition_rows(t: np.ndarray, idx: np.ndarray, seg, end: float) -> np.ndarray:
+    """Rows of a switch's transition: the sample before the switch (so a step at the switch
+    counts), then the segment's samples up to TRANSITION_TAIL s after its blend ends."""
+    stop = min(end, seg.blend_end + TRANSITION_TAIL)
+    rows = idx[t[idx] <= stop]
+    return np.r_[idx[0] - 1, rows] if idx[0] > 0 else rows
 
 
 def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None

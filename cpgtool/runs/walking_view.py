@@ -31,6 +31,47 @@ class WalkingView:
     zmp: np.ndarray             # eq. (21), world x (m)
     rear: np.ndarray
     front: np.ndarray
+    zmp_full: np.ndarray        # with the links' rotational inertias, world x (m)
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+    @property
+    def full_margin(self) -> np.ndarray:
+        """The same for the full-inertia zero moment point (m)."""
+        return np.minimum(self.zmp_full - self.rear, self.front - self.zmp_full)
+
+    def torques(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """Joint torques (N m, RNEA, the ground wrench on the stance foot) at ``rows``."""
+        bm = biped_model()
+        rows = np.arange(self.t.size) if rows is None else np.asarray(rows)
+        out = np.empty((rows.size, 6))
+        for s in (1, 2):
+            mine = self.stance[rows] == s
+            if np.any(mine):
+                r = rows[mine]
+                out[mine] = bm.joint_torques(self.q[r], self.qd[r], self.qdd[r], s)
+        return out
+
+    def lowest_sole_point(self) -> np.ndarray:
+        """Per sample, the lowest heel or toe height of either foot (m; < 0: in the floor)."""
+        return np.min([self.frames[n][:, 1] for n in ("heel1", "toe1", "heel2", "toe2")],
+                      axis=0)
+
+    def other_foot_slide(self, rows: np.ndarray) -> float:
+        """Over ``rows``, how far the non-stance foot's ankle moves along the floor while both
+        feet are down (m): the largest x range within one double-support interval."""
+        worst = 0.0
+        ds = np.zeros(self.t.size, dtype=bool)
+        ds[rows] = self.double_support[rows]
+        edges = np.flatnonzero(np.diff(np.r_[0, ds.astype(int), 0]))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            for s in (1, 2):
+                mine = np.arange(a, b)[self.stance[a:b] == s]
+                if mine.size:
+                    x = self.frames[f"ankle{3 - s}"][mine, 0]
+                    worst = max(worst, float(x.max() - x.min()))
+        return worst
 
     @property
     def margin(self) -> np.ndarray:
@@ -89,6 +130,7 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments) -> WalkingView:
     stance_x = np.empty(N)
     frames = {}
     zmp = np.empty(N)
+    zmp_full = np.empty(N)
     runs = np.flatnonzero(np.diff(stance)) + 1
     bounds = np.r_[0, runs, N]
     x0 = 0.0
@@ -103,8 +145,9 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments) -> WalkingView:
         for name, v in fr.items():
             frames.setdefault(name, np.empty((N, 2)))[a:b] = v
         zmp[a:b] = bm.zmp_point_mass(q[a:b], qd[a:b], qdd[a:b], s, x0)
+        zmp_full[a:b] = bm.zmp_full(q[a:b], qd[a:b], qdd[a:b], s, x0)
     rear = np.where(ds, np.minimum(frames["heel1"][:, 0], frames["heel2"][:, 0]),
                     stance_x - g.heel)
     front = np.where(ds, np.maximum(frames["toe1"][:, 0], frames["toe2"][:, 0]),
                      stance_x + g.toe)
-    return WalkingView(t, stance, stance_x, ds, frames, zmp, rear, front)
+    return WalkingView(t, stance, stance_x, ds, frames, zmp, rear, front, zmp_full, q, qd, qdd)
