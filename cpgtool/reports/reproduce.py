@@ -17,9 +17,11 @@ from pathlib import Path
 
 from cpgtool.core.atomic_files import write_text
 from cpgtool.core.output_paths import check_output_folder
+from cpgtool.figures.switching import switching_figure
 from cpgtool.reports.report import report
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulate_file import simulate_file
+from cpgtool.runs.simulation import load_result
 from cpgtool.runs.validate import validate
 
 EXPERIMENTS = ("iiwa_rehab", "iiwa_rehab_instant", "biped_walk", "biped_walk_instant",
@@ -65,7 +67,17 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
         paths += simulate_file(schedule_path, run_dir, progress)
         progress(f"[{name}] reporting")
         paths += report(run_dir, run_dir, progress)
+    for smooth, segment in SWITCHING_FIGURES:
+        progress(f"[{smooth}] switching figure: instantaneous and blended")
+        a, b = load_result(out / f"{smooth}_instant"), load_result(out / smooth)
+        walking = b.schedule.library.metadata.get("builder") == "biped_gaits"
+        paths += switching_figure(a, b, segment, out / smooth / "fig_switching", walking)
     return paths
+
+
+#: (smooth run, segment): the switch shown instantaneous and blended side by side (the run
+#: and its ``_instant`` twin), the one with the largest acceleration step.
+SWITCHING_FIGURES = (("iiwa_rehab", 3), ("biped_walk", 3))
 
 
 def _writable(folder: Path, name: str) -> Path:

@@ -1,0 +1,56 @@
+"""The same switch made instantaneously and blended, side by side: acceleration, jerk and, for a
+walking robot, the zero moment point's margin and the peak joint torque."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.runs.simulation import SimulationResult
+from cpgtool.runs.walking_view import WalkingView, walking_view
+
+
+def _window(result: SimulationResult, t0: float, t1: float) -> np.ndarray:
+    return np.flatnonzero((result.t >= t0) & (result.t <= t1))
+
+
+def switching_figure(instant: SimulationResult, smooth: SimulationResult, segment: int,
+                     stem: str | Path, walking: bool = False) -> list[Path]:
+    """Around the switch into ``segment`` of both runs (the same schedule with blend 0 and
+    with blends): max_j |yddot_j|, max_j |jerk_j| (finite differences of the output grid),
+    and with ``walking`` the zero moment point's margin (eq. 21) and max_j |torque_j|."""
+    seg = smooth.trajectory.segments[segment]
+    t0, t1 = seg.start - 1.0, seg.blend_end + 2.0
+    rows = 4 if walking else 2
+    fig, axes = new_figure(rows, 1, figsize=(8, 2.1 * rows + 0.6), sharex=True)
+    views: dict[str, WalkingView] = {}
+    for label, result, style in (("instantaneous", instant, dict(color="tab:red", lw=0.9)),
+                                 (f"blend {seg.blend:g} s", smooth, dict(color="k", lw=1.1))):
+        k = _window(result, t0, t1)
+        t = result.t[k]
+        acc = result.trajectory.yddot[k]
+        axes[0].plot(t, np.abs(acc).max(axis=1), label=label, **style)
+        jerk = np.abs(np.diff(acc, axis=0)) / np.diff(t)[:, None]
+        axes[1].plot(t[1:], jerk.max(axis=1), **style)
+        if walking:
+            view = views[label] = walking_view(result)
+            axes[2].plot(t, np.clip(view.margin[k], -0.5, 0.5) * 100, **style)
+            axes[3].plot(t, np.abs(view.torques(k)).max(axis=1), **style)
+    axes[0].set_ylabel("max |yddot| (rad/s^2)")
+    axes[1].set_ylabel("max |jerk| (rad/s^3)")
+    axes[1].set_yscale("symlog", linthresh=1.0)
+    if walking:
+        axes[2].axhline(0, color="tab:red", lw=0.6, ls=":")
+        axes[2].set_ylabel("ZMP margin (cm,\nclipped to +-50)")
+        axes[3].set_ylabel("max |torque| (N m)")
+    for ax in axes:
+        ax.axvline(seg.start, color="tab:blue", lw=0.6)
+        if seg.blend > 0:
+            ax.axvline(seg.blend_end, color="tab:blue", lw=0.6, ls="--")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(f"switch into {seg.motion.name} at {seg.start:g} s: instantaneous and blended")
+    fig.tight_layout()
+    return save_figure(fig, stem)
