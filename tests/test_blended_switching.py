@@ -235,3 +235,50 @@ def test_bounds_and_speed_limits_hold_strictly_during_blends(a, b, ta, tb, tau, 
     k = np.flatnonzero(inside)
     jumps = np.abs(np.diff(acc[k[0] - 1:k[-1] + 2], axis=0)).max()
     assert jumps <= 0.05 * max(np.abs(acc).max(), 1e-3)
+
+
+def test_online_blend_agrees_with_the_offline_integrator_and_is_prechecked():
+    """OnlineCPG.switch(..., blend=tau) at 1 kHz against CVODES through the same blend: y to
+    1e-6 rad and the acceleration step returns to 1e-5 rad/s^2; no step of yddot."""
+    from cpgtool.engine.online import OnlineCPG
+
+    A, B = IIWA["horizontal_circle"], IIWA["vertical_circle"]
+    cpg = OnlineCPG(IIWA.limits, GAINS, A, 10.0, harmonics=8)
+    cpg.precheck([(A, 10.0, B, 7.0)], blend=4.0)
+    x0 = cpg.state
+    dt, n = 1e-3, 9000
+    ys, accs = np.empty((n, 7)), np.empty((n, 7))
+    for k in range(n):
+        if k == 3000:
+            cpg.switch(B, 7.0, blend=4.0)
+            assert cpg.in_blend
+        ys[k], _, accs[k] = cpg.step(dt, acceleration=True)
+    assert not cpg.in_blend
+    t = np.arange(1, n + 1) * dt
+    tr = Integrator(IIWA.limits, GAINS, 8).run(
+        [Segment(0.0, A, 10.0), Segment(3.0, B, 7.0, 4.0)], x0, np.r_[0.0, t])
+    assert np.abs(ys - tr.y[1:]).max() <= 1e-6
+    assert np.abs(accs - tr.yddot[1:]).max() <= 1e-5
+    assert np.abs(np.diff(accs, axis=0)).max() <= 0.05
+    with pytest.raises(CpgtoolError) as err:
+        cpg.switch(A, 10.0, blend=0.5)             # too short: refused, named, with a hint
+    assert err.value.field == "blend" and "shortest blend that works" in err.value.message
+    with pytest.raises(CpgtoolError):
+        cpg.switch(A, 10.0, blend=float("nan"))
+
+
+def test_online_resync_takes_the_measured_state():
+    from cpgtool.engine.online import OnlineCPG
+
+    lim = IIWA.limits
+    cpg = OnlineCPG(lim, GAINS, IIWA["horizontal_circle"], 10.0)
+    for _ in range(100):
+        cpg.step(1e-3)
+    y = lim.center + 0.3 * lim.half_range
+    v = 0.2 * lim.velocity
+    phi = cpg.phi
+    cpg.resync(y, v)
+    assert cpg.phi == phi
+    out = cpg._engine.outputs(cpg.state[None, :], cpg._params)[0]
+    np.testing.assert_allclose(out[:7], y, atol=1e-12)
+    np.testing.assert_allclose(out[7:14], v, atol=1e-12)

@@ -1,15 +1,28 @@
 """The online stepper a controller runs: fixed-step RK4 on the compiled model, one call a step.
 
     cpg = OnlineCPG(limits, gains, motion, period=10.0, y0=q_measured)
+    cpg.precheck([(motion, 10.0, other_motion, 7.0)], blend=2.0)   # at start-up
     while running:
-        y, ydot = cpg.step(0.001)          # joint position and velocity references
+        y, ydot, yddot = cpg.step(0.001, acceleration=True)   # joint references
         if new_motion_requested:
-            cpg.switch(other_motion, period=7.0)
+            cpg.switch(other_motion, period=7.0, blend=2.0)   # C2: yddot stays continuous
+        if tracking_lost:
+            cpg.resync(q_measured, qdot_measured)
 
-The state (s1, s2, phi) is continuous across ``switch``; only the desired motion changes.
+The state (s1, s2, phi) is continuous across ``switch``. With ``blend = 0`` (the paper's
+switch) only the desired motion changes and the acceleration steps; with ``blend = tau`` the
+target moves in over tau seconds on the blended model, exactly as the offline integrator's
+blends (``docs/oscillator.md``, "Blended switches"), and y, ydot, yddot stay continuous.
 Each ``step`` is one RK4 step when that is accurate, else adaptive L-stable substeps
-(:mod:`cpgtool.engine.guarded_stepper`): the references are never NaN or inf and always at least
-one ulp strictly inside the bounds; a dt that is not positive and finite is refused.
+(:mod:`cpgtool.engine.guarded_stepper`): the references are never NaN or inf and always at
+least one ulp strictly inside the bounds; a dt that is not positive and finite is refused.
+
+Real time: both models are built (and compiled) when the stepper is made, so ``switch`` and
+``step`` never build one (a motion with more harmonics than the stepper was made for is the
+exception: pass ``harmonics``). The feasibility checks of a switch (the motion against its
+period, the blend over its window) cost milliseconds; :meth:`precheck` runs them ahead and
+``switch`` then only looks them up. An aligned blend's entry phase depends on the state, so
+it is checked in ``switch``.
 """
 
 from __future__ import annotations
@@ -18,13 +31,15 @@ import math
 
 import numpy as np
 
+from cpgtool.core.blend_check import require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import checked_state, state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
-from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.phase_alignment import best_entry_angle
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
@@ -54,32 +69,138 @@ class OnlineCPG:
     def _build(self):
         self._engine = compiled_oscillator(self.limits.n, self._harmonics, self.variant)
         self._stepper = GuardedStepper(self._engine, max_substeps=ONLINE_MAX_SUBSTEPS)
+        blended = compiled_oscillator(self.limits.n, self._harmonics, self.variant, True)
+        self._blend_stepper = GuardedStepper(blended, max_substeps=ONLINE_MAX_SUBSTEPS)
         self._advance = self._stepper.advance
+        self._blend_end = None             # time the running blend ends, None outside one
+        self._checked: set = set()
 
-    def switch(self, motion: Motion, period: float | None = None) -> None:
-        """Track ``motion`` played with ``period`` from the next step on."""
-        require_playable(motion, self.limits, period, relaxed=uses_relaxed_psi(self.variant),
-                         field="motion")
+    def _relaxed(self) -> bool:
+        return uses_relaxed_psi(self.variant)
+
+    def _key(self, motion: Motion, period) -> tuple:
+        return (id(motion), motion.period(period))
+
+    def precheck(self, switches, blend: float = 0.0) -> None:
+        """Run the feasibility checks of switches ahead of time: ``switches`` holds tuples
+        (source, source period, target, target period); each target is checked at its
+        period and, with ``blend`` > 0, the blend (entry shift 0) over its window. Raises
+        the same one-line errors ``switch`` would."""
+        for source, source_period, target, target_period in switches:
+            self._check_motion(target, target_period)
+            if blend > 0:
+                self._check_blend(Blend(source, source_period, target, target_period,
+                                        float(blend)))
+
+    def _check_motion(self, motion: Motion, period) -> None:
+        key = ("motion", *self._key(motion, period))
+        if key not in self._checked:
+            require_playable(motion, self.limits, period, relaxed=self._relaxed(),
+                             field="motion")
+            self._checked.add(key)
+
+    def _check_blend(self, blend: Blend) -> None:
+        key = ("blend", *self._key(blend.source, blend.source_period),
+               *self._key(blend.target, blend.target_period), blend.duration, blend.shift)
+        if key not in self._checked:
+            require_blend_playable(blend, self.limits, self._relaxed(), field="blend")
+            self._checked.add(key)
+
+    def switch(self, motion: Motion, period: float | None = None, *, blend: float = 0.0,
+               align: bool = False) -> None:
+        """Track ``motion`` played with ``period`` from the next step on: at once (``blend``
+        0, the paper's switch) or blended in over ``blend`` seconds, with ``align`` entering
+        it at the phase that best matches the state (else at the cycle fraction the current
+        motion is at). A switch during a blend starts from the blend's current target."""
+        if not (0.0 <= blend < _INF):
+            raise CpgtoolError(f"blend must be >= 0 s and finite, got {blend!r}", field="blend")
+        self._check_motion(motion, period)
         if motion.n_harmonics > self._harmonics:
             state = self.state
             self._harmonics = harmonics_bucket(motion.n_harmonics)
             self._build()
             self._stepper.set_state(state)
-        self._stepper.set_parameters(self._engine.model.layout.pack(motion, period, self.limits,
-                                                                    self.gains))
+        if self._blend_end is not None:
+            # a switch inside a blend starts from the blend's target motion, not from the
+            # blended target it had reached: that switch is C1 (like blend 0), not C2
+            self._finish_blend()
+        if blend > 0 and hasattr(self, "motion"):
+            shift = 0.0
+            x = self._stepper.x
+            n = self.limits.n
+            if align and not motion.is_constant:
+                out = self._engine.outputs(x[None, :], self._params)[0]
+                angle = best_entry_angle(motion, period, out[:n], out[n:2 * n], self.limits)
+                shift = float(np.mod(angle - self.motion.angular_frequency(self.period)
+                                     * x[-1], 2 * np.pi))
+            b = Blend(self.motion, self.period, motion, period, float(blend), shift)
+            self._check_blend(b)
+            layout = self._blend_stepper.engine.model.layout
+            self._blend_stepper.set_parameters(layout.pack_blend(b, self.limits, self.gains))
+            self._blend_stepper.set_state(np.r_[x[:-1], b.entry_phase(x[-1]), 0.0])
+            self._blend_end = self.t + blend
+        self._params = self._engine.model.layout.pack(motion, period, self.limits, self.gains)
+        self._stepper.set_parameters(self._params)
         #: what is tracked now: a segment from the time of this switch
-        self.segment = Segment(self.t, motion, period)
+        self.segment = Segment(self.t, motion, period, float(blend) if hasattr(self, "motion")
+                               else 0.0, align)
         self.motion, self.period = motion, motion.period(period)
 
-    def step(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _finish_blend(self) -> None:
+        """Hand the blended state (s1, s2, phi) over to the plain stepper of the target."""
+        self._stepper.set_state(self._blend_stepper.x[:-1].copy())
+        self._blend_end = None
+
+    def step(self, dt: float, *, acceleration: bool = False):
         """Advance by dt seconds (positive and finite); return (y, ydot) at the new time
-        (copies), finite and at least one ulp strictly inside the bounds."""
+        (copies), finite and at least one ulp strictly inside the bounds, and with
+        ``acceleration`` also yddot (rad/s^2)."""
         if not 0.0 < dt < _INF:
             raise CpgtoolError(f"the step must be a positive, finite number of seconds, got "
                                f"{dt!r}", field="dt")
-        y, ydot = self._advance(dt)
+        if self._blend_end is None:
+            y, ydot = self._advance(dt)
+            stepper = self._stepper
+        else:
+            left = self._blend_end - self.t
+            if dt < left * (1 - 1e-12):
+                y, ydot = self._blend_stepper.advance(dt)
+                stepper = self._blend_stepper
+            else:
+                if left > 0:
+                    self._blend_stepper.advance(left)
+                self._finish_blend()
+                rest = dt - max(left, 0.0)
+                stepper = self._stepper
+                if rest > dt * 1e-12:
+                    y, ydot = self._advance(rest)
+                else:
+                    out = self._engine.outputs(stepper.x[None, :], self._params)[0]
+                    n = self.limits.n
+                    y, ydot = out[:n], out[n:2 * n]
         self.t += dt
-        return y.copy(), ydot.copy()
+        if not acceleration:
+            return y.copy(), ydot.copy()
+        return y.copy(), ydot.copy(), self._acceleration(stepper)
+
+    def _acceleration(self, stepper: GuardedStepper) -> np.ndarray:
+        """yddot = dv sech^2(s2) s2dot from the stepper's kept rhs(x) (no extra evaluation)."""
+        n = self.limits.n
+        s2 = stepper.x[n:2 * n]
+        s2dot = stepper.z[stepper.x.size + n:stepper.x.size + 2 * n]
+        if not stepper.engine.model.bounded:
+            return s2dot.copy()
+        return self.limits.velocity * (1.0 - np.tanh(s2) ** 2) * s2dot
+
+    def resync(self, y, ydot) -> None:
+        """Set the state from measured joint positions and velocities (strictly inside the
+        bounds and the speed limits), keeping the phase and any running blend's progress."""
+        stepper = self._blend_stepper if self._blend_end is not None else self._stepper
+        x = stepper.x.copy()
+        n = self.limits.n
+        robot = state_from_robot(y, ydot, self.limits, 0.0)
+        x[:2 * n] = robot[:2 * n]
+        stepper.set_state(x)
 
     @property
     def stats(self) -> dict[str, int]:
@@ -88,9 +209,15 @@ class OnlineCPG:
 
     @property
     def state(self) -> np.ndarray:
-        """(s1, s2, phi), a copy."""
+        """(s1, s2, phi), a copy (inside a blend phi is the blend's, the target's phase)."""
+        if self._blend_end is not None:
+            return self._blend_stepper.x[:-1].copy()
         return self._stepper.x.copy()
 
     @property
+    def in_blend(self) -> bool:
+        return self._blend_end is not None
+
+    @property
     def phi(self) -> float:
-        return float(self._stepper.x[-1])
+        return float(self.state[-1])
