@@ -282,3 +282,20 @@ def test_online_resync_takes_the_measured_state():
     out = cpg._engine.outputs(cpg.state[None, :], cpg._params)[0]
     np.testing.assert_allclose(out[:7], y, atol=1e-12)
     np.testing.assert_allclose(out[7:14], v, atol=1e-12)
+
+
+def test_a_sweep_of_a_blended_schedule_runs_on_the_single_engine_only(tmp_path):
+    from cpgtool.runs.sweep import run_sweep
+
+    grid = tmp_path / "grid.toml"
+    grid.write_text("batch = 2\ndt = 0.005\n[parameters]\ngamma = [0.0, 10.0]\n")
+    with pytest.raises(CpgtoolError) as err:
+        run_sweep(EXPERIMENTS / "iiwa_rehab.toml", grid, tmp_path / "a", workers=1)
+    assert err.value.field == "engine" and str(grid) in err.value.one_line()
+    grid.write_text('engine = "single"\n[parameters]\ngamma = [0.0, 10.0]\n')
+    table = run_sweep(EXPERIMENTS / "iiwa_rehab.toml", grid, tmp_path / "b", workers=1)
+    assert len(table) == 2 and table["finite"].all()
+    assert (table["closest_bound_distance_rad"] > 0).all()
+    assert (table["peak_speed_over_limit_rad_s"] < 0).all()
+    # smooth switching: the peak acceleration of each run stays near the circles' own
+    assert (table["peak_acceleration_rad_s2"] < 0.6).all()

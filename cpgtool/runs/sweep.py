@@ -149,11 +149,6 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: b
     gives the run count and an estimated time); more than :data:`MAX_RUNS` always is."""
     schedule_path, grid_path = Path(schedule_path), Path(grid_path)
     sched = Schedule.load(schedule_path)
-    blended = [i for i, seg in enumerate(sched.segments) if seg.blend > 0]
-    if blended:
-        raise CpgtoolError("blended switches are not in the batched sweep integrator yet; "
-                           "sweep the schedule with instantaneous switches (blend = 0)",
-                           file=str(schedule_path), field=f"segment[{blended[0]}].blend")
     table, _ = read_toml(grid_path)
     f = Fields(table, grid_path)
     f.reject_unknown(GRID_KEYS)
@@ -169,6 +164,11 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: b
         engine=f.string("engine", "batched"))
     if s.engine not in ("batched", "single"):
         raise f.error(f"engine is batched or single, got {s.engine!r}", "engine")
+    blended = [i for i, seg in enumerate(sched.segments) if seg.blend > 0]
+    if blended and s.engine == "batched":
+        raise f.error(f"the schedule blends its switches (segment[{blended[0]}].blend) and "
+                      "the batched integrator has no blends yet: set engine = \"single\" or "
+                      "sweep the instantaneous schedule", "engine")
     if s.runs not in ("grid", "random"):
         raise f.error(f"runs is grid or random, got {s.runs!r}", "runs")
     if s.initial_fraction >= 1:
