@@ -120,8 +120,7 @@ def test_shipped_smooth_runs_have_no_acceleration_step(name):
 def test_zero_blend_is_the_instantaneous_switch_bit_for_bit(name):
     sched, integ, segs = _run(EXPERIMENTS / f"{name}_instant.toml")
     a = integ.run(segs, sched.x0, sched.times)
-    b = integ.run([dataclasses.replace(s, blend=0.0, align=True) for s in segs], sched.x0,
-                  sched.times)
+    b = integ.run([dataclasses.replace(s, blend=0.0) for s in segs], sched.x0, sched.times)
     np.testing.assert_array_equal(a.x, b.x)
     for key in ("y", "ydot", "yddot"):
         np.testing.assert_array_equal(a.outputs[key], b.outputs[key])
@@ -299,3 +298,26 @@ def test_a_sweep_of_a_blended_schedule_runs_on_the_single_engine_only(tmp_path):
     assert (table["peak_speed_over_limit_rad_s"] < 0).all()
     # smooth switching: the peak acceleration of each run stays near the circles' own
     assert (table["peak_acceleration_rad_s2"] < 0.6).all()
+
+
+def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
+    """align at an instantaneous switch enters the new circle at the phase of least V3 (the
+    oscillator's own distance to its orbit) among 512: V3 just after each switch is no larger
+    than at any of 64 other phases (the phase before the switch among them, to a sample)."""
+    from cpgtool.engine.integrator import lowest_lyapunov_phase
+
+    sched, integ, segs = _run(EXPERIMENTS / "iiwa_rehab_instant.toml")
+    aligned = integ.run([dataclasses.replace(s, align=True) for s in segs], sched.x0,
+                        sched.times)
+    for i in (1, 2, 3):
+        k = np.flatnonzero(aligned.segment == i)[0]
+        seg = segs[i]
+        p = integ.model.layout.pack(seg.motion, seg.period, IIWA.limits, sched.gains)
+        x = aligned.x[k]
+        phi = lowest_lyapunov_phase(integ.engine, p, x, seg.played_period)
+        assert phi == pytest.approx(x[-1], abs=1e-12)
+        X = np.tile(x, (64, 1))
+        X[:, -1] = np.r_[np.linspace(0, seg.played_period, 63, endpoint=False),
+                         aligned.x[k - 1, -1]]
+        V = integ.engine.outputs(X, p)[:, integ.model.output_slices()["V"]][:, 0]
+        assert aligned.V[k] <= V.min() + 1e-12

@@ -30,7 +30,6 @@ from cpgtool.core.initial_state import checked_state
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, variant_for
-from cpgtool.core.phase_alignment import best_entry_angle
 from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
 from cpgtool.engine.compiled_oscillator import (
     STEP_TOLERANCE,
@@ -85,6 +84,28 @@ class Trajectory:
         return [self.segments[i].motion.name for i in self.segment]
 
 
+#: Phases tried by :func:`lowest_lyapunov_phase`, over one period.
+ALIGNMENT_PHASES = 512
+
+
+def lowest_lyapunov_phase(engine: CompiledOscillator, p: np.ndarray, x: np.ndarray,
+                          period: float) -> float:
+    """Phase alignment: the phase (s, in [0, period)) at which the motion of the parameters
+    ``p`` should be entered from the state x = (s1, s2, .) so the oscillator is closest to
+    its orbit, measured by its own Lyapunov function V3 (e1, e2 against g_p and psi there):
+    V3 only decreases along the flow, so the smallest start bounds the whole transient. The
+    best of 512 phases, refined by a parabola through it and its neighbours."""
+    phis = np.arange(ALIGNMENT_PHASES) * period / ALIGNMENT_PHASES
+    X = np.tile(x, (phis.size, 1))
+    X[:, -1] = phis
+    V = engine.outputs(X, p)[:, engine.model.output_slices()["V"]][:, 0]
+    k = int(np.argmin(V))
+    lo, mid, hi = V[(k - 1) % phis.size], V[k], V[(k + 1) % phis.size]
+    curv = lo - 2 * mid + hi
+    shift = 0.5 * (lo - hi) / curv if curv > 0 else 0.0
+    return float((phis[k] + np.clip(shift, -1, 1) * period / ALIGNMENT_PHASES) % period)
+
+
 def _add_counts(stats: dict, counts: dict) -> None:
     for key, value in counts.items():
         stats[key] = stats.get(key, 0) + value
@@ -112,6 +133,13 @@ class Integrator:
                                                      self.variant, True)
         return self._blend_engine
 
+    def aligned_state(self, timeline: ReferenceTimeline, i: int, x: np.ndarray) -> np.ndarray:
+        """At an instantaneous switch with ``align``: the state with its phase set to
+        :func:`lowest_lyapunov_phase` for segment i's motion (s1, s2 kept)."""
+        seg = timeline[i]
+        p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
+        return np.r_[x[:-1], lowest_lyapunov_phase(self.engine, p, x, seg.played_period)]
+
     def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray) -> Blend:
         """The blend into segment i from state x (at its start): from the previous segment's
         motion, or for the first segment from the posture the state is at; the entry shift
@@ -127,10 +155,9 @@ class Integrator:
             source, source_period = Motion.constant("initial posture", y0), None
         shift = 0.0
         if seg.align and not seg.motion.is_constant:
-            out = self.engine.outputs(x[None, :], self.model.layout.pack(
-                source, source_period, self.limits, self.gains))[0]
-            angle = best_entry_angle(seg.motion, seg.period, out[:n], out[n:2 * n],
-                                     self.limits)
+            p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
+            angle = (seg.motion.angular_frequency(seg.period)
+                     * lowest_lyapunov_phase(self.engine, p, x, seg.played_period))
             phase_angle = source.angular_frequency(source_period) * x[2 * n]
             shift = float(np.mod(angle - phase_angle, 2 * np.pi))
         blend = Blend(source, source_period, seg.motion, seg.period, seg.blend, shift)
@@ -174,6 +201,10 @@ class Integrator:
         for piece in timeline.pieces(t_grid):
             i, idx, stop_times = piece.index, piece.rows, piece.stop_times
             engine, p, state = self.engine, params[i], x
+            seg = segs[i]
+            if (not piece.blend and seg.blend == 0 and seg.align and i > 0
+                    and t == seg.start and not seg.motion.is_constant):
+                state = self.aligned_state(timeline, i, x)
             if piece.blend:
                 blend = self.blend_into(timeline, i, x)
                 engine = self.blend_engine

@@ -39,10 +39,10 @@ from cpgtool.core.initial_state import checked_state, state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, variant_for
-from cpgtool.core.phase_alignment import best_entry_angle
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
+from cpgtool.engine.integrator import lowest_lyapunov_phase
 
 _INF = math.inf
 
@@ -127,10 +127,11 @@ class OnlineCPG:
         if blend > 0 and hasattr(self, "motion"):
             shift = 0.0
             x = self._stepper.x
-            n = self.limits.n
             if align and not motion.is_constant:
-                out = self._engine.outputs(x[None, :], self._params)[0]
-                angle = best_entry_angle(motion, period, out[:n], out[n:2 * n], self.limits)
+                target = self._engine.model.layout.pack(motion, period, self.limits,
+                                                        self.gains)
+                angle = motion.angular_frequency(period) * lowest_lyapunov_phase(
+                    self._engine, target, x, motion.period(period))
                 shift = float(np.mod(angle - self.motion.angular_frequency(self.period)
                                      * x[-1], 2 * np.pi))
             b = Blend(self.motion, self.period, motion, period, float(blend), shift)
