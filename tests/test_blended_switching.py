@@ -321,3 +321,52 @@ def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
                          aligned.x[k - 1, -1]]
         V = integ.engine.outputs(X, p)[:, integ.model.output_slices()["V"]][:, 0]
         assert aligned.V[k] <= V.min() + 1e-12
+
+
+def test_the_biped_starts_and_stops_standing_without_sliding_a_foot():
+    """The shipped smooth biped run: its start (at rest in the first gait's double-support
+    posture) and its stop (walk_L10_T4 slowed to a halt where it passes closest to `stand`,
+    then the foot set down) keep the zero moment point inside the support polygon both ways,
+    no sole deeper than 2 mm, no standing foot sliding more than 2 mm, and the joint torques
+    (RNEA) under 1.5 x the steady walking peak."""
+    from cpgtool.figures.biped import zmp_table
+    from cpgtool.runs.simulation import simulate
+    from cpgtool.runs.walking_view import walking_view
+
+    sched = Schedule.load(EXPERIMENTS / "biped_walk.toml")
+    result = simulate(sched)
+    table = zmp_table(result, walking_view(result))
+    steady = table["steady_peak_torque_Nm"].max()
+    for row in (table.iloc[0], table.iloc[-1]):          # the start and the stop
+        assert row["transition_min_margin_m"] > 0.0
+        assert row["transition_min_full_margin_m"] > 0.0
+        assert row["transition_lowest_sole_point_m"] >= -0.002
+        assert row["transition_foot_slide_m"] <= 0.002
+        assert row["transition_peak_torque_Nm"] <= 1.5 * steady
+    stop = result.trajectory.blends[-1]
+    assert stop["segment"] == len(sched.segments) - 1 and 0 < stop["shape_window"][0] < 0.8
+
+
+def test_online_stop_into_a_posture_halts_where_the_motion_passes_closest():
+    """OnlineCPG.switch(posture, blend=tau, align=True) from a circle: the circle slows to a
+    halt at its closest approach to the posture (the phase stops there, to 1e-3 rad of its
+    cycle), then the arm moves to the posture and rests there; the offline integrator does
+    the same."""
+    from cpgtool.core.blend_check import stop_angles
+    from cpgtool.engine.online import OnlineCPG
+
+    A, P = IIWA["horizontal_circle"], IIWA["vertical_circle_center"]
+    cpg = OnlineCPG(IIWA.limits, GAINS, A, 10.0, harmonics=8)
+    for _ in range(2000):
+        cpg.step(1e-3)
+    cpg.switch(P, blend=12.0, align=True)
+    assert cpg.in_blend
+    for _ in range(8000):
+        cpg.step(1e-3)
+    angle = np.mod(A.angular_frequency(10.0) * cpg.phi, 2 * np.pi)
+    stops = stop_angles(A, 10.0, P.a0, IIWA.limits)
+    assert np.min(np.abs(np.angle(np.exp(1j * (stops - angle))))) < 1e-3
+    for _ in range(6000):
+        y, ydot = cpg.step(1e-3)
+    np.testing.assert_allclose(y, P.a0, atol=1e-4)
+    assert np.abs(ydot).max() < 1e-4

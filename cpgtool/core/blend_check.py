@@ -22,6 +22,7 @@ import numpy as np
 from cpgtool.core.conditions import condition16_margin
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.limits import JointLimits
+from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
 
 SIGMA_SAMPLES = 65
@@ -110,8 +111,48 @@ def shortest_blend(blend: Blend, limits: JointLimits, relaxed: bool,
 
 
 def _with_duration(blend: Blend, tau: float) -> Blend:
+    start = blend.shape_start
+    if start is not None:           # the same slowing-down time: the stop angle is kept
+        start = min(1.0, start * blend.duration / tau)
     return Blend(blend.source, blend.source_period, blend.target, blend.target_period, tau,
-                 blend.shift)
+                 blend.shift, start)
+
+
+#: A stop leaves the shape at least this fraction of the blend.
+STOP_SHAPE_FRACTION = 0.2
+STOP_ANGLES = 512
+
+
+def stop_angles(source: Motion, period: float | None, posture: np.ndarray,
+                limits: JointLimits) -> np.ndarray:
+    """The cycle angles (rad) where the source passes closest to ``posture``: the local
+    minima of sum(((f - posture) / dy)^2) within 50 % of the least value (a symmetric gait
+    passes a symmetric posture twice a stride)."""
+    theta = np.arange(STOP_ANGLES) * 2 * np.pi / STOP_ANGLES
+    f, _, _ = source.evaluate(theta, 2 * np.pi)
+    cost = (((f - posture) / limits.half_range) ** 2).sum(1)
+    minima = (cost <= np.roll(cost, 1)) & (cost <= np.roll(cost, -1))
+    return theta[minima & (cost <= cost.min() + 0.5 * max(cost.min(), 1e-12))]
+
+
+def stopping_blend(source: Motion, period: float | None, target: Motion, duration: float,
+                   angle: float, limits: JointLimits, field: str) -> Blend:
+    """A blend from a periodic source into a posture that stops the source where it passes
+    closest to the posture: from cycle angle ``angle`` at the switch, the tempo falls to 0
+    over the part of the blend that advances the phase by exactly Delta to the next stop
+    angle (a smoothstep fall advances it by w tau_stop / 2), then the shape moves to the
+    posture. Raises a one-line error where the blend is too short to stop there."""
+    w = source.angular_frequency(period)
+    ahead = np.mod(stop_angles(source, period, target.a0, limits) - angle, 2 * np.pi)
+    delta = float(ahead.min())
+    start = 2 * delta / (w * duration)
+    if start > 1 - STOP_SHAPE_FRACTION:
+        needed = 2 * delta / (w * (1 - STOP_SHAPE_FRACTION))
+        raise CpgtoolError(f"the blend of {duration:g} s into {target.name!r} is too short to "
+                           f"stop {source.name!r} where it passes closest to it ({delta:.3g} "
+                           f"rad of its cycle ahead); the shortest blend that works here is "
+                           f"{needed:.3g} s", field=field)
+    return Blend(source, period, target, None, duration, 0.0, start)
 
 
 def require_blend_playable(blend: Blend, limits: JointLimits, relaxed: bool, field: str

@@ -171,12 +171,17 @@ class Blend:
     target_period: float | None
     duration: float
     shift: float = 0.0
+    #: where the shape starts (progress), overriding the halves: a stop (see
+    #: :func:`cpgtool.core.blend_check.stopping_blend`) slows the source for that long
+    shape_start: float | None = None
 
     @property
     def shape_window(self) -> tuple[float, float]:
         """Where in the blend (progress 0..1) the shape moves: all of it when both tempos
         are equal; the second half when the source is faster (the first half slows it down);
         the first half when the target is faster (the second half speeds it up)."""
+        if self.shape_start is not None:
+            return self.shape_start, 1.0
         wa = self.source.angular_frequency(self.source_period)
         wb = self.target.angular_frequency(self.target_period)
         if np.isclose(wa, wb, rtol=1e-12, atol=0.0):

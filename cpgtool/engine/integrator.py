@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cpgtool.core.blend_check import check_blend, require_blend_playable
+from cpgtool.core.blend_check import check_blend, require_blend_playable, stopping_blend
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
@@ -153,6 +153,13 @@ class Integrator:
             y0 = self.engine.outputs(x[None, :], self.model.layout.pack(
                 seg.motion, seg.period, self.limits, self.gains))[0, :n]
             source, source_period = Motion.constant("initial posture", y0), None
+        if seg.align and seg.motion.is_constant and not source.is_constant:
+            blend = stopping_blend(source, source_period, seg.motion, seg.blend,
+                                   source.angular_frequency(source_period) * x[2 * n],
+                                   self.limits, field=f"segment[{i}].blend")
+            require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
+                                   not self.model.bounded, field=f"segment[{i}].blend")
+            return blend
         shift = 0.0
         if seg.align and not seg.motion.is_constant:
             p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
@@ -211,6 +218,7 @@ class Integrator:
                 p = engine.model.layout.pack_blend(blend, self.limits, self.gains)
                 state = np.r_[x[:-1], blend.entry_phase(x[-1]), 0.0]
                 blends.append({"segment": i, "shift_rad": blend.shift,
+                               "shape_window": list(blend.shape_window),
                                **check_blend(blend, self.limits).__dict__})
             try:
                 if method == "cvodes":

@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from cpgtool.core.blend_check import require_blend_playable
+from cpgtool.core.blend_check import require_blend_playable, stopping_blend
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
@@ -101,7 +101,8 @@ class OnlineCPG:
 
     def _check_blend(self, blend: Blend) -> None:
         key = ("blend", *self._key(blend.source, blend.source_period),
-               *self._key(blend.target, blend.target_period), blend.duration, blend.shift)
+               *self._key(blend.target, blend.target_period), blend.duration, blend.shift,
+               blend.shape_start)
         if key not in self._checked:
             require_blend_playable(blend, self.limits, self._relaxed(), field="blend")
             self._checked.add(key)
@@ -134,7 +135,14 @@ class OnlineCPG:
                     self._engine, target, x, motion.period(period))
                 shift = float(np.mod(angle - self.motion.angular_frequency(self.period)
                                      * x[-1], 2 * np.pi))
-            b = Blend(self.motion, self.period, motion, period, float(blend), shift)
+            if align and motion.is_constant and not self.motion.is_constant:
+                # stop where the gait passes closest to the posture (checked here: the
+                # stopping time depends on the phase)
+                b = stopping_blend(self.motion, self.period, motion, float(blend),
+                                   self.motion.angular_frequency(self.period) * x[-1],
+                                   self.limits, field="blend")
+            else:
+                b = Blend(self.motion, self.period, motion, period, float(blend), shift)
             self._check_blend(b)
             layout = self._blend_stepper.engine.model.layout
             self._blend_stepper.set_parameters(layout.pack_blend(b, self.limits, self.gains))

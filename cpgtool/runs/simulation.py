@@ -102,6 +102,13 @@ class SimulationResult:
             })
         return pd.DataFrame(rows)
 
+    def blend_progress_column(self) -> np.ndarray:
+        """Per sample, the blend progress sigma in [0, 1) inside a blend, -1 outside."""
+        sigma = self.trajectory.blend_progress
+        if sigma is None:
+            return np.full(self.t.size, -1.0)
+        return np.where(np.isfinite(sigma), sigma, -1.0)
+
     def trajectory_table(self) -> pd.DataFrame:
         cols = {"t": self.t, "phi": self.phi, "motion": self.trajectory.motion_names}
         for j, name in enumerate(self.joint_names):
@@ -116,7 +123,8 @@ class SimulationResult:
                 "library": str(s.library_path) if s.library_path else None,
                 "method": s.method, "rtol": s.rtol, "atol": s.atol,
                 "gains": s.gains.to_dict(),
-                "variant": self.trajectory.variant, "solver_stats": self.trajectory.stats}
+                "variant": self.trajectory.variant, "solver_stats": self.trajectory.stats,
+                "blends": self.trajectory.blends}
 
     def write(self, out: str | Path) -> list[Path]:
         """trajectory.csv, summary.csv, run.h5 and provenance.json in ``out`` (atomically)."""
@@ -155,7 +163,8 @@ class SimulationResult:
                               dtype=h5py.string_dtype(), track_times=False)
             arrays = {"t": tr.t, "x": tr.x, "segment": tr.segment, "desired": self.desired,
                       "desired_dot": self.desired_dot,
-                      "segment_start": [s.start for s in tr.segments]}
+                      "segment_start": [s.start for s in tr.segments],
+                      "blend_progress": self.blend_progress_column()}
             arrays.update(tr.outputs)
             for name, value in arrays.items():
                 d = h5.create_dataset(name, data=np.asarray(value), track_times=False)
@@ -244,7 +253,8 @@ def load_result(run_dir: str | Path) -> SimulationResult:
                 raise CpgtoolError("the schedule changed since this run was made: simulate "
                                    "again", file=str(sched_path))
             arrays = {k: read_dataset(h5, k, "") for k in
-                      ("t", "x", "segment", "desired", "desired_dot", *OUTPUT_NAMES)}
+                      ("t", "x", "segment", "desired", "desired_dot", "blend_progress",
+                       *OUTPUT_NAMES)}
     except CpgtoolError as err:
         raise err.located(file=str(h5_path)) from None
     except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
@@ -263,7 +273,11 @@ def load_result(run_dir: str | Path) -> SimulationResult:
         raise CpgtoolError("segment indices do not match the schedule", file=str(h5_path),
                            field="/segment")
     outputs = {k: arrays[k] for k in OUTPUT_NAMES}
+    sigma = arrays["blend_progress"]
+    blends = prov.get("blends", [])
+    if not isinstance(blends, list) or not all(isinstance(b, dict) for b in blends):
+        raise CpgtoolError("expected a list of tables", file=str(prov_path), field="blends")
     traj = Trajectory(arrays["t"], arrays["x"], segment.astype(int),
                       tuple(schedule.segments), schedule.library.limits, schedule.gains,
-                      variant, outputs, stats)
+                      variant, outputs, stats, np.where(sigma >= 0, sigma, np.nan), blends)
     return SimulationResult(schedule, traj, arrays["desired"], arrays["desired_dot"])

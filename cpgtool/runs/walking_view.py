@@ -107,15 +107,22 @@ def gait_phase(motion, period, phi):
 
 def walking_view(result: SimulationResult) -> WalkingView:
     tr = result.trajectory
-    return view_of(tr.t, tr.y, tr.ydot, tr.yddot, tr.phi, tr.segment, tr.segments)
+    return view_of(tr.t, tr.y, tr.ydot, tr.yddot, tr.phi, tr.segment, tr.segments,
+                   tr.blend_progress, tr.blends)
 
 
-def view_of(t, q, qd, qdd, phi, segment_index, segments) -> WalkingView:
+def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
+            blends=()) -> WalkingView:
+    """The view along samples; inside a blend into a posture (``blend_progress`` and the
+    run's ``blends`` records) the source gait's rule holds while the gait still plays (before
+    the blend's shape window), then its last stance foot stands alone until the blend ends."""
     bm = biped_model()
     g = GEOMETRY
     N = t.size
     stance = np.empty(N, dtype=int)
     ds = np.empty(N, dtype=bool)
+    sigma = np.full(N, np.nan) if blend_progress is None else np.asarray(blend_progress)
+    windows = {int(b["segment"]): b.get("shape_window", [0.5, 1.0]) for b in blends}
     last = 1
     for i, seg in enumerate(segments):
         idx = np.flatnonzero(segment_index == i)
@@ -124,6 +131,13 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments) -> WalkingView:
         ph = gait_phase(seg.motion, seg.period, phi[idx])
         if ph is None:
             stance[idx], ds[idx] = last, True
+            prev = segments[i - 1] if i > 0 else None
+            playing = idx[np.isfinite(sigma[idx]) & (sigma[idx] < windows.get(i, [0, 1])[0])]
+            if prev is not None and not prev.motion.is_constant and playing.size:
+                stance[playing], ds[playing] = gait_phase(prev.motion, prev.period,
+                                                          phi[playing])
+                placing = idx[np.isfinite(sigma[idx]) & (sigma[idx] >= windows[i][0])]
+                stance[placing], ds[placing] = stance[playing[-1]], False
         else:
             stance[idx], ds[idx] = ph
         last = int(stance[idx[-1]])
