@@ -33,8 +33,11 @@ class Segment:
     start: float
     motion: Motion
     period: float | None = None
-    blend: float = 0.0       #: s over which the target moves in from the previous segment's
-    align: bool = False      #: choose this motion's entry phase to match the state
+    #: s over which the target moves in from the previous segment's motion (0: at once)
+    blend: float = 0.0
+    #: enter a periodic motion at the phase of least Lyapunov value; into a posture, stop
+    #: the previous motion where it passes closest to the posture
+    align: bool = False
 
     @property
     def played_period(self) -> float | None:

@@ -213,6 +213,10 @@ class Integrator:
                     and t == seg.start and not seg.motion.is_constant):
                 state = self.aligned_state(timeline, i, x)
             if piece.blend:
+                if t > seg.start:
+                    raise CpgtoolError(f"the output grid starts at {t:.9g} s, inside the "
+                                       f"blend from {seg.start:g} s: start it at or before "
+                                       "the blend", field=f"segment[{i}].blend")
                 blend = self.blend_into(timeline, i, x)
                 engine = self.blend_engine
                 p = engine.model.layout.pack_blend(blend, self.limits, self.gains)

@@ -253,8 +253,11 @@ def load_result(run_dir: str | Path) -> SimulationResult:
                 raise CpgtoolError("the schedule changed since this run was made: simulate "
                                    "again", file=str(sched_path))
             arrays = {k: read_dataset(h5, k, "") for k in
-                      ("t", "x", "segment", "desired", "desired_dot", "blend_progress",
-                       *OUTPUT_NAMES)}
+                      ("t", "x", "segment", "desired", "desired_dot", *OUTPUT_NAMES)}
+            # runs written before blended switches have no blend_progress: none blends
+            arrays["blend_progress"] = (read_dataset(h5, "blend_progress", "")
+                                        if "blend_progress" in h5 else
+                                        np.full(arrays["t"].shape, -1.0))
     except CpgtoolError as err:
         raise err.located(file=str(h5_path)) from None
     except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
