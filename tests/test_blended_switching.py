@@ -100,8 +100,8 @@ def test_shipped_smooth_runs_have_no_acceleration_step(name):
     sched, integ, segs = _run(EXPERIMENTS / f"{name}.toml")
     assert all(s.blend > 0 for s in segs)
     events = sorted({s.start for s in segs} | {s.blend_end for s in segs})
-    instant = integ.run(Schedule.load(EXPERIMENTS / f"{name}_instant.toml").segments,
-                        sched.x0, sched.times)
+    paper = Schedule.load(EXPERIMENTS / f"{name}_instant.toml")
+    instant = integ.run(paper.segments, paper.x0, paper.times)
     smooth = integ.run(segs, sched.x0, sched.times)
     peak = np.abs(smooth.yddot).max()
     assert peak <= 2.0 * _peak_motion_acceleration(segs)
@@ -112,7 +112,7 @@ def test_shipped_smooth_runs_have_no_acceleration_step(name):
         jumps = np.abs(np.diff(fine.yddot[rows], axis=0)).max()
         assert jumps <= 0.02 * peak, (t_e, jumps)
     # the instantaneous run does step (so the check above can see a step)
-    k = np.searchsorted(sched.times, segs[1].start)
+    k = np.searchsorted(paper.times, paper.segments[1].start)
     assert np.abs(instant.yddot[k] - instant.yddot[k - 1]).max() > 0.1 * peak
 
 
@@ -323,12 +323,12 @@ def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
         assert aligned.V[k] <= V.min() + 1e-12
 
 
-def test_the_biped_starts_and_stops_standing_without_sliding_a_foot():
-    """The shipped smooth biped run: its start (at rest in the first gait's double-support
-    posture) and its stop (walk_L10_T4 slowed to a halt where it passes closest to `stand`,
-    then the foot set down) keep the zero moment point inside the support polygon both ways,
-    no sole deeper than 2 mm, no standing foot sliding more than 2 mm, and the joint torques
-    (RNEA) under 1.5 x the steady walking peak."""
+def test_the_biped_walks_table_iv_smoothly_without_sliding_a_foot():
+    """The shipped smooth biped run (every change of gait through standing): the zero moment
+    point inside the support polygon at every sample, both ways (eq. 21 and full inertia); in
+    every transition (the start from rest, each stop where the gait passes closest to
+    `stand`, each start from standing) no sole deeper than 2 mm, no standing foot sliding
+    more than 2 mm, and the joint torques (RNEA) under 1.5 x the steady walking peak."""
     from cpgtool.figures.biped import zmp_table
     from cpgtool.runs.simulation import simulate
     from cpgtool.runs.walking_view import walking_view
@@ -337,7 +337,10 @@ def test_the_biped_starts_and_stops_standing_without_sliding_a_foot():
     result = simulate(sched)
     table = zmp_table(result, walking_view(result))
     steady = table["steady_peak_torque_Nm"].max()
-    for row in (table.iloc[0], table.iloc[-1]):          # the start and the stop
+    view = walking_view(result)
+    assert view.margin.min() > 0.0 and view.full_margin.min() > 0.0   # every sample
+    assert view.lowest_sole_point().min() >= -0.002
+    for _, row in table.iterrows():                      # every transition
         assert row["transition_min_margin_m"] > 0.0
         assert row["transition_min_full_margin_m"] > 0.0
         assert row["transition_lowest_sole_point_m"] >= -0.002

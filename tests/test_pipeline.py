@@ -64,14 +64,20 @@ def test_iiwa_run_stays_inside_and_converges_to_each_circle(results):
 @pytest.mark.parametrize("run", ["biped_walk", "biped_walk_instant"])
 def test_biped_zmp_report_covers_every_segment(results, run):
     table = pd.read_csv(results[0] / run / "zmp_margins.csv")
-    assert list(table["motion"]) == ["walk_L50_T2", "walk_L50_T1", "walk_L80_T1.7",
-                                     "walk_L50_T2", "walk_L20_T4", "walk_L10_T4", "stand"]
+    gaits = ["walk_L50_T2", "walk_L50_T1", "walk_L80_T1.7", "walk_L50_T2", "walk_L20_T4",
+             "walk_L10_T4", "stand"]
+    motions = list(table["motion"])
+    if run == "biped_walk":           # every change of gait goes through standing
+        assert motions[::2] == gaits[:-1] and set(motions[1::2]) == {"stand"}
+    else:
+        assert motions == gaits
     # once a gait is tracked (a second after each switch, and after its blend) the zero
     # moment point is inside
-    assert (table["min_margin_after_blend_and_one_second_m"] > 0.015).all()
+    assert (table["min_margin_after_blend_and_one_second_m"].dropna() > 0.015).all()
     if run == "biped_walk":
-        # the start from standing is blended inside the polygon
-        assert table["min_margin_in_blend_m"].iloc[0] > 0.01
+        # smooth switching keeps it inside through every transition
+        assert (table["transition_min_margin_m"] > 0.01).all()
+        assert (table["min_margin_m"] > 0.01).all()
 
 
 def test_as_aos_comparison_matches_effort(results):

@@ -135,6 +135,13 @@ def stop_angles(source: Motion, period: float | None, posture: np.ndarray,
     return theta[minima & (cost <= cost.min() + 0.5 * max(cost.min(), 1e-12))]
 
 
+def closest_angle(motion: Motion, posture: np.ndarray, limits: JointLimits) -> float:
+    """The cycle angle (rad) where ``motion`` passes closest to ``posture`` (joint-scaled)."""
+    theta = np.arange(STOP_ANGLES) * 2 * np.pi / STOP_ANGLES
+    f, _, _ = motion.evaluate(theta, 2 * np.pi)
+    return float(theta[np.argmin((((f - posture) / limits.half_range) ** 2).sum(1))])
+
+
 def stopping_blend(source: Motion, period: float | None, target: Motion, duration: float,
                    angle: float, limits: JointLimits, field: str) -> Blend:
     """A blend from a periodic source into a posture that stops the source where it passes

@@ -22,7 +22,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cpgtool.core.blend_check import check_blend, require_blend_playable, stopping_blend
+from cpgtool.core.blend_check import (
+    check_blend,
+    closest_angle,
+    require_blend_playable,
+    stopping_blend,
+)
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
@@ -140,6 +145,17 @@ class Integrator:
         p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
         return np.r_[x[:-1], lowest_lyapunov_phase(self.engine, p, x, seg.played_period)]
 
+    def entry_angle(self, seg: Segment, source: Motion, x: np.ndarray) -> float:
+        """The cycle angle an aligned blend enters ``seg``'s motion at: from a posture, where
+        the motion passes closest to it (the blend then starts the motion from rest there:
+        from standing, a gait starts at mid-swing and no foot slides); from a motion, the
+        phase of least Lyapunov value."""
+        if source.is_constant:
+            return float(closest_angle(seg.motion, source.a0, self.limits))
+        p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
+        return (seg.motion.angular_frequency(seg.period)
+                * lowest_lyapunov_phase(self.engine, p, x, seg.played_period))
+
     def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray) -> Blend:
         """The blend into segment i from state x (at its start): from the previous segment's
         motion, or for the first segment from the posture the state is at; the entry shift
@@ -162,11 +178,8 @@ class Integrator:
             return blend
         shift = 0.0
         if seg.align and not seg.motion.is_constant:
-            p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
-            angle = (seg.motion.angular_frequency(seg.period)
-                     * lowest_lyapunov_phase(self.engine, p, x, seg.played_period))
-            phase_angle = source.angular_frequency(source_period) * x[2 * n]
-            shift = float(np.mod(angle - phase_angle, 2 * np.pi))
+            shift = float(np.mod(self.entry_angle(seg, source, x) - source.angular_frequency(
+                source_period) * x[2 * n], 2 * np.pi))
         blend = Blend(source, source_period, seg.motion, seg.period, seg.blend, shift)
         require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
                                not self.model.bounded, field=f"segment[{i}].blend")

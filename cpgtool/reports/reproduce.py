@@ -75,9 +75,10 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
     return paths
 
 
-#: (smooth run, segment): the switch shown instantaneous and blended side by side (the run
-#: and its ``_instant`` twin), the one with the largest acceleration step.
-SWITCHING_FIGURES = (("iiwa_rehab", 3), ("biped_walk", 3))
+#: (smooth run, segment of it): the switch shown instantaneous and blended side by side (the
+#: run and its ``_instant`` twin), the one with the largest acceleration step (into
+#: walk_L50_T2 at 37 s for the biped: from standing in the smooth run).
+SWITCHING_FIGURES = (("iiwa_rehab", 3), ("biped_walk", 6))
 
 
 def _writable(folder: Path, name: str) -> Path:

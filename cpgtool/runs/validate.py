@@ -147,7 +147,7 @@ def _blend_rows(schedule: Schedule, relaxed: bool) -> list[dict]:
         ok = rep.ok(relaxed)
         shortest = np.nan if ok else shortest_blend(blend, lim, relaxed)
         if ok:
-            verdict = "ok" + (" (entry phase aligned when integrating)" if seg.align else "")
+            verdict = "ok" + (" (aligned: checked again when integrating)" if seg.align else "")
         elif rep.speed_margin <= 0:
             verdict = "over the speed limit"
         else:
