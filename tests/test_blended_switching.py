@@ -283,21 +283,42 @@ def test_online_resync_takes_the_measured_state():
     np.testing.assert_allclose(out[7:14], v, atol=1e-12)
 
 
-def test_a_sweep_of_a_blended_schedule_runs_on_the_single_engine_only(tmp_path):
-    from cpgtool.runs.sweep import run_sweep
+def test_a_sweep_of_blended_schedules_batched_agrees_with_the_single_engine(tmp_path):
+    """The batched engine through blends (the iiwa's aligned and plain, the biped's stops and
+    starts through standing) gives the single-run engine's rows: bound distance and speed
+    within 1e-5, peak acceleration within 0.1 %, convergence within two samples."""
+    from cpgtool.runs.sweep import plan_sweep, run_single
+    from cpgtool.runs.sweep_batch import run_batch
 
     grid = tmp_path / "grid.toml"
-    grid.write_text("batch = 2\ndt = 0.005\n[parameters]\ngamma = [0.0, 10.0]\n")
+    for schedule, scales, dt in ((EXPERIMENTS / "iiwa_rehab.toml", "[1.0, 1.2]", 0.005),
+                                 (EXPERIMENTS / "biped_walk.toml", "[1.0]", 0.001)):
+        # (the biped's stops are sized for its own strides: at 1.2 x they are refused)
+        grid.write_text(f"batch = 3\ndt = {dt}\n[parameters]\ngamma = [0.0, 10.0]\n"
+                        f"period_scale = {scales}\n")
+        plan = plan_sweep(schedule, grid)
+        specs = plan.specs[:3]
+        rows = run_batch(str(plan.schedule_path), plan.settings, specs)
+        for row, spec in zip(rows, specs, strict=True):
+            ref = run_single(str(plan.schedule_path), plan.settings, spec)
+            assert row["finite"] and ref["finite"]
+            for key, tol in (("closest_bound_distance_rad", 1e-5),
+                             ("peak_speed_over_limit_rad_s", 1e-5)):
+                assert row[key] == pytest.approx(ref[key], abs=tol), (schedule.name, key)
+            assert row["peak_acceleration_rad_s2"] == pytest.approx(
+                ref["peak_acceleration_rad_s2"], rel=1e-3)
+            for i in range(len(Schedule.load(schedule).segments)):
+                key = f"converge_time_s_{i}"
+                assert row[key] == pytest.approx(ref[key], abs=0.02, nan_ok=True), key
+    # a blend ending between output samples is refused for the batched engine
+    text = (EXPERIMENTS / "iiwa_rehab.toml").read_text().replace("blend = 5.0", "blend = 5.003")
+    odd = tmp_path / "odd.toml"
+    odd.write_text(text.replace('"../libraries/iiwa.h5"',
+                                repr(str(ROOT / "libraries" / "iiwa.h5")).replace("'", '"')))
     with pytest.raises(CpgtoolError) as err:
-        run_sweep(EXPERIMENTS / "iiwa_rehab.toml", grid, tmp_path / "a", workers=1)
-    assert err.value.field == "engine" and str(grid) in err.value.one_line()
-    grid.write_text('engine = "single"\n[parameters]\ngamma = [0.0, 10.0]\n')
-    table = run_sweep(EXPERIMENTS / "iiwa_rehab.toml", grid, tmp_path / "b", workers=1)
-    assert len(table) == 2 and table["finite"].all()
-    assert (table["closest_bound_distance_rad"] > 0).all()
-    assert (table["peak_speed_over_limit_rad_s"] < 0).all()
-    # smooth switching: the peak acceleration of each run stays near the circles' own
-    assert (table["peak_acceleration_rad_s2"] < 0.6).all()
+        plan_sweep(odd, grid)
+    assert err.value.field == "engine" and "between the schedule's output samples" in str(
+        err.value.message)
 
 
 def test_phase_alignment_enters_at_the_lowest_lyapunov_value():

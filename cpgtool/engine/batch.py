@@ -26,11 +26,13 @@ from cpgtool.engine.guarded_stepper import GuardedStepper
 
 
 @functools.lru_cache(maxsize=16)
-def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: int):
+def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: int,
+                    blended: bool = False):
     """The mapped step (Z, P, dt) -> (Z after `steps` RK4 steps, outputs there, the largest
     scaled error of the steps), Z = (x, rhs(x)) per column, and the mapped right-hand side
-    (X, P) -> rhs, which refills the rhs part of Z after a change of state or parameters."""
-    model = oscillator_model(n, harmonics, variant)
+    (X, P) -> rhs, which refills the rhs part of Z after a change of state or parameters;
+    of the plain model, or of the blended one (a blend window of a sweep)."""
+    model = oscillator_model(n, harmonics, variant, blended)
     nx = model.state_size
     step = rk4_step_function(model, "rk4_guarded", with_outputs=False)
     Z0 = ca.MX.sym("Z0", 2 * nx)
@@ -40,7 +42,7 @@ def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: i
     for _ in range(steps):
         Zs, e = step(Zs, P, DT)
         err = ca.fmax(err, e)              # e is never NaN (inf where not finite)
-    tag = f"batch_{variant}_n{n}_h{harmonics}_c{columns}_s{steps}"
+    tag = f"batch_{variant}{'_blend' if blended else ''}_n{n}_h{harmonics}_c{columns}_s{steps}"
     single = ca.Function(f"{tag}_col", [Z0, P, DT], [Zs, model.outputs(Zs[:nx], P), err])
     mapped = single.map(tag, "serial", columns, [2], [])
     rhs = ca.Function(f"{tag}_rhs1", [model.x, model.p], [model.xdot])
@@ -56,15 +58,17 @@ def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: i
 class BatchIntegrator:
     """Advance N states by fixed RK4 steps and return the model outputs at each sample."""
 
-    def __init__(self, n: int, harmonics: int, variant: str, columns: int, steps: int):
-        self.fn, self._rhs, self.model = batch_functions(n, harmonics, variant, columns, steps)
+    def __init__(self, n: int, harmonics: int, variant: str, columns: int, steps: int,
+                 blended: bool = False):
+        self.fn, self._rhs, self.model = batch_functions(n, harmonics, variant, columns, steps,
+                                                         blended)
         self.columns, self.steps = columns, steps
         self.nx = self.model.state_size
         self.np_ = self.model.layout.size
         self.n_out = self.fn.outputs[1].size // columns
         self._Z = self.fn.inputs[0].reshape(columns, 2 * self.nx)
         self._P = self.fn.inputs[1].reshape(columns, self.np_)
-        self._shape = (n, harmonics, variant)
+        self._shape = (n, harmonics, variant, blended)
         self._stepper: GuardedStepper | None = None     # built at the first fallback
         #: columns and samples recomputed by the guarded single-run stepper
         self.fallbacks = 0

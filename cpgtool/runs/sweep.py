@@ -164,11 +164,12 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: b
         engine=f.string("engine", "batched"))
     if s.engine not in ("batched", "single"):
         raise f.error(f"engine is batched or single, got {s.engine!r}", "engine")
-    blended = [i for i, seg in enumerate(sched.segments) if seg.blend > 0]
-    if blended and s.engine == "batched":
-        raise f.error(f"the schedule blends its switches (segment[{blended[0]}].blend) and "
-                      "the batched integrator has no blends yet: set engine = \"single\" or "
-                      "sweep the instantaneous schedule", "engine")
+    for i, seg in enumerate(sched.segments):
+        ends = seg.blend_end * sched.sample_rate
+        if s.engine == "batched" and seg.blend > 0 and abs(ends - round(ends)) > 1e-6:
+            raise f.error(f"the blend of segment[{i}] ends at {seg.blend_end:g} s, between "
+                          f"the schedule's output samples: the batched engine switches on "
+                          f"them (set engine = \"single\")", "engine")
     if s.runs not in ("grid", "random"):
         raise f.error(f"runs is grid or random, got {s.runs!r}", "runs")
     if s.initial_fraction >= 1:

@@ -14,6 +14,7 @@ from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
 from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.engine.batch import BatchIntegrator
+from cpgtool.engine.integrator import Integrator
 from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
 
@@ -80,6 +81,41 @@ class BatchMetrics:
         self.error[k] = np.abs(o[:, sl["y"]] - o[:, sl["f"]]).max(axis=1)
 
 
+class BlendWindows:
+    """The blend windows of a batch: the blended model over the same columns, each run's
+    blend built as the single-run integrator builds it (from its own state, gains and
+    periods: :meth:`cpgtool.engine.integrator.Integrator.blend_into`)."""
+
+    def __init__(self, sched: Schedule, specs, gains, settings, plain: BatchIntegrator):
+        lim = sched.library.limits
+        self._plain, self._dt, self._runs = plain, settings.dt, len(specs)
+        self._limits, self._gains = lim, gains
+        self._timelines = [scaled_timeline(sched, r["period_scale"]) for r in specs]
+        self._single = [Integrator(lim, g, sched.library.max_harmonics) for g in gains]
+        n, h, variant = plain.model.n, plain.model.harmonics, plain.model.variant
+        self._batch = BatchIntegrator(n, h, variant, plain.columns, plain.steps, blended=True)
+
+    def enter(self, i: int, X: np.ndarray) -> np.ndarray:
+        """Start segment i's blend from the plain states X (columns, 2n+1); outputs there."""
+        layout = self._batch.model.layout
+        Xb, P = [], []
+        for c in range(X.shape[0]):
+            r = min(c, self._runs - 1)                   # padding columns repeat the last run
+            blend = self._single[r].blend_into(self._timelines[r], i, X[c])
+            P.append(layout.pack_blend(blend, self._limits, self._gains[r]))
+            Xb.append(np.r_[X[c, :-1], blend.entry_phase(X[c, -1]), 0.0])
+        self._batch.set_state(np.array(Xb))
+        self._batch.set_parameters(np.array(P))
+        return np.asarray(self._batch.model.outputs(np.array(Xb).T, np.array(P).T)).T
+
+    def advance(self) -> np.ndarray:
+        return self._batch.advance(self._dt)
+
+    def leave(self) -> np.ndarray:
+        """The plain states (s1, s2, phi) the blend hands over."""
+        return self._batch.state[:, :-1]
+
+
 def run_batch(schedule_path: str, settings, specs: list[dict]) -> list[dict]:
     """Integrate one batch of runs (same variant) and return a metrics row per run."""
     sched = Schedule.load(schedule_path)
@@ -99,18 +135,39 @@ def run_batch(schedule_path: str, settings, specs: list[dict]) -> list[dict]:
     seg_of = timeline.index_at(t)
     metrics = BatchMetrics(integ.model.output_slices(), lim.velocity, len(specs), t.size)
     outputs = integ.model.outputs
-    metrics.observe(0, np.asarray(outputs(integ.state.T, params[0].T)).T)
+    blends = BlendWindows(sched, specs, gains, settings, integ) if timeline.blended else None
+    in_blend = timeline.in_blend(t)
+    if in_blend[0]:
+        out = blends.enter(0, integ.state)
+    else:
+        out = np.asarray(outputs(integ.state.T, params[0].T)).T
+    metrics.observe(0, out)
     integ.set_parameters(params[0])
     current = 0
     for k in range(1, t.size):
         i = int(seg_of[k - 1])
-        if i != current:
-            integ.set_parameters(params[i])
-            current = i
-        out = integ.advance(settings.dt)
+        if in_blend[k - 1]:
+            out = blends.advance()
+            if not in_blend[k] and seg_of[k] == i:
+                # the blend ends on this sample: on to the segment's steady part
+                integ.set_state(blends.leave())
+                integ.set_parameters(params[i])
+                current = i
+        else:
+            if i != current:
+                integ.set_parameters(params[i])
+                current = i
+            out = integ.advance(settings.dt)
         if seg_of[k] != i:
             # a sample on a switch belongs to the new segment: evaluate it with its motion
-            out = np.asarray(outputs(integ.state.T, params[int(seg_of[k])].T)).T
+            if in_blend[k]:
+                if in_blend[k - 1]:
+                    integ.set_state(blends.leave())
+                out = blends.enter(int(seg_of[k]), integ.state)
+            else:
+                if in_blend[k - 1]:
+                    integ.set_state(blends.leave())
+                out = np.asarray(outputs(integ.state.T, params[int(seg_of[k])].T)).T
         metrics.observe(k, out)
     phi_minus_t = integ.state[:len(specs), -1] - t[-1]
     rows = []
