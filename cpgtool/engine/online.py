@@ -110,9 +110,11 @@ class OnlineCPG:
     def switch(self, motion: Motion, period: float | None = None, *, blend: float = 0.0,
                align: bool = False) -> None:
         """Track ``motion`` played with ``period`` from the next step on: at once (``blend``
-        0, the paper's switch) or blended in over ``blend`` seconds, with ``align`` entering
-        it at the phase that best matches the state (else at the cycle fraction the current
-        motion is at). A switch during a blend starts from the blend's current target."""
+        0, the paper's switch) or blended in over ``blend`` seconds. With ``align`` a
+        periodic motion enters at the phase of least Lyapunov value from the state, and a
+        blend into a posture stops the current motion where it passes closest to it; else
+        the motion enters at the cycle fraction the current one is at. A switch inside a
+        running blend starts from that blend's target motion (so it is C1, not C2)."""
         if not (0.0 <= blend < _INF):
             raise CpgtoolError(f"blend must be >= 0 s and finite, got {blend!r}", field="blend")
         self._check_motion(motion, period)
