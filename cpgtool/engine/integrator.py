@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cpgtool.core.blend_check import (
-    check_blend,
+    BlendCheck,
     closest_angle,
     require_blend_playable,
     stopping_blend,
@@ -111,6 +111,32 @@ def lowest_lyapunov_phase(engine: CompiledOscillator, p: np.ndarray, x: np.ndarr
     return float((phis[k] + np.clip(shift, -1, 1) * period / ALIGNMENT_PHASES) % period)
 
 
+def build_blend(engine: CompiledOscillator, limits: JointLimits, gains: Gains, source: Motion,
+                source_period: float | None, target: Motion, target_period: float | None,
+                duration: float, align: bool, x: np.ndarray, field: str) -> Blend:
+    """The blend from ``source`` (tracked in state x) into ``target`` over ``duration`` s, not
+    yet checked; the one place the offline integrators and the online stepper build one.
+    Without ``align`` the target enters at the cycle fraction the source is at. With it: into
+    a posture, the source stops where it passes closest to it (:func:`stopping_blend`); from
+    a posture, the target enters where it passes closest to the posture (so from standing a
+    gait starts at mid-swing and no foot slides); between motions, at the phase of least
+    Lyapunov value (:func:`lowest_lyapunov_phase`)."""
+    phase_angle = source.angular_frequency(source_period) * x[2 * engine.model.n]
+    if align and target.is_constant and not source.is_constant:
+        return stopping_blend(source, source_period, target, duration, phase_angle, limits,
+                              field=field)
+    shift = 0.0
+    if align and not target.is_constant:
+        if source.is_constant:
+            angle = closest_angle(target, source.a0, limits)
+        else:
+            p = engine.model.layout.pack(target, target_period, limits, gains)
+            angle = target.angular_frequency(target_period) * lowest_lyapunov_phase(
+                engine, p, x, target.period(target_period))
+        shift = float(np.mod(angle - phase_angle, 2 * np.pi))
+    return Blend(source, source_period, target, target_period, duration, shift)
+
+
 def _add_counts(stats: dict, counts: dict) -> None:
     for key, value in counts.items():
         stats[key] = stats.get(key, 0) + value
@@ -145,45 +171,24 @@ class Integrator:
         p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
         return np.r_[x[:-1], lowest_lyapunov_phase(self.engine, p, x, seg.played_period)]
 
-    def entry_angle(self, seg: Segment, source: Motion, x: np.ndarray) -> float:
-        """The cycle angle an aligned blend enters ``seg``'s motion at: from a posture, where
-        the motion passes closest to it (the blend then starts the motion from rest there:
-        from standing, a gait starts at mid-swing and no foot slides); from a motion, the
-        phase of least Lyapunov value."""
-        if source.is_constant:
-            return float(closest_angle(seg.motion, source.a0, self.limits))
-        p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
-        return (seg.motion.angular_frequency(seg.period)
-                * lowest_lyapunov_phase(self.engine, p, x, seg.played_period))
-
-    def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray) -> Blend:
-        """The blend into segment i from state x (at its start): from the previous segment's
-        motion, or for the first segment from the posture the state is at; the entry shift
-        0 (both motions at the same fraction of their cycles) or, with ``align``, chosen by
-        :func:`cpgtool.core.phase_alignment.best_entry_angle`."""
+    def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray
+                   ) -> tuple[Blend, BlendCheck]:
+        """The blend into segment i from state x (at its start), checked (see
+        :func:`build_blend`): from the previous segment's motion, or for the first segment from
+        the posture the state is at. Returns the blend and its check."""
         seg = timeline[i]
-        n = self.model.n
         if i > 0:
             source, source_period = timeline[i - 1].motion, timeline[i - 1].period
         else:
             y0 = self.engine.outputs(x[None, :], self.model.layout.pack(
-                seg.motion, seg.period, self.limits, self.gains))[0, :n]
+                seg.motion, seg.period, self.limits, self.gains))[0, :self.model.n]
             source, source_period = Motion.constant("initial posture", y0), None
-        if seg.align and seg.motion.is_constant and not source.is_constant:
-            blend = stopping_blend(source, source_period, seg.motion, seg.blend,
-                                   source.angular_frequency(source_period) * x[2 * n],
-                                   self.limits, field=f"segment[{i}].blend")
-            require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
-                                   not self.model.bounded, field=f"segment[{i}].blend")
-            return blend
-        shift = 0.0
-        if seg.align and not seg.motion.is_constant:
-            shift = float(np.mod(self.entry_angle(seg, source, x) - source.angular_frequency(
-                source_period) * x[2 * n], 2 * np.pi))
-        blend = Blend(source, source_period, seg.motion, seg.period, seg.blend, shift)
-        require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
-                               not self.model.bounded, field=f"segment[{i}].blend")
-        return blend
+        field = f"segment[{i}].blend"
+        blend = build_blend(self.engine, self.limits, self.gains, source, source_period,
+                            seg.motion, seg.period, seg.blend, seg.align, x, field)
+        report = require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
+                                        not self.model.bounded, field=field)
+        return blend, report
 
     def parameters(self, segment: Segment, index: int = 0) -> np.ndarray:
         if self.model.bounded:
@@ -230,13 +235,12 @@ class Integrator:
                     raise CpgtoolError(f"the output grid starts at {t:.9g} s, inside the "
                                        f"blend from {seg.start:g} s: start it at or before "
                                        "the blend", field=f"segment[{i}].blend")
-                blend = self.blend_into(timeline, i, x)
+                blend, report = self.blend_into(timeline, i, x)
                 engine = self.blend_engine
                 p = engine.model.layout.pack_blend(blend, self.limits, self.gains)
                 state = np.r_[x[:-1], blend.entry_phase(x[-1]), 0.0]
                 blends.append({"segment": i, "shift_rad": blend.shift,
-                               "shape_window": list(blend.shape_window),
-                               **check_blend(blend, self.limits).__dict__})
+                               "shape_window": list(blend.shape_window), **report.__dict__})
             try:
                 if method == "cvodes":
                     xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i)

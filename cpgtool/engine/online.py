@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from cpgtool.core.blend_check import require_blend_playable, stopping_blend
+from cpgtool.core.blend_check import require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
@@ -42,7 +42,7 @@ from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, v
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
-from cpgtool.engine.integrator import lowest_lyapunov_phase
+from cpgtool.engine.integrator import build_blend
 
 _INF = math.inf
 
@@ -128,23 +128,9 @@ class OnlineCPG:
             # blended target it had reached: that switch is C1 (like blend 0), not C2
             self._finish_blend()
         if blend > 0 and hasattr(self, "motion"):
-            shift = 0.0
             x = self._stepper.x
-            if align and not motion.is_constant:
-                target = self._engine.model.layout.pack(motion, period, self.limits,
-                                                        self.gains)
-                angle = motion.angular_frequency(period) * lowest_lyapunov_phase(
-                    self._engine, target, x, motion.period(period))
-                shift = float(np.mod(angle - self.motion.angular_frequency(self.period)
-                                     * x[-1], 2 * np.pi))
-            if align and motion.is_constant and not self.motion.is_constant:
-                # stop where the gait passes closest to the posture (checked here: the
-                # stopping time depends on the phase)
-                b = stopping_blend(self.motion, self.period, motion, float(blend),
-                                   self.motion.angular_frequency(self.period) * x[-1],
-                                   self.limits, field="blend")
-            else:
-                b = Blend(self.motion, self.period, motion, period, float(blend), shift)
+            b = build_blend(self._engine, self.limits, self.gains, self.motion, self.period,
+                            motion, period, float(blend), align, x, "blend")
             self._check_blend(b)
             layout = self._blend_stepper.engine.model.layout
             self._blend_stepper.set_parameters(layout.pack_blend(b, self.limits, self.gains))

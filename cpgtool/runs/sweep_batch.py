@@ -101,7 +101,7 @@ class BlendWindows:
         Xb, P = [], []
         for c in range(X.shape[0]):
             r = min(c, self._runs - 1)                   # padding columns repeat the last run
-            blend = self._single[r].blend_into(self._timelines[r], i, X[c])
+            blend, _ = self._single[r].blend_into(self._timelines[r], i, X[c])
             P.append(layout.pack_blend(blend, self._limits, self._gains[r]))
             Xb.append(np.r_[X[c, :-1], blend.entry_phase(X[c, -1]), 0.0])
         self._batch.set_state(np.array(Xb))
