@@ -15,37 +15,40 @@ progress sigma in [0, 1] and every cycle angle (the phase may drift with gamma >
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from cpgtool.core.conditions import condition16_margin
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
-from cpgtool.core.oscillator import Blend
+from cpgtool.core.oscillator import Blend, blend_profile
 
 SIGMA_SAMPLES = 65
 ANGLE_SAMPLES = 256
 
 
-def smoothstep_np(u):
-    """The quintic smoothstep and its derivative, for arrays."""
-    u = np.clip(u, 0.0, 1.0)
-    return u**3 * (10 + u * (-15 + 6 * u)), 30 * u**2 * (1 - u) ** 2
+@functools.lru_cache(maxsize=1)
+def _profile() -> ca.Function:
+    """:func:`cpgtool.core.oscillator.blend_profile` (the model's own expressions) as a
+    Function (sigma, w_from, w_to, shape_start, shape_end) -> (weight, dweight/dsigma, omega),
+    the derivative by AD; a row of sigmas evaluates them all."""
+    sigma, w_from, w_to, start, end = (ca.SX.sym(n) for n in ("sigma", "w_from", "w_to",
+                                                              "start", "end"))
+    weight, omega = blend_profile(sigma, w_from, w_to, start, end)
+    return ca.Function("blend_profile", [sigma, w_from, w_to, start, end],
+                       [weight, ca.jacobian(weight, sigma), omega])
 
 
-def blend_profile_np(sigma, blend: Blend):
-    """:func:`cpgtool.core.oscillator.blend_profile` for arrays: (weight, dweight/dsigma,
-    omega)."""
-    w_from = blend.source.angular_frequency(blend.source_period)
-    w_to = blend.target.angular_frequency(blend.target_period)
-    start, end = blend.shape_window
-    slowest = min(w_from, w_to)
-    w, dw = smoothstep_np((sigma - start) / (end - start))
-    omega = (w_from + (slowest - w_from) * smoothstep_np(sigma / max(start, 1e-300))[0]
-             + (w_to - slowest) * smoothstep_np((sigma - end) / max(1 - end, 1e-300))[0])
-    return w, dw / (end - start), omega
+def blend_profile_at(sigma: np.ndarray, blend: Blend):
+    """(weight, dweight/dsigma, omega) of ``blend`` at the blend progresses ``sigma``."""
+    out = _profile()(ca.DM(np.asarray(sigma, dtype=float)).T,
+                     blend.source.angular_frequency(blend.source_period),
+                     blend.target.angular_frequency(blend.target_period), *blend.shape_window)
+    return tuple(np.asarray(v).ravel() for v in out)
 
 
 def blended_target(blend: Blend, sigma: np.ndarray, theta: np.ndarray
@@ -53,13 +56,12 @@ def blended_target(blend: Blend, sigma: np.ndarray, theta: np.ndarray
     """f and its nominal rate f' (arrays (len(sigma) * len(theta), n), sigma-major) of the
     blended target at blend progress ``sigma`` and cycle angle ``theta`` (rad, of the
     target)."""
-    S, TH = np.meshgrid(sigma, theta, indexing="ij")
-    S, TH = S.ravel(), TH.ravel()
+    TH = np.tile(theta, sigma.size)
     two_pi = 2 * np.pi
     fa, dfa, _ = blend.source.evaluate(TH - blend.shift, None if blend.source.is_constant
                                        else two_pi)
     fb, dfb, _ = blend.target.evaluate(TH, None if blend.target.is_constant else two_pi)
-    w, dw, omega = blend_profile_np(S, blend)
+    w, dw, omega = (np.repeat(v, theta.size) for v in blend_profile_at(sigma, blend))
     omega = omega[:, None]
     f = (1 - w)[:, None] * fa + w[:, None] * fb
     df = omega * ((1 - w)[:, None] * dfa + w[:, None] * dfb) + (dw / blend.duration)[:, None] * (
@@ -123,23 +125,29 @@ STOP_SHAPE_FRACTION = 0.2
 STOP_ANGLES = 512
 
 
+def _posture_distance(motion: Motion, posture: np.ndarray, limits: JointLimits
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Cycle angles (rad) and the joint-scaled squared distance sum(((f - posture) / dy)^2)
+    of ``motion`` to ``posture`` there."""
+    theta = np.arange(STOP_ANGLES) * 2 * np.pi / STOP_ANGLES
+    f, _, _ = motion.evaluate(theta, 2 * np.pi)
+    return theta, (((f - posture) / limits.half_range) ** 2).sum(1)
+
+
 def stop_angles(source: Motion, period: float | None, posture: np.ndarray,
                 limits: JointLimits) -> np.ndarray:
     """The cycle angles (rad) where the source passes closest to ``posture``: the local
-    minima of sum(((f - posture) / dy)^2) within 50 % of the least value (a symmetric gait
+    minima of the joint-scaled distance within 50 % of the least value (a symmetric gait
     passes a symmetric posture twice a stride)."""
-    theta = np.arange(STOP_ANGLES) * 2 * np.pi / STOP_ANGLES
-    f, _, _ = source.evaluate(theta, 2 * np.pi)
-    cost = (((f - posture) / limits.half_range) ** 2).sum(1)
+    theta, cost = _posture_distance(source, posture, limits)
     minima = (cost <= np.roll(cost, 1)) & (cost <= np.roll(cost, -1))
     return theta[minima & (cost <= cost.min() + 0.5 * max(cost.min(), 1e-12))]
 
 
 def closest_angle(motion: Motion, posture: np.ndarray, limits: JointLimits) -> float:
     """The cycle angle (rad) where ``motion`` passes closest to ``posture`` (joint-scaled)."""
-    theta = np.arange(STOP_ANGLES) * 2 * np.pi / STOP_ANGLES
-    f, _, _ = motion.evaluate(theta, 2 * np.pi)
-    return float(theta[np.argmin((((f - posture) / limits.half_range) ** 2).sum(1))])
+    theta, cost = _posture_distance(motion, posture, limits)
+    return float(theta[np.argmin(cost)])
 
 
 def stopping_blend(source: Motion, period: float | None, target: Motion, duration: float,
