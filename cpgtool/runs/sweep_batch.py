@@ -145,29 +145,22 @@ def run_batch(schedule_path: str, settings, specs: list[dict]) -> list[dict]:
     integ.set_parameters(params[0])
     current = 0
     for k in range(1, t.size):
-        i = int(seg_of[k - 1])
+        i, j = int(seg_of[k - 1]), int(seg_of[k])
         if in_blend[k - 1]:
             out = blends.advance()
-            if not in_blend[k] and seg_of[k] == i:
-                # the blend ends on this sample: on to the segment's steady part
+            if not (in_blend[k] and j == i):
+                # the blend ends on this sample (its end, or a switch): hand its state over
                 integ.set_state(blends.leave())
-                integ.set_parameters(params[i])
-                current = i
+                current = -1                 # the plain parameters are set at the next step
         else:
             if i != current:
                 integ.set_parameters(params[i])
                 current = i
             out = integ.advance(settings.dt)
-        if seg_of[k] != i:
+        if j != i:
             # a sample on a switch belongs to the new segment: evaluate it with its motion
-            if in_blend[k]:
-                if in_blend[k - 1]:
-                    integ.set_state(blends.leave())
-                out = blends.enter(int(seg_of[k]), integ.state)
-            else:
-                if in_blend[k - 1]:
-                    integ.set_state(blends.leave())
-                out = np.asarray(outputs(integ.state.T, params[int(seg_of[k])].T)).T
+            out = (blends.enter(j, integ.state) if in_blend[k] else
+                   np.asarray(outputs(integ.state.T, params[j].T)).T)
         metrics.observe(k, out)
     phi_minus_t = integ.state[:len(specs), -1] - t[-1]
     rows = []
