@@ -119,7 +119,7 @@ class BipedModel:
         self.mass = float(sum(I.mass for I in self.model.inertias))
         q, qd, qdd = (ca.SX.sym(n, 6) for n in ("q", "qd", "qdd"))
         x0 = ca.SX.sym("x0")
-        self._map, self._zmp, self._zmp_full, self._zmp_terms, self._frames = {}, {}, {}, {}, {}
+        self._map, self._zmp_terms, self._frames = {}, {}, {}
         self._foot_motion = {}
 
         def rate(e):
@@ -144,9 +144,6 @@ class BipedModel:
                 W = Rdot @ R.T
                 omega = ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
                 spin += rate((R @ ca.DM(inertia) @ R.T @ omega)[1])
-            self._zmp[stance] = ca.Function(f"zmp{stance}", [q, qd, qdd, x0], [num / den])
-            self._zmp_full[stance] = ca.Function(f"zmp_full{stance}", [q, qd, qdd, x0],
-                                                 [(num - spin) / den])
             self._zmp_terms[stance] = ca.Function(f"zmp_terms{stance}", [q, qd, qdd, x0],
                                                   [ca.vertcat(num, spin, den)])
             frames = {}
@@ -180,13 +177,8 @@ class BipedModel:
     # -- symbolic -----------------------------------------------------------------------
     def zmp_expression(self, q, qd, qdd, stance: int, x0=0.0):
         """zmp_x of eq. (21) (point masses) as a CasADi expression."""
-        return self._zmp[stance](q, qd, qdd, x0)
-
-    def zmp_full_expression(self, q, qd, qdd, stance: int, x0=0.0):
-        """zmp_x with the links' rotational inertias (the rate of the whole angular momentum),
-        as a CasADi expression: eq. (21) minus sum_i d/dt (I_i omega_i)_y / sum_i m_i
-        (zdd_i + g)."""
-        return self._zmp_full[stance](q, qd, qdd, x0)
+        terms = self._zmp_terms[stance](q, qd, qdd, x0)
+        return terms[0] / terms[2]
 
     def zmp_terms_expression(self, q, qd, qdd, stance: int, x0=0.0):
         """(num, spin, den) with zmp_x = num / den (eq. 21) and (num - spin) / den (full
@@ -207,13 +199,19 @@ class BipedModel:
         return self._frames[stance](q, x0)
 
     # -- numeric, along arrays of samples (N, 6) ------------------------------------------
+    def _terms(self, q, qd, qdd, stance, x0) -> np.ndarray:
+        """(3, N): num, spin and den of :meth:`zmp_terms_expression` along samples."""
+        return np.asarray(self._zmp_terms[stance](q.T, qd.T, qdd.T, x0))
+
     def zmp_point_mass(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
-        return np.asarray(self._zmp[stance](q.T, qd.T, qdd.T, x0)).ravel()
+        num, _, den = self._terms(q, qd, qdd, stance, x0)
+        return num / den
 
     def zmp_full(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         """zmp_x with the rotational inertias (the CasADi expression; pinocchio's centroidal
         computation, :meth:`zmp_centroidal`, is the independent check)."""
-        return np.asarray(self._zmp_full[stance](q.T, qd.T, qdd.T, x0)).ravel()
+        num, spin, den = self._terms(q, qd, qdd, stance, x0)
+        return (num - spin) / den
 
     def foot_motion(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         """(N, 3, 3): per sample, the other foot's pose, velocity and acceleration in the
