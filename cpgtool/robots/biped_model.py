@@ -232,6 +232,21 @@ class BipedModel:
         qp, vp, ap = (np.asarray(v).ravel() for v in self._map[stance](q, qd, qdd, x0))
         return qp, vp, ap
 
+    def pinocchio_trajectory(self, q, qd, qdd, stance, stance_x):
+        """(qp, vp, ap), each (N, 9): the configuration, velocity and acceleration of the
+        URDF model along samples, per sample the given stance foot (1 or 2) and stance ankle
+        x."""
+        stance, stance_x = np.asarray(stance), np.asarray(stance_x, dtype=float)
+        out = [np.empty((len(q), self.model.nq)) for _ in range(3)]
+        for s in (1, 2):
+            rows = np.flatnonzero(stance == s)
+            if rows.size:
+                res = self._map[s].map(rows.size)(q[rows].T, qd[rows].T, qdd[rows].T,
+                                                  stance_x[rows][None, :])
+                for o, r in zip(out, res, strict=True):
+                    o[rows] = np.asarray(r).T
+        return tuple(out)
+
     def zmp_centroidal(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         """zmp_x from pinocchio's centroidal momentum rate (full link inertias)."""
         out = np.empty(len(q))

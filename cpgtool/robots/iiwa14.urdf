@@ -45,7 +45,7 @@
     <inertial>
       <origin xyz="0 0.019 0.098" rpy="0 0 0"/>
       <mass value="2.54"/>
-      <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.06"/>
+      <inertia ixx="0.03" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.06"/>
     </inertial>
   </link>
   <joint name="A4" type="revolute">

@@ -1,0 +1,40 @@
+"""Joint-space computed torque for a fixed-base arm: the inverse dynamics of the reference
+(pinocchio's RNEA) as feedforward, plus PD on the joint error, within the effort limits."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from cpgtool.plant.mujoco_model import Plant
+from cpgtool.plant.reference import JointReference
+
+
+def inverse_dynamics(model: pin.Model, q: np.ndarray, qd: np.ndarray,
+                     qdd: np.ndarray) -> np.ndarray:
+    """RNEA along samples (N, nv): the joint torques that produce qdd at (q, qd)."""
+    data = model.createData()
+    out = np.empty_like(q)
+    for k in range(q.shape[0]):
+        out[k] = pin.rnea(model, data, q[k], qd[k], qdd[k])
+    return out
+
+
+class ComputedTorque:
+    """tau = RNEA(q_ref, qd_ref, qdd_ref) + kp (q_ref - q) + kd (qd_ref - qd), clipped to the
+    effort limits by the plant's actuators."""
+
+    def __init__(self, plant: Plant, model: pin.Model, reference: JointReference):
+        self.plant = plant
+        self.reference = reference
+        m = plant.model
+        kp, kd = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
+        self.feedforward = inverse_dynamics(model, reference.q, reference.qd, reference.qdd)
+        self._ctrl = reference.q + (self.feedforward + kd * reference.qd) / kp
+
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.reference.q[0].copy(), self.reference.qd[0].copy()
+
+    def command(self, k: int, data: mujoco.MjData) -> np.ndarray:
+        return self._ctrl[k]

@@ -1,0 +1,169 @@
+"""MuJoCo models built from a robot's URDF (the file pinocchio reads), with what a URDF does
+not say: a floor, contact geometry for the feet, actuators and the integrator.
+
+Two shapes of plant:
+
+* :func:`fixed_base_plant`: an arm bolted to the world (the URDF as it is).
+* :func:`planar_walker_plant`: a walker whose URDF root is a planar chain of joints (slide x,
+  slide z, hinge about y, on massless links). MuJoCo refuses massless moving bodies, so the
+  three root joints are moved onto the first body with mass, in the same order, which is the
+  same kinematics; each foot gets a box from heel to toe whose underside is the sole.
+
+Every actuated joint gets one ``general`` actuator that is a PD servo plus a feedforward:
+``force = kp (ctrl - q) - kd qdot``, clipped to the URDF's effort limit. The controller sets
+``ctrl = q_ref + (tau_ff + kd qdot_ref) / kp`` so that the force is
+``tau_ff + kp (q_ref - q) + kd (qdot_ref - qdot)``; the damping term is integrated implicitly
+(``implicitfast``), which keeps stiff joint damping stable at a 1 ms step on light links.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """Floor and foot contact (SI units; see ``docs/closed_loop.md``)."""
+
+    friction: float = 1.0            # Coulomb coefficient, foot on floor
+    time_constant: float = 0.004     # s, MuJoCo solref: stiff contact (>= 2 timesteps)
+    damping_ratio: float = 1.0
+    foot_thickness: float = 0.02     # m, box above the sole
+    foot_width: float = 0.10         # m, across the sagittal plane
+
+
+@dataclass
+class Plant:
+    """A compiled MuJoCo model with the names cpgtool needs to drive and read it."""
+
+    model: mujoco.MjModel
+    actuated: tuple[str, ...]               # joint names, in actuator order
+    qpos_index: np.ndarray                  # per actuated joint, its qpos address
+    dof_index: np.ndarray                   # per actuated joint, its dof address
+    effort_limit: np.ndarray                # N m (or N), from the URDF
+    sites: dict[str, int] = field(default_factory=dict)   # pinocchio frame -> site id
+    feet: dict[str, int] = field(default_factory=dict)    # foot body name -> geom id
+    root: tuple[str, ...] = ()              # planar root joints (x, z, pitch) if any
+
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+
+def _spec(urdf: Path, timestep: float) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec.from_file(str(urdf))
+    spec.option.timestep = timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.compiler.balanceinertia = False
+    return spec
+
+
+def _add_sites(spec: mujoco.MjSpec, model: pin.Model, frames: tuple[str, ...]) -> None:
+    """A site at each named pinocchio frame, on the body of the link its parent joint moves
+    (a URDF link's frame is its joint's frame), where pinocchio places it."""
+    for name in frames:
+        f = model.frames[model.getFrameId(name)]
+        link = _child_link(model, model.names[f.parentJoint])
+        spec.body(link).add_site(name=name, pos=np.array(f.placement.translation))
+
+
+def _add_actuators(spec: mujoco.MjSpec, joints: tuple[str, ...], model: pin.Model,
+                   kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+    limits = []
+    for j, name in enumerate(joints):
+        effort = float(model.effortLimit[model.joints[model.getJointId(name)].idx_v])
+        limits.append(effort)
+        spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+                          biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+                          gainprm=[kp[j]] + [0] * 9, biasprm=[0, -kp[j], -kd[j]] + [0] * 7,
+                          forcelimited=True, forcerange=[-effort, effort],
+                          ctrllimited=False)
+    return np.array(limits)
+
+
+def _compiled(spec, joints, limits, sites, feet=None, root=()) -> Plant:
+    m = spec.compile()
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joints]
+    site_ids = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in sites}
+    foot_ids = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_sole")
+                for n in (feet or {})}
+    return Plant(m, tuple(joints), m.jnt_qposadr[ids].copy(), m.jnt_dofadr[ids].copy(),
+                 limits, site_ids, foot_ids, tuple(root))
+
+
+def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
+                     timestep: float = 0.001) -> Plant:
+    """The URDF's robot on a fixed base, every joint actuated, gravity on, no contacts."""
+    model = pin.buildModelFromUrdf(str(urdf))
+    joints = tuple(model.names[1:])
+    spec = _spec(Path(urdf), timestep)
+    _add_sites(spec, model, frames)
+    limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
+                            np.broadcast_to(kd, len(joints)))
+    return _compiled(spec, joints, limits, frames)
+
+
+def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float, float]],
+                        frames: tuple[str, ...] = (), timestep: float = 0.001,
+                        contact: ContactSettings = ContactSettings()) -> Plant:
+    """A walker with a planar root (slide x, slide z, hinge) on a floor at z = 0.
+
+    ``feet`` maps each foot link to (heel, toe): how far the sole reaches behind and ahead of
+    the link's origin along its x axis; the sole is the link's z = 0 plane."""
+    model = pin.buildModelFromUrdf(str(urdf))
+    spec = _spec(Path(urdf), timestep)
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC   # efc rows: normal, then tangents
+    root = _planar_root(model)
+    body = spec.body(_child_link(model, root[-1]))
+    for name in root:
+        joint = spec.joint(name)
+        jtype, axis, rng = joint.type, np.array(joint.axis), np.array(joint.range)
+        spec.delete(joint)
+        body.add_joint(name=name, type=jtype, axis=axis, range=rng,
+                       limited=mujoco.mjtLimited.mjLIMITED_FALSE)
+    # feet touch the floor, never each other (the legs of a planar walker share a plane)
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                            size=[0, 0, 0.05], friction=[contact.friction, 0.005, 0.0001],
+                            contype=1, conaffinity=2)
+    for foot, (heel, toe) in feet.items():
+        spec.body(foot).add_geom(
+            name=f"{foot}_sole", type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[(heel + toe) / 2, contact.foot_width / 2, contact.foot_thickness / 2],
+            pos=[(toe - heel) / 2, 0, contact.foot_thickness / 2], density=0,
+            contype=2, conaffinity=1,
+            friction=[contact.friction, 0.005, 0.0001])
+    for g in spec.geoms:
+        g.solref = [contact.time_constant, contact.damping_ratio]
+    joints = tuple(n for n in model.names[1:] if n not in root)
+    _add_sites(spec, model, frames)
+    limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
+                            np.broadcast_to(kd, len(joints)))
+    return _compiled(spec, joints, limits, frames, feet, root)
+
+
+def _planar_root(model: pin.Model) -> tuple[str, ...]:
+    """The root chain: joints from the world while they move massless links, and the first
+    joint that moves a body with mass (x, z, pitch for a planar walker)."""
+    root = []
+    for j in range(1, model.njoints):
+        root.append(model.names[j])
+        if model.inertias[j].mass > 0:
+            break
+    if len(root) < 2:
+        raise ValueError("the URDF has no massless planar root chain")
+    return tuple(root)
+
+
+def _child_link(model: pin.Model, joint: str) -> str:
+    """The URDF link a joint moves (pinocchio's BODY frame attached to that joint)."""
+    jid = model.getJointId(joint)
+    for f in model.frames:
+        if f.parentJoint == jid and f.type == pin.FrameType.BODY:
+            return f.name
+    raise KeyError(joint)

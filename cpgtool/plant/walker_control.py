@@ -1,0 +1,139 @@
+"""A walker's joint controller: PD on every actuated joint around the reference, plus the
+joint torques of the reference's inverse dynamics with the ground reaction shared between
+the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
+
+* **Load shares.** Per sample, each foot's share of the weight, s_1 + s_2 = 1: 1 for the only
+  foot down; in double support the lever rule on the reference's zero moment point between
+  the two ankles (fading to an equal split when they are closer than ``LEVER_GAP``), held continuous where a foot lands (its share ramps up from 0) or lifts
+  (ramps down to 0) over ``ramp`` s (at most half the double-support interval) by quintic
+  smoothsteps.
+* **Feedforward.** RNEA of the floating model along the reference gives the generalised
+  forces; the feet's planar ground wrenches w_i = (F_x, F_z, M_y) at the ankles are the
+  least-squares solution, weighted by the shares (sum_i |w_i|^2_W / s_i with moments scaled
+  by a foot's half length), that leaves the unactuated root with no force; what remains on
+  the joints is the feedforward.
+* **Torso.** The torso's pitch error (measured minus reference, and its rate) times
+  (``torso_kp``, ``torso_kd``) is added to each hip in proportion to its leg's share: a hip
+  torque turns the torso the other way, so the loaded legs hold it upright.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from cpgtool.plant.mujoco_model import Plant
+from cpgtool.plant.reference import JointReference
+
+
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (10 + x * (-15 + 6 * x))
+
+
+#: m: below this distance between the ankles the lever rule fades to an equal split
+LEVER_GAP = 0.05
+
+
+def load_shares(t: np.ndarray, stance: np.ndarray, double_support: np.ndarray,
+                cop: np.ndarray, ankle1: np.ndarray, ankle2: np.ndarray,
+                ramp: float = 0.25) -> np.ndarray:
+    """(N,): foot 1's share of the weight (foot 2 carries the rest); see module docstring."""
+    share = np.where(stance == 1, 1.0, 0.0)
+    gap, mid = ankle2 - ankle1, 0.5 * (ankle1 + ankle2)
+    # (ankle2 - cop) / gap, regularised so that feet side by side share equally
+    lever = np.clip(0.5 + (mid - cop) * gap / (gap ** 2 + LEVER_GAP ** 2), 0.0, 1.0)
+    edges = np.flatnonzero(np.diff(np.r_[0, double_support.astype(int), 0]))
+    N = t.size
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        rows = np.arange(a, b)
+        s1 = lever[rows].copy()
+        T = min(ramp, 0.5 * (t[b - 1] - t[a])) if b - 1 > a else 0.0
+        if a > 0:                       # a foot landed at a: the one not standing before
+            landed = 3 - stance[a - 1]
+            cap = smoothstep((t[rows] - t[a]) / T) if T > 0 else np.ones(rows.size)
+            s1 = np.minimum(s1, cap) if landed == 1 else np.maximum(s1, 1 - cap)
+        if b < N:                       # a foot lifts after b - 1: the one not standing then
+            lifted = 3 - stance[b]
+            cap = smoothstep((t[b - 1] - t[rows]) / T) if T > 0 else np.ones(rows.size)
+            s1 = np.minimum(s1, cap) if lifted == 1 else np.maximum(s1, 1 - cap)
+        share[rows] = s1
+    return share
+
+
+@dataclass(frozen=True)
+class TorsoGains:
+    kp: float = 400.0       # N m / rad
+    kd: float = 40.0        # N m s / rad
+
+
+class WalkerController:
+    """See the module docstring. ``reference`` is in the plant's coordinates (root, then the
+    actuated joints); ``shares`` is (N,) foot 1's load share, for feet in ``plant.feet``
+    order."""
+
+    def __init__(self, plant: Plant, model: pin.Model, reference: JointReference,
+                 shares: np.ndarray, torso: TorsoGains = TorsoGains(),
+                 foot_half_length: float = 0.15):
+        self.plant = plant
+        self.reference = reference
+        self.shares = np.stack([shares, 1 - shares], axis=1)
+        m = plant.model
+        kp, kd = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
+        self.feedforward = self._feedforward(model, reference, foot_half_length)
+        ja = plant.qpos_index
+        self._ctrl = reference.q[:, ja] + (self.feedforward + kd * reference.qd[:, ja]) / kp
+        pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
+        self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
+        self._pitch_ref = reference.q[:, self._pitch_q]
+        self._pitch_rate_ref = reference.qd[:, self._pitch_v]
+        hips = _hips_of_feet(model, plant)
+        self._hip = np.array(hips)
+        self._torso = torso
+        self._hip_gain = np.array([1.0 / kp[h] for h in hips])
+
+    def _feedforward(self, model, ref, half_length) -> np.ndarray:
+        data = model.createData()
+        feet = [model.getFrameId(f) for f in self.plant.feet]
+        n_root = len(self.plant.root)
+        weights = np.array([1.0, 1.0, half_length ** 2])
+        out = np.empty((ref.t.size, model.nv - n_root))
+        for k in range(ref.t.size):
+            tau = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
+            pin.computeJointJacobians(model, data, ref.q[k])
+            pin.updateFramePlacements(model, data)
+            Js = [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[[0, 2, 4]]
+                  for f in feet]
+            A = np.hstack([J[:, :n_root].T for J in Js])
+            W = np.concatenate([s * weights for s in self.shares[k]])
+            wrench = W * (A.T @ np.linalg.solve((A * W) @ A.T, tau[:n_root]))
+            for i, J in enumerate(Js):
+                tau = tau - J.T @ wrench[3 * i:3 * i + 3]
+            out[k] = tau[n_root:]
+        return out
+
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.reference.q[0].copy(), self.reference.qd[0].copy()
+
+    def command(self, k: int, data: mujoco.MjData) -> np.ndarray:
+        e = data.qpos[self._pitch_q] - self._pitch_ref[k]
+        ed = data.qvel[self._pitch_v] - self._pitch_rate_ref[k]
+        u = self._torso.kp * e + self._torso.kd * ed
+        ctrl = self._ctrl[k].copy()
+        ctrl[self._hip] += self.shares[k] * u * self._hip_gain
+        return ctrl
+
+
+def _hips_of_feet(model: pin.Model, plant: Plant) -> list[int]:
+    """Per foot, the actuator index of the joint that carries its leg from the root body."""
+    root_joint = model.getJointId(plant.root[-1])
+    out = []
+    for foot in plant.feet:
+        j = model.frames[model.getFrameId(foot)].parentJoint
+        while model.parents[j] != root_joint:
+            j = model.parents[j]
+        out.append(plant.actuated.index(model.names[j]))
+    return out
