@@ -33,8 +33,8 @@ class ComputedTorque:
         self.feedforward = inverse_dynamics(model, reference.q, reference.qd, reference.qdd)
         self._ctrl = reference.q + (self.feedforward + kd * reference.qd) / kp
 
-    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.reference.q[0].copy(), self.reference.qd[0].copy()
+    def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
-    def command(self, k: int, data: mujoco.MjData) -> np.ndarray:
-        return self._ctrl[k]
+    def apply(self, k: int, data: mujoco.MjData) -> None:
+        data.ctrl[:] = self._ctrl[k]

@@ -119,7 +119,7 @@ def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float
     model = pin.buildModelFromUrdf(str(urdf))
     spec = _spec(Path(urdf), timestep)
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC   # efc rows: normal, then tangents
-    root = _planar_root(model)
+    root = planar_root(model)
     body = spec.body(_child_link(model, root[-1]))
     for name in root:
         joint = spec.joint(name)
@@ -147,7 +147,7 @@ def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float
     return _compiled(spec, joints, limits, frames, feet, root)
 
 
-def _planar_root(model: pin.Model) -> tuple[str, ...]:
+def planar_root(model: pin.Model) -> tuple[str, ...]:
     """The root chain: joints from the world while they move massless links, and the first
     joint that moves a body with mass (x, z, pitch for a planar walker)."""
     root = []

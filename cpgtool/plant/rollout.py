@@ -20,17 +20,15 @@ import numpy as np
 
 from cpgtool.plant.mujoco_model import Plant
 
-MAX_CONTACTS = 16
-
-
 class Controller(Protocol):
     plant: Plant
 
-    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(qpos, qvel) at the first step."""
+    def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(qpos, qvel) to start from at step k: the reference's."""
 
-    def command(self, k: int, data: mujoco.MjData) -> np.ndarray:
-        """Actuator commands for step k, given the measured state in ``data``."""
+    def apply(self, k: int, data: mujoco.MjData) -> None:
+        """Write the actuator commands for step k into ``data.ctrl``, given the measured
+        state in ``data``."""
 
 
 class FailureCheck(Protocol):
@@ -47,11 +45,17 @@ class Rollout:
     qvel: np.ndarray
     force: np.ndarray                 # applied actuator forces (N m)
     demand: np.ndarray                # requested, before the effort limits
-    contacts: np.ndarray              # (N, MAX_CONTACTS, 4): x, normal force, x force, foot
+    feet: np.ndarray                  # (N, feet, 3): ground force x, z; centre of pressure x
     failure: str | None = None        # cause of an early stop
     failure_time: float | None = None
     interrupted: bool = False
     stats: dict = field(default_factory=dict)
+    start: int = 0                    # the controller step of the first sample
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The controller steps recorded (indices into the controller's reference)."""
+        return self.start + np.arange(self.t.size)
 
     @property
     def completed(self) -> bool:
@@ -59,48 +63,45 @@ class Rollout:
 
 
 def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, ...] = (),
-              progress: Callable[[int, int], None] | None = None) -> Rollout:
-    """Step ``controller.plant`` n_steps times (one control step each)."""
+              progress: Callable[[int, int], None] | None = None, start: int = 0) -> Rollout:
+    """Step ``controller.plant`` n_steps times (one control step each) from the controller's
+    step ``start``, where the plant starts on the reference."""
     plant = controller.plant
     m = plant.model
     d = mujoco.MjData(m)
-    qpos0, qvel0 = controller.initial_state()
+    qpos0, qvel0 = controller.initial_state(start)
     d.qpos[:], d.qvel[:] = qpos0, qvel0
     mujoco.mj_forward(m, d)
     dt = plant.timestep
-    nq, nv, nu = m.nq, m.nv, m.nu
-    Q, V = np.empty((n_steps, nq)), np.empty((n_steps, nv))
-    F, C = np.empty((n_steps, nu)), np.empty((n_steps, nu))
-    contacts = np.zeros((n_steps, MAX_CONTACTS, 4))
-    contacts[:, :, 3] = -1
-    foot_of_geom = np.full(m.ngeom, -1.0)
-    for i, gid in enumerate(plant.feet.values()):
-        foot_of_geom[gid] = i
-    kp = m.actuator_gainprm[:, 0].copy()
-    kd = -m.actuator_biasprm[:, 2].copy()
-    qa, va = plant.qpos_index, plant.dof_index
+    Q, V = np.empty((n_steps, m.nq)), np.empty((n_steps, m.nv))
+    F, U = np.empty((n_steps, m.nu)), np.empty((n_steps, m.nu))
+    feet = np.array([m.geom_bodyid[g] for g in plant.feet.values()], dtype=int)
+    root = m.body_rootid[feet] if feet.size else feet
+    W = np.empty((n_steps, feet.size, 6))
+    P = np.empty((n_steps, feet.size, 3))
     bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
     failure, when, done, interrupted = None, None, 0, False
     report_every = max(1, n_steps // 200)
+    step, post, warning = mujoco.mj_step, mujoco.mj_rnePostConstraint, d.warning[bad]
     try:
         for k in range(n_steps):
             Q[k], V[k] = d.qpos, d.qvel
-            ctrl = controller.command(k, d)
-            d.ctrl[:] = ctrl
-            mujoco.mj_step(m, d)
+            controller.apply(start + k, d)
+            U[k] = d.ctrl
+            step(m, d)
             F[k] = d.actuator_force
-            C[k] = kp * (ctrl - Q[k, qa]) - kd * V[k, va]
-            n = d.ncon
-            if n:
-                _record_contacts(d, n, foot_of_geom, contacts[k])
+            if feet.size:
+                post(m, d)
+                W[k], P[k] = d.cfrc_ext[feet], d.subtree_com[root]
             done = k + 1
-            if d.warning[bad].number or not np.isfinite(d.qacc).all():
-                failure, when = "the simulation diverged (non-finite acceleration)", k * dt
+            if warning.number:
+                failure = "the simulation diverged (non-finite acceleration)"
+                when = (start + k) * dt
                 break
             for check in checks:
-                cause = check(k, d)
+                cause = check(start + k, d)
                 if cause:
-                    failure, when = cause, (k + 1) * dt
+                    failure, when = cause, (start + k + 1) * dt
                     break
             if failure:
                 break
@@ -108,28 +109,21 @@ def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, 
                 progress(k, n_steps)
     except KeyboardInterrupt:
         interrupted = True
-    if not np.isfinite(Q[:done]).all():
+    Q, V, F, U, W, P = Q[:done], V[:done], F[:done], U[:done], W[:done], P[:done]
+    if not (np.isfinite(Q).all() and np.isfinite(V).all()):
         failure = failure or "the simulation diverged (non-finite state)"
-    return Rollout(dt * np.arange(done), Q[:done], V[:done], F[:done], C[:done],
-                   contacts[:done], failure, when, interrupted)
+    kp = m.actuator_gainprm[:, 0]
+    kd = -m.actuator_biasprm[:, 2]
+    demand = kp * (U - Q[:, plant.qpos_index]) - kd * V[:, plant.dof_index]
+    return Rollout(dt * (start + np.arange(done)), Q, V, F, demand, foot_wrenches(W, P),
+                   failure, when, interrupted, start=start)
 
 
-def _record_contacts(d: mujoco.MjData, n: int, foot_of_geom: np.ndarray,
-                     out: np.ndarray) -> None:
-    c = d.contact
-    n = min(n, MAX_CONTACTS)
-    adr = c.efc_address[:n]
-    live = adr >= 0
-    if not live.any():
-        return
-    adr = adr[live]
-    frame = c.frame[:n][live]
-    fn, f1, f2 = d.efc_force[adr], d.efc_force[adr + 1], d.efc_force[adr + 2]
-    rows = int(live.sum())
-    geoms = c.geom[:n][live]
-    # the force on the foot: the contact normal points from geom 1 to geom 2
-    sign = np.where(foot_of_geom[geoms[:, 1]] >= 0, 1.0, -1.0)
-    out[:rows, 0] = c.pos[:n, 0][live]
-    out[:rows, 1] = sign * (fn * frame[:, 2] + f1 * frame[:, 5] + f2 * frame[:, 8])
-    out[:rows, 2] = sign * (fn * frame[:, 0] + f1 * frame[:, 3] + f2 * frame[:, 6])
-    out[:rows, 3] = np.maximum(foot_of_geom[geoms[:, 0]], foot_of_geom[geoms[:, 1]])
+def foot_wrenches(W: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """(N, feet, 3): each foot's ground force along x and z and its centre of pressure x on
+    the floor (z = 0), from MuJoCo's external wrench on the foot body (torque, force about
+    the subtree centre of mass c): x = c_x - (tau_y + c_z f_x) / f_z; NaN without force."""
+    fx, fz = W[..., 3], W[..., 5]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cop = np.where(fz > 1e-9, P[..., 0] - (W[..., 1] + P[..., 2] * fx) / fz, np.nan)
+    return np.stack([fx, fz, cop], axis=-1)

@@ -9,6 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.plant.settings import PlantSettings
+
 
 @dataclass(frozen=True)
 class ServoGains:
@@ -23,3 +26,21 @@ class ServoGains:
         inertia = np.diag(M)[dofs]
         w = 2 * np.pi * bandwidth_hz
         return cls(inertia * w ** 2, 2 * damping_ratio * inertia * w)
+
+    @classmethod
+    def from_settings(cls, settings: PlantSettings, model: pin.Model, q: np.ndarray,
+                      dofs: np.ndarray) -> ServoGains:
+        """The ``[plant]`` kp, kd (one number, or one per actuated joint), else the bandwidth
+        rule at posture q."""
+        n = np.asarray(dofs).size
+        if settings.kp is None:
+            return cls.from_bandwidth(model, q, dofs, settings.bandwidth,
+                                      settings.damping_ratio)
+        out = []
+        for key in ("kp", "kd"):
+            v = np.asarray(getattr(settings, key))
+            if v.size not in (1, n):
+                raise CpgtoolError(f"expected 1 or {n} numbers (one per actuated joint), "
+                                   f"got {v.size}", field=key)
+            out.append(np.broadcast_to(v, n).astype(float))
+        return cls(*out)

@@ -90,10 +90,11 @@ class WalkerController:
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
         self._pitch_ref = reference.q[:, self._pitch_q]
         self._pitch_rate_ref = reference.qd[:, self._pitch_v]
-        hips = _hips_of_feet(model, plant)
-        self._hip = np.array(hips)
+        h1, h2 = _hips_of_feet(model, plant)
+        self._hips = (h1, h2)
+        # per sample, how much of the torso torque each hip's command carries
+        self._torso_share = self.shares / np.array([kp[h1], kp[h2]])
         self._torso = torso
-        self._hip_gain = np.array([1.0 / kp[h] for h in hips])
 
     def _feedforward(self, model, ref, half_length) -> np.ndarray:
         data = model.createData()
@@ -115,16 +116,18 @@ class WalkerController:
             out[k] = tau[n_root:]
         return out
 
-    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.reference.q[0].copy(), self.reference.qd[0].copy()
+    def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
-    def command(self, k: int, data: mujoco.MjData) -> np.ndarray:
-        e = data.qpos[self._pitch_q] - self._pitch_ref[k]
-        ed = data.qvel[self._pitch_v] - self._pitch_rate_ref[k]
-        u = self._torso.kp * e + self._torso.kd * ed
-        ctrl = self._ctrl[k].copy()
-        ctrl[self._hip] += self.shares[k] * u * self._hip_gain
-        return ctrl
+    def apply(self, k: int, data: mujoco.MjData) -> None:
+        u = (self._torso.kp * (data.qpos[self._pitch_q] - self._pitch_ref[k]) +
+             self._torso.kd * (data.qvel[self._pitch_v] - self._pitch_rate_ref[k]))
+        ctrl = data.ctrl
+        ctrl[:] = self._ctrl[k]
+        h1, h2 = self._hips
+        a1, a2 = self._torso_share[k]
+        ctrl[h1] += a1 * u
+        ctrl[h2] += a2 * u
 
 
 def _hips_of_feet(model: pin.Model, plant: Plant) -> list[int]:

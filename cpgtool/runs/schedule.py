@@ -23,6 +23,10 @@ TOML format (paths relative to the schedule file; see ``docs/schedule_format.md`
     motion = "horizontal_circle"
     period = 10.0                   # s; omit for the nominal period (or a posture)
     # blend = 3.0; align = true     # per segment, over [switching]
+    [plant]                         # optional: the closed-loop run (docs/closed_loop.md)
+    timestep = 0.001                # s
+    kp = [2500, 2500, 1500, 2500, 2500, 1500]   # or bandwidth = 5.0 (Hz)
+    kd = [150, 150, 20, 150, 150, 20]
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.input_files import read_toml
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.library.store import MotionLibrary
+from cpgtool.plant.settings import PlantSettings
 
 #: Documented ranges of a schedule's numbers (docs/schedule_format.md), checked before any work.
 MAX_DURATION = 1e6             # s
@@ -51,7 +56,7 @@ MAX_BLEND = 600.0              # s, a switch's blend time
 
 TOP_KEYS = {"library", "duration", "sample_rate", "method", "rtol", "atol", "step_rate",
             "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin",
-            "comparison", "switching"}
+            "comparison", "switching", "plant"}
 
 
 @dataclass
@@ -75,6 +80,7 @@ class Schedule:
     initial: dict = field(default_factory=dict)
     text: str = ""
     comparison: dict | None = None
+    plant: PlantSettings = field(default_factory=PlantSettings)
 
     @property
     def times(self) -> np.ndarray:
@@ -191,4 +197,6 @@ class Schedule:
                    convergence_tolerance=f.number("convergence_tolerance", 1e-3, positive=True,
                                                   maximum=1.0),
                    path=path.resolve(), library_path=lib_path, initial=initial, text=text,
-                   comparison=table.get("comparison"))
+                   comparison=table.get("comparison"),
+                   plant=PlantSettings.from_fields(f.subtable("plant") if f.has("plant")
+                                                   else None))

@@ -1,0 +1,266 @@
+"""The closed loop of the planar biped: its CPG output in the paper's coordinates becomes,
+through the walking view (stance foot, double support, stance position), a reference of the
+URDF model (planar root and six joints) that the walker controller tracks on a floor.
+
+Judged on: no fall (hip height and torso pitch against the reference, a foot sunk into the
+floor, both feet off the floor for too long, a non-finite state), the centre of pressure of
+the measured ground forces inside the support polygon of the feet that are down (by at least
+``cop_edge``: on the edge a foot is tipping), each foot's slip while it is down (the smaller
+of its heel's and its toe's travel along the floor, so a foot rolling over its toe or heel is
+not slip), and the distance walked against the reference's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import pandas as pd
+
+from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_root, planar_walker_plant
+from cpgtool.plant.rollout import Rollout
+from cpgtool.plant.servo_gains import ServoGains
+from cpgtool.plant.settings import PlantSettings
+from cpgtool.plant.walker_control import TorsoGains, WalkerController, load_shares
+from cpgtool.plant.reference import JointReference
+from cpgtool.robots.biped_model import biped_model
+from cpgtool.robots.kinematics import CasadiKinematics
+from cpgtool.robots.shipped import urdf_path
+from cpgtool.runs.closed_loop import (
+    CONTACT_FORCE,
+    ClosedLoopResult,
+    ControllerClock,
+    segment_windows,
+    verdict_line,
+)
+from cpgtool.runs.simulation import SimulationResult
+from cpgtool.runs.walking_view import WalkingView, view_of
+
+FEET = ("foot1", "foot2")
+SOLE_POINTS = ("heel1", "toe1", "heel2", "toe2")
+
+
+@dataclass
+class WalkerSetup:
+    result: SimulationResult
+    settings: PlantSettings
+    clock: ControllerClock
+    view: WalkingView
+    reference: JointReference       # URDF coordinates
+    plant: Plant
+    controller: WalkerController
+
+    def new_checks(self) -> tuple:
+        return (FallCheck(self.plant, self.reference, self.settings),
+                FloorCheck(self.plant, self.settings))
+
+
+class FallCheck:
+    """The hip more than ``fall_height`` below the reference's, or the torso pitch more than
+    ``fall_pitch`` off."""
+
+    def __init__(self, plant: Plant, reference: JointReference, settings: PlantSettings):
+        m = plant.model
+        adr = [int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)])
+               for n in plant.root]
+        self.z, self.pitch = adr[1], adr[2]
+        self.z_ref, self.pitch_ref = reference.q[:, self.z], reference.q[:, self.pitch]
+        self.height, self.angle = settings.fall_height, settings.fall_pitch
+
+    def __call__(self, k: int, d) -> str | None:
+        z = d.qpos[self.z]
+        if z < self.z_ref[k] - self.height:
+            return f"fell: hip at {z:.3f} m, {self.z_ref[k] - z:.3f} m below the reference"
+        e = d.qpos[self.pitch] - self.pitch_ref[k]
+        if abs(e) > self.angle:
+            return f"fell: torso pitch {e:+.3f} rad off the reference"
+        return None
+
+
+class FloorCheck:
+    """A foot deeper than ``max_penetration`` in the floor, or no contact at all for longer
+    than ``max_flight`` (the gaits have no flight phase)."""
+
+    def __init__(self, plant: Plant, settings: PlantSettings):
+        self.depth = settings.max_penetration
+        self.flight_steps = max(1, int(round(settings.max_flight / plant.timestep)))
+        self.airborne = 0
+
+    def __call__(self, k: int, d) -> str | None:
+        n = d.ncon
+        if n == 0:
+            self.airborne += 1
+            if self.airborne > self.flight_steps:
+                return (f"lost contact: both feet off the floor for "
+                        f"{self.airborne - 1} steps")
+            return None
+        self.airborne = 0
+        deepest = float(d.contact.dist[:n].min())
+        if deepest < -self.depth:
+            return f"penetration: a foot {-deepest * 1e3:.1f} mm into the floor"
+        return None
+
+
+def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
+    bm = biped_model()
+    model = bm.model
+    clock = ControllerClock.of(result, settings.timestep)
+    ref = clock.reference
+    tr = result.trajectory
+    view = view_of(ref.t, ref.q, ref.qd, ref.qdd, clock.phi, clock.segment, tr.segments,
+                   clock.blend_progress, tr.blends)
+    qp, vp, ap = bm.pinocchio_trajectory(ref.q, ref.qd, ref.qdd, view.stance, view.stance_x)
+    reference = JointReference(ref.t, qp, vp, ap)
+    shares = load_shares(view.t, view.stance, view.double_support, view.zmp_full,
+                         view.frames["ankle1"][:, 0], view.frames["ankle2"][:, 0],
+                         settings.load_share_ramp)
+    feet = {}
+    for i, foot in enumerate(FEET, start=1):
+        heel = model.frames[model.getFrameId(f"heel{i}")].placement.translation[0]
+        toe = model.frames[model.getFrameId(f"toe{i}")].placement.translation[0]
+        feet[foot] = (float(-heel), float(toe))
+    n_root = len(planar_root(model))
+    g = ServoGains.from_settings(settings, model, qp[0], np.arange(n_root, model.nv))
+    plant = planar_walker_plant(urdf_path(result.schedule.library.robot), g.kp, g.kd, feet=feet,
+                                frames=SOLE_POINTS, timestep=settings.timestep,
+                                contact=ContactSettings(
+                                    friction=settings.friction,
+                                    time_constant=settings.contact_time_constant))
+    controller = WalkerController(plant, model, reference, shares,
+                                  TorsoGains(settings.torso_kp, settings.torso_kd))
+    return WalkerSetup(result, settings, clock, view, reference, plant, controller)
+
+
+def centre_of_pressure(feet: np.ndarray) -> np.ndarray:
+    """(N,): the centre of pressure x of all feet together (their own centres weighted by
+    their normal forces), NaN where no foot carries a force."""
+    fz = np.where(feet[..., 1] > 0, feet[..., 1], 0.0)
+    moment = np.where(fz > 0, fz * np.nan_to_num(feet[..., 2]), 0.0).sum(axis=1)
+    total = fz.sum(axis=1)
+    return np.divide(moment, total, out=np.full(total.shape, np.nan), where=total > 1e-9)
+
+
+def step_slips(t: np.ndarray, down: np.ndarray, heel_x: np.ndarray,
+               toe_x: np.ndarray) -> tuple[list[tuple[float, float, float]], np.ndarray]:
+    """Per contact period of one foot: (start, end, slip) with slip the smaller of the heel's
+    and the toe's x range over it; and per sample the slip so far in the current period."""
+    so_far = np.zeros(t.size)
+    periods = []
+    edges = np.flatnonzero(np.diff(np.r_[0, down.astype(int), 0]))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        h, p = heel_x[a:b], toe_x[a:b]
+        run = np.minimum(np.maximum.accumulate(h) - np.minimum.accumulate(h),
+                         np.maximum.accumulate(p) - np.minimum.accumulate(p))
+        so_far[a:b] = run
+        periods.append((float(t[a]), float(t[b - 1]), float(run[-1])))
+    return periods, so_far
+
+
+def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopResult:
+    """The table, summary and verdict of a rollout asked to cover steps ``planned``."""
+    n, rows = ro.t.size, ro.rows
+    ref = s.reference
+    kin = CasadiKinematics(biped_model().model)
+    sole = {}
+    for name in SOLE_POINTS:
+        fk, _ = kin.functions(name)
+        sole[name] = np.asarray(fk.map(max(n, 1))(ro.qpos.T if n else
+                                                  np.zeros((ref.q.shape[1], 1)))[0]).T[:n]
+    fx, fz = ro.feet[..., 0], ro.feet[..., 1]
+    cop = centre_of_pressure(ro.feet)
+    down = fz > CONTACT_FORCE
+    heel_x = np.stack([sole["heel1"][:, 0], sole["heel2"][:, 0]], axis=1)
+    toe_x = np.stack([sole["toe1"][:, 0], sole["toe2"][:, 0]], axis=1)
+    rear = np.where(down, heel_x, np.inf).min(axis=1)
+    front = np.where(down, toe_x, -np.inf).max(axis=1)
+    with np.errstate(invalid="ignore"):
+        margin = np.minimum(cop - rear, front - cop)
+    margin = np.where(np.isfinite(margin), margin, np.nan)     # NaN: no foot down
+    inside = np.nan_to_num(margin, nan=-np.inf) >= s.settings.cop_edge
+    slips, so_far = [], np.zeros((n, 2))
+    for f in (0, 1):
+        per, so_far[:, f] = step_slips(ro.t, down[:, f], heel_x[:, f], toe_x[:, f])
+        slips += [(f + 1, *p) for p in per]
+    ja = s.plant.qpos_index
+    joint_err = ro.qpos[:, ja] - ref.q[rows][:, ja]
+    limit = s.plant.effort_limit
+    ratio = np.abs(ro.force) / limit
+    saturated = np.any(np.abs(ro.demand) > limit * (1 + 1e-9), axis=1)
+    names = s.plant.actuated
+    seg_names = np.array([seg.motion.name for seg in s.result.trajectory.segments])
+    cols = {"t": ro.t, "segment": s.clock.segment[rows],
+            "motion": seg_names[s.clock.segment[rows]]}
+    for j, label in enumerate(("base_x_m", "base_z_m", "base_pitch_rad")):
+        cols[label] = ro.qpos[:, j]
+        cols[label.replace("base", "ref_base")] = ref.q[rows, j]
+    for j, name in enumerate(names):
+        cols[f"{name}_error_rad"] = joint_err[:, j]
+    for j, name in enumerate(names):
+        cols[f"{name}_torque_Nm"] = ro.force[:, j]
+    for f in (0, 1):
+        cols[f"foot{f + 1}_normal_force_N"] = fz[:, f]
+        cols[f"foot{f + 1}_x_force_N"] = fx[:, f]
+    cols["cop_x_m"] = cop
+    cols["support_rear_m"] = np.where(np.isfinite(rear), rear, np.nan)
+    cols["support_front_m"] = np.where(np.isfinite(front), front, np.nan)
+    cols["cop_margin_m"] = margin
+    for f in (0, 1):
+        cols[f"foot{f + 1}_slip_m"] = so_far[:, f]
+    cols["peak_torque_ratio"] = ratio.max(axis=1) if n else np.empty(0)
+    cols["saturated"] = saturated.astype(int)
+    table = pd.DataFrame(cols)
+
+    dist_sim = float(ro.qpos[-1, 0] - ro.qpos[0, 0]) if n else 0.0
+    dist_ref = float(ref.q[rows[-1], 0] - ref.q[rows[0], 0]) if n else 0.0
+    full_ref = float(ref.q[planned[-1], 0] - ref.q[planned[0], 0])
+    lines = []
+    for w in segment_windows(s.result, ro.t[0] if n else 0.0, ro.t[-1] if n else 0.0):
+        r = (ro.t >= w["start_s"]) & (ro.t < w["end_s"])
+        if not r.any():
+            continue
+        row = dict(w)
+        row["max_joint_error_rad"] = float(np.abs(joint_err[r]).max())
+        row["min_cop_margin_cm"] = 100 * _nanmin(margin[r])
+        row["cop_inside_fraction"] = float(inside[r].mean())
+        steps = [p[3] for p in slips if w["start_s"] <= p[1] < w["end_s"]]
+        row["max_slip_per_step_mm"] = 1e3 * max(steps) if steps else 0.0
+        idx = np.flatnonzero(r)
+        row["walked_m"] = float(ro.qpos[idx[-1], 0] - ro.qpos[idx[0], 0])
+        row["reference_walked_m"] = float(ref.q[rows[idx[-1]], 0] - ref.q[rows[idx[0]], 0])
+        row["peak_torque_ratio"] = float(ratio[r].max())
+        row["saturated_samples"] = int(saturated[r].sum())
+        lines.append(row)
+    summary = pd.DataFrame(lines)
+    max_slip = max((p[3] for p in slips), default=0.0)
+    rel = abs(dist_sim - full_ref) / abs(full_ref) if abs(full_ref) > 0.1 else 0.0
+    peak = ratio.max(axis=0) if n else np.zeros(len(names))
+    headline = {"fell": ro.failure is not None, "failure": ro.failure,
+                "failure_time_s": ro.failure_time,
+                "cop_inside_fraction": float(inside.mean()) if n else 0.0,
+                "min_cop_margin_cm": 100 * _nanmin(margin),
+                "max_slip_per_step_mm": 1e3 * max_slip, "steps": len(slips),
+                "walked_m": dist_sim, "reference_walked_m": full_ref,
+                "reference_walked_until_stop_m": dist_ref, "distance_error": rel,
+                "max_joint_error_rad": float(np.abs(joint_err).max()) if n else float("nan"),
+                "saturated_samples": int(saturated.sum()),
+                "peak_torque_ratio": {nm: round(float(p), 4) for nm, p in
+                                      zip(names, peak, strict=True)}}
+    st = s.settings
+    holds = (ro.completed and headline["cop_inside_fraction"] >= st.min_cop_inside and
+             max_slip < st.max_slip and rel <= st.distance_tolerance)
+    parts = [f"centre of pressure inside on {headline['cop_inside_fraction']:.2%} of samples "
+             f"(needs {st.min_cop_inside:.0%})",
+             f"max slip {1e3 * max_slip:.2f} mm per step (limit {1e3 * st.max_slip:g})",
+             f"walked {dist_sim:.3f} m of {full_ref:.3f} m ({rel:.1%} off, limit "
+             f"{st.distance_tolerance:.0%})"]
+    verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)
+    extras = {"cop": cop, "rear": rear, "front": front, "margin": margin, "ratio": ratio,
+              "sole": sole, "names": names, "limit": limit, "view": s.view}
+    return ClosedLoopResult("walker", s.result, s.settings, ro, table, summary, headline,
+                            holds, verdict, extras)
+
+
+def _nanmin(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(a.min()) if a.size else float("nan")
