@@ -1,6 +1,6 @@
 """The ``cpgtool`` command line: a thin layer over the library functions.
 
-Exit status, for every command: 0 done; 1 a check failed (``validate``); 2 bad input (one line
+Exit status, for every command: 0 done; 1 a check failed (``validate``, ``closed-loop``); 2 bad input (one line
 ``error: FILE: FIELD: message`` on stderr, nothing written); 3 an internal error (a bug: one
 line, the traceback with ``CPGTOOL_DEBUG=1``); 130 interrupted (Ctrl-C, nothing half-written).
 """
@@ -175,6 +175,30 @@ def report_cmd(
 
     for p in report(run, out, progress=_progress(ctx)):
         _say(ctx, f"wrote {p}")
+
+
+@app.command("closed-loop")
+def closed_loop_cmd(
+    ctx: typer.Context,
+    run: Annotated[Path, typer.Argument(help="a run folder written by cpgtool simulate")],
+    plant: Annotated[str, typer.Option(help="physics engine of the plant")] = "mujoco",
+    out: Annotated[Path | None, typer.Option(help="where to write (default: the run)")] = None,
+    switches: Annotated[bool, typer.Option(help="also each switch on its own")] = True,
+):
+    """Drive the run's robot with its CPG output in a physics simulation (the robot's URDF in
+    MuJoCo, the [plant] table of the schedule): closed_loop.csv, closed_loop_summary.csv,
+    closed_loop_switches.csv, closed_loop.json and figures, then the verdict.
+
+    Exit status 0 when the robot executes the run (closed loop: holds), 1 when it does not.
+    Example: cpgtool closed-loop results/biped_walk"""
+    from cpgtool.reports.closed_loop_report import closed_loop_report
+
+    result, paths = closed_loop_report(run, out, engine=plant, switches=switches,
+                                       progress=_progress(ctx))
+    for p in paths:
+        _say(ctx, f"wrote {p}")
+    typer.echo(result.verdict)
+    raise typer.Exit(EXIT_OK if result.holds else EXIT_CHECK_FAILED)
 
 
 @app.command()

@@ -445,11 +445,10 @@ def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -
         for name, v in fr.items():
             frames.setdefault(name, np.empty((samples, 2)))[mask] = v
         args = (q[mask], qd[mask], qdd[mask])
-        zmp["point_mass"][mask] = bm.zmp_point_mass(*args, stance, x0)
-        zmp["full"][mask] = bm.zmp_full(*args, stance, x0)
+        zmp["point_mass"][mask], zmp["full"][mask] = bm.zmps(*args, stance, x0)
         zmp["centroidal"][mask] = bm.zmp_centroidal(*args, stance, x0)
-        zmp["point_mass_other"][mask] = bm.zmp_point_mass(*args, other, other_x0)
-        zmp["full_other"][mask] = bm.zmp_full(*args, other, other_x0)
+        zmp["point_mass_other"][mask], zmp["full_other"][mask] = bm.zmps(*args, other,
+                                                                         other_x0)
         pose = bm.foot_motion(*args, stance, x0)
         pose[:, 0, 0] -= other_x0            # deviation from where the other foot belongs
         foot[mask] = pose

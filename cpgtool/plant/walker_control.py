@@ -27,6 +27,7 @@ import pinocchio as pin
 
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
+from cpgtool.robots.kinematics import CasadiKinematics
 
 
 def smoothstep(x: np.ndarray) -> np.ndarray:
@@ -97,24 +98,29 @@ class WalkerController:
         self._torso = torso
 
     def _feedforward(self, model, ref, half_length) -> np.ndarray:
-        data = model.createData()
-        feet = [model.getFrameId(f) for f in self.plant.feet]
+        N, nv = ref.t.size, model.nv
         n_root = len(self.plant.root)
+        data = model.createData()
+        tau = np.empty((N, nv))
+        for k in range(N):
+            tau[k] = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
+        kin = CasadiKinematics(model)
+        Js = []                     # per foot (N, 3, nv): rows F_x, F_z, M_y
+        for foot in self.plant.feet:
+            _, jac = kin.functions(foot)
+            J = np.asarray(jac.map(N)(ref.q.T)).reshape(6, N, nv).transpose(1, 0, 2)
+            Js.append(J[:, [0, 2, 4], :])
+        A = np.concatenate([J[:, :, :n_root].transpose(0, 2, 1) for J in Js], axis=2)
         weights = np.array([1.0, 1.0, half_length ** 2])
-        out = np.empty((ref.t.size, model.nv - n_root))
-        for k in range(ref.t.size):
-            tau = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
-            pin.computeJointJacobians(model, data, ref.q[k])
-            pin.updateFramePlacements(model, data)
-            Js = [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[[0, 2, 4]]
-                  for f in feet]
-            A = np.hstack([J[:, :n_root].T for J in Js])
-            W = np.concatenate([s * weights for s in self.shares[k]])
-            wrench = W * (A.T @ np.linalg.solve((A * W) @ A.T, tau[:n_root]))
-            for i, J in enumerate(Js):
-                tau = tau - J.T @ wrench[3 * i:3 * i + 3]
-            out[k] = tau[n_root:]
-        return out
+        W = np.concatenate([self.shares[:, i:i + 1] * weights for i in range(len(Js))],
+                           axis=1)
+        AWA = np.einsum("nij,nj,nkj->nik", A, W, A)
+        y = np.linalg.solve(AWA, tau[:, :n_root, None])[..., 0]
+        wrench = W * np.einsum("nji,nj->ni", A, y)
+        for i, J in enumerate(Js):
+            tau = tau - np.einsum("nrc,nr->nc", J, wrench[:, 3 * i:3 * i + 3])
+        self.wrenches = wrench
+        return tau[:, n_root:]
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         return self.reference.q[k].copy(), self.reference.qd[k].copy()

@@ -204,14 +204,17 @@ class BipedModel:
         return np.asarray(self._zmp_terms[stance](q.T, qd.T, qdd.T, x0))
 
     def zmp_point_mass(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
-        num, _, den = self._terms(q, qd, qdd, stance, x0)
-        return num / den
+        return self.zmps(q, qd, qdd, stance, x0)[0]
 
     def zmp_full(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         """zmp_x with the rotational inertias (the CasADi expression; pinocchio's centroidal
         computation, :meth:`zmp_centroidal`, is the independent check)."""
+        return self.zmps(q, qd, qdd, stance, x0)[1]
+
+    def zmps(self, q, qd, qdd, stance, x0=0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(point-mass, full-inertia) zmp_x from one evaluation of the terms."""
         num, spin, den = self._terms(q, qd, qdd, stance, x0)
-        return (num - spin) / den
+        return num / den, (num - spin) / den
 
     def foot_motion(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         """(N, 3, 3): per sample, the other foot's pose, velocity and acceleration in the

@@ -138,7 +138,7 @@ def closed_loop(run_dir: str | Path, engine: str | None = None,
     n = last - first + 1
     kind = "walker" if module.__name__.endswith("walker") else "arm"
     if progress:
-        progress(f"closed loop: {n * settings.timestep:g} s of the {kind} at "
+        progress(f"closed loop: {(n - 1) * settings.timestep:g} s of the {kind} at "
                  f"{1 / settings.timestep:g} Hz ({n} steps)")
     step = max(1, n // 10)
 

@@ -256,7 +256,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
              f"{st.distance_tolerance:.0%})"]
     verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)
     extras = {"cop": cop, "rear": rear, "front": front, "margin": margin, "ratio": ratio,
-              "sole": sole, "names": names, "limit": limit, "view": s.view}
+              "sole": sole, "names": names, "limit": limit, "reference": ref.q}
     return ClosedLoopResult("walker", s.result, s.settings, ro, table, summary, headline,
                             holds, verdict, extras)
 

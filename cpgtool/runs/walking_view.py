@@ -158,8 +158,7 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
         fr = bm.frames(q[a:b], s, x0)
         for name, v in fr.items():
             frames.setdefault(name, np.empty((N, 2)))[a:b] = v
-        zmp[a:b] = bm.zmp_point_mass(q[a:b], qd[a:b], qdd[a:b], s, x0)
-        zmp_full[a:b] = bm.zmp_full(q[a:b], qd[a:b], qdd[a:b], s, x0)
+        zmp[a:b], zmp_full[a:b] = bm.zmps(q[a:b], qd[a:b], qdd[a:b], s, x0)
     rear = np.where(ds, np.minimum(frames["heel1"][:, 0], frames["heel2"][:, 0]),
                     stance_x - g.heel)
     front = np.where(ds, np.maximum(frames["toe1"][:, 0], frames["toe2"][:, 0]),

@@ -1,0 +1,149 @@
+"""Figures of a closed-loop run: tracking error and torque against the limits for any robot;
+for a walker also the centre of pressure against the support polygon, hip height and torso
+pitch, and snapshots of the simulated robot beside its reference."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.robots.biped_model import GEOMETRY, biped_model
+from cpgtool.runs.closed_loop import ClosedLoopResult
+
+#: at most this many points per line (the 1 kHz record is thinned evenly for drawing)
+MAX_POINTS = 6000
+
+
+def _thin(n: int) -> np.ndarray:
+    return np.arange(0, n, max(1, int(np.ceil(n / MAX_POINTS))))
+
+
+def _marks(ax, res: ClosedLoopResult) -> None:
+    t = res.rollout.t
+    for seg in res.run.trajectory.segments[1:]:
+        if t.size and t[0] <= seg.start <= t[-1]:
+            ax.axvline(seg.start, color="tab:blue", lw=0.5, alpha=0.6)
+    if res.rollout.failure_time is not None:
+        ax.axvline(res.rollout.failure_time, color="tab:red", lw=1.2, ls="--")
+
+
+def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
+    """Tracking error and |torque| / limit per joint against time."""
+    t = res.rollout.t
+    k = _thin(t.size)
+    fig, axes = new_figure(2, 1, figsize=(9, 5.2), sharex=True)
+    if res.kind == "arm":
+        axes[0].plot(t[k], 1e3 * res.extras["flange"][k], color="k")
+        axes[0].axhline(1e3 * res.settings.max_flange_error, color="tab:red", lw=0.8, ls=":")
+        axes[0].set_ylabel("flange error (mm)")
+        axes[0].set_yscale("log")
+    else:
+        err = res.table[[c for c in res.table.columns if c.endswith("_error_rad")]].to_numpy()
+        axes[0].plot(t[k], np.abs(err[k]).max(axis=1), color="k", label="max joint error")
+        axes[0].set_ylabel("max |joint error| (rad)")
+        ax2 = axes[0].twinx()
+        dx = res.table["base_x_m"].to_numpy() - res.table["ref_base_x_m"].to_numpy()
+        ax2.plot(t[k], 1e3 * dx[k], color="tab:green", lw=0.9)
+        ax2.set_ylabel("hip x - reference (mm)", color="tab:green")
+        ax2.grid(False)
+    ratio = res.extras["ratio"]
+    for j, name in enumerate(res.extras["names"]):
+        axes[1].plot(t[k], ratio[k, j], lw=0.8, label=name)
+    axes[1].axhline(1.0, color="tab:red", lw=0.8, ls=":")
+    axes[1].set_ylabel("|torque| / limit")
+    axes[1].legend(loc="upper right", fontsize=7, ncol=min(7, len(res.extras["names"])))
+    axes[1].set_xlabel("t (s)")
+    for ax in axes:
+        _marks(ax, res)
+    fig.suptitle(res.verdict, fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, stem)
+
+
+def balance_figure(res: ClosedLoopResult, stem) -> list[Path]:
+    """The centre of pressure in the support polygon of the feet that are down (both drawn
+    relative to the hip), the hip height and the torso pitch against the reference's."""
+    tab, t = res.table, res.rollout.t
+    k = _thin(t.size)
+    hip = tab["base_x_m"].to_numpy()
+    fig, axes = new_figure(3, 1, figsize=(9, 7), sharex=True)
+    rear = tab["support_rear_m"].to_numpy() - hip
+    front = tab["support_front_m"].to_numpy() - hip
+    axes[0].fill_between(t[k], rear[k], front[k], color="tab:green", alpha=0.3, lw=0,
+                         label="support polygon (feet down)")
+    axes[0].plot(t[k], tab["cop_x_m"].to_numpy()[k] - hip[k], color="k", lw=0.7,
+                 label="centre of pressure")
+    axes[0].set_ylabel("x - hip x (m)")
+    axes[0].legend(loc="upper right", fontsize=7)
+    for ax, col, label in ((axes[1], "base_z_m", "hip height (m)"),
+                           (axes[2], "base_pitch_rad", "torso pitch (rad)")):
+        ax.plot(t[k], tab[col].to_numpy()[k], color="k", lw=0.9, label="MuJoCo")
+        ax.plot(t[k], tab[f"ref_{col}"].to_numpy()[k], color="tab:orange", lw=0.9, ls="--",
+                label="reference")
+        ax.set_ylabel(label)
+    axes[1].legend(loc="lower right", fontsize=7)
+    axes[2].set_xlabel("t (s)")
+    for ax in axes:
+        _marks(ax, res)
+    fig.suptitle(res.verdict, fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, stem)
+
+
+def _stick(q: np.ndarray) -> dict[str, np.ndarray]:
+    """(x, z) of the biped's joints and sole points at URDF configuration q."""
+    bm = biped_model()
+    model, data = bm.model, bm.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    out = {n: data.oMf[model.getFrameId(n)].translation[[0, 2]].copy() for n in
+           ("hip1", "knee1", "ankle1", "heel1", "toe1", "knee2", "ankle2", "heel2", "toe2")}
+    R = data.oMi[model.getJointId("root_pitch")].rotation
+    out["head"] = out["hip1"] + (R @ np.array([0, 0, GEOMETRY.torso]))[[0, 2]]
+    return out
+
+
+def snapshots_figure(res: ClosedLoopResult, stem, snapshots: int = 16) -> list[Path]:
+    """The simulated robot (solid) over its reference (dashed grey) at evenly spaced times."""
+    t, q_sim = res.rollout.t, res.rollout.qpos
+    ref = res.extras["reference"]
+    rows_ref = res.rollout.rows
+    cols = 8
+    nrows = int(np.ceil(snapshots / cols))
+    fig, axes = new_figure(nrows, cols, figsize=(2.0 * cols, 2.6 * nrows), squeeze=False)
+    picks = np.linspace(0, t.size - 1, snapshots).round().astype(int) if t.size else []
+    for ax, k in zip(axes.ravel(), picks, strict=False):
+        for q, style in ((ref[rows_ref[k]], dict(color="0.6", lw=1.0, ls="--")),
+                         (q_sim[k], None)):
+            fr = _stick(q)
+            for leg, color in (("1", "tab:red"), ("2", "tab:blue")):
+                pts = np.array([fr[f"toe{leg}"], fr[f"heel{leg}"], fr[f"ankle{leg}"],
+                                fr[f"knee{leg}"], fr["hip1"]])
+                ax.plot(pts[:, 0], pts[:, 1], **(style or dict(color=color, lw=1.5)))
+            ax.plot([fr["hip1"][0], fr["head"][0]], [fr["hip1"][1], fr["head"][1]],
+                    **(style or dict(color="k", lw=2.5)))
+        hip = q_sim[k, 0]
+        ax.axhline(0, color="0.5", lw=0.8)
+        ax.set_xlim(hip - 0.8, hip + 0.8)
+        ax.set_ylim(-0.1, 1.9)
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"t = {t[k]:.1f} s\n{res.table['motion'].iloc[k]}", fontsize=6)
+    for ax in axes.ravel()[len(picks):]:
+        ax.set_visible(False)
+    fig.suptitle("closed loop in MuJoCo (leg 1 red, leg 2 blue) over the reference (grey "
+                 "dashed)")
+    fig.tight_layout()
+    return save_figure(fig, stem)
+
+
+def closed_loop_figures(res: ClosedLoopResult, out: str | Path) -> list[Path]:
+    out = Path(out)
+    paths = tracking_figure(res, out / "fig_closed_loop_tracking")
+    if res.kind == "walker":
+        paths += balance_figure(res, out / "fig_closed_loop_balance")
+        paths += snapshots_figure(res, out / "fig_closed_loop_snapshots")
+    return paths

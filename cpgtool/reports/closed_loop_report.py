@@ -1,0 +1,35 @@
+"""``cpgtool closed-loop``: a written run driven through the physics plant, with its tables,
+figures and the one-line verdict."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from cpgtool.core.output_paths import check_output_folder
+from cpgtool.core.tables import write_table
+from cpgtool.figures.closed_loop import closed_loop_figures
+from cpgtool.runs.closed_loop import ClosedLoopResult, closed_loop, prepare, switch_survival
+
+
+def closed_loop_report(run_dir: str | Path, out: str | Path | None = None, *,
+                       engine: str | None = None, switches: bool = True,
+                       progress: Callable[[str], None] = print
+                       ) -> tuple[ClosedLoopResult, list[Path]]:
+    """Simulate the run in ``run_dir`` in closed loop and write, into ``out`` (default: the
+    run folder), closed_loop.csv, closed_loop_summary.csv, closed_loop.json, the figures and,
+    with ``switches``, closed_loop_switches.csv (each switch on its own, starting on the
+    reference 1 s before it)."""
+    run_dir = Path(run_dir)
+    out = check_output_folder(out or run_dir)
+    prepared = prepare(run_dir, engine)
+    result = closed_loop(run_dir, progress=progress, prepared=prepared)
+    table = switch_survival(run_dir, progress=progress, prepared=prepared) if switches \
+        else None
+    out.mkdir(parents=True, exist_ok=True)
+    paths = result.write(out)
+    if table is not None:
+        paths.append(write_table(table, out / "closed_loop_switches.csv"))
+    progress("figures: closed loop")
+    paths += closed_loop_figures(result, out)
+    return result, paths
