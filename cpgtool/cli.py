@@ -1,8 +1,9 @@
 """The ``cpgtool`` command line: a thin layer over the library functions.
 
-Exit status, for every command: 0 done; 1 a check failed (``validate``, ``closed-loop``); 2 bad input (one line
-``error: FILE: FIELD: message`` on stderr, nothing written); 3 an internal error (a bug: one
-line, the traceback with ``CPGTOOL_DEBUG=1``); 130 interrupted (Ctrl-C, nothing half-written).
+Exit status, for every command: 0 done; 1 a check failed (``validate``, ``closed-loop``); 2
+bad input (one line ``error: FILE: FIELD: message`` on stderr, nothing written); 3 an internal
+error (a bug: one line, the traceback with ``CPGTOOL_DEBUG=1``); 130 interrupted (Ctrl-C,
+nothing half-written).
 """
 
 from __future__ import annotations
@@ -206,13 +207,16 @@ def reproduce(
     ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
     rebuild: Annotated[bool, typer.Option(help="rebuild the libraries first")] = False,
+    closed_loop: Annotated[bool, typer.Option(
+        help="also drive the Table II and IV runs through MuJoCo")] = True,
 ):
-    """Every result of the paper (validation, runs, figures, tables) into one folder.
+    """Every result of the paper (validation, runs, figures, tables) into one folder, and the
+    closed loop of its runs in MuJoCo.
 
     Example: cpgtool reproduce --out results"""
     from cpgtool.reports.reproduce import reproduce as run_all
 
-    paths = run_all(out, rebuild=rebuild, progress=_progress(ctx))
+    paths = run_all(out, rebuild=rebuild, closed_loop=closed_loop, progress=_progress(ctx))
     _say(ctx, f"wrote {len(paths)} files under {out}")
 
 

@@ -6,10 +6,15 @@ modules."""
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 import grimp
 
-LAYERS = ["cpgtool.cli", "cpgtool.reports", "cpgtool.figures", "cpgtool.runs",
-          "cpgtool.library", "cpgtool.robots", "cpgtool.engine", "cpgtool.core"]
+#: the layers of import-linter's contract in pyproject.toml, top to bottom
+LAYERS = next(c["layers"] for c in tomllib.loads(
+    (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["tool"]["importlinter"][
+    "contracts"] if c["type"] == "layers")
 
 
 def _graph():

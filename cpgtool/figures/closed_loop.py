@@ -11,7 +11,7 @@ import pinocchio as pin
 
 from cpgtool.figures.style import new_figure, save_figure
 from cpgtool.robots.biped_model import GEOMETRY, biped_model
-from cpgtool.runs.closed_loop import ClosedLoopResult
+from cpgtool.runs.closed_loop_result import ClosedLoopResult
 
 #: at most this many points per line (the 1 kHz record is thinned evenly for drawing)
 MAX_POINTS = 6000

@@ -20,6 +20,7 @@ import numpy as np
 
 from cpgtool.plant.mujoco_model import Plant
 
+
 class Controller(Protocol):
     plant: Plant
 

@@ -4,9 +4,9 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
 
 * **Load shares.** Per sample, each foot's share of the weight, s_1 + s_2 = 1: 1 for the only
   foot down; in double support the lever rule on the reference's zero moment point between
-  the two ankles (fading to an equal split when they are closer than ``LEVER_GAP``), held continuous where a foot lands (its share ramps up from 0) or lifts
-  (ramps down to 0) over ``ramp`` s (at most half the double-support interval) by quintic
-  smoothsteps.
+  the two ankles (fading to an equal split when they are closer than ``LEVER_GAP``), held
+  continuous where a foot lands (its share ramps up from 0) or lifts (ramps down to 0) over
+  ``ramp`` s (at most half the double-support interval) by quintic smoothsteps.
 * **Feedforward.** RNEA of the floating model along the reference gives the generalised
   forces; the feet's planar ground wrenches w_i = (F_x, F_z, M_y) at the ankles are the
   least-squares solution, weighted by the shares (sum_i |w_i|^2_W / s_i with moments scaled

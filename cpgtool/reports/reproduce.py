@@ -2,10 +2,12 @@
 
 For each experiment shipped in the package (``cpgtool/data/experiments``, the top-level
 ``experiments/`` of a source checkout): validate its library against its schedule, simulate,
-and report. By default the shipped libraries are played. With ``rebuild=True`` the libraries
-are first rebuilt from their shipped recipes into ``OUT/libraries`` (about a minute for the
-biped) and the experiments, copied to ``OUT/experiments``, play those: nothing inside the
-installed package is written.
+and report; then drive the Table II and Table IV runs through the physics plant (MuJoCo) in
+closed loop (``CLOSED_LOOP_RUNS``) and compare them in ``closed_loop_comparison.csv``. By
+default the shipped libraries are played. With ``rebuild=True`` the libraries are first rebuilt
+from their shipped recipes into ``OUT/libraries`` (about a minute for the biped) and the
+experiments, copied to ``OUT/experiments``, play those: nothing inside the installed package is
+written.
 """
 
 from __future__ import annotations
@@ -15,9 +17,13 @@ from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 
+import pandas as pd
+
 from cpgtool.core.atomic_files import write_text
 from cpgtool.core.output_paths import check_output_folder
+from cpgtool.core.tables import write_table
 from cpgtool.figures.switching import switching_figure
+from cpgtool.reports.closed_loop_report import closed_loop_report
 from cpgtool.reports.report import report
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulate_file import simulate_file
@@ -35,7 +41,8 @@ def shipped_data(folder: str) -> Path:
 
 
 def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path | None = None,
-              progress: Callable[[str], None] = print) -> list[Path]:
+              closed_loop: bool = True, progress: Callable[[str], None] = print
+              ) -> list[Path]:
     out = check_output_folder(out)
     exp_dir = Path(experiments_dir) if experiments_dir else shipped_data("experiments")
     paths: list[Path] = []
@@ -72,7 +79,40 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
         a, b = load_result(out / f"{smooth}_instant"), load_result(out / smooth)
         walking = b.schedule.library.metadata.get("builder") == "biped_gaits"
         paths += switching_figure(a, b, segment, out / smooth / "fig_switching", walking)
+    if closed_loop:
+        rows = []
+        for name in CLOSED_LOOP_RUNS:
+            progress(f"[{name}] closed loop in MuJoCo")
+            result, written = closed_loop_report(out / name, progress=progress)
+            paths += written
+            progress(result.verdict)
+            rows.append(closed_loop_row(name, result, out / name))
+        paths.append(write_table(pd.DataFrame(rows), out / "closed_loop_comparison.csv"))
     return paths
+
+
+#: The runs driven through the physics plant: Table II (the paper's instantaneous switches
+#: and the smooth schedule) and Table IV (smooth, and the paper's instantaneous switches).
+CLOSED_LOOP_RUNS = ("iiwa_rehab_instant", "iiwa_rehab", "biped_walk", "biped_walk_instant")
+
+
+def closed_loop_row(name: str, result, run_dir: Path) -> dict:
+    """One line of closed_loop_comparison.csv: the verdict and its numbers."""
+    h = result.headline
+    row = {"run": name, "holds": result.holds, "failure": h.get("failure") or "",
+           "failure_time_s": result.rollout.failure_time,
+           "real_time_factor": h["real_time_factor"],
+           "max_joint_error_rad": h["max_joint_error_rad"],
+           "saturated_samples": h["saturated_samples"],
+           "peak_torque_ratio": max(h["peak_torque_ratio"].values())}
+    for key in ("max_flange_error_mm", "cop_inside_fraction", "min_cop_margin_cm",
+                "max_slip_per_step_mm", "walked_m", "reference_walked_m", "distance_error"):
+        row[key] = h.get(key, float("nan"))
+    switches = run_dir / "closed_loop_switches.csv"
+    if switches.is_file():
+        table = pd.read_csv(switches)
+        row["switches_survived"] = f"{int(table['survived'].sum())}/{len(table)}"
+    return row
 
 
 #: (smooth run, segment of it): the switch shown instantaneous and blended side by side (the

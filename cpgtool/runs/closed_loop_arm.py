@@ -17,13 +17,15 @@ from cpgtool.plant.servo_gains import ServoGains
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import load_model, urdf_path
-from cpgtool.runs.closed_loop import (
+from cpgtool.runs.closed_loop_result import (
     ClosedLoopResult,
     ControllerClock,
     segment_windows,
     verdict_line,
 )
 from cpgtool.runs.simulation import SimulationResult
+
+KIND = "arm"
 
 
 @dataclass

@@ -19,15 +19,15 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_root, planar_walker_plant
+from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.servo_gains import ServoGains
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.plant.walker_control import TorsoGains, WalkerController, load_shares
-from cpgtool.plant.reference import JointReference
 from cpgtool.robots.biped_model import biped_model
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import urdf_path
-from cpgtool.runs.closed_loop import (
+from cpgtool.runs.closed_loop_result import (
     CONTACT_FORCE,
     ClosedLoopResult,
     ControllerClock,
@@ -39,6 +39,8 @@ from cpgtool.runs.walking_view import WalkingView, view_of
 
 FEET = ("foot1", "foot2")
 SOLE_POINTS = ("heel1", "toe1", "heel2", "toe2")
+
+KIND = "walker"
 
 
 @dataclass

@@ -1,0 +1,113 @@
+"""What a closed-loop run produces, and the pieces every robot kind shares: the run
+resampled onto the controller's clock, the segment and switch windows of the summary, and
+the verdict line (see :mod:`cpgtool.runs.closed_loop`)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cpgtool.core.atomic_files import write_text
+from cpgtool.core.tables import write_table
+from cpgtool.library.store import canonical_json, software_versions
+from cpgtool.plant.reference import JointReference
+from cpgtool.plant.rollout import Rollout
+from cpgtool.plant.settings import PlantSettings
+from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult
+
+#: Below this normal force (N) a foot does not count as on the floor.
+CONTACT_FORCE = 5.0
+
+
+@dataclass
+class ClosedLoopResult:
+    """A closed-loop run: per controller sample ``table`` (t, errors, torques, contacts...),
+    per segment and switch ``summary``, the headline ``figures`` and the ``verdict``."""
+
+    kind: str                               # "arm" or "walker"
+    run: SimulationResult
+    settings: PlantSettings
+    rollout: Rollout
+    table: pd.DataFrame
+    summary: pd.DataFrame
+    headline: dict
+    holds: bool
+    verdict: str
+    extras: dict = field(default_factory=dict)   # arrays the figures draw
+
+    def provenance(self) -> dict:
+        s = self.run.schedule
+        return {"software": software_versions(), "inputs_sha256": s.input_hashes(),
+                "schedule": str(s.path) if s.path else None, "plant": self.settings.to_dict(),
+                "kind": self.kind, "headline": self.headline, "verdict": self.verdict,
+                "holds": self.holds, "failure": self.rollout.failure,
+                "failure_time_s": self.rollout.failure_time}
+
+    def write(self, out: str | Path, every: int | None = None) -> list[Path]:
+        """closed_loop.csv (every ``every``-th controller sample: by default the run's output
+        grid), closed_loop_summary.csv and closed_loop.json (provenance and verdict)."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        if every is None:
+            every = max(1, int(round(1.0 / (self.run.schedule.sample_rate *
+                                            self.settings.timestep))))
+        paths = [write_table(self.table.iloc[::every], out / "closed_loop.csv"),
+                 write_table(self.summary, out / "closed_loop_summary.csv")]
+        write_text(out / "closed_loop.json", json.dumps(json.loads(canonical_json(
+            self.provenance())), indent=2, sort_keys=True) + "\n")
+        return [*paths, out / "closed_loop.json"]
+
+
+@dataclass
+class ControllerClock:
+    """The run resampled onto the controller's clock."""
+
+    reference: JointReference      # library coordinates
+    phi: np.ndarray
+    segment: np.ndarray
+    blend_progress: np.ndarray     # NaN outside blends
+    grid_index: np.ndarray         # per sample, the run's grid interval
+
+    @classmethod
+    def of(cls, result: SimulationResult, dt: float) -> ControllerClock:
+        tr = result.trajectory
+        ref, k = JointReference(tr.t, tr.y, tr.ydot, tr.yddot).resampled(dt)
+        phase = JointReference(tr.t, tr.phi[:, None], tr.phidot[:, None],
+                               np.zeros((tr.t.size, 1))).resampled(dt)[0].q[:, 0]
+        sigma = tr.blend_progress
+        if sigma is None:
+            sigma1 = np.full(ref.t.size, np.nan)
+        else:
+            nxt = np.minimum(k + 1, tr.t.size - 1)
+            frac = (ref.t - tr.t[k]) / (tr.t[nxt] - tr.t[k] + (nxt == k))
+            inside = np.isfinite(sigma[k]) & np.isfinite(sigma[nxt])
+            sigma1 = np.where(inside, sigma[k] + (sigma[nxt] - sigma[k]) * frac, sigma[k])
+        return cls(ref, phase, tr.segment[k], sigma1, k)
+
+
+def segment_windows(result: SimulationResult, t_start: float, t_end: float) -> list[dict]:
+    """Per segment [start, end) and per switch the transition (blend and TRANSITION_TAIL s
+    after it), those that overlap [t_start, t_end] (what the closed loop covered)."""
+    segs = result.trajectory.segments
+    rows = []
+    for i, seg in enumerate(segs):
+        end = segs[i + 1].start if i + 1 < len(segs) else result.schedule.duration
+        rows.append({"window": "segment", "index": i, "motion": seg.motion.name,
+                     "start_s": seg.start, "end_s": end})
+        if i > 0:
+            rows.append({"window": "switch", "index": i, "motion": seg.motion.name,
+                         "start_s": seg.start,
+                         "end_s": min(end, seg.blend_end + TRANSITION_TAIL)})
+    return [r for r in rows if r["start_s"] <= t_end and r["end_s"] > t_start]
+
+
+def verdict_line(holds: bool, parts: list[str], failure: str | None,
+                 when: float | None) -> str:
+    head = "closed loop: holds" if holds else "closed loop: falls short"
+    if failure:
+        parts = [f"{failure} at {when:.3f} s", *parts]
+    return f"{head} ({'; '.join(parts)})"
