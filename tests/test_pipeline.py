@@ -24,19 +24,43 @@ EXPERIMENTS = ROOT / "experiments"
 def results(tmp_path_factory):
     base = tmp_path_factory.mktemp("repro")
     outs = [base / "a", base / "b"]
-    for out in outs:
-        reproduce(out, progress=lambda m: None)
+    # the second time without the closed loop (its byte-reproducibility is tested in
+    # test_closed_loop on shorter runs): every file both wrote must be identical
+    for out, closed in zip(outs, (True, False), strict=True):
+        reproduce(out, closed_loop=closed, progress=lambda m: None)
     return outs
 
 
 def test_pipeline_is_byte_reproducible(results):
     a, b = results
-    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.suffix in (".csv", ".png",
+    files = sorted(p.relative_to(b) for p in b.rglob("*") if p.suffix in (".csv", ".png",
                                                                            ".txt"))
     assert len(files) >= 20
     for rel in files:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     assert not list(a.rglob("*.part"))
+
+
+def test_closed_loop_of_the_paper_runs(results):
+    """Table II's runs are executed by the simulated iiwa (flange within 1 mm, no torque
+    saturation), Table IV's smooth run by the simulated biped (no fall, centre of pressure
+    inside on >= 99 % of samples, slip < 10 mm per step, distance within 5 %); the paper's
+    instantaneous switches throw the biped off at the start."""
+    table = pd.read_csv(results[0] / "closed_loop_comparison.csv").set_index("run")
+    for run in ("iiwa_rehab", "iiwa_rehab_instant"):
+        row = table.loc[run]
+        assert row["holds"] and row["max_flange_error_mm"] < 1.0
+        assert row["saturated_samples"] == 0 and row["peak_torque_ratio"] < 1.0
+    walk = table.loc["biped_walk"]
+    assert walk["holds"] and walk["cop_inside_fraction"] >= 0.99
+    assert walk["max_slip_per_step_mm"] < 10 and walk["distance_error"] < 0.05
+    assert walk["switches_survived"] == "11/11"
+    instant = table.loc["biped_walk_instant"]
+    assert not instant["holds"] and instant["failure_time_s"] < 2.0
+    switches = pd.read_csv(results[0] / "biped_walk_instant" / "closed_loop_switches.csv")
+    assert not switches["survived"].iloc[:-1].any()      # every switch into a gait fails
+    for name in ("fig_closed_loop_balance.png", "fig_closed_loop_snapshots.png"):
+        assert (results[0] / "biped_walk" / name).is_file()
 
 
 def test_iiwa_run_stays_inside_and_converges_to_each_circle(results):

@@ -80,10 +80,15 @@ def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, 
     root = m.body_rootid[feet] if feet.size else feet
     W = np.empty((n_steps, feet.size, 6))
     P = np.empty((n_steps, feet.size, 3))
-    bad = int(mujoco.mjtWarning.mjWARN_BADQACC)
+    # MuJoCo resets a simulation whose state or command is not finite, and says so here
+    warnings = [(d.warning[int(w)], what) for w, what in (
+        (mujoco.mjtWarning.mjWARN_BADQACC, "acceleration"),
+        (mujoco.mjtWarning.mjWARN_BADQVEL, "velocity"),
+        (mujoco.mjtWarning.mjWARN_BADQPOS, "position"),
+        (mujoco.mjtWarning.mjWARN_BADCTRL, "actuator command"))]
     failure, when, done, interrupted = None, None, 0, False
     report_every = max(1, n_steps // 200)
-    step, post, warning = mujoco.mj_step, mujoco.mj_rnePostConstraint, d.warning[bad]
+    step, post = mujoco.mj_step, mujoco.mj_rnePostConstraint
     try:
         for k in range(n_steps):
             Q[k], V[k] = d.qpos, d.qvel
@@ -95,8 +100,9 @@ def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, 
                 post(m, d)
                 W[k], P[k] = d.cfrc_ext[feet], d.subtree_com[root]
             done = k + 1
-            if warning.number:
-                failure = "the simulation diverged (non-finite acceleration)"
+            bad = [what for w, what in warnings if w.number]
+            if bad:
+                failure = f"the simulation diverged (non-finite {bad[0]})"
                 when = (start + k) * dt
                 break
             for check in checks:

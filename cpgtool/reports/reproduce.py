@@ -101,10 +101,10 @@ def closed_loop_row(name: str, result, run_dir: Path) -> dict:
     h = result.headline
     row = {"run": name, "holds": result.holds, "failure": h.get("failure") or "",
            "failure_time_s": result.rollout.failure_time,
-           "real_time_factor": h["real_time_factor"],
            "max_joint_error_rad": h["max_joint_error_rad"],
            "saturated_samples": h["saturated_samples"],
-           "peak_torque_ratio": max(h["peak_torque_ratio"].values())}
+           "peak_torque_ratio": max(h["peak_torque_ratio"].values()),
+           "peak_torque_Nm": max(h["peak_torque_Nm"].values())}
     for key in ("max_flange_error_mm", "cop_inside_fraction", "min_cop_margin_cm",
                 "max_slip_per_step_mm", "walked_m", "reference_walked_m", "distance_error"):
         row[key] = h.get(key, float("nan"))

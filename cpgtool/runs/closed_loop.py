@@ -77,11 +77,11 @@ def closed_loop(run_dir: str | Path, engine: str | None = None,
     wall = time.perf_counter() - t0
     if rollout.interrupted:
         raise KeyboardInterrupt
-    simulated = float(rollout.t.size * settings.timestep)
+    simulated = float(max(rollout.t.size - 1, 0) * settings.timestep)
     rollout.stats = {"wall_s": wall, "simulated_s": simulated,
                      "real_time_factor": simulated / wall if wall > 0 else 0.0}
     out = module.evaluate(setup, rollout, (first, last))
-    out.headline.update({k: round(v, 3) for k, v in rollout.stats.items()})
+    out.timing = {k: round(v, 3) for k, v in rollout.stats.items()}
     return out
 
 

@@ -100,7 +100,10 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
                 "max_joint_error_rad": float(np.abs(joint_err).max()) if n else float("nan"),
                 "saturated_samples": int(saturated.sum()),
                 "peak_torque_ratio": {nm: round(float(p), 4) for nm, p in
-                                      zip(names, peak, strict=True)}}
+                                      zip(names, peak, strict=True)},
+                "peak_torque_Nm": {nm: round(float(p), 1) for nm, p in
+                                   zip(names, np.abs(ro.force).max(axis=0) if n else
+                                       np.zeros(len(names)), strict=True)}}
     holds = (ro.completed and headline["max_flange_error_mm"] <= 1e3 *
              s.settings.max_flange_error and headline["saturated_samples"] == 0)
     parts = [f"max flange error {headline['max_flange_error_mm']:.4f} mm "

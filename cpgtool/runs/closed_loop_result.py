@@ -38,12 +38,14 @@ class ClosedLoopResult:
     holds: bool
     verdict: str
     extras: dict = field(default_factory=dict)   # arrays the figures draw
+    timing: dict = field(default_factory=dict)   # wall time, real-time factor (not data)
 
     def provenance(self) -> dict:
         s = self.run.schedule
         return {"software": software_versions(), "inputs_sha256": s.input_hashes(),
                 "schedule": str(s.path) if s.path else None, "plant": self.settings.to_dict(),
                 "kind": self.kind, "headline": self.headline, "verdict": self.verdict,
+                "timing": self.timing,
                 "holds": self.holds, "failure": self.rollout.failure,
                 "failure_time_s": self.rollout.failure_time}
 

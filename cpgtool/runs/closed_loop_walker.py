@@ -247,7 +247,10 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
                 "max_joint_error_rad": float(np.abs(joint_err).max()) if n else float("nan"),
                 "saturated_samples": int(saturated.sum()),
                 "peak_torque_ratio": {nm: round(float(p), 4) for nm, p in
-                                      zip(names, peak, strict=True)}}
+                                      zip(names, peak, strict=True)},
+                "peak_torque_Nm": {nm: round(float(p), 1) for nm, p in
+                                   zip(names, np.abs(ro.force).max(axis=0) if n else
+                                       np.zeros(len(names)), strict=True)}}
     st = s.settings
     holds = (ro.completed and headline["cop_inside_fraction"] >= st.min_cop_inside and
              max_slip < st.max_slip and rel <= st.distance_tolerance)

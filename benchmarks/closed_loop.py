@@ -1,0 +1,132 @@
+"""Closed-loop benchmark: simulated seconds per wall second (run: python benchmarks/closed_loop.py).
+
+Simulates the shipped smooth-switching experiments (``iiwa_rehab``: the iiwa, 120 s;
+``biped_walk``: the biped, 95 s), then drives each robot through MuJoCo at 1 kHz two ways in
+the same process:
+
+* cpgtool: the feedforward computed once along the whole reference (RNEA; for the biped, the
+  vectorised load-shared ground-wrench solve), the PD inside MuJoCo's actuators, per step only
+  the torso term and the recording; the feet's ground wrenches from MuJoCo's external forces;
+* naive: what one writes first: per step, pinocchio's RNEA of the reference (for the biped
+  also the foot Jacobians and the wrench solve), the PD in Python, and every contact's force
+  from ``mj_contactForce``.
+
+Both start on the reference and must agree (their final states are compared). Times are the
+best of three repeats, the setup (reference, feedforward) reported separately.
+"""
+
+from __future__ import annotations
+
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from cpgtool.runs.closed_loop import prepare
+from cpgtool.runs.simulate_file import simulate_file
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def naive_rollout(setup, model) -> tuple[float, np.ndarray]:
+    """Per-step Python computed torque (and ground-wrench split for a walker)."""
+    plant = setup.plant
+    m = plant.model
+    d = mujoco.MjData(m)
+    ref = setup.controller.reference
+    kp = m.actuator_gainprm[:, 0].copy()
+    kd = -m.actuator_biasprm[:, 2].copy()
+    # the same actuators used as plain motors: ctrl such that force = tau
+    data = model.createData()
+    d.qpos[:], d.qvel[:] = ref.q[0], ref.qd[0]
+    mujoco.mj_forward(m, d)
+    qa, va = plant.qpos_index, plant.dof_index
+    walker = bool(plant.root)
+    feet = [model.getFrameId(f) for f in plant.feet]
+    shares = getattr(setup.controller, "shares", None)       # (N, 2) for a walker
+    weights = np.array([1.0, 1.0, 0.15 ** 2])
+    force = np.zeros(6)
+    total = np.zeros(3)
+    t0 = time.perf_counter()
+    for k in range(ref.t.size):
+        tau = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
+        if walker:
+            pin.computeJointJacobians(model, data, ref.q[k])
+            pin.updateFramePlacements(model, data)
+            Js = [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[[0, 2, 4]]
+                  for f in feet]
+            A = np.hstack([J[:, :3].T for J in Js])
+            W = np.concatenate([s * weights for s in shares[k]])
+            w = W * (A.T @ np.linalg.solve((A * W) @ A.T, tau[:3]))
+            for i, J in enumerate(Js):
+                tau = tau - J.T @ w[3 * i:3 * i + 3]
+        ff = tau[va]
+        pd = kp * (ref.q[k, qa] - d.qpos[qa]) + kd * (ref.qd[k, va] - d.qvel[va])
+        if walker:          # torso pitch through the loaded hips, as the controller does
+            c = setup.controller
+            u = (c._torso.kp * (d.qpos[2] - ref.q[k, 2]) +
+                 c._torso.kd * (d.qvel[2] - ref.qd[k, 2]))
+            pd[list(c._hips)] += shares[k] * u
+        # the actuator is kp (ctrl - q) - kd qd: choose ctrl so it applies ff + pd
+        d.ctrl[:] = d.qpos[qa] + (ff + pd + kd * d.qvel[va]) / kp
+        mujoco.mj_step(m, d)
+        for i in range(d.ncon):
+            mujoco.mj_contactForce(m, d, i, force)
+            total += force[:3]
+    return time.perf_counter() - t0, d.qpos.copy()
+
+
+def ours(setup) -> tuple[float, np.ndarray]:
+    from cpgtool.plant.rollout import run_plant
+
+    t0 = time.perf_counter()
+    ro = run_plant(setup.controller, setup.controller.reference.t.size, setup.new_checks())
+    return time.perf_counter() - t0, ro.qpos[-1]
+
+
+def main():
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in ("iiwa_rehab", "biped_walk"):
+            run = Path(tmp) / name
+            simulate_file(EXPERIMENTS / f"{name}.toml", run)
+            t0 = time.perf_counter()
+            module, setup = prepare(run)
+            t_setup = time.perf_counter() - t0
+            model = _model(setup)
+            simulated = (setup.controller.reference.t.size - 1) * setup.plant.timestep
+            best = {}
+            for label, fn, args in (("cpgtool", ours, (setup,)),
+                                    ("naive", naive_rollout, (setup, model))):
+                times, final = [], None
+                for _ in range(3):
+                    wall, final = fn(*args)
+                    times.append(wall)
+                best[label] = (min(times), final)
+            gap = float(np.abs(best["cpgtool"][1] - best["naive"][1]).max())
+            for label in ("cpgtool", "naive"):
+                wall = best[label][0]
+                rows.append((name, label, simulated, wall, simulated / wall,
+                             t_setup if label == "cpgtool" else 0.0, gap))
+    print(f"closed loop at 1 kHz, {platform.processor() or platform.machine()}, "
+          f"MuJoCo {mujoco.__version__}")
+    print("| run | rollout | simulated (s) | wall (s) | real-time factor | setup (s) | "
+          "final state gap |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]:.0f} | {r[3]:.2f} | {r[4]:.0f}x | {r[5]:.1f} | "
+              f"{r[6]:.1e} |")
+
+
+def _model(setup):
+    from cpgtool.robots.shipped import load_model
+
+    return load_model(setup.result.schedule.library.robot)
+
+
+if __name__ == "__main__":
+    main()
