@@ -88,6 +88,16 @@ def ours(setup) -> tuple[float, np.ndarray]:
     return time.perf_counter() - t0, ro.qpos[-1]
 
 
+def end_to_end(run: Path) -> float:
+    """What ``cpgtool closed-loop --no-switches`` computes, without writing: read the run,
+    build the reference, plant and controller, simulate, evaluate."""
+    from cpgtool.runs.closed_loop import closed_loop
+
+    t0 = time.perf_counter()
+    closed_loop(run)
+    return time.perf_counter() - t0
+
+
 def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -108,18 +118,21 @@ def main():
                     times.append(wall)
                 best[label] = (min(times), final)
             gap = float(np.abs(best["cpgtool"][1] - best["naive"][1]).max())
+            whole = min(end_to_end(run) for _ in range(3))
             for label in ("cpgtool", "naive"):
                 wall = best[label][0]
                 rows.append((name, label, simulated, wall, simulated / wall,
                              t_setup if label == "cpgtool" else 0.0, gap))
+            rows.append((name, "cpgtool end to end (read, prepare, simulate, evaluate)",
+                         simulated, whole, simulated / whole, 0.0, 0.0))
     print(f"closed loop at 1 kHz, {platform.processor() or platform.machine()}, "
           f"MuJoCo {mujoco.__version__}")
     print("| run | rollout | simulated (s) | wall (s) | real-time factor | setup (s) | "
           "final state gap |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]:.0f} | {r[3]:.2f} | {r[4]:.0f}x | {r[5]:.1f} | "
-              f"{r[6]:.1e} |")
+        print(f"| {r[0]} | {r[1]} | {r[2]:.0f} | {r[3]:.2f} | {r[4]:.0f}x | "
+              f"{r[5]:.1f} | " + (f"{r[6]:.1e} |" if r[6] else "|"))
 
 
 def _model(setup):

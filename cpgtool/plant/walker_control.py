@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -98,29 +99,36 @@ class WalkerController:
         self._torso = torso
 
     def _feedforward(self, model, ref, half_length) -> np.ndarray:
-        N, nv = ref.t.size, model.nv
-        n_root = len(self.plant.root)
+        N = ref.t.size
         data = model.createData()
-        tau = np.empty((N, nv))
+        tau = np.empty((N, model.nv))
         for k in range(N):
             tau[k] = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
+        split = self._split_function(model, half_length).map(N)
+        joints, wrench = split(ref.q.T, tau.T, self.shares.T)
+        self.wrenches = np.asarray(wrench).T
+        return np.asarray(joints).T
+
+    def _split_function(self, model, half_length) -> ca.Function:
+        """(q, tau, shares) -> (joint torques, the feet's wrenches): the generalised forces
+        tau less the feet's planar ground wrenches (F_x, F_z, M_y at each foot frame) that
+        leave the root with no force, least squares weighted by the shares."""
+        n_root, feet = len(self.plant.root), list(self.plant.feet)
         kin = CasadiKinematics(model)
-        Js = []                     # per foot (N, 3, nv): rows F_x, F_z, M_y
-        for foot in self.plant.feet:
-            _, jac = kin.functions(foot)
-            J = np.asarray(jac.map(N)(ref.q.T)).reshape(6, N, nv).transpose(1, 0, 2)
-            Js.append(J[:, [0, 2, 4], :])
-        A = np.concatenate([J[:, :, :n_root].transpose(0, 2, 1) for J in Js], axis=2)
-        weights = np.array([1.0, 1.0, half_length ** 2])
-        W = np.concatenate([self.shares[:, i:i + 1] * weights for i in range(len(Js))],
-                           axis=1)
-        AWA = np.einsum("nij,nj,nkj->nik", A, W, A)
-        y = np.linalg.solve(AWA, tau[:, :n_root, None])[..., 0]
-        wrench = W * np.einsum("nji,nj->ni", A, y)
+        q = ca.SX.sym("q", model.nq)
+        tau = ca.SX.sym("tau", model.nv)
+        share = ca.SX.sym("share", len(feet))
+        Js = [kin.jacobian(q, foot)[[0, 2, 4], :] for foot in feet]
+        A = ca.horzcat(*[J[:, :n_root].T for J in Js])
+        W = ca.vertcat(*[share[i] * ca.DM([1.0, 1.0, half_length ** 2])
+                         for i in range(len(feet))])
+        AW = A * ca.repmat(W.T, n_root, 1)
+        wrench = W * (A.T @ ca.solve(AW @ A.T, tau[:n_root]))
+        rest = tau
         for i, J in enumerate(Js):
-            tau = tau - np.einsum("nrc,nr->nc", J, wrench[:, 3 * i:3 * i + 3])
-        self.wrenches = wrench
-        return tau[:, n_root:]
+            rest = rest - J.T @ wrench[3 * i:3 * i + 3]
+        return ca.Function("ground_wrench_split", [q, tau, share],
+                           [rest[n_root:], wrench])
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         return self.reference.q[k].copy(), self.reference.qd[k].copy()

@@ -200,8 +200,9 @@ class BipedModel:
 
     # -- numeric, along arrays of samples (N, 6) ------------------------------------------
     def _terms(self, q, qd, qdd, stance, x0) -> np.ndarray:
-        """(3, N): num, spin and den of :meth:`zmp_terms_expression` along samples."""
-        return np.asarray(self._zmp_terms[stance](q.T, qd.T, qdd.T, x0))
+        """(3, N): num, spin and den of :meth:`zmp_terms_expression` along samples (x0 one
+        number, or one per sample)."""
+        return np.asarray(self._zmp_terms[stance](q.T, qd.T, qdd.T, _row(x0)))
 
     def zmp_point_mass(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         return self.zmps(q, qd, qdd, stance, x0)[0]
@@ -225,9 +226,10 @@ class BipedModel:
         return res.reshape(3, n, 3).transpose(1, 0, 2)
 
     def frames(self, q, stance, x0=0.0) -> dict[str, np.ndarray]:
-        """Per frame name, an (N, 2) array of (x, z)."""
+        """Per frame name, an (N, 2) array of (x, z) (x0 one number, or one per sample)."""
         q = np.atleast_2d(q)
-        res = np.asarray(self._frames[stance].map(q.shape[0])(q.T, x0))
+        f = self._frames[stance]
+        res = np.asarray((f if q.shape[0] == 1 else f.map(q.shape[0]))(q.T, _row(x0)))
         k = len(self.frame_names)
         return {n: res[:, i::k].T for i, n in enumerate(self.frame_names)}
 
@@ -279,6 +281,12 @@ class BipedModel:
             f = np.linalg.solve(Jc[:, :3].T, tau[:3])
             out[k] = (tau - Jc.T @ f)[3:]
         return out
+
+
+def _row(x0):
+    """A stance position for CasADi: a number, or a 1 x N row of them."""
+    x0 = np.asarray(x0, dtype=float)
+    return float(x0) if x0.ndim == 0 else x0.reshape(1, -1)
 
 
 @functools.lru_cache(maxsize=1)

@@ -35,7 +35,7 @@ from cpgtool.runs.closed_loop_result import (
     verdict_line,
 )
 from cpgtool.runs.simulation import SimulationResult
-from cpgtool.runs.walking_view import WalkingView, view_of
+from cpgtool.runs.walking_view import WalkingView, view_of, walking_view
 
 FEET = ("foot1", "foot2")
 SOLE_POINTS = ("heel1", "toe1", "heel2", "toe2")
@@ -111,10 +111,12 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
     ref = clock.reference
     tr = result.trajectory
     view = view_of(ref.t, ref.q, ref.qd, ref.qdd, clock.phi, clock.segment, tr.segments,
-                   clock.blend_progress, tr.blends)
+                   clock.blend_progress, tr.blends, zmp=False)
+    # the load shares' zero moment point: the run's, on its grid, linearly interpolated
+    zmp = np.interp(ref.t, tr.t, walking_view(result).zmp_full)
     qp, vp, ap = bm.pinocchio_trajectory(ref.q, ref.qd, ref.qdd, view.stance, view.stance_x)
     reference = JointReference(ref.t, qp, vp, ap)
-    shares = load_shares(view.t, view.stance, view.double_support, view.zmp_full,
+    shares = load_shares(view.t, view.stance, view.double_support, zmp,
                          view.frames["ankle1"][:, 0], view.frames["ankle2"][:, 0],
                          settings.load_share_ramp)
     feet = {}

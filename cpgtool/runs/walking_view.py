@@ -112,7 +112,7 @@ def walking_view(result: SimulationResult) -> WalkingView:
 
 
 def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
-            blends=()) -> WalkingView:
+            blends=(), zmp: bool = True) -> WalkingView:
     """The view along samples; inside a blend into a posture (``blend_progress`` and the
     run's ``blends`` records) the source gait's rule holds while the gait still plays (before
     the blend's shape window), then its last stance foot stands alone until the blend ends."""
@@ -143,24 +143,32 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
         last = int(stance[idx[-1]])
     stance_x = np.empty(N)
     frames = {}
-    zmp = np.empty(N)
-    zmp_full = np.empty(N)
+    zmps = np.full(N, np.nan)
+    zmps_full = np.full(N, np.nan)
     runs = np.flatnonzero(np.diff(stance)) + 1
     bounds = np.r_[0, runs, N]
+    # the stance positions chain from run to run: only the first sample of each run is needed
     x0 = 0.0
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        s = int(stance[a])
         if a > 0:
             prev = int(stance[a - 1])
             seen = bm.frames(q[a:a + 1], prev, stance_x[a - 1])
-            x0 = float(seen[f"ankle{s}"][0, 0])
+            x0 = float(seen[f"ankle{int(stance[a])}"][0, 0])
         stance_x[a:b] = x0
-        fr = bm.frames(q[a:b], s, x0)
+    # then every sample of each stance foot at once
+    for s in (1, 2):
+        rows = np.flatnonzero(stance == s)
+        if rows.size == 0:
+            continue
+        fr = bm.frames(q[rows], s, stance_x[rows])
         for name, v in fr.items():
-            frames.setdefault(name, np.empty((N, 2)))[a:b] = v
-        zmp[a:b], zmp_full[a:b] = bm.zmps(q[a:b], qd[a:b], qdd[a:b], s, x0)
+            frames.setdefault(name, np.empty((N, 2)))[rows] = v
+        if zmp:
+            zmps[rows], zmps_full[rows] = bm.zmps(q[rows], qd[rows], qdd[rows], s,
+                                                  stance_x[rows])
     rear = np.where(ds, np.minimum(frames["heel1"][:, 0], frames["heel2"][:, 0]),
                     stance_x - g.heel)
     front = np.where(ds, np.maximum(frames["toe1"][:, 0], frames["toe2"][:, 0]),
                      stance_x + g.toe)
-    return WalkingView(t, stance, stance_x, ds, frames, zmp, rear, front, zmp_full, q, qd, qdd)
+    return WalkingView(t, stance, stance_x, ds, frames, zmps, rear, front, zmps_full, q, qd,
+                       qdd)
