@@ -276,6 +276,12 @@ def run(argv: Sequence[str] | None = None) -> int:
     except (KeyboardInterrupt, typer.Abort):
         status = EXIT_INTERRUPTED
     except Exception as err:  # the boundary: a bug, reported in one line
+        flag = _INTERRUPTED.get(None)
+        if flag is not None and flag.is_set():
+            # a Ctrl-C raised inside native code (CasADi's SWIG layer, pybind11) can surface
+            # as another exception type: it is still the interrupt
+            typer.echo("interrupted: nothing half-written is left", err=True)
+            return EXIT_INTERRUPTED
         if os.environ.get("CPGTOOL_DEBUG"):
             traceback.print_exc()
         typer.echo(f"error: internal error ({type(err).__name__}: {_one_line(err)[:300]}); "

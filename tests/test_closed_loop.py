@@ -90,6 +90,19 @@ def test_mujoco_model_agrees_with_pinocchio(name, plant, frames):
                                    atol=1e-9)
 
 
+@pytest.mark.parametrize("name", ["iiwa14", "biped7"])
+def test_every_link_is_a_physical_rigid_body(name):
+    """Principal moments positive and A + B >= C for every ordering (the iiwa link 3 erratum
+    of the spec broke this; MuJoCo refuses such a body)."""
+    model = pin.buildModelFromUrdf(str(urdf_path(name)))
+    for inertia in model.inertias[1:]:
+        if inertia.mass == 0:
+            continue
+        moments = np.linalg.eigvalsh(inertia.inertia)
+        assert moments.min() > 0
+        assert moments[0] + moments[1] >= moments[2] * (1 - 1e-12)
+
+
 def test_servo_actuator_applies_feedforward_plus_pd_and_inverse_dynamics_inverts_mujoco():
     """With ctrl = q + (tau + kd qd) / kp the actuator force is tau (the plant's servo
     convention), and tau = RNEA(q, qd, qdd) makes MuJoCo accelerate by qdd: the feedforward
@@ -391,3 +404,17 @@ def test_bad_plant_settings_are_one_line_errors(tmp_path, standing_run):
     assert "plant.kp" in cli.stderr and "short.toml" in cli.stderr
     assert len(cli.stderr.strip().splitlines()) == 1
     assert not (run / "closed_loop.csv").exists()
+
+
+def test_ctrl_c_stops_a_closed_loop_with_nothing_written(tmp_path, standing_run):
+    from test_house import _interrupt
+
+    text = (standing_run.parent / "stand.toml").read_text().replace("duration = 10.0",
+                                                                    "duration = 300.0")
+    run = _run(tmp_path, "long", text)
+    before = sorted(p.name for p in run.iterdir())
+    code, err, seconds = _interrupt(["closed-loop", run], tmp_path, 4.0)
+    assert code == 130, err
+    assert "interrupted" in err and seconds < 5.0
+    assert sorted(p.name for p in run.iterdir()) == before
+    assert not list(tmp_path.glob(".*staging*"))

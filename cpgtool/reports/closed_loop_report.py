@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from cpgtool.core.output_paths import check_output_folder
+from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
 from cpgtool.core.tables import write_table
 from cpgtool.figures.closed_loop import closed_loop_figures
 from cpgtool.runs.closed_loop import closed_loop, prepare, switch_survival
@@ -27,10 +27,10 @@ def closed_loop_report(run_dir: str | Path, out: str | Path | None = None, *,
     result = closed_loop(run_dir, progress=progress, prepared=prepared)
     table = switch_survival(run_dir, progress=progress, prepared=prepared) if switches \
         else None
-    out.mkdir(parents=True, exist_ok=True)
-    paths = result.write(out)
-    if table is not None:
-        paths.append(write_table(table, out / "closed_loop_switches.csv"))
     progress("figures: closed loop")
-    paths += closed_loop_figures(result, out)
-    return result, paths
+    with staged_folder(out) as stage:           # all files appear together, or none
+        paths = result.write(stage)
+        if table is not None:
+            paths.append(write_table(table, stage / "closed_loop_switches.csv"))
+        paths += closed_loop_figures(result, stage)
+    return result, moved(paths, stage, out)

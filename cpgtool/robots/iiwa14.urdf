@@ -3,7 +3,9 @@
      KUKA zero configuration (arm straight up), every link frame parallel to the base frame at
      q = 0, each joint frame on a point of its axis as listed in the spec. Position limits are the
      paper's (+-170/120 deg), velocity limits the CPG limit of the scenario (40 deg/s), efforts the
-     published torque limits. Inertias are principal, axes aligned with the base at q = 0. -->
+     published torque limits. Inertias are principal, axes aligned with the base at q = 0.
+     Link 3's transverse moments are 0.03 (the spec's erratum: 0.02, 0.02, 0.06 breaks the
+     triangle inequality A + B >= C of a rigid body, and MuJoCo refuses it). -->
 <robot name="iiwa14">
   <link name="iiwa_link_0"/>
   <joint name="A1" type="revolute">
