@@ -146,6 +146,21 @@ def test_resampled_reference_is_exact_on_quintics_and_twice_continuous():
         np.testing.assert_allclose(arr[on_grid], d, atol=1e-9)
 
 
+def _biped(duration: float, rest: str) -> str:
+    """A biped schedule: Table IV's gains, the walker's [plant] gains, then ``rest``."""
+    return f"""
+library = "{LIBS / 'biped.h5'}"
+duration = {duration}
+sample_rate = 200.0
+[cpg]
+B = 40.0
+K = 30.0
+D = 60.0
+gamma = 10.0
+{BIPED_PLANT}
+{rest}"""
+
+
 def _schedule(tmp_path: Path, name: str, text: str) -> Path:
     path = tmp_path / f"{name}.toml"
     path.write_text(text)
@@ -238,22 +253,13 @@ def test_a_non_finite_command_is_a_result_not_a_crash():
 
 @pytest.fixture(scope="module")
 def standing_run(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("stand"), "stand", f"""
-library = "{LIBS / 'biped.h5'}"
-duration = 10.0
-sample_rate = 200.0
-[cpg]
-B = 40.0
-K = 30.0
-D = 60.0
-gamma = 10.0
-{BIPED_PLANT}
+    return _run(tmp_path_factory.mktemp("stand"), "stand", _biped(10.0, """
 [initial]
 motion = "stand"
 [[segment]]
 start = 0.0
 motion = "stand"
-""")
+"""))
 
 
 def test_standing_biped_stays_still(standing_run):
@@ -298,19 +304,10 @@ def test_a_jump_is_reported_as_a_fall_not_a_crash(standing_run):
 @pytest.fixture(scope="module")
 def walk_run(tmp_path_factory):
     """Start walk_L50_T2 from its double-support posture, stop through stand at 7 s."""
-    return _run(tmp_path_factory.mktemp("walk"), "walk", f"""
-library = "{LIBS / 'biped.h5'}"
-duration = 13.0
-sample_rate = 200.0
+    return _run(tmp_path_factory.mktemp("walk"), "walk", _biped(13.0, """
 [switching]
 blend = 3.0
 align = true
-[cpg]
-B = 40.0
-K = 30.0
-D = 60.0
-gamma = 10.0
-{BIPED_PLANT}
 [initial]
 motion = "walk_L50_T2"
 phase = 0.0
@@ -322,7 +319,7 @@ align = false
 start = 7.0
 motion = "stand"
 blend = 5.0
-""")
+"""))
 
 
 def test_walker_feedforward_and_load_shares(walk_run):
@@ -360,22 +357,13 @@ def test_biped_walks_starts_and_stops_in_closed_loop(walk_run, tmp_path):
 
 
 def test_an_instantaneous_start_falls_short_with_exit_status_1(tmp_path):
-    run = _run(tmp_path, "kick", f"""
-library = "{LIBS / 'biped.h5'}"
-duration = 4.0
-sample_rate = 200.0
-[cpg]
-B = 40.0
-K = 30.0
-D = 60.0
-gamma = 10.0
-{BIPED_PLANT}
+    run = _run(tmp_path, "kick", _biped(4.0, """
 [initial]
 motion = "stand"
 [[segment]]
 start = 0.0
 motion = "walk_L80_T1.7"
-""")
+"""))
     cli = invoke("--quiet", "closed-loop", run, "--out", tmp_path / "o")
     assert cli.exit_code == 1, cli.stderr
     assert cli.stdout.strip().splitlines()[-1].startswith("closed loop: falls short (")

@@ -18,6 +18,7 @@ from cpgtool.plant.settings import PlantSettings
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import load_model, urdf_path
 from cpgtool.runs.closed_loop_result import (
+    Actuation,
     ClosedLoopResult,
     ControllerClock,
     segment_windows,
@@ -66,21 +67,14 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
     p_sim = np.asarray(fk.map(n)(ro.qpos.T)[0]).T if n else np.empty((0, 3))
     p_ref = np.asarray(fk.map(n)(ref.q[rows].T)[0]).T if n else np.empty((0, 3))
     flange = np.linalg.norm(p_sim - p_ref, axis=1)
-    joint_err = ro.qpos - ref.q[rows]
-    limit = s.plant.effort_limit
-    ratio = np.abs(ro.force) / limit
-    saturated = np.any(np.abs(ro.demand) > limit * (1 + 1e-9), axis=1)
-    names = s.plant.actuated
+    act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, ro.qpos - ref.q[rows])
+    names = act.names
     seg_names = np.array([seg.motion.name for seg in s.result.trajectory.segments])
     cols = {"t": ro.t, "segment": s.clock.segment[rows],
             "motion": seg_names[s.clock.segment[rows]],
             "flange_error_m": flange}
-    for j, name in enumerate(names):
-        cols[f"{name}_error_rad"] = joint_err[:, j]
-    for j, name in enumerate(names):
-        cols[f"{name}_torque_Nm"] = ro.force[:, j]
-    cols["peak_torque_ratio"] = ratio.max(axis=1) if n else np.empty(0)
-    cols["saturated"] = saturated.astype(int)
+    cols.update(act.error_columns())
+    cols.update(act.torque_columns())
     table = pd.DataFrame(cols)
     lines = []
     end = ro.t[-1] if n else 0.0
@@ -90,20 +84,12 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
             continue
         row = dict(w)
         row["max_flange_error_mm"] = 1e3 * float(flange[r].max())
-        row["max_joint_error_rad"] = float(np.abs(joint_err[r]).max())
-        row["peak_torque_ratio"] = float(ratio[r].max())
-        row["saturated_samples"] = int(saturated[r].sum())
+        row.update(act.window(r))
         lines.append(row)
     summary = pd.DataFrame(lines)
-    peak = ratio.max(axis=0) if n else np.zeros(len(names))
+    peak = act.peak_ratio
     headline = {"max_flange_error_mm": 1e3 * float(flange.max()) if n else float("nan"),
-                "max_joint_error_rad": float(np.abs(joint_err).max()) if n else float("nan"),
-                "saturated_samples": int(saturated.sum()),
-                "peak_torque_ratio": {nm: round(float(p), 4) for nm, p in
-                                      zip(names, peak, strict=True)},
-                "peak_torque_Nm": {nm: round(float(p), 1) for nm, p in
-                                   zip(names, np.abs(ro.force).max(axis=0) if n else
-                                       np.zeros(len(names)), strict=True)}}
+                **act.headline()}
     holds = (ro.completed and headline["max_flange_error_mm"] <= 1e3 *
              s.settings.max_flange_error and headline["saturated_samples"] == 0)
     parts = [f"max flange error {headline['max_flange_error_mm']:.4f} mm "
@@ -113,5 +99,5 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
                                                 zip(names, peak, strict=True))]
     verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)
     return ClosedLoopResult("arm", s.result, s.settings, ro, table, summary, headline, holds,
-                            verdict, {"flange": flange, "ratio": ratio,
-                                      "limit": limit, "names": names})
+                            verdict, {"flange": flange, "ratio": act.ratio,
+                                      "limit": act.limit, "names": names})

@@ -113,3 +113,44 @@ def verdict_line(holds: bool, parts: list[str], failure: str | None,
     if failure:
         parts = [f"{failure} at {when:.3f} s", *parts]
     return f"{head} ({'; '.join(parts)})"
+
+
+class Actuation:
+    """What every robot's closed loop reports about its joints: tracking error, torque
+    against the effort limits, saturation (asked for more than a limit)."""
+
+    def __init__(self, ro: Rollout, names: tuple[str, ...], limit: np.ndarray,
+                 joint_error: np.ndarray):
+        self.names, self.limit, self.error, self.force = names, limit, joint_error, ro.force
+        self.ratio = np.abs(ro.force) / limit
+        self.saturated = np.any(np.abs(ro.demand) > limit * (1 + 1e-9), axis=1)
+
+    def error_columns(self) -> dict:
+        return {f"{name}_error_rad": self.error[:, j] for j, name in enumerate(self.names)}
+
+    def torque_columns(self) -> dict:
+        cols = {f"{name}_torque_Nm": self.force[:, j] for j, name in enumerate(self.names)}
+        cols["peak_torque_ratio"] = self.ratio.max(axis=1) if self.ratio.size else \
+            np.empty(0)
+        cols["saturated"] = self.saturated.astype(int)
+        return cols
+
+    def window(self, rows: np.ndarray) -> dict:
+        """The summary columns over the samples ``rows`` (a boolean mask)."""
+        return {"max_joint_error_rad": float(np.abs(self.error[rows]).max()),
+                "peak_torque_ratio": float(self.ratio[rows].max()),
+                "saturated_samples": int(self.saturated[rows].sum())}
+
+    @property
+    def peak_ratio(self) -> np.ndarray:
+        return self.ratio.max(axis=0) if self.ratio.size else np.zeros(len(self.names))
+
+    def headline(self) -> dict:
+        n = self.error.shape[0]
+        peak_force = np.abs(self.force).max(axis=0) if n else np.zeros(len(self.names))
+        return {"max_joint_error_rad": float(np.abs(self.error).max()) if n else float("nan"),
+                "saturated_samples": int(self.saturated.sum()),
+                "peak_torque_ratio": {nm: round(float(p), 4) for nm, p in
+                                      zip(self.names, self.peak_ratio, strict=True)},
+                "peak_torque_Nm": {nm: round(float(p), 1) for nm, p in
+                                   zip(self.names, peak_force, strict=True)}}

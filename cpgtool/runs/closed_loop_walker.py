@@ -29,6 +29,7 @@ from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.closed_loop_result import (
     CONTACT_FORCE,
+    Actuation,
     ClosedLoopResult,
     ControllerClock,
     segment_windows,
@@ -187,21 +188,17 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
         per, so_far[:, f] = step_slips(ro.t, down[:, f], heel_x[:, f], toe_x[:, f])
         slips += [(f + 1, *p) for p in per]
     ja = s.plant.qpos_index
-    joint_err = ro.qpos[:, ja] - ref.q[rows][:, ja]
-    limit = s.plant.effort_limit
-    ratio = np.abs(ro.force) / limit
-    saturated = np.any(np.abs(ro.demand) > limit * (1 + 1e-9), axis=1)
-    names = s.plant.actuated
+    act = Actuation(ro, s.plant.actuated, s.plant.effort_limit,
+                    ro.qpos[:, ja] - ref.q[rows][:, ja])
     seg_names = np.array([seg.motion.name for seg in s.result.trajectory.segments])
     cols = {"t": ro.t, "segment": s.clock.segment[rows],
             "motion": seg_names[s.clock.segment[rows]]}
     for j, label in enumerate(("base_x_m", "base_z_m", "base_pitch_rad")):
         cols[label] = ro.qpos[:, j]
         cols[label.replace("base", "ref_base")] = ref.q[rows, j]
-    for j, name in enumerate(names):
-        cols[f"{name}_error_rad"] = joint_err[:, j]
-    for j, name in enumerate(names):
-        cols[f"{name}_torque_Nm"] = ro.force[:, j]
+    cols.update(act.error_columns())
+    torque = act.torque_columns()
+    cols.update({k: v for k, v in torque.items() if k.endswith("_torque_Nm")})
     for f in (0, 1):
         cols[f"foot{f + 1}_normal_force_N"] = fz[:, f]
         cols[f"foot{f + 1}_x_force_N"] = fx[:, f]
@@ -211,8 +208,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     cols["cop_margin_m"] = margin
     for f in (0, 1):
         cols[f"foot{f + 1}_slip_m"] = so_far[:, f]
-    cols["peak_torque_ratio"] = ratio.max(axis=1) if n else np.empty(0)
-    cols["saturated"] = saturated.astype(int)
+    cols.update({k: v for k, v in torque.items() if not k.endswith("_torque_Nm")})
     table = pd.DataFrame(cols)
 
     dist_sim = float(ro.qpos[-1, 0] - ro.qpos[0, 0]) if n else 0.0
@@ -224,7 +220,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
         if not r.any():
             continue
         row = dict(w)
-        row["max_joint_error_rad"] = float(np.abs(joint_err[r]).max())
+        row.update(act.window(r))
         row["min_cop_margin_cm"] = 100 * _nanmin(margin[r])
         row["cop_inside_fraction"] = float(inside[r].mean())
         steps = [p[3] for p in slips if w["start_s"] <= p[1] < w["end_s"]]
@@ -232,13 +228,10 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
         idx = np.flatnonzero(r)
         row["walked_m"] = float(ro.qpos[idx[-1], 0] - ro.qpos[idx[0], 0])
         row["reference_walked_m"] = float(ref.q[rows[idx[-1]], 0] - ref.q[rows[idx[0]], 0])
-        row["peak_torque_ratio"] = float(ratio[r].max())
-        row["saturated_samples"] = int(saturated[r].sum())
         lines.append(row)
     summary = pd.DataFrame(lines)
     max_slip = max((p[3] for p in slips), default=0.0)
     rel = abs(dist_sim - full_ref) / abs(full_ref) if abs(full_ref) > 0.1 else 0.0
-    peak = ratio.max(axis=0) if n else np.zeros(len(names))
     headline = {"fell": ro.failure is not None, "failure": ro.failure,
                 "failure_time_s": ro.failure_time,
                 "cop_inside_fraction": float(inside.mean()) if n else 0.0,
@@ -246,13 +239,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
                 "max_slip_per_step_mm": 1e3 * max_slip, "steps": len(slips),
                 "walked_m": dist_sim, "reference_walked_m": full_ref,
                 "reference_walked_until_stop_m": dist_ref, "distance_error": rel,
-                "max_joint_error_rad": float(np.abs(joint_err).max()) if n else float("nan"),
-                "saturated_samples": int(saturated.sum()),
-                "peak_torque_ratio": {nm: round(float(p), 4) for nm, p in
-                                      zip(names, peak, strict=True)},
-                "peak_torque_Nm": {nm: round(float(p), 1) for nm, p in
-                                   zip(names, np.abs(ro.force).max(axis=0) if n else
-                                       np.zeros(len(names)), strict=True)}}
+                **act.headline()}
     st = s.settings
     holds = (ro.completed and headline["cop_inside_fraction"] >= st.min_cop_inside and
              max_slip < st.max_slip and rel <= st.distance_tolerance)
@@ -262,8 +249,9 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
              f"walked {dist_sim:.3f} m of {full_ref:.3f} m ({rel:.1%} off, limit "
              f"{st.distance_tolerance:.0%})"]
     verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)
-    extras = {"cop": cop, "rear": rear, "front": front, "margin": margin, "ratio": ratio,
-              "sole": sole, "names": names, "limit": limit, "reference": ref.q}
+    extras = {"cop": cop, "rear": rear, "front": front, "margin": margin,
+              "ratio": act.ratio, "sole": sole, "names": act.names, "limit": act.limit,
+              "reference": ref.q}
     return ClosedLoopResult("walker", s.result, s.settings, ro, table, summary, headline,
                             holds, verdict, extras)
 
