@@ -202,6 +202,31 @@ def closed_loop_cmd(
     raise typer.Exit(EXIT_OK if result.holds else EXIT_CHECK_FAILED)
 
 
+export_app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+                         help="Export a run or a library for a robot's controller.")
+app.add_typer(export_app, name="export")
+
+
+@export_app.command("ros2")
+def export_ros2_cmd(
+    ctx: typer.Context,
+    run: Annotated[Path, typer.Argument(help="a run folder written by cpgtool simulate")],
+    out: Annotated[Path, typer.Option(help="the YAML file to write")],
+    chunk: Annotated[float | None, typer.Option(
+        help="split into messages of this many seconds for streaming")] = None,
+):
+    """A run as trajectory_msgs/JointTrajectory YAML (URDF joint names; positions, velocities
+    and accelerations per point), one message or one per chunk.
+
+    Example: cpgtool export ros2 results/iiwa_rehab --out iiwa_rehab.yaml --chunk 1.0"""
+    from cpgtool.core.output_paths import check_output_file
+    from cpgtool.runs.ros2_trajectory import export_ros2
+    from cpgtool.runs.simulation import load_result
+
+    check_output_file(out)
+    _say(ctx, f"wrote {export_ros2(load_result(run), out, chunk)}")
+
+
 @app.command()
 def reproduce(
     ctx: typer.Context,
