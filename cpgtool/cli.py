@@ -227,6 +227,35 @@ def export_ros2_cmd(
     _say(ctx, f"wrote {export_ros2(load_result(run), out, chunk)}")
 
 
+@export_app.command("c")
+def export_c_cmd(
+    ctx: typer.Context,
+    library: Annotated[Path, typer.Argument(help="motion library (HDF5)")],
+    out: Annotated[Path, typer.Option(help="output folder")],
+    motion: Annotated[list[str] | None, typer.Option(
+        help="a motion to export (repeat; default: all)")] = None,
+    schedule: Annotated[Path | None, typer.Option(
+        help="take the gains of the example from this schedule's [cpg] table")] = None,
+):
+    """The online generator as standalone C99: cpg.h, cpg.c (generated from the model),
+    example.c and README.md. Build: cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm
+
+    Example: cpgtool export c libraries/iiwa.h5 --out cpg_iiwa --motion horizontal_circle"""
+    from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
+    from cpgtool.library.c_export import export_c
+    from cpgtool.library.store import MotionLibrary
+    from cpgtool.runs.schedule import Schedule
+
+    out = check_output_folder(out)
+    lib = MotionLibrary.load(library)
+    gains = Schedule.load(schedule, library=lib).gains if schedule else None
+    with staged_folder(out) as stage:
+        paths = export_c(lib, stage, motions=motion or None, gains=gains,
+                         library_path=library, progress=_progress(ctx))
+    for p in moved(paths, stage, out):
+        _say(ctx, f"wrote {p}")
+
+
 @app.command()
 def reproduce(
     ctx: typer.Context,

@@ -121,3 +121,130 @@ def test_export_refuses_bad_options_in_one_line(arm_run, tmp_path):
         assert not (tmp_path / "x.yaml").exists()
     cli = invoke("export", "ros2", tmp_path, "--out", tmp_path / "x.yaml")
     assert cli.exit_code == 2 and "not a run folder" in cli.stderr
+
+
+# -- export c ----------------------------------------------------------------------------------
+
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
+
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "cpg.h"
+/* driver SCRIPT: 1 = a blended and an instantaneous switch, 2 = from just inside a bound */
+int main(int argc, char **argv)
+{
+    cpg_t c;
+    double y[CPG_JOINTS], yd[CPG_JOINTS], ydd[CPG_JOINTS], y0[CPG_JOINTS], v0[CPG_JOINTS];
+    const double dt = 0.001;
+    long k, n;
+    int j, script;
+    if (argc < 2) return 2;
+    script = atoi(argv[1]);
+    if (script == 1) {
+        cpg_init(&c, 0, 0.0, 0.0);
+        n = 14000;
+    } else {
+        for (j = 0; j < CPG_JOINTS; ++j) { y0[j] = atof(argv[2 + j]); v0[j] = 0.0; }
+        if (cpg_init_state(&c, 0, 0.0, y0, v0, 0.0) != CPG_OK) return 3;
+        n = 2000;
+    }
+    for (k = 0; k < n; ++k) {
+        if (script == 1 && k == 2000) cpg_switch(&c, 1, 0.0, 5.0);
+        if (script == 1 && k == 9000) cpg_switch(&c, 2, 0.0, 0.0);
+        if (cpg_step(&c, dt, y, yd, ydd) != CPG_OK) return 1;
+        for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", y[j]);
+        for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", yd[j]);
+        for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g%s", ydd[j], j + 1 < CPG_JOINTS ? "," : "\n");
+    }
+    fprintf(stderr, "%ld %ld\n", c.rk4_rejected, c.substeps);
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def c_build(tmp_path_factory):
+    import shutil
+    import subprocess
+
+    cc = shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    out = tmp_path_factory.mktemp("cexport") / "cpg"
+    cli = invoke("--quiet", "export", "c", LIBS / "iiwa.h5", "--out", out)
+    assert cli.exit_code == 0, cli.stderr
+    (out / "driver.c").write_text(DRIVER)
+    for src in ("cpg.c", "example.c", "driver.c"):
+        subprocess.run([cc, *CFLAGS, "-c", src, "-o", src[:-2] + ".o"], cwd=out, check=True,
+                       capture_output=True, text=True)
+    for prog in ("example", "driver"):
+        subprocess.run([cc, f"{prog}.o", "cpg.o", "-lm", "-o", prog], cwd=out, check=True)
+    return out
+
+
+def _c_rows(build, *args) -> tuple[np.ndarray, str]:
+    import subprocess
+
+    proc = subprocess.run([str(build / args[0]), *map(str, args[1:])], capture_output=True,
+                          text=True, check=True)
+    return np.loadtxt(proc.stdout.splitlines(), delimiter=","), proc.stderr
+
+
+def _python_rows(cpg, steps, dt=0.001, switches=None):
+    rows = []
+    for k in range(steps):
+        if switches and k in switches:
+            cpg.switch(*switches[k][:2], blend=switches[k][2])
+        rows.append(np.concatenate(cpg.step(dt, acceleration=True)))
+    return np.array(rows)
+
+
+def test_exported_c_builds_warning_free_and_matches_the_online_generator(c_build):
+    """``example SECONDS DT`` (the README's build: C99, -Wall -Wextra -Werror) against
+    OnlineCPG from rest at the first motion's phase-0 position, default gains: 1e-9 rad."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.online import OnlineCPG
+    from cpgtool.library.store import MotionLibrary
+
+    assert "cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm" in (
+        c_build / "README.md").read_text()
+    rows, _ = _c_rows(c_build, "example", 10, 0.001)
+    lib = MotionLibrary.load(LIBS / "iiwa.h5")
+    cpg = OnlineCPG(lib.limits, Gains(15.0, 10.0, 25.0, 10.0, n=7), lib[lib.names[0]])
+    ref = _python_rows(cpg, 10000)
+    np.testing.assert_allclose(rows[:, 0], 0.001 * np.arange(1, 10001), atol=1e-12)
+    assert np.abs(rows[:, 1:] - ref).max() < 1e-9
+
+
+def test_exported_c_switches_and_guards_like_the_online_generator(c_build):
+    """A 5 s blended switch and an instantaneous one, and a start 1e-9 rad inside a bound
+    (RK4 refused, ROS2 substeps): the C code follows OnlineCPG to 1e-9 rad."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.online import OnlineCPG
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(LIBS / "iiwa.h5")
+    gains = Gains(15.0, 10.0, 25.0, 10.0, n=7)
+    m = [lib[name] for name in lib.names]
+    rows, _ = _c_rows(c_build, "driver", 1)
+    ref = _python_rows(OnlineCPG(lib.limits, gains, m[0]), 14000,
+                       switches={2000: (m[1], None, 5.0), 9000: (m[2], None, 0.0)})
+    assert np.abs(rows - ref).max() < 1e-9
+    y0 = m[0].evaluate([0.0])[0][0]
+    y0[1] = lib.limits.upper[1] - 1e-9
+    rows, stats = _c_rows(c_build, "driver", 2, *y0)
+    cpg = OnlineCPG(lib.limits, gains, m[0], y0=y0)
+    ref = _python_rows(cpg, 2000)
+    assert np.abs(rows - ref).max() < 1e-9
+    rejected, substeps = map(int, stats.split())
+    assert rejected == cpg.stats["rk4_rejected"] > 0 and substeps == cpg.stats["substeps"]
+    assert np.all(rows[:, :7] < lib.limits.upper) and np.all(rows[:, :7] > lib.limits.lower)
+
+
+def test_export_c_refuses_bad_input_in_one_line(tmp_path):
+    cli = invoke("export", "c", LIBS / "iiwa.h5", "--out", tmp_path / "o", "--motion", "nope")
+    assert cli.exit_code == 2 and "--motion" in cli.stderr and "nope" in cli.stderr
+    assert not (tmp_path / "o").exists()
+    cli = invoke("export", "c", tmp_path / "none.h5", "--out", tmp_path / "o")
+    assert cli.exit_code == 2 and len(cli.stderr.strip().splitlines()) == 1
