@@ -15,9 +15,9 @@ from cpgtool import CpgtoolError, check_motion
 from cpgtool.core.fields import Fields
 from cpgtool.core.hdf5_integrity import seal
 from cpgtool.core.input_files import read_toml
-from cpgtool.library.arm_circles import Circle
 from cpgtool.library.build import build_library_file
 from cpgtool.library.store import MotionLibrary
+from cpgtool.library.task_paths import path_from_entry
 from cpgtool.robots.shipped import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,9 +40,7 @@ def recipe():
 def circle_of(recipe, name):
     for m in recipe.tables("motion"):
         if m.string("name") == name:
-            return Circle(name, tuple(m.vector("center", 3)), tuple(m.vector("normal", 3)),
-                          tuple(m.vector("start", 3)), m.number("radius"),
-                          m.number("nominal_period"))
+            return path_from_entry(m)
     raise KeyError(name)
 
 
@@ -84,7 +82,7 @@ def test_circles_tracked_within_half_a_millimetre_and_degree(lib, recipe, name, 
         d = p - c
         # distance to the circle: out-of-plane part and in-plane radial part
         out_of_plane = d @ n
-        radial = np.linalg.norm(d - out_of_plane * n) - circle.radius
+        radial = np.linalg.norm(d - out_of_plane * n) - circle.spec["radius"]
         assert np.hypot(out_of_plane, radial) < 0.5e-3
         angle = np.degrees(np.arccos(np.clip((np.trace(R_des.T @ R) - 1) / 2, -1, 1)))
         assert angle < 0.5

@@ -53,10 +53,8 @@ def flange_positions(model: pin.Model, frame: str, q: np.ndarray) -> np.ndarray:
 def task_frame_figure(result: SimulationResult, stem, frame: str):
     """Fig. 8: the path of ``frame`` in Cartesian space per interval, with the previous and new
     desired paths."""
-    from cpgtool.robots.shipped import load_model
-
     lib = result.schedule.library
-    model = load_model(lib.robot)
+    model = lib.robot_model()
     segs = result.trajectory.segments
     path = flange_positions(model, frame, result.y)
 

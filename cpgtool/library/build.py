@@ -12,9 +12,10 @@ from cpgtool.library.store import MotionLibrary
 
 
 def _builders() -> dict[str, Callable]:
-    from cpgtool.library.arm_circles import build_arm_circle_library
+    from cpgtool.library.arm_paths import build_arm_path_library
     from cpgtool.library.biped_gait_library import build_biped_gait_library
-    return {"arm_circles": build_arm_circle_library, "biped_gaits": build_biped_gait_library}
+    return {"arm_paths": build_arm_path_library, "arm_circles": build_arm_path_library,
+            "biped_gaits": build_biped_gait_library}
 
 
 def build_library(recipe_path: str | Path, progress: Callable[[str], None] = print

@@ -90,6 +90,15 @@ class MotionLibrary:
         self.preview_error: dict[str, float] = {}
 
     # -- access -------------------------------------------------------------------------
+    def robot_model(self):
+        """The pinocchio model of the library's robot, reduced to the library's joints as
+        its recipe chose them (the other URDF joints held where the recipe held them)."""
+        from cpgtool.robots.shipped import load_model
+
+        joints = self.metadata.get("urdf_joints")
+        return load_model(self.robot, joints=joints,
+                          held=self.metadata.get("held_joints") if joints else None)
+
     @property
     def names(self) -> list[str]:
         return list(self._motions)

@@ -50,7 +50,8 @@ def arm_task_figures(result: SimulationResult, out: Path, progress) -> list[Path
 
 
 #: the figure set of a library, keyed by the builder its metadata records
-FIGURE_SETS = {"arm_circles": arm_task_figures, "biped_gaits": biped_figures}
+FIGURE_SETS = {"arm_paths": arm_task_figures, "arm_circles": arm_task_figures,
+               "biped_gaits": biped_figures}
 
 
 def report(run_dir: str | Path, out: str | Path | None = None,

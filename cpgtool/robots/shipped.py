@@ -1,22 +1,85 @@
-"""Robot models shipped with cpgtool, as pinocchio models built from the URDFs in this folder."""
+"""Robot models as pinocchio models built from URDFs: the two shipped with cpgtool (by name),
+or any URDF file (by path), optionally reduced to some of its joints with the others held."""
 
 from __future__ import annotations
 
+import hashlib
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
 
-
-def urdf_path(name: str) -> Path:
-    path = resources.files("cpgtool.robots") / f"{name}.urdf"
-    if not path.is_file():
-        raise CpgtoolError(f"unknown robot {name!r}", field="robot")
-    return Path(str(path))
+SHIPPED = ("iiwa14", "biped7")
 
 
-def load_model(name: str) -> pin.Model:
-    """The pinocchio model of a shipped robot (e.g. ``"iiwa14"``)."""
-    return pin.buildModelFromUrdf(str(urdf_path(name)))
+def urdf_path(robot: str, base: str | Path | None = None) -> Path:
+    """The URDF of ``robot``: a shipped name (``iiwa14``, ``biped7``), or a path to a
+    ``.urdf`` file, absolute or relative to ``base`` (a recipe's folder)."""
+    if robot in SHIPPED:
+        return Path(str(resources.files("cpgtool.robots") / f"{robot}.urdf"))
+    path = Path(robot).expanduser()
+    if not path.is_absolute() and base is not None:
+        path = Path(base) / path
+    if path.suffix.lower() != ".urdf" or not path.is_file():
+        raise CpgtoolError(f"unknown robot {robot!r}: a shipped name ({', '.join(SHIPPED)}) "
+                           "or the path of a .urdf file", field="robot")
+    return path.resolve()
+
+
+def urdf_digest(robot: str, base: str | Path | None = None) -> str:
+    return hashlib.sha256(urdf_path(robot, base).read_bytes()).hexdigest()
+
+
+def load_model(robot: str, base: str | Path | None = None, *,
+               joints: Sequence[str] | None = None,
+               held: Mapping[str, float] | None = None) -> pin.Model:
+    """The pinocchio model of ``robot`` (see :func:`urdf_path`). With ``joints``, the model
+    reduced to those joints (in their URDF order), every other joint held at ``held`` (rad or
+    m; 0 where not given)."""
+    path = urdf_path(robot, base)
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+    except (RuntimeError, ValueError) as err:
+        raise CpgtoolError(f"pinocchio cannot read {path} ({' '.join(str(err).split())})",
+                           field="robot") from None
+    if joints is None:
+        return model
+    names = list(model.names[1:])
+    unknown = [j for j in joints if j not in names]
+    if unknown:
+        raise CpgtoolError(f"no joint {unknown[0]!r} in {path.name} (it has "
+                           f"{', '.join(names)})", field="joints.names")
+    held = dict(held or {})
+    stray = [j for j in held if j not in names or j in joints]
+    if stray:
+        raise CpgtoolError(f"{stray[0]!r} is not a held joint of {path.name} (held joints are "
+                           "the URDF joints not in joints.names)", field="joints.hold")
+    q = pin.neutral(model)
+    locked = []
+    for name in names:
+        if name in joints:
+            continue
+        jid = model.getJointId(name)
+        jm = model.joints[jid]
+        if jm.nq != 1:
+            raise CpgtoolError(f"joint {name!r} has {jm.nq} coordinates; only one-dof joints "
+                               "can be held", field="joints.hold")
+        q[jm.idx_q] = float(held.get(name, 0.0))
+        locked.append(jid)
+    reduced = pin.buildReducedModel(model, locked, q)
+    if list(reduced.names[1:]) != [n for n in names if n in joints]:
+        raise CpgtoolError("joints.names must list joints in their URDF order: "
+                           f"{', '.join(n for n in names if n in joints)}",
+                           field="joints.names")
+    return reduced
+
+
+def model_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, velocity) of a model's joints, from its URDF."""
+    return (np.array(model.lowerPositionLimit, dtype=float),
+            np.array(model.upperPositionLimit, dtype=float),
+            np.array(model.velocityLimit, dtype=float))

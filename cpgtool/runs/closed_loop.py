@@ -32,7 +32,8 @@ from cpgtool.runs.simulation import load_result
 
 #: the closed loop of a library, keyed by the builder its metadata records (any other: an arm
 #: whose library joints are its URDF joints)
-KINDS = {"arm_circles": closed_loop_arm, "biped_gaits": closed_loop_walker}
+KINDS = {"arm_paths": closed_loop_arm, "arm_circles": closed_loop_arm,
+         "biped_gaits": closed_loop_walker}
 
 def prepare(run_dir: str | Path, engine: str | None = None):
     """(module, setup): the run read back and its plant, controller and reference built."""

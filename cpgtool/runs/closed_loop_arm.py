@@ -48,8 +48,9 @@ def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
     model = load_model(lib.robot)
     names = list(model.names[1:])
     if list(lib.joint_names) != names:
-        raise CpgtoolError(f"the library's joints {lib.joint_names} are not the joints of "
-                           f"{lib.robot}'s URDF {names}", field="robot")
+        raise CpgtoolError(f"the library's joints {lib.joint_names} are not all the joints "
+                           f"of its URDF {names}: the plant holds no joints yet",
+                           field="robot")
     frame = str(lib.metadata.get("frame", model.frames[-1].name))
     clock = ControllerClock.of(result, settings.timestep)
     g = ServoGains.from_settings(settings, model, clock.reference.q[0], np.arange(model.nv))

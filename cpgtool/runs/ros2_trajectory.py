@@ -26,7 +26,6 @@ from cpgtool.core.atomic_files import write_text
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.mujoco_model import planar_root
 from cpgtool.robots.biped_model import biped_model
-from cpgtool.robots.shipped import load_model
 from cpgtool.runs.simulation import SimulationResult
 from cpgtool.runs.walking_view import walking_view
 
@@ -57,7 +56,7 @@ def urdf_joint_samples(result: SimulationResult) -> JointSamples:
         n_root = len(planar_root(bm.model))
         names = tuple(bm.model.names[1 + n_root:])
         return JointSamples(names, tr.t, qp[:, n_root:], vp[:, n_root:], ap[:, n_root:])
-    model = load_model(lib.robot)
+    model = lib.robot_model()
     names = tuple(model.names[1:])
     if tuple(lib.joint_names) != names:
         raise CpgtoolError(f"the library's joints {list(lib.joint_names)} are not the joints "

@@ -1,0 +1,364 @@
+"""Task-space paths of any serial arm, by inverse kinematics with IPOPT (casadi.nlpsol):
+the ``arm_paths`` builder (``arm_circles`` is the same builder under its first name).
+
+For each closed path (:mod:`cpgtool.library.task_paths`), the joint path is found as one NLP
+over N samples around it: the frame's position at every sample equals the path point and,
+unless the orientation is ``"free"``, its orientation the fixed tool orientation (equality
+constraints); every joint stays inside its limits by a margin (bounds); the redundancy is
+resolved by minimising the distance to the posture at the path's centre plus the joint motion
+between consecutive samples (least joint motion, closed loop). The samples are then fitted by
+a truncated Fourier series; the *series* is what the library stores and what
+:func:`verify_pose_tracking` checks with pinocchio on a dense grid, refusing a path the series
+misses by more than ``path_tolerance_mm``. Recorded joint motions (``joint_samples``) are fitted
+directly (:mod:`cpgtool.library.recorded_motion`). The robot is a shipped name or any URDF,
+reduced to ``[joints] names`` (the others held); limits come from the URDF unless the recipe
+overrides them (``docs/recipe_format.md``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.motion import Motion
+from cpgtool.library.task_paths import PATHS, TaskPath, path_from_entry
+from cpgtool.robots.kinematics import CasadiKinematics
+
+
+def rotation_error(R_des, R):
+    """Three independent components of the orientation error, zero iff R = R_des for angles
+    under pi (the pi branch is excluded by a separate trace inequality)."""
+    E = R_des.T @ R - R.T @ R_des
+    return 0.5 * ca.vertcat(E[2, 1], E[0, 2], E[1, 0])
+
+
+class ArmInverseKinematics:
+    """IPOPT problems on one arm frame, with the arm's joint limits less a margin."""
+
+    def __init__(self, model: pin.Model, frame: str, lower, upper, *, margin: float,
+                 orientation: np.ndarray | None, reference: np.ndarray, samples: int = 128,
+                 harmonics: int = 8, smoothness: float = 1.0, tol: float = 1e-10):
+        """``orientation`` None: the frame's position only (an arm with fewer than six
+        joints, or a task that does not care)."""
+        self.model, self.frame = model, frame
+        self.kin = CasadiKinematics(model)
+        self.fk, _ = self.kin.functions(frame)
+        self.lo = np.asarray(lower, float) + margin
+        self.hi = np.asarray(upper, float) - margin
+        self.orientation = None if orientation is None else np.asarray(orientation, float)
+        self.reference = np.asarray(reference, float)
+        self.samples, self.harmonics = samples, harmonics
+        self.smoothness, self.tol = smoothness, tol
+
+    def _solve(self, x, f, g, x0, lbx, ubx, lbg, ubg, what):
+        nlp = {"x": x, "f": f, "g": g}
+        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.tol": self.tol, "ipopt.max_iter": 500}
+        solver = ca.nlpsol("ik", "ipopt", nlp, opts)
+        res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        stats = solver.stats()
+        if not stats["success"]:
+            raise CpgtoolError(f"IPOPT did not converge ({stats['return_status']})", field=what)
+        info = {"solver": "ipopt via casadi.nlpsol (exact Hessian)",
+                "solver_status": stats["return_status"], "iterations": stats["iter_count"]}
+        return np.asarray(res["x"]).ravel(), info
+
+    def _pose_constraints(self, q, point) -> tuple[list, np.ndarray, np.ndarray]:
+        """(constraints, lower, upper): the position equals ``point``; with a fixed
+        orientation also the rotation error is zero and trace(R_des^T R) >= 1 (excludes the
+        pi branch)."""
+        p, R = self.fk(q)
+        if self.orientation is None:
+            return [p - point], np.zeros(3), np.zeros(3)
+        return ([p - point, rotation_error(ca.DM(self.orientation), R),
+                 ca.trace(ca.DM(self.orientation).T @ R)],
+                np.r_[np.zeros(6), 1.0], np.r_[np.zeros(6), np.inf])
+
+    def posture(self, position, name: str) -> tuple[np.ndarray, dict]:
+        """The joint posture closest to the reference that puts the frame at ``position``."""
+        q = ca.SX.sym("q", self.model.nq)
+        eqs, lbg, ubg = self._pose_constraints(q, np.asarray(position, float))
+        return self._solve(q, ca.sumsqr(q - self.reference), ca.vertcat(*eqs),
+                           self.reference, self.lo, self.hi, lbg, ubg, name)
+
+    def path(self, path: TaskPath, q_center: np.ndarray) -> Motion:
+        """The Fourier motion that runs the frame around ``path``, near ``q_center``."""
+        N, nq = self.samples, self.model.nq
+        Q = ca.SX.sym("Q", nq, N)
+        phi = np.arange(N) * path.nominal_period / N
+        pts = path.points(phi)
+        g, f, lbg, ubg = [], 0, [], []
+        step_scale = (N / (2 * np.pi)) ** 2
+        for k in range(N):
+            eqs, lo, hi = self._pose_constraints(Q[:, k], pts[k])
+            g += eqs
+            lbg.append(lo)
+            ubg.append(hi)
+            f += ca.sumsqr(Q[:, k] - q_center) / N
+            f += self.smoothness * step_scale * ca.sumsqr(Q[:, (k + 1) % N] - Q[:, k]) / N
+        x, info = self._solve(ca.vec(Q), f, ca.vertcat(*g), np.tile(q_center, N),
+                              np.tile(self.lo, N), np.tile(self.hi, N), np.concatenate(lbg),
+                              np.concatenate(ubg), path.name)
+        samples = x.reshape(N, nq)
+        meta = {"method": f"inverse kinematics of the sampled {path.kind}, then "
+                          "least-squares Fourier fit",
+                "task": {"type": path.kind, **path.spec}, "samples": N,
+                "harmonics": self.harmonics, "regularisation_posture": q_center, **info}
+        return Motion.fit(path.name, samples, path.nominal_period, self.harmonics, meta)
+
+
+def verify_pose_tracking(model: pin.Model, frame: str, motion: Motion, orientation,
+                         targets, phi) -> dict[str, float]:
+    """Pinocchio check of a stored motion: frame position error against ``targets`` (m) and
+    orientation error (deg; 0 for a free orientation, ``orientation`` None) at the phases
+    ``phi``."""
+    data = model.createData()
+    fid = model.getFrameId(frame)
+    q, _, _ = motion.evaluate(phi)
+    pos_err, ang_err = 0.0, 0.0
+    for k in range(q.shape[0]):
+        pin.framesForwardKinematics(model, data, q[k])
+        M = data.oMf[fid]
+        pos_err = max(pos_err, float(np.linalg.norm(M.translation - targets[k])))
+        if orientation is not None:
+            rot = pin.log3(np.asarray(orientation).T @ M.rotation)
+            ang_err = max(ang_err, float(np.degrees(np.linalg.norm(rot))))
+    return {"max_position_error_m": pos_err, "max_orientation_error_deg": ang_err}
+
+
+VERIFY_SAMPLES = 4000
+#: Largest IK sample count and Fourier harmonics per joint a recipe may ask (300 harmonics once
+#: compiled 39 MB of C; the shipped libraries use 128 samples and 8 harmonics).
+MAX_SAMPLES = 4096
+MAX_HARMONICS = 64
+
+
+def _limits(joints, model, names, base: Path):
+    """The CPG's bounds: the URDF's (asymmetric, per joint), a ros2_control
+    joint_limits.yaml (``limits_file``), then the recipe's overrides, in that order."""
+    from cpgtool.core.limits import JointLimits
+    from cpgtool.robots.shipped import model_limits
+
+    n = len(names)
+    lower, upper, velocity = model_limits(model)
+    if joints.has("limits_file"):
+        lower, upper, velocity = _ros2_limits(joints, base, names, lower, upper, velocity)
+    if joints.has("position_limit_deg"):
+        if joints.has("lower_deg") or joints.has("upper_deg"):
+            raise joints.error("give position_limit_deg (symmetric) or lower_deg/upper_deg, "
+                               "not both", "position_limit_deg")
+        upper = np.radians(joints.vector("position_limit_deg", n, allow_scalar=True))
+        lower = -upper
+    if joints.has("lower_deg"):
+        lower = np.radians(joints.vector("lower_deg", n, allow_scalar=True))
+    if joints.has("upper_deg"):
+        upper = np.radians(joints.vector("upper_deg", n, allow_scalar=True))
+    if joints.has("velocity_limit_deg"):
+        velocity = np.radians(joints.vector("velocity_limit_deg", n, allow_scalar=True))
+    for j, name in enumerate(names):
+        if not (np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
+            raise joints.error(f"joint {name}: the bounds [{lower[j]:.6g}, {upper[j]:.6g}] rad "
+                               "are not a finite interval (set lower_deg and upper_deg)",
+                               "upper_deg")
+        if not (np.isfinite(velocity[j]) and velocity[j] > 0):
+            raise joints.error(f"joint {name}: speed limit {velocity[j]:.6g} rad/s is not "
+                               "positive and finite (set velocity_limit_deg)",
+                               "velocity_limit_deg")
+    return JointLimits(lower, upper, velocity, names)
+
+
+def _ros2_limits(joints, base: Path, names, lower, upper, velocity):
+    """ros2_control's joint_limits.yaml: joint_limits: {NAME: {has_position_limits,
+    min_position, max_position, has_velocity_limits, max_velocity, ...}}."""
+    import yaml
+
+    path = Path(joints.string("limits_file"))
+    path = path if path.is_absolute() else base / path
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise joints.error(f"cannot read {path} ({' '.join(str(err).split())[:200]})",
+                           "limits_file") from None
+    table = doc.get("joint_limits") if isinstance(doc, dict) else None
+    if not isinstance(table, dict):
+        raise joints.error(f"{path.name}: expected a joint_limits table", "limits_file")
+    lower, upper, velocity = lower.copy(), upper.copy(), velocity.copy()
+    for j, name in enumerate(names):
+        entry = table.get(name, {})
+        if not isinstance(entry, dict):
+            raise joints.error(f"{path.name}: joint_limits.{name} is not a table", "limits_file")
+        try:
+            if entry.get("has_position_limits"):
+                lower[j], upper[j] = float(entry["min_position"]), float(entry["max_position"])
+            if entry.get("has_velocity_limits"):
+                velocity[j] = float(entry["max_velocity"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise joints.error(f"{path.name}: joint_limits.{name}: {err}",
+                               "limits_file") from None
+    return lower, upper, velocity
+
+
+def build_arm_path_library(recipe, text: str, progress=print):
+    """Build a :class:`~cpgtool.library.store.MotionLibrary` from an ``arm_paths`` (or
+    ``arm_circles``) recipe."""
+    from cpgtool.core.conditions import check_motion
+    from cpgtool.library.recorded_motion import motion_from_recording
+    from cpgtool.library.store import MotionLibrary
+    from cpgtool.robots.shipped import SHIPPED, load_model, urdf_digest, urdf_path
+
+    base = Path(recipe.file).parent
+    recipe.reject_unknown({"library", "joints", "ik", "motion"})
+    lib = recipe.subtable("library")
+    lib.reject_unknown({"name", "builder", "robot", "description"})
+    robot_spec = lib.string("robot")
+    try:
+        urdf = urdf_path(robot_spec, base)
+    except CpgtoolError as err:
+        raise lib.error(err.message, "robot") from None
+    robot = robot_spec if robot_spec in SHIPPED else str(urdf)
+    joints = recipe.subtable("joints", {})
+    joints.reject_unknown({"names", "hold_deg", "position_limit_deg", "lower_deg", "upper_deg",
+                           "velocity_limit_deg", "limits_file"})
+    full = load_model(robot)
+    names = joints.strings("names", [str(nm) for nm in full.names[1:]])
+    held_table = joints.subtable("hold_deg", {})
+    held = {k: np.radians(held_table.number(k)) for k in held_table.table}
+    try:
+        model = load_model(robot, joints=names, held=held)
+    except CpgtoolError as err:
+        raise joints.error(err.message, "names") from None
+    n = model.nq
+    limits = _limits(joints, model, names, base)
+    ik = recipe.subtable("ik")
+    ik.reject_unknown({"frame", "orientation", "orientation_rpy_deg", "reference_posture_deg",
+                       "joint_margin_deg", "samples", "harmonics", "smoothness_weight",
+                       "path_tolerance_mm", "orientation_tolerance_deg"})
+    frame = ik.string("frame")
+    if not model.existFrame(frame):
+        frames = sorted({f.name for f in model.frames})
+        raise ik.error(f"no frame {frame!r} in robot {urdf.name} (it has "
+                       f"{', '.join(frames[:12])}{', ...' if len(frames) > 12 else ''})",
+                       "frame")
+    orientation = _orientation(ik)
+    margin = np.radians(ik.number("joint_margin_deg", positive=True))
+    if margin >= limits.half_range.min():
+        j = int(np.argmin(limits.half_range))
+        raise ik.error(f"{np.degrees(margin):g} deg leaves no room inside joint {names[j]}'s "
+                       f"half-range of {np.degrees(limits.half_range[j]):g} deg",
+                       "joint_margin_deg")
+    samples = ik.integer("samples", 128, minimum=16, maximum=MAX_SAMPLES)
+    harmonics = ik.integer("harmonics", 8, minimum=1, maximum=MAX_HARMONICS)
+    if 2 * harmonics >= samples:
+        raise ik.error(f"{harmonics} harmonics need more than {2 * harmonics} samples "
+                       f"(samples = {samples})", "harmonics")
+    path_tol = 1e-3 * ik.number("path_tolerance_mm", 0.5, positive=True, maximum=1e3)
+    ang_tol = ik.number("orientation_tolerance_deg", 0.5, positive=True, maximum=180.0)
+    reference = (np.radians(ik.vector("reference_posture_deg", n)) if
+                 ik.has("reference_posture_deg") else 0.5 * (limits.lower + limits.upper))
+    if np.any(reference < limits.lower) or np.any(reference > limits.upper):
+        raise ik.error("outside the joint bounds", "reference_posture_deg")
+    solver = ArmInverseKinematics(
+        model, frame, limits.lower, limits.upper, margin=margin, orientation=orientation,
+        reference=reference, samples=samples, harmonics=harmonics,
+        smoothness=ik.number("smoothness_weight", 1.0, minimum=0.0))
+    paths: dict[str, TaskPath] = {}
+    motions = []
+    entries = recipe.tables("motion")
+    for entry in entries:
+        kind = entry.string("type")
+        if kind in PATHS:
+            path = path_from_entry(entry)
+            paths[path.name] = path
+        elif kind not in ("posture", "joint_samples"):
+            raise entry.error(f"unknown motion type {kind!r} (known: "
+                              f"{', '.join([*PATHS, 'posture', 'joint_samples'])})", "type")
+    seen = set()
+    for k, entry in enumerate(entries, 1):
+        name, kind = entry.string("name"), entry.string("type")
+        if name in seen:
+            raise entry.error(f"a second motion named {name!r}", "name")
+        seen.add(name)
+        progress(f"[{k}/{len(entries)}] solving {name} ({kind}"
+                 f"{', IPOPT' if kind != 'joint_samples' else ''})")
+        if kind in PATHS:
+            path = paths[name]
+            q_c, _ = solver.posture(path.center, name)
+            motion = solver.path(path, q_c)
+            phi = motion.phase_grid(VERIFY_SAMPLES)
+            targets = path.points(phi)
+        elif kind == "posture":
+            entry.reject_unknown({"name", "type", "description", "position", "center_of"})
+            if entry.has("center_of"):
+                of = entry.string("center_of")
+                if of not in paths:
+                    raise entry.error(f"no path named {of!r}", "center_of")
+                position = np.asarray(paths[of].center)
+            else:
+                position = entry.vector("position", 3)
+            q, info = solver.posture(position, name)
+            motion = Motion.constant(name, q, {
+                "method": "inverse kinematics of a posture", **info,
+                "task": {"type": "posture", "position": position,
+                         **({"center_of": entry.string("center_of")}
+                            if entry.has("center_of") else {})}})
+            phi, targets = np.zeros(1), position[None, :]
+        else:
+            motion = motion_from_recording(entry, base, names, harmonics)
+            phi = targets = None
+        errors = dict(motion.metadata.get("achieved", {}))
+        if targets is not None:
+            errors.update(verify_pose_tracking(model, frame, motion, orientation, targets,
+                                               phi))
+            if errors["max_position_error_m"] > path_tol:
+                raise entry.error(
+                    f"{harmonics} harmonics miss the {kind} by "
+                    f"{errors['max_position_error_m'] * 1e3:.3g} mm (path_tolerance_mm = "
+                    f"{path_tol * 1e3:g}): more harmonics or samples, or a smoother path",
+                    "type")
+            if errors["max_orientation_error_deg"] > ang_tol:
+                raise entry.error(
+                    f"the tool orientation is missed by "
+                    f"{errors['max_orientation_error_deg']:.3g} deg (orientation_tolerance_deg"
+                    f" = {ang_tol:g})", "type")
+        report = check_motion(motion, limits)
+        f, df, _ = motion.evaluate(motion.phase_grid(VERIFY_SAMPLES))
+        margin_now = np.minimum(f - limits.lower, limits.upper - f).min()
+        if margin_now <= 0:
+            raise entry.error(f"leaves the joint bounds by {np.degrees(-margin_now):.3g} deg",
+                              "type")
+        errors.update({"verify_samples": VERIFY_SAMPLES,
+                       "min_joint_limit_margin_deg": float(np.degrees(margin_now)),
+                       "max_speed_at_nominal_period_deg_s": float(np.degrees(np.abs(df).max())),
+                       "condition16_worst_margin": report.condition16_margin})
+        meta = dict(motion.metadata)
+        meta["achieved"] = errors
+        meta["description"] = entry.string("description", "")
+        motions.append(Motion(motion.name, motion.kind, motion.a0, motion.a, motion.b,
+                              motion.nominal_period, meta))
+        if targets is not None:
+            progress(f"  {name}: position error {errors['max_position_error_m'] * 1e3:.2e} mm,"
+                     f" orientation error {errors['max_orientation_error_deg']:.2e} deg, joint "
+                     f"margin {errors['min_joint_limit_margin_deg']:.1f} deg")
+    metadata = {"builder": lib.string("builder"), "frame": frame,
+                "tool_orientation_matrix": orientation if orientation is not None else "free"}
+    if robot not in SHIPPED or list(names) != [str(nm) for nm in full.names[1:]]:
+        metadata.update({"urdf_sha256": urdf_digest(robot), "urdf_joints": list(names),
+                         "held_joints": {k: float(v) for k, v in held.items()}})
+    return MotionLibrary(lib.string("name"), robot, limits, motions,
+                         description=lib.string("description", ""), recipe=text,
+                         metadata=metadata)
+
+
+def _orientation(ik) -> np.ndarray | None:
+    """The fixed tool orientation (``orientation = [roll, pitch, yaw]`` deg, or the older
+    ``orientation_rpy_deg``), or None for ``orientation = "free"``."""
+    if ik.has("orientation") and ik.has("orientation_rpy_deg"):
+        raise ik.error("give orientation or orientation_rpy_deg, not both", "orientation")
+    key = "orientation" if ik.has("orientation") else "orientation_rpy_deg"
+    if ik.has(key) and ik.raw(key) == "free":
+        return None
+    return pin.rpy.rpyToMatrix(*np.radians(ik.vector(key, 3)))
