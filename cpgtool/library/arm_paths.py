@@ -73,7 +73,16 @@ class ArmInverseKinematics:
         pi branch)."""
         p, R = self.fk(q)
         if self.orientation is None:
-            return [p - point], np.zeros(3), np.zeros(3)
+            # a planar arm cannot move its frame out of its plane: that coordinate is a
+            # constant, not a constraint (IPOPT would see a row without variables)
+            rows = [i for i in range(3) if ca.depends_on(p[i], q)]
+            for i in set(range(3)) - set(rows):
+                const = float(ca.Function("c", [q], [p[i]])(self.reference))
+                if abs(const - point[i]) > 1e-9:
+                    raise CpgtoolError(f"the frame cannot leave the plane where its "
+                                       f"coordinate {'xyz'[i]} = {const:.6g} m (the path asks "
+                                       f"{point[i]:.6g})", field="ik.frame")
+            return [p[rows] - point[rows]], np.zeros(len(rows)), np.zeros(len(rows))
         return ([p - point, rotation_error(ca.DM(self.orientation), R),
                  ca.trace(ca.DM(self.orientation).T @ R)],
                 np.r_[np.zeros(6), 1.0], np.r_[np.zeros(6), np.inf])
@@ -221,12 +230,12 @@ def build_arm_path_library(recipe, text: str, progress=print):
         raise lib.error(err.message, "robot") from None
     robot = robot_spec if robot_spec in SHIPPED else str(urdf)
     joints = recipe.subtable("joints", {})
-    joints.reject_unknown({"names", "hold_deg", "position_limit_deg", "lower_deg", "upper_deg",
+    joints.reject_unknown({"names", "hold", "position_limit_deg", "lower_deg", "upper_deg",
                            "velocity_limit_deg", "limits_file"})
     full = load_model(robot)
     names = joints.strings("names", [str(nm) for nm in full.names[1:]])
-    held_table = joints.subtable("hold_deg", {})
-    held = {k: np.radians(held_table.number(k)) for k in held_table.table}
+    held_table = joints.subtable("hold", {})      # rad (revolute) or m (prismatic)
+    held = {k: held_table.number(k) for k in held_table.table}
     try:
         model = load_model(robot, joints=names, held=held)
     except CpgtoolError as err:

@@ -29,12 +29,14 @@ def _design(t: np.ndarray, w: float, harmonics: int) -> np.ndarray:
 
 
 def fit_periodic(t: np.ndarray, q: np.ndarray, period: float, harmonics: int
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(a0, a, b, max |residual|) of the least-squares series of period ``period``."""
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """(a0, a, b, max |residual|, sum of squared residuals) of the least-squares series of
+    period ``period``."""
     A = _design(t, 2 * np.pi / period, harmonics)
     coef, *_ = np.linalg.lstsq(A, q, rcond=None)
-    resid = float(np.abs(A @ coef - q).max())
-    return coef[0], coef[1:harmonics + 1].T, coef[harmonics + 1:].T, resid
+    r = A @ coef - q
+    return (coef[0], coef[1:harmonics + 1].T, coef[harmonics + 1:].T,
+            float(np.abs(r).max()), float(np.sum(r * r)))
 
 
 def estimate_period(t: np.ndarray, q: np.ndarray, harmonics: int) -> float:
@@ -46,22 +48,23 @@ def estimate_period(t: np.ndarray, q: np.ndarray, harmonics: int) -> float:
     n = grid.size
     spec = np.fft.rfft(x, 2 * n, axis=0)
     ac = np.fft.irfft(np.abs(spec) ** 2, axis=0)[:n].sum(axis=1)
+    ac = ac / (n - np.arange(n))          # unbiased: a longer lag overlaps fewer samples
     ac = ac / ac[0]
     below = np.flatnonzero(ac < 0)
     if below.size == 0:
         raise CpgtoolError("the recording does not repeat (its autocorrelation never "
                            "turns negative): give its period", field="period")
     start = below[0]
-    lag = start + int(np.argmax(ac[start:n // 1]))
+    lag = start + int(np.argmax(ac[start:(3 * n) // 4]))
     T0 = lag * dt
     if T0 > t[-1] - t[0]:
         raise CpgtoolError("the recording is shorter than one period", field="period")
 
     def residual(T):
-        return fit_periodic(t, q, T, harmonics)[3]
+        return fit_periodic(t, q, T, harmonics)[4]
 
-    res = minimize_scalar(residual, bounds=(T0 - 2 * dt, T0 + 2 * dt), method="bounded",
-                          options={"xatol": 1e-9 * T0})
+    res = minimize_scalar(residual, bounds=(0.95 * T0, 1.05 * T0), method="bounded",
+                          options={"xatol": 1e-10 * T0})
     return float(res.x)
 
 
@@ -109,7 +112,7 @@ def motion_from_recording(f: Fields, base: Path, joint_names: list[str], harmoni
             period = estimate_period(t, q, harmonics)
         except CpgtoolError as err:
             raise f.error(err.message, "period") from None
-    a0, a, b, resid = fit_periodic(t, q, period, harmonics)
+    a0, a, b, resid, _ = fit_periodic(t, q, period, harmonics)
     if resid > tol:
         raise f.error(f"{harmonics} harmonics of period {period:.6g} s miss the recording by "
                       f"{np.degrees(resid):.3g} deg (tolerance {np.degrees(tol):g} deg): more "
