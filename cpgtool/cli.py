@@ -104,6 +104,9 @@ def build_library_cmd(
     ctx: typer.Context,
     recipe: Annotated[Path, typer.Argument(help="recipe TOML, e.g. libraries/iiwa.toml")],
     out: Annotated[Path, typer.Option(help="library HDF5 to write")],
+    limits: Annotated[Path | None, typer.Option(
+        help="a ros2_control joint_limits.yaml (arm recipes; over the recipe's "
+             "limits_file)")] = None,
 ):
     """Compute a motion library from a recipe into an HDF5 file (written atomically).
 
@@ -113,7 +116,7 @@ def build_library_cmd(
     from cpgtool.library.build import build_library_file
 
     t0 = time.perf_counter()
-    lib = build_library_file(recipe, out, progress=_progress(ctx))
+    lib = build_library_file(recipe, out, progress=_progress(ctx), limits=limits)
     _say(ctx, f"wrote {out}: {len(lib)} motions ({', '.join(lib.names)}) in "
               f"{time.perf_counter() - t0:.1f} s")
 

@@ -26,6 +26,7 @@ PLANAR = """<?xml version="1.0"?>
 """
 
 DENSE = 2000
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _planar_urdf(path: Path) -> Path:
@@ -76,6 +77,7 @@ def planar(tmp_path_factory):
     T = 7.3
     rec = np.stack([0.4 * np.sin(2 * np.pi * t / T), 0.8 + 0.3 * np.cos(2 * np.pi * t / T),
                     -0.6 + 0.2 * np.sin(4 * np.pi * t / T + 0.3)], axis=1)
+    rec += np.radians(0.05) * np.random.default_rng(5).standard_normal(rec.shape)  # sensor noise
     np.savetxt(tmp / "recorded.csv", np.column_stack([t, np.degrees(rec)]), delimiter=",",
                header="t,j1,j2,j3", comments="")
     (tmp / "limits.yaml").write_text(textwrap.dedent("""
@@ -148,16 +150,34 @@ def test_planar_arm_with_a_free_orientation(planar):
         assert np.all(q > lib.lower) and np.all(q < lib.upper)
 
 
+def test_limits_from_the_command_line(planar, tmp_path):
+    """``build-library --limits FILE`` reads a joint_limits.yaml over the recipe's, and the
+    library records which file (and its hash)."""
+    tmp = planar[0]
+    (tmp_path / "tight.yaml").write_text("joint_limits:\n  j1:\n    has_position_limits: "
+                                         "true\n    min_position: -1.0\n    max_position: "
+                                         "1.2\n")
+    cli = invoke("--quiet", "build-library", tmp / "planar.toml", "--out", tmp_path / "t.h5",
+                 "--limits", tmp_path / "tight.yaml")
+    assert cli.exit_code == 0, cli.stderr
+    lib = MotionLibrary.load(tmp_path / "t.h5")
+    np.testing.assert_allclose([lib.lower[0], lib.upper[0]], [-1.0, 1.2])
+    assert lib.metadata["limits_file"]["path"] == str((tmp_path / "tight.yaml").resolve())
+    cli = invoke("build-library", ROOT / "libraries" / "biped.toml", "--out",
+                 tmp_path / "b.h5", "--limits", tmp_path / "tight.yaml")
+    assert cli.exit_code == 2 and "--limits" in cli.stderr
+
+
 def test_a_recording_is_fitted_over_all_its_cycles_with_its_period_estimated(planar):
     _, _, lib, T = planar
     m = lib["recorded"]
-    assert m.nominal_period == pytest.approx(T, abs=1e-4)
+    assert abs(m.nominal_period - T) / T < 1e-3          # the period within 0.1 %
     assert m.metadata["task"]["period_estimated"] and m.metadata["task"]["cycles"] > 3
-    assert m.metadata["achieved"]["max_fit_error_deg"] < 0.01
+    assert m.metadata["achieved"]["max_fit_error_deg"] < 0.5   # the noise, 0.05 deg rms
     phi = np.linspace(0, T, 50)
     want = np.stack([0.4 * np.sin(2 * np.pi * phi / T), 0.8 + 0.3 * np.cos(2 * np.pi * phi / T),
                      -0.6 + 0.2 * np.sin(4 * np.pi * phi / T + 0.3)], axis=1)
-    np.testing.assert_allclose(m.evaluate(phi)[0], want, atol=1e-4)
+    np.testing.assert_allclose(m.evaluate(phi)[0], want, atol=np.radians(0.05))
 
 
 def test_any_robot_library_is_simulated_and_reported(planar, tmp_path):
@@ -251,7 +271,7 @@ def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
         orientation = [180, 0, 0]
         reference_posture_deg = [0, -20, 0, -120, 0, 100, 45]
         joint_margin_deg = 5
-        harmonics = 12
+        harmonics = 8
         [[motion]]
         name = "ellipse"
         type = "ellipse"
@@ -287,6 +307,31 @@ def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
         center_of = "ellipse"
         """)
     lib = build_library_file(recipe, tmp_path / "panda.h5", progress=lambda m: None)
+    sched = tmp_path / "panda_run.toml"
+    sched.write_text(textwrap.dedent(f"""
+        library = "{tmp_path / 'panda.h5'}"
+        duration = 40.0
+        sample_rate = 50.0
+        [switching]
+        blend = 5.0
+        [cpg]
+        B = 15.0
+        K = 10.0
+        D = 25.0
+        gamma = 10.0
+        [initial]
+        motion = "rest"
+        [[segment]]
+        start = 0.0
+        motion = "ellipse"
+        [[segment]]
+        start = 20.0
+        motion = "eight"
+        """))
+    assert invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run"
+                  ).exit_code == 0
+    assert invoke("--quiet", "report", tmp_path / "run").exit_code == 0
+    assert (tmp_path / "run" / "fig08_flange_path.png").is_file()
     full = pin.buildModelFromUrdf(str(urdf))
     model = lib.robot_model()
     assert model.nq == 7 and full.nq == 9

@@ -17,6 +17,7 @@ overrides them (``docs/recipe_format.md``).
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import casadi as ca
@@ -354,6 +355,11 @@ def build_arm_path_library(recipe, text: str, progress=print):
                      f"margin {errors['min_joint_limit_margin_deg']:.1f} deg")
     metadata = {"builder": lib.string("builder"), "frame": frame,
                 "tool_orientation_matrix": orientation if orientation is not None else "free"}
+    if joints.has("limits_file"):
+        limits_path = Path(joints.string("limits_file"))
+        limits_path = limits_path if limits_path.is_absolute() else base / limits_path
+        metadata["limits_file"] = {"path": str(limits_path.resolve()), "sha256": hashlib.sha256(
+            limits_path.read_bytes()).hexdigest()}
     if robot not in SHIPPED or list(names) != [str(nm) for nm in full.names[1:]]:
         metadata.update({"urdf_sha256": urdf_digest(robot), "urdf_joints": list(names),
                          "held_joints": {k: float(v) for k, v in held.items()}})

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
 from cpgtool.core.input_files import read_toml
 from cpgtool.core.output_paths import check_output_file, output_lock
@@ -18,9 +19,10 @@ def _builders() -> dict[str, Callable]:
             "biped_gaits": build_biped_gait_library}
 
 
-def build_library(recipe_path: str | Path, progress: Callable[[str], None] = print
-                  ) -> MotionLibrary:
-    """Compute the library a recipe describes (no file written)."""
+def build_library(recipe_path: str | Path, progress: Callable[[str], None] = print, *,
+                  limits: str | Path | None = None) -> MotionLibrary:
+    """Compute the library a recipe describes (no file written). ``limits``: a ros2_control
+    joint_limits.yaml used as the recipe's ``[joints] limits_file`` (arm recipes)."""
     table, text = read_toml(recipe_path)
     recipe = Fields(table, recipe_path)
     builder = recipe.subtable("library").string("builder")
@@ -28,14 +30,23 @@ def build_library(recipe_path: str | Path, progress: Callable[[str], None] = pri
     if builder not in builders:
         raise recipe.error(f"unknown builder {builder!r} (known: {', '.join(builders)})",
                            "library.builder")
+    if limits is not None:
+        if builder not in ("arm_paths", "arm_circles"):
+            raise CpgtoolError(f"a {builder} recipe takes no joint limits file",
+                               field="--limits")
+        joints = table.setdefault("joints", {})
+        if not isinstance(joints, dict):
+            raise recipe.error("expected a table", "joints")
+        joints["limits_file"] = str(Path(limits).resolve())
     return builders[builder](recipe, text, progress)
 
 
 def build_library_file(recipe_path: str | Path, out: str | Path,
-                       progress: Callable[[str], None] = print) -> MotionLibrary:
+                       progress: Callable[[str], None] = print, *,
+                       limits: str | Path | None = None) -> MotionLibrary:
     """Build and save atomically (the output path is checked before the build starts)."""
     check_output_file(out)
-    lib = build_library(recipe_path, progress)
+    lib = build_library(recipe_path, progress, limits=limits)
     with output_lock(out):          # one writer; removes what a killed save left
         lib.save(out)
     return lib
