@@ -13,6 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from cli_runner import invoke
+from schedules import schedule_text, write_schedule
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.library.build import build_library, build_library_file
@@ -182,27 +183,9 @@ def test_a_recording_is_fitted_over_all_its_cycles_with_its_period_estimated(pla
 
 def test_any_robot_library_is_simulated_and_reported(planar, tmp_path):
     tmp, _, lib, _ = planar
-    sched = tmp_path / "s.toml"
-    sched.write_text(textwrap.dedent(f"""
-        library = "{tmp / 'planar.h5'}"
-        duration = 30.0
-        sample_rate = 50.0
-        [switching]
-        blend = 4.0
-        [cpg]
-        B = 15.0
-        K = 10.0
-        D = 25.0
-        gamma = 10.0
-        [initial]
-        motion = "rest"
-        [[segment]]
-        start = 0.0
-        motion = "circle"
-        [[segment]]
-        start = 15.0
-        motion = "line"
-        """))
+    sched = write_schedule(tmp_path, "s", schedule_text(
+        tmp / "planar.h5", 30.0, "rest", [(0.0, "circle", None), (15.0, "line", None)],
+        sample_rate=50.0, blend=4.0))
     assert invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run"
                   ).exit_code == 0
     cli = invoke("--quiet", "report", tmp_path / "run")
@@ -307,27 +290,9 @@ def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
         center_of = "ellipse"
         """)
     lib = build_library_file(recipe, tmp_path / "panda.h5", progress=lambda m: None)
-    sched = tmp_path / "panda_run.toml"
-    sched.write_text(textwrap.dedent(f"""
-        library = "{tmp_path / 'panda.h5'}"
-        duration = 40.0
-        sample_rate = 50.0
-        [switching]
-        blend = 5.0
-        [cpg]
-        B = 15.0
-        K = 10.0
-        D = 25.0
-        gamma = 10.0
-        [initial]
-        motion = "rest"
-        [[segment]]
-        start = 0.0
-        motion = "ellipse"
-        [[segment]]
-        start = 20.0
-        motion = "eight"
-        """))
+    sched = write_schedule(tmp_path, "panda_run", schedule_text(
+        tmp_path / "panda.h5", 40.0, "rest", [(0.0, "ellipse", None), (20.0, "eight", None)],
+        sample_rate=50.0, blend=5.0))
     assert invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run"
                   ).exit_code == 0
     assert invoke("--quiet", "report", tmp_path / "run").exit_code == 0

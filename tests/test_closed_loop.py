@@ -12,6 +12,7 @@ import pandas as pd
 import pinocchio as pin
 import pytest
 from cli_runner import invoke
+from schedules import BIPED_GAINS, schedule_text, simulated, write_schedule
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.arm_control import ComputedTorque
@@ -24,7 +25,6 @@ from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.closed_loop import closed_loop, prepare
 from cpgtool.runs.closed_loop_walker import FallCheck, FloorCheck
 from cpgtool.runs.schedule import Schedule
-from cpgtool.runs.simulate_file import simulate_file
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBS = ROOT / "libraries"
@@ -148,56 +148,21 @@ def test_resampled_reference_is_exact_on_quintics_and_twice_continuous():
 
 def _biped(duration: float, rest: str) -> str:
     """A biped schedule: Table IV's gains, the walker's [plant] gains, then ``rest``."""
-    return f"""
-library = "{LIBS / 'biped.h5'}"
-duration = {duration}
-sample_rate = 200.0
-[cpg]
-B = 40.0
-K = 30.0
-D = 60.0
-gamma = 10.0
-{BIPED_PLANT}
-{rest}"""
+    return "\n".join([f'library = "{LIBS / "biped.h5"}"', f"duration = {duration}",
+                      "sample_rate = 200.0", "[cpg]",
+                      *(f"{k} = {v}" for k, v in BIPED_GAINS.items()), BIPED_PLANT, rest])
 
 
-def _schedule(tmp_path: Path, name: str, text: str) -> Path:
-    path = tmp_path / f"{name}.toml"
-    path.write_text(text)
-    return path
-
-
-def _run(tmp_path: Path, name: str, text: str) -> Path:
-    out = tmp_path / name
-    simulate_file(_schedule(tmp_path, name, text), out)
-    return out
+_schedule = write_schedule
+_run = simulated
 
 
 @pytest.fixture(scope="module")
 def arm_run(tmp_path_factory):
     """A 30 s iiwa run: a blended switch between two circles."""
-    return _run(tmp_path_factory.mktemp("arm"), "arm", f"""
-library = "{LIBS / 'iiwa.h5'}"
-duration = 30.0
-sample_rate = 100.0
-[switching]
-blend = 5.0
-[cpg]
-B = 15.0
-K = 10.0
-D = 25.0
-gamma = 10.0
-[initial]
-motion = "vertical_circle_center"
-[[segment]]
-start = 0.0
-motion = "horizontal_circle"
-period = 10.0
-[[segment]]
-start = 15.0
-motion = "vertical_circle"
-period = 7.0
-""")
+    return _run(tmp_path_factory.mktemp("arm"), "arm", schedule_text(
+        LIBS / "iiwa.h5", 30.0, "vertical_circle_center",
+        [(0.0, "horizontal_circle", 10.0), (15.0, "vertical_circle", 7.0)], blend=5.0))
 
 
 def test_arm_tracks_its_circles_within_a_millimetre_and_its_torque_limits(arm_run, tmp_path):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import yaml
 from cli_runner import invoke
+from schedules import schedule_text
 from test_closed_loop import LIBS, _biped, _run
 
 from cpgtool.robots.biped_model import biped_model
@@ -32,24 +33,9 @@ def _read(path):
 
 @pytest.fixture(scope="module")
 def arm_run(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("export_arm"), "arm", f"""
-library = "{LIBS / 'iiwa.h5'}"
-duration = 12.0
-sample_rate = 100.0
-[switching]
-blend = 5.0
-[cpg]
-B = 15.0
-K = 10.0
-D = 25.0
-gamma = 10.0
-[initial]
-motion = "vertical_circle_center"
-[[segment]]
-start = 0.0
-motion = "horizontal_circle"
-period = 10.0
-""")
+    return _run(tmp_path_factory.mktemp("export_arm"), "arm", schedule_text(
+        LIBS / "iiwa.h5", 12.0, "vertical_circle_center", [(0.0, "horizontal_circle", 10.0)],
+        blend=5.0))
 
 
 @pytest.mark.parametrize("chunk", [None, 0.5])

@@ -111,4 +111,8 @@ def switch_survival(run_dir: str | Path, lead: float = 1.0, engine: str | None =
             progress(f"switch {i} at {segs[i].start:g} s into {segs[i].motion.name}: "
                      + ("survived" if ro.failure is None else
                         f"{ro.failure} at {ro.failure_time:.3f} s"))
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=SWITCH_COLUMNS)
+
+
+SWITCH_COLUMNS = ["switch", "time_s", "from", "to", "window_start_s", "window_end_s",
+                  "survived", "failure_time_s", "after_switch_s", "cause"]
