@@ -297,6 +297,12 @@ def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
                   ).exit_code == 0
     assert invoke("--quiet", "report", tmp_path / "run").exit_code == 0
     assert (tmp_path / "run" / "fig08_flange_path.png").is_file()
+    # and the Panda executes it in MuJoCo: 7 joints driven, the fingers held there too
+    cli = invoke("--quiet", "closed-loop", tmp_path / "run", "--no-switches")
+    assert cli.exit_code == 0, cli.stdout + cli.stderr
+    import json
+    headline = json.loads((tmp_path / "run" / "closed_loop.json").read_text())["headline"]
+    assert headline["max_flange_error_mm"] < 1.0 and headline["saturated_samples"] == 0
     full = pin.buildModelFromUrdf(str(urdf))
     model = lib.robot_model()
     assert model.nq == 7 and full.nq == 9

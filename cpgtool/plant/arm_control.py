@@ -34,7 +34,7 @@ class ComputedTorque:
         self._ctrl = reference.q + (self.feedforward + kd * reference.qd) / kp
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        return self.reference.q[k].copy(), self.reference.qd[k].copy()
+        return self.plant.full_state(self.reference.q[k], self.reference.qd[k])
 
     def apply(self, k: int, data: mujoco.MjData) -> None:
         data.ctrl[:] = self._ctrl[k]

@@ -49,10 +49,20 @@ class Plant:
     sites: dict[str, int] = field(default_factory=dict)   # pinocchio frame -> site id
     feet: dict[str, int] = field(default_factory=dict)    # foot body name -> geom id
     root: tuple[str, ...] = ()              # planar root joints (x, z, pitch) if any
+    held: dict[int, float] = field(default_factory=dict)  # qpos address -> held value
 
     @property
     def timestep(self) -> float:
         return float(self.model.opt.timestep)
+
+    def full_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(qpos, qvel) of the whole model from the actuated joints' (q, qd), the held
+        joints at their values and at rest."""
+        qpos, qvel = np.zeros(self.model.nq), np.zeros(self.model.nv)
+        qpos[self.qpos_index], qvel[self.dof_index] = q, qd
+        for adr, value in self.held.items():
+            qpos[adr] = value
+        return qpos, qvel
 
 
 def _spec(urdf: Path, timestep: float) -> mujoco.MjSpec:
@@ -98,15 +108,32 @@ def _compiled(spec, joints, limits, sites, feet=None, root=()) -> Plant:
 
 
 def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
-                     timestep: float = 0.001) -> Plant:
-    """The URDF's robot on a fixed base, every joint actuated, gravity on, no contacts."""
+                     timestep: float = 0.001, joints: tuple[str, ...] | None = None,
+                     held: dict[str, float] | None = None) -> Plant:
+    """The URDF's robot on a fixed base, gravity on, no contacts (its visual and collision
+    geometry is dropped, so meshes are never loaded). ``joints`` are actuated (default:
+    all); every other joint is held at ``held`` (0 where not given) by a joint equality
+    constraint, as the library's reduced model holds it."""
     model = pin.buildModelFromUrdf(str(urdf))
-    joints = tuple(model.names[1:])
+    joints = tuple(model.names[1:]) if joints is None else tuple(joints)
     spec = _spec(Path(urdf), timestep)
+    for g in list(spec.geoms):
+        spec.delete(g)
+    for mesh in list(spec.meshes):
+        spec.delete(mesh)
+    others = [n for n in model.names[1:] if n not in joints]
+    held = {n: float((held or {}).get(n, 0.0)) for n in others}
+    for name, value in held.items():
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=name,
+                          data=[value] + [0.0] * 11)
     _add_sites(spec, model, frames)
     limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
                             np.broadcast_to(kd, len(joints)))
-    return _compiled(spec, joints, limits, frames)
+    plant = _compiled(spec, joints, limits, frames)
+    m = plant.model
+    plant.held = {int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]): v
+                  for n, v in held.items()}
+    return plant
 
 
 def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float, float]],

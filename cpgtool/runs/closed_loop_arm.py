@@ -16,7 +16,7 @@ from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.servo_gains import ServoGains
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.robots.kinematics import CasadiKinematics
-from cpgtool.robots.shipped import load_model, urdf_path
+from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.closed_loop_result import (
     Actuation,
     ClosedLoopResult,
@@ -45,17 +45,17 @@ class ArmSetup:
 
 def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
     lib = result.schedule.library
-    model = load_model(lib.robot)
+    model = lib.robot_model()                   # reduced to the library's joints
     names = list(model.names[1:])
     if list(lib.joint_names) != names:
-        raise CpgtoolError(f"the library's joints {lib.joint_names} are not all the joints "
-                           f"of its URDF {names}: the plant holds no joints yet",
-                           field="robot")
+        raise CpgtoolError(f"the library's joints {lib.joint_names} are not the joints of "
+                           f"its robot model {names}", field="robot")
     frame = str(lib.metadata.get("frame", model.frames[-1].name))
     clock = ControllerClock.of(result, settings.timestep)
     g = ServoGains.from_settings(settings, model, clock.reference.q[0], np.arange(model.nv))
     plant = fixed_base_plant(urdf_path(lib.robot), g.kp, g.kd, frames=(frame,),
-                             timestep=settings.timestep)
+                             timestep=settings.timestep, joints=tuple(names),
+                             held=lib.metadata.get("held_joints"))
     return ArmSetup(result, settings, clock, model, plant,
                     ComputedTorque(plant, model, clock.reference), frame)
 
@@ -65,10 +65,11 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
     n, rows = ro.t.size, ro.rows
     ref = s.clock.reference
     fk, _ = CasadiKinematics(s.model).functions(s.frame)
-    p_sim = np.asarray(fk.map(n)(ro.qpos.T)[0]).T if n else np.empty((0, 3))
+    q_sim = ro.qpos[:, s.plant.qpos_index]
+    p_sim = np.asarray(fk.map(n)(q_sim.T)[0]).T if n else np.empty((0, 3))
     p_ref = np.asarray(fk.map(n)(ref.q[rows].T)[0]).T if n else np.empty((0, 3))
     flange = np.linalg.norm(p_sim - p_ref, axis=1)
-    act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, ro.qpos - ref.q[rows])
+    act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, q_sim - ref.q[rows])
     names = act.names
     seg_names = np.array([seg.motion.name for seg in s.result.trajectory.segments])
     cols = {"t": ro.t, "segment": s.clock.segment[rows],
