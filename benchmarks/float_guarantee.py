@@ -4,7 +4,9 @@ Draws cases from ``tests/hostile_cases.py`` (limits of width 1e-3 to 10, gains w
 K D / B^2 from 0.05 to 11, gamma to 100, eq. 17 in 30 %, 0-4 harmonics, periods 1 ms to 1e4 s,
 1-3 segments, starts within 1e-12..1e-9 of a bound or of the speed limit) and runs every case
 offline (CVODES, or RK4 in 15 %), every case again on the batched integrator (4 columns), and
-every 20th seed through ``OnlineCPG`` for 20,000 steps with random switches. Counts, per path:
+every 20th seed through ``OnlineCPG`` for 20,000 steps with random switches, twice: as drawn
+(``online``) and redrawn until the generator accepts it, half the switches blended
+(``online*``: the runs integrate instead of being refused). Counts, per path:
 accepted runs, inputs refused with a one-line error, and failures (NaN/inf, a sample on or
 outside a bound or at the speed limit, a located solver error, an uncaught exception).
 
@@ -47,11 +49,14 @@ def run_chunk(seeds: list[int]) -> list[tuple[int, str, str, str, float]]:
             t0 = time.perf_counter()
             outcome, detail = run_online(seed)
             rows.append((seed, "online", outcome, detail[:200], time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            outcome, detail = run_online(seed, playable=True, blends=True)
+            rows.append((seed, "online*", outcome, detail[:200], time.perf_counter() - t0))
     return rows
 
 
 def table(counts, times, examples) -> str:
-    paths = ("cvodes", "rk4", "batched", "online")
+    paths = ("cvodes", "rk4", "batched", "online", "online*")
     head = f"{'path':<9}" + "".join(f"{o:>14}" for o in OUTCOMES) + f"{'mean s/case':>13}"
     lines = [head, "-" * len(head)]
     for p in paths:

@@ -151,31 +151,42 @@ def classified_run(run) -> tuple[str, str]:
         return "crash", f"{type(err).__name__}: {err}"
 
 
-def run_online(seed: int, steps: int = 20_000) -> tuple[str, str]:
+def run_online(seed: int, steps: int = 20_000, *, playable: bool = False,
+               blends: bool = False) -> tuple[str, str]:
     """OnlineCPG from a hostile start, random dt in [1e-4, 1e-2], a random switch every
-    500-5000 steps (a switch to a motion the limits refuse is skipped); every output
-    checked."""
+    500-5000 steps (a switch the generator refuses is skipped); every output checked.
+
+    With ``playable`` the case is redrawn (up to 50 times) until the generator accepts its
+    gains and first motion, so the run integrates instead of being refused (about 55 % of
+    the distribution's gains break A3.2). With ``blends`` every other switch is blended over
+    0.05-3 s."""
     from cpgtool import OnlineCPG
 
     rng = np.random.default_rng(10_000_000 + seed)
-    lim = draw_limits(rng)
-    gains = draw_gains(rng, lim.n)
-    motions = [draw_motion(rng, lim, f"m{i}") for i in range(3)]
-    y0, v0 = draw_robot_state(rng, lim)
-    dt = float(_log_uniform(rng, 1e-4, 1e-2))
-    try:
-        m, T = motions[0]
-        cpg = OnlineCPG(lim, gains, m, T, y0=y0, ydot0=v0, harmonics=4)
-    except CpgtoolError as err:
-        return "refused", str(err)
+    for _attempt in range(50 if playable else 1):
+        lim = draw_limits(rng)
+        gains = draw_gains(rng, lim.n)
+        motions = [draw_motion(rng, lim, f"m{i}") for i in range(3)]
+        y0, v0 = draw_robot_state(rng, lim)
+        dt = float(_log_uniform(rng, 1e-4, 1e-2))
+        try:
+            m, T = motions[0]
+            cpg = OnlineCPG(lim, gains, m, T, y0=y0, ydot0=v0, harmonics=4)
+            break
+        except CpgtoolError as err:
+            refusal = str(err)
+    else:
+        return "refused", refusal
 
     def run():
         next_switch = int(rng.integers(500, 5000))
         for k in range(steps):
             if k == next_switch:
                 m, T = motions[int(rng.integers(0, 3))]
+                blend = float(_log_uniform(rng, 0.05, 3.0)) if blends and rng.random() < 0.5 \
+                    else 0.0
                 try:
-                    cpg.switch(m, T)
+                    cpg.switch(m, T, blend=blend)
                 except CpgtoolError:
                     pass
                 next_switch += int(rng.integers(500, 5000))

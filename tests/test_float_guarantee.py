@@ -55,6 +55,17 @@ def test_online_hostile_runs_with_switches_never_emit_nan_or_a_bound(seed):
     assert outcome[0] in ACCEPTABLE, outcome
 
 
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 10**6))
+def test_online_playable_hostile_runs_with_blended_switches(seed):
+    """The online distribution redrawn until the generator accepts it (so the run
+    integrates, instead of being refused for A3.2 as about half the draws are), with half
+    the switches blended: never NaN, never on a bound; a step it cannot complete is a
+    located error."""
+    outcome = run_online(seed, steps=3000, playable=True, blends=True)
+    assert outcome[0] in ("ok", "solver_error"), outcome
+
+
 @pytest.mark.parametrize("gap", [1e-5, 1e-12])
 def test_readme_example_from_just_inside_a_bound(gap):
     """The README's OnlineCPG from rest `gap` rad inside both upper bounds, 60 s at 1 ms."""
