@@ -192,7 +192,7 @@ typedef struct {{
     double pb[CPG_NPB];
     double t;                  /* s since cpg_init */
     double blend_end;          /* when the running blend ends (t) */
-    double h;                  /* last accepted ROS2 substep */
+    double h, hb;              /* last accepted ROS2 substep, plain and blended */
     int motion;                /* index of the tracked motion */
     double period;             /* its played period (s; 0 for a posture) */
     int in_blend;
@@ -319,7 +319,8 @@ static int cpg_advance(cpg_t *c, int blended, double dt, double *y, double *ydot
     c->rk4_rejected += 1;
     memcpy(x, z, sizeof(double) * nx);
     done = 0.0;
-    h = c->h < dt ? c->h : dt;
+    h = blended ? c->hb : c->h;
+    h = h < dt ? h : dt;
     for (;;) {
         last = h >= (dt - done) * (1.0 - 1e-12);
         if (last) h = dt - done;
@@ -330,7 +331,7 @@ static int cpg_advance(cpg_t *c, int blended, double dt, double *y, double *ydot
         if (err <= 1.0) {
             memcpy(x, x_next, sizeof(double) * nx);
             c->substeps += 1;
-            c->h = h;
+            if (blended) c->hb = h; else c->h = h;
             if (last) break;
             done += h;
             h *= fmin(5.0, 0.9 / sqrt(fmax(err, 1e-10)));
@@ -364,7 +365,7 @@ static int cpg_start(cpg_t *c, int motion, double period, const double *y,
 {
     int j;
     memset(c, 0, sizeof(*c));
-    c->h = INFINITY;
+    c->h = c->hb = INFINITY;
     for (j = 0; j < CPG_JOINTS; ++j) {
         double r = (y[j] - cpg_center[j]) / cpg_half_range[j];
         double rv = ydot[j] / cpg_velocity[j];
