@@ -35,6 +35,7 @@ from cpgtool.runs.simulation import load_result
 KINDS = {"arm_paths": closed_loop_arm, "arm_circles": closed_loop_arm,
          "biped_gaits": closed_loop_walker}
 
+
 def prepare(run_dir: str | Path, engine: str | None = None):
     """(module, setup): the run read back and its plant, controller and reference built."""
     result = load_result(run_dir)
