@@ -21,8 +21,8 @@ from cpgtool.runs.closed_loop_result import (
     Actuation,
     ClosedLoopResult,
     ControllerClock,
-    segment_windows,
     verdict_line,
+    windows_of,
 )
 from cpgtool.runs.simulation import SimulationResult
 
@@ -71,20 +71,11 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
     flange = np.linalg.norm(p_sim - p_ref, axis=1)
     act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, q_sim - ref.q[rows])
     names = act.names
-    seg_names = np.array([seg.motion.name for seg in s.result.trajectory.segments])
-    cols = {"t": ro.t, "segment": s.clock.segment[rows],
-            "motion": seg_names[s.clock.segment[rows]],
-            "flange_error_m": flange}
-    cols.update(act.error_columns())
-    cols.update(act.torque_columns())
-    table = pd.DataFrame(cols)
+    table = pd.DataFrame({**s.clock.sample_columns(rows, ro.t), "flange_error_m": flange,
+                          **act.error_columns(), **act.torque_columns(),
+                          **act.limit_columns()})
     lines = []
-    end = ro.t[-1] if n else 0.0
-    for w in segment_windows(s.result, ro.t[0] if n else 0.0, end):
-        r = (ro.t >= w["start_s"]) & (ro.t < w["end_s"])
-        if not r.any():
-            continue
-        row = dict(w)
+    for row, r in windows_of(s.result, ro.t):
         row["max_flange_error_mm"] = 1e3 * float(flange[r].max())
         row.update(act.window(r))
         lines.append(row)

@@ -19,9 +19,6 @@ from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult
 
-#: Below this normal force (N) a foot does not count as on the floor.
-CONTACT_FORCE = 5.0
-
 
 @dataclass
 class ClosedLoopResult:
@@ -72,7 +69,7 @@ class ControllerClock:
     phi: np.ndarray
     segment: np.ndarray
     blend_progress: np.ndarray     # NaN outside blends
-    grid_index: np.ndarray         # per sample, the run's grid interval
+    motion_names: np.ndarray       # per segment
 
     @classmethod
     def of(cls, result: SimulationResult, dt: float) -> ControllerClock:
@@ -88,7 +85,13 @@ class ControllerClock:
             frac = (ref.t - tr.t[k]) / (tr.t[nxt] - tr.t[k] + (nxt == k))
             inside = np.isfinite(sigma[k]) & np.isfinite(sigma[nxt])
             sigma1 = np.where(inside, sigma[k] + (sigma[nxt] - sigma[k]) * frac, sigma[k])
-        return cls(ref, phase, tr.segment[k], sigma1, k)
+        return cls(ref, phase, tr.segment[k], sigma1,
+                   np.array([seg.motion.name for seg in tr.segments]))
+
+    def sample_columns(self, rows: np.ndarray, t: np.ndarray) -> dict:
+        """The first columns of closed_loop.csv at the controller steps ``rows``."""
+        return {"t": t, "segment": self.segment[rows],
+                "motion": self.motion_names[self.segment[rows]]}
 
 
 def segment_windows(result: SimulationResult, t_start: float, t_end: float) -> list[dict]:
@@ -105,6 +108,17 @@ def segment_windows(result: SimulationResult, t_start: float, t_end: float) -> l
                          "start_s": seg.start,
                          "end_s": min(end, seg.blend_end + TRANSITION_TAIL)})
     return [r for r in rows if r["start_s"] <= t_end and r["end_s"] > t_start]
+
+
+def windows_of(result: SimulationResult, t: np.ndarray):
+    """(summary row to fill, boolean mask of ``t``) per window of :func:`segment_windows`
+    that holds samples of ``t`` (the closed loop's times)."""
+    if t.size == 0:
+        return
+    for w in segment_windows(result, t[0], t[-1]):
+        mask = (t >= w["start_s"]) & (t < w["end_s"])
+        if mask.any():
+            yield dict(w), mask
 
 
 def verdict_line(holds: bool, parts: list[str], failure: str | None,
@@ -129,11 +143,11 @@ class Actuation:
         return {f"{name}_error_rad": self.error[:, j] for j, name in enumerate(self.names)}
 
     def torque_columns(self) -> dict:
-        cols = {f"{name}_torque_Nm": self.force[:, j] for j, name in enumerate(self.names)}
-        cols["peak_torque_ratio"] = self.ratio.max(axis=1) if self.ratio.size else \
-            np.empty(0)
-        cols["saturated"] = self.saturated.astype(int)
-        return cols
+        return {f"{name}_torque_Nm": self.force[:, j] for j, name in enumerate(self.names)}
+
+    def limit_columns(self) -> dict:
+        return {"peak_torque_ratio": self.ratio.max(axis=1) if self.ratio.size else
+                np.empty(0), "saturated": self.saturated.astype(int)}
 
     def window(self, rows: np.ndarray) -> dict:
         """The summary columns over the samples ``rows`` (a boolean mask)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import mujoco
 import numpy as np
 import pandas as pd
@@ -28,17 +29,18 @@ from cpgtool.robots.biped_model import biped_model
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.closed_loop_result import (
-    CONTACT_FORCE,
     Actuation,
     ClosedLoopResult,
     ControllerClock,
-    segment_windows,
     verdict_line,
+    windows_of,
 )
 from cpgtool.runs.simulation import SimulationResult
 from cpgtool.runs.walking_view import WalkingView, view_of, walking_view
 
 FEET = ("foot1", "foot2")
+#: Below this normal force (N) a foot does not count as on the floor.
+CONTACT_FORCE = 5.0
 SOLE_POINTS = ("heel1", "toe1", "heel2", "toe2")
 
 KIND = "walker"
@@ -53,6 +55,7 @@ class WalkerSetup:
     reference: JointReference       # URDF coordinates
     plant: Plant
     controller: WalkerController
+    sole_points: ca.Function        # URDF q -> (x, y, z) of heel1, toe1, heel2, toe2
 
     def new_checks(self) -> tuple:
         return (FallCheck(self.plant, self.reference, self.settings),
@@ -134,7 +137,11 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
                                     time_constant=settings.contact_time_constant))
     controller = WalkerController(plant, model, reference, shares,
                                   TorsoGains(settings.torso_kp, settings.torso_kd))
-    return WalkerSetup(result, settings, clock, view, reference, plant, controller)
+    kin = CasadiKinematics(model)
+    q = ca.SX.sym("q", model.nq)
+    sole = ca.Function("sole_points", [q], [ca.vertcat(*[kin.placement(q, name)[1]
+                                                         for name in SOLE_POINTS])])
+    return WalkerSetup(result, settings, clock, view, reference, plant, controller, sole)
 
 
 def centre_of_pressure(feet: np.ndarray) -> np.ndarray:
@@ -166,12 +173,9 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     """The table, summary and verdict of a rollout asked to cover steps ``planned``."""
     n, rows = ro.t.size, ro.rows
     ref = s.reference
-    kin = CasadiKinematics(biped_model().model)
-    sole = {}
-    for name in SOLE_POINTS:
-        fk, _ = kin.functions(name)
-        sole[name] = np.asarray(fk.map(max(n, 1))(ro.qpos.T if n else
-                                                  np.zeros((ref.q.shape[1], 1)))[0]).T[:n]
+    pts = (np.asarray(s.sole_points.map(n)(ro.qpos.T)).T if n else
+           np.empty((0, 3 * len(SOLE_POINTS))))
+    sole = {name: pts[:, 3 * i:3 * i + 3] for i, name in enumerate(SOLE_POINTS)}
     fx, fz = ro.feet[..., 0], ro.feet[..., 1]
     cop = centre_of_pressure(ro.feet)
     down = fz > CONTACT_FORCE
@@ -190,15 +194,12 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     ja = s.plant.qpos_index
     act = Actuation(ro, s.plant.actuated, s.plant.effort_limit,
                     ro.qpos[:, ja] - ref.q[rows][:, ja])
-    seg_names = np.array([seg.motion.name for seg in s.result.trajectory.segments])
-    cols = {"t": ro.t, "segment": s.clock.segment[rows],
-            "motion": seg_names[s.clock.segment[rows]]}
+    cols = s.clock.sample_columns(rows, ro.t)
     for j, label in enumerate(("base_x_m", "base_z_m", "base_pitch_rad")):
         cols[label] = ro.qpos[:, j]
         cols[label.replace("base", "ref_base")] = ref.q[rows, j]
     cols.update(act.error_columns())
-    torque = act.torque_columns()
-    cols.update({k: v for k, v in torque.items() if k.endswith("_torque_Nm")})
+    cols.update(act.torque_columns())
     for f in (0, 1):
         cols[f"foot{f + 1}_normal_force_N"] = fz[:, f]
         cols[f"foot{f + 1}_x_force_N"] = fx[:, f]
@@ -208,22 +209,18 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     cols["cop_margin_m"] = margin
     for f in (0, 1):
         cols[f"foot{f + 1}_slip_m"] = so_far[:, f]
-    cols.update({k: v for k, v in torque.items() if not k.endswith("_torque_Nm")})
+    cols.update(act.limit_columns())
     table = pd.DataFrame(cols)
 
     dist_sim = float(ro.qpos[-1, 0] - ro.qpos[0, 0]) if n else 0.0
     dist_ref = float(ref.q[rows[-1], 0] - ref.q[rows[0], 0]) if n else 0.0
     full_ref = float(ref.q[planned[-1], 0] - ref.q[planned[0], 0])
     lines = []
-    for w in segment_windows(s.result, ro.t[0] if n else 0.0, ro.t[-1] if n else 0.0):
-        r = (ro.t >= w["start_s"]) & (ro.t < w["end_s"])
-        if not r.any():
-            continue
-        row = dict(w)
+    for row, r in windows_of(s.result, ro.t):
         row.update(act.window(r))
         row["min_cop_margin_cm"] = 100 * _nanmin(margin[r])
         row["cop_inside_fraction"] = float(inside[r].mean())
-        steps = [p[3] for p in slips if w["start_s"] <= p[1] < w["end_s"]]
+        steps = [p[3] for p in slips if row["start_s"] <= p[1] < row["end_s"]]
         row["max_slip_per_step_mm"] = 1e3 * max(steps) if steps else 0.0
         idx = np.flatnonzero(r)
         row["walked_m"] = float(ro.qpos[idx[-1], 0] - ro.qpos[idx[0], 0])
@@ -249,8 +246,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
              f"walked {dist_sim:.3f} m of {full_ref:.3f} m ({rel:.1%} off, limit "
              f"{st.distance_tolerance:.0%})"]
     verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)
-    extras = {"cop": cop, "rear": rear, "front": front, "margin": margin,
-              "ratio": act.ratio, "sole": sole, "names": act.names, "limit": act.limit,
+    extras = {"ratio": act.ratio, "names": act.names, "limit": act.limit,
               "reference": ref.q}
     return ClosedLoopResult("walker", s.result, s.settings, ro, table, summary, headline,
                             holds, verdict, extras)
