@@ -222,12 +222,9 @@ def export_ros2_cmd(
     and accelerations per point), one message or one per chunk.
 
     Example: cpgtool export ros2 results/iiwa_rehab --out iiwa_rehab.yaml --chunk 1.0"""
-    from cpgtool.core.output_paths import check_output_file
     from cpgtool.runs.ros2_trajectory import export_ros2
-    from cpgtool.runs.simulation import load_result
 
-    check_output_file(out)
-    _say(ctx, f"wrote {export_ros2(load_result(run), out, chunk)}")
+    _say(ctx, f"wrote {export_ros2(run, out, chunk)}")
 
 
 @export_app.command("c")
@@ -244,18 +241,16 @@ def export_c_cmd(
     example.c and README.md. Build: cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm
 
     Example: cpgtool export c libraries/iiwa.h5 --out cpg_iiwa --motion horizontal_circle"""
-    from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
+    from cpgtool.core.output_paths import check_output_folder
     from cpgtool.library.c_export import export_c
     from cpgtool.library.store import MotionLibrary
     from cpgtool.runs.schedule import Schedule
 
-    out = check_output_folder(out)
+    check_output_folder(out)
     lib = MotionLibrary.load(library)
     gains = Schedule.load(schedule, library=lib).gains if schedule else None
-    with staged_folder(out) as stage:
-        paths = export_c(lib, stage, motions=motion or None, gains=gains,
-                         library_path=library, progress=_progress(ctx))
-    for p in moved(paths, stage, out):
+    for p in export_c(lib, out, motions=motion or None, gains=gains, library_path=library,
+                      progress=_progress(ctx)):
         _say(ctx, f"wrote {p}")
 
 

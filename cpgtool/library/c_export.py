@@ -36,6 +36,7 @@ from cpgtool.core.oscillator import (
     oscillator_model,
     variant_for,
 )
+from cpgtool.core.output_paths import check_output_folder, staged_folder
 from cpgtool.core.version import __version__
 from cpgtool.engine.compiled_oscillator import rk4_step_function, rosenbrock_step_function
 from cpgtool.library.store import MotionLibrary
@@ -81,6 +82,7 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
              gains: Gains | None = None, library_path: Path | None = None,
              progress: Callable[[str], None] = print) -> list[Path]:
     """Write cpg.h, cpg.c, example.c and README.md into ``out`` (see the module docstring)."""
+    out = check_output_folder(out)
     chosen = _motions(library, motions)
     limits = library.limits
     n = limits.n
@@ -128,14 +130,12 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
               + "\n/* ---- the library's data ---- */\n" + offsets
               + f"#define CPG_W_SIZE {w_size}\n#define CPG_IW_SIZE {iw_size}\n" + data
               + RUNTIME)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, text in (("cpg.h", header), ("cpg.c", source), ("example.c", EXAMPLE),
-                       ("README.md", _readme(library, chosen, gains, variant))):
-        write_text(out / name, text)
-        paths.append(out / name)
-    return paths
+    files = {"cpg.h": header, "cpg.c": source, "example.c": EXAMPLE,
+             "README.md": _readme(library, chosen, gains, variant)}
+    with staged_folder(out) as stage:           # the four files appear together, or none
+        for name, text in files.items():
+            write_text(stage / name, text)
+    return [out / name for name in files]
 
 
 def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path) -> str:

@@ -24,9 +24,10 @@ import numpy as np
 
 from cpgtool.core.atomic_files import write_text
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.output_paths import check_output_file
 from cpgtool.plant.mujoco_model import planar_root
 from cpgtool.robots.biped_model import biped_model
-from cpgtool.runs.simulation import SimulationResult
+from cpgtool.runs.simulation import SimulationResult, load_result
 from cpgtool.runs.walking_view import walking_view
 
 #: the longest chunk and the finest (s)
@@ -101,9 +102,11 @@ def trajectory_yaml(samples: JointSamples, chunk: float | None = None) -> str:
     return "---\n".join(docs)
 
 
-def export_ros2(result: SimulationResult, out: str | Path, chunk: float | None = None) -> Path:
-    """Write the run as JointTrajectory YAML to ``out`` (atomically)."""
-    text = trajectory_yaml(urdf_joint_samples(result), chunk)
-    out = Path(out)
-    write_text(out, text)
+def export_ros2(run: SimulationResult | str | Path, out: str | Path,
+                chunk: float | None = None) -> Path:
+    """Write a run (a result, or a run folder) as JointTrajectory YAML to ``out``
+    (atomically; the path is checked before any work)."""
+    out = check_output_file(out)
+    result = run if isinstance(run, SimulationResult) else load_result(run)
+    write_text(out, trajectory_yaml(urdf_joint_samples(result), chunk))
     return out
