@@ -97,14 +97,19 @@ def _add_actuators(spec: mujoco.MjSpec, joints: tuple[str, ...], model: pin.Mode
     return np.array(limits)
 
 
-def _compiled(spec, joints, limits, sites, feet=None, root=()) -> Plant:
+def _compiled(spec, joints, limits, sites, feet=None, root=(), held=None) -> Plant:
     m = spec.compile()
-    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in joints]
+
+    def joint_id(name):
+        return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+    ids = [joint_id(n) for n in joints]
     site_ids = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in sites}
     foot_ids = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_sole")
                 for n in (feet or {})}
+    held_adr = {int(m.jnt_qposadr[joint_id(n)]): v for n, v in (held or {}).items()}
     return Plant(m, tuple(joints), m.jnt_qposadr[ids].copy(), m.jnt_dofadr[ids].copy(),
-                 limits, site_ids, foot_ids, tuple(root))
+                 limits, site_ids, foot_ids, tuple(root), held_adr)
 
 
 def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
@@ -129,11 +134,7 @@ def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
     _add_sites(spec, model, frames)
     limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
                             np.broadcast_to(kd, len(joints)))
-    plant = _compiled(spec, joints, limits, frames)
-    m = plant.model
-    plant.held = {int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]): v
-                  for n, v in held.items()}
-    return plant
+    return _compiled(spec, joints, limits, frames, held=held)
 
 
 def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float, float]],
