@@ -148,15 +148,18 @@ MAX_HARMONICS = 64
 
 
 def _limits(joints, model, names, base: Path):
-    """The CPG's bounds: the URDF's (asymmetric, per joint), a ros2_control
-    joint_limits.yaml (``limits_file``), then the recipe's overrides, in that order."""
+    """(the CPG's bounds, where they came from): the URDF's (asymmetric, per joint), a
+    ros2_control joint_limits.yaml (``limits_file``; its path and SHA-256 are the second
+    item, else None), then the recipe's overrides, in that order."""
     from cpgtool.core.limits import JointLimits
     from cpgtool.robots.shipped import model_limits
 
     n = len(names)
     lower, upper, velocity = model_limits(model)
+    source = None
     if joints.has("limits_file"):
-        lower, upper, velocity = _ros2_limits(joints, base, names, lower, upper, velocity)
+        lower, upper, velocity, source = _ros2_limits(joints, base, names, lower, upper,
+                                                      velocity)
     if joints.has("position_limit_deg"):
         if joints.has("lower_deg") or joints.has("upper_deg"):
             raise joints.error("give position_limit_deg (symmetric) or lower_deg/upper_deg, "
@@ -178,18 +181,20 @@ def _limits(joints, model, names, base: Path):
             raise joints.error(f"joint {name}: speed limit {velocity[j]:.6g} rad/s is not "
                                "positive and finite (set velocity_limit_deg)",
                                "velocity_limit_deg")
-    return JointLimits(lower, upper, velocity, names)
+    return JointLimits(lower, upper, velocity, names), source
 
 
 def _ros2_limits(joints, base: Path, names, lower, upper, velocity):
     """ros2_control's joint_limits.yaml: joint_limits: {NAME: {has_position_limits,
-    min_position, max_position, has_velocity_limits, max_velocity, ...}}."""
+    min_position, max_position, has_velocity_limits, max_velocity, ...}}; returns the
+    limits and the file's path and SHA-256."""
     import yaml
 
     path = Path(joints.string("limits_file"))
-    path = path if path.is_absolute() else base / path
+    path = (path if path.is_absolute() else base / path).resolve()
     try:
-        doc = yaml.safe_load(path.read_text())
+        raw = path.read_bytes()
+        doc = yaml.safe_load(raw.decode())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise joints.error(f"cannot read {path} ({' '.join(str(err).split())[:200]})",
                            "limits_file") from None
@@ -209,7 +214,8 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity):
         except (KeyError, TypeError, ValueError) as err:
             raise joints.error(f"{path.name}: joint_limits.{name}: {err}",
                                "limits_file") from None
-    return lower, upper, velocity
+    return lower, upper, velocity, {"path": str(path),
+                                    "sha256": hashlib.sha256(raw).hexdigest()}
 
 
 def build_arm_path_library(recipe, text: str, progress=print):
@@ -242,7 +248,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     except CpgtoolError as err:
         raise joints.error(err.message, "names") from None
     n = model.nq
-    limits = _limits(joints, model, names, base)
+    limits, limits_source = _limits(joints, model, names, base)
     ik = recipe.subtable("ik")
     ik.reject_unknown({"frame", "orientation", "orientation_rpy_deg", "reference_posture_deg",
                        "joint_margin_deg", "samples", "harmonics", "smoothness_weight",
@@ -355,11 +361,8 @@ def build_arm_path_library(recipe, text: str, progress=print):
                      f"margin {errors['min_joint_limit_margin_deg']:.1f} deg")
     metadata = {"builder": lib.string("builder"), "frame": frame,
                 "tool_orientation_matrix": orientation if orientation is not None else "free"}
-    if joints.has("limits_file"):
-        limits_path = Path(joints.string("limits_file"))
-        limits_path = limits_path if limits_path.is_absolute() else base / limits_path
-        metadata["limits_file"] = {"path": str(limits_path.resolve()), "sha256": hashlib.sha256(
-            limits_path.read_bytes()).hexdigest()}
+    if limits_source is not None:
+        metadata["limits_file"] = limits_source
     if robot not in SHIPPED or list(names) != [str(nm) for nm in full.names[1:]]:
         metadata.update({"urdf_sha256": urdf_digest(robot), "urdf_joints": list(names),
                          "held_joints": {k: float(v) for k, v in held.items()}})
