@@ -38,8 +38,7 @@ def naive_rollout(setup, model) -> tuple[float, np.ndarray]:
     m = plant.model
     d = mujoco.MjData(m)
     ref = setup.controller.reference
-    kp = m.actuator_gainprm[:, 0].copy()
-    kd = -m.actuator_biasprm[:, 2].copy()
+    kp, kd = plant.kp.copy(), plant.kd.copy()
     # the same actuators used as plain motors: ctrl such that force = tau
     data = model.createData()
     d.qpos[:], d.qvel[:] = ref.q[0], ref.qd[0]

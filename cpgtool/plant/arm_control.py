@@ -28,10 +28,8 @@ class ComputedTorque:
     def __init__(self, plant: Plant, model: pin.Model, reference: JointReference):
         self.plant = plant
         self.reference = reference
-        m = plant.model
-        kp, kd = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
         self.feedforward = inverse_dynamics(model, reference.q, reference.qd, reference.qdd)
-        self._ctrl = reference.q + (self.feedforward + kd * reference.qd) / kp
+        self._ctrl = plant.servo_command(reference.q, reference.qd, self.feedforward)
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         return self.plant.full_state(self.reference.q[k], self.reference.qd[k])

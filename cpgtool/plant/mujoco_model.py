@@ -55,6 +55,26 @@ class Plant:
     def timestep(self) -> float:
         return float(self.model.opt.timestep)
 
+    @property
+    def kp(self) -> np.ndarray:
+        """Per actuator, the servo's stiffness (N m / rad)."""
+        return self.model.actuator_gainprm[:, 0]
+
+    @property
+    def kd(self) -> np.ndarray:
+        """Per actuator, the servo's damping (N m s / rad)."""
+        return -self.model.actuator_biasprm[:, 2]
+
+    def servo_command(self, q_ref, qd_ref, tau) -> np.ndarray:
+        """The actuator command that makes the servo apply tau + kp (q_ref - q) +
+        kd (qd_ref - qd) (see the module docstring); arrays (..., actuators)."""
+        return q_ref + (tau + self.kd * qd_ref) / self.kp
+
+    def servo_force(self, ctrl, q, qd) -> np.ndarray:
+        """The force the servo asks for at command ctrl and actuated state (q, qd), before
+        the effort limits."""
+        return self.kp * (ctrl - q) - self.kd * qd
+
     def full_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(qpos, qvel) of the whole model from the actuated joints' (q, qd), the held
         joints at their values and at rest."""

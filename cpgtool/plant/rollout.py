@@ -119,9 +119,7 @@ def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, 
     Q, V, F, U, W, P = Q[:done], V[:done], F[:done], U[:done], W[:done], P[:done]
     if not (np.isfinite(Q).all() and np.isfinite(V).all()):
         failure = failure or "the simulation diverged (non-finite state)"
-    kp = m.actuator_gainprm[:, 0]
-    kd = -m.actuator_biasprm[:, 2]
-    demand = kp * (U - Q[:, plant.qpos_index]) - kd * V[:, plant.dof_index]
+    demand = plant.servo_force(U, Q[:, plant.qpos_index], V[:, plant.dof_index])
     return Rollout(dt * (start + np.arange(done)), Q, V, F, demand, foot_wrenches(W, P),
                    failure, when, interrupted, start=start)
 

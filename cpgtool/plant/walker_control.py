@@ -84,10 +84,9 @@ class WalkerController:
         self.reference = reference
         self.shares = np.stack([shares, 1 - shares], axis=1)
         m = plant.model
-        kp, kd = m.actuator_gainprm[:, 0], -m.actuator_biasprm[:, 2]
         self.feedforward = self._feedforward(model, reference, foot_half_length)
-        ja = plant.qpos_index
-        self._ctrl = reference.q[:, ja] + (self.feedforward + kd * reference.qd[:, ja]) / kp
+        self._ctrl = plant.servo_command(reference.q[:, plant.qpos_index],
+                                         reference.qd[:, plant.dof_index], self.feedforward)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
         self._pitch_ref = reference.q[:, self._pitch_q]
@@ -95,7 +94,7 @@ class WalkerController:
         h1, h2 = _hips_of_feet(model, plant)
         self._hips = (h1, h2)
         # per sample, how much of the torso torque each hip's command carries
-        self._torso_share = self.shares / np.array([kp[h1], kp[h2]])
+        self._torso_share = self.shares / plant.kp[[h1, h2]]
         self._torso = torso
 
     def _feedforward(self, model, ref, half_length) -> np.ndarray:
@@ -105,8 +104,7 @@ class WalkerController:
         for k in range(N):
             tau[k] = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
         split = self._split_function(model, half_length).map(N)
-        joints, wrench = split(ref.q.T, tau.T, self.shares.T)
-        self.wrenches = np.asarray(wrench).T
+        joints, _ = split(ref.q.T, tau.T, self.shares.T)
         return np.asarray(joints).T
 
     def _split_function(self, model, half_length) -> ca.Function:
