@@ -16,7 +16,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from cpgtool.core.oscillator import STATE_LIMIT, OscillatorModel, oscillator_model
+from cpgtool.core.oscillator import STATE_LIMIT, OscillatorModel, oscillator_model, sech2
 from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
 
 #: Absolute local error (in s1, s2 and phi) a guarded step may commit. An ordinary RK4 step
@@ -24,8 +24,28 @@ from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
 #: near a bound, where the oscillator is stiff, or at a dt too long for the gains.
 STEP_TOLERANCE = 1e-4
 
-#: gamma of the L-stable two-stage Rosenbrock method ROS2 (Verwer et al., 1999).
-ROS2_GAMMA = 1.0 + 1.0 / np.sqrt(2.0)
+#: |s1| from which a joint moving into its bound is braked at once (see in_state_range).
+BOUND_LAYER = 15.0
+
+#: |s1| up to which a substep's error in s1 counts in full; beyond, weighted by its effect
+#: on y, sech^2(s1) / sech^2(ACCURATE_S1) (y is then within 5e-3 dy of its bound).
+ACCURATE_S1 = 3.0
+
+#: The most a substep may move s1 and s2 at the rates it starts from (see substep_error).
+MAX_MOVE_S1 = 0.5
+MAX_MOVE_S2 = 1.0
+
+#: RODAS3 (Sandu et al., 1997): 4 stages, order 3 with an embedded order-2 solution,
+#: L-stable and stiffly accurate. gamma, the strictly lower a_ij and c_ij (rows of stages 2-4),
+#: the weights m_j of the solution; the embedded solution drops the last stage.
+RODAS3_GAMMA = 0.5
+RODAS3_A = ((0.0,), (2.0, 0.0), (2.0, 0.0, 1.0))
+RODAS3_C = ((4.0,), (1.0, -1.0), (1.0, -1.0, -8.0 / 3.0))
+RODAS3_M = (2.0, 0.0, 1.0, 1.0)
+
+#: Order of the substep's error estimate: the step size controller (GuardedStepper and the
+#: exported C) scales dt by 0.9 / cbrt(err).
+SUBSTEP_ERROR_ORDER = 3
 
 
 def error_norm(error, x_next):
@@ -35,13 +55,27 @@ def error_norm(error, x_next):
     return ca.if_else(total < np.inf, ca.mmax(ca.fabs(error)) / STEP_TOLERANCE, np.inf)
 
 
-def in_state_range(model: OscillatorModel, x):
-    """x with s1 and s2 clipped to [-STATE_LIMIT, STATE_LIMIT] (phi untouched): at the limit
-    y is within 3.6e-35 dy of its bound and ydot within 3.6e-35 dv of its limit."""
+def in_state_range(model: OscillatorModel, x, p):
+    """x projected onto the states float64 can follow (phi untouched).
+
+    1. The bound layer (docs/oscillator.md, "In float64"): c = s2 + (D/B) s1 has no term in
+       1 / J_s1 (it is slow), and at fixed c the fast flow takes s1 monotonically to
+       s1* = c / (D/B), where s2 = 0. A joint with s1 and s1* both beyond BOUND_LAYER on the
+       same side (y within 2 dy exp(-2 BOUND_LAYER) = 1.9e-13 dy of its bound all the way)
+       gets there in at most about J_s1(BOUND_LAYER) / dv (1 / |tanh s2| + B / D) seconds,
+       3.7e-13 dy / dv (...), and is set there: s1 <- s1*, s2 <- 0.
+    2. s1 and s2 are clipped to [-STATE_LIMIT, STATE_LIMIT]: at the limit y is within
+       3.6e-35 dy of its bound and ydot within 3.6e-35 dv of its limit."""
     n = model.n
     if not model.bounded or n == 0:
         return x
-    s = ca.fmin(ca.fmax(x[:2 * n], -STATE_LIMIT), STATE_LIMIT)
+    s1, s2 = x[:n], x[n:2 * n]
+    sl = model.layout.slices
+    s1_star = s1 + s2 * p[sl["B"]] / p[sl["D"]]
+    into = ca.logic_and(ca.fabs(s1) >= BOUND_LAYER, s1_star * ca.sign(s1) >= BOUND_LAYER)
+    s1 = ca.if_else(into, s1_star, s1)
+    s2 = ca.if_else(into, 0, s2)
+    s = ca.fmin(ca.fmax(ca.vertcat(s1, s2), -STATE_LIMIT), STATE_LIMIT)
     return ca.vertcat(s, x[2 * n:])
 
 
@@ -56,7 +90,7 @@ def rk4_guarded_update(model: OscillatorModel, z, p, dt):
     k2 = model.rhs(x + dt / 2 * k1, p)
     k3 = model.rhs(x + dt / 2 * k2, p)
     k4 = model.rhs(x + dt * k3, p)
-    x_next = in_state_range(model, x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
+    x_next = in_state_range(model, x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), p)
     k_next = model.rhs(x_next, p)
     return ca.vertcat(x_next, k_next), error_norm(dt / 6 * (k4 - k_next), x_next)
 
@@ -76,24 +110,69 @@ def rk4_step_function(model: OscillatorModel, name: str = "rk4_step", *,
                        ["z", "p", "dt"], ["z_next", "y", "ydot", "err"])
 
 
-def rosenbrock_step_function(model: OscillatorModel, name: str = "ros2_step") -> ca.Function:
-    """One step of the L-stable Rosenbrock method ROS2 with the Jacobian of the right-hand side
-    by automatic differentiation (M = I - gamma dt J):
+def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first):
+    """The substep's error estimate as the step control measures it: entries that must be at most
+    STEP_TOLERANCE, from the step's start x (where xdot = rhs(x)), its result x_next and the
+    embedded first-order result x_first.
 
-        M k1 = f(x),   M k2 = f(x + dt k1) - 2 k1,   x_next = x + 3/2 dt k1 + 1/2 dt k2,
+    Away from the bounds this is x_next - x_first. Near a bound s1 is fast and only its
+    effect on y matters, and a saturated s2 only its effect on ydot:
+    - s1's entry is the smaller of |e_s1| and |tanh s1 - tanh s1'| / sech^2(ACCURATE_S1)
+      (the error in y / dy, not linearized, so a large error in ydot or y is never hidden);
+      the same for s2 with ydot / dv;
+    - the slow c = s2 + (D/B) s1 (no term in 1 / J_s1: the fast flow moves s2 by -(D/B) ds1)
+      gets its own entry with the weight 1 - w, w = min(1, sech^2 s1 / sech^2 ACCURATE_S1),
+      so it counts where the error in s1 does not;
+    - the linearly implicit step is only accurate while the state moves little at the rates
+      it starts from, so no substep moves s1 by more than MAX_MOVE_S1 or s2 by more than
+      MAX_MOVE_S2 at them (entries that scale like the estimate, with dt^3)."""
+    error = x_next - x_first
+    n = model.n
+    if not model.bounded or n == 0:
+        return error
+    sl = model.layout.slices
+    s1, s2 = x[:n], x[n:2 * n]
+    far = 1 / sech2(ACCURATE_S1)
 
-    and err from the embedded first-order solution x + dt k1. Returns x_next, y, ydot, err."""
-    x, p, dt = model.x, model.p, ca.SX.sym("dt")
-    J = ca.jacobian(model.xdot, x)
-    M = ca.SX.eye(x.shape[0]) - ROS2_GAMMA * dt * J
-    k1 = ca.solve(M, model.xdot)
-    k2 = ca.solve(M, model.rhs(x + dt * k1, p) - 2 * k1)
-    x_next = in_state_range(model, x + 1.5 * dt * k1 + 0.5 * dt * k2)
-    err = error_norm(0.5 * dt * (k1 + k2), x_next)
+    def output_error(i):
+        rows = slice(i * n, (i + 1) * n)
+        return ca.fmin(ca.fabs(error[rows]),
+                       far * ca.fabs(ca.tanh(x_next[rows]) - ca.tanh(x_first[rows])))
+
+    weight = ca.fmin(1, sech2(s1) * far)
+    slow = (1 - weight) * (error[n:2 * n] + p[sl["D"]] / p[sl["B"]] * error[:n])
+    move = ca.vertcat(dt * xdot[:n] / MAX_MOVE_S1, dt * xdot[n:2 * n] / MAX_MOVE_S2)
+    return ca.vertcat(output_error(0), output_error(1), slow, error[2 * n:],
+                      STEP_TOLERANCE * ca.fabs(move) ** SUBSTEP_ERROR_ORDER)
+
+
+def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") -> ca.Function:
+    """One step of the L-stable Rosenbrock method RODAS3 from the projected state x (see
+    :func:`in_state_range`), with the Jacobian J of the right-hand side f by automatic
+    differentiation and M = I - gamma dt J:
+
+        M K_i = gamma (dt f(x + sum_j a_ij K_j) + sum_j c_ij K_j),   i = 1..4,
+        x_next = x + sum_i m_i K_i,   embedded: x_next - K_4,
+
+    (f is evaluated three times: stage 2 reuses f(x)). err compares the two solutions (see
+    :func:`substep_error`). Returns x_next, y, ydot, err."""
+    x_in, p, dt = model.x, model.p, ca.SX.sym("dt")
+    x = in_state_range(model, x_in, p)
+    xdot = model.rhs(x, p)
+    jacobian = ca.Function("jacobian", [model.x, model.p], [ca.jacobian(model.xdot, model.x)])
+    M = ca.SX.eye(x.shape[0]) - RODAS3_GAMMA * dt * jacobian(x, p)
+    K = [ca.solve(M, RODAS3_GAMMA * dt * xdot)]
+    for a, c in zip(RODAS3_A, RODAS3_C):
+        shift = [a_j * K_j for a_j, K_j in zip(a, K) if a_j]
+        f = model.rhs(x + sum(shift), p) if shift else xdot
+        K.append(ca.solve(M, RODAS3_GAMMA * (dt * f + sum(c_j * K_j for c_j, K_j in zip(c, K)))))
+    x_step = x + sum(m * K_i for m, K_i in zip(RODAS3_M, K) if m)
+    x_next = in_state_range(model, x_step, p)
+    err = error_norm(substep_error(model, x, p, dt, xdot, x_step, x_step - K[-1]), x_next)
     n = model.n
     out = model.outputs(x_next, p)
     x_next, y, ydot, err = ca.cse([x_next, out[:n], out[n:2 * n], err])
-    return ca.Function(name, [x, p, dt], [x_next, y, ydot, err],
+    return ca.Function(name, [x_in, p, dt], [x_next, y, ydot, err],
                        ["x", "p", "dt"], ["x_next", "y", "ydot", "err"])
 
 
@@ -113,7 +192,7 @@ class CompiledOscillator:
         dae = ca.Function(f"{tag}_dae", [t, model.x, empty, model.p, ca.SX.sym("u", 0)],
                           [model.xdot, none, none, none], ca.dyn_in(), ca.dyn_out())
         step = rk4_step_function(model, f"{tag}_step")
-        ros = rosenbrock_step_function(model, f"{tag}_ros2")
+        ros = rosenbrock_step_function(model, f"{tag}_rodas3")
         rhs = ca.Function(f"{tag}_rhs", [model.x, model.p], [model.xdot], ["x", "p"], ["xdot"])
         outputs = ca.Function(f"{tag}_out", [model.x, model.p],
                               [model.outputs(model.x, model.p)], ["x", "p"], ["out"])
@@ -174,7 +253,7 @@ class CompiledOscillator:
 
     def step_functions(self) -> tuple[CFunction | VMFunction, ...]:
         """Fresh callables with their own buffers: the RK4 step ((x, k1), p, dt) -> ((x_next,
-        k_next), y, ydot, err), the ROS2 substep (x, p, dt) -> (x_next, y, ydot, err) and the
+        k_next), y, ydot, err), the RODAS3 substep (x, p, dt) -> (x_next, y, ydot, err) and the
         right-hand side (x, p) -> xdot. See
         :class:`cpgtool.engine.guarded_stepper.GuardedStepper`."""
         return (self._callable(self._step_fn), self._callable(self._ros_fn),

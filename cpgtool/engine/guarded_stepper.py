@@ -7,17 +7,21 @@ of fixed length overshoots there. :class:`GuardedStepper` advances by any interv
 1. one classical RK4 step of length dt (the step an online controller runs; at 1 kHz on the
    paper's robots it is always taken), kept when its embedded third-order error estimate is
    within :data:`cpgtool.engine.compiled_oscillator.STEP_TOLERANCE` and the new state is finite;
-2. otherwise the interval is covered by adaptive substeps of the L-stable Rosenbrock method
-   ROS2 (linearly implicit, with the Jacobian of the right-hand side by automatic
-   differentiation), step size controlled by its embedded first-order estimate.
+2. otherwise the interval is covered by adaptive substeps of the L-stable, stiffly accurate
+   Rosenbrock method RODAS3 (linearly implicit, with the Jacobian of the right-hand side by
+   automatic differentiation), step size controlled by its embedded second-order solution,
+   with errors near a bound measured by their effect on y and ydot
+   (:func:`cpgtool.engine.compiled_oscillator.substep_error`).
 
-Every step keeps |s1|, |s2| <= :data:`cpgtool.core.oscillator.STATE_LIMIT` (40: y within 3.6e-35 dy
-of its bound). Where ROS2 cannot complete the interval (more than ``max_substeps`` attempts;
-the online stepper allows :data:`ONLINE_MAX_SUBSTEPS`), or no substep is finite (hostile
-starts pressed against a bound, where the Jacobian's 2x2 blocks are nearly rank one and its
-pivot-free symbolic solve loses their small eigenvalue), the interval is handed to CVODES
-(pivoting sparse LU, at most :data:`CVODES_MAX_STEPS` steps). If that fails too the call
-raises :class:`CpgtoolError` and leaves the state as it was: it never returns NaN.
+Every step projects the state onto what float64 can follow
+(:func:`cpgtool.engine.compiled_oscillator.in_state_range`): a joint pressed into its bound
+beyond |s1| = 15 is braked at once, as the exact flow brakes it within about 1e-13 dy / dv
+seconds, and |s1|, |s2| <= :data:`cpgtool.core.oscillator.STATE_LIMIT` (40: y within 3.6e-35 dy
+of its bound). Where the substeps cannot complete the interval (more than ``max_substeps``
+attempts; the online stepper allows :data:`ONLINE_MAX_SUBSTEPS`), or no substep is finite,
+the interval is handed to CVODES (pivoting sparse LU, at most :data:`CVODES_MAX_STEPS`
+steps). If that fails too the call raises :class:`CpgtoolError` and leaves the state as it
+was: it never returns NaN.
 
 Outputs are y and ydot at the end of the interval, from the model's output map, which rounds
 inwards: they are at least one ulp strictly inside the bounds for every finite state.
@@ -33,10 +37,10 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.oscillator import STATE_LIMIT
 from cpgtool.engine.compiled_oscillator import CompiledOscillator
 
-#: ROS2 attempts the online stepper allows in one interval (see module doc).
+#: Substep attempts the online stepper allows in one interval (see module doc).
 ONLINE_MAX_SUBSTEPS = 2000
 
-#: CVODES steps allowed when it covers an interval ROS2 could not (see _cvodes).
+#: CVODES steps allowed when it covers an interval the substeps could not (see _cvodes).
 CVODES_MAX_STEPS = 100_000
 
 
@@ -46,7 +50,7 @@ class GuardedStepper:
     def __init__(self, engine: CompiledOscillator, max_substeps: int | None = None):
         self.engine = engine
         self._rk4, self._ros, self._rhs = engine.step_functions()
-        #: ROS2 attempts allowed in one interval (None: no limit); past it, CpgtoolError
+        #: substep attempts allowed in one interval (None: no limit); past it, CpgtoolError
         self.max_substeps = max_substeps
         nx = engine.model.state_size
         self._z = self._rk4.inputs[0]             # (x, k1)
@@ -100,7 +104,7 @@ class GuardedStepper:
 
     def _substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         try:
-            return self._ros2_substeps(dt)
+            return self._rosenbrock_substeps(dt)
         except CpgtoolError as err:
             x = self._cvodes(dt)
             if x is None:
@@ -114,8 +118,8 @@ class GuardedStepper:
 
     def _cvodes(self, dt: float) -> np.ndarray | None:
         """The interval by CVODES (BDF, Newton with a pivoting sparse LU), the last resort
-        where ROS2 cannot proceed: its linear solves lose the small eigenvalue of the
-        near-rank-one Jacobian blocks of joints pressed against a bound. None if it fails."""
+        where the Rosenbrock substeps cannot proceed (their linear solves do not pivot).
+        None if it fails."""
         X, _ = self.engine.cvodes(self._x, self._rhs.inputs[1], 0.0, [dt], rtol=1e-10,
                                    atol=1e-10, max_steps=CVODES_MAX_STEPS)
         if X is None:
@@ -125,7 +129,7 @@ class GuardedStepper:
         x[:2 * n] = np.clip(x[:2 * n], -STATE_LIMIT, STATE_LIMIT)
         return x if np.all(np.isfinite(x)) else None
 
-    def _ros2_substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _rosenbrock_substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         ros, stats = self._ros, self.stats
         x, y, ydot = ros.inputs[0], None, None
         x[:] = self._x
@@ -150,10 +154,10 @@ class GuardedStepper:
                 if last:
                     break
                 done += h
-                h *= min(5.0, 0.9 / math.sqrt(max(err, 1e-10)))
+                h *= min(5.0, 0.9 / math.cbrt(max(err, 1e-10)))
             else:
                 stats["substep_rejections"] += 1
-                h *= max(0.1, 0.9 / math.sqrt(err))
+                h *= max(0.1, 0.9 / math.cbrt(err))
                 if h < dt * 1e-15:
                     raise CpgtoolError(
                         "no step of the oscillator is finite from the state "
