@@ -28,10 +28,10 @@ LIM = JointLimits(lower=[-1.0, -0.5], upper=[1.0, 1.5], velocity=[1.2, 1.2])
 CIRCLE = Motion.fourier("circle", 10.0, a0=[0.0, 0.5], a=[[0.5], [0.0]], b=[[0.0], [0.5]])
 GAINS = Gains(B=15, K=10, D=25, gamma=10)
 
-#: never NaN or inf, never a sample on a bound, never an uncaught exception; a located
-#: one-line error ("solver_error") is allowed: the remaining gap of issue 9, measured by
-#: benchmarks/float_guarantee.py (hostile starts whose exact solution float64 cannot follow)
-ACCEPTABLE = ("ok", "refused", "solver_error")
+#: never NaN or inf, never a sample on a bound, never a solver error (located or not), never
+#: an uncaught exception: a run either integrates or its input is refused with a one-line
+#: error (A3.2, condition 16, a speed over its limit, ...)
+ACCEPTABLE = ("ok", "refused")
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -60,10 +60,9 @@ def test_online_hostile_runs_with_switches_never_emit_nan_or_a_bound(seed):
 def test_online_playable_hostile_runs_with_blended_switches(seed):
     """The online distribution redrawn until the generator accepts it (so the run
     integrates, instead of being refused for A3.2 as about half the draws are), with half
-    the switches blended: never NaN, never on a bound; a step it cannot complete is a
-    located error."""
+    the switches blended: every step completes, never NaN, never on a bound."""
     outcome = run_online(seed, steps=3000, playable=True, blends=True)
-    assert outcome[0] in ("ok", "solver_error"), outcome
+    assert outcome[0] == "ok", outcome
 
 
 @pytest.mark.parametrize("gap", [1e-5, 1e-12])
@@ -91,6 +90,49 @@ def test_guarded_online_steps_agree_with_cvodes_through_the_stiff_start():
     ys = np.array([cpg.step(1e-3)[0] for _ in range(5000)])
     assert cpg.stats["substeps"] > 0
     assert np.abs(ys - ref.y[1:]).max() < 1e-5
+
+
+def test_a_joint_driven_into_its_bound_is_braked_as_the_exact_flow_brakes_it():
+    """7.5e-11 rad from its bound at 0.9999998 of the speed limit into it: the exact flow
+    brakes within about 1e-11 s (s1 runs to 20), then the joint returns on the slow manifold.
+    The online stepper (braked at once in the bound layer, then RODAS3 substeps) follows
+    CVODES on the true equations at 1e-12 within the substep tolerance (1e-4 in the state;
+    measured 4.3e-5), y to 1e-7 rad (measured 1.2e-8), ydot to 1e-4 rad/s (4.3e-5)."""
+    lim = JointLimits([-1.0], [1.0], [1.0])
+    gains = Gains(B=2.0, K=4.0, D=2.0, gamma=0.0)
+    wave = Motion.fourier("wave", 10.0, a0=[0.0], a=[[0.5]], b=[[0.0]])
+    x0 = np.array([12.0, 8.0, 0.0])
+    t = np.arange(0, 3001) * 1e-3
+    ref = integrate([Segment(0.0, wave, 10.0)], lim, gains, x0, t, rtol=1e-12, atol=1e-12)
+    cpg = OnlineCPG(lim, gains, wave, 10.0, state=x0)
+    states, outputs = [], []
+    for _ in range(3000):
+        outputs.append(np.concatenate(cpg.step(1e-3)))
+        states.append(cpg.state)
+    states, outputs = np.array(states), np.array(outputs)
+    assert cpg.stats["substeps"] > 0
+    assert states[0, 0] > 19.9 and abs(outputs[0, 1]) < 1e-12        # braked at the bound
+    assert np.abs(states - ref.x[1:]).max() < 1e-4
+    assert np.abs(outputs[:, 0] - ref.y[1:, 0]).max() < 1e-7
+    assert np.abs(outputs[:, 1] - ref.ydot[1:, 0]).max() < 1e-4
+
+
+@pytest.mark.parametrize("s1", [-0.7, 7.9])
+def test_full_speed_runs_into_and_off_a_bound_complete_every_step(s1):
+    """A joint at the speed limit 1.4 mm from its lower bound (s1 = -0.7), and one leaving
+    its upper bound (s1 = 7.9) at the limit across its whole range, both into the lower
+    bound within the first 6 ms step (the exact flow then brakes deeper than float64
+    reaches): every step completes within the online substep budget, and
+    the joint then settles on its posture (from the bound, within 1e-9 rad after 12 s)."""
+    lim = JointLimits([-2.18], [-2.173], [5.44])
+    gains = Gains(B=0.155, K=20.3, D=0.0088, gamma=30.0)
+    cpg = OnlineCPG(lim, gains, Motion.constant("rest", [-2.176]), state=[s1, -13.8, 0.0])
+    out = np.array([np.concatenate(cpg.step(5.9e-3)) for _ in range(2000)])
+    assert np.all(np.isfinite(out))
+    assert np.all(out[:, 0] > lim.lower) and np.all(out[:, 0] < lim.upper)
+    assert np.all(np.abs(out[:, 1]) < lim.velocity)
+    assert np.abs(out[0, 0] - lim.lower[0]) < 1e-15
+    assert np.abs(out[-1, 0] + 2.176) < 1e-9
 
 
 def test_ordinary_steps_are_plain_rk4():

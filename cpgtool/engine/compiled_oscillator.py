@@ -24,7 +24,7 @@ from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
 #: near a bound, where the oscillator is stiff, or at a dt too long for the gains.
 STEP_TOLERANCE = 1e-4
 
-#: |s1| from which a joint moving into its bound is braked at once (see in_state_range).
+#: |s1| beyond which a joint is braked at once (see braked_in_bound_layer).
 BOUND_LAYER = 15.0
 
 #: |s1| up to which a substep's error in s1 counts in full; beyond, weighted by its effect
@@ -55,17 +55,25 @@ def error_norm(error, x_next):
     return ca.if_else(total < np.inf, ca.mmax(ca.fabs(error)) / STEP_TOLERANCE, np.inf)
 
 
-def in_state_range(model: OscillatorModel, x, p):
-    """x projected onto the states float64 can follow (phi untouched).
+def in_state_range(model: OscillatorModel, x):
+    """x with s1 and s2 clipped to [-STATE_LIMIT, STATE_LIMIT] (phi untouched): at the limit
+    y is within 3.6e-35 dy of its bound and ydot within 3.6e-35 dv of its limit."""
+    n = model.n
+    if not model.bounded or n == 0:
+        return x
+    s = ca.fmin(ca.fmax(x[:2 * n], -STATE_LIMIT), STATE_LIMIT)
+    return ca.vertcat(s, x[2 * n:])
 
-    1. The bound layer (docs/oscillator.md, "In float64"): c = s2 + (D/B) s1 has no term in
-       1 / J_s1 (it is slow), and at fixed c the fast flow takes s1 monotonically to
-       s1* = c / (D/B), where s2 = 0. A joint with s1 and s1* both beyond BOUND_LAYER on the
-       same side (y within 2 dy exp(-2 BOUND_LAYER) = 1.9e-13 dy of its bound all the way)
-       gets there in at most about J_s1(BOUND_LAYER) / dv (1 / |tanh s2| + B / D) seconds,
-       3.7e-13 dy / dv (...), and is set there: s1 <- s1*, s2 <- 0.
-    2. s1 and s2 are clipped to [-STATE_LIMIT, STATE_LIMIT]: at the limit y is within
-       3.6e-35 dy of its bound and ydot within 3.6e-35 dv of its limit."""
+
+def braked_in_bound_layer(model: OscillatorModel, x, p):
+    """x with every joint in the bound layer braked (docs/oscillator.md, "In float64").
+
+    c = s2 + (D/B) s1 has no term in 1 / J_s1 (it is slow), and at fixed c the fast flow takes
+    s1 monotonically to s1* = c / (D/B), where s2 = 0. A joint with s1 and s1* both beyond
+    BOUND_LAYER on the same side (y within 2 dy exp(-2 BOUND_LAYER) = 1.9e-13 dy of its bound
+    all the way) gets there within about J_s1(BOUND_LAYER) / dv (1 / |tanh s2| + B / D) =
+    3.7e-13 dy / dv (1 / |tanh s2| + B / D) seconds, and is set there: s1 <- s1*, s2 <- 0.
+    (RK4 needs no brake: from such a state its step is refused by its error estimate.)"""
     n = model.n
     if not model.bounded or n == 0:
         return x
@@ -73,10 +81,7 @@ def in_state_range(model: OscillatorModel, x, p):
     sl = model.layout.slices
     s1_star = s1 + s2 * p[sl["B"]] / p[sl["D"]]
     into = ca.logic_and(ca.fabs(s1) >= BOUND_LAYER, s1_star * ca.sign(s1) >= BOUND_LAYER)
-    s1 = ca.if_else(into, s1_star, s1)
-    s2 = ca.if_else(into, 0, s2)
-    s = ca.fmin(ca.fmax(ca.vertcat(s1, s2), -STATE_LIMIT), STATE_LIMIT)
-    return ca.vertcat(s, x[2 * n:])
+    return ca.vertcat(ca.if_else(into, s1_star, s1), ca.if_else(into, 0, s2), x[2 * n:])
 
 
 def rk4_guarded_update(model: OscillatorModel, z, p, dt):
@@ -90,7 +95,7 @@ def rk4_guarded_update(model: OscillatorModel, z, p, dt):
     k2 = model.rhs(x + dt / 2 * k1, p)
     k3 = model.rhs(x + dt / 2 * k2, p)
     k4 = model.rhs(x + dt * k3, p)
-    x_next = in_state_range(model, x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), p)
+    x_next = in_state_range(model, x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4))
     k_next = model.rhs(x_next, p)
     return ca.vertcat(x_next, k_next), error_norm(dt / 6 * (k4 - k_next), x_next)
 
@@ -147,9 +152,9 @@ def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first):
 
 
 def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") -> ca.Function:
-    """One step of the L-stable Rosenbrock method RODAS3 from the projected state x (see
-    :func:`in_state_range`), with the Jacobian J of the right-hand side f by automatic
-    differentiation and M = I - gamma dt J:
+    """One step of the L-stable Rosenbrock method RODAS3 from the state braked and clipped
+    (:func:`braked_in_bound_layer`, :func:`in_state_range`; so is the result), with the
+    Jacobian J of the right-hand side f by automatic differentiation, M = I - gamma dt J:
 
         M K_i = gamma (dt f(x + sum_j a_ij K_j) + sum_j c_ij K_j),   i = 1..4,
         x_next = x + sum_i m_i K_i,   embedded: x_next - K_4,
@@ -157,7 +162,7 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") 
     (f is evaluated three times: stage 2 reuses f(x)). err compares the two solutions (see
     :func:`substep_error`). Returns x_next, y, ydot, err."""
     x_in, p, dt = model.x, model.p, ca.SX.sym("dt")
-    x = in_state_range(model, x_in, p)
+    x = in_state_range(model, braked_in_bound_layer(model, x_in, p))
     xdot = model.rhs(x, p)
     jacobian = ca.Function("jacobian", [model.x, model.p], [ca.jacobian(model.xdot, model.x)])
     M = ca.SX.eye(x.shape[0]) - RODAS3_GAMMA * dt * jacobian(x, p)
@@ -167,7 +172,7 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") 
         f = model.rhs(x + sum(shift), p) if shift else xdot
         K.append(ca.solve(M, RODAS3_GAMMA * (dt * f + sum(c_j * K_j for c_j, K_j in zip(c, K)))))
     x_step = x + sum(m * K_i for m, K_i in zip(RODAS3_M, K) if m)
-    x_next = in_state_range(model, x_step, p)
+    x_next = in_state_range(model, braked_in_bound_layer(model, x_step, p))
     err = error_norm(substep_error(model, x, p, dt, xdot, x_step, x_step - K[-1]), x_next)
     n = model.n
     out = model.outputs(x_next, p)

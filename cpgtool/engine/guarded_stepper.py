@@ -13,13 +13,14 @@ of fixed length overshoots there. :class:`GuardedStepper` advances by any interv
    with errors near a bound measured by their effect on y and ydot
    (:func:`cpgtool.engine.compiled_oscillator.substep_error`).
 
-Every step projects the state onto what float64 can follow
-(:func:`cpgtool.engine.compiled_oscillator.in_state_range`): a joint pressed into its bound
-beyond |s1| = 15 is braked at once, as the exact flow brakes it within about 1e-13 dy / dv
-seconds, and |s1|, |s2| <= :data:`cpgtool.core.oscillator.STATE_LIMIT` (40: y within 3.6e-35 dy
-of its bound). Where the substeps cannot complete the interval (more than ``max_substeps``
-attempts; the online stepper allows :data:`ONLINE_MAX_SUBSTEPS`), or no substep is finite,
-the interval is handed to CVODES (pivoting sparse LU, at most :data:`CVODES_MAX_STEPS`
+Every substep projects the state onto what float64 can follow
+(:func:`cpgtool.engine.compiled_oscillator.braked_in_bound_layer`): a joint pressed into its
+bound beyond |s1| = 15 is braked at once, as the exact flow brakes it within about
+1e-13 dy / dv seconds; and every step keeps |s1|, |s2| <=
+:data:`cpgtool.core.oscillator.STATE_LIMIT` (40: y within 3.6e-35 dy of its bound). Where the
+substeps cannot complete the interval (more than ``max_substeps`` attempts; the online
+stepper allows :data:`ONLINE_MAX_SUBSTEPS`), or no substep is finite, the interval is
+handed to CVODES (pivoting sparse LU, at most :data:`CVODES_MAX_STEPS`
 steps). If that fails too the call raises :class:`CpgtoolError` and leaves the state as it
 was: it never returns NaN.
 
