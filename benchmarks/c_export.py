@@ -2,7 +2,7 @@
 
 Exports the iiwa library (7 joints, 8 harmonics), compiles cpg.c with -O2 and a timing
 driver, and measures one ``cpg_step`` at dt = 1 ms: on a circle, inside a 5 s blend, and
-from 1e-9 rad inside a bound (where the guard refuses RK4 and takes ROS2 substeps). The
+from 1e-9 rad inside a bound (where the guard refuses RK4 and takes RODAS3 substeps). The
 baseline, in the same run: ``OnlineCPG.step`` from Python on the same library (the generated
 C behind ctypes). Medians of 5 repeats.
 """

@@ -5,7 +5,7 @@ at 100 Hz. Rows: the compiled CVODES engine, the online RK4 stepper at 1 kHz (of
 and a naive SciPy solve_ivp (DOP853) on a NumPy right-hand side, at tolerances chosen so its
 error against the tight reference is no larger than the engine's. Plus the cost of one
 ``OnlineCPG.step`` from Python, and its per-call cost (median and worst) from a start just
-inside a bound, where the guard takes ROS2 substeps. Times are the best of several repeats,
+inside a bound, where the guard takes RODAS3 substeps. Times are the best of several repeats,
 after compilation.
 """
 
@@ -103,7 +103,7 @@ def main():
         calls, worst, substeps = stiff_start_costs(gap)
         print(f"online step from rest {gap:g} rad inside both upper bounds (README example, "
               f"60 s at 1 kHz): median {np.median(calls) * 1e6:.2f} us, worst call "
-              f"{calls.max() * 1e6:.0f} us, {substeps} ROS2 substeps in all, "
+              f"{calls.max() * 1e6:.0f} us, {substeps} RODAS3 substeps in all, "
               f"{worst} in the worst call")
 
 

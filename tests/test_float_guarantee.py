@@ -110,29 +110,41 @@ def test_a_joint_driven_into_its_bound_is_braked_as_the_exact_flow_brakes_it():
         outputs.append(np.concatenate(cpg.step(1e-3)))
         states.append(cpg.state)
     states, outputs = np.array(states), np.array(outputs)
-    assert cpg.stats["substeps"] > 0
+    assert cpg.stats["substeps"] > 0 and "cvodes_intervals" not in cpg.stats
     assert states[0, 0] > 19.9 and abs(outputs[0, 1]) < 1e-12        # braked at the bound
     assert np.abs(states - ref.x[1:]).max() < 1e-4
     assert np.abs(outputs[:, 0] - ref.y[1:, 0]).max() < 1e-7
     assert np.abs(outputs[:, 1] - ref.ydot[1:, 0]).max() < 1e-4
 
 
-@pytest.mark.parametrize("s1", [-0.7, 7.9])
+@pytest.mark.parametrize("s1", [0.714, 7.9])
 def test_full_speed_runs_into_and_off_a_bound_complete_every_step(s1):
-    """A joint at the speed limit 1.4 mm from its lower bound (s1 = -0.7), and one leaving
+    """eq. (17): a joint at the speed limit 5.5 mrad from its lower bound (s1 = 0.714), one leaving
     its upper bound (s1 = 7.9) at the limit across its whole range, both into the lower
-    bound within the first 6 ms step (the exact flow then brakes deeper than float64
+    bound within the first 2.9 ms step (the exact flow then brakes deeper than float64
     reaches): every step completes within the online substep budget, and
     the joint then settles on its posture (from the bound, within 1e-9 rad after 12 s)."""
     lim = JointLimits([-2.18], [-2.173], [5.44])
-    gains = Gains(B=0.155, K=20.3, D=0.0088, gamma=30.0)
-    cpg = OnlineCPG(lim, gains, Motion.constant("rest", [-2.176]), state=[s1, -13.8, 0.0])
-    out = np.array([np.concatenate(cpg.step(5.9e-3)) for _ in range(2000)])
+    gains = Gains(B=0.155, K=20.3, D=0.0088, gamma=30.0, p=0.66)
+    cpg = OnlineCPG(lim, gains, Motion.constant("rest", [-2.176]), state=[s1, -13.834, 0.0])
+    out = np.array([np.concatenate(cpg.step(2.9e-3)) for _ in range(4000)])
+    assert "cvodes_intervals" not in cpg.stats             # no step needed the last resort
     assert np.all(np.isfinite(out))
     assert np.all(out[:, 0] > lim.lower) and np.all(out[:, 0] < lim.upper)
     assert np.all(np.abs(out[:, 1]) < lim.velocity)
     assert np.abs(out[0, 0] - lim.lower[0]) < 1e-15
     assert np.abs(out[-1, 0] + 2.176) < 1e-9
+
+
+#: online seeds whose first step the ROS2 stepper of session 5 could not complete (a joint
+#: within 1e-9 of a bound, or at the speed limit near one, driven into it or across the range)
+PRESSED_SEEDS = (165, 200, 246, 249, 263, 296, 336, 388, 482, 519)
+
+
+@pytest.mark.parametrize("seed", PRESSED_SEEDS)
+def test_online_starts_pressed_against_a_bound_complete_every_step(seed):
+    outcome = run_online(seed, steps=3000, playable=True, blends=True)
+    assert outcome[0] == "ok", outcome
 
 
 def test_ordinary_steps_are_plain_rk4():
