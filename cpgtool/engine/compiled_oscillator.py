@@ -136,7 +136,7 @@ def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first):
     if not model.bounded or n == 0:
         return error
     sl = model.layout.slices
-    s1, s2 = x[:n], x[n:2 * n]
+    s1 = x[:n]
     far = 1 / sech2(ACCURATE_S1)
 
     def output_error(i):
@@ -167,11 +167,12 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") 
     jacobian = ca.Function("jacobian", [model.x, model.p], [ca.jacobian(model.xdot, model.x)])
     M = ca.SX.eye(x.shape[0]) - RODAS3_GAMMA * dt * jacobian(x, p)
     K = [ca.solve(M, RODAS3_GAMMA * dt * xdot)]
-    for a, c in zip(RODAS3_A, RODAS3_C):
-        shift = [a_j * K_j for a_j, K_j in zip(a, K) if a_j]
+    for a, c in zip(RODAS3_A, RODAS3_C, strict=True):
+        shift = [a_j * K_j for a_j, K_j in zip(a, K, strict=True) if a_j]
         f = model.rhs(x + sum(shift), p) if shift else xdot
-        K.append(ca.solve(M, RODAS3_GAMMA * (dt * f + sum(c_j * K_j for c_j, K_j in zip(c, K)))))
-    x_step = x + sum(m * K_i for m, K_i in zip(RODAS3_M, K) if m)
+        coupling = sum(c_j * K_j for c_j, K_j in zip(c, K, strict=True))
+        K.append(ca.solve(M, RODAS3_GAMMA * (dt * f + coupling)))
+    x_step = x + sum(m * K_i for m, K_i in zip(RODAS3_M, K, strict=True) if m)
     x_next = in_state_range(model, braked_in_bound_layer(model, x_step, p))
     err = error_norm(substep_error(model, x, p, dt, xdot, x_step, x_step - K[-1]), x_next)
     n = model.n
