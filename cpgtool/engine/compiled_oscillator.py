@@ -116,9 +116,9 @@ def rk4_step_function(model: OscillatorModel, name: str = "rk4_step", *,
 
 
 def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first):
-    """The substep's error estimate as the step control measures it: entries that must be at most
-    STEP_TOLERANCE, from the step's start x (where xdot = rhs(x)), its result x_next and the
-    embedded first-order result x_first.
+    """The substep's error estimate as the step control measures it: entries that must be at
+    most STEP_TOLERANCE, from the step's start x (where xdot = rhs(x)), its result x_next and
+    the embedded lower-order result x_first.
 
     Away from the bounds this is x_next - x_first. Near a bound s1 is fast and only its
     effect on y matters, and a saturated s2 only its effect on ydot:
