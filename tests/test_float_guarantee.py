@@ -94,7 +94,7 @@ def test_guarded_online_steps_agree_with_cvodes_through_the_stiff_start():
 
 def test_a_joint_driven_into_its_bound_is_braked_as_the_exact_flow_brakes_it():
     """7.5e-11 rad from its bound at 0.9999998 of the speed limit into it: the exact flow
-    brakes within about 1e-11 s (s1 runs to 20), then the joint returns on the slow manifold.
+    brakes within about 1e-10 s (s1 runs to 20), then the joint returns on the slow manifold.
     The online stepper (braked at once in the bound layer, then RODAS3 substeps) follows
     CVODES on the true equations at 1e-12 within the substep tolerance (1e-4 in the state;
     measured 4.3e-5), y to 1e-7 rad (measured 1.2e-8), ydot to 1e-4 rad/s (4.3e-5)."""
@@ -119,11 +119,11 @@ def test_a_joint_driven_into_its_bound_is_braked_as_the_exact_flow_brakes_it():
 
 @pytest.mark.parametrize("s1", [0.714, 7.9])
 def test_full_speed_runs_into_and_off_a_bound_complete_every_step(s1):
-    """eq. (17): a joint at the speed limit 5.5 mrad from its lower bound (s1 = 0.714), one leaving
-    its upper bound (s1 = 7.9) at the limit across its whole range, both into the lower
-    bound within the first 2.9 ms step (the exact flow then brakes deeper than float64
-    reaches): every step completes within the online substep budget, and
-    the joint then settles on its posture (from the bound, within 1e-9 rad after 12 s)."""
+    """eq. (17): a joint at the speed limit 5.5 mrad from its lower bound (s1 = 0.714), and
+    one leaving its upper bound (s1 = 7.9) at the limit across its whole range, both run
+    into the lower bound within the first 2.9 ms step (the exact flow then brakes deeper than
+    float64 reaches): every step completes within the online substep budget, and the joint
+    then settles on its posture (from the bound to within 1e-9 rad in 11.6 s)."""
     lim = JointLimits([-2.18], [-2.173], [5.44])
     gains = Gains(B=0.155, K=20.3, D=0.0088, gamma=30.0, p=0.66)
     cpg = OnlineCPG(lim, gains, Motion.constant("rest", [-2.176]), state=[s1, -13.834, 0.0])
