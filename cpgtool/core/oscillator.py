@@ -242,7 +242,7 @@ def sat_p(u, p):
 
     |u|^p is taken as 0 at u = 0 by an if_else: p is a symbol, and the derivative of a^p
     carries a^p log(a) (for p), which is 0 * -inf = NaN at a = 0 even with a zero seed; that
-    NaN reached the Jacobian (and so CVODES and ROS2) at every state of a posture."""
+    NaN reached the Jacobian (and so CVODES and the substeps) at every state of a posture."""
     a = ca.fabs(u)
     a_p = ca.if_else(a > 0, a ** p, 0)
     return u / (1 + a_p) ** (1 / p)

@@ -1,3 +1,3 @@
 """Time integration of the core model: the compiled C functions, the guarded fixed step
-(RK4, then ROS2 substeps, then CVODES), the offline integrator (CVODES and RK4), the online
+(RK4, then RODAS3 substeps, then CVODES), the offline integrator (CVODES and RK4), the online
 stepper and the batched integrator of sweeps. It imports only :mod:`cpgtool.core`."""

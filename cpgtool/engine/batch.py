@@ -7,7 +7,7 @@ sweep over gains, gamma, p, periods and initial states. Every RK4 step carries t
 error estimate of :func:`cpgtool.engine.compiled_oscillator.rk4_step_function`; a column
 whose steps over a sample were not all within tolerance (or not finite) is recomputed over that
 sample by the single-run
-:class:`cpgtool.engine.guarded_stepper.GuardedStepper` (RK4, else L-stable ROS2 substeps), so no
+:class:`cpgtool.engine.guarded_stepper.GuardedStepper` (RK4, else L-stable RODAS3 substeps), so no
 column ever goes NaN or leaves its bounds. Results per column are bit-identical whatever the
 batch they are computed in (the same compiled code runs column by column).
 """

@@ -268,7 +268,7 @@ class Integrator:
     def _cvodes(self, engine, x, t0, times, p, rtol, atol, stats, index) -> np.ndarray:
         """CVODES (BDF up to order 5); where it fails, again limited to BDF2 (A-stable: fast
         oscillating modes can make orders 3-5 unstable); where that fails too, the guarded
-        stepper (RK4, else L-stable ROS2 substeps at local error STEP_TOLERANCE), with a
+        stepper (RK4, else L-stable RODAS3 substeps at local error STEP_TOLERANCE), with a
         warning."""
         xs = np.empty((times.size, x.size))
         first = 0
@@ -284,7 +284,7 @@ class Integrator:
             xs[first:] = X
             return xs
         warnings.warn(f"segment[{index}]: CVODES failed from t = {t0:.9g} s, also at BDF order "
-                      f"2; integrated with the guarded ROS2 stepper (local error "
+                      f"2; integrated with the guarded RODAS3 stepper (local error "
                       f"{STEP_TOLERANCE:g}) instead", RuntimeWarning, stacklevel=4)
         stats["guarded_segments"] = stats.get("guarded_segments", 0) + 1
         stepper = GuardedStepper(engine)

@@ -201,7 +201,7 @@ class OnlineCPG:
 
     @property
     def stats(self) -> dict[str, int]:
-        """Counts of RK4 steps refused by the guard, ROS2 substeps and refused substeps."""
+        """Counts of RK4 steps refused by the guard, RODAS3 substeps and refused substeps."""
         return dict(self._stepper.stats)
 
     @property
