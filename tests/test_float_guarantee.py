@@ -229,3 +229,29 @@ def test_batched_columns_fall_back_to_the_guarded_stepper_and_match_single_runs(
         single = integrate([Segment(0.0, CIRCLE, 10.0)], LIM, GAINS, X[c], t, method="rk4",
                            dt=1e-3)
         np.testing.assert_allclose(ys[:, c], single.y[1:], rtol=0, atol=1e-12)
+
+
+def test_relaxed_psi_of_eq17_never_rounds_onto_the_limit():
+    """psi = atanh(sat_p(u)): where sat_p(|u|) rounds to 1 in float64 (|u| = 20 at p = 15),
+    the direct form gave inf and the right-hand side NaN; relaxed_psi agrees with the
+    exact value (decimal, 200 digits) to 1e-12 relative, and its derivative is finite."""
+    import decimal
+
+    import casadi as ca
+
+    from cpgtool.core.oscillator import relaxed_psi
+
+    u, p = ca.SX.sym("u"), ca.SX.sym("p")
+    psi = relaxed_psi(u, p)
+    f = ca.Function("f", [u, p], [psi, ca.jacobian(psi, u)])
+    decimal.getcontext().prec = 200
+    D = decimal.Decimal
+    for pv in (0.5, 1.4, 4.7, 7.5, 15.0, 20.0):
+        for uv in np.concatenate([-np.logspace(-3, 6, 40), np.logspace(-3, 6, 40)]):
+            got, slope = (float(v) for v in f(uv, pv))
+            a = D(abs(float(uv)))
+            sat = a / (1 + a ** D(pv)) ** (1 / D(pv))
+            exact = float((((1 + sat) / (1 - sat)).ln() / 2).copy_sign(D(float(uv))))
+            assert np.isfinite(slope)
+            if abs(exact) < 40:          # beyond, psi is held at 40.35 (s2 is clipped at 40)
+                assert abs(got - exact) <= 1e-12 * max(1.0, abs(exact)), (uv, pv, got, exact)

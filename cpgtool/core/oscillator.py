@@ -248,6 +248,21 @@ def sat_p(u, p):
     return u / (1 + a_p) ** (1 / p)
 
 
+def relaxed_psi(u, p):
+    """psi = atanh(sat_p(u)) of eq. (17) without rounding sat_p onto +-1.
+
+    For |u| > 1, 1 - sat_p(|u|) = 1 - (1 + |u|^-p)^(-1/p) = -expm1(-log1p(|u|^-p) / p) is
+    computed directly: the direct form rounds sat_p to exactly 1 once |u|^-p / p < 1e-16
+    (|u| = 20 at p = 15), and atanh(1) = inf made the right-hand side NaN. The distance is
+    kept >= 2 exp(-2 STATE_LIMIT), so |psi| <= STATE_LIMIT + 0.35 (s2 is clipped to 40)."""
+    a = ca.fabs(u)
+    near = a <= 1
+    far_a = ca.if_else(near, 2, a)              # keeps the branch not taken finite
+    d = ca.fmax(-ca.expm1(-ca.log1p(far_a ** (-p)) / p), 2 * np.exp(-2 * STATE_LIMIT))
+    far = ca.sign(u) * 0.5 * (ca.log(2 - d) - ca.log(d))
+    return ca.if_else(near, ca.atanh(sat_p(u, p)), far)
+
+
 class OscillatorModel:
     """Symbolic right-hand side and outputs of one oscillator variant for (n joints, H harmonics).
 
@@ -329,7 +344,7 @@ class OscillatorModel:
                 tanh_psi = ca.fmin(ca.fmax(u, -U_MAX), U_MAX)
             else:
                 tanh_psi = sat_p(u, par["p"])
-            psi = ca.atanh(tanh_psi)
+            psi = ca.atanh(tanh_psi) if variant == "eq11" else relaxed_psi(u, par["p"])
             s1dot = dv * t2 / J_s1                       # (8a)
             psi_phi = rate(psi)                          # the feed-forward: nominal rate
             psi_s1 = ca.diag(ca.jacobian(psi, s1))
