@@ -119,8 +119,7 @@ class GuardedStepper:
 
     def _cvodes(self, dt: float) -> np.ndarray | None:
         """The interval by CVODES (BDF, Newton with a pivoting sparse LU), the last resort
-        where the Rosenbrock substeps cannot proceed (their linear solves do not pivot).
-        None if it fails."""
+        where the Rosenbrock substeps cannot complete the interval. None if it fails."""
         X, _ = self.engine.cvodes(self._x, self._rhs.inputs[1], 0.0, [dt], rtol=1e-10,
                                    atol=1e-10, max_steps=CVODES_MAX_STEPS)
         if X is None:
