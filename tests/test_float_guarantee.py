@@ -147,6 +147,25 @@ def test_online_starts_pressed_against_a_bound_complete_every_step(seed):
     assert outcome[0] == "ok", outcome
 
 
+#: seeds of session 6's hostile count (5,550 cases) that ended in a located solver error:
+#: eq. (17)'s psi rounded to inf (2161, 3620, 5134; and 2906, left out: its phase runs at
+#: 1e8 rad/s, 200 s), and a joint running into its bound at full speed just short of the
+#: bound layer (4464: s1 = 14.2, ds1/dt = 1.6e14 /s, substeps of 2.6e-16 s = 3.6e-16 of the
+#: interval, once shorter than the stepper then allowed)
+COUNT_SEEDS = (2161, 3620, 4464, 5134)
+
+
+@pytest.mark.parametrize("seed", COUNT_SEEDS)
+def test_hostile_count_failures_now_integrate(seed):
+    from hostile_cases import draw_case
+
+    case = draw_case(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        assert run_offline(case) == ("ok", "")
+        assert run_batched(case) == ("ok", "")
+
+
 def test_ordinary_steps_are_plain_rk4():
     """Away from the bounds the guard never acts: no substep on the iiwa-like schedule."""
     cpg = OnlineCPG(LIM, GAINS, CIRCLE, period=10.0)

@@ -41,6 +41,13 @@ from cpgtool.engine.compiled_oscillator import CompiledOscillator
 #: Substep attempts the online stepper allows in one interval (see module doc).
 ONLINE_MAX_SUBSTEPS = 2000
 
+#: Shortest substep, as a fraction of the interval, before the substeps give up (no step of
+#: the oscillator is finite). Not float64's time resolution: a joint running into its bound
+#: at full speed just short of the bound layer moves s1 at up to ~1e17 /s (dv / dy = 2e4,
+#: |s1| = 15), so the substeps that take it into the layer last ~1e-17 s, a span the time
+#: cannot resolve (done + h == done) but the state can. Reaching this takes 30 rejections.
+SMALLEST_SUBSTEP = 1e-30
+
 #: CVODES steps allowed when it covers an interval the substeps could not (see _cvodes).
 CVODES_MAX_STEPS = 100_000
 
@@ -158,7 +165,7 @@ class GuardedStepper:
             else:
                 stats["substep_rejections"] += 1
                 h *= max(0.1, 0.9 / math.cbrt(err))
-                if h < dt * 1e-15:
+                if h < dt * SMALLEST_SUBSTEP:
                     raise CpgtoolError(
                         "no step of the oscillator is finite from the state "
                         f"{np.array2string(x, precision=6)} (float64 cannot resolve it)",
