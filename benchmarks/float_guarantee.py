@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import collections
 import os
+import signal
 import sys
 import time
 import warnings
@@ -55,7 +56,12 @@ def run_chunk(seeds: list[int]) -> list[tuple[int, str, str, str, float]]:
     return rows
 
 
-def table(counts, times, examples) -> str:
+def _ignore_interrupt() -> None:
+    """Workers leave Ctrl-C to the parent, which stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def table(counts, times, examples, failed) -> str:
     paths = ("cvodes", "rk4", "batched", "online", "online*")
     head = f"{'path':<9}" + "".join(f"{o:>14}" for o in OUTCOMES) + f"{'mean s/case':>13}"
     lines = [head, "-" * len(head)]
@@ -66,6 +72,8 @@ def table(counts, times, examples) -> str:
                      + f"{mean:>13.3f}")
     for (p, o), ex in examples.items():
         lines.append(f"{p} {o}: " + "; ".join(f"seed {s}: {d}" for s, d in ex))
+        if len(failed[p, o]) > len(ex):
+            lines.append(f"{p} {o}, all seeds: {sorted(failed[p, o])}")
     return "\n".join(lines)
 
 
@@ -79,22 +87,26 @@ def main():
     chunks = [seeds[i:i + CHUNK] for i in range(0, len(seeds), CHUNK)]
     counts = collections.defaultdict(collections.Counter)
     times = collections.Counter()
-    examples = collections.defaultdict(list)
+    examples, failed = collections.defaultdict(list), collections.defaultdict(list)
+    finished = set()
     done, start = 0, time.perf_counter()
     from rich.progress import Progress
 
-    pool = ProcessPoolExecutor(args.workers)
+    pool = ProcessPoolExecutor(args.workers, initializer=_ignore_interrupt)
     try:
         with Progress() as progress:
             task = progress.add_task("hostile cases", total=len(seeds))
-            futures = [pool.submit(run_chunk, c) for c in chunks]
+            futures = {pool.submit(run_chunk, c): i for i, c in enumerate(chunks)}
             for fut in as_completed(futures):
                 for seed, path, outcome, detail, sec in fut.result():
                     counts[path][outcome] += 1
                     times[path] += sec
-                    if outcome not in ("ok", "refused") and len(examples[path, outcome]) < 3:
-                        examples[path, outcome].append((seed, detail))
-                done += CHUNK
+                    if outcome not in ("ok", "refused"):
+                        failed[path, outcome].append(seed)
+                        if len(examples[path, outcome]) < 3:
+                            examples[path, outcome].append((seed, detail))
+                finished.add(futures[fut])
+                done += len(chunks[futures[fut]])
                 progress.update(task, advance=CHUNK)
     except KeyboardInterrupt:
         print("interrupted: the table counts the cases finished so far")
@@ -103,9 +115,11 @@ def main():
         pool.shutdown(wait=False, cancel_futures=True)
     else:
         pool.shutdown()
-    print(f"{min(done, len(seeds))} cases from seed {args.first} in "
-          f"{time.perf_counter() - start:.0f} s on {args.workers} workers")
-    print(table(counts, times, examples))
+    contiguous = next((i for i in range(len(chunks)) if i not in finished), len(chunks))
+    print(f"{done} cases from seed {args.first} in {time.perf_counter() - start:.0f} s on "
+          f"{args.workers} workers (every seed below {args.first + contiguous * CHUNK} "
+          "finished)")
+    print(table(counts, times, examples, failed))
 
 
 if __name__ == "__main__":
