@@ -115,7 +115,7 @@ def rk4_step_function(model: OscillatorModel, name: str = "rk4_step", *,
                        ["z", "p", "dt"], ["z_next", "y", "ydot", "err"])
 
 
-def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first):
+def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first, growth):
     """The substep's error estimate as the step control measures it: entries that must be at
     most STEP_TOLERANCE, from the step's start x (where xdot = rhs(x)), its result x_next and
     the embedded lower-order result x_first.
@@ -147,8 +147,10 @@ def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first):
     weight = ca.fmin(1, sech2(s1) * far)
     slow = (1 - weight) * (error[n:2 * n] + p[sl["D"]] / p[sl["B"]] * error[:n])
     move = ca.vertcat(dt * xdot[:n] / MAX_MOVE_S1, dt * xdot[n:2 * n] / MAX_MOVE_S2)
+    grow = dt * ca.fmax(growth, 0)
     return ca.vertcat(output_error(0), output_error(1), slow, error[2 * n:],
-                      STEP_TOLERANCE * ca.fabs(move) ** SUBSTEP_ERROR_ORDER)
+                      STEP_TOLERANCE * ca.fabs(move) ** SUBSTEP_ERROR_ORDER,
+                      STEP_TOLERANCE * grow ** SUBSTEP_ERROR_ORDER)
 
 
 def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") -> ca.Function:
@@ -165,7 +167,8 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") 
     x = in_state_range(model, braked_in_bound_layer(model, x_in, p))
     xdot = model.rhs(x, p)
     jacobian = ca.Function("jacobian", [model.x, model.p], [ca.jacobian(model.xdot, model.x)])
-    M = ca.SX.eye(x.shape[0]) - RODAS3_GAMMA * dt * jacobian(x, p)
+    J = jacobian(x, p)
+    M = ca.SX.eye(x.shape[0]) - RODAS3_GAMMA * dt * J
     K = [ca.solve(M, RODAS3_GAMMA * dt * xdot)]
     for a, c in zip(RODAS3_A, RODAS3_C, strict=True):
         shift = [a_j * K_j for a_j, K_j in zip(a, K, strict=True) if a_j]
@@ -174,7 +177,8 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") 
         K.append(ca.solve(M, RODAS3_GAMMA * (dt * f + coupling)))
     x_step = x + sum(m * K_i for m, K_i in zip(RODAS3_M, K, strict=True) if m)
     x_next = in_state_range(model, braked_in_bound_layer(model, x_step, p))
-    err = error_norm(substep_error(model, x, p, dt, xdot, x_step, x_step - K[-1]), x_next)
+    err = error_norm(substep_error(model, x, p, dt, xdot, x_step, x_step - K[-1],
+                                         ca.diag(J)), x_next)
     n = model.n
     out = model.outputs(x_next, p)
     x_next, y, ydot, err = ca.cse([x_next, out[:n], out[n:2 * n], err])
