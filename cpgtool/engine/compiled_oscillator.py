@@ -130,7 +130,10 @@ def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first, growt
       so it counts where the error in s1 does not;
     - the linearly implicit step is only accurate while the state moves little at the rates
       it starts from, so no substep moves s1 by more than MAX_MOVE_S1 or s2 by more than
-      MAX_MOVE_S2 at them (entries that scale like the estimate, with dt^3)."""
+      MAX_MOVE_S2 at them (entries that scale like the estimate, with dt^3);
+    - nor lets a growing mode grow by more than O(1): dt max(J_ii, 0) <= 1 with J_ii the
+      diagonal of the Jacobian (``growth``); with dt J_ii >> 1 a linearly implicit step damps
+      a growing mode and moves the state the wrong way (seen on an unstable phase mode)."""
     error = x_next - x_first
     n = model.n
     if not model.bounded or n == 0:
