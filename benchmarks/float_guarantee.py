@@ -106,8 +106,9 @@ def main():
                         if len(examples[path, outcome]) < 3:
                             examples[path, outcome].append((seed, detail))
                 finished.add(futures[fut])
-                done += len(chunks[futures[fut]])
-                progress.update(task, advance=CHUNK)
+                size = len(chunks[futures[fut]])
+                done += size
+                progress.update(task, advance=size)
     except KeyboardInterrupt:
         print("interrupted: the table counts the cases finished so far")
         for proc in list(getattr(pool, "_processes", {}).values()):

@@ -342,9 +342,10 @@ class OscillatorModel:
                 # eq. (11) is defined for |u| < 1, which condition (16) gives on the whole
                 # state space; the clamp only continues psi where rounding puts |u| on 1.
                 tanh_psi = ca.fmin(ca.fmax(u, -U_MAX), U_MAX)
+                psi = ca.atanh(tanh_psi)
             else:
                 tanh_psi = sat_p(u, par["p"])
-            psi = ca.atanh(tanh_psi) if variant == "eq11" else relaxed_psi(u, par["p"])
+                psi = relaxed_psi(u, par["p"])
             s1dot = dv * t2 / J_s1                       # (8a)
             psi_phi = rate(psi)                          # the feed-forward: nominal rate
             psi_s1 = ca.diag(ca.jacobian(psi, s1))
