@@ -205,7 +205,7 @@ def test_exported_c_builds_warning_free_and_matches_the_online_generator(c_build
 
 def test_exported_c_switches_and_guards_like_the_online_generator(c_build):
     """A 5 s blended switch and an instantaneous one, and a start 1e-9 rad inside a bound
-    (RK4 refused, ROS2 substeps): the C code follows OnlineCPG to 1e-9 rad."""
+    (RK4 refused, RODAS3 substeps): the C code follows OnlineCPG to 1e-9 rad."""
     from cpgtool.core.gains import Gains
     from cpgtool.engine.online import OnlineCPG
     from cpgtool.library.store import MotionLibrary

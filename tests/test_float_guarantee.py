@@ -80,7 +80,7 @@ def test_readme_example_from_just_inside_a_bound(gap):
 
 
 def test_guarded_online_steps_agree_with_cvodes_through_the_stiff_start():
-    """From 1e-9 rad inside a bound the first steps are ROS2 substeps: they must follow the
+    """From 1e-9 rad inside a bound the first steps are RODAS3 substeps: they must follow the
     adaptive CVODES solution, not merely stay finite."""
     y0 = [1.0 - 1e-9, 0.5]
     x0 = state_from_robot(y0, [0.0, 0.0], LIM)
@@ -117,6 +117,42 @@ def test_a_joint_driven_into_its_bound_is_braked_as_the_exact_flow_brakes_it():
     assert np.abs(outputs[:, 1] - ref.ydot[1:, 0]).max() < 1e-4
 
 
+def test_an_interval_past_the_substep_budget_goes_to_cvodes_else_a_located_error(
+        monkeypatch):
+    """Every stepper bounds the substep attempts of one interval (no interval can run for
+    ever): past the budget CVODES covers the interval and agrees with the substeps that the
+    default budget lets finish (33 for this braking step); where CVODES fails too the call
+    raises CpgtoolError and leaves the state as it was."""
+    from cpgtool.engine.compiled_oscillator import compiled_oscillator
+    from cpgtool.engine.guarded_stepper import OFFLINE_MAX_SUBSTEPS, GuardedStepper
+
+    lim = JointLimits([-1.0], [1.0], [1.0])
+    wave = Motion.fourier("wave", 10.0, a0=[0.0], a=[[0.5]], b=[[0.0]])
+    engine = compiled_oscillator(1, 1, "eq11")
+    p = engine.model.layout.pack(wave, 10.0, lim, Gains(B=2.0, K=4.0, D=2.0, gamma=0.0))
+    x0 = [12.0, 8.0, 0.0]
+
+    def stepper(budget):
+        st = GuardedStepper(engine, max_substeps=budget)
+        st.set_parameters(p)
+        st.set_state(x0)
+        return st
+
+    free, capped = stepper(OFFLINE_MAX_SUBSTEPS), stepper(3)
+    y_free, _ = free.advance(1e-3)
+    y_capped, _ = capped.advance(1e-3)
+    assert 3 < free.stats["substeps"] < OFFLINE_MAX_SUBSTEPS
+    assert "cvodes_intervals" not in free.stats and capped.stats["cvodes_intervals"] == 1
+    np.testing.assert_allclose(capped.x, free.x, rtol=0, atol=1e-6)
+    assert abs(y_capped[0] - y_free[0]) < 1e-12 and y_capped[0] < lim.upper[0]
+
+    failing = stepper(3)
+    monkeypatch.setattr(engine, "cvodes", lambda *a, **k: (None, {}))
+    with pytest.raises(CpgtoolError, match="needs more than 3 substeps"):
+        failing.advance(1e-3)
+    np.testing.assert_array_equal(failing.x, x0)
+
+
 @pytest.mark.parametrize("s1", [0.714, 7.9])
 def test_full_speed_runs_into_and_off_a_bound_complete_every_step(s1):
     """eq. (17): a joint at the speed limit 5.5 mrad from its lower bound (s1 = 0.714), and
@@ -136,8 +172,9 @@ def test_full_speed_runs_into_and_off_a_bound_complete_every_step(s1):
     assert np.abs(out[-1, 0] + 2.176) < 1e-9
 
 
-#: online seeds whose first step the ROS2 stepper of session 5 could not complete (a joint
-#: within 1e-9 of a bound, or at the speed limit near one, driven into it or across the range)
+#: online seeds whose first step the order-2 Rosenbrock stepper of session 5 could not
+#: complete (a joint within 1e-9 of a bound, or at the speed limit near one, driven into it
+#: or across the range)
 PRESSED_SEEDS = (165, 200, 246, 249, 263, 296, 336, 388, 482, 519)
 
 

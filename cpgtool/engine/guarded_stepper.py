@@ -18,8 +18,9 @@ Every substep projects the state onto what float64 can follow
 bound beyond |s1| = 15 is braked at once, as the exact flow brakes it within about
 1e-13 dy / dv seconds; and every step keeps |s1|, |s2| <=
 :data:`cpgtool.core.oscillator.STATE_LIMIT` (40: y within 3.6e-35 dy of its bound). Where the
-substeps cannot complete the interval (more than ``max_substeps`` attempts; the online
-stepper allows :data:`ONLINE_MAX_SUBSTEPS`), or no substep is finite, the interval is
+substeps cannot complete the interval (more than ``max_substeps`` attempts: the online
+stepper allows :data:`ONLINE_MAX_SUBSTEPS`, the offline ones :data:`OFFLINE_MAX_SUBSTEPS`),
+or no substep is finite, the interval is
 handed to CVODES (pivoting sparse LU, at most :data:`CVODES_MAX_STEPS`
 steps). If that fails too the call raises :class:`CpgtoolError` and leaves the state as it
 was: it never returns NaN.
@@ -41,6 +42,11 @@ from cpgtool.engine.compiled_oscillator import CompiledOscillator
 #: Substep attempts the online stepper allows in one interval (see module doc).
 ONLINE_MAX_SUBSTEPS = 2000
 
+#: Substep attempts the offline steppers (RK4, the batched fallback, an interval CVODES could
+#: not do) allow in one interval: a bound on the time any interval can take (about 10 s at
+#: 5 us an attempt) wherever the substeps cannot finish it, e.g. by cycling between states.
+OFFLINE_MAX_SUBSTEPS = 2_000_000
+
 #: Shortest substep, as a fraction of the interval, before the substeps give up (no step of
 #: the oscillator is finite). Not float64's time resolution: a joint running into its bound
 #: at full speed just short of the bound layer moves s1 at up to ~1e17 /s (dv / dy = 2e4,
@@ -55,10 +61,10 @@ CVODES_MAX_STEPS = 100_000
 class GuardedStepper:
     """The state (s1, s2, phi) of one oscillator and the guarded step over an interval."""
 
-    def __init__(self, engine: CompiledOscillator, max_substeps: int | None = None):
+    def __init__(self, engine: CompiledOscillator, max_substeps: int = OFFLINE_MAX_SUBSTEPS):
         self.engine = engine
         self._rk4, self._ros, self._rhs = engine.step_functions()
-        #: substep attempts allowed in one interval (None: no limit); past it, CpgtoolError
+        #: substep attempts allowed in one interval; past it, CVODES, else CpgtoolError
         self.max_substeps = max_substeps
         nx = engine.model.state_size
         self._z = self._rk4.inputs[0]             # (x, k1)
@@ -149,7 +155,7 @@ class GuardedStepper:
             ros()
             err = float(ros.outputs[3][0])
             attempts += 1
-            if self.max_substeps is not None and attempts > self.max_substeps:
+            if attempts > self.max_substeps:
                 raise CpgtoolError(
                     f"the step of {dt:.6g} s needs more than {self.max_substeps} substeps "
                     f"from the state {np.array2string(self._x, precision=6)}", field="dt")
