@@ -10,15 +10,23 @@ every 20th seed through ``OnlineCPG`` for 20,000 steps with random switches, twi
 accepted runs, inputs refused with a one-line error, and failures (NaN/inf, a sample on or
 outside a bound or at the speed limit, a located solver error, an uncaught exception).
 
-    python benchmarks/float_guarantee.py [CASES] [--workers W] [--first SEED]
+    python benchmarks/float_guarantee.py [CASES] [--workers W] [--first SEED] [--ledger F]
 
-Ctrl-C stops cleanly and prints the table of the cases finished so far.
+Ctrl-C stops cleanly and prints the table of the cases finished so far. With ``--ledger`` every
+finished chunk of 50 seeds is appended to a JSON-lines file; a later run with the same ledger
+skips the chunks it holds and counts them in its table, so a count of 100,000 cases (about
+17 hours on 2 cores) can be done in pieces. The ledger's first line fingerprints the code that
+decides the outcomes (cpgtool.core, cpgtool.engine, tests/hostile_cases.py, CasADi's version):
+a ledger made by other code is refused, never mixed in.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import hashlib
+import itertools
+import json
 import os
 import signal
 import sys
@@ -33,6 +41,57 @@ from hostile_cases import OUTCOMES, draw_case, run_batched, run_offline, run_onl
 
 ONLINE_EVERY = 20
 CHUNK = 50
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def code_fingerprint() -> str:
+    """sha256 over the sources that decide a case's outcome, and CasADi's version."""
+    import casadi
+
+    digest = hashlib.sha256(casadi.__version__.encode())
+    files = sorted([*(ROOT / "cpgtool" / "core").rglob("*.py"),
+                    *(ROOT / "cpgtool" / "engine").rglob("*.py"),
+                    ROOT / "tests" / "hostile_cases.py"])
+    for f in files:
+        digest.update(str(f.relative_to(ROOT)).encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()
+
+
+class Ledger:
+    """Finished chunks, one JSON line each, after a header line with the code fingerprint."""
+
+    def __init__(self, path: Path):
+        self.path, self.fingerprint = path, code_fingerprint()
+        self.chunks: dict[tuple[int, int], list] = {}
+        header = {"ledger": "float_guarantee", "fingerprint": self.fingerprint,
+                  "online_every": ONLINE_EVERY}
+        if not path.exists() or path.stat().st_size == 0:
+            path.write_text(json.dumps(header) + "\n")
+            return
+        text = path.read_text()
+        lines = text.split("\n")
+        if not text.endswith("\n"):          # a line cut by a kill: drop it
+            lines = lines[:-1]
+            path.write_text("".join(line + "\n" for line in lines if line))
+        try:
+            head = json.loads(lines[0])
+            rows = [json.loads(line) for line in lines[1:] if line]
+        except json.JSONDecodeError as err:
+            raise SystemExit(f"{path}: not a float_guarantee ledger ({err})") from None
+        if head != header:
+            raise SystemExit(f"{path}: fingerprint: made by other code or settings "
+                             f"({head.get('fingerprint', '?')[:12]}, this code "
+                             f"{self.fingerprint[:12]}); use a new ledger")
+        for rec in rows:
+            self.chunks[rec["first"], rec["stop"]] = rec["rows"]
+
+    def add(self, first: int, stop: int, rows: list) -> None:
+        self.chunks[first, stop] = rows
+        line = json.dumps({"first": first, "stop": stop, "rows": rows}) + "\n"
+        with self.path.open("a") as f:
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
 
 
 def run_chunk(seeds: list[int]) -> list[tuple[int, str, str, str, float]]:
@@ -82,33 +141,56 @@ def main():
     ap.add_argument("cases", type=int, nargs="?", default=100_000)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--first", type=int, default=0)
+    ap.add_argument("--ledger", type=Path, help="JSON-lines file of finished chunks (resume)")
     args = ap.parse_args()
-    seeds = list(range(args.first, args.first + args.cases))
-    chunks = [seeds[i:i + CHUNK] for i in range(0, len(seeds), CHUNK)]
+    if args.cases < 1 or args.first < 0 or args.workers < 1:
+        raise SystemExit("cases and workers must be >= 1, --first >= 0")
+    # chunks aligned on multiples of CHUNK, so ledgers of different ranges share them
+    stop_seed = args.first + args.cases
+    edges = [args.first, *range((args.first // CHUNK + 1) * CHUNK, stop_seed, CHUNK), stop_seed]
+    chunks = [list(range(a, b)) for a, b in itertools.pairwise(edges)]
+    ledger = Ledger(args.ledger) if args.ledger else None
     counts = collections.defaultdict(collections.Counter)
     times = collections.Counter()
     examples, failed = collections.defaultdict(list), collections.defaultdict(list)
     finished = set()
     done, start = 0, time.perf_counter()
+
+    def count(rows) -> None:
+        for seed, path, outcome, detail, sec in rows:
+            counts[path][outcome] += 1
+            times[path] += sec
+            if outcome not in ("ok", "refused"):
+                failed[path, outcome].append(seed)
+                if len(examples[path, outcome]) < 3:
+                    examples[path, outcome].append((seed, detail))
+
+    todo = []
+    for i, c in enumerate(chunks):
+        key = (c[0], c[-1] + 1)
+        if ledger is not None and key in ledger.chunks:
+            count(ledger.chunks[key])
+            finished.add(i)
+            done += len(c)
+        else:
+            todo.append(i)
+    resumed = done
     from rich.progress import Progress
 
     pool = ProcessPoolExecutor(args.workers, initializer=_ignore_interrupt)
     try:
         with Progress() as progress:
-            task = progress.add_task("hostile cases", total=len(seeds))
-            futures = {pool.submit(run_chunk, c): i for i, c in enumerate(chunks)}
+            task = progress.add_task("hostile cases", total=args.cases, completed=done)
+            futures = {pool.submit(run_chunk, chunks[i]): i for i in todo}
             for fut in as_completed(futures):
-                for seed, path, outcome, detail, sec in fut.result():
-                    counts[path][outcome] += 1
-                    times[path] += sec
-                    if outcome not in ("ok", "refused"):
-                        failed[path, outcome].append(seed)
-                        if len(examples[path, outcome]) < 3:
-                            examples[path, outcome].append((seed, detail))
-                finished.add(futures[fut])
-                size = len(chunks[futures[fut]])
-                done += size
-                progress.update(task, advance=size)
+                i = futures[fut]
+                rows = fut.result()
+                count(rows)
+                if ledger is not None:
+                    ledger.add(chunks[i][0], chunks[i][-1] + 1, rows)
+                finished.add(i)
+                done += len(chunks[i])
+                progress.update(task, advance=len(chunks[i]))
     except KeyboardInterrupt:
         print("interrupted: the table counts the cases finished so far")
         for proc in list(getattr(pool, "_processes", {}).values()):
@@ -117,9 +199,12 @@ def main():
     else:
         pool.shutdown()
     contiguous = next((i for i in range(len(chunks)) if i not in finished), len(chunks))
-    print(f"{done} cases from seed {args.first} in {time.perf_counter() - start:.0f} s on "
-          f"{args.workers} workers (every seed below {args.first + contiguous * CHUNK} "
-          "finished)")
+    below = chunks[contiguous][0] if contiguous < len(chunks) else stop_seed
+    print(f"{done} cases from seed {args.first} ({resumed} from the ledger, "
+          f"{done - resumed} in {time.perf_counter() - start:.0f} s on {args.workers} workers; "
+          f"every seed below {below} finished)")
+    if ledger is not None:
+        print(f"ledger {args.ledger}: code fingerprint {ledger.fingerprint[:12]}")
     print(table(counts, times, examples, failed))
 
 
