@@ -172,6 +172,43 @@ def test_full_speed_runs_into_and_off_a_bound_complete_every_step(s1):
     assert np.abs(out[-1, 0] + 2.176) < 1e-9
 
 
+def test_guarded_intervals_follow_cvodes_on_a_joint_swinging_between_its_speed_limits():
+    """Hostile seed 1837 on the batched path (eq. 17, p = 17.2, gamma = 65, a 3.3 ms period,
+    intervals of 7.3 ms that RK4 refuses): joint 1's speed swings between its limits (s2
+    between -11 and +10) twice an interval. From each CVODES state (rtol 1e-12) one guarded
+    interval (RODAS3 substeps) lands within 0.2 dv of CVODES in ydot and 2e-3 dy in y
+    (measured 0.11 dv, 5.5e-4 dy). A saturated s2 is slow (its rate is linear in s2), so its
+    own error must count; counted by its effect on ydot only, it was 1.9 dv and 5.1e-3 dy."""
+    from hostile_cases import draw_case
+
+    from cpgtool.core.oscillator import harmonics_bucket
+    from cpgtool.engine.compiled_oscillator import compiled_oscillator
+    from cpgtool.engine.guarded_stepper import GuardedStepper
+
+    case = draw_case(1837)
+    lim, seg = case.limits, case.segments[0]
+    gains = case.gains.for_joints(lim.n).check()
+    engine = compiled_oscillator(lim.n, harmonics_bucket(4), "eq17")
+    p = engine.model.layout.pack(seg.motion, seg.period, lim, gains)
+    x0 = [0.07717442, 0.02515057, -1.19352237, -0.87601092, -1.94016364, 0.61232974,
+          2.04458306]
+    interval = float(case.t[1] - case.t[0]) / 16
+    X, _ = engine.cvodes(x0, p, 0.0, interval * np.arange(1, 17), rtol=1e-12, atol=1e-12,
+                         max_steps=10**7)
+    X = np.vstack([x0, X])
+    stepper = GuardedStepper(engine)
+    stepper.set_parameters(p)
+    y_err, v_err = [], []
+    for k in range(16):
+        stepper.set_state(X[k])
+        y, ydot = stepper.advance(interval)
+        exact = engine.outputs(X[k + 1][None, :], p)[0]
+        y_err.append(np.abs(y - exact[:lim.n]) / ((lim.upper - lim.lower) / 2))
+        v_err.append(np.abs(ydot - exact[lim.n:2 * lim.n]) / lim.velocity)
+    assert stepper.stats["rk4_rejected"] == 16 and stepper.stats["substeps"] > 16
+    assert np.max(y_err) < 2e-3 and np.max(v_err) < 0.2
+
+
 #: online seeds whose first step the order-2 Rosenbrock stepper of session 5 could not
 #: complete (a joint within 1e-9 of a bound, or at the speed limit near one, driven into it
 #: or across the range)

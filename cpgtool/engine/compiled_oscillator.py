@@ -121,10 +121,14 @@ def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first, growt
     the embedded lower-order result x_first.
 
     Away from the bounds this is x_next - x_first. Near a bound s1 is fast and only its
-    effect on y matters, and a saturated s2 only its effect on ydot:
+    effect on y matters:
     - s1's entry is the smaller of |e_s1| and |tanh s1 - tanh s1'| / sech^2(ACCURATE_S1)
       (the error in y / dy, not linearized, so a large error in ydot or y is never hidden);
-      the same for s2 with ydot / dv;
+    - s2's entry is the larger of the same for s2 (ydot / dv) and w |e_s2| (w below): a
+      saturated speed is not fast (the rate of s2 is linear in s2 there), and where s2
+      counted only by its effect on ydot its error came back as a late turn of the speed
+      (1.9 dv in one interval of a hostile case), so s2 counts in full unless s1 is near
+      a bound, where the slow c takes over;
     - the slow c = s2 + (D/B) s1 (no term in 1 / J_s1: the fast flow moves s2 by -(D/B) ds1)
       gets its own entry with the weight 1 - w, w = min(1, sech^2 s1 / sech^2 ACCURATE_S1),
       so it counts where the error in s1 does not;
@@ -149,9 +153,10 @@ def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first, growt
 
     weight = ca.fmin(1, sech2(s1) * far)
     slow = (1 - weight) * (error[n:2 * n] + p[sl["D"]] / p[sl["B"]] * error[:n])
+    speed = ca.fmax(output_error(1), weight * ca.fabs(error[n:2 * n]))
     move = ca.vertcat(dt * xdot[:n] / MAX_MOVE_S1, dt * xdot[n:2 * n] / MAX_MOVE_S2)
     grow = dt * ca.fmax(growth, 0)
-    return ca.vertcat(output_error(0), output_error(1), slow, error[2 * n:],
+    return ca.vertcat(output_error(0), speed, slow, error[2 * n:],
                       STEP_TOLERANCE * ca.fabs(move) ** SUBSTEP_ERROR_ORDER,
                       STEP_TOLERANCE * grow ** SUBSTEP_ERROR_ORDER)
 
