@@ -178,7 +178,9 @@ def test_guarded_intervals_follow_cvodes_on_a_joint_swinging_between_its_speed_l
     between -11 and +10) twice an interval. From each CVODES state (rtol 1e-12) one guarded
     interval (RODAS3 substeps) lands within 0.2 dv of CVODES in ydot and 2e-3 dy in y
     (measured 0.11 dv, 5.5e-4 dy). A saturated s2 is slow (its rate is linear in s2), so its
-    own error must count; counted by its effect on ydot only, it was 1.9 dv and 5.1e-3 dy."""
+    own error must count; counted by its effect on ydot only, it was 1.9 dv and 5.1e-3 dy.
+    Without the growth entry of the substep error (an unstable phase mode, d phidot / dphi =
+    +2.5e12) the substeps cycle between two states here and the intervals never finish."""
     from hostile_cases import draw_case
 
     from cpgtool.core.oscillator import harmonics_bucket
