@@ -14,8 +14,9 @@ outside a bound or at the speed limit, a located solver error, an uncaught excep
 
 Ctrl-C stops cleanly and prints the table of the cases finished so far. With ``--ledger`` every
 finished chunk of 50 seeds is appended to a JSON-lines file; a later run with the same ledger
-skips the chunks it holds and counts them in its table, so a count of 100,000 cases (about
-17 hours on 2 cores) can be done in pieces. The ledger's first line fingerprints the code that
+skips the chunks it holds and counts them in its table, so a count of 100,000 cases (15 to 28
+hours on 2 cores: 0.54 s a case while the compile cache holds the batched shapes, about 1 s
+beyond) can be done in pieces. The ledger's first line fingerprints the code that
 decides the outcomes (cpgtool.core, cpgtool.engine, tests/hostile_cases.py, CasADi's version):
 a ledger made by other code is refused, never mixed in.
 """
