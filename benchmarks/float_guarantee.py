@@ -40,6 +40,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from hostile_cases import OUTCOMES, draw_case, run_batched, run_offline, run_online  # noqa: E402
 
+from cpgtool.core.atomic_files import write_text  # noqa: E402
+
 ONLINE_EVERY = 20
 CHUNK = 50
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,24 +69,24 @@ class Ledger:
         header = {"ledger": "float_guarantee", "fingerprint": self.fingerprint,
                   "online_every": ONLINE_EVERY}
         if not path.exists() or path.stat().st_size == 0:
-            path.write_text(json.dumps(header) + "\n")
+            write_text(path, json.dumps(header) + "\n")
             return
         text = path.read_text()
         lines = text.split("\n")
         if not text.endswith("\n"):          # a line cut by a kill: drop it
             lines = lines[:-1]
-            path.write_text("".join(line + "\n" for line in lines if line))
+            write_text(path, "".join(line + "\n" for line in lines if line))
         try:
             head = json.loads(lines[0])
-            rows = [json.loads(line) for line in lines[1:] if line]
-        except json.JSONDecodeError as err:
-            raise SystemExit(f"{path}: not a float_guarantee ledger ({err})") from None
+            for rec in (json.loads(line) for line in lines[1:] if line):
+                self.chunks[int(rec["first"]), int(rec["stop"])] = list(rec["rows"])
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+            raise SystemExit(f"{path}: not a float_guarantee ledger ({err!r})") from None
         if head != header:
+            made_by = head.get("fingerprint", "?") if isinstance(head, dict) else "?"
             raise SystemExit(f"{path}: fingerprint: made by other code or settings "
-                             f"({head.get('fingerprint', '?')[:12]}, this code "
-                             f"{self.fingerprint[:12]}); use a new ledger")
-        for rec in rows:
-            self.chunks[rec["first"], rec["stop"]] = rec["rows"]
+                             f"({str(made_by)[:12]}, this code {self.fingerprint[:12]}); "
+                             "use a new ledger")
 
     def add(self, first: int, stop: int, rows: list) -> None:
         self.chunks[first, stop] = rows
