@@ -27,7 +27,7 @@ from cpgtool.core.version import __version__
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  rich_markup_mode=None,
+                  rich_markup_mode=None, context_settings={"help_option_names": ["-h", "--help"]},
                   help="Bounded-output programmable CPG: libraries, validation, simulation.")
 
 
@@ -305,10 +305,23 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+#: options of ``cpgtool`` itself that may also be given after the command
+GLOBAL_FLAGS = ("--quiet", "-q")
+
+
+def global_options_first(argv: list[str]) -> list[str]:
+    """``cpgtool simulate --quiet ...`` as ``cpgtool --quiet simulate ...``: the global
+    flags found anywhere before a ``--`` move in front of the command."""
+    end = argv.index("--") if "--" in argv else len(argv)
+    flags = [a for a in argv[:end] if a in GLOBAL_FLAGS]
+    rest = [a for a in argv[:end] if a not in GLOBAL_FLAGS]
+    return [*dict.fromkeys(flags), *rest, *argv[end:]]
+
+
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return its exit status.
     This is the one error boundary: nothing escapes it but the status."""
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = global_options_first(list(sys.argv[1:] if argv is None else argv))
     try:
         if not argv:
             argv = ["--help"]

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.names import check_names, name_problem
 
 _MISSING = object()
 
@@ -43,6 +44,23 @@ class Fields:
         if not isinstance(v, str):
             raise self.error(f"expected a string, got {v!r}", key)
         return v
+
+    def name(self, key: str, default=_MISSING, *, group: bool = True) -> str:
+        """A motion, library or joint name (:mod:`cpgtool.core.names`): ``group`` for one
+        that becomes an HDF5 group name (motions, libraries)."""
+        v = self.string(key, default)
+        problem = name_problem(v, group=group)
+        if problem:
+            raise self.error(problem, key)
+        return v
+
+    def names(self, key: str, default=_MISSING, *, what: str = "joint") -> list[str]:
+        """A list of distinct names (joints)."""
+        v = self.strings(key, default)
+        try:
+            return check_names(v, what=what)
+        except CpgtoolError as err:
+            raise self.error(err.message, key) from None
 
     def number(self, key: str, default=_MISSING, *, positive=False, minimum=None,
                maximum=None) -> float:

@@ -1,33 +1,111 @@
-"""Reading the text files users give cpgtool (schedules, recipes, grids, provenance): as bytes,
-decoded as UTF-8 and parsed, every failure a one-line :class:`CpgtoolError` naming the file."""
+"""Reading the files users give cpgtool (schedules, recipes, grids, limits files, recordings,
+URDFs, libraries, run folders): regular files of bounded size only, decoded as UTF-8 and
+parsed, every failure a one-line :class:`CpgtoolError` naming the file.
+
+A file is opened without blocking (``O_NONBLOCK``), then ``fstat``-ed: a FIFO, a device, a
+socket or a folder is refused before a byte is read, so nothing can hang on a pipe or run out
+of memory on ``/dev/zero``; a loop of symbolic links is refused by the open. The size limits
+(:data:`SIZE_LIMITS`, ``docs/schedule_format.md#input-files``) hold before anything is parsed,
+and so do the nesting limits of TOML and YAML (:data:`MAX_NESTING`) and the number of nodes a
+YAML file may expand to through its aliases (:data:`MAX_YAML_NODES`)."""
 
 from __future__ import annotations
 
+import errno
 import json
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from cpgtool.core.errors import CpgtoolError
 
-#: Largest text input read (bytes): schedules, recipes and grids are a few kB.
-MAX_TEXT_BYTES = 16 * 2**20
+MiB = 2**20
+#: Largest input read, per kind (bytes).
+SIZE_LIMITS = {"toml": 1 * MiB, "yaml": 1 * MiB, "json": 64 * MiB, "csv": 64 * MiB,
+               "urdf": 32 * MiB, "hdf5": 8 * 2**30}
+#: Deepest nesting of tables and lists in a TOML or YAML file.
+MAX_NESTING = 32
+#: Most nodes a YAML file may describe, its aliases expanded (a "billion laughs" guard).
+MAX_YAML_NODES = 200_000
+
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
 
 
-def read_text(path: str | Path) -> str:
-    """The UTF-8 text of ``path``; a missing, unreadable, oversized or non-UTF-8 file raises."""
+def _not_regular(mode: int) -> str | None:
+    for test, what in _KINDS:
+        if test(mode):
+            return what
+    return None if stat.S_ISREG(mode) else "not a regular file"
+
+
+def _open_error(err: OSError, path: Path) -> CpgtoolError:
+    if err.errno == errno.ENOENT:
+        return CpgtoolError("no such file", file=str(path))
+    if err.errno == errno.ELOOP:
+        return CpgtoolError("a loop of symbolic links", file=str(path))
+    if err.errno == errno.EISDIR:
+        return CpgtoolError("is a folder, not a file", file=str(path))
+    return CpgtoolError(f"cannot read ({err.strerror or err})", file=str(path))
+
+
+def _size_error(path: Path, limit: int) -> CpgtoolError:
+    size = f"{limit // 2**30} GiB" if limit >= 2**30 else f"{limit // MiB} MiB"
+    return CpgtoolError(f"larger than {size}: not a cpgtool input file of this kind",
+                        file=str(path))
+
+
+def check_input_file(path: str | Path, kind: str) -> Path:
+    """``path`` is a regular file (symbolic links followed) of at most the size limit of
+    ``kind``; for files a native library opens itself (HDF5, URDF through pinocchio)."""
     path = Path(path)
     try:
-        if path.is_dir():
-            raise CpgtoolError("is a folder, not a file", file=str(path))
-        if path.is_file() and path.stat().st_size > MAX_TEXT_BYTES:
-            raise CpgtoolError(f"larger than {MAX_TEXT_BYTES // 2**20} MiB: not a cpgtool "
-                               "input file", file=str(path))
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise CpgtoolError("no such file", file=str(path)) from None
+        st = os.stat(path)
+    except OSError as err:
+        raise _open_error(err, path) from None
+    what = _not_regular(st.st_mode)
+    if what:
+        raise CpgtoolError(f"is {what}, not a regular file", file=str(path))
+    if st.st_size > SIZE_LIMITS[kind]:
+        raise _size_error(path, SIZE_LIMITS[kind])
+    return path
+
+
+def read_bytes(path: str | Path, kind: str) -> bytes:
+    """The bytes of the regular file ``path``, at most the size limit of ``kind``."""
+    path = Path(path)
+    limit = SIZE_LIMITS[kind]
+    flags = os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as err:
+        raise _open_error(err, path) from None
+    try:
+        what = _not_regular(os.fstat(fd).st_mode)
+        if what:
+            raise CpgtoolError(f"is {what}, not a regular file", file=str(path))
+        chunks, total = [], 0
+        while True:
+            chunk = os.read(fd, min(1 * MiB, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > limit:
+                raise _size_error(path, limit)
+        return b"".join(chunks)
     except OSError as err:
         raise CpgtoolError(f"cannot read ({err.strerror or err})", file=str(path)) from None
+    finally:
+        os.close(fd)
+
+
+def read_text(path: str | Path, kind: str = "toml") -> str:
+    """The UTF-8 text of ``path`` (see :func:`read_bytes`)."""
+    data = read_bytes(path, kind)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
@@ -36,9 +114,45 @@ def read_text(path: str | Path) -> str:
                            f"{data[err.start:err.start + 1]!r})", file=str(path)) from None
 
 
+def resolved(path: str | Path) -> Path:
+    """The absolute path with symbolic links resolved as far as they go (a loop is left for
+    the open to refuse in one line, where ``Path.resolve`` raises RuntimeError)."""
+    return Path(os.path.realpath(path))
+
+
+def toml_nesting(text: str) -> int:
+    """How deep the arrays and inline tables of a TOML text nest (strings and comments
+    skipped), computed without parsing it."""
+    depth = deepest = 0
+    i, n = 0, len(text)
+    while i < n:
+        ch = text[i]
+        if ch == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif ch in "\"'":
+            quote = ch * 3 if text.startswith(ch * 3, i) else ch
+            j = i + len(quote)
+            while j < n and not text.startswith(quote, j):
+                j += 2 if (ch == '"' and text[j] == "\\") else 1
+                if len(quote) == 1 and j < n and text[j] == "\n":
+                    break
+            i = j + len(quote)
+            continue
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+        i += 1
+    return deepest
+
+
 def read_toml(path: str | Path) -> tuple[dict, str]:
     """(parsed table, raw text) of a TOML file; unreadable or malformed files raise one line."""
-    text = read_text(path)
+    text = read_text(path, "toml")
+    if toml_nesting(text) > MAX_NESTING:
+        raise CpgtoolError(f"invalid TOML: nested more than {MAX_NESTING} deep", file=str(path))
     try:
         return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as err:
@@ -49,10 +163,89 @@ def read_toml(path: str | Path) -> tuple[dict, str]:
 
 def read_json(path: str | Path) -> Any:
     """The parsed JSON of ``path``; unreadable or malformed files raise one line."""
-    text = read_text(path)
+    text = read_text(path, "json")
     try:
         return json.loads(text)
     except json.JSONDecodeError as err:
         raise CpgtoolError(f"invalid JSON: {err}", file=str(path)) from None
     except RecursionError:
         raise CpgtoolError("invalid JSON: nested too deeply", file=str(path)) from None
+
+
+def _yaml_loader():
+    import yaml
+    return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _yaml_bounds(text: str, path: Path) -> None:
+    """Walk the YAML event stream (no document is built): nesting at most MAX_NESTING, and
+    at most MAX_YAML_NODES nodes with every alias counted as the nodes it repeats."""
+    import yaml
+
+    stack: list[list] = []          # [anchor, nodes in the collection so far] per open one
+    sizes: dict[str, int] = {}
+    total = 0
+
+    def appear(count: int) -> None:
+        nonlocal total
+        total += count
+        if stack:
+            stack[-1][1] += count
+        if total > MAX_YAML_NODES:
+            raise CpgtoolError(f"invalid YAML: more than {MAX_YAML_NODES} nodes (aliases "
+                               "expanded)", file=str(path))
+
+    for event in yaml.parse(text, Loader=_yaml_loader()):
+        if isinstance(event, yaml.AliasEvent):
+            appear(sizes.get(event.anchor, 1))
+        elif isinstance(event, yaml.ScalarEvent):
+            if event.anchor:
+                sizes[event.anchor] = 1
+            appear(1)
+        elif isinstance(event, yaml.CollectionStartEvent):
+            appear(1)
+            stack.append([event.anchor, 1])
+            if len(stack) > MAX_NESTING:
+                raise CpgtoolError(f"invalid YAML: nested more than {MAX_NESTING} deep",
+                                   file=str(path))
+        elif isinstance(event, yaml.CollectionEndEvent):
+            anchor, count = stack.pop()
+            if anchor:
+                sizes[anchor] = count
+            if stack:
+                stack[-1][1] += count - 1     # its own node was counted at its start
+
+
+def read_yaml(path: str | Path, constructors: dict | None = None) -> Any:
+    """The parsed YAML of ``path`` (safe loader; ``constructors`` maps extra tags, e.g.
+    ``!degrees``, to functions of the tagged scalar's text); bounded before it is built."""
+    import yaml
+
+    path = Path(path)
+    text = read_text(path, "yaml")
+    try:
+        _yaml_bounds(text, path)
+        loader = type("BoundedLoader", (_yaml_loader(),), {})
+        for tag, fn in (constructors or {}).items():
+            loader.add_constructor(tag, lambda ld, node, fn=fn: fn(ld.construct_scalar(node)))
+        return yaml.load(text, Loader=loader)  # noqa: S506 (a SafeLoader subclass)
+    except yaml.YAMLError as err:
+        raise CpgtoolError(f"invalid YAML: {' '.join(str(err).split())[:300]}",
+                           file=str(path)) from None
+    except RecursionError:
+        raise CpgtoolError("invalid YAML: nested too deeply", file=str(path)) from None
+
+
+def file_sha256(path: str | Path, kind: str) -> str:
+    """The SHA-256 of a regular input file (see :func:`check_input_file`), read in pieces."""
+    import hashlib
+
+    path = check_input_file(path, kind)
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for chunk in iter(lambda: fh.read(MiB), b""):
+                digest.update(chunk)
+    except OSError as err:
+        raise CpgtoolError(f"cannot read ({err.strerror or err})", file=str(path)) from None
+    return digest.hexdigest()

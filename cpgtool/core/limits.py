@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.names import check_names
 
 
 def _vector(value, n: int | None, field: str) -> np.ndarray:
@@ -49,6 +50,7 @@ class JointLimits:
         names = tuple(names) if names is not None else tuple(f"q{i + 1}" for i in range(n))
         if len(names) != n:
             raise CpgtoolError(f"expected {n} joint names, got {len(names)}", field="joint_names")
+        check_names(names, what="joint", field="joint_names")
         for k, v in (("lower", lo), ("upper", up), ("velocity", vel)):
             v.setflags(write=False)
             object.__setattr__(self, k, v)

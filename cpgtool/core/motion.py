@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.names import check_name
 
 FOURIER = "fourier"
 CONSTANT = "constant"
@@ -63,6 +64,7 @@ class Motion:
         n = a0.size
         a = np.asarray(self.a, dtype=float).reshape(n, -1)
         b = np.asarray(self.b, dtype=float).reshape(n, -1)
+        check_name(self.name, group=True, field="motions")
         where = f"motions/{self.name}"
         if a.shape != b.shape:
             raise CpgtoolError("cosine and sine coefficients differ in shape", field=where)

@@ -18,6 +18,7 @@ overrides them (``docs/recipe_format.md``).
 from __future__ import annotations
 
 import hashlib
+import math
 from pathlib import Path
 
 import casadi as ca
@@ -25,7 +26,11 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.input_files import check_input_file, read_bytes, read_yaml, resolved
 from cpgtool.core.motion import Motion
+from cpgtool.core.names import name_key
+from cpgtool.core.native_output import native_output_caught
+from cpgtool.library.solver_budget import SolverBudget
 from cpgtool.library.task_paths import PATHS, TaskPath, path_from_entry
 from cpgtool.robots.kinematics import CasadiKinematics
 
@@ -37,12 +42,17 @@ def rotation_error(R_des, R):
     return 0.5 * ca.vertcat(E[2, 1], E[0, 2], E[1, 0])
 
 
+#: The default budget of one inverse-kinematics solve (recipe: library.max_solver_*).
+IK_ITERATIONS, IK_SECONDS = 500, 300.0
+
+
 class ArmInverseKinematics:
     """IPOPT problems on one arm frame, with the arm's joint limits less a margin."""
 
     def __init__(self, model: pin.Model, frame: str, lower, upper, *, margin: float,
                  orientation: np.ndarray | None, reference: np.ndarray, samples: int = 128,
-                 harmonics: int = 8, smoothness: float = 1.0, tol: float = 1e-10):
+                 harmonics: int = 8, smoothness: float = 1.0, tol: float = 1e-10,
+                 budget: SolverBudget | None = None):
         """``orientation`` None: the frame's position only (an arm with fewer than six
         joints, or a task that does not care)."""
         self.model, self.frame = model, frame
@@ -54,14 +64,17 @@ class ArmInverseKinematics:
         self.reference = np.asarray(reference, float)
         self.samples, self.harmonics = samples, harmonics
         self.smoothness, self.tol = smoothness, tol
+        self.budget = budget or SolverBudget(IK_ITERATIONS, IK_SECONDS)
 
     def _solve(self, x, f, g, x0, lbx, ubx, lbg, ubg, what):
         nlp = {"x": x, "f": f, "g": g}
         opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                "ipopt.tol": self.tol, "ipopt.max_iter": 500}
+                "ipopt.tol": self.tol, **self.budget.ipopt_options()}
         solver = ca.nlpsol("ik", "ipopt", nlp, opts)
-        res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        with native_output_caught():
+            res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
+        self.budget.check(stats["return_status"], what)
         if not stats["success"]:
             raise CpgtoolError(f"IPOPT did not converge ({stats['return_status']})", field=what)
         info = {"solver": "ipopt via casadi.nlpsol (exact Hessian)",
@@ -147,7 +160,7 @@ MAX_SAMPLES = 4096
 MAX_HARMONICS = 64
 
 
-def _limits(joints, model, names, base: Path):
+def _limits(joints, model, names, base: Path, urdf_joints):
     """(the CPG's bounds, where they came from): the URDF's (asymmetric, per joint), a
     ros2_control joint_limits.yaml (``limits_file``; its path and SHA-256 are the second
     item, else None), then the recipe's overrides, in that order."""
@@ -159,7 +172,7 @@ def _limits(joints, model, names, base: Path):
     source = None
     if joints.has("limits_file"):
         lower, upper, velocity, source = _ros2_limits(joints, base, names, lower, upper,
-                                                      velocity)
+                                                      velocity, urdf_joints)
     if joints.has("position_limit_deg"):
         if joints.has("lower_deg") or joints.has("upper_deg"):
             raise joints.error("give position_limit_deg (symmetric) or lower_deg/upper_deg, "
@@ -184,28 +197,36 @@ def _limits(joints, model, names, base: Path):
     return JointLimits(lower, upper, velocity, names), source
 
 
-def _ros2_limits(joints, base: Path, names, lower, upper, velocity):
+def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints):
     """ros2_control's joint_limits.yaml: joint_limits: {NAME: {has_position_limits,
     min_position, max_position, has_velocity_limits, max_velocity, ...}}; returns the
     limits and the file's path and SHA-256."""
-    import yaml
-
     path = Path(joints.string("limits_file"))
-    path = (path if path.is_absolute() else base / path).resolve()
+    path = resolved(path if path.is_absolute() else base / path)
     try:
-        raw = path.read_bytes()
-        doc = yaml.safe_load(raw.decode())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
-        raise joints.error(f"cannot read {path} ({' '.join(str(err).split())[:200]})",
-                           "limits_file") from None
+        raw = read_bytes(path, "yaml")
+        doc = read_yaml(path, {"!degrees": lambda text: math.radians(float(text))})
+    except CpgtoolError as err:
+        raise joints.error(err.one_line(), "limits_file") from None
+    except ValueError as err:           # a !degrees scalar that is not a number
+        raise joints.error(f"{path}: {err}", "limits_file") from None
     table = doc.get("joint_limits") if isinstance(doc, dict) else None
     if not isinstance(table, dict):
         raise joints.error(f"{path.name}: expected a joint_limits table", "limits_file")
     lower, upper, velocity = lower.copy(), upper.copy(), velocity.copy()
+    stray = [k for k in table if k not in urdf_joints]
+    if stray:
+        raise CpgtoolError(f"no joint {stray[0]!r} in the robot's URDF (it has "
+                           f"{', '.join(urdf_joints)})", file=str(path),
+                           field=f"joint_limits.{stray[0]}")
     for j, name in enumerate(names):
         entry = table.get(name, {})
         if not isinstance(entry, dict):
-            raise joints.error(f"{path.name}: joint_limits.{name} is not a table", "limits_file")
+            raise CpgtoolError("expected a table", file=str(path), field=f"joint_limits.{name}")
+        for flag in ("has_position_limits", "has_velocity_limits"):
+            if flag in entry and not isinstance(entry[flag], bool):
+                raise CpgtoolError(f"expected true or false, got {entry[flag]!r}",
+                                   file=str(path), field=f"joint_limits.{name}.{flag}")
         try:
             if entry.get("has_position_limits"):
                 lower[j], upper[j] = float(entry["min_position"]), float(entry["max_position"])
@@ -229,7 +250,10 @@ def build_arm_path_library(recipe, text: str, progress=print):
     base = Path(recipe.file).parent
     recipe.reject_unknown({"library", "joints", "ik", "motion"})
     lib = recipe.subtable("library")
-    lib.reject_unknown({"name", "builder", "robot", "description"})
+    lib.reject_unknown({"name", "builder", "robot", "description", "max_solver_iterations",
+                        "max_solver_seconds"})
+    library_name = lib.name("name")
+    budget = SolverBudget.from_fields(lib, IK_ITERATIONS, IK_SECONDS)
     robot_spec = lib.string("robot")
     try:
         urdf = urdf_path(robot_spec, base)
@@ -240,7 +264,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     joints.reject_unknown({"names", "hold", "position_limit_deg", "lower_deg", "upper_deg",
                            "velocity_limit_deg", "limits_file"})
     full = load_model(robot)
-    names = joints.strings("names", [str(nm) for nm in full.names[1:]])
+    names = joints.names("names", [str(nm) for nm in full.names[1:]])
     held_table = joints.subtable("hold", {})      # rad (revolute) or m (prismatic)
     held = {k: held_table.number(k) for k in held_table.table}
     try:
@@ -248,7 +272,8 @@ def build_arm_path_library(recipe, text: str, progress=print):
     except CpgtoolError as err:
         raise joints.error(err.message, "names") from None
     n = model.nq
-    limits, limits_source = _limits(joints, model, names, base)
+    limits, limits_source = _limits(joints, model, names, base,
+                                    [str(nm) for nm in full.names[1:]])
     ik = recipe.subtable("ik")
     ik.reject_unknown({"frame", "orientation", "orientation_rpy_deg", "reference_posture_deg",
                        "joint_margin_deg", "samples", "harmonics", "smoothness_weight",
@@ -280,51 +305,74 @@ def build_arm_path_library(recipe, text: str, progress=print):
     solver = ArmInverseKinematics(
         model, frame, limits.lower, limits.upper, margin=margin, orientation=orientation,
         reference=reference, samples=samples, harmonics=harmonics,
-        smoothness=ik.number("smoothness_weight", 1.0, minimum=0.0))
+        smoothness=ik.number("smoothness_weight", 1.0, minimum=0.0), budget=budget)
     paths: dict[str, TaskPath] = {}
     motions = []
     entries = recipe.tables("motion")
-    for entry in entries:
-        kind = entry.string("type")
+    seen: set[str] = set()
+    for entry in entries:                     # every entry checked before the first solve
+        name, kind = entry.name("name"), entry.string("type")
+        if name_key(name) in seen:
+            raise entry.error(f"a second motion named {name!r}", "name")
+        seen.add(name_key(name))
         if kind in PATHS:
             path = path_from_entry(entry)
             paths[path.name] = path
+        elif kind == "posture":
+            entry.reject_unknown({"name", "type", "description", "position", "center_of"})
+            if entry.has("center_of") == entry.has("position"):
+                raise entry.error("give center_of (a path's name) or position, one of them",
+                                  "center_of" if entry.has("center_of") else "position")
+            if not entry.has("center_of"):
+                entry.vector("position", 3)
+        elif kind == "joint_samples":
+            csv = Path(entry.string("csv"))
+            try:
+                check_input_file(csv if csv.is_absolute() else base / csv, "csv")
+            except CpgtoolError as err:
+                raise entry.error(err.one_line(), "csv") from None
         elif kind not in ("posture", "joint_samples"):
             raise entry.error(f"unknown motion type {kind!r} (known: "
                               f"{', '.join([*PATHS, 'posture', 'joint_samples'])})", "type")
-    seen = set()
+    for entry in entries:
+        if entry.has("center_of") and entry.string("center_of") not in paths:
+            raise entry.error(f"no path named {entry.string('center_of')!r}", "center_of")
     for k, entry in enumerate(entries, 1):
-        name, kind = entry.string("name"), entry.string("type")
-        if name in seen:
-            raise entry.error(f"a second motion named {name!r}", "name")
-        seen.add(name)
+        name, kind = entry.name("name"), entry.string("type")
         progress(f"[{k}/{len(entries)}] solving {name} ({kind}"
                  f"{', IPOPT' if kind != 'joint_samples' else ''})")
-        if kind in PATHS:
-            path = paths[name]
-            q_c, _ = solver.posture(path.center, name)
-            motion = solver.path(path, q_c)
-            phi = motion.phase_grid(VERIFY_SAMPLES)
-            targets = path.points(phi)
-        elif kind == "posture":
-            entry.reject_unknown({"name", "type", "description", "position", "center_of"})
-            if entry.has("center_of"):
-                of = entry.string("center_of")
-                if of not in paths:
-                    raise entry.error(f"no path named {of!r}", "center_of")
-                position = np.asarray(paths[of].center)
+        try:
+            if kind in PATHS:
+                path = paths[name]
+                q_c, _ = solver.posture(path.center, name)
+                motion = solver.path(path, q_c)
+                phi = motion.phase_grid(VERIFY_SAMPLES)
+                targets = path.points(phi)
+            elif kind == "posture":
+                entry.reject_unknown({"name", "type", "description", "position", "center_of"})
+                if entry.has("center_of"):
+                    of = entry.string("center_of")
+                    position = np.asarray(paths[of].center)
+                else:
+                    position = entry.vector("position", 3)
+                q, info = solver.posture(position, name)
+                motion = Motion.constant(name, q, {
+                    "method": "inverse kinematics of a posture", **info,
+                    "task": {"type": "posture", "position": position,
+                             **({"center_of": entry.string("center_of")}
+                                if entry.has("center_of") else {})}})
+                phi, targets = np.zeros(1), position[None, :]
             else:
-                position = entry.vector("position", 3)
-            q, info = solver.posture(position, name)
-            motion = Motion.constant(name, q, {
-                "method": "inverse kinematics of a posture", **info,
-                "task": {"type": "posture", "position": position,
-                         **({"center_of": entry.string("center_of")}
-                            if entry.has("center_of") else {})}})
-            phi, targets = np.zeros(1), position[None, :]
-        else:
-            motion = motion_from_recording(entry, base, names, harmonics)
-            phi = targets = None
+                motion = motion_from_recording(entry, base, names, harmonics)
+                phi = targets = None
+        except CpgtoolError as err:
+            if err.file:
+                raise
+            if (err.field or "").startswith("library."):
+                raise err.located(file=recipe.file) from None
+            hint = (": the target may be out of the arm's reach, or the joint margins or the "
+                    "tool orientation too tight" if "IPOPT" in err.message else "")
+            raise entry.error(f"{name}: {err.message}{hint}", "type") from None
         errors = dict(motion.metadata.get("achieved", {}))
         if targets is not None:
             errors.update(verify_pose_tracking(model, frame, motion, orientation, targets,
@@ -366,7 +414,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     if robot not in SHIPPED or list(names) != [str(nm) for nm in full.names[1:]]:
         metadata.update({"urdf_sha256": urdf_digest(robot), "urdf_joints": list(names),
                          "held_joints": {k: float(v) for k, v in held.items()}})
-    return MotionLibrary(lib.string("name"), robot, limits, motions,
+    return MotionLibrary(library_name, robot, limits, motions,
                          description=lib.string("description", ""), recipe=text,
                          metadata=metadata)
 

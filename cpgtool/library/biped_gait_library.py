@@ -9,6 +9,7 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
+from cpgtool.core.names import name_key
 from cpgtool.library.biped_gaits import (
     LOWER,
     SPEED_LIMIT,
@@ -19,6 +20,7 @@ from cpgtool.library.biped_gaits import (
     standing_posture,
     verify_gait,
 )
+from cpgtool.library.solver_budget import SolverBudget
 from cpgtool.library.store import MotionLibrary
 from cpgtool.robots.biped_model import GEOMETRY, JOINT_NAMES, biped_model
 
@@ -31,8 +33,17 @@ def biped_limits() -> JointLimits:
     return JointLimits(LOWER, UPPER, np.full(6, SPEED_LIMIT), JOINT_NAMES)
 
 
+#: The robot this builder designs for, and the default budget of one gait's IPOPT solve.
+BIPED_ROBOT = "biped7"
+GAIT_ITERATIONS, GAIT_SECONDS = 3000, 900.0
+
 #: Ranges of the integer design fields (harmonics per joint, NLP samples per step).
 INTEGER_RANGES = {"harmonics": (1, 64), "samples": (8, 2000)}
+#: Ranges of the design fields that are fractions or bounded by the robot (the rest: >= 0).
+FLOAT_RANGES = {"double_support": (0.05, 0.5), "speed_fraction": (0.1, 1.0),
+                "condition16_margin": (0.0, 0.5), "bound_margin": (0.0, 0.5),
+                "zmp_margin": (0.0, 0.1), "clearance": (0.0, 0.3),
+                "clearance_floor": (0.0, 0.3)}
 
 
 def _design_values(table, defaults: dict) -> dict:
@@ -43,7 +54,8 @@ def _design_values(table, defaults: dict) -> dict:
                 low, high = INTEGER_RANGES.get(key, (0, None))
                 values[key] = table.integer(key, minimum=low, maximum=high)
             else:
-                values[key] = table.number(key, minimum=0.0)
+                low, high = FLOAT_RANGES.get(key, (0.0, None))
+                values[key] = table.number(key, minimum=low, maximum=high)
     return values
 
 
@@ -51,28 +63,51 @@ def _design(entry, defaults: dict) -> GaitDesign:
     entry.reject_unknown(set(DESIGN_FIELDS) | {"name", "step_length", "step_time",
                                                "description"})
     values = _design_values(entry, defaults)
-    return GaitDesign(entry.string("name"), entry.number("step_length", positive=True),
+    return GaitDesign(entry.name("name"), entry.number("step_length", positive=True),
                       entry.number("step_time", positive=True), **values)
 
 
 def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary:
     recipe.reject_unknown({"library", "design", "gait", "stand"})
     lib = recipe.subtable("library")
-    lib.reject_unknown({"name", "builder", "robot", "description", "allow_failures"})
+    lib.reject_unknown({"name", "builder", "robot", "description", "allow_failures",
+                        "max_solver_iterations", "max_solver_seconds"})
+    # everything is checked before the first solve
+    library_name = lib.name("name")
+    if lib.string("robot") != BIPED_ROBOT:
+        raise lib.error(f"the biped_gaits builder designs gaits for the shipped seven-link "
+                        f"biped: robot must be {BIPED_ROBOT!r}", "robot")
+    budget = SolverBudget.from_fields(lib, GAIT_ITERATIONS, GAIT_SECONDS)
+    allow_failures = lib.boolean("allow_failures", False)
     defaults = {}
     if recipe.has("design"):
         d = recipe.subtable("design")
         d.reject_unknown(set(DESIGN_FIELDS))
         defaults = _design_values(d, {})
+    entries = recipe.tables("gait")
+    designs = [_design(entry, defaults) for entry in entries]
+    seen: set[str] = set()
+    for entry, design in zip(entries, designs, strict=True):
+        if name_key(design.name) in seen:
+            raise entry.error(f"a second motion named {design.name!r}", "name")
+        seen.add(name_key(design.name))
+    stand = recipe.subtable("stand")
+    stand.reject_unknown({"name", "near", "description"})
+    name = stand.name("name")
+    if name_key(name) in seen:
+        raise stand.error(f"a second motion named {name!r}", "name")
+    near = stand.string("near")
+    if near not in {design.name for design in designs}:
+        raise stand.error(f"no gait named {near!r}", "near")
     motions: list[Motion] = []
     gaits = {}
     summary = []
-    entries = recipe.tables("gait")
-    for k, entry in enumerate(entries, 1):
-        design = _design(entry, defaults)
+    for k, (entry, design) in enumerate(zip(entries, designs, strict=True), 1):
         progress(f"[{k}/{len(entries) + 1}] solving {design.name} (L = {design.step_length} m, "
                  f"T = {design.step_time} s, IPOPT)")
-        sol = design_gait(design, progress)
+        sol = design_gait(design, progress, budget.ipopt_options())
+        if not allow_failures:
+            budget.check(sol.status, f"gait {design.name}", recipe.file)
         report = verify_gait(sol.motion, design)
         failures = acceptance_failures(report)
         meta = {
@@ -103,15 +138,10 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
                  f"(16) margin {report['condition16_min_margin']:.3f}"
                  + (f"; FAILS: {'; '.join(meta['acceptance_failures'])}"
                     if meta["acceptance_failures"] else ""))
-    stand = recipe.subtable("stand")
-    stand.reject_unknown({"name", "near", "description"})
-    name = stand.string("name")
-    near = stand.string("near")
-    if near not in gaits:
-        raise stand.error(f"no gait named {near!r}", "near")
     progress(f"[{len(entries) + 1}/{len(entries) + 1}] solving {name} (posture near the mean "
              f"of {near}, IPOPT)")
-    q, info = standing_posture(gaits[near].a0)
+    q, info = standing_posture(gaits[near].a0, solver_options=budget.ipopt_options())
+    budget.check(info["solver_status"], f"posture {name}", recipe.file)
     if not info["success"]:
         raise stand.error(f"IPOPT did not converge ({info['solver_status']})")
     bm = biped_model()
@@ -125,14 +155,14 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
         "achieved": {"zmp_x_m": zmp, "zmp_min_margin_m": min(zmp + g.heel, g.toe - zmp),
                      "knee_flexion_deg": float(np.degrees(np.pi - q[1]))},
         "description": stand.string("description", "")}))
-    library = MotionLibrary(lib.string("name"), lib.string("robot"), biped_limits(), motions,
+    library = MotionLibrary(library_name, lib.string("robot"), biped_limits(), motions,
                             description=lib.string("description", ""), recipe=text,
                             metadata={"builder": "biped_gaits",
                                       "coordinates": "q = [theta1..theta5, theta0], see "
                                                      "scenarios.md section B",
                                       "geometry": dataclasses.asdict(GEOMETRY)})
     failed = [(n, f) for n, _, f in summary if f]
-    if failed and not recipe.subtable("library").raw("allow_failures", False):
+    if failed and not allow_failures:
         n, f = failed[0]
         raise CpgtoolError(f"gait {n} misses its acceptance criteria: {'; '.join(f)} "
                            "(set library.allow_failures = true to store it marked)",

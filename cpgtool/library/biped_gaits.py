@@ -571,8 +571,8 @@ def acceptance_failures(report: dict[str, float]) -> list[str]:
             for key, (op, limit) in ACCEPTANCE.items() if not ops[op](report[key], limit)]
 
 
-def standing_posture(reference: np.ndarray, com_x: float | None = None
-                     ) -> tuple[np.ndarray, dict]:
+def standing_posture(reference: np.ndarray, com_x: float | None = None,
+                     solver_options: dict | None = None) -> tuple[np.ndarray, dict]:
     """Both feet flat side by side, the centre of mass over the middle of the feet, knees bent
     (flexion in the design range), as close as possible to ``reference`` (IPOPT)."""
     bm = biped_model()
@@ -588,7 +588,7 @@ def standing_posture(reference: np.ndarray, com_x: float | None = None
     lo[3], hi[3] = np.pi + KNEE_FLEXION_NLP[0], np.pi + KNEE_FLEXION_NLP[1]
     solver = ca.nlpsol("stand", "ipopt", {"x": q, "f": ca.sumsqr(q - reference), "g": cons},
                        {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                        "ipopt.tol": 1e-12})
+                        "ipopt.tol": 1e-12, **(solver_options or {})})
     res = solver(x0=np.clip(reference, lo, hi), lbx=lo, ubx=hi, lbg=0, ubg=0)
     st = solver.stats()
     return np.asarray(res["x"]).ravel(), {"solver_status": st["return_status"],

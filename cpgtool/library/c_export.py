@@ -30,6 +30,7 @@ from cpgtool.core.atomic_files import write_text
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.motion import Motion
+from cpgtool.core.names import c_comment_text, c_string_literal
 from cpgtool.core.oscillator import (
     Blend,
     harmonics_bucket,
@@ -114,7 +115,7 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
         _array("cpg_center", limits.center), _array("cpg_half_range", limits.half_range),
         _array("cpg_velocity", limits.velocity),
         "static const char *const cpg_names[CPG_MOTIONS] = {"
-        + ", ".join(f'"{m.name}"' for m in chosen) + "};\n",
+        + ", ".join(c_string_literal(m.name) for m in chosen) + "};\n",
     ])
     offsets = "".join(f"#define CPG_P_{k.upper()} {sp[k].start}\n" for k in
                       ("a0", "a", "b", "w")) + "".join(
@@ -146,10 +147,11 @@ def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path) 
     digest = (hashlib.sha256(Path(library_path).read_bytes()).hexdigest()
               if library_path else "")
     return HEADER.format(
-        version=__version__, library=library.name, robot=library.robot, digest=digest,
+        version=__version__, library=c_comment_text(library.name),
+        robot=c_comment_text(library.robot), digest=digest,
         variant=variant, n=n, harmonics=H, motions=len(chosen), nx=nx, np=n_p, npb=n_pb,
-        nxb=nx + 1, names=", ".join(m.name for m in chosen),
-        joints=", ".join(library.joint_names),
+        nxb=nx + 1, names=", ".join(c_comment_text(m.name) for m in chosen),
+        joints=", ".join(c_comment_text(j) for j in library.joint_names),
         gains=", ".join(f"{k} = {[float(v) for v in np.atleast_1d(getattr(gains, k))]}"
                         for k in ("B", "K", "D")) + f", gamma = {float(gains.gamma)}"
         + ("" if gains.p is None else f", p = {float(gains.p)}"))
@@ -157,12 +159,14 @@ def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path) 
 
 def _readme(library, chosen, gains, variant) -> str:
     rows = "\n".join(
-        f"| {i} | `{m.name}` | "
+        f"| {i} | `{c_string_literal(m.name)}` | "
         f"{'posture' if m.is_constant else format(m.nominal_period, 'g') + ' s'} |"
         for i, m in enumerate(chosen))
-    return README.format(library=library.name, robot=library.robot, rows=rows,
-                         first=chosen[0].name,
-                         joints=", ".join(library.joint_names), variant=variant,
+    return README.format(library=c_comment_text(library.name),
+                         robot=c_comment_text(library.robot), rows=rows,
+                         first=c_string_literal(chosen[0].name),
+                         joints=", ".join(c_comment_text(j) for j in library.joint_names),
+                         variant=variant,
                          version=__version__)
 
 
@@ -547,7 +551,7 @@ In a controller:
 ```c
 #include "cpg.h"
 cpg_t cpg;
-cpg_init(&cpg, cpg_motion_index("{first}"), 0.0, 0.0);   /* 0: its nominal period */
+cpg_init(&cpg, cpg_motion_index({first}), 0.0, 0.0);   /* 0: its nominal period */
 for (;;) {{                                                 /* every control period */
     cpg_step(&cpg, 0.001, y, ydot, yddot);                 /* joint references */
     if (switch_requested) cpg_switch(&cpg, next, 0.0, 5.0);  /* blended over 5 s */

@@ -9,6 +9,7 @@ uniform); its largest residual is reported, and refused above ``fit_tolerance_de
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from scipy.optimize import minimize_scalar
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
+from cpgtool.core.input_files import read_bytes
 from cpgtool.core.motion import Motion
 
 KEYS = {"name", "type", "description", "csv", "units", "period", "time_column",
@@ -73,7 +75,7 @@ def motion_from_recording(f: Fields, base: Path, joint_names: list[str], harmoni
     import pandas as pd
 
     f.reject_unknown(KEYS)
-    name = f.string("name")
+    name = f.name("name")
     path = Path(f.string("csv"))
     path = path if path.is_absolute() else base / path
     units = f.string("units")
@@ -82,7 +84,9 @@ def motion_from_recording(f: Fields, base: Path, joint_names: list[str], harmoni
     time_col = f.string("time_column", "t")
     tol = np.radians(f.number("fit_tolerance_deg", 0.5, positive=True, maximum=90.0))
     try:
-        table = pd.read_csv(path)
+        table = pd.read_csv(io.BytesIO(read_bytes(path, "csv")))
+    except CpgtoolError as err:
+        raise f.error(err.one_line(), "csv") from None
     except (OSError, ValueError) as err:
         raise f.error(f"cannot read {path} ({' '.join(str(err).split())})", "csv") from None
     expected = [time_col, *joint_names]

@@ -32,8 +32,10 @@ from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.conditions import check_motion
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.hdf5_integrity import USERBLOCK_SIZE, seal, verify
+from cpgtool.core.input_files import check_input_file
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import CONSTANT, FOURIER, Motion
+from cpgtool.core.names import check_name, check_names
 
 FORMAT = "cpgtool.motion_library"
 FORMAT_VERSION = 1
@@ -73,12 +75,12 @@ class MotionLibrary:
     def __init__(self, name: str, robot: str, limits: JointLimits,
                  motions: Mapping[str, Motion] | list[Motion], *, description: str = "",
                  recipe: str = "", metadata: Mapping[str, Any] | None = None):
+        check_name(name, group=True, field="name")
         self.name, self.robot, self.limits = name, robot, limits
         items = list(motions.values()) if isinstance(motions, Mapping) else list(motions)
+        check_names([m.name for m in items], what="motion", group=True, field="motions")
         self._motions: dict[str, Motion] = {}
         for m in items:
-            if m.name in self._motions:
-                raise CpgtoolError(f"motion {m.name!r} appears twice", field="motions")
             if m.n_joints != limits.n:
                 raise CpgtoolError(f"motion has {m.n_joints} joints, the library {limits.n}",
                                    field=f"motions/{m.name}")
@@ -217,8 +219,7 @@ class MotionLibrary:
         import h5py
 
         path = Path(path)
-        if not path.is_file():
-            raise CpgtoolError("no such file", file=str(path))
+        check_input_file(path, "hdf5")
         verify(path)
         try:
             h5 = h5py.File(path, "r")

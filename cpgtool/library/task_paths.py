@@ -142,7 +142,7 @@ PATHS = {"circle": _circle, "ellipse": _ellipse, "figure_eight": _figure_eight,
 def path_from_entry(f: Fields) -> TaskPath:
     """The path a recipe's ``[[motion]]`` entry describes (its ``type`` one of PATHS)."""
     kind = f.string("type")
-    base = {"name": f.string("name"), "kind": kind,
+    base = {"name": f.name("name"), "kind": kind,
             "nominal_period": f.number("nominal_period", positive=True, maximum=1e5),
             "spec": {k: v for k, v in f.table.items() if k not in ("name", "description")}}
     return PATHS[kind](f, base)

@@ -25,6 +25,10 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.native_output import native_output_caught
+from cpgtool.robots.shipped import urdf_model
+
 
 @dataclass(frozen=True)
 class ContactSettings:
@@ -86,7 +90,14 @@ class Plant:
 
 
 def _spec(urdf: Path, timestep: float) -> mujoco.MjSpec:
-    spec = mujoco.MjSpec.from_file(str(urdf))
+    with native_output_caught() as caught:
+        try:
+            spec = mujoco.MjSpec.from_file(str(urdf))
+        except ValueError as err:
+            spec, reason = None, " ".join(str(err).split())
+    if spec is None:
+        raise CpgtoolError(f"MuJoCo cannot read this URDF ({caught.summary() or reason})",
+                           file=str(urdf))
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.compiler.balanceinertia = False
@@ -117,8 +128,15 @@ def _add_actuators(spec: mujoco.MjSpec, joints: tuple[str, ...], model: pin.Mode
     return np.array(limits)
 
 
-def _compiled(spec, joints, limits, sites, feet=None, root=(), held=None) -> Plant:
-    m = spec.compile()
+def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None) -> Plant:
+    with native_output_caught() as caught:
+        try:
+            m = spec.compile()
+        except ValueError as err:
+            m, reason = None, " ".join(str(err).split())
+    if m is None:
+        raise CpgtoolError("MuJoCo cannot build the plant from this URDF "
+                           f"({caught.summary() or reason})", file=str(urdf))
 
     def joint_id(name):
         return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -139,7 +157,7 @@ def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
     geometry is dropped, so meshes are never loaded). ``joints`` are actuated (default:
     all); every other joint is held at ``held`` (0 where not given) by a joint equality
     constraint, as the library's reduced model holds it."""
-    model = pin.buildModelFromUrdf(str(urdf))
+    model = urdf_model(urdf)
     joints = tuple(model.names[1:]) if joints is None else tuple(joints)
     spec = _spec(Path(urdf), timestep)
     for g in list(spec.geoms):
@@ -154,7 +172,7 @@ def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
     _add_sites(spec, model, frames)
     limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
                             np.broadcast_to(kd, len(joints)))
-    return _compiled(spec, joints, limits, frames, held=held)
+    return _compiled(spec, urdf, joints, limits, frames, held=held)
 
 
 def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float, float]],
@@ -164,7 +182,7 @@ def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float
 
     ``feet`` maps each foot link to (heel, toe): how far the sole reaches behind and ahead of
     the link's origin along its x axis; the sole is the link's z = 0 plane."""
-    model = pin.buildModelFromUrdf(str(urdf))
+    model = urdf_model(urdf)
     spec = _spec(Path(urdf), timestep)
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC   # efc rows: normal, then tangents
     root = planar_root(model)
@@ -192,7 +210,7 @@ def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float
     _add_sites(spec, model, frames)
     limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
                             np.broadcast_to(kd, len(joints)))
-    return _compiled(spec, joints, limits, frames, feet, root)
+    return _compiled(spec, urdf, joints, limits, frames, feet, root)
 
 
 def planar_root(model: pin.Model) -> tuple[str, ...]:

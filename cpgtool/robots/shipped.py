@@ -3,7 +3,7 @@ or any URDF file (by path), optionally reduced to some of its joints with the ot
 
 from __future__ import annotations
 
-import hashlib
+import os
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -12,6 +12,9 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.input_files import check_input_file, file_sha256, resolved
+from cpgtool.core.names import check_names
+from cpgtool.core.native_output import native_output_caught
 
 SHIPPED = ("iiwa14", "biped7")
 
@@ -24,14 +27,32 @@ def urdf_path(robot: str, base: str | Path | None = None) -> Path:
     path = Path(robot).expanduser()
     if not path.is_absolute() and base is not None:
         path = Path(base) / path
-    if path.suffix.lower() != ".urdf" or not path.is_file():
+    if path.suffix.lower() != ".urdf" or not os.path.lexists(path):
         raise CpgtoolError(f"unknown robot {robot!r}: a shipped name ({', '.join(SHIPPED)}) "
                            "or the path of a .urdf file", field="robot")
-    return path.resolve()
+    return check_input_file(resolved(path), "urdf")
 
 
 def urdf_digest(robot: str, base: str | Path | None = None) -> str:
-    return hashlib.sha256(urdf_path(robot, base).read_bytes()).hexdigest()
+    return file_sha256(urdf_path(robot, base), "urdf")
+
+
+def urdf_model(path: str | Path) -> pin.Model:
+    """pinocchio's model of the URDF file ``path``; a file pinocchio (urdfdom) cannot read,
+    or one whose joint names break the name rule (:mod:`cpgtool.core.names`), is one line
+    naming the file, with urdfdom's own messages as the reason."""
+    path = check_input_file(path, "urdf")
+    with native_output_caught() as caught:
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (RuntimeError, ValueError) as err:
+            model, reason = None, " ".join(str(err).split())
+    if model is None:
+        detail = caught.summary() or reason
+        raise CpgtoolError(f"not a URDF pinocchio can read ({detail})", file=str(path))
+    check_names([str(n) for n in model.names[1:]], what="joint", file=str(path),
+                field="joint")
+    return model
 
 
 def load_model(robot: str, base: str | Path | None = None, *,
@@ -41,11 +62,7 @@ def load_model(robot: str, base: str | Path | None = None, *,
     reduced to those joints (in their URDF order), every other joint held at ``held`` (rad or
     m; 0 where not given)."""
     path = urdf_path(robot, base)
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-    except (RuntimeError, ValueError) as err:
-        raise CpgtoolError(f"pinocchio cannot read {path} ({' '.join(str(err).split())})",
-                           field="robot") from None
+    model = urdf_model(path)
     if joints is None:
         return model
     names = list(model.names[1:])

@@ -24,6 +24,7 @@ import numpy as np
 
 from cpgtool.core.atomic_files import write_text
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.names import yaml_string
 from cpgtool.core.output_paths import check_output_file
 from cpgtool.plant.mujoco_model import planar_root
 from cpgtool.robots.biped_model import biped_model
@@ -91,7 +92,7 @@ def trajectory_yaml(samples: JointSamples, chunk: float | None = None) -> str:
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         stamp = 0.0 if chunk is None else t[a - 1] if a > 0 else 0.0
         lines = ["header:", f"  stamp: {_duration(stamp)}", "  frame_id: ''",
-                 "joint_names: [" + ", ".join(samples.names) + "]", "points:"]
+                 "joint_names: [" + ", ".join(map(yaml_string, samples.names)) + "]", "points:"]
         for k in range(a, b):
             lines += [f"- positions: {_numbers(samples.q[k])}",
                       f"  velocities: {_numbers(samples.qd[k])}",

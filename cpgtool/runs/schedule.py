@@ -31,7 +31,6 @@ TOML format (paths relative to the schedule file; see ``docs/schedule_format.md`
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,7 +40,7 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
-from cpgtool.core.input_files import read_toml
+from cpgtool.core.input_files import file_sha256, read_toml, resolved
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.library.store import MotionLibrary
 from cpgtool.plant.settings import PlantSettings
@@ -90,10 +89,9 @@ class Schedule:
     def input_hashes(self) -> dict[str, str]:
         out = {}
         if self.path is not None:
-            out[str(self.path)] = hashlib.sha256(self.path.read_bytes()).hexdigest()
+            out[str(self.path)] = file_sha256(self.path, "toml")
         if self.library_path is not None:
-            out[str(self.library_path)] = hashlib.sha256(
-                self.library_path.read_bytes()).hexdigest()
+            out[str(self.library_path)] = file_sha256(self.library_path, "hdf5")
         return out
 
     @classmethod
@@ -104,7 +102,7 @@ class Schedule:
         f.reject_unknown(TOP_KEYS)
         lib_path = None
         if library is None:
-            lib_path = (path.parent / f.string("library")).resolve()
+            lib_path = resolved(path.parent / f.string("library"))
             try:
                 library = MotionLibrary.load(lib_path)
             except CpgtoolError as err:
@@ -196,7 +194,7 @@ class Schedule:
                    step_rate=step_rate, title=f.string("title", ""),
                    convergence_tolerance=f.number("convergence_tolerance", 1e-3, positive=True,
                                                   maximum=1.0),
-                   path=path.resolve(), library_path=lib_path, initial=initial, text=text,
+                   path=resolved(path), library_path=lib_path, initial=initial, text=text,
                    comparison=table.get("comparison"),
                    plant=PlantSettings.from_fields(f.subtable("plant") if f.has("plant")
                                                    else None))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,7 @@ from cpgtool.core.atomic_files import atomic_path, write_text
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.hdf5_integrity import USERBLOCK_SIZE, seal, verify
-from cpgtool.core.input_files import read_json
+from cpgtool.core.input_files import check_input_file, read_json
 from cpgtool.core.oscillator import VARIANTS
 from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.core.tables import write_table
@@ -205,6 +206,19 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
     return SimulationResult(schedule, traj, desired, desired_dot)
 
 
+def _check_inputs_unchanged(prov: dict, schedule: Schedule, prov_path: Path) -> None:
+    """The schedule and library a run was made from are the ones on disk now (their
+    SHA-256 as the provenance records them); else one line naming the changed file."""
+    recorded = prov.get("inputs_sha256", {})
+    if not isinstance(recorded, dict):
+        raise CpgtoolError("expected a table", file=str(prov_path), field="inputs_sha256")
+    for path, digest in schedule.input_hashes().items():
+        if path in recorded and recorded[path] != digest:
+            raise CpgtoolError(f"changed since the run {prov_path.parent} was made (its "
+                               "SHA-256 differs from the one in provenance.json): simulate "
+                               "again", file=path)
+
+
 def load_result(run_dir: str | Path) -> SimulationResult:
     """A written run back as a :class:`SimulationResult` (no re-integration): the schedule is
     re-read from the path its provenance records, the arrays from ``run.h5``. A damaged
@@ -217,9 +231,10 @@ def load_result(run_dir: str | Path) -> SimulationResult:
 
     run_dir = Path(run_dir)
     prov_path, h5_path = run_dir / "provenance.json", run_dir / "run.h5"
-    if not prov_path.is_file() or not h5_path.is_file():
+    if not os.path.lexists(prov_path) or not os.path.lexists(h5_path):
         raise CpgtoolError("not a run folder (needs provenance.json and run.h5)",
                            file=str(run_dir))
+    check_input_file(h5_path, "hdf5")
     prov = read_json(prov_path)
     if not isinstance(prov, dict):
         raise CpgtoolError("expected a JSON object", file=str(prov_path))
@@ -235,10 +250,11 @@ def load_result(run_dir: str | Path) -> SimulationResult:
     if not isinstance(stats, dict):
         raise CpgtoolError("expected a table", file=str(prov_path), field="solver_stats")
     sched_path = Path(sched_text)
-    if not sched_path.is_file():
+    if not os.path.lexists(sched_path):
         raise CpgtoolError(f"the run's schedule {sched_path} is gone", file=str(prov_path),
                            field="schedule")
     schedule = Schedule.load(sched_path)
+    _check_inputs_unchanged(prov, schedule, prov_path)
     gains = Gains.from_dict(prov.get("gains"), schedule.library.limits.n, file=str(prov_path))
     schedule = dataclasses.replace(schedule, gains=gains)
     verify(h5_path)
