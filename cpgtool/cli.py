@@ -156,13 +156,15 @@ def simulate(
     ctx: typer.Context,
     schedule: Annotated[Path, typer.Option(help="schedule TOML")],
     out: Annotated[Path, typer.Option(help="output folder")],
+    yes: Annotated[bool, typer.Option("--yes", help="run a schedule estimated to take "
+                                                    "more than 10 minutes")] = False,
 ):
     """Run the CPG through a schedule: trajectory.csv, summary.csv, run.h5, provenance.json.
 
     Example: cpgtool simulate --schedule experiments/iiwa_rehab.toml --out results/iiwa"""
     from cpgtool.runs.simulate_file import simulate_file
 
-    for p in simulate_file(schedule, out, progress=_progress(ctx)):
+    for p in simulate_file(schedule, out, progress=_progress(ctx), confirmed=yes):
         _say(ctx, f"wrote {p}")
 
 

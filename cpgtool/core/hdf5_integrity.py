@@ -9,7 +9,10 @@ damaged file rather than raise)."""
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
+
+import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
 
@@ -57,3 +60,131 @@ def verify(path: str | Path) -> bool:
         raise CpgtoolError("damaged: its contents do not match the SHA-256 written with it "
                            "(a changed byte or a cut-off file)", file=str(path))
     return True
+
+
+# -- per-object digests: what still catches damage in a file whose seal was taken off -------
+ATTRS_DIGEST = "attrs_sha256"
+
+
+def dataset_digest(data: np.ndarray) -> str:
+    """SHA-256 of a float64 array's little-endian bytes, in C order, with its shape."""
+    arr = np.ascontiguousarray(data, dtype="<f8")
+    return hashlib.sha256(repr(arr.shape).encode() + arr.tobytes()).hexdigest()
+
+
+def strings_digest(values) -> str:
+    """SHA-256 of a list of strings (JSON, as written)."""
+    text = json.dumps([v.decode() if isinstance(v, bytes) else str(v) for v in values],
+                      separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _attr_repr(value) -> str:
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", "replace")
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    return f"{type(value).__name__}:{value!r}"
+
+
+def attrs_digest(obj) -> str:
+    """SHA-256 of an HDF5 object's attributes (names, types and values, sorted by name),
+    its own digest attribute left out."""
+    h = hashlib.sha256()
+    for key in sorted(k for k in obj.attrs if k != ATTRS_DIGEST):
+        h.update(f"{key}={_attr_repr(obj.attrs[key])}\n".encode())
+    return h.hexdigest()
+
+
+def stamp_attributes(h5) -> None:
+    """Give the file, every group and every dataset its attributes' digest."""
+    def stamp(obj):
+        obj.attrs[ATTRS_DIGEST] = attrs_digest(obj)
+        if hasattr(obj, "keys"):
+            for key in obj:
+                stamp(obj[key])
+    stamp(h5)
+
+
+def _schema_entry(schema: dict, path: str):
+    parts = [p for p in path.split("/") if p]
+    best, best_score = None, -1
+    for pattern, entry in schema.items():
+        pat = [p for p in pattern.split("/") if p]
+        if len(pat) == len(parts) and all(a in ("*", b) for a, b in zip(pat, parts, strict=True)):
+            score = sum(a != "*" for a in pat)
+            if score > best_score:
+                best, best_score = entry, score
+    return best
+
+
+def check_structure(h5, schema: dict, *, sealed: bool) -> None:
+    """Walk every object of an open file: each must be in ``schema`` (path pattern ->
+    (attribute names, member names or None for a dataset), ``*`` any one name), reached by a
+    hard link, readable whole, its attributes' and (datasets) its data's digests matching
+    where stored; in a file without a seal (``sealed`` False) every digest is required. The
+    first fault raises a :class:`CpgtoolError` located at the object (no file)."""
+    import h5py
+
+    def fault(message, where):
+        raise CpgtoolError(message, field=where)
+
+    def walk(obj, where):
+        entry = _schema_entry(schema, where)
+        if entry is None:
+            fault("not part of the format (unknown group or dataset)", where)
+        attr_names, members = entry
+        try:
+            keys = list(obj.attrs)
+            for key in keys:
+                obj.attrs[key]            # every attribute readable
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
+            fault(f"attributes cannot be read ({' '.join(str(err).split())})", where)
+        extra = sorted(set(keys) - set(attr_names) - {ATTRS_DIGEST})
+        if extra:
+            fault(f"unknown attribute {extra[0]!r}", f"{where}@{extra[0]}")
+        stored = obj.attrs.get(ATTRS_DIGEST)
+        if stored is None and not sealed:
+            fault("has no digest of its attributes, and the file no seal: it cannot be "
+                  "checked", where)
+        if stored is not None and (stored.decode() if isinstance(stored, bytes)
+                                   else str(stored)) != attrs_digest(obj):
+            fault("its attributes do not match their stored SHA-256: the file is damaged",
+                  where)
+        if members is None:
+            if not isinstance(obj, h5py.Dataset):
+                fault("is a group, expected a dataset", where)
+            try:
+                data = obj[()]
+            except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
+                fault(f"cannot be read ({' '.join(str(err).split())})", where)
+            digest = obj.attrs.get("sha256")
+            if digest is None:
+                if not sealed:
+                    fault("has no SHA-256, and the file no seal: it cannot be checked", where)
+                return
+            digest = digest.decode() if isinstance(digest, bytes) else str(digest)
+            actual = (strings_digest(np.atleast_1d(data).tolist())
+                      if obj.dtype.kind in "OSU" else dataset_digest(np.asarray(data, float)))
+            if digest != actual:
+                fault("does not match its stored SHA-256: the file is damaged", where)
+            return
+        if not isinstance(obj, h5py.Group):
+            fault("is a dataset, expected a group", where)
+        for key in obj:
+            child = f"{where.rstrip('/')}/{key}"
+            link = obj.get(key, getlink=True)
+            if not isinstance(link, h5py.HardLink):
+                fault(f"is a {type(link).__name__}, not stored in this file", child)
+            if "*" not in members and key not in members:
+                fault(f"unknown member {key!r} (expected {', '.join(sorted(members))})",
+                      child)
+            walk(obj[key], child)
+
+    try:                                  # HDF5's own walk reads every object header
+        h5.visititems(lambda name, obj: None)
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
+        fault(f"damaged ({' '.join(str(err).split())})", "/")
+    walk(h5, "/")

@@ -16,6 +16,7 @@ motion's phase. Two methods:
 from __future__ import annotations
 
 import math
+import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -142,6 +143,20 @@ def _add_counts(stats: dict, counts: dict) -> None:
         stats[key] = stats.get(key, 0) + value
 
 
+class TimeBudget:
+    """A wall-clock budget (s) for one run, checked between segments and output samples;
+    running out is a located error naming ``field`` (where the budget was set)."""
+
+    def __init__(self, seconds: float, field: str = "time_budget"):
+        self.seconds, self.field = float(seconds), field
+        self.deadline = time.monotonic() + self.seconds
+
+    def check(self, t: float) -> None:
+        if time.monotonic() > self.deadline:
+            raise CpgtoolError(f"the run used its budget of {self.seconds:g} s of wall clock "
+                               f"at t = {t:.6g} s (raise {self.field})", field=self.field)
+
+
 class Integrator:
     """Integrates one shape of oscillator through segments. Build once, run many times."""
 
@@ -198,7 +213,7 @@ class Integrator:
 
     def run(self, segments: ReferenceTimeline | Sequence[Segment], x0, t_grid, *,
             method: str = "cvodes", rtol: float = 1e-10, atol: float = 1e-10,
-            dt: float = 1e-3) -> Trajectory:
+            dt: float = 1e-3, budget: TimeBudget | None = None) -> Trajectory:
         t_grid = np.asarray(t_grid, dtype=float)
         if t_grid.ndim != 1 or t_grid.size < 1 or np.any(np.diff(t_grid) <= 0):
             raise CpgtoolError("the output grid must be strictly increasing", field="t")
@@ -241,12 +256,17 @@ class Integrator:
                 state = np.r_[x[:-1], blend.entry_phase(x[-1]), 0.0]
                 blends.append({"segment": i, "shift_rad": blend.shift,
                                "shape_window": list(blend.shape_window), **report.__dict__})
+            if budget is not None:
+                budget.check(t)
             try:
                 if method == "cvodes":
-                    xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i)
+                    xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i,
+                                      budget)
                 else:
-                    xs = self._rk4(engine, state, t, stop_times, p, dt, stats)
+                    xs = self._rk4(engine, state, t, stop_times, p, dt, stats, budget)
             except CpgtoolError as err:
+                if err.field == getattr(budget, "field", None):
+                    raise
                 raise CpgtoolError(f"integration from t = {t:.9g} s: {err.message}",
                                    field=f"segment[{i}]") from None
             if not np.all(np.isfinite(xs)):
@@ -265,7 +285,8 @@ class Integrator:
                         else res[:, sl] for name, sl in slices.items()}
         return traj
 
-    def _cvodes(self, engine, x, t0, times, p, rtol, atol, stats, index) -> np.ndarray:
+    def _cvodes(self, engine, x, t0, times, p, rtol, atol, stats, index, budget=None
+                ) -> np.ndarray:
         """CVODES (BDF up to order 5); where it fails, again limited to BDF2 (A-stable: fast
         oscillating modes can make orders 3-5 unstable); where that fails too, the guarded
         stepper (RK4, else L-stable RODAS3 substeps at local error STEP_TOLERANCE), with a
@@ -292,13 +313,15 @@ class Integrator:
         stepper.set_parameters(p)
         t = t0
         for k in range(first, times.size):
+            if budget is not None:
+                budget.check(t)
             stepper.advance(times[k] - t)
             xs[k] = stepper.x
             t = times[k]
         _add_counts(stats, stepper.stats)
         return xs
 
-    def _rk4(self, engine, x, t0, times, p, dt, stats) -> np.ndarray:
+    def _rk4(self, engine, x, t0, times, p, dt, stats, budget=None) -> np.ndarray:
         stepper = GuardedStepper(engine)
         stepper.set_state(x)
         stepper.set_parameters(p)
@@ -310,8 +333,11 @@ class Integrator:
             if span > 0:
                 m = max(1, math.ceil(span / dt - 1e-9))
                 h = span / m
-                for _ in range(m):
-                    advance(h)
+                for done in range(0, m, 4096):
+                    for _ in range(min(4096, m - done)):
+                        advance(h)
+                    if budget is not None:
+                        budget.check(t + done * h)
                 stats["steps"] += m
                 stats["rhs_evaluations"] += 4 * m
             xs[k] = stepper.x

@@ -31,7 +31,15 @@ import numpy as np
 from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.conditions import check_motion
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.hdf5_integrity import USERBLOCK_SIZE, seal, verify
+from cpgtool.core.hdf5_integrity import (
+    USERBLOCK_SIZE,
+    check_structure,
+    dataset_digest,
+    seal,
+    stamp_attributes,
+    strings_digest,
+    verify,
+)
 from cpgtool.core.input_files import check_input_file
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import CONSTANT, FOURIER, Motion
@@ -178,8 +186,9 @@ class MotionLibrary:
         root["metadata"] = canonical_json({k: v for k, v in self.metadata.items()
                                            if k != "software"})
         joints = h5.create_group("joints", track_order=True)
-        joints.create_dataset("names", data=np.array(self.joint_names, dtype=object),
-                              dtype=_str_dtype(), track_times=False)
+        names = joints.create_dataset("names", data=np.array(self.joint_names, dtype=object),
+                                      dtype=_str_dtype(), track_times=False)
+        names.attrs["sha256"] = strings_digest(self.joint_names)
         dset(joints, "lower", self.lower, units="rad")
         dset(joints, "upper", self.upper, units="rad")
         dset(joints, "velocity_limit", self.velocity_limit, units="rad/s")
@@ -210,6 +219,7 @@ class MotionLibrary:
             c16.attrs["definition"] = "m = 1 - ((f - y_avg)/dy)^2 - |f'|/dv, >= 0 where (16) holds"
             dset(c16, "margin", [j.condition16_margin for j in report.joints])
             dset(c16, "phase", [j.condition16_phase for j in report.joints], units="s")
+        stamp_attributes(h5)
 
     @classmethod
     def load(cls, path: str | Path, *, check_previews: bool = False) -> MotionLibrary:
@@ -220,13 +230,14 @@ class MotionLibrary:
 
         path = Path(path)
         check_input_file(path, "hdf5")
-        verify(path)
+        sealed = verify(path)
         try:
             h5 = h5py.File(path, "r")
         except OSError as err:
             raise CpgtoolError(f"not an HDF5 file ({err})", file=str(path)) from None
         try:
             with h5:
+                check_structure(h5, LIBRARY_SCHEMA, sealed=sealed)
                 return cls._read(h5, check_previews)
         except CpgtoolError as err:
             raise err.located(file=str(path)) from None
@@ -265,6 +276,14 @@ class MotionLibrary:
         if "names" not in j:
             raise CpgtoolError("missing dataset", field="/joints/names")
         names = [n.decode() if isinstance(n, bytes) else str(n) for n in j["names"][()]]
+        if "sha256" in j["names"].attrs and str(_text(j["names"].attrs["sha256"])) != \
+                strings_digest(names):
+            raise CpgtoolError("does not match its stored SHA-256: the file is damaged",
+                               field="/joints/names")
+        if attr(h5, "recipe_sha256", "/") != hashlib.sha256(
+                str(attr(h5, "recipe", "/")).encode()).hexdigest():
+            raise CpgtoolError("does not match the recipe stored with it: the file is damaged",
+                               field="/@recipe_sha256")
         lower, upper = array(j, "lower", "/joints", 1), array(j, "upper", "/joints", 1)
         velocity = array(j, "velocity_limit", "/joints", 1)
         try:
@@ -310,10 +329,26 @@ class MotionLibrary:
         return lib
 
 
-def dataset_digest(data: np.ndarray) -> str:
-    """SHA-256 of a float64 array's little-endian bytes, in C order, with its shape."""
-    arr = np.ascontiguousarray(data, dtype="<f8")
-    return hashlib.sha256(repr(arr.shape).encode() + arr.tobytes()).hexdigest()
+#: What a library file holds (``docs/library_format.md``): for each kind of object, its
+#: attributes and members; ``*`` is any motion name. Anything else is refused.
+_DATA_ATTRS = {"units", "sha256"}
+LIBRARY_SCHEMA = {
+    "/": ({"format", "format_version", "name", "robot", "description", "units", "series",
+           "recipe", "recipe_sha256", "software", "metadata"}, {"joints", "motions"}),
+    "/joints": (set(), {"names", "lower", "upper", "velocity_limit"}),
+    "/joints/*": (_DATA_ATTRS, None),
+    "/motions": (set(), {"*"}),
+    "/motions/*": ({"kind", "nominal_period", "n_harmonics", "index", "description",
+                    "provenance"}, {"a0", "a", "b", "preview", "condition16"}),
+    "/motions/*/preview": (set(), {"phase", "q", "dq", "ddq"}),
+    "/motions/*/condition16": ({"holds", "period", "definition"}, {"margin", "phase"}),
+    "/motions/*/*": (_DATA_ATTRS, None),
+    "/motions/*/*/*": (_DATA_ATTRS, None),
+}
+
+
+def _text(v):
+    return v.decode() if isinstance(v, bytes) else v
 
 
 def read_dataset(group, key: str, where: str) -> np.ndarray:

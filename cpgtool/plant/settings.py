@@ -38,7 +38,9 @@ class PlantSettings:
     distance_tolerance: float = 0.05     # relative, walkers
 
     @classmethod
-    def from_fields(cls, f: Fields | None) -> PlantSettings:
+    def from_fields(cls, f: Fields | None, n_joints: int | None = None) -> PlantSettings:
+        """The ``[plant]`` table; ``n_joints``: how many joints the plant actuates (the
+        library's), so a kp or kd of another length is refused with the schedule."""
         if f is None:
             return cls()
         f.reject_unknown(set(cls.__dataclass_fields__))
@@ -52,6 +54,9 @@ class PlantSettings:
                 if vec.size == 0 or np.any(vec <= 0) or np.any(vec > 1e7):
                     raise f.error("expected a positive number, or one per actuated joint, "
                                   "up to 1e7", key)
+                if n_joints is not None and vec.size not in (1, n_joints):
+                    raise f.error(f"expected 1 or {n_joints} numbers (one per actuated "
+                                  f"joint), got {vec.size}", key)
                 gains[key] = tuple(float(v) for v in vec)
         if ("kp" in gains) != ("kd" in gains):
             raise f.error("give both kp and kd, or neither (then bandwidth sets them)",

@@ -52,10 +52,17 @@ MAX_STEP_RATE = 1e7            # Hz (RK4)
 MAX_SAMPLES = 5e6              # duration x sample_rate: the rows of trajectory.csv
 TOLERANCE_RANGE = (1e-14, 1e-2)  # rtol and atol of CVODES
 MAX_BLEND = 600.0              # s, a switch's blend time
+#: The wall-clock budget of one run (s): ``time_budget``, default and range.
+TIME_BUDGET, TIME_BUDGET_RANGE = 3600.0, (1.0, 1e7)
+#: Above this estimated time (s) a run needs ``--yes``.
+CONFIRM_SECONDS = 600.0
+#: What the estimate assumes (measured on a 2-core machine, cpgtool 0.1): one RK4 step of
+#: the guarded stepper, one output sample of CVODES on a non-stiff motion.
+RK4_STEP_SECONDS, CVODES_SAMPLE_SECONDS = 15e-6, 3e-4
 
 TOP_KEYS = {"library", "duration", "sample_rate", "method", "rtol", "atol", "step_rate",
             "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin",
-            "comparison", "switching", "plant"}
+            "comparison", "switching", "plant", "time_budget"}
 
 
 @dataclass
@@ -80,6 +87,31 @@ class Schedule:
     text: str = ""
     comparison: dict | None = None
     plant: PlantSettings = field(default_factory=PlantSettings)
+    time_budget: float = TIME_BUDGET
+
+    def estimated_seconds(self) -> float:
+        """A rough wall-clock estimate of the run, known before it starts: RK4 steps or
+        CVODES output samples times their measured cost (a stiff eq. (17) run can take
+        longer: the time budget catches it)."""
+        if self.method == "rk4":
+            return self.duration * self.step_rate * RK4_STEP_SECONDS
+        return self.duration * self.sample_rate * CVODES_SAMPLE_SECONDS
+
+    def check_cost(self, confirmed: bool = False) -> None:
+        """Refuse, before any work, a run whose estimate passes its time budget, or passes
+        :data:`CONFIRM_SECONDS` without ``confirmed`` (``--yes``)."""
+        estimate = self.estimated_seconds()
+        where = str(self.path) if self.path else None
+        what = (f"{self.duration * self.step_rate:.3g} RK4 steps" if self.method == "rk4"
+                else f"{self.duration * self.sample_rate:.3g} CVODES samples")
+        if estimate > self.time_budget:
+            raise CpgtoolError(f"{what}, estimated {estimate:.3g} s, more than the run's "
+                               f"budget of {self.time_budget:g} s (raise time_budget, or "
+                               "shorten the run)", file=where, field="time_budget")
+        if estimate > CONFIRM_SECONDS and not confirmed:
+            raise CpgtoolError(f"{what}, estimated {estimate / 60:.3g} min: give --yes to "
+                               f"run more than {CONFIRM_SECONDS / 60:g} min", file=where,
+                               field="duration")
 
     @property
     def times(self) -> np.ndarray:
@@ -160,7 +192,13 @@ class Schedule:
         init = f.subtable("initial")
         init.reject_unknown({"motion", "phase", "y", "ydot", "phi"})
         clip = f.number("clip_margin", None, positive=True) if f.has("clip_margin") else None
-        phi0 = init.number("phi", 0.0)
+        phi0 = init.number("phi", 0.0, minimum=-MAX_DURATION, maximum=MAX_DURATION)
+        state_keys = [k for k in ("y", "ydot") if init.has(k)]
+        if init.has("motion") and state_keys:
+            raise init.error("give a motion (with its phase) or a state (y, ydot), not both",
+                             state_keys[0])
+        if init.has("phase") and not init.has("motion"):
+            raise init.error("a phase belongs to an initial motion", "phase")
         try:
             if init.has("motion"):
                 name = init.string("motion")
@@ -196,5 +234,8 @@ class Schedule:
                                                   maximum=1.0),
                    path=resolved(path), library_path=lib_path, initial=initial, text=text,
                    comparison=table.get("comparison"),
+                   time_budget=f.number("time_budget", TIME_BUDGET,
+                                        minimum=TIME_BUDGET_RANGE[0],
+                                        maximum=TIME_BUDGET_RANGE[1]),
                    plant=PlantSettings.from_fields(f.subtable("plant") if f.has("plant")
-                                                   else None))
+                                                   else None, n))

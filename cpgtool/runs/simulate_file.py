@@ -13,12 +13,15 @@ from cpgtool.runs.simulation import simulate
 
 
 def simulate_file(schedule_path: str | Path, out: str | Path,
-                  progress: Callable[[str], None] | None = None) -> list[Path]:
+                  progress: Callable[[str], None] | None = None, *,
+                  confirmed: bool = False) -> list[Path]:
     """``cpgtool simulate``: one run, or the two runs of a ``[comparison]`` schedule, written
     together into ``out`` (staged, then moved into place: see
-    :func:`cpgtool.core.output_paths.staged_folder`)."""
+    :func:`cpgtool.core.output_paths.staged_folder`). A run estimated longer than
+    :data:`~cpgtool.runs.schedule.CONFIRM_SECONDS` needs ``confirmed`` (``--yes``)."""
     out = check_output_folder(out)
     schedule = Schedule.load(schedule_path)
+    schedule.check_cost(confirmed)
     if schedule.comparison is not None:
         settings = ComparisonSettings.from_table(schedule.comparison, schedule.path)
         comp = run_comparison(schedule, settings, progress)

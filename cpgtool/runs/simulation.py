@@ -20,7 +20,7 @@ from cpgtool.core.input_files import check_input_file, read_json
 from cpgtool.core.oscillator import VARIANTS
 from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.core.tables import write_table
-from cpgtool.engine.integrator import Integrator, Trajectory
+from cpgtool.engine.integrator import Integrator, TimeBudget, Trajectory
 from cpgtool.library.store import (
     canonical_json,
     dataset_digest,
@@ -195,7 +195,8 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
     try:
         traj = integ.run(schedule.segments, schedule.x0, schedule.times,
                          method=schedule.method, rtol=schedule.rtol, atol=schedule.atol,
-                         dt=1.0 / schedule.step_rate)
+                         dt=1.0 / schedule.step_rate,
+                         budget=TimeBudget(schedule.time_budget, "time_budget"))
     except CpgtoolError as err:
         raise err.located(file=None if schedule.path is None else str(schedule.path)) from None
     desired, desired_dot = ReferenceTimeline(traj.segments).desired(traj.phi, traj.segment)
