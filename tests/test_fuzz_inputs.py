@@ -316,3 +316,161 @@ def test_the_fuzz_inputs_are_valid_to_start_with(base):
                   "--out", base / "sweep", "--workers", "1")[0] == 0
     assert invoke("build-library", base / "recipe.toml", "--out", base / "lib.h5")[0] == 0
     assert re.search(r"fig0?3_condition16\.png", " ".join(p.name for p in out.iterdir()))
+
+
+# -- round 2 (issue 25): names, special files, parser noise, unsealed damage ------------------
+@FUZZ
+@given(name=st.text(st.characters(codec="utf-8"), max_size=140))
+def test_fuzzed_names_are_refused_or_survive_every_writer(tmp_path_factory, name):
+    """Any string: refused by the one rule in one line, or written into HDF5, C and YAML and
+    read back exactly (the C literal decodes to the name's UTF-8 bytes)."""
+    import yaml
+
+    from cpgtool import CpgtoolError, JointLimits, Motion
+    from cpgtool.core.names import c_string_literal, name_problem, yaml_string
+    from cpgtool.library.store import MotionLibrary
+
+    problem = name_problem(name, group=True)
+    if problem is not None:
+        with pytest.raises(CpgtoolError) as err:
+            Motion.constant(name, [0.0])
+        assert "\n" not in str(err.value)
+        return
+    body = c_string_literal(name)[1:-1]
+    assert set(body) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789"
+                            "_ .,:;=+/-\\")
+    assert body.encode().decode("unicode_escape").encode("latin-1") == name.encode()
+    assert yaml.safe_load(yaml_string(name)) == name
+    path = tmp_path_factory.mktemp("n") / "lib.h5"
+    lib = MotionLibrary("fuzz", "iiwa14", JointLimits([-1.0], [1.0], [1.0], [name]),
+                        [Motion.constant(name, [0.0])])
+    lib.save(path)
+    back = MotionLibrary.load(path)
+    assert back.names == [name] and back.joint_names == [name]
+
+
+SPECIAL = ["fifo", "dev_zero", "folder", "symlink_loop", "dangling_symlink", "socket"]
+
+
+def _special(kind: str, path: Path) -> Path:
+    import socket
+
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "dev_zero":
+        path.symlink_to("/dev/zero")
+    elif kind == "folder":
+        path.mkdir()
+    elif kind == "symlink_loop":
+        path.symlink_to(path)
+    elif kind == "dangling_symlink":
+        path.symlink_to(path.parent / "nowhere")
+    else:
+        sock = socket.socket(socket.AF_UNIX)
+        sock.bind(str(path))
+        sock.close()
+    return path
+
+
+@FUZZ
+@given(kind=st.sampled_from(SPECIAL),
+       role=st.sampled_from(["schedule", "recipe", "grid", "library", "limits", "run"]))
+def test_special_files_in_every_input_role(base, tmp_path_factory, kind, role):
+    """A FIFO, /dev/zero, a folder, a symlink loop, a dangling link or a socket where a file
+    goes: one line naming it, exit 2, at once (an alarm turns a hang into a failure)."""
+    import signal
+
+    work = fresh(base, tmp_path_factory.mktemp("x"))
+    special = _special(kind, work / f"special.{'h5' if role == 'library' else 'toml'}")
+    out = work / "out"
+    args = {"schedule": ("simulate", "--schedule", special, "--out", out),
+            "recipe": ("build-library", special, "--out", out / "lib.h5"),
+            "grid": ("sweep", "--schedule", work / "schedule.toml", "--grid", special,
+                     "--out", out, "--workers", "1"),
+            "library": ("validate", special),
+            "limits": ("build-library", work / "recipe.toml", "--out", out / "lib.h5",
+                       "--limits", special),
+            "run": ("report", special, "--out", out)}[role]
+
+    def hung(signum, frame):
+        raise TimeoutError(f"{role} as {kind} hung")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(60)
+    try:
+        result = invoke(*args)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    check_outcome(result, out, [special])
+    assert result.exit_code == 2
+
+
+URDF = """<robot name="r"><link name="base"/><link name="l1"><inertial><mass value="1"/>
+<inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
+<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+<origin xyz="0 0 0.1" rpy="0 0 0"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" velocity="1" effort="10"/></joint></robot>
+"""
+
+
+@FUZZ
+@given(data=st.data())
+def test_mutated_urdfs_print_nothing_but_cpgtools_line(tmp_path_factory, capfd, data):
+    """urdfdom's own messages never reach the terminal: a mutated URDF is read, or refused
+    with one CpgtoolError naming it; nothing is written to fd 1 or 2 either way."""
+    from cpgtool import CpgtoolError
+    from cpgtool.robots.shipped import urdf_model
+
+    text = bytearray(URDF.encode())
+    for _ in range(data.draw(st.integers(1, 6))):
+        j = data.draw(st.integers(0, len(text) - 1))
+        text[j] = data.draw(st.sampled_from(b"<>\"'/=0n a&\x00\xff"))
+    path = tmp_path_factory.mktemp("u") / "robot.urdf"
+    path.write_bytes(bytes(text))
+    capfd.readouterr()
+    try:
+        urdf_model(path)
+    except CpgtoolError as err:
+        assert err.file == str(path) and "\n" not in str(err)
+    captured = capfd.readouterr()
+    assert captured.out == "" and captured.err == "", captured
+
+
+def test_unsealed_library_damage_fuzz_count(tmp_path):
+    """The unsealed-damage class at the fuzz test's count: every flipped byte of a library
+    without its seal is refused, or changed nothing a reader sees."""
+    import h5py
+
+    from cpgtool.library.store import MotionLibrary
+
+    fresh_lib = tmp_path / "fresh.h5"
+    MotionLibrary.load(ROOT / "libraries" / "iiwa.h5").save(fresh_lib)
+    path = tmp_path / "unsealed.h5"
+    with h5py.File(fresh_lib) as a, h5py.File(path, "w", track_order=True) as b:
+        for k, v in a.attrs.items():
+            b.attrs[k] = v
+        for k in a:
+            a.copy(a[k], b, k)
+    reference = MotionLibrary.load(path, check_previews=True)
+    data = path.read_bytes()
+    rng = np.random.default_rng(2025)
+    for pos in rng.integers(0, len(data), EXAMPLES):
+        damaged = bytearray(data)
+        damaged[pos] ^= int(rng.integers(1, 256))
+        path.write_bytes(bytes(damaged))
+        try:
+            lib = MotionLibrary.load(path, check_previews=True)
+        except Exception as err:  # noqa: BLE001 - only a CpgtoolError is allowed
+            assert type(err).__name__ == "CpgtoolError", repr(err)
+            continue
+        assert lib.names == reference.names and lib.joint_names == reference.joint_names
+        assert lib.recipe == reference.recipe and lib.metadata == reference.metadata
+        for m in reference:
+            other = lib[m.name]
+            assert np.array_equal(other.a, m.a) and np.array_equal(other.b, m.b)
+            assert np.array_equal(other.a0, m.a0)
+            assert (other.nominal_period == m.nominal_period or
+                    (other.nominal_period is None and m.nominal_period is None))
+            assert other.metadata == m.metadata
+        assert lib.preview_error == reference.preview_error

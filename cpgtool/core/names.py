@@ -19,7 +19,6 @@ them into code (the C export) goes through :func:`c_string_literal` or
 
 from __future__ import annotations
 
-import json
 import unicodedata
 from collections.abc import Iterable
 
@@ -103,6 +102,17 @@ def c_comment_text(text: str) -> str:
 
 
 def yaml_string(text: str) -> str:
-    """``text`` as a YAML double-quoted scalar (JSON's escapes, which YAML reads the same),
-    so names such as ``yes``, ``j: 2`` or ``#3`` stay strings."""
-    return json.dumps(text, ensure_ascii=True)
+    """``text`` as a YAML double-quoted scalar, so names such as ``yes``, ``j: 2`` or ``#3``
+    stay strings: quote and backslash escaped, every character YAML does not print (C0, DEL,
+    C1, surrogates, U+FFFE/U+FFFF) as ``\\uXXXX``, the rest (non-ASCII included) as it is."""
+    out = []
+    for ch in text:
+        code = ord(ch)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif code < 0x20 or 0x7F <= code <= 0x9F or 0xD800 <= code <= 0xDFFF or code in (
+                0xFFFE, 0xFFFF):
+            out.append(f"\\u{code:04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'

@@ -202,17 +202,17 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
     min_position, max_position, has_velocity_limits, max_velocity, ...}}; returns the
     limits and the file's path and SHA-256."""
     path = Path(joints.string("limits_file"))
-    path = resolved(path if path.is_absolute() else base / path)
+    path = path if path.is_absolute() else base / path      # named as given in errors
+    # faults of the limits file name the limits file (and the key in it), not the recipe
+    raw = read_bytes(path, "yaml")
     try:
-        raw = read_bytes(path, "yaml")
         doc = read_yaml(path, {"!degrees": lambda text: math.radians(float(text))})
-    except CpgtoolError as err:
-        raise joints.error(err.one_line(), "limits_file") from None
     except ValueError as err:           # a !degrees scalar that is not a number
-        raise joints.error(f"{path}: {err}", "limits_file") from None
+        raise CpgtoolError(f"!degrees: {err}", file=str(path)) from None
     table = doc.get("joint_limits") if isinstance(doc, dict) else None
     if not isinstance(table, dict):
-        raise joints.error(f"{path.name}: expected a joint_limits table", "limits_file")
+        raise CpgtoolError("expected a joint_limits table", file=str(path),
+                           field="joint_limits")
     lower, upper, velocity = lower.copy(), upper.copy(), velocity.copy()
     stray = [k for k in table if k not in urdf_joints]
     if stray:
@@ -232,10 +232,22 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
                 lower[j], upper[j] = float(entry["min_position"]), float(entry["max_position"])
             if entry.get("has_velocity_limits"):
                 velocity[j] = float(entry["max_velocity"])
-        except (KeyError, TypeError, ValueError) as err:
-            raise joints.error(f"{path.name}: joint_limits.{name}: {err}",
-                               "limits_file") from None
-    return lower, upper, velocity, {"path": str(path),
+        except KeyError as err:
+            raise CpgtoolError("missing", file=str(path),
+                               field=f"joint_limits.{name}.{err.args[0]}") from None
+        except (TypeError, ValueError) as err:
+            raise CpgtoolError(f"expected a number ({err})", file=str(path),
+                               field=f"joint_limits.{name}") from None
+        if entry.get("has_position_limits") and not (
+                np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
+            raise CpgtoolError(f"[{lower[j]:.6g}, {upper[j]:.6g}] is not a finite interval "
+                               "(min_position < max_position)", file=str(path),
+                               field=f"joint_limits.{name}.max_position")
+        if entry.get("has_velocity_limits") and not (np.isfinite(velocity[j])
+                                                     and velocity[j] > 0):
+            raise CpgtoolError(f"{velocity[j]:.6g} is not a positive finite speed",
+                               file=str(path), field=f"joint_limits.{name}.max_velocity")
+    return lower, upper, velocity, {"path": str(resolved(path)),
                                     "sha256": hashlib.sha256(raw).hexdigest()}
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -37,7 +38,7 @@ def build_library(recipe_path: str | Path, progress: Callable[[str], None] = pri
         joints = table.setdefault("joints", {})
         if not isinstance(joints, dict):
             raise recipe.error("expected a table", "joints")
-        joints["limits_file"] = str(Path(limits).resolve())
+        joints["limits_file"] = os.path.abspath(limits)
     return builders[builder](recipe, text, progress)
 
 
