@@ -349,14 +349,13 @@ def test_bad_plant_settings_are_one_line_errors(tmp_path, standing_run):
         with pytest.raises(CpgtoolError) as err:
             Schedule.load(path)
         assert str(path) in str(err.value) and field in str(err.value)
-    # a gain list of the wrong length is found when the plant is built: file and field named
-    run = _run(tmp_path, "short", base.replace(BIPED_PLANT, "\n[plant]\nkp = [1.0, 2.0]\n"
-                                                "kd = [1.0, 2.0]\n"))
-    cli = invoke("closed-loop", run)
-    assert cli.exit_code == 2
-    assert "plant.kp" in cli.stderr and "short.toml" in cli.stderr
-    assert len(cli.stderr.strip().splitlines()) == 1
-    assert not (run / "closed_loop.csv").exists()
+    # a gain list of the wrong length is refused with the schedule (simulate and validate
+    # read it alike), not when the plant is built: file and field named
+    path = _schedule(tmp_path, "short", base.replace(
+        BIPED_PLANT, "\n[plant]\nkp = [1.0, 2.0]\nkd = [1.0, 2.0]\n"))
+    with pytest.raises(CpgtoolError, match="expected 1 or 6 numbers") as err:
+        Schedule.load(path)
+    assert err.value.file == str(path) and err.value.field == "plant.kp"
 
 
 def test_ctrl_c_stops_a_closed_loop_with_nothing_written(tmp_path, standing_run):

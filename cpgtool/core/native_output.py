@@ -30,6 +30,15 @@ class NativeOutput:
         return "; ".join(dict.fromkeys(lines))[:limit]
 
 
+def _writes_to(stream, fd: int) -> bool:
+    """``stream`` is a Python stream over file descriptor ``fd`` (not a StringIO a caller
+    put in its place, whose text never reaches the descriptor)."""
+    try:
+        return stream is not None and stream.fileno() == fd
+    except (AttributeError, OSError, ValueError):
+        return False
+
+
 @contextlib.contextmanager
 def native_output_caught(fds: tuple[int, ...] = (1, 2)) -> Iterator[NativeOutput]:
     """Send what native code writes to ``fds`` (stdout, stderr) into a buffer for the block.
@@ -49,7 +58,7 @@ def native_output_caught(fds: tuple[int, ...] = (1, 2)) -> Iterator[NativeOutput
                 os.dup2(sink.fileno(), fd)
             # cpgtool's own messages (progress from a solver's callback) still get out
             for fd, copy in saved:
-                if fd in (1, 2) and streams[fd - 1] is not None:
+                if fd in (1, 2) and _writes_to(streams[fd - 1], fd):
                     stream = open(copy, "w", closefd=False, buffering=1,  # noqa: SIM115
                                   encoding=getattr(streams[fd - 1], "encoding", None),
                                   errors="replace")

@@ -54,13 +54,14 @@ class PlantSettings:
                 if vec.size == 0 or np.any(vec <= 0) or np.any(vec > 1e7):
                     raise f.error("expected a positive number, or one per actuated joint, "
                                   "up to 1e7", key)
-                if n_joints is not None and vec.size not in (1, n_joints):
-                    raise f.error(f"expected 1 or {n_joints} numbers (one per actuated "
-                                  f"joint), got {vec.size}", key)
                 gains[key] = tuple(float(v) for v in vec)
         if ("kp" in gains) != ("kd" in gains):
             raise f.error("give both kp and kd, or neither (then bandwidth sets them)",
                           "kp" if "kp" not in gains else "kd")
+        for key, vec in gains.items():
+            if n_joints is not None and len(vec) not in (1, n_joints):
+                raise f.error(f"expected 1 or {n_joints} numbers (one per actuated joint), "
+                              f"got {len(vec)}", key)
         d = cls()
         num = {}
         ranges = {"timestep": (1e-5, 0.002), "bandwidth": (0.1, 100.0),
