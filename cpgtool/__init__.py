@@ -2,27 +2,40 @@
 
 Pasandi, Sadeghian, Keshmiri, Pucci. The oscillator equations as implemented are in
 ``oscillator.md``; see the README for the command-line tools.
+
+The public names below are imported on first use (PEP 562), so ``import cpgtool`` and the
+command line's start are cheap and a Ctrl-C while the heavy libraries load is an ordinary
+interrupt (exit status 130), not a traceback.
 """
 
-from cpgtool.core.conditions import MotionCheck, check_motion, minimum_period
-from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.gains import Gains
-from cpgtool.core.initial_state import state_from_robot
-from cpgtool.core.limits import JointLimits
-from cpgtool.core.motion import Motion
-from cpgtool.core.oscillator import OscillatorModel, oscillator_model
-from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
-from cpgtool.core.version import __version__
-from cpgtool.engine.integrator import Integrator, Trajectory, integrate
-from cpgtool.engine.online import OnlineCPG
-from cpgtool.library.store import MotionLibrary
-from cpgtool.runs.schedule import Schedule
-from cpgtool.runs.simulation import SimulationResult, simulate
-from cpgtool.runs.validate import validate
+from __future__ import annotations
 
-__all__ = [
-    "__version__", "CpgtoolError", "Gains", "Integrator", "JointLimits", "Motion", "MotionCheck",
-    "MotionLibrary", "OnlineCPG", "OscillatorModel", "ReferenceTimeline", "Schedule",
-    "Segment", "SimulationResult", "Trajectory", "check_motion", "integrate", "minimum_period",
-    "oscillator_model", "simulate", "state_from_robot", "validate",
-]
+import importlib
+
+_PUBLIC = {
+    "MotionCheck": "cpgtool.core.conditions", "check_motion": "cpgtool.core.conditions",
+    "minimum_period": "cpgtool.core.conditions", "CpgtoolError": "cpgtool.core.errors",
+    "Gains": "cpgtool.core.gains", "state_from_robot": "cpgtool.core.initial_state",
+    "JointLimits": "cpgtool.core.limits", "Motion": "cpgtool.core.motion",
+    "OscillatorModel": "cpgtool.core.oscillator", "oscillator_model": "cpgtool.core.oscillator",
+    "ReferenceTimeline": "cpgtool.core.reference_timeline",
+    "Segment": "cpgtool.core.reference_timeline", "__version__": "cpgtool.core.version",
+    "Integrator": "cpgtool.engine.integrator", "Trajectory": "cpgtool.engine.integrator",
+    "integrate": "cpgtool.engine.integrator", "OnlineCPG": "cpgtool.engine.online",
+    "MotionLibrary": "cpgtool.library.store", "Schedule": "cpgtool.runs.schedule",
+    "SimulationResult": "cpgtool.runs.simulation", "simulate": "cpgtool.runs.simulation",
+    "validate": "cpgtool.runs.validate",
+}
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        value = getattr(importlib.import_module(_PUBLIC[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'cpgtool' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_PUBLIC))

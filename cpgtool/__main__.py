@@ -1,3 +1,3 @@
-from cpgtool.cli import main
+from cpgtool.entry_point import main
 
 main()

@@ -41,6 +41,9 @@ def _version(value: bool) -> None:
 def root(
     ctx: typer.Context,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress messages")] = False,
+    force: Annotated[bool, typer.Option("--force", help="write into an existing folder "
+                                                        "cpgtool did not make (never a "
+                                                        "system folder)")] = False,
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
                                           help="print the version and exit")] = False,
 ) -> None:
@@ -48,6 +51,10 @@ def root(
 
     Example: cpgtool simulate --schedule experiments/iiwa_rehab.toml --out results/iiwa"""
     ctx.obj = {"quiet": quiet, "interrupted": _INTERRUPTED.get(None)}
+    if force:                    # for this command only: run() runs it in a copied context
+        from cpgtool.core.output_paths import forced_outputs
+
+        ctx.with_resource(forced_outputs())
 
 
 def _progress(ctx: typer.Context) -> Callable[[str], None]:
@@ -87,12 +94,13 @@ def demo(ctx: typer.Context,
     """Run the two-joint demonstration and write its figure (PNG and PDF).
 
     Example: cpgtool demo --out results/demo"""
-    from cpgtool.core.output_paths import check_output_folder
+    from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
     from cpgtool.reports.demo import demo_figure, run_demo
 
     check_output_folder(out)
     traj = run_demo()
-    paths = demo_figure(traj, out / "demo")
+    with staged_folder(out, "demo") as stage:
+        paths = moved(demo_figure(traj, stage / "demo"), stage, out)
     _say(ctx, f"closest approach to a bound: {traj.bound_distance.min():.3e} rad; "
               f"peak |ydot|/limit: {(abs(traj.ydot) / traj.limits.velocity).max():.4f}")
     for p in paths:
@@ -308,7 +316,7 @@ def _one_line(text: str) -> str:
 
 
 #: options of ``cpgtool`` itself that may also be given after the command
-GLOBAL_FLAGS = ("--quiet", "-q")
+GLOBAL_FLAGS = ("--quiet", "-q", "--force")
 
 
 def global_options_first(argv: list[str]) -> list[str]:
@@ -324,6 +332,10 @@ def run(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return its exit status.
     This is the one error boundary: nothing escapes it but the status."""
     argv = global_options_first(list(sys.argv[1:] if argv is None else argv))
+    return contextvars.copy_context().run(_run, argv)
+
+
+def _run(argv: list[str]) -> int:
     try:
         if not argv:
             argv = ["--help"]

@@ -40,6 +40,24 @@ def seal(path: str | Path) -> None:
         fh.write(block)
 
 
+def sealed_hdf5_bytes(fill, **file_options) -> bytes:
+    """A whole HDF5 file built in memory by ``fill(h5)``, with its seal: the bytes to write.
+    Building in memory means a full disk or a kill can only interrupt a plain write of these
+    bytes (refused in one line, the target untouched), never the HDF5 library mid-file,
+    which can crash the process when its writes fail."""
+    import io
+
+    import h5py
+
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w", userblock_size=USERBLOCK_SIZE, **file_options) as h5:
+        fill(h5)
+    data = bytearray(buffer.getvalue())
+    digest = hashlib.sha256(bytes(data[USERBLOCK_SIZE:])).hexdigest()
+    data[:USERBLOCK_SIZE] = (_MAGIC + digest.encode()).ljust(USERBLOCK_SIZE, b"\0")
+    return bytes(data)
+
+
 def verify(path: str | Path) -> bool:
     """Check ``path`` against the digest in its user block. True when sealed and intact; False
     for a file with no cpgtool block (written by something else: the caller decides); raises a

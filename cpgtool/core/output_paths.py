@@ -1,26 +1,56 @@
-"""Where outputs go: checked before any work starts, written so they appear together or not at
-all, one writer per folder.
+"""Where outputs go: one policy for every command, checked before any work starts; outputs
+written so they appear together or not at all, one writer per target, nothing left behind.
 
-:func:`check_output_folder` and :func:`check_output_file` refuse, in one line, a path that
-cannot receive the output (a file where a folder goes, a folder where a file goes, a name too
-long, a parent that is a file, no write permission). :func:`staged_folder` is how a run is
-written: into a hidden staging folder beside the target, under a lock on the target, then moved
-into place (renamed as a whole where the target does not exist yet, file by file otherwise);
-staging folders left by a killed process are removed the next time the lock is taken.
+The policy (``docs/outputs.md``):
+
+* an output **folder** is new, empty, or one cpgtool made (it holds the marker
+  :data:`MARKER`); any other folder, and always the filesystem root and the system folders
+  (:data:`SYSTEM_FOLDERS`), is refused in one line; :func:`forced_outputs` (``--force``)
+  allows a foreign folder, never a system one;
+* an output **file** may replace a regular file; a symbolic link, a device, a FIFO, a socket
+  or a folder at its path is refused, and so is a file directly in a system folder;
+* a command's output set is replaced whole: :func:`staged_folder` writes into a hidden
+  staging folder beside the target and moves it into place; with ``replace="all"`` (a new
+  run) every file of the folder's earlier sets goes, with ``replace="own"`` (a report into its
+  run folder) the files of this command's earlier set go, the others stay;
+* the lock of a target (``.NAME.lock`` beside it) is removed when released; staging folders
+  and temporary files a killed writer left are removed the next time the lock is taken.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import errno
 import fcntl
+import json
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from cpgtool.core.atomic_files import storage_error
 from cpgtool.core.errors import CpgtoolError
+
+#: The file that marks a folder as cpgtool's output, with what each command wrote into it.
+MARKER = ".cpgtool-output.json"
+#: Folders no output goes into (nor is replaced), whatever ``--force`` says.
+SYSTEM_FOLDERS = ("/", "/bin", "/boot", "/dev", "/etc", "/lib", "/lib32", "/lib64",
+                  "/libx32", "/proc", "/run", "/sbin", "/sys", "/usr", "/var")
+_FORCED: contextvars.ContextVar[bool] = contextvars.ContextVar("forced_outputs", default=False)
+
+
+@contextlib.contextmanager
+def forced_outputs(force: bool = True) -> Iterator[None]:
+    """Within the block, a foreign (non-empty, not cpgtool-made) output folder is accepted:
+    the files written replace theirs one by one, the rest are left as they are."""
+    token = _FORCED.set(force)
+    try:
+        yield
+    finally:
+        _FORCED.reset(token)
 
 
 def _name_max(folder: Path) -> int:
@@ -30,16 +60,28 @@ def _name_max(folder: Path) -> int:
         return 255
 
 
+def _absolute(path: str | os.PathLike) -> Path:
+    text = os.fspath(path)
+    if not str(text).strip():
+        raise CpgtoolError("an output path cannot be empty", file=repr(str(text)))
+    return Path(os.path.abspath(text))
+
+
+def _system(path: Path) -> bool:
+    real = Path(os.path.realpath(path))
+    return any(str(p) in SYSTEM_FOLDERS for p in {path, real}) or any(
+        str(p).startswith(("/proc/", "/sys/", "/dev/")) for p in {path, real})
+
+
 def _check_parents(path: Path) -> None:
     """Every existing ancestor of ``path`` is a folder, the nearest is writable, no name is
     longer than the file system allows."""
-    path = Path(os.path.abspath(path))
     limit = _name_max(Path(path.anchor))
     for part in path.parts:
         if len(os.fsencode(part)) > limit:
             raise CpgtoolError(f"a name is longer than {limit} bytes", file=str(path))
     ancestor = path.parent
-    while not ancestor.exists():
+    while not os.path.lexists(ancestor):
         ancestor = ancestor.parent
     if not ancestor.is_dir():
         raise CpgtoolError(f"{ancestor} is a file, not a folder", file=str(path))
@@ -47,74 +89,198 @@ def _check_parents(path: Path) -> None:
         raise CpgtoolError(f"cannot write in {ancestor} (permission denied)", file=str(path))
 
 
+def _kind(mode: int) -> str:
+    for test, what in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a folder")):
+        if test(mode):
+            return what
+    return "a regular file" if stat.S_ISREG(mode) else "not a regular file"
+
+
+def read_marker(folder: Path) -> dict | None:
+    """The marker of a cpgtool output folder ({"sets": {command: [files]}}), or None."""
+    marker = folder / MARKER
+    try:
+        st = os.lstat(marker)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > 2**20:
+            return None
+        data = json.loads(marker.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("format") != "cpgtool.output" or not isinstance(
+            data.get("sets"), dict):
+        return None
+    return data
+
+
 def check_output_folder(path: str | os.PathLike) -> Path:
-    """``path`` can be (or already is) an output folder; raise a located error otherwise."""
-    path = Path(path)
+    """``path`` can receive a command's output folder (see the module docstring); raise a
+    located error otherwise."""
+    path = _absolute(path)
     _check_parents(path)
-    if path.exists() and not path.is_dir():
-        raise CpgtoolError("exists and is not a folder", file=str(path))
-    if path.is_dir() and not os.access(path, os.W_OK | os.X_OK):
+    if _system(path) or _system(path.parent):
+        raise CpgtoolError("is the filesystem root, a system folder or directly in one: give "
+                           "a folder of your own", file=str(path))
+    if not os.path.lexists(path):
+        return path
+    st = os.lstat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        raise CpgtoolError(f"exists and is {_kind(st.st_mode)}, not a folder", file=str(path))
+    if not os.access(path, os.W_OK | os.X_OK):
         raise CpgtoolError("cannot write in this folder (permission denied)", file=str(path))
+    entries = [e for e in os.listdir(path)]
+    if entries and read_marker(path) is None and not _FORCED.get():
+        raise CpgtoolError(f"exists, holds {len(entries)} entries and was not made by "
+                           "cpgtool: give a new or empty folder (or --force to write into it)",
+                           file=str(path))
     return path
 
 
 def check_output_file(path: str | os.PathLike) -> Path:
-    """``path`` can be written as a file; raise a located error otherwise."""
-    path = Path(path)
+    """``path`` can be written as a file: nothing there, or a regular file (replaced)."""
+    path = _absolute(path)
     _check_parents(path)
-    if path.is_dir():
-        raise CpgtoolError("is a folder: give a file name", file=str(path))
+    if _system(path.parent) or _system(path):
+        raise CpgtoolError("is in the filesystem root or a system folder: give a path of "
+                           "your own", file=str(path))
+    if os.path.lexists(path):
+        mode = os.lstat(path).st_mode
+        if stat.S_ISDIR(mode):
+            raise CpgtoolError("is a folder: give a file name", file=str(path))
+        if not stat.S_ISREG(mode):
+            raise CpgtoolError(f"exists and is {_kind(mode)}: cpgtool replaces only regular "
+                               "files", file=str(path))
     return path
 
 
 @contextlib.contextmanager
 def output_lock(target: str | os.PathLike) -> Iterator[None]:
-    """Hold the lock of the output ``target`` (a hidden ``.NAME.lock`` beside it); a second
-    writer fails at once with a located error instead of mixing its files in. Taking the lock
-    removes what a killed writer of ``target`` left: staging folders and temporary files."""
-    target = Path(os.path.abspath(target))
+    """Hold the lock of the output ``target`` (a hidden ``.NAME.lock`` beside it, removed on
+    release); a second writer fails at once with a located error instead of mixing its files
+    in. Taking the lock removes what a killed writer of ``target`` left."""
+    target = _absolute(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     lock_path = target.parent / f".{target.name}.lock"
-    with open(lock_path, "a+") as lock:
+    while True:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
         try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as err:
+            os.close(fd)
             if err.errno in (errno.EAGAIN, errno.EACCES):
                 raise CpgtoolError("another cpgtool process is writing here",
                                    file=str(target)) from None
             raise
-        try:
-            for stale in target.parent.glob(f".{target.name}.staging-*"):
-                shutil.rmtree(stale, ignore_errors=True)
-            for stale in target.parent.glob(f".{target.name}.*.part"):
-                stale.unlink(missing_ok=True)      # a temporary file of a killed writer
-            yield
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+        try:                           # the file may have been removed by its last holder
+            same = os.fstat(fd).st_ino == os.stat(lock_path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        for stale in target.parent.glob(f".{target.name}.staging-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        for stale in target.parent.glob(f".{target.name}.replaced-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        for stale in target.parent.glob(f".{target.name}.*.part"):
+            stale.unlink(missing_ok=True)      # a temporary file of a killed writer
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock_path)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def _write_marker(folder: Path, sets: dict) -> None:
+    marker = folder / MARKER
+    tmp = folder / f".{MARKER}.part"
+    tmp.write_text(json.dumps({"format": "cpgtool.output", "sets": sets}, indent=1,
+                              sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, marker)
 
 
 @contextlib.contextmanager
-def staged_folder(target: str | os.PathLike) -> Iterator[Path]:
-    """Yield a staging folder for the outputs of ``target``; on success move them into place:
-    the whole folder in one rename where ``target`` does not exist yet, else each file replaced
-    atomically (other files in ``target`` are left alone). On failure or Ctrl-C nothing of the
-    staging folder is left and ``target`` is as it was."""
+def staged_folder(target: str | os.PathLike, command: str = "cpgtool", *,
+                  replace: str = "all") -> Iterator[Path]:
+    """Yield a staging folder for the outputs of ``command`` into ``target``; on success move
+    them into place. ``replace="all"``: a cpgtool folder is replaced whole by the new set (a
+    new run); ``"own"``: only this command's earlier set is replaced, other sets stay (a report
+    into its run folder). A foreign folder accepted by :func:`forced_outputs` keeps its other
+    files. On failure or Ctrl-C nothing of the staging folder is left and ``target`` is as it
+    was."""
+    if replace not in ("all", "own"):
+        raise ValueError(replace)
     target = check_output_folder(target)
     with output_lock(target):
-        stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
+        try:
+            stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-",
+                                          dir=target.parent))
+        except OSError as err:
+            raise (storage_error(err, target) or err) from None
         try:
             yield stage
-            if not target.exists():
-                os.replace(stage, target)
-            else:
-                for item in sorted(stage.rglob("*")):
-                    dest = target / item.relative_to(stage)
-                    if item.is_dir():
-                        dest.mkdir(parents=True, exist_ok=True)
-                    else:
-                        os.replace(item, dest)
+            _install(stage, target, command, replace)
+        except (OSError, RuntimeError) as err:    # a full disk while writing the set
+            located = storage_error(err, target)
+            if located is None:
+                raise
+            raise located from None
+        except CpgtoolError as err:               # named by its place in the target
+            if err.file and err.file.startswith(str(stage)):
+                raise CpgtoolError(err.message, file=str(target) + err.file[len(str(stage)):],
+                                   field=err.field) from None
+            raise
         finally:
             shutil.rmtree(stage, ignore_errors=True)
+
+
+def _install(stage: Path, target: Path, command: str, replace: str) -> None:
+    """Move a finished staging folder's set into ``target`` (see :func:`staged_folder`)."""
+    files = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
+    marker = read_marker(target) if target.exists() else None
+    if not target.exists() or (marker is not None and replace == "all"):
+        _write_marker(stage, {command: files})
+        if not target.exists():
+            os.replace(stage, target)
+            return
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.replaced-", dir=target.parent))
+        os.replace(target, old / "folder")
+        try:
+            os.replace(stage, target)
+        except OSError:
+            os.replace(old / "folder", target)      # the earlier set back in place
+            raise
+        finally:
+            shutil.rmtree(old, ignore_errors=True)
+        return
+    sets = dict((marker or {}).get("sets", {}))
+    for rel in sets.get(command, []):
+        if rel not in files and isinstance(rel, str) and ".." not in Path(rel).parts:
+            with contextlib.suppress(OSError):
+                (target / rel).unlink()
+    for rel in files:
+        dest = target / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(stage / rel, dest)
+    sets[command] = files
+    _write_marker(target, sets)
+
+
+def claim_folder(path: str | os.PathLike, command: str) -> Path:
+    """Create (or keep) the output folder ``path`` of a command that writes into it over
+    time (a sweep, ``reproduce``'s results folder), marked as cpgtool's; checked like any
+    output folder first."""
+    path = check_output_folder(path)
+    path.mkdir(parents=True, exist_ok=True)
+    marker = read_marker(path)
+    sets = dict((marker or {}).get("sets", {}))
+    if command not in sets:
+        sets[command] = []
+        _write_marker(path, sets)
+    return path
 
 
 def moved(paths: list[Path], stage: Path, target: Path) -> list[Path]:

@@ -137,7 +137,7 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
               + RUNTIME)
     files = {"cpg.h": header, "cpg.c": source, "example.c": EXAMPLE,
              "README.md": _readme(library, chosen, gains, variant)}
-    with staged_folder(out) as stage:           # the four files appear together, or none
+    with staged_folder(out, "export-c") as stage:    # the four files appear together, or none
         for name, text in files.items():
             write_text(stage / name, text)
     return [out / name for name in files]

@@ -32,10 +32,9 @@ from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.conditions import check_motion
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.hdf5_integrity import (
-    USERBLOCK_SIZE,
     check_structure,
     dataset_digest,
-    seal,
+    sealed_hdf5_bytes,
     stamp_attributes,
     strings_digest,
     verify,
@@ -153,14 +152,10 @@ class MotionLibrary:
     # -- files --------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
         """Write the library atomically (a temporary file renamed into place)."""
-        import h5py
-
         path = Path(path)
+        data = sealed_hdf5_bytes(self._write, libver=("earliest", "v110"), track_order=True)
         with atomic_path(path) as tmp:
-            with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True,
-                           userblock_size=USERBLOCK_SIZE) as h5:
-                self._write(h5)
-            seal(tmp)
+            tmp.write_bytes(data)
         return path
 
     def _write(self, h5) -> None:

@@ -28,7 +28,7 @@ def closed_loop_report(run_dir: str | Path, out: str | Path | None = None, *,
     table = switch_survival(run_dir, progress=progress, prepared=prepared) if switches \
         else None
     progress("figures: closed loop")
-    with staged_folder(out) as stage:           # all files appear together, or none
+    with staged_folder(out, "closed-loop", replace="own") as stage:   # together, or none
         paths = result.write(stage)
         if table is not None:
             paths.append(write_table(table, stage / "closed_loop_switches.csv"))

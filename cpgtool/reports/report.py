@@ -66,7 +66,7 @@ def report(run_dir: str | Path, out: str | Path | None = None,
 
         def make(folder, progress):
             return report_result(result, folder, progress)
-    with staged_folder(out) as stage:
+    with staged_folder(out, "report", replace="own") as stage:
         paths = make(stage, progress)
     return moved(paths, stage, out)
 

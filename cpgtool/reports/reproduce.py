@@ -20,7 +20,7 @@ from pathlib import Path
 import pandas as pd
 
 from cpgtool.core.atomic_files import write_text
-from cpgtool.core.output_paths import check_output_folder
+from cpgtool.core.output_paths import claim_folder
 from cpgtool.core.tables import write_table
 from cpgtool.figures.switching import switching_figure
 from cpgtool.reports.closed_loop_report import closed_loop_report
@@ -43,7 +43,7 @@ def shipped_data(folder: str) -> Path:
 def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path | None = None,
               closed_loop: bool = True, progress: Callable[[str], None] = print
               ) -> list[Path]:
-    out = check_output_folder(out)
+    out = claim_folder(out, "reproduce")
     exp_dir = Path(experiments_dir) if experiments_dir else shipped_data("experiments")
     paths: list[Path] = []
     if rebuild:
@@ -67,11 +67,10 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
         progress(f"[{name}] validating")
         sched = Schedule.load(schedule_path)
         check = validate(sched.library, sched)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        write_text(run_dir / "validation.txt", check.text() + "\n")
-        paths.append(run_dir / "validation.txt")
         progress(f"[{name}] simulating")
         paths += simulate_file(schedule_path, run_dir, progress)
+        write_text(run_dir / "validation.txt", check.text() + "\n")   # beside the new run
+        paths.append(run_dir / "validation.txt")
         progress(f"[{name}] reporting")
         paths += report(run_dir, run_dir, progress)
     for smooth, segment in SWITCHING_FIGURES:

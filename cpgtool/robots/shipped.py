@@ -88,7 +88,7 @@ def load_model(robot: str, base: str | Path | None = None, *,
         q[jm.idx_q] = float(held.get(name, 0.0))
         locked.append(jid)
     reduced = pin.buildReducedModel(model, locked, q)
-    if list(reduced.names[1:]) != [n for n in names if n in joints]:
+    if list(reduced.names[1:]) != list(joints):      # the data's order is the labels'
         raise CpgtoolError("joints.names must list joints in their URDF order: "
                            f"{', '.join(n for n in names if n in joints)}",
                            field="joints.names")

@@ -27,12 +27,12 @@ def simulate_file(schedule_path: str | Path, out: str | Path,
         comp = run_comparison(schedule, settings, progress)
         if progress:
             progress(comp.table().to_string(index=False))
-        with staged_folder(out) as stage:
+        with staged_folder(out, "simulate") as stage:
             paths = write_comparison(comp, stage)
         return moved(paths, stage, out)
     result = simulate(schedule, progress)
     if progress:
         progress(result.summary().to_string(index=False))
-    with staged_folder(out) as stage:
+    with staged_folder(out, "simulate") as stage:
         paths = result.write(stage)
     return moved(paths, stage, out)

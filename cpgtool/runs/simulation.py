@@ -15,7 +15,7 @@ import pandas as pd
 from cpgtool.core.atomic_files import atomic_path, write_text
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
-from cpgtool.core.hdf5_integrity import USERBLOCK_SIZE, seal, verify
+from cpgtool.core.hdf5_integrity import sealed_hdf5_bytes, verify
 from cpgtool.core.input_files import check_input_file, read_json
 from cpgtool.core.oscillator import VARIANTS
 from cpgtool.core.reference_timeline import ReferenceTimeline
@@ -141,35 +141,34 @@ class SimulationResult:
         return paths
 
     def _write_h5(self, path: Path) -> None:
+        data = sealed_hdf5_bytes(self._write_h5_data, libver=("earliest", "v110"),
+                                 track_order=True)
         with atomic_path(path) as tmp:
-            self._write_h5_data(tmp)
-            seal(tmp)
+            tmp.write_bytes(data)
 
-    def _write_h5_data(self, tmp: Path) -> None:
+    def _write_h5_data(self, h5) -> None:
         import h5py
 
         tr = self.trajectory
-        with h5py.File(tmp, "w", libver=("earliest", "v110"), track_order=True,
-                       userblock_size=USERBLOCK_SIZE) as h5:
-            h5.attrs["format"] = "cpgtool.run"
-            h5.attrs["format_version"] = 1
-            h5.attrs["schedule"] = self.schedule.text
-            h5.attrs["provenance"] = canonical_json(self.provenance())
-            h5.attrs["units"] = canonical_json({"t": "s", "phi": "s", "y": "rad",
-                                                "ydot": "rad/s", "yddot": "rad/s^2"})
-            h5.create_dataset("joint_names", data=np.array(self.joint_names, dtype=object),
-                              dtype=h5py.string_dtype(), track_times=False)
-            h5.create_dataset("motion_names", data=np.array([s.motion.name for s in
-                                                             tr.segments], dtype=object),
-                              dtype=h5py.string_dtype(), track_times=False)
-            arrays = {"t": tr.t, "x": tr.x, "segment": tr.segment, "desired": self.desired,
-                      "desired_dot": self.desired_dot,
-                      "segment_start": [s.start for s in tr.segments],
-                      "blend_progress": self.blend_progress_column()}
-            arrays.update(tr.outputs)
-            for name, value in arrays.items():
-                d = h5.create_dataset(name, data=np.asarray(value), track_times=False)
-                d.attrs["sha256"] = dataset_digest(np.asarray(value, dtype=float))
+        h5.attrs["format"] = "cpgtool.run"
+        h5.attrs["format_version"] = 1
+        h5.attrs["schedule"] = self.schedule.text
+        h5.attrs["provenance"] = canonical_json(self.provenance())
+        h5.attrs["units"] = canonical_json({"t": "s", "phi": "s", "y": "rad",
+                                            "ydot": "rad/s", "yddot": "rad/s^2"})
+        h5.create_dataset("joint_names", data=np.array(self.joint_names, dtype=object),
+                          dtype=h5py.string_dtype(), track_times=False)
+        h5.create_dataset("motion_names", data=np.array([s.motion.name for s in
+                                                         tr.segments], dtype=object),
+                          dtype=h5py.string_dtype(), track_times=False)
+        arrays = {"t": tr.t, "x": tr.x, "segment": tr.segment, "desired": self.desired,
+                  "desired_dot": self.desired_dot,
+                  "segment_start": [s.start for s in tr.segments],
+                  "blend_progress": self.blend_progress_column()}
+        arrays.update(tr.outputs)
+        for name, value in arrays.items():
+            d = h5.create_dataset(name, data=np.asarray(value), track_times=False)
+            d.attrs["sha256"] = dataset_digest(np.asarray(value, dtype=float))
 
 
 #: The transition after a switch reported in summary.csv: the blend and this much after it.

@@ -32,7 +32,7 @@ from cpgtool.core.fields import Fields
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.input_files import read_text, read_toml
 from cpgtool.core.oscillator import variant_for
-from cpgtool.core.output_paths import check_output_folder, output_lock
+from cpgtool.core.output_paths import check_output_folder, claim_folder, output_lock
 from cpgtool.core.tables import write_table
 from cpgtool.library.store import canonical_json
 from cpgtool.runs.convergence import time_to_converge
@@ -256,7 +256,7 @@ def run_sweep(schedule_path: str | Path, grid_path: str | Path, out: str | Path,
     out = check_output_folder(out)
     plan = plan_sweep(schedule_path, grid_path, confirmed=confirmed, workers=workers)
     with output_lock(out):
-        out.mkdir(parents=True, exist_ok=True)
+        claim_folder(out, "sweep")
         return _run_plan(plan, out, scheduler, workers, progress)
 
 
