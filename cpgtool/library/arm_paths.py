@@ -277,6 +277,8 @@ def build_arm_path_library(recipe, text: str, progress=print):
                            "velocity_limit_deg", "limits_file"})
     full = load_model(robot)
     names = joints.names("names", [str(nm) for nm in full.names[1:]])
+    if not names:
+        raise joints.error("needs at least one joint (omit it for every URDF joint)", "names")
     held_table = joints.subtable("hold", {})      # rad (revolute) or m (prismatic)
     held = {k: held_table.number(k) for k in held_table.table}
     try:
