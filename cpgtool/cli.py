@@ -61,6 +61,8 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
     """The progress callback handed to the library: prints (unless ``--quiet``) and is where a
     Ctrl-C that native code swallowed (IPOPT inside CasADi) stops the command: libraries call
     it between solves and batches."""
+    from cpgtool.engine.compiled import compile_progress
+
     quiet = (ctx.obj or {}).get("quiet")
     interrupted = (ctx.obj or {}).get("interrupted")
     console = None
@@ -80,6 +82,7 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
             style = "bold" if message.startswith("[") else (
                 "dim" if message.startswith("    ") else None)
             console.print(message, style=style, markup=False)
+    compile_progress.set(progress)      # run() runs each command in a copied context
     return progress
 
 

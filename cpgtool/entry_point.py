@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 
 INTERRUPTED = "interrupted: nothing half-written is left\n"
 

@@ -13,6 +13,7 @@ with an unusable cache, that happens anyway, with a warning.
 
 from __future__ import annotations
 
+import contextvars
 import ctypes
 import functools
 import hashlib
@@ -20,7 +21,9 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -29,6 +32,10 @@ import numpy as np
 from cpgtool.core.atomic_files import atomic_path, write_text
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
+#: Where a compilation is announced (the command line's progress): a first use of a model
+#: compiles for seconds to minutes, which a user should see, not a silent wait.
+compile_progress: contextvars.ContextVar[Callable[[str], None] | None] = \
+    contextvars.ContextVar("compile_progress", default=None)
 
 
 def cache_dir() -> Path:
@@ -95,8 +102,15 @@ def compile_functions(name: str, functions: list[ca.Function],
         if _cached(target):
             return target
         out = tmp_dir / "out.so"
+        announce = compile_progress.get()
+        if announce is not None:
+            announce(f"  compiling {name} ({len(code) // 1024} kB of C, first use of this "
+                     f"model; cached in {target.parent}) ...")
+        started = time.perf_counter()
         proc = subprocess.run([cc, *CFLAGS, str(src), "-o", str(out), "-lm"],
                               capture_output=True, text=True)
+        if announce is not None and proc.returncode == 0:
+            announce(f"  compiled {name} in {time.perf_counter() - started:.1f} s")
         if proc.returncode != 0:
             _fall_back(f"compiling {name} failed ({proc.stderr.strip()[:300]})")
             return None

@@ -13,11 +13,12 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.core.atomic_files import atomic_path, write_text
+from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.hdf5_integrity import sealed_hdf5_bytes, verify
 from cpgtool.core.input_files import check_input_file, read_json
-from cpgtool.core.oscillator import VARIANTS
+from cpgtool.core.oscillator import VARIANTS, uses_relaxed_psi, variant_for
 from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.core.tables import write_table
 from cpgtool.engine.integrator import Integrator, TimeBudget, Trajectory
@@ -187,6 +188,14 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
              ) -> SimulationResult:
     """Run the schedule's segments from its initial state on its output grid."""
     lib = schedule.library
+    file = None if schedule.path is None else str(schedule.path)
+    relaxed = uses_relaxed_psi(variant_for(schedule.gains))
+    for i, seg in enumerate(schedule.segments):    # every segment checked before any work
+        try:
+            require_playable(seg.motion, lib.limits, seg.period, relaxed=relaxed,
+                             field=f"segment[{i}]")
+        except CpgtoolError as err:
+            raise err.located(file=file) from None
     integ = Integrator(lib.limits, schedule.gains, lib.max_harmonics)
     if progress:
         progress(f"simulating {schedule.duration:g} s, {len(schedule.segments)} segments, "

@@ -27,11 +27,12 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.core.atomic_files import atomic_path
+from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.input_files import read_text, read_toml
-from cpgtool.core.oscillator import variant_for
+from cpgtool.core.oscillator import uses_relaxed_psi, variant_for
 from cpgtool.core.output_paths import check_output_folder, claim_folder, output_lock
 from cpgtool.core.tables import write_table
 from cpgtool.library.store import canonical_json
@@ -204,14 +205,30 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: b
                   for i in range(s.samples)]
     lim = sched.library.limits
     specs = []
-    for point in points:
+    relaxed_by_variant: dict[str, bool] = {}
+    for point in points:                 # every cell checked before the first run
         spec = {**base, **point}
+        if not (np.isfinite(spec["period_scale"]) and spec["period_scale"] > 0):
+            raise CpgtoolError(f"must be positive, got {spec['period_scale']:g} (grid point "
+                               f"{point})", file=str(grid_path),
+                               field="parameters.period_scale")
         gains = spec_gains(spec, lim.n)
         problems = gains.problems()
         if problems:
             field, message = problems[0]
             raise CpgtoolError(f"{message} (grid point {point})", file=str(grid_path),
                                field=f"parameters.{field.split('.')[-1]}")
+        variant = variant_for(gains)
+        if variant not in relaxed_by_variant:
+            relaxed_by_variant[variant] = uses_relaxed_psi(variant)
+        for i, seg in enumerate(scaled_timeline(sched, spec["period_scale"]).segments):
+            try:
+                require_playable(seg.motion, lim, seg.period,
+                                 relaxed=relaxed_by_variant[variant], field=f"segment[{i}]")
+            except CpgtoolError as err:
+                raise CpgtoolError(f"{err.message} (grid point {point})",
+                                   file=str(grid_path), field="parameters.period_scale") \
+                    from None
         states = [None] if s.initial_states == 0 else [
             (lim.center + lim.half_range * rng.uniform(-1, 1, lim.n) * s.initial_fraction,
              lim.velocity * rng.uniform(-1, 1, lim.n) * s.initial_fraction)
