@@ -159,24 +159,20 @@ def test_a_recipe_with_a_bad_motion_name_is_refused_before_any_solve(tmp_path, t
     assert not out.exists()
 
 
-def test_a_library_file_with_a_crafted_group_name_is_refused(tmp_path):
+@pytest.mark.parametrize("edit,message", [
+    (lambda h5: h5.move("motions/horizontal_circle", "motions/a\tb"), "U+0009"),
+    (lambda h5: h5.copy("motions/horizontal_circle", "motions/Horizontal_Circle"),
+     "appears twice"),
+])
+def test_a_library_file_with_a_crafted_motion_name_fails_validate(tmp_path, edit, message):
+    """A name the rule refuses, or two motions of one name, written by another tool and
+    sealed again: refused by the reader itself."""
     path = tmp_path / "lib.h5"
     shutil.copy(LIBRARY, path)
     with h5py.File(path, "r+") as h5:
-        h5.move("motions/horizontal_circle", "motions/a\tb")
+        edit(h5)
     seal(path)
-    line = one_error_line(invoke("validate", path), path)
-    assert "U+0009" in line
-
-
-def test_a_library_with_two_motions_of_one_name_fails_validate(tmp_path):
-    path = tmp_path / "lib.h5"
-    shutil.copy(LIBRARY, path)
-    with h5py.File(path, "r+") as h5:
-        h5.copy("motions/horizontal_circle", "motions/Horizontal_Circle")
-    seal(path)
-    line = one_error_line(invoke("validate", path), path)
-    assert "appears twice" in line
+    assert message in one_error_line(invoke("validate", path), path)
 
 
 # -- special files ------------------------------------------------------------------------------
