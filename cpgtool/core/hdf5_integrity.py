@@ -142,8 +142,10 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
     """Walk every object of an open file: each must be in ``schema`` (path pattern ->
     (attribute names, member names or None for a dataset), ``*`` any one name), reached by a
     hard link, readable whole, its attributes' and (datasets) its data's digests matching
-    where stored; in a file without a seal (``sealed`` False) every digest is required. The
-    first fault raises a :class:`CpgtoolError` located at the object (no file)."""
+    where stored; in a file without a seal (``sealed`` False) every digest is required. In a
+    sealed file (its whole-file digest already checked) only the layout is walked: the seal
+    vouches for every byte, and a load stays fast. The first fault raises a
+    :class:`CpgtoolError` located at the object (no file)."""
     import h5py
 
     def fault(message, where):
@@ -156,13 +158,24 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
         attr_names, members = entry
         try:
             keys = list(obj.attrs)
-            for key in keys:
-                obj.attrs[key]            # every attribute readable
+            if not sealed:
+                for key in keys:
+                    obj.attrs[key]        # every attribute readable
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
             fault(f"attributes cannot be read ({' '.join(str(err).split())})", where)
         extra = sorted(set(keys) - set(attr_names) - {ATTRS_DIGEST})
         if extra:
             fault(f"unknown attribute {extra[0]!r}", f"{where}@{extra[0]}")
+        if sealed:
+            if members is None and not isinstance(obj, h5py.Dataset):
+                fault("is a group, expected a dataset", where)
+            if members is None:
+                return
+            if not isinstance(obj, h5py.Group):
+                fault("is a dataset, expected a group", where)
+            for key in obj:
+                walk_member(obj, key, where, members)
+            return
         stored = obj.attrs.get(ATTRS_DIGEST)
         if stored is None and not sealed:
             fault("has no digest of its attributes, and the file no seal: it cannot be "
@@ -192,17 +205,20 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
         if not isinstance(obj, h5py.Group):
             fault("is a dataset, expected a group", where)
         for key in obj:
-            child = f"{where.rstrip('/')}/{key}"
-            link = obj.get(key, getlink=True)
-            if not isinstance(link, h5py.HardLink):
-                fault(f"is a {type(link).__name__}, not stored in this file", child)
-            if "*" not in members and key not in members:
-                fault(f"unknown member {key!r} (expected {', '.join(sorted(members))})",
-                      child)
-            walk(obj[key], child)
+            walk_member(obj, key, where, members)
 
-    try:                                  # HDF5's own walk reads every object header
-        h5.visititems(lambda name, obj: None)
-    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
-        fault(f"damaged ({' '.join(str(err).split())})", "/")
+    def walk_member(obj, key, where, members):
+        child = f"{where.rstrip('/')}/{key}"
+        link = obj.get(key, getlink=True)
+        if not isinstance(link, h5py.HardLink):
+            fault(f"is a {type(link).__name__}, not stored in this file", child)
+        if "*" not in members and key not in members:
+            fault(f"unknown member {key!r} (expected {', '.join(sorted(members))})", child)
+        walk(obj[key], child)
+
+    if not sealed:
+        try:                              # HDF5's own walk reads every object header
+            h5.visititems(lambda name, obj: None)
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
+            fault(f"damaged ({' '.join(str(err).split())})", "/")
     walk(h5, "/")
