@@ -98,6 +98,23 @@ def _kind(mode: int) -> str:
     return "a regular file" if stat.S_ISREG(mode) else "not a regular file"
 
 
+#: Files that make a folder without the marker one an earlier cpgtool wrote (a run folder,
+#: a sweep): accepted as cpgtool's, with no recorded sets.
+LEGACY_OUTPUTS = ("provenance.json", "runs.partial.jsonl", "closed_loop.json")
+
+
+def _legacy(folder: Path) -> bool:
+    for name in LEGACY_OUTPUTS:
+        try:
+            st = os.lstat(folder / name)
+            if stat.S_ISREG(st.st_mode) and st.st_size < 2**26 and b"cpgtool" in (
+                    folder / name).read_bytes()[:1 << 20]:
+                return True
+        except OSError:
+            continue
+    return False
+
+
 def read_marker(folder: Path) -> dict | None:
     """The marker of a cpgtool output folder ({"sets": {command: [files]}}), or None."""
     marker = folder / MARKER
@@ -107,7 +124,7 @@ def read_marker(folder: Path) -> dict | None:
             return None
         data = json.loads(marker.read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return None
+        return {"format": "cpgtool.output", "sets": {}} if _legacy(folder) else None
     if not isinstance(data, dict) or data.get("format") != "cpgtool.output" or not isinstance(
             data.get("sets"), dict):
         return None
