@@ -222,3 +222,47 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
             fault(f"damaged ({' '.join(str(err).split())})", "/")
     walk(h5, "/")
+
+
+def parsed_in_a_child(path: str | Path, parse) -> None:
+    """Run ``parse()`` (which opens ``path`` with HDF5) in a forked child first. The HDF5
+    library can crash the process on a damaged file instead of raising; where no seal vouched
+    for the bytes, a crash (or any failure) of the child becomes a located error here and the
+    caller never parses the file itself. A CpgtoolError of the child comes back as it was."""
+    import os
+    import pickle
+    import signal
+
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                   # the child: report, then exit at once
+        import faulthandler
+
+        faulthandler.disable()                     # a crash here is the parent's to report
+        os.close(read_end)
+        code, payload = 0, b""
+        try:
+            parse()
+        except CpgtoolError as err:
+            code, payload = 1, pickle.dumps((err.message, err.field))
+        except BaseException as err:  # noqa: BLE001 - everything is reported to the parent
+            code, payload = 2, " ".join(str(err).split())[:300].encode()
+        with os.fdopen(write_end, "wb") as out:
+            out.write(payload)
+        os._exit(code)
+    os.close(write_end)
+    with os.fdopen(read_end, "rb") as inp:
+        payload = inp.read()
+    _, status = os.waitpid(pid, 0)
+    if os.WIFSIGNALED(status):
+        name = signal.Signals(os.WTERMSIG(status)).name
+        raise CpgtoolError(f"damaged: the HDF5 library crashed reading it ({name}); a file "
+                           "without cpgtool's seal cannot be checked before HDF5 parses it",
+                           file=str(path))
+    code = os.WEXITSTATUS(status)
+    if code == 1:
+        message, field = pickle.loads(payload)
+        raise CpgtoolError(message, file=str(path), field=field)
+    if code != 0:
+        raise CpgtoolError(f"damaged or malformed ({payload.decode('utf-8', 'replace')})",
+                           file=str(path))

@@ -34,6 +34,7 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.hdf5_integrity import (
     check_structure,
     dataset_digest,
+    parsed_in_a_child,
     sealed_hdf5_bytes,
     stamp_attributes,
     strings_digest,
@@ -226,6 +227,8 @@ class MotionLibrary:
         path = Path(path)
         check_input_file(path, "hdf5")
         sealed = verify(path)
+        if not sealed:        # nothing vouched for these bytes before HDF5 parses them
+            parsed_in_a_child(path, lambda: cls._check_unsealed(path, check_previews))
         try:
             h5 = h5py.File(path, "r")
         except OSError as err:
@@ -240,6 +243,14 @@ class MotionLibrary:
                 json.JSONDecodeError, RecursionError) as err:
             raise CpgtoolError(f"damaged or malformed library ({' '.join(str(err).split())})",
                                file=str(path)) from None
+
+    @classmethod
+    def _check_unsealed(cls, path: Path, check_previews: bool) -> None:
+        import h5py
+
+        with h5py.File(path, "r") as h5:
+            check_structure(h5, LIBRARY_SCHEMA, sealed=False)
+            cls._read(h5, check_previews)
 
     @classmethod
     def _read(cls, h5, check_previews: bool) -> MotionLibrary:
