@@ -254,10 +254,19 @@ def staged_folder(target: str | os.PathLike, command: str = "cpgtool", *,
             shutil.rmtree(stage, ignore_errors=True)
 
 
+#: Commands whose folder gathers many outputs over time: never replaced whole by another set.
+CLAIMING_COMMANDS = {"reproduce", "sweep"}
+
+
 def _install(stage: Path, target: Path, command: str, replace: str) -> None:
     """Move a finished staging folder's set into ``target`` (see :func:`staged_folder`)."""
     files = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
     marker = read_marker(target) if target.exists() else None
+    claimed = sorted(set((marker or {}).get("sets", {})) & CLAIMING_COMMANDS)
+    if replace == "all" and claimed:
+        raise CpgtoolError(f"holds the results of cpgtool {', '.join(claimed)}, which a new "
+                           f"{command} set would replace whole: give another folder",
+                           file=str(target))
     if not target.exists() or (marker is not None and replace == "all"):
         _write_marker(stage, {command: files})
         if not target.exists():
