@@ -30,16 +30,22 @@ MAX_NESTING = 32
 #: Most nodes a YAML file may describe, its aliases expanded (a "billion laughs" guard).
 MAX_YAML_NODES = 200_000
 
-_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
-          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-          (stat.S_ISSOCK, "a socket"))
+_KINDS = ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a folder"),
+          (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"),
+          (stat.S_ISREG, "a regular file"))
 
 
-def _not_regular(mode: int) -> str | None:
+def file_kind(mode: int) -> str:
+    """What a ``stat`` mode is, in words ("a FIFO (named pipe)", "a regular file", ...)."""
     for test, what in _KINDS:
         if test(mode):
             return what
-    return None if stat.S_ISREG(mode) else "not a regular file"
+    return "not a regular file"
+
+
+def _not_regular(mode: int) -> str | None:
+    return None if stat.S_ISREG(mode) else file_kind(mode)
 
 
 def _open_error(err: OSError, path: Path) -> CpgtoolError:
@@ -105,7 +111,11 @@ def read_bytes(path: str | Path, kind: str) -> bytes:
 
 def read_text(path: str | Path, kind: str = "toml") -> str:
     """The UTF-8 text of ``path`` (see :func:`read_bytes`)."""
-    data = read_bytes(path, kind)
+    return decoded_text(read_bytes(path, kind), path)
+
+
+def decoded_text(data: bytes, path: str | Path) -> str:
+    """``data`` (read from ``path``) decoded as UTF-8, or a located error."""
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
@@ -219,10 +229,15 @@ def _yaml_bounds(text: str, path: Path) -> None:
 def read_yaml(path: str | Path, constructors: dict | None = None) -> Any:
     """The parsed YAML of ``path`` (safe loader; ``constructors`` maps extra tags, e.g.
     ``!degrees``, to functions of the tagged scalar's text); bounded before it is built."""
+    path = Path(path)
+    return parse_yaml(read_text(path, "yaml"), path, constructors)
+
+
+def parse_yaml(text: str, path: str | Path, constructors: dict | None = None) -> Any:
+    """:func:`read_yaml` of a text already read from ``path`` (named in errors)."""
     import yaml
 
     path = Path(path)
-    text = read_text(path, "yaml")
     try:
         _yaml_bounds(text, path)
         loader = type("BoundedLoader", (_yaml_loader(),), {})

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from cpgtool.core.atomic_files import storage_error
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.input_files import file_kind
 
 #: The file that marks a folder as cpgtool's output, with what each command wrote into it.
 MARKER = ".cpgtool-output.json"
@@ -89,15 +90,6 @@ def _check_parents(path: Path) -> None:
         raise CpgtoolError(f"cannot write in {ancestor} (permission denied)", file=str(path))
 
 
-def _kind(mode: int) -> str:
-    for test, what in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
-                       (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a folder")):
-        if test(mode):
-            return what
-    return "a regular file" if stat.S_ISREG(mode) else "not a regular file"
-
-
 #: Files that make a folder without the marker one an earlier cpgtool wrote (a run folder,
 #: a sweep): accepted as cpgtool's, with no recorded sets.
 LEGACY_OUTPUTS = ("provenance.json", "runs.partial.jsonl", "closed_loop.json")
@@ -143,7 +135,7 @@ def check_output_folder(path: str | os.PathLike) -> Path:
         return path
     st = os.lstat(path)
     if not stat.S_ISDIR(st.st_mode):
-        raise CpgtoolError(f"exists and is {_kind(st.st_mode)}, not a folder", file=str(path))
+        raise CpgtoolError(f"exists and is {file_kind(st.st_mode)}, not a folder", file=str(path))
     if not os.access(path, os.W_OK | os.X_OK):
         raise CpgtoolError("cannot write in this folder (permission denied)", file=str(path))
     entries = [e for e in os.listdir(path)]
@@ -166,7 +158,7 @@ def check_output_file(path: str | os.PathLike) -> Path:
         if stat.S_ISDIR(mode):
             raise CpgtoolError("is a folder: give a file name", file=str(path))
         if not stat.S_ISREG(mode):
-            raise CpgtoolError(f"exists and is {_kind(mode)}: cpgtool replaces only regular "
+            raise CpgtoolError(f"exists and is {file_kind(mode)}: cpgtool replaces only regular "
                                "files", file=str(path))
     return path
 

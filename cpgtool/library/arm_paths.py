@@ -26,7 +26,13 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.input_files import check_input_file, read_bytes, read_yaml, resolved
+from cpgtool.core.input_files import (
+    check_input_file,
+    decoded_text,
+    parse_yaml,
+    read_bytes,
+    resolved,
+)
 from cpgtool.core.motion import Motion
 from cpgtool.core.names import name_key
 from cpgtool.core.native_output import native_output_caught
@@ -206,7 +212,8 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
     # faults of the limits file name the limits file (and the key in it), not the recipe
     raw = read_bytes(path, "yaml")
     try:
-        doc = read_yaml(path, {"!degrees": lambda text: math.radians(float(text))})
+        doc = parse_yaml(decoded_text(raw, path), path,
+                         {"!degrees": lambda text: math.radians(float(text))})
     except ValueError as err:           # a !degrees scalar that is not a number
         raise CpgtoolError(f"!degrees: {err}", file=str(path)) from None
     table = doc.get("joint_limits") if isinstance(doc, dict) else None
