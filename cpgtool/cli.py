@@ -304,9 +304,11 @@ def sweep(
     --grid experiments/iiwa_gamma_sweep.toml --out results/sweep"""
     from cpgtool.reports.sweep_report import sweep_report
 
-    table = sweep_report(schedule, grid, out, scheduler=scheduler, workers=workers,
-                         confirmed=yes, progress=_progress(ctx))
-    _say(ctx, f"wrote {out / 'runs.parquet'} and {out / 'runs.csv'}: {len(table)} runs")
+    table, paths = sweep_report(schedule, grid, out, scheduler=scheduler, workers=workers,
+                                confirmed=yes, progress=_progress(ctx))
+    _say(ctx, f"{len(table)} runs")
+    for p in paths:
+        _say(ctx, f"wrote {p}")
     bad = int((~table["finite"].astype(bool)).sum())
     if bad:
         typer.echo(f"{bad} of {len(table)} runs are not finite (see runs.csv, column finite)",

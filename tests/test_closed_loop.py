@@ -365,7 +365,7 @@ def test_ctrl_c_stops_a_closed_loop_with_nothing_written(tmp_path, standing_run)
                                                                     "duration = 300.0")
     run = _run(tmp_path, "long", text)
     before = sorted(p.name for p in run.iterdir())
-    code, err, seconds = _interrupt(["closed-loop", run], tmp_path, 4.0)
+    code, err, seconds = _interrupt(["closed-loop", run], tmp_path, "closed loop: ")
     assert code == 130, err
     assert "interrupted" in err and seconds < 5.0
     assert sorted(p.name for p in run.iterdir()) == before

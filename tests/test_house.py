@@ -180,24 +180,41 @@ def test_reproduce_from_a_regular_wheel_install(tmp_path):
 
 
 
-def _interrupt(args, cwd, after: float):
-    """Start ``cpgtool ARGS``, press Ctrl-C after ``after`` s; (exit status, stderr, seconds
-    from the Ctrl-C to the exit)."""
+def _interrupt(args, cwd, ready: str, timeout: float = 600.0):
+    """Start ``cpgtool ARGS``, wait until its progress prints a line containing ``ready`` (the
+    work has begun: no fixed sleep, so a loaded machine only makes it wait longer), press
+    Ctrl-C; (exit status, stderr, seconds from the Ctrl-C to the exit)."""
     import signal
+    import threading
     import time
 
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "cpgtool", *map(str, args)], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(after)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    seen = threading.Event()
+
+    def watch():
+        for line in proc.stdout:
+            if ready in line:
+                seen.set()
+        seen.set()                       # the command ended first: the assertions say so
+
+    threading.Thread(target=watch, daemon=True).start()
+    assert seen.wait(timeout), f"no progress line with {ready!r} in {timeout:g} s"
+    time.sleep(0.5)                      # inside the phase that printed it
     proc.send_signal(signal.SIGINT)
     t0 = time.perf_counter()
-    _, err = proc.communicate(timeout=60)
+    try:
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    err = proc.stderr.read()
     return proc.returncode, err, time.perf_counter() - t0
 
 
 def test_ctrl_c_stops_a_build_at_once_with_nothing_written(tmp_path):
     code, err, seconds = _interrupt(["build-library", ROOT / "libraries" / "biped.toml",
-                                     "--out", tmp_path / "biped.h5"], tmp_path, 5.0)
+                                     "--out", tmp_path / "biped.h5"], tmp_path, "solving")
     assert code == 130 and err.strip().splitlines()[-1].startswith("interrupted"), err
     assert seconds < 5.0
     assert list(tmp_path.iterdir()) == []           # no library, no temporary file
@@ -210,7 +227,7 @@ def test_ctrl_c_stops_a_sweep_and_its_workers(tmp_path):
     out = tmp_path / "sweep"
     code, err, seconds = _interrupt(["sweep", "--schedule", ROOT / "experiments" /
                                      "iiwa_rehab_instant.toml", "--grid", grid, "--out", out,
-                                     "--workers", "2"], tmp_path, 4.0)
+                                     "--workers", "2"], tmp_path, "already done")
     assert code == 130, err
     assert seconds < 5.0
     assert not (out / "runs.csv").exists() and not (out / "runs.parquet").exists()

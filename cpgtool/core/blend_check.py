@@ -94,22 +94,34 @@ def check_blend(blend: Blend, limits: JointLimits) -> BlendCheck:
 
 
 def shortest_blend(blend: Blend, limits: JointLimits, relaxed: bool,
-                   longest: float = 600.0) -> float | None:
-    """The shortest blend time (to 1 %) from ``blend.duration`` up to ``longest`` that passes
-    :func:`check_blend`, or None."""
+                   longest: float = 600.0, floor: float = 0.01) -> float | None:
+    """The shortest blend time (to 1 %) that passes :func:`check_blend`: searched upwards
+    from ``blend.duration`` to ``longest`` where the blend fails (None if none passes), and
+    downwards to ``floor`` seconds where it passes (a passing blend's own duration is the
+    answer when a 1/1.25 shorter one fails)."""
+    def passes(tau: float) -> bool:
+        return check_blend(_with_duration(blend, tau), limits).ok(relaxed)
+
     tau = blend.duration
-    while tau <= longest:
-        if check_blend(_with_duration(blend, tau), limits).ok(relaxed):
-            lo, hi = tau / 1.25, tau
-            while hi - lo > 0.01 * hi:
-                mid = 0.5 * (lo + hi)
-                if check_blend(_with_duration(blend, mid), limits).ok(relaxed):
-                    hi = mid
-                else:
-                    lo = mid
-            return hi
-        tau *= 1.25
-    return None
+    if passes(tau):
+        while tau / 1.25 >= floor and passes(tau / 1.25):
+            tau /= 1.25
+        if tau / 1.25 < floor:
+            return tau
+        lo, hi = tau / 1.25, tau
+    else:
+        while not passes(tau):
+            tau *= 1.25
+            if tau > longest:
+                return None
+        lo, hi = tau / 1.25, tau
+    while hi - lo > 0.01 * hi:
+        mid = 0.5 * (lo + hi)
+        if passes(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 def _with_duration(blend: Blend, tau: float) -> Blend:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure, scale_bar
 from cpgtool.robots.biped_model import GEOMETRY
 from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult, transition_rows
 from cpgtool.runs.walking_view import WalkingView, walking_view
@@ -16,8 +16,9 @@ LABELS = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta0")
 
 
 def _switches(ax, result):
-    for seg in result.trajectory.segments[1:]:
-        ax.axvline(seg.start, color="tab:blue", lw=0.8)
+    """A vertical line at every switch (labelled once, for the legend)."""
+    for i, seg in enumerate(result.trajectory.segments[1:]):
+        ax.axvline(seg.start, color="tab:blue", lw=0.8, label="switch" if i == 0 else None)
 
 
 def coordinates_figure(result: SimulationResult, stem):
@@ -109,6 +110,7 @@ def stick_figures(result: SimulationResult, view: WalkingView, stem, snapshots: 
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
+        scale_bar(ax, hip[0] - 0.75, 1.7)
         ax.set_title(f"t = {t[k]:.1f} s\n{result.trajectory.motion_names[k]}", fontsize=6)
     for ax in axes.ravel()[snapshots:]:
         ax.set_visible(False)
@@ -130,13 +132,15 @@ def zmp_figure(result: SimulationResult, view: WalkingView, stem):
             label="zmp_x (eq. 21), clipped to the axes")
     ax.set_ylim(-1.2, 0.4)
     ax.set_ylabel("x - stance ankle x (m)")
-    ax.legend(fontsize=7, loc="lower left")
     _switches(ax, result)
-    axes[1].plot(result.t, np.clip(view.margin, -0.2, 0.4) * 100, color="k", lw=0.8)
-    axes[1].axhline(0, color="tab:red", lw=0.8)
+    ax.legend(fontsize=7, loc="lower left")
+    axes[1].plot(result.t, np.clip(view.margin, -0.2, 0.4) * 100, color="k", lw=0.8,
+                 label="distance of the ZMP inside the polygon")
+    axes[1].axhline(0, color="tab:red", lw=0.8, label="the polygon's edge")
     axes[1].set_ylabel("margin (cm)")
     axes[1].set_xlabel("t (s)")
     _switches(axes[1], result)
+    axes[1].legend(fontsize=7, loc="lower left", ncol=3)
     fig.suptitle("Fig. 15: zero moment point and support polygon")
     fig.tight_layout()
     return save_figure(fig, stem)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure, scale_bar
 from cpgtool.robots.biped_model import GEOMETRY, biped_model
 from cpgtool.runs.closed_loop_result import ClosedLoopResult
 
@@ -21,43 +21,61 @@ def _thin(n: int) -> np.ndarray:
     return np.arange(0, n, max(1, int(np.ceil(n / MAX_POINTS))))
 
 
+def _ratio_floor(peaks: np.ndarray) -> float:
+    """The bottom of the log axis of |torque| / limit: below the smallest joint's peak, so
+    that a joint that hardly works is a line of its own, not one of several at zero."""
+    positive = peaks[peaks > 0]
+    return float(np.clip(0.3 * positive.min(), 1e-6, 1e-2)) if positive.size else 1e-3
+
+
 def _marks(ax, res: ClosedLoopResult) -> None:
+    """Switch lines and the failure time, each labelled once (for the legend)."""
     t = res.rollout.t
+    label = "switch"
     for seg in res.run.trajectory.segments[1:]:
         if t.size and t[0] <= seg.start <= t[-1]:
-            ax.axvline(seg.start, color="tab:blue", lw=0.5, alpha=0.6)
+            ax.axvline(seg.start, color="tab:blue", lw=0.5, alpha=0.6, label=label)
+            label = None
     if res.rollout.failure_time is not None:
-        ax.axvline(res.rollout.failure_time, color="tab:red", lw=1.2, ls="--")
+        ax.axvline(res.rollout.failure_time, color="tab:red", lw=1.2, ls="--",
+                   label="failure")
 
 
 def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
     """Tracking error and |torque| / limit per joint against time."""
     t = res.rollout.t
     k = _thin(t.size)
-    fig, axes = new_figure(2, 1, figsize=(9, 5.2), sharex=True)
-    if res.kind == "arm":
-        axes[0].plot(t[k], 1e3 * res.extras["flange"][k], color="k")
-        axes[0].axhline(1e3 * res.settings.max_flange_error, color="tab:red", lw=0.8, ls=":")
+    walker = res.kind != "arm"
+    fig, axes = new_figure(3 if walker else 2, 1, figsize=(10, 7.0 if walker else 5.2),
+                           sharex=True)
+    for ax in axes:
+        _marks(ax, res)
+    if not walker:
+        axes[0].plot(t[k], 1e3 * res.extras["flange"][k], color="k", label="flange error")
+        axes[0].axhline(1e3 * res.settings.max_flange_error, color="tab:red", lw=0.8, ls=":",
+                        label="limit of the verdict")
         axes[0].set_ylabel("flange error (mm)")
         axes[0].set_yscale("log")
     else:
         err = res.table[[c for c in res.table.columns if c.endswith("_error_rad")]].to_numpy()
         axes[0].plot(t[k], np.abs(err[k]).max(axis=1), color="k", label="max joint error")
         axes[0].set_ylabel("max |joint error| (rad)")
-        ax2 = axes[0].twinx()
         dx = res.table["base_x_m"].to_numpy() - res.table["ref_base_x_m"].to_numpy()
-        ax2.plot(t[k], 1e3 * dx[k], color="tab:green", lw=0.9)
-        ax2.set_ylabel("hip x - reference (mm)", color="tab:green")
-        ax2.grid(False)
+        axes[1].plot(t[k], 1e3 * dx[k], color="tab:green", lw=0.9, label="hip x - reference")
+        axes[1].set_ylabel("hip x - reference (mm)")
     ratio = res.extras["ratio"]
+    peaks = ratio.max(axis=0) if ratio.shape[0] else np.zeros(ratio.shape[1])
+    floor = _ratio_floor(peaks)
     for j, name in enumerate(res.extras["names"]):
-        axes[1].plot(t[k], ratio[k, j], lw=0.8, label=name)
-    axes[1].axhline(1.0, color="tab:red", lw=0.8, ls=":")
-    axes[1].set_ylabel("|torque| / limit")
-    axes[1].legend(loc="upper right", fontsize=7, ncol=min(7, len(res.extras["names"])))
-    axes[1].set_xlabel("t (s)")
-    for ax in axes:
-        _marks(ax, res)
+        axes[-1].plot(t[k], np.maximum(ratio[k, j], floor), lw=0.8,
+                      label=f"{name} (peak {100 * peaks[j]:.2g} %)")
+    axes[-1].axhline(1.0, color="tab:red", lw=0.8, ls=":", label="torque limit")
+    axes[-1].set_yscale("log")
+    axes[-1].set_ylim(floor, 2.0)
+    axes[-1].set_ylabel("|torque| / limit (log)")
+    for ax in axes:          # outside the axes: nothing drawn is hidden behind a legend
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+    axes[-1].set_xlabel("t (s)")
     fig.suptitle(res.verdict, fontsize=7)
     fig.tight_layout()
     return save_figure(fig, stem)
@@ -69,7 +87,7 @@ def balance_figure(res: ClosedLoopResult, stem) -> list[Path]:
     tab, t = res.table, res.rollout.t
     k = _thin(t.size)
     hip = tab["base_x_m"].to_numpy()
-    fig, axes = new_figure(3, 1, figsize=(9, 7), sharex=True)
+    fig, axes = new_figure(3, 1, figsize=(10, 7), sharex=True)
     rear = tab["support_rear_m"].to_numpy() - hip
     front = tab["support_front_m"].to_numpy() - hip
     axes[0].fill_between(t[k], rear[k], front[k], color="tab:green", alpha=0.3, lw=0,
@@ -77,17 +95,17 @@ def balance_figure(res: ClosedLoopResult, stem) -> list[Path]:
     axes[0].plot(t[k], tab["cop_x_m"].to_numpy()[k] - hip[k], color="k", lw=0.7,
                  label="centre of pressure")
     axes[0].set_ylabel("x - hip x (m)")
-    axes[0].legend(loc="upper right", fontsize=7)
     for ax, col, label in ((axes[1], "base_z_m", "hip height (m)"),
                            (axes[2], "base_pitch_rad", "torso pitch (rad)")):
         ax.plot(t[k], tab[col].to_numpy()[k], color="k", lw=0.9, label="MuJoCo")
         ax.plot(t[k], tab[f"ref_{col}"].to_numpy()[k], color="tab:orange", lw=0.9, ls="--",
                 label="reference")
         ax.set_ylabel(label)
-    axes[1].legend(loc="lower right", fontsize=7)
-    axes[2].set_xlabel("t (s)")
     for ax in axes:
         _marks(ax, res)
+    for ax in axes:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
+    axes[2].set_xlabel("t (s)")
     fig.suptitle(res.verdict, fontsize=7)
     fig.tight_layout()
     return save_figure(fig, stem)
@@ -131,6 +149,7 @@ def snapshots_figure(res: ClosedLoopResult, stem, snapshots: int = 16) -> list[P
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
+        scale_bar(ax, hip - 0.75, 1.7)
         ax.set_title(f"t = {t[k]:.1f} s\n{res.table['motion'].iloc[k]}", fontsize=6)
     for ax in axes.ravel()[len(picks):]:
         ax.set_visible(False)

@@ -49,3 +49,11 @@ def save_figure(fig, stem: str | os.PathLike, formats=("png", "pdf")) -> list[Pa
                 fig.savefig(tmp, format=fmt, metadata=metadata)
             paths.append(target)
     return paths
+
+
+def scale_bar(ax, x: float, y: float, length: float = 0.5, unit: str = "m") -> None:
+    """A horizontal bar of ``length`` (data units, labelled with ``unit``) starting at (x, y):
+    the scale of a picture drawn without axis ticks (equal aspect, so it holds vertically)."""
+    ax.plot([x, x + length], [y, y], color="k", lw=1.5, solid_capstyle="butt")
+    ax.text(x + 0.5 * length, y + 0.03, f"{length:g} {unit}", ha="center", va="bottom",
+            fontsize=6)

@@ -28,9 +28,14 @@ def sweep_figures(table, out):
         "non-finite": int((~table["finite"].astype(bool)).sum()),
         "not converged": int(table[conv_cols].isna().any(axis=1).sum()) if conv_cols else 0,
     }
-    axes[1].bar(list(counts), list(counts.values()), color="tab:red")
-    axes[1].set_ylabel(f"runs (of {len(table)})")
-    axes[1].set_title("Violations (expected: none)")
+    bars = axes[1].bar(list(counts), list(counts.values()),
+                       color=["tab:red"] * 3 + ["tab:gray"])
+    # the count on every bar, so that an all-zero panel reads "0", not an empty axis
+    axes[1].bar_label(bars, labels=[f"{v} of {len(table)}" for v in counts.values()],
+                      fontsize=7)
+    axes[1].set_ylim(0, max(len(table), 1) * 1.12)
+    axes[1].set_ylabel("runs")
+    axes[1].set_title("Violations (red, expected: none) and runs not converged")
     axes[1].tick_params(axis="x", labelsize=7)
     fig.tight_layout()
     return save_figure(fig, out / "sweep_summary")

@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from cpgtool.core.atomic_files import write_text
+from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.motion import Motion
@@ -35,6 +36,7 @@ from cpgtool.core.oscillator import (
     Blend,
     harmonics_bucket,
     oscillator_model,
+    uses_relaxed_psi,
     variant_for,
 )
 from cpgtool.core.output_paths import check_output_folder, staged_folder
@@ -90,6 +92,14 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
     n = limits.n
     gains = (gains or Gains.from_dict(DEFAULT_GAINS, n)).for_joints(n).check()
     variant = variant_for(gains)
+    relaxed = uses_relaxed_psi(variant)
+    for m in chosen:             # each motion playable at the nominal period the C code uses
+        try:
+            require_playable(m, limits, None if m.is_constant else m.nominal_period,
+                             relaxed=relaxed, field=f"motion {m.name!r}")
+        except CpgtoolError as err:
+            raise err.located(file=None if library_path is None else str(library_path)) \
+                from None
     H = harmonics_bucket(max(m.n_harmonics for m in chosen))
     plain = oscillator_model(n, H, variant)
     blend = oscillator_model(n, H, variant, blended=True)
@@ -559,8 +569,9 @@ for (;;) {{                                                 /* every control per
 ```
 
 `cpg_t` holds all state (no globals but the work arrays of the generated functions, so one
-thread steps at a time). Everything is checked in Python before it is exported: that each
-motion is playable at its period and each blend over its window (`cpgtool validate`,
+thread steps at a time). The export checked each motion at its nominal period (bounds,
+speed limit, condition (16)). Other periods and blends are not checked here: check the
+switches you will make in Python first (`cpgtool validate --schedule`,
 `OnlineCPG.precheck`). The C code enters a blended motion at the cycle fraction the current
 one is at (no phase alignment). Every function returns `CPG_OK` (0) or a negative status
 (cpg.h); a failed step leaves the state as it was.

@@ -86,7 +86,7 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
     holds = (ro.completed and headline["max_flange_error_mm"] <= 1e3 *
              s.settings.max_flange_error and headline["saturated_samples"] == 0)
     parts = [f"max flange error {headline['max_flange_error_mm']:.4f} mm "
-             f"(limit {1e3 * s.settings.max_flange_error:g})",
+             f"(limit {1e3 * s.settings.max_flange_error:g} mm)",
              f"{headline['saturated_samples']} saturated samples",
              "peak torque / limit " + ", ".join(f"{nm} {p:.0%}" for nm, p in
                                                 zip(names, peak, strict=True))]

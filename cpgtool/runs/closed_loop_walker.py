@@ -242,7 +242,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
              max_slip < st.max_slip and rel <= st.distance_tolerance)
     parts = [f"centre of pressure inside on {headline['cop_inside_fraction']:.2%} of samples "
              f"(needs {st.min_cop_inside:.0%})",
-             f"max slip {1e3 * max_slip:.2f} mm per step (limit {1e3 * st.max_slip:g})",
+             f"max slip {1e3 * max_slip:.2f} mm per step (limit {1e3 * st.max_slip:g} mm)",
              f"walked {dist_sim:.3f} m of {full_ref:.3f} m ({rel:.1%} off, limit "
              f"{st.distance_tolerance:.0%})"]
     verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)

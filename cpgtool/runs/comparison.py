@@ -45,6 +45,23 @@ class ComparisonSettings:
         return cls(window=f.number("window", 10.0, positive=True), match_effort=match,
                    convergence_tolerance=f.number("convergence_tolerance", 0.01, positive=True))
 
+    @classmethod
+    def for_schedule(cls, schedule: Schedule) -> ComparisonSettings:
+        """The schedule's ``[comparison]`` table, checked against the schedule before any
+        run: a library of biped gaits (the effort is the biped's inverse dynamics) and a
+        window inside the run."""
+        file = None if schedule.path is None else str(schedule.path)
+        settings = cls.from_table(schedule.comparison or {}, file)
+        if schedule.library.metadata.get("builder") != "biped_gaits":
+            raise CpgtoolError("the AS/AOS effort comparison needs a library of biped gaits "
+                               f"(the schedule's library is {schedule.library.name!r})",
+                               file=file, field="comparison")
+        if settings.window > schedule.duration:
+            raise CpgtoolError(f"must be at most the schedule's duration "
+                               f"{schedule.duration:g} s, got {settings.window:g}", file=file,
+                               field="comparison.window")
+        return settings
+
 
 def torque_norm(result: SimulationResult) -> np.ndarray:
     """|tau|(t) of the biped's six actuators along the CPG output (N m)."""

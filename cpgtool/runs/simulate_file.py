@@ -21,9 +21,10 @@ def simulate_file(schedule_path: str | Path, out: str | Path,
     :data:`~cpgtool.runs.schedule.CONFIRM_SECONDS` needs ``confirmed`` (``--yes``)."""
     out = check_output_folder(out)
     schedule = Schedule.load(schedule_path)
+    settings = (ComparisonSettings.for_schedule(schedule) if schedule.comparison is not None
+                else None)
     schedule.check_cost(confirmed)
-    if schedule.comparison is not None:
-        settings = ComparisonSettings.from_table(schedule.comparison, schedule.path)
+    if settings is not None:
         comp = run_comparison(schedule, settings, progress)
         if progress:
             progress(comp.table().to_string(index=False))

@@ -275,8 +275,11 @@ def load_result(run_dir: str | Path) -> SimulationResult:
     try:
         with h5:
             if h5.attrs.get("schedule") != schedule.text:
-                raise CpgtoolError("the schedule changed since this run was made: simulate "
-                                   "again", file=str(sched_path))
+                # the schedule on disk matches provenance.json's hash (checked above), so
+                # a run.h5 made from another schedule (another robot) is not this run's
+                raise CpgtoolError(f"was not made from {sched_path}, the schedule "
+                                   "provenance.json names (a run file of another run or "
+                                   "robot): simulate again", file=str(h5_path))
             arrays = {k: read_dataset(h5, k, "") for k in
                       ("t", "x", "segment", "desired", "desired_dot", *OUTPUT_NAMES)}
             # runs written before blended switches have no blend_progress: none blends

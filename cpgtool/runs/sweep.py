@@ -212,7 +212,11 @@ def plan_sweep(schedule_path: str | Path, grid_path: str | Path, *, confirmed: b
             raise CpgtoolError(f"must be positive, got {spec['period_scale']:g} (grid point "
                                f"{point})", file=str(grid_path),
                                field="parameters.period_scale")
-        gains = spec_gains(spec, lim.n)
+        try:
+            gains = spec_gains(spec, lim.n)
+        except CpgtoolError as err:
+            raise CpgtoolError(f"{err.message} (grid point {point})", file=str(grid_path),
+                               field=f"parameters.{(err.field or '').split('.')[-1]}") from None
         problems = gains.problems()
         if problems:
             field, message = problems[0]

@@ -145,7 +145,7 @@ def _blend_rows(schedule: Schedule, relaxed: bool) -> list[dict]:
         blend = Blend(source, period, seg.motion, seg.period, seg.blend)
         rep = check_blend(blend, lim)
         ok = rep.ok(relaxed)
-        shortest = np.nan if ok else shortest_blend(blend, lim, relaxed)
+        shortest = shortest_blend(blend, lim, relaxed)
         if ok:
             verdict = "ok" + (" (aligned: checked again when integrating)" if seg.align else "")
         elif rep.speed_margin <= 0:
