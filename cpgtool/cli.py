@@ -100,7 +100,7 @@ def demo(ctx: typer.Context,
     from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
     from cpgtool.reports.demo import demo_figure, run_demo
 
-    check_output_folder(out)
+    check_output_folder(out, "demo")
     traj = run_demo()
     with staged_folder(out, "demo") as stage:
         paths = moved(demo_figure(traj, stage / "demo"), stage, out)
@@ -158,7 +158,7 @@ def validate(
     if csv:
         from cpgtool.core.tables import write_table
 
-        write_table(report.motions, csv)
+        _say(ctx, f"wrote {write_table(report.motions, csv)}")
     raise typer.Exit(EXIT_OK if report.ok else EXIT_CHECK_FAILED)
 
 
@@ -259,7 +259,7 @@ def export_c_cmd(
     from cpgtool.library.store import MotionLibrary
     from cpgtool.runs.schedule import Schedule
 
-    check_output_folder(out)
+    check_output_folder(out, "export-c")
     lib = MotionLibrary.load(library)
     gains = Schedule.load(schedule, library=lib).gains if schedule else None
     for p in export_c(lib, out, motions=motion or None, gains=gains, library_path=library,

@@ -84,6 +84,8 @@ def test_an_unusable_cache_falls_back_to_the_virtual_machine(tmp_path, monkeypat
 
 
 def test_damaged_sweep_rows_are_recomputed_and_non_finite_runs_fail_the_sweep(tmp_path):
+    from test_sweep import interrupted, journal_lines
+
     from cpgtool.runs.sweep import run_sweep
 
     schedule = ROOT / "experiments" / "iiwa_rehab_instant.toml"
@@ -91,10 +93,10 @@ def test_damaged_sweep_rows_are_recomputed_and_non_finite_runs_fail_the_sweep(tm
     grid.write_text("batch = 2\ndt = 0.005\n[parameters]\ngamma = [0.0, 10.0]\n")
     out = tmp_path / "sweep"
     full = run_sweep(schedule, grid, out, workers=1)
-    lines = (out / "runs.partial.jsonl").read_text().splitlines()
+    lines = journal_lines(full)
     row = json.loads(lines[0])
     row["closest_bound_distance_rad"] = "not a number"
-    (out / "runs.partial.jsonl").write_text(json.dumps(row) + "\n" + lines[1] + "\n")
+    interrupted(out, json.dumps(row) + "\n" + lines[1] + "\n")
     messages: list[str] = []
     again = run_sweep(schedule, grid, out, workers=1, progress=messages.append)
     assert messages[0] == "2 runs, 1 already done, 1 to run"
@@ -102,9 +104,9 @@ def test_damaged_sweep_rows_are_recomputed_and_non_finite_runs_fail_the_sweep(tm
     np.testing.assert_array_equal(again["closest_bound_distance_rad"],
                                   full["closest_bound_distance_rad"])
     # a stored run that is not finite: no convergence time, and the command exits 1
-    rows = [json.loads(x) for x in (out / "runs.partial.jsonl").read_text().splitlines()]
+    rows = [json.loads(x) for x in journal_lines(again)]
     rows[0]["finite"] = False
-    (out / "runs.partial.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    interrupted(out, "".join(json.dumps(r) + "\n" for r in rows))
     code, _, err = invoke("sweep", "--schedule", schedule, "--grid", grid, "--out", out,
                           "--workers", "1")
     assert code == 1 and "1 of 2 runs are not finite" in err
@@ -181,25 +183,28 @@ def test_reproduce_from_a_regular_wheel_install(tmp_path):
 
 
 def _interrupt(args, cwd, ready: str, timeout: float = 600.0):
-    """Start ``cpgtool ARGS``, wait until its progress prints a line containing ``ready`` (the
-    work has begun: no fixed sleep, so a loaded machine only makes it wait longer), press
-    Ctrl-C; (exit status, stderr, seconds from the Ctrl-C to the exit)."""
+    """Start ``cpgtool ARGS``, wait until its progress (stderr) prints a line containing
+    ``ready`` (the work has begun: no fixed sleep, so a loaded machine only makes it wait
+    longer), press Ctrl-C; (exit status, stderr, seconds from the Ctrl-C to the exit)."""
     import signal
     import threading
     import time
 
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "cpgtool", *map(str, args)], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    seen = threading.Event()
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=env)
+    seen, lines = threading.Event(), []
 
     def watch():
-        for line in proc.stdout:
+        for line in proc.stderr:
+            lines.append(line)
             if ready in line:
                 seen.set()
         seen.set()                       # the command ended first: the assertions say so
 
-    threading.Thread(target=watch, daemon=True).start()
+    reader = threading.Thread(target=watch, daemon=True)
+    reader.start()
     assert seen.wait(timeout), f"no progress line with {ready!r} in {timeout:g} s"
     time.sleep(0.5)                      # inside the phase that printed it
     proc.send_signal(signal.SIGINT)
@@ -208,8 +213,9 @@ def _interrupt(args, cwd, ready: str, timeout: float = 600.0):
         proc.wait(timeout=60)
     finally:
         proc.kill()
-    err = proc.stderr.read()
-    return proc.returncode, err, time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    reader.join(10)
+    return proc.returncode, "".join(lines), seconds
 
 
 def test_ctrl_c_stops_a_build_at_once_with_nothing_written(tmp_path):

@@ -5,6 +5,7 @@ joint order, stale run inputs, and errors that name the file a value came from."
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -176,6 +177,26 @@ def test_a_full_disk_is_one_line_naming_the_output_and_leaves_nothing(schedule, 
         line = one_error_line(result, small_disk / name)
         assert "No space left on device" in line, line
         assert sorted(p.name for p in small_disk.iterdir()) == [], (name, line)
+    short = tmp_path / "short"
+    assert invoke("--quiet", "simulate", "--schedule", schedule, "--out", short).exit_code == 0
+    grid = tmp_path / "g.toml"
+    grid.write_text('runs = "grid"\ndt = 0.01\n[parameters]\ngamma = [0.0, 10.0]\n')
+    fd = os.open(small_disk / "ballast", os.O_WRONLY | os.O_CREAT)   # not a byte left
+    with contextlib.suppress(OSError):
+        while True:
+            os.write(fd, b"\0" * 4096)
+    os.close(fd)
+    cases = [(("demo", "--out", small_disk / "demo"), "demo"),
+             (("validate", LIBRARY, "--csv", small_disk / "v.csv"), "v.csv"),
+             (("closed-loop", short, "--out", small_disk / "cl"), "cl"),
+             (("sweep", "--schedule", schedule, "--grid", grid, "--out", small_disk / "sw",
+               "--workers", "1"), "sw")]
+    for args, name in cases:
+        result = invoke("--quiet", *args)
+        line = one_error_line(result, small_disk / name)
+        assert "No space left on device" in line, line
+        assert sorted(p.name for p in small_disk.iterdir()) == ["ballast"], (name, line)
+    (small_disk / "ballast").unlink()
     lib = MotionLibrary.load(LIBRARY)
     (small_disk / "ballast").write_bytes(b"\0" * (384 * 1024 - 64 * 1024))
     big = MotionLibrary(lib.name, lib.robot, lib.limits, list(lib), recipe="x" * 200_000)
@@ -279,3 +300,120 @@ def test_a_saved_library_carries_digests_of_every_object(tmp_path):
     assert again.read_bytes() == path.read_bytes()                    # byte-identical
     assert np.array_equal(MotionLibrary.load(again)["horizontal_circle"].a,
                           MotionLibrary.load(LIBRARY)["horizontal_circle"].a)
+
+
+# -- checks before work, errors at their source ------------------------------------------------
+def _must_not_run(*_, **__):
+    raise AssertionError("the work started before the check")
+
+
+def test_a_sweep_folder_is_refused_before_a_run_replaces_it(schedule, tmp_path, monkeypatch):
+    from cpgtool.core.output_paths import claim_folder
+
+    folder = claim_folder(tmp_path / "sweep", "sweep")
+    (folder / "runs.csv").write_text("run\n0\n")
+    monkeypatch.setattr("cpgtool.runs.simulate_file.simulate", _must_not_run)
+    for args in (("simulate", "--schedule", schedule, "--out", folder),
+                 ("export", "c", LIBRARY, "--out", folder), ("demo", "--out", folder)):
+        line = one_error_line(invoke("--quiet", *args), folder)
+        assert "holds the results of cpgtool sweep" in line, line
+    assert (folder / "runs.csv").read_text() == "run\n0\n"
+
+
+def test_a_comparison_is_checked_before_its_first_run(schedule, tmp_path, monkeypatch):
+    monkeypatch.setattr("cpgtool.runs.comparison.simulate", _must_not_run)
+    monkeypatch.setattr("cpgtool.runs.simulate_file.simulate", _must_not_run)
+    for extra, field, what in (("[comparison]\nwindow = 5.0\n", "comparison", "biped gaits"),
+                               ("[comparison]\nwindow = 5.0\nspeed = 1\n", "comparison",
+                                "speed")):
+        path = schedule.with_name("c.toml")
+        path.write_text(schedule.read_text() + extra)
+        line = one_error_line(invoke("simulate", "--schedule", path, "--out",
+                                     tmp_path / "o"), path)
+        assert f"{field}" in line and what in line, line
+    biped = tmp_path / "b.toml"
+    biped.write_text((ROOT / "experiments" / "biped_as_vs_aos.toml").read_text()
+                     .replace("../libraries", str(ROOT / "libraries"))
+                     .replace("window = 10.0", "window = 100.0"))
+    line = one_error_line(invoke("simulate", "--schedule", biped, "--out", tmp_path / "o"),
+                          biped)
+    assert "comparison.window" in line and "duration 12 s" in line, line
+
+
+def test_a_sweep_point_with_bad_p_names_the_grid(schedule, tmp_path):
+    grid = tmp_path / "g.toml"
+    grid.write_text('runs = "grid"\n[parameters]\np = [-1.0]\n')
+    line = one_error_line(invoke("sweep", "--schedule", schedule, "--grid", grid, "--out",
+                                 tmp_path / "sw"), grid)
+    assert "parameters.p" in line and "grid point" in line, line
+    assert not (tmp_path / "sw").exists()
+
+
+def test_a_run_file_of_another_run_is_named_as_such(schedule, tmp_path):
+    other = schedule.with_name("other.toml")
+    other.write_text(schedule.read_text().replace("period = 10.0", "period = 12.0"))
+    a, b = tmp_path / "a", tmp_path / "b"
+    for s, out in ((schedule, a), (other, b)):
+        assert invoke("--quiet", "simulate", "--schedule", s, "--out", out).exit_code == 0
+    shutil.copy(b / "run.h5", a / "run.h5")
+    line = one_error_line(invoke("report", a), a / "run.h5")
+    assert f"was not made from {schedule}" in line, line
+
+
+def test_validate_reports_the_shortest_blend_of_every_blended_switch():
+    from cpgtool.core.blend_check import check_blend
+    from cpgtool.core.motion import Motion
+    from cpgtool.core.oscillator import Blend
+    from cpgtool.runs.schedule import Schedule
+    from cpgtool.runs.validate import validate
+
+    sched = Schedule.load(ROOT / "experiments" / "iiwa_rehab.toml")
+    lim = sched.library.limits
+    blends = validate(sched.library, sched).blends
+    assert len(blends) == 5 and blends["ok"].all()
+    for row in blends.itertuples():
+        seg, prev = sched.segments[row.segment], sched.segments[row.segment - 1]
+        source, period = (prev.motion, prev.period) if row.segment else (
+            Motion.constant("initial posture",
+                            lim.center + lim.half_range * np.tanh(sched.x0[:lim.n])), None)
+        assert 0 < row.shortest <= row.blend
+        at_floor = row.shortest / 1.25 < 0.01     # passes down to the search's floor
+        for tau, passes in ((row.shortest, True), (0.95 * row.shortest, False)):
+            if passes or not at_floor:
+                blend = Blend(source, period, seg.motion, seg.period, tau)
+                assert check_blend(blend, lim).ok(False) is passes, (row.segment, tau)
+    result = invoke("validate", LIBRARY, "--schedule", ROOT / "experiments" /
+                    "iiwa_rehab.toml")
+    assert result.exit_code == 0
+    assert "4.59" in result.stdout      # the README's "4.6 s is the shortest" is what it says
+
+
+def test_export_c_refuses_a_motion_unplayable_at_its_period(tmp_path):
+    from cpgtool.library.c_export import export_c
+
+    lib = MotionLibrary.load(LIBRARY)
+    slow = JointLimits(lib.lower, lib.upper, lib.velocity_limit * 0.3, lib.joint_names)
+    slow_lib = MotionLibrary(lib.name, lib.robot, slow, list(lib), recipe=lib.recipe,
+                             metadata=lib.metadata)
+    with pytest.raises(Exception) as err:
+        export_c(slow_lib, tmp_path / "c", library_path=Path("slow.h5"),
+                 progress=lambda m: None)
+    assert type(err.value).__name__ == "CpgtoolError"
+    assert err.value.file == "slow.h5" and err.value.field.startswith("motion "), err.value
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_finished_sweep_leaves_no_journal_and_is_not_computed_again(schedule, tmp_path,
+                                                                      monkeypatch):
+    grid = tmp_path / "g.toml"
+    grid.write_text('runs = "grid"\ndt = 0.01\n[parameters]\ngamma = [0.0, 10.0]\n')
+    out = tmp_path / "sw"
+    args = ("sweep", "--schedule", schedule, "--grid", grid, "--out", out, "--workers", "1")
+    assert invoke("--quiet", *args).exit_code == 0
+    assert not (out / "runs.partial.jsonl").exists() and leftovers(out) == []
+    first = (out / "runs.csv").read_bytes()
+    monkeypatch.setattr("cpgtool.runs.sweep.run_specs", _must_not_run)
+    result = invoke(*args)
+    assert result.exit_code == 0 and "2 already done, 0 to run" in result.stderr
+    assert (out / "runs.csv").read_bytes() == first
+    assert not (out / "runs.partial.jsonl").exists()

@@ -64,21 +64,32 @@ def test_results_do_not_depend_on_the_batch_they_ran_in(grid):
     assert together[2] == alone[0] | {"batch_columns": together[2]["batch_columns"]}
 
 
+def journal_lines(table: pd.DataFrame) -> list[str]:
+    """The rows of a finished sweep as the journal of an unfinished one holds them."""
+    return [json.dumps(r, sort_keys=True) for r in table.to_dict("records")]
+
+
+def interrupted(out, journal: str) -> None:
+    """``out`` as an interrupted sweep leaves it: ``journal`` and no table."""
+    (out / "runs.partial.jsonl").write_text(journal)
+    (out / "runs.parquet").unlink()
+    (out / "runs.csv").unlink()
+
+
 def test_sweep_resumes_without_recomputing(tmp_path, grid):
     out = tmp_path / "sweep"
     full = run_sweep(SCHEDULE, grid, out, workers=2)
     assert len(full) == 8 and (out / "runs.parquet").is_file()
     pd.testing.assert_frame_equal(pd.read_parquet(out / "runs.parquet"), full)
-    # an interruption after three runs (and half a line)
-    lines = (out / "runs.partial.jsonl").read_text().splitlines()
-    (out / "runs.partial.jsonl").write_text("\n".join(lines[:3]) + "\n" + lines[3][:40])
+    assert not (out / "runs.partial.jsonl").exists()     # finished: the journal is done
+    # an interruption after three runs (and half a line): the journal, no table yet
+    lines = journal_lines(full)
+    interrupted(out, "\n".join(lines[:3]) + "\n" + lines[3][:40])
     messages = []
     again = run_sweep(SCHEDULE, grid, out, workers=1, progress=messages.append)
     assert messages[0] == "8 runs, 3 already done, 5 to run"
     pd.testing.assert_frame_equal(again, full)
-    keys = [json.loads(x)["key"] for x in (out / "runs.partial.jsonl").read_text().splitlines()
-            if x.startswith("{") and x.endswith("}")]
-    assert len(set(keys)) == 8
+    assert len(set(pd.read_parquet(out / "runs.parquet")["key"])) == 8
     messages.clear()
     run_sweep(SCHEDULE, grid, out, workers=1, progress=messages.append)
     assert messages[0] == "8 runs, 8 already done, 0 to run"

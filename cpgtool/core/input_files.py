@@ -24,7 +24,9 @@ from cpgtool.core.errors import CpgtoolError
 MiB = 2**20
 #: Largest input read, per kind (bytes).
 SIZE_LIMITS = {"toml": 1 * MiB, "yaml": 1 * MiB, "json": 64 * MiB, "csv": 64 * MiB,
-               "urdf": 32 * MiB, "hdf5": 8 * 2**30}
+               "urdf": 32 * MiB, "hdf5": 8 * 2**30,
+               # a sweep's own journal and table: up to 2,000,000 runs of about 600 bytes
+               "jsonl": 4 * 2**30, "parquet": 4 * 2**30}
 #: Deepest nesting of tables and lists in a TOML or YAML file.
 MAX_NESTING = 32
 #: Most nodes a YAML file may describe, its aliases expanded (a "billion laughs" guard).

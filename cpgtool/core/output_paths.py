@@ -123,9 +123,11 @@ def read_marker(folder: Path) -> dict | None:
     return data
 
 
-def check_output_folder(path: str | os.PathLike) -> Path:
+def check_output_folder(path: str | os.PathLike, replacing: str | None = None) -> Path:
     """``path`` can receive a command's output folder (see the module docstring); raise a
-    located error otherwise."""
+    located error otherwise. ``replacing``: the command whose new set will replace the
+    folder whole (``staged_folder(..., replace="all")``); a folder of a sweep or
+    ``reproduce`` is then refused now, before any work, not when the set is installed."""
     path = _absolute(path)
     _check_parents(path)
     if _system(path) or _system(path.parent):
@@ -143,7 +145,17 @@ def check_output_folder(path: str | os.PathLike) -> Path:
         raise CpgtoolError(f"exists, holds {len(entries)} entries and was not made by "
                            "cpgtool: give a new or empty folder (or --force to write into it)",
                            file=str(path))
+    if replacing is not None and entries:
+        _refuse_claimed(path, read_marker(path), replacing)
     return path
+
+
+def _refuse_claimed(target: Path, marker: dict | None, command: str) -> None:
+    claimed = sorted(set((marker or {}).get("sets", {})) & CLAIMING_COMMANDS)
+    if claimed:
+        raise CpgtoolError(f"holds the results of cpgtool {', '.join(claimed)}, which a new "
+                           f"{command} set would replace whole: give another folder",
+                           file=str(target))
 
 
 def check_output_file(path: str | os.PathLike) -> Path:
@@ -222,7 +234,7 @@ def staged_folder(target: str | os.PathLike, command: str = "cpgtool", *,
     was."""
     if replace not in ("all", "own"):
         raise ValueError(replace)
-    target = check_output_folder(target)
+    target = check_output_folder(target, command if replace == "all" else None)
     with output_lock(target):
         try:
             stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-",
@@ -254,11 +266,8 @@ def _install(stage: Path, target: Path, command: str, replace: str) -> None:
     """Move a finished staging folder's set into ``target`` (see :func:`staged_folder`)."""
     files = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
     marker = read_marker(target) if target.exists() else None
-    claimed = sorted(set((marker or {}).get("sets", {})) & CLAIMING_COMMANDS)
-    if replace == "all" and claimed:
-        raise CpgtoolError(f"holds the results of cpgtool {', '.join(claimed)}, which a new "
-                           f"{command} set would replace whole: give another folder",
-                           file=str(target))
+    if replace == "all":              # checked up front too; the folder may have changed since
+        _refuse_claimed(target, marker, command)
     if not target.exists() or (marker is not None and replace == "all"):
         _write_marker(stage, {command: files})
         if not target.exists():

@@ -86,7 +86,7 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
              gains: Gains | None = None, library_path: Path | None = None,
              progress: Callable[[str], None] = print) -> list[Path]:
     """Write cpg.h, cpg.c, example.c and README.md into ``out`` (see the module docstring)."""
-    out = check_output_folder(out)
+    out = check_output_folder(out, "export-c")
     chosen = _motions(library, motions)
     limits = library.limits
     n = limits.n

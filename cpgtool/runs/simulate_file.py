@@ -19,7 +19,7 @@ def simulate_file(schedule_path: str | Path, out: str | Path,
     together into ``out`` (staged, then moved into place: see
     :func:`cpgtool.core.output_paths.staged_folder`). A run estimated longer than
     :data:`~cpgtool.runs.schedule.CONFIRM_SECONDS` needs ``confirmed`` (``--yes``)."""
-    out = check_output_folder(out)
+    out = check_output_folder(out, "simulate")
     schedule = Schedule.load(schedule_path)
     settings = (ComparisonSettings.for_schedule(schedule) if schedule.comparison is not None
                 else None)

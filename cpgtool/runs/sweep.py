@@ -14,10 +14,12 @@ Dask distributed cluster (``scheduler=ADDRESS``).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
 import os
+import shutil
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -26,14 +28,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpgtool.core.atomic_files import atomic_path
+from cpgtool.core.atomic_files import atomic_path, storage_error
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
 from cpgtool.core.initial_state import state_from_robot
-from cpgtool.core.input_files import read_text, read_toml
+from cpgtool.core.input_files import check_input_file, read_text, read_toml
 from cpgtool.core.oscillator import uses_relaxed_psi, variant_for
-from cpgtool.core.output_paths import check_output_folder, claim_folder, output_lock
+from cpgtool.core.output_paths import MARKER, check_output_folder, claim_folder, output_lock
 from cpgtool.core.tables import write_table
 from cpgtool.library.store import canonical_json
 from cpgtool.runs.convergence import time_to_converge
@@ -276,28 +278,72 @@ def run_sweep(schedule_path: str | Path, grid_path: str | Path, out: str | Path,
         check_scheduler(scheduler)
     out = check_output_folder(out)
     plan = plan_sweep(schedule_path, grid_path, confirmed=confirmed, workers=workers)
+    created = not os.path.lexists(out)
     with output_lock(out):
-        claim_folder(out, "sweep")
-        return _run_plan(plan, out, scheduler, workers, progress)
+        try:
+            claim_folder(out, "sweep")
+            return _run_plan(plan, out, scheduler, workers, progress)
+        except BaseException as err:
+            if created:                 # a folder of this sweep with no finished run in it
+                _remove_if_nothing_done(out)
+            located = storage_error(err, out) if isinstance(err, OSError) else None
+            if located is None:
+                raise
+            raise located from None
 
 
-def _resumed_rows(partial: Path, plan: SweepPlan) -> tuple[dict[str, dict], int]:
-    """The rows of ``runs.partial.jsonl`` that belong to this plan and are whole (a row cut by
-    an interruption, damaged, or of other inputs is dropped and its run computed again)."""
+def _remove_if_nothing_done(out: Path) -> None:
+    """Remove the folder this sweep made when it holds nothing but the marker and an empty
+    journal (a full disk or Ctrl-C before the first batch finished): nothing to resume."""
+    journal = out / "runs.partial.jsonl"
+    try:
+        names = set(os.listdir(out))
+        empty = not journal.exists() or journal.stat().st_size == 0
+    except OSError:
+        return
+    if empty and names <= {MARKER, f".{MARKER}.part", journal.name}:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def _finished_rows(out: Path) -> list[dict]:
+    """The rows of a finished sweep's ``runs.parquet`` (as the journal holds them), or none
+    where there is no readable one."""
+    path = out / "runs.parquet"
+    if not path.is_file():
+        return []
+    try:
+        check_input_file(path, "parquet")
+        table = pd.read_parquet(path)
+    except (CpgtoolError, OSError, ValueError, TypeError, KeyError):
+        return []
+    return [{k: (v.item() if isinstance(v, np.generic) else v) for k, v in row.items()}
+            for row in table.to_dict("records")]
+
+
+def _resumed_rows(out: Path, plan: SweepPlan) -> tuple[dict[str, dict], int]:
+    """The rows of an earlier sweep into ``out`` that belong to this plan and are whole: those
+    of its ``runs.parquet`` (a finished sweep) and of ``runs.partial.jsonl`` (an interrupted
+    one). A row cut by an interruption, damaged, or of other inputs is dropped and its run
+    computed again."""
     keys = {r["key"] for r in plan.specs}
     nseg = None
     done: dict[str, dict] = {}
     dropped = 0
+    partial = out / "runs.partial.jsonl"
     try:
-        lines = read_text(partial).splitlines()
+        lines = read_text(partial, "jsonl").splitlines() if partial.is_file() else []
     except CpgtoolError:
         lines = []
-    for line in lines:
-        try:
-            row = json.loads(line)
-        except (json.JSONDecodeError, RecursionError):
-            dropped += 1
-            continue
+    finished = _finished_rows(out)
+    for line in [*finished, *lines]:
+        if isinstance(line, dict):
+            row = line
+        else:
+            try:
+                row = json.loads(line)
+            except (json.JSONDecodeError, RecursionError):
+                dropped += 1
+                continue
         if not _whole_row(row, keys):
             dropped += 1
             continue
@@ -308,8 +354,10 @@ def _resumed_rows(partial: Path, plan: SweepPlan) -> tuple[dict[str, dict], int]
             dropped += 1
             continue
         done[row["key"]] = row
-    with atomic_path(partial) as tmp:
-        tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in done.values()))
+    if partial.is_file():
+        with atomic_path(partial) as tmp:
+            tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n"
+                                   for r in done.values()))
     return done, dropped
 
 
@@ -328,7 +376,7 @@ def _whole_row(row, keys: set[str]) -> bool:
 
 def _run_plan(plan: SweepPlan, out: Path, scheduler, workers, progress) -> pd.DataFrame:
     partial = out / "runs.partial.jsonl"
-    done, dropped = _resumed_rows(partial, plan) if partial.is_file() else ({}, 0)
+    done, dropped = _resumed_rows(out, plan)
     todo = [r for r in plan.specs if r["key"] not in done]
     if progress:
         progress(f"{len(plan.specs)} runs, {len(plan.specs) - len(todo)} already done, "
@@ -338,7 +386,7 @@ def _run_plan(plan: SweepPlan, out: Path, scheduler, workers, progress) -> pd.Da
     batches = _batches(todo, plan.settings.batch)
     total = len(todo)
     finished = 0
-    with open(partial, "a", encoding="utf-8") as log:
+    with open(partial, "a", encoding="utf-8") if todo else contextlib.nullcontext() as log:
         for rows in _execute(plan, batches, scheduler, workers):
             for row in rows:
                 log.write(json.dumps(row, sort_keys=True) + "\n")
@@ -356,6 +404,7 @@ def _run_plan(plan: SweepPlan, out: Path, scheduler, workers, progress) -> pd.Da
     with atomic_path(out / "runs.parquet") as tmp:
         table.to_parquet(tmp, index=False)
     write_table(table, out / "runs.csv")
+    partial.unlink(missing_ok=True)    # every row is in runs.parquet now: the journal is done
     return table
 
 
