@@ -153,7 +153,7 @@ def validate(
         check_output_file(csv)
     lib = MotionLibrary.load(library, check_previews=True)
     sched = Schedule.load(schedule, library=lib) if schedule else None
-    report = run_validation(lib, sched)
+    report = run_validation(lib, sched, progress=_progress(ctx))
     typer.echo(report.text())
     if csv:
         from cpgtool.core.tables import write_table

@@ -66,7 +66,7 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
         run_dir = out / name
         progress(f"[{name}] validating")
         sched = Schedule.load(schedule_path)
-        check = validate(sched.library, sched)
+        check = validate(sched.library, sched, progress)
         progress(f"[{name}] simulating")
         paths += simulate_file(schedule_path, run_dir, progress)
         write_text(run_dir / "validation.txt", check.text() + "\n")   # beside the new run

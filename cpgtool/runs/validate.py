@@ -3,6 +3,7 @@ condition (16) and assumption A3.2, as one table with a verdict per row."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -65,8 +66,11 @@ class ValidationReport:
                 "speed margin (deg/s)": np.degrees(b["speed_margin"]).map(
                     lambda v: f"{v:.2f}"),
                 "(16) margin": b["condition16_margin"].map(lambda v: f"{v:.4f}"),
-                "shortest (s)": b["shortest"].map(lambda v: "-" if np.isnan(v) else f"{v:.3g}"),
-                "verdict": b["verdict"]}).to_string(index=False))
+                "shortest (s)": b["shortest"].map(lambda v: "none" if np.isnan(v) else
+                                                  f"{v:.3g}"),
+                "verdict": b["verdict"]}).to_string(index=False)
+                + "\nshortest: the shortest blend whose target keeps the speed limit and "
+                  "condition (16) (a walker's balance is the report's ZMP check)")
         fails = self.failures()
         parts.append("all checks hold" if not fails else
                      f"{len(fails)} check(s) fail:\n  " + "\n  ".join(fails))
@@ -78,8 +82,11 @@ class ValidationReport:
 PREVIEW_TOLERANCE = 1e-9
 
 
-def validate(library: MotionLibrary, schedule: Schedule | None = None) -> ValidationReport:
-    """Every motion at its nominal period and at every period the schedule plays it."""
+def validate(library: MotionLibrary, schedule: Schedule | None = None,
+             progress: Callable[[str], None] | None = None) -> ValidationReport:
+    """Every motion at its nominal period and at every period the schedule plays it, and
+    every blended switch of the schedule with the shortest blend that works (``progress``
+    hears of each: the search takes seconds)."""
     periods: dict[str, set] = {m.name: {m.nominal_period} for m in library}
     relaxed = False
     gains_rows = []
@@ -123,12 +130,13 @@ def validate(library: MotionLibrary, schedule: Schedule | None = None) -> Valida
                              "condition16_phase": jc.condition16_phase,
                              "preview_error": preview,
                              "ok": not problems, "verdict": verdict})
-    blends = pd.DataFrame(_blend_rows(schedule, relaxed)) if schedule is not None else (
+    blends = pd.DataFrame(_blend_rows(schedule, relaxed, progress)) if schedule is not None else (
         pd.DataFrame())
     return ValidationReport(pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends)
 
 
-def _blend_rows(schedule: Schedule, relaxed: bool) -> list[dict]:
+def _blend_rows(schedule: Schedule, relaxed: bool,
+                progress: Callable[[str], None] | None = None) -> list[dict]:
     """The blended target of every blended switch over its whole window (entry shift 0; an
     aligned switch's shift is chosen from the state and checked again when integrating)."""
     lim = schedule.library.limits
@@ -142,6 +150,9 @@ def _blend_rows(schedule: Schedule, relaxed: bool) -> list[dict]:
             source, period = Motion.constant("initial posture", posture), None
         else:
             source, period = schedule.segments[i - 1].motion, schedule.segments[i - 1].period
+        if progress:
+            progress(f"checking the blend into segment {i} ({source.name} -> "
+                     f"{seg.motion.name}) and its shortest")
         blend = Blend(source, period, seg.motion, seg.period, seg.blend)
         rep = check_blend(blend, lim)
         ok = rep.ok(relaxed)
