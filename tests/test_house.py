@@ -182,10 +182,11 @@ def test_reproduce_from_a_regular_wheel_install(tmp_path):
 
 
 
-def _interrupt(args, cwd, ready: str, timeout: float = 600.0):
+def _interrupt(args, cwd, ready: str, timeout: float = 600.0, sig=None):
     """Start ``cpgtool ARGS``, wait until its progress (stderr) prints a line containing
     ``ready`` (the work has begun: no fixed sleep, so a loaded machine only makes it wait
-    longer), press Ctrl-C; (exit status, stderr, seconds from the Ctrl-C to the exit)."""
+    longer), press Ctrl-C (or send ``sig``); (exit status, stderr, seconds from the signal to
+    the exit)."""
     import signal
     import threading
     import time
@@ -207,7 +208,7 @@ def _interrupt(args, cwd, ready: str, timeout: float = 600.0):
     reader.start()
     assert seen.wait(timeout), f"no progress line with {ready!r} in {timeout:g} s"
     time.sleep(0.5)                      # inside the phase that printed it
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT if sig is None else sig)
     t0 = time.perf_counter()
     try:
         proc.wait(timeout=60)

@@ -417,3 +417,24 @@ def test_a_finished_sweep_leaves_no_journal_and_is_not_computed_again(schedule, 
     assert result.exit_code == 0 and "2 already done, 0 to run" in result.stderr
     assert (out / "runs.csv").read_bytes() == first
     assert not (out / "runs.partial.jsonl").exists()
+
+
+def test_a_killed_command_leaves_no_lock_and_nothing_of_its_output(schedule, tmp_path):
+    """SIGKILL (no clean-up possible) while the work runs: the locks and staging folders
+    exist only while a set is being written, so nothing is left of the command."""
+    from test_house import _interrupt
+
+    long = schedule.with_name("long.toml")
+    long.write_text(schedule.read_text().replace("duration = 12.0", "duration = 3000.0")
+                    .replace("sample_rate = 20.0", "sample_rate = 100.0"))
+    run = tmp_path / "run"
+    assert invoke("--quiet", "simulate", "--schedule", schedule, "--out", run).exit_code == 0
+    before = sorted(p.name for p in run.iterdir())
+    for args, ready in ((("simulate", "--schedule", long, "--out", tmp_path / "new"),
+                         "simulating"),
+                        (("closed-loop", run), "closed loop: ")):
+        code, err, _ = _interrupt(args, tmp_path, ready, sig=signal.SIGKILL)
+        assert code == -signal.SIGKILL, err
+        assert not (tmp_path / "new").exists()
+        assert leftovers(tmp_path) == [], args
+    assert sorted(p.name for p in run.iterdir()) == before
