@@ -190,7 +190,8 @@ def test_a_full_disk_is_one_line_naming_the_output_and_leaves_nothing(schedule, 
              (("validate", LIBRARY, "--csv", small_disk / "v.csv"), "v.csv"),
              (("closed-loop", short, "--out", small_disk / "cl"), "cl"),
              (("sweep", "--schedule", schedule, "--grid", grid, "--out", small_disk / "sw",
-               "--workers", "1"), "sw")]
+               "--workers", "1"), "sw"),
+             (("reproduce", "--out", small_disk / "rep", "--no-closed-loop"), "rep")]
     for args, name in cases:
         result = invoke("--quiet", *args)
         line = one_error_line(result, small_disk / name)

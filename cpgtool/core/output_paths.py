@@ -301,12 +301,20 @@ def claim_folder(path: str | os.PathLike, command: str) -> Path:
     time (a sweep, ``reproduce``'s results folder), marked as cpgtool's; checked like any
     output folder first."""
     path = check_output_folder(path)
-    path.mkdir(parents=True, exist_ok=True)
-    marker = read_marker(path)
-    sets = dict((marker or {}).get("sets", {}))
-    if command not in sets:
-        sets[command] = []
-        _write_marker(path, sets)
+    created = not os.path.lexists(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        marker = read_marker(path)
+        sets = dict((marker or {}).get("sets", {}))
+        if command not in sets:
+            sets[command] = []
+            _write_marker(path, sets)
+    except OSError as err:            # a full disk: no half-made folder stays
+        with contextlib.suppress(OSError):
+            (path / f".{MARKER}.part").unlink(missing_ok=True)
+            if created:
+                path.rmdir()
+        raise (storage_error(err, path) or err) from None
     return path
 
 
