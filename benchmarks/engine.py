@@ -12,15 +12,19 @@ after compilation.
 from __future__ import annotations
 
 import platform
+import sys
 import time
 import timeit
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from cpgtool import Integrator, OnlineCPG, state_from_robot
-from cpgtool.core.reference_numpy import bounded_rhs
-from cpgtool.engine.synthetic import IIWA_GAINS, IIWA_LIMITS, table2_like_segments
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))   # the test oracles
+from reference_numpy import bounded_rhs  # noqa: E402
+from synthetic import IIWA_GAINS, IIWA_LIMITS, table2_like_segments  # noqa: E402
 
 DURATION = 120.0
 

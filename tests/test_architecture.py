@@ -65,3 +65,17 @@ def test_no_import_cycle_between_modules():
             visit(module, [module])
     cycles = [c for c in cycles if "cpgtool" not in c]
     assert not cycles, f"import cycles: {cycles[:5]}"
+
+
+def test_the_kind_of_a_library_is_resolved_once_and_every_dispatch_covers_every_kind():
+    from cpgtool.library.store import LIBRARY_KINDS, MotionLibrary
+    from cpgtool.reports.report import FIGURE_SETS
+    from cpgtool.runs.closed_loop import KINDS
+
+    root = Path(__file__).resolve().parents[1] / "libraries"
+    iiwa, biped = (MotionLibrary.load(root / f"{n}.h5") for n in ("iiwa", "biped"))
+    assert iiwa.metadata["builder"] == "arm_circles" and iiwa.kind == "arm"   # the alias
+    assert biped.kind == "biped"
+    assert MotionLibrary("hand", "r", iiwa.limits, list(iiwa)).kind == "joints"
+    for table in (FIGURE_SETS, KINDS):
+        assert set(table) == set(LIBRARY_KINDS)

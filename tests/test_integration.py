@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from synthetic import IIWA_GAINS, IIWA_LIMITS
+from synthetic import table2_like_segments as iiwa_like_segments
 
 from cpgtool import (
     CpgtoolError,
@@ -15,8 +17,6 @@ from cpgtool import (
     integrate,
     state_from_robot,
 )
-from cpgtool.engine.synthetic import IIWA_GAINS, IIWA_LIMITS
-from cpgtool.engine.synthetic import table2_like_segments as iiwa_like_segments
 
 
 def test_rk4_at_1khz_agrees_with_cvodes_over_120s_on_iiwa_gains():

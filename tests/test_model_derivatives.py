@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from reference_numpy import bounded_rhs, lyapunov_rate
 from strategies import gains, limits, motions
 
 from cpgtool.core.oscillator import harmonics_bucket, oscillator_model
-from cpgtool.core.reference_numpy import bounded_rhs, lyapunov_rate
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -17,6 +17,7 @@ switches its caller decides in real time, holds its current :class:`Segment`.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -38,6 +39,9 @@ class Segment:
     #: enter a periodic motion at the phase of least Lyapunov value; into a posture, stop
     #: the previous motion where it passes closest to the posture
     align: bool = False
+    #: the kind of switch into this segment (a :class:`cpgtool.engine.switches.Switch`);
+    #: None: chosen from ``blend`` and ``align`` (:func:`cpgtool.engine.switches.switch_of`)
+    switch: object | None = None
 
     @property
     def played_period(self) -> float | None:
@@ -94,10 +98,6 @@ class ReferenceTimeline:
 
     def __iter__(self) -> Iterator[Segment]:
         return iter(self.segments)
-
-    @property
-    def switch_times(self) -> np.ndarray:
-        return self.starts[1:]
 
     def index_at(self, t) -> np.ndarray:
         """The active segment at each time of ``t`` (a switch time belongs to the new one);
@@ -165,7 +165,6 @@ class ReferenceTimeline:
 
     def with_periods_scaled(self, factor: float) -> ReferenceTimeline:
         """The same switches with every periodic motion played ``factor`` times slower."""
-        return ReferenceTimeline([Segment(s.start, s.motion, None if s.motion.is_constant else
-                                          s.motion.period(s.period) * factor, s.blend,
-                                          s.align)
-                                  for s in self.segments])
+        return ReferenceTimeline([dataclasses.replace(
+            s, period=None if s.motion.is_constant else s.motion.period(s.period) * factor)
+            for s in self.segments])

@@ -23,18 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cpgtool.core.blend_check import (
-    BlendCheck,
-    closest_angle,
-    require_blend_playable,
-    stopping_blend,
-)
+from cpgtool.core.blend_check import BlendCheck, require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import checked_state
 from cpgtool.core.limits import JointLimits
-from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, variant_for
 from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
 from cpgtool.engine.compiled_oscillator import (
@@ -43,6 +37,14 @@ from cpgtool.engine.compiled_oscillator import (
     compiled_oscillator,
 )
 from cpgtool.engine.guarded_stepper import GuardedStepper
+from cpgtool.engine.switches import (  # noqa: F401  (build_blend, lowest_lyapunov_phase: API)
+    Entry,
+    blend_into,
+    build_blend,
+    leave_blend,
+    lowest_lyapunov_phase,
+    switch_of,
+)
 
 
 @dataclass
@@ -63,11 +65,70 @@ class Trajectory:
     #: per blended switch: segment index, entry shift (rad) and the blend's check margins
     blends: list[dict] = field(default_factory=list)
 
-    def __getattr__(self, name):
-        outputs = self.__dict__.get("outputs", {})
-        if name in outputs:
-            return outputs[name]
-        raise AttributeError(name)
+    # the model's outputs (``OUTPUT_NAMES``), one row per sample: named, so tools see them
+    @property
+    def y(self) -> np.ndarray:
+        """Joint positions (rad)."""
+        return self.outputs["y"]
+
+    @property
+    def ydot(self) -> np.ndarray:
+        """Joint speeds (rad/s)."""
+        return self.outputs["ydot"]
+
+    @property
+    def yddot(self) -> np.ndarray:
+        """Joint accelerations (rad/s^2)."""
+        return self.outputs["yddot"]
+
+    @property
+    def e1(self) -> np.ndarray:
+        """s1 - g_p(phi): the position error in the oscillator's coordinates."""
+        return self.outputs["e1"]
+
+    @property
+    def e2(self) -> np.ndarray:
+        """s2 - psi: the speed error in the oscillator's coordinates."""
+        return self.outputs["e2"]
+
+    @property
+    def V(self) -> np.ndarray:
+        """The Lyapunov function V3 (one value per sample)."""
+        return self.outputs["V"]
+
+    @property
+    def W(self) -> np.ndarray:
+        """W of the phase dynamics (one value per sample)."""
+        return self.outputs["W"]
+
+    @property
+    def psi(self) -> np.ndarray:
+        return self.outputs["psi"]
+
+    @property
+    def phidot(self) -> np.ndarray:
+        """The phase rate (one value per sample)."""
+        return self.outputs["phidot"]
+
+    @property
+    def bound_distance(self) -> np.ndarray:
+        """Distance of y to the nearer bound per joint (rad)."""
+        return self.outputs["bound_distance"]
+
+    @property
+    def dV_dt(self) -> np.ndarray:
+        """dV3/dt along the flow (one value per sample)."""
+        return self.outputs["dV_dt"]
+
+    @property
+    def f(self) -> np.ndarray:
+        """The target f(phi) tracked (inside a blend, the blended one)."""
+        return self.outputs["f"]
+
+    @property
+    def fp(self) -> np.ndarray:
+        """df/dphi of the target tracked."""
+        return self.outputs["fp"]
 
     @property
     def n(self) -> int:
@@ -88,54 +149,6 @@ class Trajectory:
     @property
     def motion_names(self) -> list[str]:
         return [self.segments[i].motion.name for i in self.segment]
-
-
-#: Phases tried by :func:`lowest_lyapunov_phase`, over one period.
-ALIGNMENT_PHASES = 512
-
-
-def lowest_lyapunov_phase(engine: CompiledOscillator, p: np.ndarray, x: np.ndarray,
-                          period: float) -> float:
-    """Phase alignment: the phase (s, in [0, period)) at which the motion of the parameters
-    ``p`` should be entered from the state x = (s1, s2, .) so the oscillator is closest to
-    its orbit, measured by its own Lyapunov function V3 (e1, e2 against g_p and psi there):
-    V3 only decreases along the flow, so the smallest start bounds the whole transient. The
-    best of 512 phases, refined by a parabola through it and its neighbours."""
-    phis = np.arange(ALIGNMENT_PHASES) * period / ALIGNMENT_PHASES
-    X = np.tile(x, (phis.size, 1))
-    X[:, -1] = phis
-    V = engine.outputs(X, p)[:, engine.model.output_slices()["V"]][:, 0]
-    k = int(np.argmin(V))
-    lo, mid, hi = V[(k - 1) % phis.size], V[k], V[(k + 1) % phis.size]
-    curv = lo - 2 * mid + hi
-    shift = 0.5 * (lo - hi) / curv if curv > 0 else 0.0
-    return float((phis[k] + np.clip(shift, -1, 1) * period / ALIGNMENT_PHASES) % period)
-
-
-def build_blend(engine: CompiledOscillator, limits: JointLimits, gains: Gains, source: Motion,
-                source_period: float | None, target: Motion, target_period: float | None,
-                duration: float, align: bool, x: np.ndarray, field: str) -> Blend:
-    """The blend from ``source`` (tracked in state x) into ``target`` over ``duration`` s, not
-    yet checked; the one place the offline integrators and the online stepper build one.
-    Without ``align`` the target enters at the cycle fraction the source is at. With it: into
-    a posture, the source stops where it passes closest to it (:func:`stopping_blend`); from
-    a posture, the target enters where it passes closest to the posture (so from standing a
-    gait starts at mid-swing and no foot slides); between motions, at the phase of least
-    Lyapunov value (:func:`lowest_lyapunov_phase`)."""
-    phase_angle = source.angular_frequency(source_period) * x[2 * engine.model.n]
-    if align and target.is_constant and not source.is_constant:
-        return stopping_blend(source, source_period, target, duration, phase_angle, limits,
-                              field=field)
-    shift = 0.0
-    if align and not target.is_constant:
-        if source.is_constant:
-            angle = closest_angle(target, source.a0, limits)
-        else:
-            p = engine.model.layout.pack(target, target_period, limits, gains)
-            angle = target.angular_frequency(target_period) * lowest_lyapunov_phase(
-                engine, p, x, target.period(target_period))
-        shift = float(np.mod(angle - phase_angle, 2 * np.pi))
-    return Blend(source, source_period, target, target_period, duration, shift)
 
 
 def _add_counts(stats: dict, counts: dict) -> None:
@@ -179,37 +192,26 @@ class Integrator:
                                                      self.variant, True)
         return self._blend_engine
 
-    def aligned_state(self, timeline: ReferenceTimeline, i: int, x: np.ndarray) -> np.ndarray:
-        """At an instantaneous switch with ``align``: the state with its phase set to
-        :func:`lowest_lyapunov_phase` for segment i's motion (s1, s2 kept)."""
-        seg = timeline[i]
-        p = self.model.layout.pack(seg.motion, seg.period, self.limits, self.gains)
-        return np.r_[x[:-1], lowest_lyapunov_phase(self.engine, p, x, seg.played_period)]
-
-    def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray
-                   ) -> tuple[Blend, BlendCheck]:
-        """The blend into segment i from state x (at its start), checked (see
-        :func:`build_blend`): from the previous segment's motion, or for the first segment from
-        the posture the state is at. Returns the blend and its check."""
-        seg = timeline[i]
-        if i > 0:
-            source, source_period = timeline[i - 1].motion, timeline[i - 1].period
-        else:
-            y0 = self.engine.outputs(x[None, :], self.model.layout.pack(
-                seg.motion, seg.period, self.limits, self.gains))[0, :self.model.n]
-            source, source_period = Motion.constant("initial posture", y0), None
-        field = f"segment[{i}].blend"
-        blend = build_blend(self.engine, self.limits, self.gains, source, source_period,
-                            seg.motion, seg.period, seg.blend, seg.align, x, field)
-        report = require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
-                                        not self.model.bounded, field=field)
-        return blend, report
-
+    # -- the SwitchContext of cpgtool.engine.switches ---------------------------------------
     def parameters(self, segment: Segment, index: int = 0) -> np.ndarray:
+        """The plain model's parameters of a segment, its motion checked playable first."""
         if self.model.bounded:
             require_playable(segment.motion, self.limits, segment.period,
                              relaxed=uses_relaxed_psi(self.variant), field=f"segment[{index}]")
         return self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
+
+    def blend_parameters(self, blend: Blend) -> np.ndarray:
+        return self.blend_engine.model.layout.pack_blend(blend, self.limits, self.gains)
+
+    def check_blend(self, blend: Blend, field: str) -> BlendCheck:
+        return require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
+                                      not self.model.bounded, field=field)
+
+    def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray
+                   ) -> tuple[Blend, BlendCheck]:
+        """The blend into segment i from state x (at its start), checked
+        (:func:`cpgtool.engine.switches.blend_into`)."""
+        return blend_into(self, timeline, i, x)
 
     def run(self, segments: ReferenceTimeline | Sequence[Segment], x0, t_grid, *,
             method: str = "cvodes", rtol: float = 1e-10, atol: float = 1e-10,
@@ -240,22 +242,19 @@ class Integrator:
         t = float(t_grid[0])
         for piece in timeline.pieces(t_grid):
             i, idx, stop_times = piece.index, piece.rows, piece.stop_times
-            engine, p, state = self.engine, params[i], x
             seg = segs[i]
-            if (not piece.blend and seg.blend == 0 and seg.align and i > 0
-                    and t == seg.start and not seg.motion.is_constant):
-                state = self.aligned_state(timeline, i, x)
-            if piece.blend:
-                if t > seg.start:
-                    raise CpgtoolError(f"the output grid starts at {t:.9g} s, inside the "
-                                       f"blend from {seg.start:g} s: start it at or before "
-                                       "the blend", field=f"segment[{i}].blend")
-                blend, report = self.blend_into(timeline, i, x)
-                engine = self.blend_engine
-                p = engine.model.layout.pack_blend(blend, self.limits, self.gains)
-                state = np.r_[x[:-1], blend.entry_phase(x[-1]), 0.0]
-                blends.append({"segment": i, "shift_rad": blend.shift,
-                               "shape_window": list(blend.shape_window), **report.__dict__})
+            if piece.blend and t > seg.start:
+                raise CpgtoolError(f"the output grid starts at {t:.9g} s, inside the "
+                                   f"blend from {seg.start:g} s: start it at or before "
+                                   "the blend", field=f"segment[{i}].blend")
+            if piece.blend or t == seg.start:         # a switch: its kind says how
+                entry = switch_of(seg, i).enter(self, timeline, i, x)
+                if entry.record is not None:
+                    blends.append(entry.record)
+            else:                     # inside the segment: after its blend, or the grid's start
+                entry = Entry(params[i], x)
+            engine = self.blend_engine if entry.blended else self.engine
+            p, state = entry.parameters, entry.state
             if budget is not None:
                 budget.check(t)
             try:
@@ -274,9 +273,9 @@ class Integrator:
                                    field=f"segment[{i}]")
             if idx.size:
                 res[idx] = engine.outputs(xs[:idx.size], p)
-            if piece.blend:
+            if entry.blended:
                 sigma[idx] = xs[:idx.size, -1]
-                xs = xs[:, :-1]          # leave the blend on the new motion's phase
+                xs = leave_blend(xs)     # leave the blend on the new motion's phase
             X[idx] = xs[:idx.size]
             x, t = xs[-1], float(stop_times[-1])
         traj = Trajectory(t_grid, X, seg_of, segs, self.limits, self.gains, self.variant,

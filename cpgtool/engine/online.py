@@ -42,7 +42,7 @@ from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, v
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
-from cpgtool.engine.integrator import build_blend
+from cpgtool.engine.switches import Switch, switch_of
 
 _INF = math.inf
 
@@ -64,6 +64,8 @@ class OnlineCPG:
             state = state_from_robot(y0, ydot0, limits, phi0, clip_margin=clip_margin)
         self._stepper.set_state(checked_state(state, limits.n, field="state"))
         self.t = 0.0
+        self.segment: Segment | None = None
+        self._timeline: list[Segment] = []
         self.switch(motion, period)
 
     def _build(self):
@@ -108,13 +110,15 @@ class OnlineCPG:
             self._checked.add(key)
 
     def switch(self, motion: Motion, period: float | None = None, *, blend: float = 0.0,
-               align: bool = False) -> None:
+               align: bool = False, kind: Switch | None = None) -> None:
         """Track ``motion`` played with ``period`` from the next step on: at once (``blend``
         0, the paper's switch) or blended in over ``blend`` seconds. With ``align`` a
         periodic motion enters at the phase of least Lyapunov value from the state, and a
         blend into a posture stops the current motion where it passes closest to it; else
-        the motion enters at the cycle fraction the current one is at. A switch inside a
-        running blend starts from that blend's target motion (so it is C1, not C2)."""
+        the motion enters at the cycle fraction the current one is at. ``kind`` plays another
+        kind of switch (:mod:`cpgtool.engine.switches`), as the offline integrators would.
+        A switch inside a running blend starts from that blend's target motion (so it is C1,
+        not C2)."""
         if not (0.0 <= blend < _INF):
             raise CpgtoolError(f"blend must be >= 0 s and finite, got {blend!r}", field="blend")
         self._check_motion(motion, period)
@@ -127,21 +131,41 @@ class OnlineCPG:
             # a switch inside a blend starts from the blend's target motion, not from the
             # blended target it had reached: that switch is C1 (like blend 0), not C2
             self._finish_blend()
-        if blend > 0 and hasattr(self, "motion"):
-            x = self._stepper.x
-            b = build_blend(self._engine, self.limits, self.gains, self.motion, self.period,
-                            motion, period, float(blend), align, x, "blend")
-            self._check_blend(b)
-            layout = self._blend_stepper.engine.model.layout
-            self._blend_stepper.set_parameters(layout.pack_blend(b, self.limits, self.gains))
-            self._blend_stepper.set_state(np.r_[x[:-1], b.entry_phase(x[-1]), 0.0])
-            self._blend_end = self.t + blend
-        self._params = self._engine.model.layout.pack(motion, period, self.limits, self.gains)
+        first = self.segment is None        # the first motion: nothing to blend from
+        segment = Segment(self.t, motion, period, 0.0 if first else float(blend), align, kind)
+        #: what is tracked now and before: the two segments a switch looks at
+        self._timeline = [segment] if first else [self._timeline[-1], segment]
+        i = len(self._timeline) - 1
+        entry = switch_of(segment, i).enter(self, self._timeline, i, self._stepper.x)
+        if entry.blended:
+            self._blend_stepper.set_parameters(entry.parameters)
+            self._blend_stepper.set_state(entry.state)
+            self._blend_end = self.t + segment.blend
+            self._params = self.parameters(segment, i)      # the target's, after the blend
+        else:
+            self._params = entry.parameters
+            self._stepper.set_state(entry.state)
         self._stepper.set_parameters(self._params)
         #: what is tracked now: a segment from the time of this switch
-        self.segment = Segment(self.t, motion, period, float(blend) if hasattr(self, "motion")
-                               else 0.0, align)
+        self.segment = segment
         self.motion, self.period = motion, motion.period(period)
+
+    # -- the SwitchContext of cpgtool.engine.switches (checks cached for real time) ---------
+    @property
+    def engine(self):
+        return self._engine
+
+    def parameters(self, segment: Segment, index: int) -> np.ndarray:
+        self._check_motion(segment.motion, segment.period)
+        return self._engine.model.layout.pack(segment.motion, segment.period, self.limits,
+                                              self.gains)
+
+    def blend_parameters(self, blend: Blend) -> np.ndarray:
+        layout = self._blend_stepper.engine.model.layout
+        return layout.pack_blend(blend, self.limits, self.gains)
+
+    def check_blend(self, blend: Blend, field: str) -> None:
+        self._check_blend(blend)
 
     def _finish_blend(self) -> None:
         """Hand the blended state (s1, s2, phi) over to the plain stepper of the target."""

@@ -10,14 +10,14 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
 from cpgtool.core.input_files import read_toml
 from cpgtool.core.output_paths import check_output_file, output_lock
-from cpgtool.library.store import MotionLibrary
+from cpgtool.library.store import BUILDER_KINDS, MotionLibrary
 
 
 def _builders() -> dict[str, Callable]:
+    """The builder of each kind of library (:data:`~cpgtool.library.store.BUILDER_KINDS`)."""
     from cpgtool.library.arm_paths import build_arm_path_library
     from cpgtool.library.biped_gait_library import build_biped_gait_library
-    return {"arm_paths": build_arm_path_library, "arm_circles": build_arm_path_library,
-            "biped_gaits": build_biped_gait_library}
+    return {"arm": build_arm_path_library, "biped": build_biped_gait_library}
 
 
 def build_library(recipe_path: str | Path, progress: Callable[[str], None] = print, *,
@@ -27,19 +27,19 @@ def build_library(recipe_path: str | Path, progress: Callable[[str], None] = pri
     table, text = read_toml(recipe_path)
     recipe = Fields(table, recipe_path)
     builder = recipe.subtable("library").string("builder")
-    builders = _builders()
-    if builder not in builders:
-        raise recipe.error(f"unknown builder {builder!r} (known: {', '.join(builders)})",
+    if builder not in BUILDER_KINDS:
+        raise recipe.error(f"unknown builder {builder!r} (known: {', '.join(BUILDER_KINDS)})",
                            "library.builder")
+    kind = BUILDER_KINDS[builder]
     if limits is not None:
-        if builder not in ("arm_paths", "arm_circles"):
+        if kind != "arm":
             raise CpgtoolError(f"a {builder} recipe takes no joint limits file",
                                field="--limits")
         joints = table.setdefault("joints", {})
         if not isinstance(joints, dict):
             raise recipe.error("expected a table", "joints")
         joints["limits_file"] = os.path.abspath(limits)
-    return builders[builder](recipe, text, progress)
+    return _builders()[kind](recipe, text, progress)
 
 
 def build_library_file(recipe_path: str | Path, out: str | Path,

@@ -77,6 +77,13 @@ def _jsonable(v):
     raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
 
+#: The kind of library each builder makes (recipes' ``library.builder``; ``arm_circles`` is the
+#: older name of ``arm_paths``): what reports, closed loops and exports dispatch on. A library
+#: made another way (in Python, without a builder) is of kind ``"joints"``.
+BUILDER_KINDS = {"arm_paths": "arm", "arm_circles": "arm", "biped_gaits": "biped"}
+LIBRARY_KINDS = ("arm", "biped", "joints")
+
+
 class MotionLibrary:
     """A set of motions for one robot's joints, with their bounds and speed limits."""
 
@@ -95,6 +102,8 @@ class MotionLibrary:
             self._motions[m.name] = m
         self.description, self.recipe = description, recipe
         self.metadata = dict(metadata or {})
+        #: arm, biped or joints (:data:`BUILDER_KINDS`): the one key of every dispatch
+        self.kind: str = BUILDER_KINDS.get(self.metadata.get("builder"), "joints")
         #: per motion, the largest difference (rad, rad/s, rad/s^2) between the preview samples
         #: stored in the file and the coefficients evaluated again (filled by :meth:`load`)
         self.preview_error: dict[str, float] = {}

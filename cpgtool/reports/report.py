@@ -31,7 +31,7 @@ def report_result(result: SimulationResult, out: str | Path,
     paths = [write_table(result.summary(), out / "summary.csv")]
     progress("figure: condition (16) region")
     paths += condition16_figure(lib, out / "fig03_condition16", scheduled_periods(result))
-    figure_set = FIGURE_SETS.get(lib.metadata.get("builder"), joint_figures)
+    figure_set = FIGURE_SETS[lib.kind]
     return paths + figure_set(result, out, progress)
 
 
@@ -49,9 +49,8 @@ def arm_task_figures(result: SimulationResult, out: Path, progress) -> list[Path
     return paths + task_frame_figure(result, out / "fig08_flange_path", frame)
 
 
-#: the figure set of a library, keyed by the builder its metadata records
-FIGURE_SETS = {"arm_paths": arm_task_figures, "arm_circles": arm_task_figures,
-               "biped_gaits": biped_figures}
+#: the figure set of each kind of library (MotionLibrary.kind)
+FIGURE_SETS = {"arm": arm_task_figures, "biped": biped_figures, "joints": joint_figures}
 
 
 def report(run_dir: str | Path, out: str | Path | None = None,

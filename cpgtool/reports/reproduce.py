@@ -76,7 +76,7 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
     for smooth, segment in SWITCHING_FIGURES:
         progress(f"[{smooth}] switching figure: instantaneous and blended")
         a, b = load_result(out / f"{smooth}_instant"), load_result(out / smooth)
-        walking = b.schedule.library.metadata.get("builder") == "biped_gaits"
+        walking = b.schedule.library.kind == "biped"
         paths += switching_figure(a, b, segment, out / smooth / "fig_switching", walking)
     if closed_loop:
         rows = []

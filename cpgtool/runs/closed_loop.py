@@ -32,8 +32,7 @@ from cpgtool.runs.simulation import load_result
 
 #: the closed loop of a library, keyed by the builder its metadata records (any other: an arm
 #: whose library joints are its URDF joints)
-KINDS = {"arm_paths": closed_loop_arm, "arm_circles": closed_loop_arm,
-         "biped_gaits": closed_loop_walker}
+KINDS = {"arm": closed_loop_arm, "biped": closed_loop_walker, "joints": closed_loop_arm}
 
 
 def prepare(run_dir: str | Path, engine: str | None = None):
@@ -42,7 +41,7 @@ def prepare(run_dir: str | Path, engine: str | None = None):
     settings = result.schedule.plant
     if engine is not None and engine != settings.engine:
         raise CpgtoolError(f"unknown plant {engine!r} (known: mujoco)", field="--plant")
-    module = KINDS.get(result.schedule.library.metadata.get("builder"), closed_loop_arm)
+    module = KINDS[result.schedule.library.kind]
     try:
         return module, module.setup(result, settings)
     except CpgtoolError as err:

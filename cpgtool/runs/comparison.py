@@ -52,7 +52,7 @@ class ComparisonSettings:
         window inside the run."""
         file = None if schedule.path is None else str(schedule.path)
         settings = cls.from_table(schedule.comparison or {}, file)
-        if schedule.library.metadata.get("builder") != "biped_gaits":
+        if schedule.library.kind != "biped":
             raise CpgtoolError("the AS/AOS effort comparison needs a library of biped gaits "
                                f"(the schedule's library is {schedule.library.name!r})",
                                file=file, field="comparison")
@@ -68,7 +68,7 @@ def torque_norm(result: SimulationResult) -> np.ndarray:
     from cpgtool.robots.biped_model import biped_model
     from cpgtool.runs.walking_view import walking_view
 
-    if result.schedule.library.metadata.get("builder") != "biped_gaits":
+    if result.schedule.library.kind != "biped":
         raise CpgtoolError("the AS/AOS effort comparison needs a library of biped gaits",
                            field="comparison")
     view = walking_view(result)

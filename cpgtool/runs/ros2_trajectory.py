@@ -50,7 +50,7 @@ def urdf_joint_samples(result: SimulationResult) -> JointSamples:
     """The run's output in the robot's URDF joints (see the module docstring)."""
     lib = result.schedule.library
     tr = result.trajectory
-    if lib.metadata.get("builder") == "biped_gaits":
+    if lib.kind == "biped":
         bm = biped_model()
         view = walking_view(result)
         qp, vp, ap = bm.pinocchio_trajectory(tr.y, tr.ydot, tr.yddot, view.stance,

@@ -8,13 +8,13 @@ import json
 
 import numpy as np
 
-from cpgtool.core.conditions import require_playable
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
-from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.oscillator import harmonics_bucket, variant_for
 from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.engine.batch import BatchIntegrator
 from cpgtool.engine.integrator import Integrator
+from cpgtool.engine.switches import leave_blend, switch_of
 from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
 
@@ -34,30 +34,6 @@ def gain_cells(spec: dict) -> dict:
              for k in ("B", "K", "D", "gamma")}
     cells["p"] = np.nan if spec["p"] is None else spec["p"]
     return cells
-
-
-class SegmentParameters:
-    """The packed parameter columns of every run for each segment, built (and the segment's
-    motion checked playable at each run's period) the first time the segment is needed."""
-
-    def __init__(self, layout, sched: Schedule, specs: list[dict], gains: list[Gains],
-                 columns: int, relaxed: bool):
-        self._layout, self._limits = layout, sched.library.limits
-        self._timelines = [scaled_timeline(sched, r["period_scale"]) for r in specs]
-        self._gains, self._columns, self._relaxed = gains, columns, relaxed
-        self._cache: dict[int, np.ndarray] = {}
-
-    def __getitem__(self, i: int) -> np.ndarray:
-        if i not in self._cache:
-            packed = []
-            for g, timeline in zip(self._gains, self._timelines, strict=True):
-                seg = timeline[i]
-                require_playable(seg.motion, self._limits, seg.period, self._relaxed,
-                                 f"segment[{i}]")
-                packed.append(self._layout.pack(seg.motion, seg.period, self._limits, g))
-            packed += [packed[-1]] * (self._columns - len(packed))   # padding columns
-            self._cache[i] = np.array(packed)
-        return self._cache[i]
 
 
 class BatchMetrics:
@@ -81,88 +57,93 @@ class BatchMetrics:
         self.error[k] = np.abs(o[:, sl["y"]] - o[:, sl["f"]]).max(axis=1)
 
 
-class BlendWindows:
-    """The blend windows of a batch: the blended model over the same columns, each run's
-    blend built as the single-run integrator builds it (from its own state, gains and
-    periods: :meth:`cpgtool.engine.integrator.Integrator.blend_into`)."""
+class Columns:
+    """The runs of a batch as the switches see them: each column's own gains (an
+    :class:`~cpgtool.engine.integrator.Integrator`, the switch context of a single run) and
+    its own timeline (its periods scaled); padding columns repeat the last run."""
 
-    def __init__(self, sched: Schedule, specs, gains, settings, plain: BatchIntegrator):
-        lim = sched.library.limits
-        self._plain, self._dt, self._runs = plain, settings.dt, len(specs)
-        self._limits, self._gains = lim, gains
+    def __init__(self, sched: Schedule, specs: list[dict], gains: list[Gains], columns: int):
+        lim, h = sched.library.limits, sched.library.max_harmonics
+        self._runs = len(specs)
+        self._contexts = [Integrator(lim, g, h) for g in gains]
         self._timelines = [scaled_timeline(sched, r["period_scale"]) for r in specs]
-        self._single = [Integrator(lim, g, sched.library.max_harmonics) for g in gains]
-        n, h, variant = plain.model.n, plain.model.harmonics, plain.model.variant
-        self._batch = BatchIntegrator(n, h, variant, plain.columns, plain.steps, blended=True)
+        self._columns = columns
+        self._plain: dict[int, np.ndarray] = {}
 
-    def enter(self, i: int, X: np.ndarray) -> np.ndarray:
-        """Start segment i's blend from the plain states X (columns, 2n+1); outputs there."""
-        layout = self._batch.model.layout
-        Xb, P = [], []
-        for c in range(X.shape[0]):
-            r = min(c, self._runs - 1)                   # padding columns repeat the last run
-            blend, _ = self._single[r].blend_into(self._timelines[r], i, X[c])
-            P.append(layout.pack_blend(blend, self._limits, self._gains[r]))
-            Xb.append(np.r_[X[c, :-1], blend.entry_phase(X[c, -1]), 0.0])
-        self._batch.set_state(np.array(Xb))
-        self._batch.set_parameters(np.array(P))
-        return np.asarray(self._batch.model.outputs(np.array(Xb).T, np.array(P).T)).T
+    def _run(self, c: int) -> int:
+        return min(c, self._runs - 1)
 
-    def advance(self) -> np.ndarray:
-        return self._batch.advance(self._dt)
+    def enter(self, i: int, X: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+        """Every column's entry into segment i from the states X (columns, 2n+1): whether it
+        runs on the blended model, the parameters (columns, .) and the states."""
+        entries = []
+        for c in range(self._columns):
+            r = self._run(c)
+            timeline = self._timelines[r]
+            entries.append(switch_of(timeline[i], i).enter(self._contexts[r], timeline, i,
+                                                           X[c]))
+        return (entries[0].blended, np.array([e.parameters for e in entries]),
+                np.array([e.state for e in entries]))
 
-    def leave(self) -> np.ndarray:
-        """The plain states (s1, s2, phi) the blend hands over."""
-        return self._batch.state[:, :-1]
+    def parameters(self, i: int) -> np.ndarray:
+        """Every column's plain parameters of segment i (after its blend window)."""
+        if i not in self._plain:
+            self._plain[i] = np.array([
+                self._contexts[self._run(c)].parameters(self._timelines[self._run(c)][i], i)
+                for c in range(self._columns)])
+        return self._plain[i]
 
 
 def run_batch(schedule_path: str, settings, specs: list[dict]) -> list[dict]:
     """Integrate one batch of runs (same variant) and return a metrics row per run."""
-    sched = Schedule.load(schedule_path)
+    return run_schedule_batch(Schedule.load(schedule_path), settings, specs)
+
+
+def run_schedule_batch(sched: Schedule, settings, specs: list[dict]) -> list[dict]:
+    """:func:`run_batch` on a loaded schedule."""
     lim = sched.library.limits
     gains = [spec_gains(r, lim.n) for r in specs]
     variant = variant_for(gains[0])
     steps = int(round(1.0 / (sched.sample_rate * settings.dt)))
-    integ = BatchIntegrator(lim.n, harmonics_bucket(sched.library.max_harmonics), variant,
-                            settings.batch, steps)
-    params = SegmentParameters(integ.model.layout, sched, specs, gains, settings.batch,
-                               uses_relaxed_psi(variant))
+    h = harmonics_bucket(sched.library.max_harmonics)
+    plain = BatchIntegrator(lim.n, h, variant, settings.batch, steps)
+    timeline = ReferenceTimeline(sched.segments)
+    blended = (BatchIntegrator(lim.n, h, variant, settings.batch, steps, blended=True)
+               if timeline.blended else None)
+    cols = Columns(sched, specs, gains, settings.batch)
     x0 = [state_from_robot(r["y0"], r["ydot0"], lim) if "y0" in r else sched.x0
           for r in specs]
-    integ.set_state(np.array(x0 + [x0[-1]] * (settings.batch - len(specs))))
+    X0 = np.array(x0 + [x0[-1]] * (settings.batch - len(specs)))
     t = sched.times
-    timeline = ReferenceTimeline(sched.segments)
     seg_of = timeline.index_at(t)
-    metrics = BatchMetrics(integ.model.output_slices(), lim.velocity, len(specs), t.size)
-    outputs = integ.model.outputs
-    blends = BlendWindows(sched, specs, gains, settings, integ) if timeline.blended else None
+    metrics = BatchMetrics(plain.model.output_slices(), lim.velocity, len(specs), t.size)
     in_blend = timeline.in_blend(t)
-    if in_blend[0]:
-        out = blends.enter(0, integ.state)
-    else:
-        out = np.asarray(outputs(integ.state.T, params[0].T)).T
+
+    def enter(i: int, X: np.ndarray) -> tuple[BatchIntegrator, np.ndarray]:
+        """Switch every column into segment i (the kinds of cpgtool.engine.switches); the
+        integrator that runs it and the outputs at the switch."""
+        is_blend, P, states = cols.enter(i, X)
+        active = blended if is_blend else plain
+        active.set_state(states)
+        active.set_parameters(P)
+        return active, np.asarray(active.model.outputs(states.T, P.T)).T
+
+    active, out = enter(0, X0)
     metrics.observe(0, out)
-    integ.set_parameters(params[0])
-    current = 0
     for k in range(1, t.size):
         i, j = int(seg_of[k - 1]), int(seg_of[k])
-        if in_blend[k - 1]:
-            out = blends.advance()
-            if not (in_blend[k] and j == i):
-                # the blend ends on this sample (its end, or a switch): hand its state over
-                integ.set_state(blends.leave())
-                current = -1                 # the plain parameters are set at the next step
-        else:
-            if i != current:
-                integ.set_parameters(params[i])
-                current = i
-            out = integ.advance(settings.dt)
+        out = active.advance(settings.dt)
+        if active is blended and not (in_blend[k] and j == i):
+            # the blend ends on this sample (its end, or a switch): hand its state over
+            plain.set_state(leave_blend(blended.state))
+            plain.set_parameters(cols.parameters(i))
+            active = plain
         if j != i:
             # a sample on a switch belongs to the new segment: evaluate it with its motion
-            out = (blends.enter(j, integ.state) if in_blend[k] else
-                   np.asarray(outputs(integ.state.T, params[j].T)).T)
+            active, out = enter(j, active.state)
         metrics.observe(k, out)
-    phi_minus_t = integ.state[:len(specs), -1] - t[-1]
+    final = leave_blend(active.state) if active is blended else active.state
+    phi_minus_t = final[:len(specs), -1] - t[-1]
     rows = []
     for c, r in enumerate(specs):
         row = {"run": r["run"], "key": r["key"], **gain_cells(r),

@@ -1,0 +1,130 @@
+"""One description of a switch, played by every integrator (issue 28): a kind of switch
+defined once, here, in a few lines, is seen by CVODES and RK4 (``Integrator.run``), by the
+batched sweep integrator and by the online stepper, and they agree on it."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cpgtool.core.gains import Gains
+from cpgtool.core.initial_state import state_from_robot
+from cpgtool.core.reference_timeline import Segment
+from cpgtool.engine.integrator import Integrator
+from cpgtool.engine.online import OnlineCPG
+from cpgtool.engine.switches import Switch, switch_of
+from cpgtool.library.store import MotionLibrary
+from cpgtool.runs.schedule import Schedule
+from cpgtool.runs.sweep import SweepSettings
+from cpgtool.runs.sweep_batch import run_schedule_batch
+
+ROOT = Path(__file__).resolve().parents[1]
+LIB = MotionLibrary.load(ROOT / "libraries" / "iiwa.h5")
+GAINS = Gains(15.0, 10.0, 25.0, 0.0)     # AS: phidot = 1, the phase a clean witness
+SWITCH = 4.0
+
+
+class PhaseReset(Switch):
+    """The dummy kind: at the switch the phase restarts at ``phase`` (what a CPG's phase
+    resetting does on a sensory event such as a touchdown); the rest as the paper's switch."""
+
+    def __init__(self, phase: float):
+        self.phase = phase
+
+    def enter(self, ctx, timeline, i, x):
+        entry = super().enter(ctx, timeline, i, x)
+        return dataclasses.replace(entry, state=np.r_[entry.state[:-1], self.phase])
+
+
+def _segments(kind) -> list[Segment]:
+    return [Segment(0.0, LIB["horizontal_circle"], 10.0),
+            Segment(SWITCH, LIB["vertical_circle"], 10.0, switch=kind)]
+
+
+def _x0() -> np.ndarray:
+    lim = LIB.limits
+    y0 = LIB["horizontal_circle"].evaluate([0.0], 10.0)[0][0]
+    return state_from_robot(y0, np.zeros(lim.n), lim, 0.0)
+
+
+T = np.round(np.arange(0, 6.0 + 1e-9, 0.01), 10)
+
+
+@pytest.fixture(scope="module")
+def offline():
+    integ = Integrator(LIB.limits, GAINS, LIB.max_harmonics)
+    return {(method, reset): integ.run(_segments(PhaseReset(0.0) if reset else None), _x0(),
+                                       T, method=method, dt=1e-3)
+            for method in ("cvodes", "rk4") for reset in (False, True)}
+
+
+def test_the_kind_is_chosen_once_from_the_segment():
+    seg = _segments(PhaseReset(0.0))[1]
+    assert isinstance(switch_of(seg, 1), PhaseReset)
+    assert type(switch_of(dataclasses.replace(seg, switch=None), 1)) is Switch
+
+
+@pytest.mark.parametrize("method", ["cvodes", "rk4"])
+def test_cvodes_and_rk4_play_the_new_kind(offline, method):
+    plain, reset = offline[(method, False)], offline[(method, True)]
+    before = T < SWITCH
+    np.testing.assert_array_equal(plain.phi[before], reset.phi[before])
+    after = (T >= SWITCH) & (T <= SWITCH + 0.5)
+    # the phase restarts at 0 at the switch and runs on at about 1 s/s
+    assert abs(reset.phi[T == SWITCH][0]) < 1e-12
+    np.testing.assert_allclose(reset.phi[after], T[after] - SWITCH, atol=0.05)
+    np.testing.assert_allclose(plain.phi[after], T[after], atol=0.05)
+
+
+def test_cvodes_and_rk4_agree_through_the_new_kind(offline):
+    np.testing.assert_allclose(offline[("rk4", True)].y, offline[("cvodes", True)].y,
+                               atol=1e-6)
+
+
+def test_the_online_stepper_plays_the_new_kind(offline):
+    lim = LIB.limits
+    cpg = OnlineCPG(lim, GAINS, LIB["horizontal_circle"], 10.0, state=_x0())
+    steps_before = int(round(SWITCH / 1e-3))
+    for _ in range(steps_before):
+        cpg.step(1e-3)
+    cpg.switch(LIB["vertical_circle"], 10.0, kind=PhaseReset(0.0))
+    assert cpg.phi == 0.0
+    for _ in range(2000):
+        y, _ = cpg.step(1e-3)
+    rk4 = offline[("rk4", True)]
+    k = int(np.flatnonzero(np.isclose(T, SWITCH + 2.0))[0])
+    np.testing.assert_allclose(y, rk4.y[k], atol=1e-9)
+    assert abs(cpg.phi - rk4.phi[k]) < 1e-9
+
+
+def test_the_batched_sweep_plays_the_new_kind(offline):
+    sched = Schedule.load(ROOT / "experiments" / "iiwa_rehab_instant.toml")
+    rows = {}
+    for reset in (False, True):
+        s = dataclasses.replace(sched, segments=_segments(PhaseReset(0.0) if reset else None),
+                                x0=_x0(), duration=6.0, sample_rate=100.0)
+        spec = {**GAINS.to_dict(), "period_scale": 1.0, "run": 0, "key": "k"}
+        rows[reset] = run_schedule_batch(s, SweepSettings(batch=2, dt=1e-3), [spec])[0]
+    for reset in (False, True):
+        rk4 = offline[("rk4", reset)]
+        assert abs(rows[reset]["final_phi_minus_t"] - (rk4.phi[-1] - T[-1])) < 1e-9
+    assert rows[True]["final_phi_minus_t"] - rows[False]["final_phi_minus_t"] == \
+        pytest.approx(-SWITCH, abs=0.1)
+
+
+def test_every_model_output_is_a_named_attribute_of_a_trajectory(offline):
+    """No ``__getattr__``: each of the model's outputs is a property tools and readers see."""
+    import inspect
+
+    from cpgtool.core.oscillator import OUTPUT_NAMES
+    from cpgtool.engine.integrator import Trajectory
+
+    members = dict(inspect.getmembers(Trajectory))
+    traj = offline[("cvodes", False)]
+    for name in OUTPUT_NAMES:
+        assert isinstance(members.get(name), property), name
+        assert getattr(traj, name) is traj.outputs[name]
+    assert "__getattr__" not in Trajectory.__dict__
