@@ -20,7 +20,7 @@ import numpy as np
 
 from cpgtool.core.gains import Gains
 from cpgtool.engine.online import OnlineCPG
-from cpgtool.library.c_export import export_c
+from cpgtool.export.c_export import export_c
 from cpgtool.library.store import MotionLibrary
 
 LIBRARY = Path(__file__).resolve().parents[1] / "libraries" / "iiwa.h5"

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.runs.closed_loop import prepare
+from cpgtool.closed_loop.run import prepare
 from cpgtool.runs.simulate_file import simulate_file
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -90,7 +90,7 @@ def ours(setup) -> tuple[float, np.ndarray]:
 def end_to_end(run: Path) -> float:
     """What ``cpgtool closed-loop --no-switches`` computes, without writing: read the run,
     build the reference, plant and controller, simulate, evaluate."""
-    from cpgtool.runs.closed_loop import closed_loop
+    from cpgtool.closed_loop.run import closed_loop
 
     t0 = time.perf_counter()
     closed_loop(run)

@@ -235,7 +235,7 @@ def export_ros2_cmd(
     and accelerations per point), one message or one per chunk.
 
     Example: cpgtool export ros2 results/iiwa_rehab --out iiwa_rehab.yaml --chunk 1.0"""
-    from cpgtool.runs.ros2_trajectory import export_ros2
+    from cpgtool.export.ros2_trajectory import export_ros2
 
     _say(ctx, f"wrote {export_ros2(run, out, chunk)}")
 
@@ -255,7 +255,7 @@ def export_c_cmd(
 
     Example: cpgtool export c libraries/iiwa.h5 --out cpg_iiwa --motion horizontal_circle"""
     from cpgtool.core.output_paths import check_output_folder
-    from cpgtool.library.c_export import export_c
+    from cpgtool.export.c_export import export_c
     from cpgtool.library.store import MotionLibrary
     from cpgtool.runs.schedule import Schedule
 

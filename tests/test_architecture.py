@@ -68,9 +68,9 @@ def test_no_import_cycle_between_modules():
 
 
 def test_the_kind_of_a_library_is_resolved_once_and_every_dispatch_covers_every_kind():
+    from cpgtool.closed_loop.run import KINDS
     from cpgtool.library.store import LIBRARY_KINDS, MotionLibrary
     from cpgtool.reports.report import FIGURE_SETS
-    from cpgtool.runs.closed_loop import KINDS
 
     root = Path(__file__).resolve().parents[1] / "libraries"
     iiwa, biped = (MotionLibrary.load(root / f"{n}.h5") for n in ("iiwa", "biped"))
@@ -79,3 +79,17 @@ def test_the_kind_of_a_library_is_resolved_once_and_every_dispatch_covers_every_
     assert MotionLibrary("hand", "r", iiwa.limits, list(iiwa)).kind == "joints"
     for table in (FIGURE_SETS, KINDS):
         assert set(table) == set(LIBRARY_KINDS)
+
+
+def test_the_readme_layout_table_names_every_module_and_only_modules():
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    rows = [line for line in (root / "README.md").read_text().splitlines()
+            if line.startswith("| `cpgtool/") and "/` |" in line.split("|")[1] + "|"]
+    assert len(rows) >= 10
+    for row in rows:
+        folder = root / re.search(r"`(cpgtool/[a-z_]+)/`", row).group(1)
+        named = set(re.findall(r"`([a-z_0-9]+)`", row.split("|")[2]))
+        present = {p.stem for p in folder.glob("*.py") if p.stem != "__init__"}
+        assert named == present, (folder.name, sorted(named - present), sorted(present - named))

@@ -14,6 +14,8 @@ import pytest
 from cli_runner import invoke
 from schedules import BIPED_GAINS, schedule_text, simulated, write_schedule
 
+from cpgtool.closed_loop.run import closed_loop, prepare
+from cpgtool.closed_loop.walker import FallCheck, FloorCheck
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.arm_control import ComputedTorque
 from cpgtool.plant.mujoco_model import fixed_base_plant, planar_walker_plant
@@ -22,8 +24,6 @@ from cpgtool.plant.rollout import run_plant
 from cpgtool.plant.walker_control import WalkerController
 from cpgtool.robots.biped_model import GEOMETRY, biped_model
 from cpgtool.robots.shipped import urdf_path
-from cpgtool.runs.closed_loop import closed_loop, prepare
-from cpgtool.runs.closed_loop_walker import FallCheck, FloorCheck
 from cpgtool.runs.schedule import Schedule
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -63,7 +63,7 @@ def hostile_library(names=HOSTILE_NAMES, joints=('A"1', "A\\2*/")) -> MotionLibr
 # -- names --------------------------------------------------------------------------------------
 @pytest.mark.skipif(CC is None, reason="no C compiler")
 def test_hostile_names_compile_and_never_reach_the_c_unescaped(tmp_path):
-    from cpgtool.library.c_export import export_c
+    from cpgtool.export.c_export import export_c
 
     lib = hostile_library()
     out = tmp_path / "c"
@@ -115,7 +115,7 @@ def test_c_string_literal_is_the_utf8_bytes_of_the_name():
 
 
 def test_ros2_yaml_keeps_hostile_joint_names_strings():
-    from cpgtool.runs.ros2_trajectory import JointSamples, trajectory_yaml
+    from cpgtool.export.ros2_trajectory import JointSamples, trajectory_yaml
 
     names = ("yes", "no", "j: 2", "#3", 'a"b', "~", "null", "1e3", "[x]", "é", "x\\y")
     t = np.linspace(0, 1, 3)

@@ -390,7 +390,7 @@ def test_validate_reports_the_shortest_blend_of_every_blended_switch():
 
 
 def test_export_c_refuses_a_motion_unplayable_at_its_period(tmp_path):
-    from cpgtool.library.c_export import export_c
+    from cpgtool.export.c_export import export_c
 
     lib = MotionLibrary.load(LIBRARY)
     slow = JointLimits(lib.lower, lib.upper, lib.velocity_limit * 0.3, lib.joint_names)

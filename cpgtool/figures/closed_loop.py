@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.closed_loop.result import ClosedLoopResult
 from cpgtool.figures.style import new_figure, save_figure, scale_bar
 from cpgtool.robots.biped_model import GEOMETRY, biped_model
-from cpgtool.runs.closed_loop_result import ClosedLoopResult
 
 #: at most this many points per line (the 1 kHz record is thinned evenly for drawing)
 MAX_POINTS = 6000

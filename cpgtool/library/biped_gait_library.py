@@ -7,13 +7,9 @@ import dataclasses
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.names import name_key
 from cpgtool.library.biped_gaits import (
-    LOWER,
-    SPEED_LIMIT,
-    UPPER,
     GaitDesign,
     acceptance_failures,
     design_gait,
@@ -22,15 +18,14 @@ from cpgtool.library.biped_gaits import (
 )
 from cpgtool.library.solver_budget import SolverBudget
 from cpgtool.library.store import MotionLibrary
-from cpgtool.robots.biped_model import GEOMETRY, JOINT_NAMES, biped_model
+from cpgtool.robots.biped_model import (
+    GEOMETRY,
+    biped_limits,
+    biped_model,
+)
 
 DESIGN_FIELDS = {f.name: f for f in dataclasses.fields(GaitDesign)
                  if f.name not in ("name", "step_length", "step_time", "extra")}
-
-
-def biped_limits() -> JointLimits:
-    """The paper's bounds of [theta1..theta5, theta0] and the 180 deg/s speed limit."""
-    return JointLimits(LOWER, UPPER, np.full(6, SPEED_LIMIT), JOINT_NAMES)
 
 
 #: The robot this builder designs for, and the default budget of one gait's IPOPT solve.

@@ -36,14 +36,10 @@ import numpy as np
 
 from cpgtool.core.motion import Motion
 from cpgtool.library.solver_progress import with_progress
-from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_model
+from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, LOWER, SPEED_LIMIT, UPPER, biped_model
 
 DEG = np.pi / 180
-LOWER = np.radians([0, 0, 90, 180, 0, 60])
-UPPER = np.radians([180, 180, 270, 360, 180, 120])
-SPEED_LIMIT = np.radians(180.0)
-KNEE_FLEXION = (5 * DEG, 100 * DEG)      # the spec's range
-KNEE_FLEXION_NLP = (5.5 * DEG, 99.5 * DEG)  # imposed on the samples, inside it
+KNEE_FLEXION_NLP = (5.5 * DEG, 99.5 * DEG)  # imposed on the samples, inside KNEE_FLEXION
 
 
 def mirror(q: np.ndarray) -> np.ndarray:

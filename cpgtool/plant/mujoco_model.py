@@ -27,6 +27,7 @@ import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.native_output import native_output_caught
+from cpgtool.robots.kinematics import planar_root
 from cpgtool.robots.shipped import urdf_model
 
 
@@ -211,19 +212,6 @@ def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float
     limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
                             np.broadcast_to(kd, len(joints)))
     return _compiled(spec, urdf, joints, limits, frames, feet, root)
-
-
-def planar_root(model: pin.Model) -> tuple[str, ...]:
-    """The root chain: joints from the world while they move massless links, and the first
-    joint that moves a body with mass (x, z, pitch for a planar walker)."""
-    root = []
-    for j in range(1, model.njoints):
-        root.append(model.names[j])
-        if model.inertias[j].mass > 0:
-            break
-    if len(root) < 2:
-        raise ValueError("the URDF has no massless planar root chain")
-    return tuple(root)
 
 
 def _child_link(model: pin.Model, joint: str) -> str:

@@ -6,11 +6,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from cpgtool.closed_loop.result import ClosedLoopResult
+from cpgtool.closed_loop.run import closed_loop, prepare, switch_survival
 from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
 from cpgtool.core.tables import write_table
 from cpgtool.figures.closed_loop import closed_loop_figures
-from cpgtool.runs.closed_loop import closed_loop, prepare, switch_survival
-from cpgtool.runs.closed_loop_result import ClosedLoopResult
 
 
 def closed_loop_report(run_dir: str | Path, out: str | Path | None = None, *,

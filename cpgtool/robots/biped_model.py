@@ -21,11 +21,18 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.core.limits import JointLimits
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import load_model
 
 JOINT_NAMES = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta0")
 GRAVITY = 9.81
+#: the paper's bounds of [theta1..theta5, theta0] (rad) and its speed limit (rad/s)
+LOWER = np.radians([0, 0, 90, 180, 0, 60])
+UPPER = np.radians([180, 180, 270, 360, 180, 120])
+SPEED_LIMIT = np.radians(180.0)
+#: the knee's flexion range (rad), the spec's
+KNEE_FLEXION = (np.radians(5.0), np.radians(100.0))
 
 
 @dataclass(frozen=True)
@@ -292,3 +299,8 @@ def _row(x0):
 @functools.lru_cache(maxsize=1)
 def biped_model() -> BipedModel:
     return BipedModel()
+
+
+def biped_limits() -> JointLimits:
+    """The paper's bounds of [theta1..theta5, theta0] and the 180 deg/s speed limit."""
+    return JointLimits(LOWER, UPPER, np.full(6, SPEED_LIMIT), JOINT_NAMES)

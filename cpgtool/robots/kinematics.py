@@ -100,3 +100,16 @@ class CasadiKinematics:
         fk = ca.Function("frame_placement", [q], [p, R], ["q"], ["p", "R"])
         jac = ca.Function("frame_jacobian", [q], [self.jacobian(q, frame)], ["q"], ["J"])
         return fk, jac
+
+
+def planar_root(model: pin.Model) -> tuple[str, ...]:
+    """The root chain: joints from the world while they move massless links, and the first
+    joint that moves a body with mass (x, z, pitch for a planar walker)."""
+    root = []
+    for j in range(1, model.njoints):
+        root.append(model.names[j])
+        if model.inertias[j].mass > 0:
+            break
+    if len(root) < 2:
+        raise ValueError("the URDF has no massless planar root chain")
+    return tuple(root)

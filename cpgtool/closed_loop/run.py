@@ -24,10 +24,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from cpgtool.closed_loop import arm as closed_loop_arm
+from cpgtool.closed_loop import walker as closed_loop_walker
+from cpgtool.closed_loop.result import ClosedLoopResult
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.rollout import run_plant
-from cpgtool.runs import closed_loop_arm, closed_loop_walker
-from cpgtool.runs.closed_loop_result import ClosedLoopResult
 from cpgtool.runs.simulation import load_result
 
 #: the closed loop of a library, keyed by the builder its metadata records (any other: an arm

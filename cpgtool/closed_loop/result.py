@@ -1,6 +1,6 @@
 """What a closed-loop run produces, and the pieces every robot kind shares: the run
 resampled onto the controller's clock, the segment and switch windows of the summary, and
-the verdict line (see :mod:`cpgtool.runs.closed_loop`)."""
+the verdict line (see :mod:`cpgtool.closed_loop.run`)."""
 
 from __future__ import annotations
 

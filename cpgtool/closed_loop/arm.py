@@ -9,6 +9,13 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from cpgtool.closed_loop.result import (
+    Actuation,
+    ClosedLoopResult,
+    ControllerClock,
+    verdict_line,
+    windows_of,
+)
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.arm_control import ComputedTorque
 from cpgtool.plant.mujoco_model import Plant, fixed_base_plant
@@ -17,13 +24,6 @@ from cpgtool.plant.servo_gains import ServoGains
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import urdf_path
-from cpgtool.runs.closed_loop_result import (
-    Actuation,
-    ClosedLoopResult,
-    ControllerClock,
-    verdict_line,
-    windows_of,
-)
 from cpgtool.runs.simulation import SimulationResult
 
 KIND = "arm"

@@ -26,8 +26,8 @@ from cpgtool.core.atomic_files import write_text
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.names import yaml_string
 from cpgtool.core.output_paths import check_output_file
-from cpgtool.plant.mujoco_model import planar_root
 from cpgtool.robots.biped_model import biped_model
+from cpgtool.robots.kinematics import planar_root
 from cpgtool.runs.simulation import SimulationResult, load_result
 from cpgtool.runs.walking_view import walking_view
 

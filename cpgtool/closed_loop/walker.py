@@ -19,22 +19,22 @@ import mujoco
 import numpy as np
 import pandas as pd
 
-from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_root, planar_walker_plant
-from cpgtool.plant.reference import JointReference
-from cpgtool.plant.rollout import Rollout
-from cpgtool.plant.servo_gains import ServoGains
-from cpgtool.plant.settings import PlantSettings
-from cpgtool.plant.walker_control import TorsoGains, WalkerController, load_shares
-from cpgtool.robots.biped_model import biped_model
-from cpgtool.robots.kinematics import CasadiKinematics
-from cpgtool.robots.shipped import urdf_path
-from cpgtool.runs.closed_loop_result import (
+from cpgtool.closed_loop.result import (
     Actuation,
     ClosedLoopResult,
     ControllerClock,
     verdict_line,
     windows_of,
 )
+from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_walker_plant
+from cpgtool.plant.reference import JointReference
+from cpgtool.plant.rollout import Rollout
+from cpgtool.plant.servo_gains import ServoGains
+from cpgtool.plant.settings import PlantSettings
+from cpgtool.plant.walker_control import TorsoGains, WalkerController, load_shares
+from cpgtool.robots.biped_model import biped_model
+from cpgtool.robots.kinematics import CasadiKinematics, planar_root
+from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.simulation import SimulationResult
 from cpgtool.runs.walking_view import WalkingView, view_of, walking_view
 
