@@ -163,6 +163,7 @@ def test_reproduce_from_a_regular_wheel_install(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     assert "cpgtool/data/experiments/iiwa_rehab.toml" in names
     assert "cpgtool/data/libraries/biped.h5" in names
+    assert "cpgtool/export/c_runtime/cpg_runtime.c" in names     # the C runtime, as files
     site = tmp_path / "site"
     proc = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q",
                            "--target", str(site), str(wheel)], capture_output=True, text=True)

@@ -1,0 +1,247 @@
+
+/* ---- stepping and switching (cpgtool.engine.online.OnlineCPG in C) ---- */
+#define CPG_PI 3.14159265358979323846
+
+typedef int (*cpg_fn)(const double **, double **, long long int *, double *, int);
+
+static double cpg_w[CPG_W_SIZE];
+static long long int cpg_iw[CPG_IW_SIZE];
+
+static int cpg_call(cpg_fn f, const double **arg, double **res)
+{
+    return f(arg, res, cpg_iw, cpg_w, 0);
+}
+
+int cpg_motion_count(void) { return CPG_MOTIONS; }
+
+const char *cpg_motion_name(int motion)
+{
+    return (motion >= 0 && motion < CPG_MOTIONS) ? cpg_names[motion] : NULL;
+}
+
+int cpg_motion_index(const char *name)
+{
+    int i;
+    for (i = 0; i < CPG_MOTIONS; ++i)
+        if (strcmp(name, cpg_names[i]) == 0) return i;
+    return -1;
+}
+
+double cpg_nominal_period(int motion)
+{
+    return (motion >= 0 && motion < CPG_MOTIONS) ? cpg_periods[motion] : 0.0;
+}
+
+static double cpg_played_period(int motion, double period)
+{
+    if (cpg_periods[motion] == 0.0) return 0.0;             /* a posture */
+    return period > 0.0 ? period : cpg_periods[motion];
+}
+
+static double cpg_omega(double period) { return period > 0.0 ? 2.0 * CPG_PI / period : 0.0; }
+
+/* the motion's series, its rate and tempo into p at the offsets of a (plain) layout */
+static void cpg_pack(double *p, int a0, int a, int b, int motion)
+{
+    const int nh = CPG_JOINTS * CPG_HARMONICS;
+    memcpy(p + a0, cpg_a0 + motion * CPG_JOINTS, sizeof(double) * CPG_JOINTS);
+    if (nh > 0) {
+        memcpy(p + a, cpg_a + motion * nh, sizeof(double) * nh);
+        memcpy(p + b, cpg_b + motion * nh, sizeof(double) * nh);
+    }
+}
+
+static void cpg_rhs(cpg_fn f, const double *x, const double *p, double *xdot)
+{
+    const double *arg[2];
+    double *res[1];
+    arg[0] = x; arg[1] = p; res[0] = xdot;
+    cpg_call(f, arg, res);
+}
+
+/* one guarded interval of length dt from z = (x, rhs(x)): RK4, else RODAS3 substeps */
+static int cpg_advance(cpg_t *c, int blended, double dt, double *y, double *ydot)
+{
+    const int nx = blended ? CPG_NXB : CPG_NX;
+    double *z = blended ? c->zb : c->z;
+    const double *p = blended ? c->pb : c->p;
+    cpg_fn step = blended ? cpg_blend_step : cpg_plain_step;
+    cpg_fn rodas3 = blended ? cpg_blend_rodas3 : cpg_plain_rodas3;
+    cpg_fn rhs = blended ? cpg_blend_rhs : cpg_plain_rhs;
+    double z_next[2 * CPG_NXB], x[CPG_NXB], x_next[CPG_NXB], err, h, done;
+    const double *arg[3];
+    double *res[4];
+    int attempts = 0, last;
+    arg[0] = z; arg[1] = p; arg[2] = &dt;
+    res[0] = z_next; res[1] = y; res[2] = ydot; res[3] = &err;
+    cpg_call(step, arg, res);
+    if (err <= 1.0) {                       /* false for NaN too */
+        memcpy(z, z_next, sizeof(double) * 2 * nx);
+        return CPG_OK;
+    }
+    c->rk4_rejected += 1;
+    memcpy(x, z, sizeof(double) * nx);
+    done = 0.0;
+    h = blended ? c->hb : c->h;
+    h = h < dt ? h : dt;
+    for (;;) {
+        last = h >= (dt - done) * (1.0 - 1e-12);
+        if (last) h = dt - done;
+        arg[0] = x; arg[2] = &h;
+        res[0] = x_next;
+        cpg_call(rodas3, arg, res);
+        if (++attempts > CPG_MAX_SUBSTEPS) return CPG_NO_STEP;
+        if (err <= 1.0) {
+            memcpy(x, x_next, sizeof(double) * nx);
+            c->substeps += 1;
+            if (blended) c->hb = h; else c->h = h;
+            if (last) break;
+            done += h;
+            h *= fmin(5.0, 0.9 / cbrt(fmax(err, 1e-10)));
+        } else {
+            h *= fmax(0.1, 0.9 / cbrt(err));
+            if (!(h >= dt * CPG_SMALLEST_SUBSTEP)) return CPG_NO_STEP;
+        }
+    }
+    memcpy(z, x, sizeof(double) * nx);
+    cpg_rhs(rhs, z, p, z + nx);
+    return CPG_OK;
+}
+
+static void cpg_outputs(cpg_fn out, const double *x, const double *p, double *y, double *ydot)
+{
+    const double *arg[2];
+    double *res[2];
+    arg[0] = x; arg[1] = p; res[0] = y; res[1] = ydot;
+    cpg_call(out, arg, res);
+}
+
+static void cpg_finish_blend(cpg_t *c)
+{
+    memcpy(c->z, c->zb, sizeof(double) * CPG_NX);          /* s1, s2, phi */
+    cpg_rhs(cpg_plain_rhs, c->z, c->p, c->z + CPG_NX);
+    c->in_blend = 0;
+}
+
+static int cpg_start(cpg_t *c, int motion, double period, const double *y,
+                     const double *ydot, double phi)
+{
+    int j;
+    memset(c, 0, sizeof(*c));
+    c->h = c->hb = INFINITY;
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        double r = (y[j] - cpg_center[j]) / cpg_half_range[j];
+        double rv = ydot[j] / cpg_velocity[j];
+        if (!(fabs(r) < 1.0) || !(fabs(rv) < 1.0)) return CPG_OUTSIDE;
+        c->z[j] = atanh(r);
+        c->z[CPG_JOINTS + j] = atanh(rv);
+    }
+    c->z[2 * CPG_JOINTS] = phi;
+    memcpy(c->p, cpg_p_template, sizeof(cpg_p_template));
+    memcpy(c->pb, cpg_pb_template, sizeof(cpg_pb_template));
+    c->motion = motion;
+    return cpg_switch(c, motion, period, 0.0);
+}
+
+int cpg_init_state(cpg_t *cpg, int motion, double period, const double *y,
+                   const double *ydot, double phi)
+{
+    if (!cpg || motion < 0 || motion >= CPG_MOTIONS || !isfinite(phi)) return CPG_BAD_ARGUMENT;
+    return cpg_start(cpg, motion, period, y, ydot, phi);
+}
+
+int cpg_init(cpg_t *cpg, int motion, double period, double phi0)
+{
+    double y[CPG_JOINTS], ydot[CPG_JOINTS];
+    double w;
+    int j, k;
+    if (!cpg || motion < 0 || motion >= CPG_MOTIONS || !isfinite(phi0)) return CPG_BAD_ARGUMENT;
+    w = cpg_omega(cpg_played_period(motion, period));
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        y[j] = cpg_a0[motion * CPG_JOINTS + j];
+        ydot[j] = 0.0;
+        for (k = 0; k < CPG_HARMONICS && w > 0.0; ++k) {
+            const int i = motion * CPG_JOINTS * CPG_HARMONICS + k * CPG_JOINTS + j;
+            y[j] += cpg_a[i] * cos((k + 1) * w * phi0) + cpg_b[i] * sin((k + 1) * w * phi0);
+        }
+    }
+    return cpg_start(cpg, motion, period, y, ydot, phi0);
+}
+
+int cpg_switch(cpg_t *c, int motion, double period, double blend)
+{
+    double w_src, w_tgt, w_ref, played;
+    if (!c || motion < 0 || motion >= CPG_MOTIONS || !(blend >= 0.0) || !isfinite(blend)
+        || !isfinite(period))
+        return CPG_BAD_ARGUMENT;
+    played = cpg_played_period(motion, period);
+    if (c->in_blend) cpg_finish_blend(c);
+    if (blend > 0.0) {
+        w_src = cpg_omega(c->period);
+        w_tgt = cpg_omega(played);
+        w_ref = w_tgt > 0.0 ? w_tgt : (w_src > 0.0 ? w_src : 1.0);
+        cpg_pack(c->pb, CPG_PB_A0, CPG_PB_A, CPG_PB_B, c->motion);
+        cpg_pack(c->pb, CPG_PB_A0_TO, CPG_PB_A_TO, CPG_PB_B_TO, motion);
+        c->pb[CPG_PB_W] = w_ref;
+        c->pb[CPG_PB_W_FROM] = w_src;
+        c->pb[CPG_PB_W_TO] = w_tgt;
+        c->pb[CPG_PB_INV_TAU] = 1.0 / blend;
+        if (fabs(w_src - w_tgt) <= 1e-12 * fabs(w_tgt)) {
+            c->pb[CPG_PB_SHAPE_START] = 0.0; c->pb[CPG_PB_SHAPE_END] = 1.0;
+        } else if (w_src > w_tgt) {
+            c->pb[CPG_PB_SHAPE_START] = 0.5; c->pb[CPG_PB_SHAPE_END] = 1.0;
+        } else {
+            c->pb[CPG_PB_SHAPE_START] = 0.0; c->pb[CPG_PB_SHAPE_END] = 0.5;
+        }
+        memcpy(c->zb, c->z, sizeof(double) * (CPG_NX - 1));
+        c->zb[CPG_NX - 1] = w_src * c->z[CPG_NX - 1] / w_ref;    /* entry phase */
+        c->zb[CPG_NX] = 0.0;                                     /* sigma */
+        cpg_rhs(cpg_blend_rhs, c->zb, c->pb, c->zb + CPG_NXB);
+        c->blend_end = c->t + blend;
+        c->in_blend = 1;
+    }
+    cpg_pack(c->p, CPG_P_A0, CPG_P_A, CPG_P_B, motion);
+    c->p[CPG_P_W] = cpg_omega(played);
+    cpg_rhs(cpg_plain_rhs, c->z, c->p, c->z + CPG_NX);
+    c->motion = motion;
+    c->period = played;
+    return CPG_OK;
+}
+
+static void cpg_acceleration(const double *z, int nx, double *yddot)
+{
+    int j;
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        const double th = tanh(z[CPG_JOINTS + j]);
+        yddot[j] = cpg_velocity[j] * (1.0 - th * th) * z[nx + CPG_JOINTS + j];
+    }
+}
+
+int cpg_step(cpg_t *c, double dt, double *y, double *ydot, double *yddot)
+{
+    const double *zk;
+    int nx = CPG_NX, status = CPG_OK;
+    if (!c || !(dt > 0.0) || !isfinite(dt)) return CPG_BAD_ARGUMENT;
+    zk = c->z;
+    if (!c->in_blend) {
+        status = cpg_advance(c, 0, dt, y, ydot);
+    } else {
+        const double left = c->blend_end - c->t;
+        if (dt < left * (1.0 - 1e-12)) {
+            status = cpg_advance(c, 1, dt, y, ydot);
+            zk = c->zb;
+            nx = CPG_NXB;
+        } else {
+            const double rest = dt - (left > 0.0 ? left : 0.0);
+            if (left > 0.0) status = cpg_advance(c, 1, left, y, ydot);
+            if (status != CPG_OK) return status;
+            cpg_finish_blend(c);
+            if (rest > dt * 1e-12) status = cpg_advance(c, 0, rest, y, ydot);
+            else cpg_outputs(cpg_plain_out, c->z, c->p, y, ydot);
+        }
+    }
+    if (status != CPG_OK) return status;
+    c->t += dt;
+    if (yddot) cpg_acceleration(zk, nx, yddot);
+    return CPG_OK;
+}
