@@ -77,16 +77,28 @@ def main():
         export_c(lib, out, progress=lambda s: None)
         (out / "bench.c").write_text(DRIVER)
         t0 = time.perf_counter()
-        subprocess.run([cc, "-std=c99", "-O2", "bench.c", "cpg.c", "-lm", "-o", "bench"],
-                       cwd=out, check=True)
+        subprocess.run(
+            [cc, "-std=c99", "-O2", "bench.c", "cpg.c", "-lm", "-o", "bench"], cwd=out, check=True
+        )
         compile_s = time.perf_counter() - t0
-        for mode, label, n, extra in ((0, "circle", 2_000_000, []),
-                                      (1, "inside a blend", 1_000_000, []),
-                                      (2, "1e-9 rad inside a bound (2 s)", 2000,
-                                       [repr(float(v)) for v in y_edge])):
-            c_ns = np.median([float(subprocess.run(
-                [str(out / "bench"), str(mode), str(n), *extra], capture_output=True,
-                text=True, check=True).stdout.split()[0]) for _ in range(5)])
+        for mode, label, n, extra in (
+            (0, "circle", 2_000_000, []),
+            (1, "inside a blend", 1_000_000, []),
+            (2, "1e-9 rad inside a bound (2 s)", 2000, [repr(float(v)) for v in y_edge]),
+        ):
+            c_ns = np.median(
+                [
+                    float(
+                        subprocess.run(
+                            [str(out / "bench"), str(mode), str(n), *extra],
+                            capture_output=True,
+                            text=True,
+                            check=True,
+                        ).stdout.split()[0]
+                    )
+                    for _ in range(5)
+                ]
+            )
             py = []
             for _ in range(5):
                 cpg = OnlineCPG(lib.limits, gains, m[0], y0=y_edge if mode == 2 else None)
@@ -98,8 +110,10 @@ def main():
                     cpg.step(0.001, acceleration=True)
                 py.append(1e9 * (time.perf_counter() - t0) / steps)
             rows.append((label, c_ns, float(np.median(py))))
-    print(f"exported C, iiwa library (7 joints, 8 harmonics), dt = 1 ms, "
-          f"{platform.processor() or platform.machine()}; cpg.c compiled in {compile_s:.1f} s")
+    print(
+        f"exported C, iiwa library (7 joints, 8 harmonics), dt = 1 ms, "
+        f"{platform.processor() or platform.machine()}; cpg.c compiled in {compile_s:.1f} s"
+    )
     print("| step | C cpg_step (ns) | Python OnlineCPG.step (ns) | ratio |")
     print("|---|---|---|---|")
     for label, c_ns, py_ns in rows:

@@ -46,8 +46,8 @@ def naive_rollout(setup, model) -> tuple[float, np.ndarray]:
     qa, va = plant.qpos_index, plant.dof_index
     walker = bool(plant.root)
     feet = [model.getFrameId(f) for f in plant.feet]
-    shares = getattr(setup.controller, "shares", None)       # (N, 2) for a walker
-    weights = np.array([1.0, 1.0, 0.15 ** 2])
+    shares = getattr(setup.controller, "shares", None)  # (N, 2) for a walker
+    weights = np.array([1.0, 1.0, 0.15**2])
     force = np.zeros(6)
     total = np.zeros(3)
     t0 = time.perf_counter()
@@ -56,19 +56,20 @@ def naive_rollout(setup, model) -> tuple[float, np.ndarray]:
         if walker:
             pin.computeJointJacobians(model, data, ref.q[k])
             pin.updateFramePlacements(model, data)
-            Js = [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[[0, 2, 4]]
-                  for f in feet]
+            Js = [
+                pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[[0, 2, 4]]
+                for f in feet
+            ]
             A = np.hstack([J[:, :3].T for J in Js])
             W = np.concatenate([s * weights for s in shares[k]])
             w = W * (A.T @ np.linalg.solve((A * W) @ A.T, tau[:3]))
             for i, J in enumerate(Js):
-                tau = tau - J.T @ w[3 * i:3 * i + 3]
+                tau = tau - J.T @ w[3 * i : 3 * i + 3]
         ff = tau[va]
         pd = kp * (ref.q[k, qa] - d.qpos[qa]) + kd * (ref.qd[k, va] - d.qvel[va])
-        if walker:          # torso pitch through the loaded hips, as the controller does
+        if walker:  # torso pitch through the loaded hips, as the controller does
             c = setup.controller
-            u = (c._torso.kp * (d.qpos[2] - ref.q[k, 2]) +
-                 c._torso.kd * (d.qvel[2] - ref.qd[k, 2]))
+            u = c._torso.kp * (d.qpos[2] - ref.q[k, 2]) + c._torso.kd * (d.qvel[2] - ref.qd[k, 2])
             pd[list(c._hips)] += shares[k] * u
         # the actuator is kp (ctrl - q) - kd qd: choose ctrl so it applies ff + pd
         d.ctrl[:] = d.qpos[qa] + (ff + pd + kd * d.qvel[va]) / kp
@@ -109,8 +110,10 @@ def main():
             model = _model(setup)
             simulated = (setup.controller.reference.t.size - 1) * setup.plant.timestep
             best = {}
-            for label, fn, args in (("cpgtool", ours, (setup,)),
-                                    ("naive", naive_rollout, (setup, model))):
+            for label, fn, args in (
+                ("cpgtool", ours, (setup,)),
+                ("naive", naive_rollout, (setup, model)),
+            ):
                 times, final = [], None
                 for _ in range(3):
                     wall, final = fn(*args)
@@ -120,18 +123,42 @@ def main():
             whole = min(end_to_end(run) for _ in range(3))
             for label in ("cpgtool", "naive"):
                 wall = best[label][0]
-                rows.append((name, label, simulated, wall, simulated / wall,
-                             t_setup if label == "cpgtool" else 0.0, gap))
-            rows.append((name, "cpgtool end to end (read, prepare, simulate, evaluate)",
-                         simulated, whole, simulated / whole, 0.0, 0.0))
-    print(f"closed loop at 1 kHz, {platform.processor() or platform.machine()}, "
-          f"MuJoCo {mujoco.__version__}")
-    print("| run | rollout | simulated (s) | wall (s) | real-time factor | setup (s) | "
-          "final state gap |")
+                rows.append(
+                    (
+                        name,
+                        label,
+                        simulated,
+                        wall,
+                        simulated / wall,
+                        t_setup if label == "cpgtool" else 0.0,
+                        gap,
+                    )
+                )
+            rows.append(
+                (
+                    name,
+                    "cpgtool end to end (read, prepare, simulate, evaluate)",
+                    simulated,
+                    whole,
+                    simulated / whole,
+                    0.0,
+                    0.0,
+                )
+            )
+    print(
+        f"closed loop at 1 kHz, {platform.processor() or platform.machine()}, "
+        f"MuJoCo {mujoco.__version__}"
+    )
+    print(
+        "| run | rollout | simulated (s) | wall (s) | real-time factor | setup (s) | "
+        "final state gap |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]:.0f} | {r[3]:.2f} | {r[4]:.0f}x | "
-              f"{r[5]:.1f} | " + (f"{r[6]:.1e} |" if r[6] else "|"))
+        print(
+            f"| {r[0]} | {r[1]} | {r[2]:.0f} | {r[3]:.2f} | {r[4]:.0f}x | "
+            f"{r[5]:.1f} | " + (f"{r[6]:.1e} |" if r[6] else "|")
+        )
 
 
 def _model(setup):

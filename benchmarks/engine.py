@@ -22,7 +22,7 @@ from scipy.integrate import solve_ivp
 
 from cpgtool import Integrator, OnlineCPG, state_from_robot
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))   # the test oracles
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the test oracles
 from reference_numpy import bounded_rhs  # noqa: E402
 from synthetic import IIWA_GAINS, IIWA_LIMITS, table2_like_segments  # noqa: E402
 
@@ -48,9 +48,10 @@ def naive_run(segs, x0, t, rtol, atol):
         mask = (t >= s.start) & (t < starts[i + 1])
         t_eval = np.append(t[mask], end) if end > t[mask][-1] else t[mask]
         rhs = bounded_rhs(s.motion, s.period, IIWA_LIMITS, IIWA_GAINS)
-        sol = solve_ivp(rhs, (s.start, end), x, method="DOP853", t_eval=t_eval,
-                        rtol=rtol, atol=atol)
-        X[mask] = sol.y.T[:mask.sum()]
+        sol = solve_ivp(
+            rhs, (s.start, end), x, method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol
+        )
+        X[mask] = sol.y.T[: mask.sum()]
         x = sol.y[:, -1]
     return X
 
@@ -61,7 +62,7 @@ def main():
     t = np.linspace(0.0, DURATION, int(DURATION * 100) + 1)
     integ = Integrator(IIWA_LIMITS, IIWA_GAINS, max(s.motion.n_harmonics for s in segs))
     t0 = time.perf_counter()
-    integ.run(segs, x0, t)                                     # compiles (or loads the cache)
+    integ.run(segs, x0, t)  # compiles (or loads the cache)
     first = time.perf_counter() - t0
     ref = integ.run(segs, x0, t, rtol=1e-13, atol=1e-13)
 
@@ -89,26 +90,34 @@ def main():
     step_us = min(timeit.repeat(lambda: cpg.step(1e-3), number=n_steps, repeat=3)) / n_steps * 1e6
 
     print(f"cpgtool engine benchmark: 7 joints, {DURATION:g} s, 5 segments, 100 Hz output")
-    print(f"machine: {platform.processor() or platform.machine()}, Python "
-          f"{platform.python_version()}, compiled={integ.engine.compiled}, first run "
-          f"(compile or cache load) {first:.2f} s\n")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, Python "
+        f"{platform.python_version()}, compiled={integ.engine.compiled}, first run "
+        f"(compile or cache load) {first:.2f} s\n"
+    )
     head = f"{'method':<32}{'time (ms)':>11}{'real-time x':>13}{'max |dy| (rad)':>16}{'steps':>9}"
     print(head)
     print("-" * len(head))
     for name, sec, e, steps in rows:
-        print(f"{name:<32}{sec * 1e3:>11.1f}{DURATION / sec:>13.0f}{e:>16.2e}"
-              f"{'' if steps is None else steps:>9}")
+        print(
+            f"{name:<32}{sec * 1e3:>11.1f}{DURATION / sec:>13.0f}{e:>16.2e}"
+            f"{'' if steps is None else steps:>9}"
+        )
     print()
     for (label, (tol, sec, e)), row in zip(baseline.items(), rows[:2], strict=True):
-        print(f"speed-up over naive SciPy at equal accuracy (engine rtol={label}): "
-              f"{sec / row[1]:.0f}x (baseline rtol={tol:g}, errors {row[2]:.1e} vs {e:.1e})")
+        print(
+            f"speed-up over naive SciPy at equal accuracy (engine rtol={label}): "
+            f"{sec / row[1]:.0f}x (baseline rtol={tol:g}, errors {row[2]:.1e} vs {e:.1e})"
+        )
     print(f"online step (OnlineCPG.step at 1 kHz, from Python): {step_us:.2f} us")
     for gap in (1e-5, 1e-12):
         calls, worst, substeps = stiff_start_costs(gap)
-        print(f"online step from rest {gap:g} rad inside both upper bounds (README example, "
-              f"60 s at 1 kHz): median {np.median(calls) * 1e6:.2f} us, worst call "
-              f"{calls.max() * 1e6:.0f} us, {substeps} RODAS3 substeps in all, "
-              f"{worst} in the worst call")
+        print(
+            f"online step from rest {gap:g} rad inside both upper bounds (README example, "
+            f"60 s at 1 kHz): median {np.median(calls) * 1e6:.2f} us, worst call "
+            f"{calls.max() * 1e6:.0f} us, {substeps} RODAS3 substeps in all, "
+            f"{worst} in the worst call"
+        )
 
 
 def stiff_start_costs(gap: float):
@@ -118,8 +127,9 @@ def stiff_start_costs(gap: float):
 
     lim = JointLimits(lower=[-1.0, -0.5], upper=[1.0, 1.5], velocity=[1.2, 1.2])
     circle = Motion.fourier("circle", 10.0, a0=[0.0, 0.5], a=[[0.5], [0.0]], b=[[0.0], [0.5]])
-    cpg = OnlineCPG(lim, Gains(B=15, K=10, D=25, gamma=10), circle, period=10.0,
-                    y0=[1.0 - gap, 1.5 - gap])
+    cpg = OnlineCPG(
+        lim, Gains(B=15, K=10, D=25, gamma=10), circle, period=10.0, y0=[1.0 - gap, 1.5 - gap]
+    )
     calls = np.empty(60_000)
     worst = 0
     clock = time.perf_counter

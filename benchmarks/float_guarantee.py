@@ -52,9 +52,13 @@ def code_fingerprint() -> str:
     import casadi
 
     digest = hashlib.sha256(casadi.__version__.encode())
-    files = sorted([*(ROOT / "cpgtool" / "core").rglob("*.py"),
-                    *(ROOT / "cpgtool" / "engine").rglob("*.py"),
-                    ROOT / "tests" / "hostile_cases.py"])
+    files = sorted(
+        [
+            *(ROOT / "cpgtool" / "core").rglob("*.py"),
+            *(ROOT / "cpgtool" / "engine").rglob("*.py"),
+            ROOT / "tests" / "hostile_cases.py",
+        ]
+    )
     for f in files:
         digest.update(str(f.relative_to(ROOT)).encode() + b"\0" + f.read_bytes())
     return digest.hexdigest()
@@ -66,14 +70,17 @@ class Ledger:
     def __init__(self, path: Path):
         self.path, self.fingerprint = path, code_fingerprint()
         self.chunks: dict[tuple[int, int], list] = {}
-        header = {"ledger": "float_guarantee", "fingerprint": self.fingerprint,
-                  "online_every": ONLINE_EVERY}
+        header = {
+            "ledger": "float_guarantee",
+            "fingerprint": self.fingerprint,
+            "online_every": ONLINE_EVERY,
+        }
         if not path.exists() or path.stat().st_size == 0:
             write_text(path, json.dumps(header) + "\n")
             return
         text = path.read_text()
         lines = text.split("\n")
-        if not text.endswith("\n"):          # a line cut by a kill: drop it
+        if not text.endswith("\n"):  # a line cut by a kill: drop it
             lines = lines[:-1]
             write_text(path, "".join(line + "\n" for line in lines if line))
         try:
@@ -84,9 +91,11 @@ class Ledger:
             raise SystemExit(f"{path}: not a float_guarantee ledger ({err!r})") from None
         if head != header:
             made_by = head.get("fingerprint", "?") if isinstance(head, dict) else "?"
-            raise SystemExit(f"{path}: fingerprint: made by other code or settings "
-                             f"({str(made_by)[:12]}, this code {self.fingerprint[:12]}); "
-                             "use a new ledger")
+            raise SystemExit(
+                f"{path}: fingerprint: made by other code or settings "
+                f"({str(made_by)[:12]}, this code {self.fingerprint[:12]}); "
+                "use a new ledger"
+            )
 
     def add(self, first: int, stop: int, rows: list) -> None:
         self.chunks[first, stop] = rows
@@ -130,8 +139,9 @@ def table(counts, times, examples, failed) -> str:
     for p in paths:
         n = sum(counts[p].values())
         mean = times[p] / n if n else float("nan")
-        lines.append(f"{p:<9}" + "".join(f"{counts[p][o]:>14}" for o in OUTCOMES)
-                     + f"{mean:>13.3f}")
+        lines.append(
+            f"{p:<9}" + "".join(f"{counts[p][o]:>14}" for o in OUTCOMES) + f"{mean:>13.3f}"
+        )
     for (p, o), ex in examples.items():
         lines.append(f"{p} {o}: " + "; ".join(f"seed {s}: {d}" for s, d in ex))
         if len(failed[p, o]) > len(ex):
@@ -197,15 +207,17 @@ def main():
     except KeyboardInterrupt:
         print("interrupted: the table counts the cases finished so far")
         for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()                  # running chunks stop now, not 50 cases later
+            proc.terminate()  # running chunks stop now, not 50 cases later
         pool.shutdown(wait=False, cancel_futures=True)
     else:
         pool.shutdown()
     contiguous = next((i for i in range(len(chunks)) if i not in finished), len(chunks))
     below = chunks[contiguous][0] if contiguous < len(chunks) else stop_seed
-    print(f"{done} cases from seed {args.first} ({resumed} from the ledger, "
-          f"{done - resumed} in {time.perf_counter() - start:.0f} s on {args.workers} workers; "
-          f"every seed below {below} finished)")
+    print(
+        f"{done} cases from seed {args.first} ({resumed} from the ledger, "
+        f"{done - resumed} in {time.perf_counter() - start:.0f} s on {args.workers} workers; "
+        f"every seed below {below} finished)"
+    )
     if ledger is not None:
         print(f"ledger {args.ledger}: code fingerprint {ledger.fingerprint[:12]}")
     print(table(counts, times, examples, failed))

@@ -46,16 +46,21 @@ def main():
         tmp = Path(tmp)
         grid = grid_file(tmp, runs)
         plan = plan_sweep(SCHEDULE, grid)
-        run_single(str(plan.schedule_path), plan.settings, plan.specs[0])   # compile / load
+        run_single(str(plan.schedule_path), plan.settings, plan.specs[0])  # compile / load
         t0 = time.perf_counter()
         for spec in plan.specs[:serial_subset]:
             run_single(str(plan.schedule_path), plan.settings, spec)
         serial = (time.perf_counter() - t0) / serial_subset
-        rows.append((f"serial single-run engine (CVODES; {serial_subset} runs timed)",
-                     runs * serial, 1 / serial))
+        rows.append(
+            (
+                f"serial single-run engine (CVODES; {serial_subset} runs timed)",
+                runs * serial,
+                1 / serial,
+            )
+        )
         warm = tmp / "warm"
         warm.mkdir()
-        run_sweep(SCHEDULE, grid_file(warm, 2), warm / "out", workers=1)   # compile the batch
+        run_sweep(SCHEDULE, grid_file(warm, 2), warm / "out", workers=1)  # compile the batch
         t0 = time.perf_counter()
         run_sweep(SCHEDULE, grid, tmp / "local", workers=cores)
         local = time.perf_counter() - t0
@@ -66,14 +71,17 @@ def main():
         rows.append((f"single-run CVODES, {cores} local processes", single, runs / single))
         from distributed import LocalCluster
 
-        with LocalCluster(n_workers=cores, threads_per_worker=1, host="127.0.0.1",
-                          dashboard_address=None) as cluster:
+        with LocalCluster(
+            n_workers=cores, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+        ) as cluster:
             t0 = time.perf_counter()
             run_sweep(SCHEDULE, grid, tmp / "dask", scheduler=cluster.scheduler_address)
             dask = time.perf_counter() - t0
         rows.append((f"batched RK4, Dask LocalCluster ({cores} workers)", dask, runs / dask))
-    print(f"sweep benchmark: {runs} runs of {SCHEDULE.name} (120 s each, 100 Hz output), "
-          f"{cores} cores")
+    print(
+        f"sweep benchmark: {runs} runs of {SCHEDULE.name} (120 s each, 100 Hz output), "
+        f"{cores} cores"
+    )
     head = f"{'engine':<58}{'time for all (s)':>17}{'runs/s':>9}"
     print(head)
     print("-" * len(head))

@@ -26,9 +26,14 @@ from cpgtool.core.version import __version__
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  rich_markup_mode=None, context_settings={"help_option_names": ["-h", "--help"]},
-                  help="Bounded-output programmable CPG: libraries, validation, simulation.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    help="Bounded-output programmable CPG: libraries, validation, simulation.",
+)
 
 
 def _version(value: bool) -> None:
@@ -41,17 +46,25 @@ def _version(value: bool) -> None:
 def root(
     ctx: typer.Context,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress messages")] = False,
-    force: Annotated[bool, typer.Option("--force", help="write into an existing folder "
-                                                        "cpgtool did not make (never a "
-                                                        "system folder)")] = False,
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
-                                          help="print the version and exit")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="write into an existing folder cpgtool did not make (never a system folder)",
+        ),
+    ] = False,
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="print the version and exit"
+        ),
+    ] = False,
 ) -> None:
     """cpgtool: integrated programmable CPG with bounded output (Pasandi et al.).
 
     Example: cpgtool simulate --schedule experiments/iiwa_rehab.toml --out results/iiwa"""
     ctx.obj = {"quiet": quiet, "interrupted": _INTERRUPTED.get(None)}
-    if force:                    # for this command only: run() runs it in a copied context
+    if force:  # for this command only: run() runs it in a copied context
         from cpgtool.core.output_paths import forced_outputs
 
         ctx.with_resource(forced_outputs())
@@ -76,13 +89,17 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
             raise KeyboardInterrupt
         if quiet:
             return
-        if console is None:                      # a log or a pipe: plain lines
+        if console is None:  # a log or a pipe: plain lines
             typer.echo(message, err=True)
-        else:                                    # a terminal: steps bold, solver detail dim
-            style = "bold" if message.startswith("[") else (
-                "dim" if message.startswith("    ") else None)
+        else:  # a terminal: steps bold, solver detail dim
+            style = (
+                "bold"
+                if message.startswith("[")
+                else ("dim" if message.startswith("    ") else None)
+            )
             console.print(message, style=style, markup=False)
-    compile_progress.set(progress)      # run() runs each command in a copied context
+
+    compile_progress.set(progress)  # run() runs each command in a copied context
     return progress
 
 
@@ -92,8 +109,10 @@ def _say(ctx: typer.Context, message: str) -> None:
 
 
 @app.command()
-def demo(ctx: typer.Context,
-         out: Annotated[Path, typer.Option(help="output folder")] = Path("results/demo")):
+def demo(
+    ctx: typer.Context,
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("results/demo"),
+):
     """Run the two-joint demonstration and write its figure (PNG and PDF).
 
     Example: cpgtool demo --out results/demo"""
@@ -104,8 +123,11 @@ def demo(ctx: typer.Context,
     traj = run_demo()
     with staged_folder(out, "demo") as stage:
         paths = moved(demo_figure(traj, stage / "demo"), stage, out)
-    _say(ctx, f"closest approach to a bound: {traj.bound_distance.min():.3e} rad; "
-              f"peak |ydot|/limit: {(abs(traj.ydot) / traj.limits.velocity).max():.4f}")
+    _say(
+        ctx,
+        f"closest approach to a bound: {traj.bound_distance.min():.3e} rad; "
+        f"peak |ydot|/limit: {(abs(traj.ydot) / traj.limits.velocity).max():.4f}",
+    )
     for p in paths:
         _say(ctx, f"wrote {p}")
 
@@ -115,9 +137,12 @@ def build_library_cmd(
     ctx: typer.Context,
     recipe: Annotated[Path, typer.Argument(help="recipe TOML, e.g. libraries/iiwa.toml")],
     out: Annotated[Path, typer.Option(help="library HDF5 to write")],
-    limits: Annotated[Path | None, typer.Option(
-        help="a ros2_control joint_limits.yaml (arm recipes; over the recipe's "
-             "limits_file)")] = None,
+    limits: Annotated[
+        Path | None,
+        typer.Option(
+            help="a ros2_control joint_limits.yaml (arm recipes; over the recipe's limits_file)"
+        ),
+    ] = None,
 ):
     """Compute a motion library from a recipe into an HDF5 file (written atomically).
 
@@ -128,8 +153,11 @@ def build_library_cmd(
 
     t0 = time.perf_counter()
     lib = build_library_file(recipe, out, progress=_progress(ctx), limits=limits)
-    _say(ctx, f"wrote {out}: {len(lib)} motions ({', '.join(lib.names)}) in "
-              f"{time.perf_counter() - t0:.1f} s")
+    _say(
+        ctx,
+        f"wrote {out}: {len(lib)} motions ({', '.join(lib.names)}) in "
+        f"{time.perf_counter() - t0:.1f} s",
+    )
 
 
 @app.command()
@@ -167,8 +195,9 @@ def simulate(
     ctx: typer.Context,
     schedule: Annotated[Path, typer.Option(help="schedule TOML")],
     out: Annotated[Path, typer.Option(help="output folder")],
-    yes: Annotated[bool, typer.Option("--yes", help="run a schedule estimated to take "
-                                                    "more than 10 minutes")] = False,
+    yes: Annotated[
+        bool, typer.Option("--yes", help="run a schedule estimated to take more than 10 minutes")
+    ] = False,
 ):
     """Run the CPG through a schedule: trajectory.csv, summary.csv, run.h5, provenance.json.
 
@@ -210,16 +239,21 @@ def closed_loop_cmd(
     Example: cpgtool closed-loop results/biped_walk"""
     from cpgtool.reports.closed_loop_report import closed_loop_report
 
-    result, paths = closed_loop_report(run, out, engine=plant, switches=switches,
-                                       progress=_progress(ctx))
+    result, paths = closed_loop_report(
+        run, out, engine=plant, switches=switches, progress=_progress(ctx)
+    )
     for p in paths:
         _say(ctx, f"wrote {p}")
     typer.echo(result.verdict)
     raise typer.Exit(EXIT_OK if result.holds else EXIT_CHECK_FAILED)
 
 
-export_app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
-                         help="Export a run or a library for a robot's controller.")
+export_app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    rich_markup_mode=None,
+    help="Export a run or a library for a robot's controller.",
+)
 app.add_typer(export_app, name="export")
 
 
@@ -228,8 +262,9 @@ def export_ros2_cmd(
     ctx: typer.Context,
     run: Annotated[Path, typer.Argument(help="a run folder written by cpgtool simulate")],
     out: Annotated[Path, typer.Option(help="the YAML file to write")],
-    chunk: Annotated[float | None, typer.Option(
-        help="split into messages of this many seconds for streaming")] = None,
+    chunk: Annotated[
+        float | None, typer.Option(help="split into messages of this many seconds for streaming")
+    ] = None,
 ):
     """A run as trajectory_msgs/JointTrajectory YAML (URDF joint names; positions, velocities
     and accelerations per point), one message or one per chunk.
@@ -245,10 +280,13 @@ def export_c_cmd(
     ctx: typer.Context,
     library: Annotated[Path, typer.Argument(help="motion library (HDF5)")],
     out: Annotated[Path, typer.Option(help="output folder")],
-    motion: Annotated[list[str] | None, typer.Option(
-        help="a motion to export (repeat; default: all)")] = None,
-    schedule: Annotated[Path | None, typer.Option(
-        help="take the gains of the example from this schedule's [cpg] table")] = None,
+    motion: Annotated[
+        list[str] | None, typer.Option(help="a motion to export (repeat; default: all)")
+    ] = None,
+    schedule: Annotated[
+        Path | None,
+        typer.Option(help="take the gains of the example from this schedule's [cpg] table"),
+    ] = None,
 ):
     """The online generator as standalone C99: cpg.h, cpg.c (generated from the model),
     example.c and README.md. Build: cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm
@@ -262,8 +300,9 @@ def export_c_cmd(
     check_output_folder(out, "export-c")
     lib = MotionLibrary.load(library)
     gains = Schedule.load(schedule, library=lib).gains if schedule else None
-    for p in export_c(lib, out, motions=motion or None, gains=gains, library_path=library,
-                      progress=_progress(ctx)):
+    for p in export_c(
+        lib, out, motions=motion or None, gains=gains, library_path=library, progress=_progress(ctx)
+    ):
         _say(ctx, f"wrote {p}")
 
 
@@ -272,8 +311,9 @@ def reproduce(
     ctx: typer.Context,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
     rebuild: Annotated[bool, typer.Option(help="rebuild the libraries first")] = False,
-    closed_loop: Annotated[bool, typer.Option(
-        help="also drive the Table II and IV runs through MuJoCo")] = True,
+    closed_loop: Annotated[
+        bool, typer.Option(help="also drive the Table II and IV runs through MuJoCo")
+    ] = True,
 ):
     """Every result of the paper (validation, runs, figures, tables) into one folder, and the
     closed loop of its runs in MuJoCo.
@@ -291,11 +331,13 @@ def sweep(
     schedule: Annotated[Path, typer.Option(help="schedule TOML")],
     grid: Annotated[Path, typer.Option(help="grid TOML (gains, gamma, p, periods, states)")],
     out: Annotated[Path, typer.Option(help="output folder (resumes what is there)")],
-    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address "
-                                                       "(tcp://HOST:PORT)")] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler address (tcp://HOST:PORT)")
+    ] = None,
     workers: Annotated[int | None, typer.Option(help="local processes (default: cores)")] = None,
-    yes: Annotated[bool, typer.Option("--yes", help="run a sweep above "
-                                                    "the size that needs confirming")] = False,
+    yes: Annotated[
+        bool, typer.Option("--yes", help="run a sweep above the size that needs confirming")
+    ] = False,
 ):
     """Run a parameter sweep of a schedule: runs.parquet, runs.csv and summary figures.
 
@@ -304,19 +346,27 @@ def sweep(
     --grid experiments/iiwa_gamma_sweep.toml --out results/sweep"""
     from cpgtool.reports.sweep_report import sweep_report
 
-    table, paths = sweep_report(schedule, grid, out, scheduler=scheduler, workers=workers,
-                                confirmed=yes, progress=_progress(ctx))
+    table, paths = sweep_report(
+        schedule,
+        grid,
+        out,
+        scheduler=scheduler,
+        workers=workers,
+        confirmed=yes,
+        progress=_progress(ctx),
+    )
     _say(ctx, f"{len(table)} runs")
     for p in paths:
         _say(ctx, f"wrote {p}")
     bad = int((~table["finite"].astype(bool)).sum())
     if bad:
-        typer.echo(f"{bad} of {len(table)} runs are not finite (see runs.csv, column finite)",
-                   err=True)
+        typer.echo(
+            f"{bad} of {len(table)} runs are not finite (see runs.csv, column finite)", err=True
+        )
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
-def _one_line(text: str) -> str:
+def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
@@ -351,7 +401,7 @@ def _run(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     except typer.Exit as err:
         status = int(err.exit_code)
-    except TyperException as err:               # command-line usage: a missing option ...
+    except TyperException as err:  # command-line usage: a missing option ...
         message = err.format_message() if hasattr(err, "format_message") else str(err)
         subcommand = [] if argv[0].startswith("-") else argv[:1]
         command = " ".join(["cpgtool", *subcommand, "--help"])
@@ -368,11 +418,13 @@ def _run(argv: list[str]) -> int:
             return EXIT_INTERRUPTED
         if os.environ.get("CPGTOOL_DEBUG"):
             traceback.print_exc()
-        typer.echo(f"error: internal error ({type(err).__name__}: {_one_line(err)[:300]}); "
-                   "please report it with the command (CPGTOOL_DEBUG=1 shows the traceback)",
-                   err=True)
+        typer.echo(
+            f"error: internal error ({type(err).__name__}: {_one_line(err)[:300]}); "
+            "please report it with the command (CPGTOOL_DEBUG=1 shows the traceback)",
+            err=True,
+        )
         return EXIT_INTERNAL
-    if status == EXIT_INTERRUPTED:      # also typer's own form of a KeyboardInterrupt
+    if status == EXIT_INTERRUPTED:  # also typer's own form of a KeyboardInterrupt
         typer.echo("interrupted: nothing half-written is left", err=True)
     return status
 

@@ -52,10 +52,18 @@ def spec_points(q, stance, x0):
         hip = k2 - g.thigh * _u(a["T2"])
         k1 = hip - g.thigh * _u(a["T1"])
         a1 = k1 - g.shank * _u(a["S1"])
-    return {"ankle1": a1, "knee1": k1, "hip1": hip, "knee2": k2, "ankle2": a2,
-            "heel1": a1 - g.heel * _u(a["F1"]), "toe1": a1 + g.toe * _u(a["F1"]),
-            "heel2": a2 - g.heel * _u(a["F2"]), "toe2": a2 + g.toe * _u(a["F2"]),
-            "head": hip + g.torso * _u(a["torso"])}
+    return {
+        "ankle1": a1,
+        "knee1": k1,
+        "hip1": hip,
+        "knee2": k2,
+        "ankle2": a2,
+        "heel1": a1 - g.heel * _u(a["F1"]),
+        "toe1": a1 + g.toe * _u(a["F1"]),
+        "heel2": a2 - g.heel * _u(a["F2"]),
+        "toe2": a2 + g.toe * _u(a["F2"]),
+        "head": hip + g.torso * _u(a["torso"]),
+    }
 
 
 def spec_bodies(q, stance, x0):
@@ -68,14 +76,15 @@ def spec_bodies(q, stance, x0):
     def rod(m, length):
         return m * length**2 / 12
 
-    return [(g.m_shank, (p["ankle1"] + p["knee1"]) / 2, a["S1"], rod(g.m_shank, g.shank)),
-            (g.m_thigh, (p["knee1"] + p["hip1"]) / 2, a["T1"], rod(g.m_thigh, g.thigh)),
-            (g.m_torso, p["hip1"] + g.torso_com * _u(a["torso"]), a["torso"],
-             rod(g.m_torso, g.torso)),
-            (g.m_thigh, (p["hip1"] + p["knee2"]) / 2, a["T2"], rod(g.m_thigh, g.thigh)),
-            (g.m_shank, (p["knee2"] + p["ankle2"]) / 2, a["S2"], rod(g.m_shank, g.shank)),
-            (g.m_foot, (p["heel1"] + p["toe1"]) / 2, a["F1"], rod(g.m_foot, foot)),
-            (g.m_foot, (p["heel2"] + p["toe2"]) / 2, a["F2"], rod(g.m_foot, foot))]
+    return [
+        (g.m_shank, (p["ankle1"] + p["knee1"]) / 2, a["S1"], rod(g.m_shank, g.shank)),
+        (g.m_thigh, (p["knee1"] + p["hip1"]) / 2, a["T1"], rod(g.m_thigh, g.thigh)),
+        (g.m_torso, p["hip1"] + g.torso_com * _u(a["torso"]), a["torso"], rod(g.m_torso, g.torso)),
+        (g.m_thigh, (p["hip1"] + p["knee2"]) / 2, a["T2"], rod(g.m_thigh, g.thigh)),
+        (g.m_shank, (p["knee2"] + p["ankle2"]) / 2, a["S2"], rod(g.m_shank, g.shank)),
+        (g.m_foot, (p["heel1"] + p["toe1"]) / 2, a["F1"], rod(g.m_foot, foot)),
+        (g.m_foot, (p["heel2"] + p["toe2"]) / 2, a["F2"], rod(g.m_foot, foot)),
+    ]
 
 
 def spec_zmp(q_of_t, t, stance, x0, h=1e-4):
@@ -85,8 +94,7 @@ def spec_zmp(q_of_t, t, stance, x0, h=1e-4):
     kinematics along q_of_t."""
     now, ahead, behind = (spec_bodies(q_of_t(t + s), stance, x0) for s in (0.0, h, -h))
     num = den = spin = 0.0
-    for (m, c, a, inertia), (_, cp, ap, _), (_, cm, am, _) in zip(now, ahead, behind,
-                                                                   strict=True):
+    for (m, c, a, inertia), (_, cp, ap, _), (_, cm, am, _) in zip(now, ahead, behind, strict=True):
         acc = (cp - 2 * c + cm) / h**2
         num = num + m * ((acc[..., 1] + GRAVITY) * c[..., 0] - acc[..., 0] * c[..., 1])
         den = den + m * (acc[..., 1] + GRAVITY)

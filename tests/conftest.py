@@ -8,7 +8,9 @@ from hypothesis import Phase, settings
 
 settings.register_profile("default", print_blob=True)
 settings.register_profile("ci", print_blob=True, derandomize=True, database=None)
-settings.register_profile("debug", phases=[Phase.explicit, Phase.reuse, Phase.generate],
-                          print_blob=True)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE",
-                                     "ci" if os.environ.get("CI") == "true" else "default"))
+settings.register_profile(
+    "debug", phases=[Phase.explicit, Phase.reuse, Phase.generate], print_blob=True
+)
+settings.load_profile(
+    os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") == "true" else "default")
+)

@@ -60,8 +60,10 @@ def draw_motion(rng, lim: JointLimits, name: str) -> tuple[Motion, float | None]
     shape = Motion.fourier(name, T, np.zeros(n), a, b)
     f, df, _ = shape.evaluate(shape.phase_grid(256))
     room = (reach - np.abs(center)) * lim.half_range
-    amp = np.minimum(room / np.abs(f).max(axis=0),
-                     rng.uniform(0.01, 1.2, n) * lim.velocity / np.abs(df).max(axis=0))
+    amp = np.minimum(
+        room / np.abs(f).max(axis=0),
+        rng.uniform(0.01, 1.2, n) * lim.velocity / np.abs(df).max(axis=0),
+    )
     return Motion.fourier(name, T, a0, a * amp[:, None], b * amp[:, None]), T
 
 
@@ -129,8 +131,15 @@ def run_offline(case: Case, method: str | None = None) -> tuple[str, str]:
 
     try:
         x0 = state_from_robot(case.y0, case.ydot0, case.limits, case.phi0)
-        tr = integrate(case.segments, case.limits, case.gains, x0, case.t,
-                       method=method or case.method, dt=case.dt)
+        tr = integrate(
+            case.segments,
+            case.limits,
+            case.gains,
+            x0,
+            case.t,
+            method=method or case.method,
+            dt=case.dt,
+        )
     except CpgtoolError as err:
         msg = str(err)
         kind = "solver_error" if "integration" in msg or "solver" in msg else "refused"
@@ -151,8 +160,9 @@ def classified_run(run) -> tuple[str, str]:
         return "crash", f"{type(err).__name__}: {err}"
 
 
-def run_online(seed: int, steps: int = 20_000, *, playable: bool = False,
-               blends: bool = False) -> tuple[str, str]:
+def run_online(
+    seed: int, steps: int = 20_000, *, playable: bool = False, blends: bool = False
+) -> tuple[str, str]:
     """OnlineCPG from a hostile start, random dt in [1e-4, 1e-2], a random switch every
     500-5000 steps (a switch the generator refuses is skipped); every output checked.
 
@@ -183,8 +193,9 @@ def run_online(seed: int, steps: int = 20_000, *, playable: bool = False,
         for k in range(steps):
             if k == next_switch:
                 m, T = motions[int(rng.integers(0, 3))]
-                blend = float(_log_uniform(rng, 0.05, 3.0)) if blends and rng.random() < 0.5 \
-                    else 0.0
+                blend = (
+                    float(_log_uniform(rng, 0.05, 3.0)) if blends and rng.random() < 0.5 else 0.0
+                )
                 try:
                     cpg.switch(m, T, blend=blend)
                 except CpgtoolError:
@@ -213,8 +224,7 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
         gains = case.gains.for_joints(lim.n).check()
         variant = variant_for(gains)
         harmonics = harmonics_bucket(max(s.motion.n_harmonics for s in case.segments))
-        starts = [(case.y0, case.ydot0)] + [draw_robot_state(rng, lim)
-                                            for _ in range(columns - 1)]
+        starts = [(case.y0, case.ydot0)] + [draw_robot_state(rng, lim) for _ in range(columns - 1)]
         X = np.array([state_from_robot(y, v, lim, case.phi0) for y, v in starts])
         interval = float(case.t[1] - case.t[0])
         steps = max(1, int(np.ceil(interval / case.dt)))
@@ -237,8 +247,9 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
                 integ.set_parameters(np.tile(params[i], (columns, 1)))
                 current = i
             out = integ.advance(interval / steps)
-            verdict = outputs_inside(lim, out[:, sl["y"]], out[:, sl["ydot"]],
-                                     out[:, sl["bound_distance"]])
+            verdict = outputs_inside(
+                lim, out[:, sl["y"]], out[:, sl["ydot"]], out[:, sl["bound_distance"]]
+            )
             if verdict != "ok":
                 return verdict, f"sample {k}"
         return "ok", ""

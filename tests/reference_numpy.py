@@ -26,7 +26,7 @@ def bounded_rhs(motion: Motion, period: float | None, limits: JointLimits, gains
     B, K, D, gamma = g.B, g.K, g.D, g.gamma
 
     def rhs(t, x):
-        s1, s2, phi = x[:n], x[n:2 * n], x[2 * n]
+        s1, s2, phi = x[:n], x[n : 2 * n], x[2 * n]
         f, fp, fpp = (v[0] for v in motion.evaluate([phi], period))
         r = (f - c) / dy
         J_gp = dy * (1 - r * r)
@@ -52,7 +52,7 @@ def lyapunov_rate(x, motion: Motion, period, limits: JointLimits, gains: Gains) 
     c, dy, dv = limits.center, limits.half_range, limits.velocity
     g = gains.for_joints(n)
     B, K, D, gamma = g.B, g.K, g.D, g.gamma
-    s1, s2, phi = x[:n], x[n:2 * n], x[2 * n]
+    s1, s2, phi = x[:n], x[n : 2 * n], x[2 * n]
     f, fp, fpp = (v[0] for v in motion.evaluate([phi], period))
     r = (f - c) / dy
     J_gp = dy * (1 - r * r)
@@ -62,5 +62,4 @@ def lyapunov_rate(x, motion: Motion, period, limits: JointLimits, gains: Gains) 
     e1, e2 = s1 - np.arctanh(r), s2 - np.arctanh(u)
     W = np.dot(D * e1 + B * e2, fp / J_gp) + np.dot(B * e1 + K * e2, psi_phi)
     q = dv * (np.tanh(s2) - u) / J_s1
-    return float(np.dot(e2 * (B - K * D / B), q) - np.sum((B * e1 + K * e2) ** 2)
-                 - gamma * W**2)
+    return float(np.dot(e2 * (B - K * D / B), q) - np.sum((B * e1 + K * e2) ** 2) - gamma * W**2)

@@ -11,19 +11,30 @@ ARM_GAINS = {"B": 15.0, "K": 10.0, "D": 25.0, "gamma": 10.0}
 BIPED_GAINS = {"B": 40.0, "K": 30.0, "D": 60.0, "gamma": 10.0}
 
 
-def schedule_text(library: Path, duration: float, initial: str,
-                  segments: list[tuple[float, str, float | None]], *,
-                  sample_rate: float = 100.0, blend: float | None = None,
-                  gains: dict = ARM_GAINS, extra: str = "") -> str:
+def schedule_text(
+    library: Path,
+    duration: float,
+    initial: str,
+    segments: list[tuple[float, str, float | None]],
+    *,
+    sample_rate: float = 100.0,
+    blend: float | None = None,
+    gains: dict = ARM_GAINS,
+    extra: str = "",
+) -> str:
     """A schedule: ``segments`` as (start, motion, period or None), ``initial`` the motion
     the run starts at rest on, ``blend`` the [switching] blend, ``extra`` more TOML (a
     [plant] table, per-segment keys are not needed by the tests)."""
-    lines = [f'library = "{library}"', f"duration = {duration}",
-             f"sample_rate = {sample_rate}"]
+    lines = [f'library = "{library}"', f"duration = {duration}", f"sample_rate = {sample_rate}"]
     if blend is not None:
         lines += ["[switching]", f"blend = {blend}"]
-    lines += ["[cpg]", *(f"{k} = {v}" for k, v in gains.items()), extra,
-              "[initial]", f'motion = "{initial}"']
+    lines += [
+        "[cpg]",
+        *(f"{k} = {v}" for k, v in gains.items()),
+        extra,
+        "[initial]",
+        f'motion = "{initial}"',
+    ]
     for start, motion, period in segments:
         lines += ["[[segment]]", f"start = {start}", f'motion = "{motion}"']
         if period is not None:

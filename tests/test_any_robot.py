@@ -76,12 +76,24 @@ def planar(tmp_path_factory):
     urdf = _planar_urdf(tmp / "planar3.urdf")
     t = np.sort(np.random.default_rng(4).uniform(0, 23.7, 1500))
     T = 7.3
-    rec = np.stack([0.4 * np.sin(2 * np.pi * t / T), 0.8 + 0.3 * np.cos(2 * np.pi * t / T),
-                    -0.6 + 0.2 * np.sin(4 * np.pi * t / T + 0.3)], axis=1)
+    rec = np.stack(
+        [
+            0.4 * np.sin(2 * np.pi * t / T),
+            0.8 + 0.3 * np.cos(2 * np.pi * t / T),
+            -0.6 + 0.2 * np.sin(4 * np.pi * t / T + 0.3),
+        ],
+        axis=1,
+    )
     rec += np.radians(0.05) * np.random.default_rng(5).standard_normal(rec.shape)  # sensor noise
-    np.savetxt(tmp / "recorded.csv", np.column_stack([t, np.degrees(rec)]), delimiter=",",
-               header="t,j1,j2,j3", comments="")
-    (tmp / "limits.yaml").write_text(textwrap.dedent("""
+    np.savetxt(
+        tmp / "recorded.csv",
+        np.column_stack([t, np.degrees(rec)]),
+        delimiter=",",
+        header="t,j1,j2,j3",
+        comments="",
+    )
+    (tmp / "limits.yaml").write_text(
+        textwrap.dedent("""
         joint_limits:
           j3:
             has_position_limits: true
@@ -89,8 +101,12 @@ def planar(tmp_path_factory):
             max_position: 1.5
             has_velocity_limits: true
             max_velocity: 1.5
-        """))
-    recipe = _recipe(tmp, "planar", """
+        """)
+    )
+    recipe = _recipe(
+        tmp,
+        "planar",
+        """
         [library]
         name = "planar"
         builder = "arm_paths"
@@ -125,7 +141,8 @@ def planar(tmp_path_factory):
         name = "rest"
         type = "posture"
         center_of = "circle"
-        """)
+        """,
+    )
     out = tmp / "planar.h5"
     build_library_file(recipe, out, progress=lambda m: None)
     return tmp, urdf, MotionLibrary.load(out), T
@@ -145,8 +162,11 @@ def test_planar_arm_with_a_free_orientation(planar):
         phi = np.arange(DENSE) * m.nominal_period / DENSE
         p, q = _frame_path(model, "tip", m, phi)
         th = 2 * np.pi * phi / m.nominal_period
-        want = (c + 0.1 * np.stack([np.cos(th), np.sin(th), 0 * th], axis=1) if name == "circle"
-                else c + 0.1 * np.stack([0 * th, np.cos(th), 0 * th], axis=1))
+        want = (
+            c + 0.1 * np.stack([np.cos(th), np.sin(th), 0 * th], axis=1)
+            if name == "circle"
+            else c + 0.1 * np.stack([0 * th, np.cos(th), 0 * th], axis=1)
+        )
         assert np.linalg.norm(p - want, axis=1).max() < 0.5e-3
         assert np.all(q > lib.lower) and np.all(q < lib.upper)
 
@@ -155,39 +175,70 @@ def test_limits_from_the_command_line(planar, tmp_path):
     """``build-library --limits FILE`` reads a joint_limits.yaml over the recipe's, and the
     library records which file (and its hash)."""
     tmp = planar[0]
-    (tmp_path / "tight.yaml").write_text("joint_limits:\n  j1:\n    has_position_limits: "
-                                         "true\n    min_position: -1.0\n    max_position: "
-                                         "1.2\n")
-    cli = invoke("--quiet", "build-library", tmp / "planar.toml", "--out", tmp_path / "t.h5",
-                 "--limits", tmp_path / "tight.yaml")
+    (tmp_path / "tight.yaml").write_text(
+        "joint_limits:\n  j1:\n    has_position_limits: "
+        "true\n    min_position: -1.0\n    max_position: "
+        "1.2\n"
+    )
+    cli = invoke(
+        "--quiet",
+        "build-library",
+        tmp / "planar.toml",
+        "--out",
+        tmp_path / "t.h5",
+        "--limits",
+        tmp_path / "tight.yaml",
+    )
     assert cli.exit_code == 0, cli.stderr
     lib = MotionLibrary.load(tmp_path / "t.h5")
     np.testing.assert_allclose([lib.lower[0], lib.upper[0]], [-1.0, 1.2])
     assert lib.metadata["limits_file"]["path"] == str((tmp_path / "tight.yaml").resolve())
-    cli = invoke("build-library", ROOT / "libraries" / "biped.toml", "--out",
-                 tmp_path / "b.h5", "--limits", tmp_path / "tight.yaml")
+    cli = invoke(
+        "build-library",
+        ROOT / "libraries" / "biped.toml",
+        "--out",
+        tmp_path / "b.h5",
+        "--limits",
+        tmp_path / "tight.yaml",
+    )
     assert cli.exit_code == 2 and "--limits" in cli.stderr
 
 
 def test_a_recording_is_fitted_over_all_its_cycles_with_its_period_estimated(planar):
     _, _, lib, T = planar
     m = lib["recorded"]
-    assert abs(m.nominal_period - T) / T < 1e-3          # the period within 0.1 %
+    assert abs(m.nominal_period - T) / T < 1e-3  # the period within 0.1 %
     assert m.metadata["task"]["period_estimated"] and m.metadata["task"]["cycles"] > 3
-    assert m.metadata["achieved"]["max_fit_error_deg"] < 0.5   # the noise, 0.05 deg rms
+    assert m.metadata["achieved"]["max_fit_error_deg"] < 0.5  # the noise, 0.05 deg rms
     phi = np.linspace(0, T, 50)
-    want = np.stack([0.4 * np.sin(2 * np.pi * phi / T), 0.8 + 0.3 * np.cos(2 * np.pi * phi / T),
-                     -0.6 + 0.2 * np.sin(4 * np.pi * phi / T + 0.3)], axis=1)
+    want = np.stack(
+        [
+            0.4 * np.sin(2 * np.pi * phi / T),
+            0.8 + 0.3 * np.cos(2 * np.pi * phi / T),
+            -0.6 + 0.2 * np.sin(4 * np.pi * phi / T + 0.3),
+        ],
+        axis=1,
+    )
     np.testing.assert_allclose(m.evaluate(phi)[0], want, atol=np.radians(0.05))
 
 
 def test_any_robot_library_is_simulated_and_reported(planar, tmp_path):
     tmp, _, lib, _ = planar
-    sched = write_schedule(tmp_path, "s", schedule_text(
-        tmp / "planar.h5", 30.0, "rest", [(0.0, "circle", None), (15.0, "line", None)],
-        sample_rate=50.0, blend=4.0))
-    assert invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run"
-                  ).exit_code == 0
+    sched = write_schedule(
+        tmp_path,
+        "s",
+        schedule_text(
+            tmp / "planar.h5",
+            30.0,
+            "rest",
+            [(0.0, "circle", None), (15.0, "line", None)],
+            sample_rate=50.0,
+            blend=4.0,
+        ),
+    )
+    assert (
+        invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run").exit_code == 0
+    )
     cli = invoke("--quiet", "report", tmp_path / "run")
     assert cli.exit_code == 0, cli.stderr
     for fig in ("fig07_joints.png", "fig08_flange_path.png"):
@@ -195,17 +246,23 @@ def test_any_robot_library_is_simulated_and_reported(planar, tmp_path):
     assert invoke("--quiet", "closed-loop", tmp_path / "run").exit_code == 0
 
 
-@pytest.mark.parametrize("change,field,message", [
-    (("harmonics = ", "harmonic = 2\nharmonics = "), "ik.harmonic", "unknown key"),
-    (('type = "line"', 'type = "spiral"'), "motion[1].type", "unknown motion type"),
-    (("joint_margin_deg = 5", "joint_margin_deg = 170"), "ik.joint_margin_deg", "no room"),
-    (("limits_file", "lower_deg = 10\nupper_deg = 5\nlimits_file"), "joints.upper_deg",
-     "not a finite interval"),
-    (('robot = "planar3.urdf"', 'robot = "nowhere.urdf"'), "library.robot", "unknown robot"),
-    (('frame = "tip"', 'frame = "toe"'), "ik.frame", "no frame"),
-    (('units = "deg"', 'units = "grad"'), "motion[2].units", "deg"),
-    (("length = 0.2", "length = 0.2\nradius = 1"), "motion[1].radius", "unknown key"),
-])
+@pytest.mark.parametrize(
+    "change,field,message",
+    [
+        (("harmonics = ", "harmonic = 2\nharmonics = "), "ik.harmonic", "unknown key"),
+        (('type = "line"', 'type = "spiral"'), "motion[1].type", "unknown motion type"),
+        (("joint_margin_deg = 5", "joint_margin_deg = 170"), "ik.joint_margin_deg", "no room"),
+        (
+            ("limits_file", "lower_deg = 10\nupper_deg = 5\nlimits_file"),
+            "joints.upper_deg",
+            "not a finite interval",
+        ),
+        (('robot = "planar3.urdf"', 'robot = "nowhere.urdf"'), "library.robot", "unknown robot"),
+        (('frame = "tip"', 'frame = "toe"'), "ik.frame", "no frame"),
+        (('units = "deg"', 'units = "grad"'), "motion[2].units", "deg"),
+        (("length = 0.2", "length = 0.2\nradius = 1"), "motion[1].radius", "unknown key"),
+    ],
+)
 def test_recipe_mistakes_are_one_line_errors(planar, tmp_path, change, field, message):
     tmp = planar[0]
     text = (tmp / "planar.toml").read_text()
@@ -222,8 +279,11 @@ def test_recipe_mistakes_are_one_line_errors(planar, tmp_path, change, field, me
 
 def test_a_path_the_series_cannot_follow_is_refused_naming_it(planar, tmp_path):
     tmp = planar[0]
-    text = (tmp / "planar.toml").read_text().replace("joint_margin_deg = 5",
-                                                     "joint_margin_deg = 5\nharmonics = 1")
+    text = (
+        (tmp / "planar.toml")
+        .read_text()
+        .replace("joint_margin_deg = 5", "joint_margin_deg = 5\nharmonics = 1")
+    )
     bad = tmp / "coarse.toml"
     bad.write_text(text.replace("samples", "samples"))
     with pytest.raises(CpgtoolError) as err:
@@ -232,15 +292,26 @@ def test_a_path_the_series_cannot_follow_is_refused_naming_it(planar, tmp_path):
 
 
 def _panda_urdf() -> Path | None:
-    root = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / \
-        "example-robot-data" / "robots" / "panda_description" / "urdf" / "panda.urdf"
+    root = (
+        Path(sysconfig.get_paths()["purelib"])
+        / "cmeel.prefix"
+        / "share"
+        / "example-robot-data"
+        / "robots"
+        / "panda_description"
+        / "urdf"
+        / "panda.urdf"
+    )
     return root if root.is_file() else None
 
 
 @pytest.mark.skipif(_panda_urdf() is None, reason="example-robot-data is not installed")
 def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
     urdf = _panda_urdf()
-    recipe = _recipe(tmp_path, "panda", f"""
+    recipe = _recipe(
+        tmp_path,
+        "panda",
+        f"""
         [library]
         name = "panda_paths"
         builder = "arm_paths"
@@ -288,26 +359,39 @@ def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
         name = "rest"
         type = "posture"
         center_of = "ellipse"
-        """)
+        """,
+    )
     lib = build_library_file(recipe, tmp_path / "panda.h5", progress=lambda m: None)
-    sched = write_schedule(tmp_path, "panda_run", schedule_text(
-        tmp_path / "panda.h5", 40.0, "rest", [(0.0, "ellipse", None), (20.0, "eight", None)],
-        sample_rate=50.0, blend=5.0))
-    assert invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run"
-                  ).exit_code == 0
+    sched = write_schedule(
+        tmp_path,
+        "panda_run",
+        schedule_text(
+            tmp_path / "panda.h5",
+            40.0,
+            "rest",
+            [(0.0, "ellipse", None), (20.0, "eight", None)],
+            sample_rate=50.0,
+            blend=5.0,
+        ),
+    )
+    assert (
+        invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run").exit_code == 0
+    )
     assert invoke("--quiet", "report", tmp_path / "run").exit_code == 0
     assert (tmp_path / "run" / "fig08_flange_path.png").is_file()
     # and the Panda executes it in MuJoCo: 7 joints driven, the fingers held there too
     cli = invoke("--quiet", "closed-loop", tmp_path / "run", "--no-switches")
     assert cli.exit_code == 0, cli.stdout + cli.stderr
     import json
+
     headline = json.loads((tmp_path / "run" / "closed_loop.json").read_text())["headline"]
     assert headline["max_flange_error_mm"] < 1.0 and headline["saturated_samples"] == 0
     full = pin.buildModelFromUrdf(str(urdf))
     model = lib.robot_model()
     assert model.nq == 7 and full.nq == 9
     np.testing.assert_allclose(lib.lower[3], -3.0718) and np.testing.assert_allclose(
-        lib.upper[3], -0.0698)
+        lib.upper[3], -0.0698
+    )
     R = pin.rpy.rpyToMatrix(np.pi, 0, 0)
     data = model.createData()
     fid = model.getFrameId("panda_hand_tcp")
@@ -338,7 +422,15 @@ def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
             want = None
         if want is not None:
             assert np.linalg.norm(pts - want, axis=1).max() < 0.5e-3
-        else:     # the loop passes through its waypoints, in order
-            for k, w in enumerate(np.array([[0.45, -0.08, 0.35], [0.55, -0.08, 0.35],
-                                            [0.55, 0.08, 0.40], [0.45, 0.08, 0.40]])):
+        else:  # the loop passes through its waypoints, in order
+            for k, w in enumerate(
+                np.array(
+                    [
+                        [0.45, -0.08, 0.35],
+                        [0.55, -0.08, 0.35],
+                        [0.55, 0.08, 0.40],
+                        [0.45, 0.08, 0.40],
+                    ]
+                )
+            ):
                 assert np.linalg.norm(pts - w, axis=1).min() < 0.5e-3, k

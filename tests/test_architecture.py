@@ -12,9 +12,13 @@ from pathlib import Path
 import grimp
 
 #: the layers of import-linter's contract in pyproject.toml, top to bottom
-LAYERS = next(c["layers"] for c in tomllib.loads(
-    (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["tool"]["importlinter"][
-    "contracts"] if c["type"] == "layers")
+LAYERS = next(
+    c["layers"]
+    for c in tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())[
+        "tool"
+    ]["importlinter"]["contracts"]
+    if c["type"] == "layers"
+)
 
 
 def _graph():
@@ -55,7 +59,7 @@ def test_no_import_cycle_between_modules():
         state[node] = 1
         for nxt in sorted(edges.get(node, ())):
             if state.get(nxt) == 1:
-                cycles.append(path[path.index(nxt):] + [nxt] if nxt in path else [node, nxt])
+                cycles.append(path[path.index(nxt) :] + [nxt] if nxt in path else [node, nxt])
             elif nxt not in state:
                 visit(nxt, path + [nxt])
         state[node] = 2
@@ -74,7 +78,7 @@ def test_the_kind_of_a_library_is_resolved_once_and_every_dispatch_covers_every_
 
     root = Path(__file__).resolve().parents[1] / "libraries"
     iiwa, biped = (MotionLibrary.load(root / f"{n}.h5") for n in ("iiwa", "biped"))
-    assert iiwa.metadata["builder"] == "arm_circles" and iiwa.kind == "arm"   # the alias
+    assert iiwa.metadata["builder"] == "arm_circles" and iiwa.kind == "arm"  # the alias
     assert biped.kind == "biped"
     assert MotionLibrary("hand", "r", iiwa.limits, list(iiwa)).kind == "joints"
     for table in (FIGURE_SETS, KINDS):
@@ -85,11 +89,23 @@ def test_the_readme_layout_table_names_every_module_and_only_modules():
     import re
 
     root = Path(__file__).resolve().parents[1]
-    rows = [line for line in (root / "README.md").read_text().splitlines()
-            if line.startswith("| `cpgtool/") and "/` |" in line.split("|")[1] + "|"]
+    rows = [
+        line
+        for line in (root / "README.md").read_text().splitlines()
+        if line.startswith("| `cpgtool/") and "/` |" in line.split("|")[1] + "|"
+    ]
     assert len(rows) >= 10
     for row in rows:
         folder = root / re.search(r"`(cpgtool/[a-z_]+)/`", row).group(1)
         named = set(re.findall(r"`([a-z_0-9]+)`", row.split("|")[2]))
         present = {p.stem for p in folder.glob("*.py") if p.stem != "__init__"}
         assert named == present, (folder.name, sorted(named - present), sorted(present - named))
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    root = Path(__file__).resolve().parents[1]
+    ci = (root / ".ci" / "run").read_text().strip().splitlines()[-1].strip()
+    readme = (root / "README.md").read_text()
+    assert f"    {ci}\n" in readme, ci
+    for check in ("ruff check .", "ruff format --check .", "lint-imports", "mypy", "pytest"):
+        assert check in ci, check

@@ -18,9 +18,13 @@ from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_limits, biped_mo
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "libraries" / "biped.h5"
 RECIPE = ROOT / "libraries" / "biped.toml"
-TABLE_IV = {"walk_L50_T2": (0.50, 2.0), "walk_L50_T1": (0.50, 1.0),
-            "walk_L80_T1.7": (0.80, 1.7), "walk_L20_T4": (0.20, 4.0),
-            "walk_L10_T4": (0.10, 4.0)}
+TABLE_IV = {
+    "walk_L50_T2": (0.50, 2.0),
+    "walk_L50_T1": (0.50, 1.0),
+    "walk_L80_T1.7": (0.80, 1.7),
+    "walk_L20_T4": (0.20, 4.0),
+    "walk_L10_T4": (0.10, 4.0),
+}
 SAMPLES = 2000
 
 
@@ -38,8 +42,10 @@ def pinocchio_view(q, qd, qdd, stance, x0):
     qp, vp, ap = bm.pinocchio_state(q, qd, qdd, stance, x0)
     pin.forwardKinematics(model, data, qp, vp, ap)
     pin.updateFramePlacements(model, data)
-    frames = {n: data.oMf[model.getFrameId(n)].translation[[0, 2]].copy()
-              for n in ("heel1", "toe1", "heel2", "toe2")}
+    frames = {
+        n: data.oMf[model.getFrameId(n)].translation[[0, 2]].copy()
+        for n in ("heel1", "toe1", "heel2", "toe2")
+    }
     num = den = 0.0
     for i in range(1, model.njoints):
         inertia = model.inertias[i]
@@ -89,7 +95,7 @@ def test_gait_acceptance_on_a_dense_grid(lib, name):
         heel, toe = frames[f"heel{other}"], frames[f"toe{other}"]
         if local <= d * T:
             # double support: the other foot flat and still where it belongs (1 mm, 0.5 deg)
-            ankle_x = (0.0 if second else -L)
+            ankle_x = 0.0 if second else -L
             assert np.allclose(heel, [ankle_x - g.heel, 0.0], atol=1e-3)
             assert abs(toe[1]) < 1e-3
             assert abs(np.degrees(np.arctan2(toe[1] - heel[1], toe[0] - heel[0]))) < 0.5
@@ -100,7 +106,7 @@ def test_gait_acceptance_on_a_dense_grid(lib, name):
                 assert abs(seen["toe2"][1]) < 1e-3
         else:
             low = min(heel[1], toe[1])
-            assert low > 0.0                      # strictly above the ground
+            assert low > 0.0  # strictly above the ground
             lowest = min(lowest, low)
             s = (local - d * T) / ((1 - d) * T)
             if abs(s - 0.5) < 0.01:
@@ -135,14 +141,16 @@ def test_walkable_criteria_from_the_spec_formulas_with_rod_inertias(lib, name):
         return motion.evaluate(np.atleast_1d(s))[0]
 
     t = np.arange(SAMPLES) * 2 * T / SAMPLES
-    step1 = t < T                      # by the step symmetry step 2 is the mirror image
+    step1 = t < T  # by the step symmetry step 2 is the mirror image
     t1 = t[step1]
     rear, front = support_polygon(t1, design)
     ds = t1 <= d * T
     pm, full = spec_zmp(q_of_t, t1, 1, 0.0)
     pm_other, full_other = spec_zmp(q_of_t, t1[ds], 2, -L)
-    margins = {"point mass": np.minimum(pm - rear, front - pm),
-               "full": np.minimum(full - rear, front - full)}
+    margins = {
+        "point mass": np.minimum(pm - rear, front - pm),
+        "full": np.minimum(full - rear, front - full),
+    }
     assert min(m.min() for m in margins.values()) >= 0.02
     other = [np.minimum(z - rear[ds], front[ds] - z) for z in (pm_other, full_other)]
     assert min(m.min() for m in other) >= 0.015
@@ -160,9 +168,11 @@ def test_walkable_criteria_from_the_spec_formulas_with_rod_inertias(lib, name):
     achieved = motion.metadata["achieved"]
     assert achieved["zmp_full_min_margin_m"] == pytest.approx(margins["full"].min(), abs=2e-4)
     assert achieved["zmp_full_double_support_other_frame_min_margin_m"] == pytest.approx(
-        other[1].min(), abs=2e-4)
+        other[1].min(), abs=2e-4
+    )
     assert achieved["swing_foot_mid_swing_clearance_m"] == pytest.approx(
-        low[np.abs(s - 0.5) < 0.02].min(), abs=1e-6)
+        low[np.abs(s - 0.5) < 0.02].min(), abs=1e-6
+    )
 
 
 def test_stand_is_feet_together_with_the_zmp_over_the_feet(lib):

@@ -55,10 +55,15 @@ def eq21_numpy(q_of_t, t, stance, h=1e-4):
     def centres(q):
         p = spec_points(q, stance, 0.0)
         head = p["hip1"] + g.torso_com * np.array([np.cos(q[5]), np.sin(q[5])])
-        return [(g.m_shank, (p["ankle1"] + p["knee1"]) / 2), (g.m_thigh, (p["knee1"] +
-                p["hip1"]) / 2), (g.m_torso, head), (g.m_thigh, (p["hip1"] + p["knee2"]) / 2),
-                (g.m_shank, (p["knee2"] + p["ankle2"]) / 2),
-                (g.m_foot, (p["heel1"] + p["toe1"]) / 2), (g.m_foot, (p["heel2"] + p["toe2"]) / 2)]
+        return [
+            (g.m_shank, (p["ankle1"] + p["knee1"]) / 2),
+            (g.m_thigh, (p["knee1"] + p["hip1"]) / 2),
+            (g.m_torso, head),
+            (g.m_thigh, (p["hip1"] + p["knee2"]) / 2),
+            (g.m_shank, (p["knee2"] + p["ankle2"]) / 2),
+            (g.m_foot, (p["heel1"] + p["toe1"]) / 2),
+            (g.m_foot, (p["heel2"] + p["toe2"]) / 2),
+        ]
 
     c0, cp, cm = centres(q_of_t(t)), centres(q_of_t(t + h)), centres(q_of_t(t - h))
     num = den = 0.0
@@ -155,9 +160,8 @@ def test_full_inertia_zmp_matches_pinocchio_and_the_spec_rods(stance):
     np.testing.assert_allclose(full, bm.zmp_centroidal(q, qd, qdd, stance, x0), atol=1e-9)
     point_mass, rods = spec_zmp(q_of_t, t, stance, x0)
     np.testing.assert_allclose(full, rods, atol=1e-6)
-    np.testing.assert_allclose(bm.zmp_point_mass(q, qd, qdd, stance, x0), point_mass,
-                               atol=1e-6)
-    assert np.abs(full - point_mass).max() > 1e-3      # the rotational terms matter here
+    np.testing.assert_allclose(bm.zmp_point_mass(q, qd, qdd, stance, x0), point_mass, atol=1e-6)
+    assert np.abs(full - point_mass).max() > 1e-3  # the rotational terms matter here
     terms = np.asarray(bm._zmp_terms[stance](q.T, qd.T, qdd.T, x0))
     np.testing.assert_allclose((terms[0] - terms[1]) / terms[2], full, atol=1e-12)
 
@@ -169,6 +173,6 @@ def test_other_foot_motion_matches_the_spec_by_finite_differences(stance):
     t = np.linspace(0, 2, 9)
     q = q_of_t(t)
     qd, qdd = rates(t)
-    got = bm.foot_motion(q, qd, qdd, stance, 0.0)        # (N, 3 quantities, 3 orders)
+    got = bm.foot_motion(q, qd, qdd, stance, 0.0)  # (N, 3 quantities, 3 orders)
     for order, expected in enumerate(spec_other_foot_motion(q_of_t, t, stance)):
         np.testing.assert_allclose(got[:, :, order], expected, atol=2e-6, err_msg=str(order))

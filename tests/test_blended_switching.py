@@ -67,8 +67,11 @@ def test_lyapunov_function_does_not_increase_inside_a_blend(variant):
     lim = IIWA.limits
     p = blended.layout.pack_blend(Blend(A, 10.0, B, 7.0, 5.0), lim, GAINS)
     rng = np.random.default_rng(8)
-    X = np.c_[rng.normal(size=(3000, 14)) * rng.uniform(0.01, 2, (3000, 1)),
-              rng.uniform(0, 20, 3000), rng.uniform(0, 1, 3000)]
+    X = np.c_[
+        rng.normal(size=(3000, 14)) * rng.uniform(0.01, 2, (3000, 1)),
+        rng.uniform(0, 20, 3000),
+        rng.uniform(0, 1, 3000),
+    ]
     out = blended.evaluate_outputs(X, p)
     V = np.abs(out["V"]) + 1e-300
     assert np.all(out["dV_dt"] <= 1e-9 * V)
@@ -76,8 +79,9 @@ def test_lyapunov_function_does_not_increase_inside_a_blend(variant):
 
 def _run(path, **changes):
     sched = Schedule.load(path)
-    segs = [dataclasses.replace(s, **changes) for s in sched.segments] if changes else (
-        sched.segments)
+    segs = (
+        [dataclasses.replace(s, **changes) for s in sched.segments] if changes else (sched.segments)
+    )
     integ = Integrator(sched.library.limits, sched.gains, sched.library.max_harmonics)
     return sched, integ, segs
 
@@ -87,8 +91,9 @@ def _peak_motion_acceleration(segments):
     for seg in segments:
         if not seg.motion.is_constant:
             T = seg.motion.period(seg.period)
-            peak = max(peak, np.abs(seg.motion.evaluate(seg.motion.phase_grid(4096, T),
-                                                        T)[2]).max())
+            peak = max(
+                peak, np.abs(seg.motion.evaluate(seg.motion.phase_grid(4096, T), T)[2]).max()
+            )
     return peak
 
 
@@ -125,8 +130,10 @@ def test_zero_blend_is_the_instantaneous_switch_bit_for_bit(name):
     for key in ("y", "ydot", "yddot"):
         np.testing.assert_array_equal(a.outputs[key], b.outputs[key])
     # a blend changes nothing before it starts
-    later = [s if i < 2 else dataclasses.replace(s, blend=min(5.0, 0.5 * (s.start - segs[i - 1]
-             .start))) for i, s in enumerate(segs)]
+    later = [
+        s if i < 2 else dataclasses.replace(s, blend=min(5.0, 0.5 * (s.start - segs[i - 1].start)))
+        for i, s in enumerate(segs)
+    ]
     c = integ.run(later, sched.x0, sched.times)
     rows = sched.times < segs[2].start
     np.testing.assert_array_equal(a.x[rows], c.x[rows])
@@ -143,8 +150,11 @@ def test_cvodes_and_rk4_agree_through_blends():
 def test_a_too_short_blend_is_refused_with_the_shortest_that_works(tmp_path):
     text = (EXPERIMENTS / "iiwa_rehab.toml").read_text().replace("blend = 5.0", "blend = 2.0")
     path = tmp_path / "short.toml"
-    path.write_text(text.replace('"../libraries/iiwa.h5"',
-                                 repr(str(ROOT / "libraries" / "iiwa.h5")).replace("'", '"')))
+    path.write_text(
+        text.replace(
+            '"../libraries/iiwa.h5"', repr(str(ROOT / "libraries" / "iiwa.h5")).replace("'", '"')
+        )
+    )
     sched = Schedule.load(path)
     report = validate(sched.library, sched)
     assert not report.ok
@@ -155,12 +165,12 @@ def test_a_too_short_blend_is_refused_with_the_shortest_that_works(tmp_path):
     # the shortest blend passes, 5 % less fails
     blend = Blend(IIWA["vertical_circle"], 7.0, IIWA["horizontal_circle"], 15.0, shortest)
     assert check_blend(blend, IIWA.limits).ok(False)
-    assert not check_blend(dataclasses.replace(blend, duration=0.95 * shortest),
-                           IIWA.limits).ok(False)
+    assert not check_blend(dataclasses.replace(blend, duration=0.95 * shortest), IIWA.limits).ok(
+        False
+    )
     with pytest.raises(CpgtoolError) as err:
-        Integrator(sched.library.limits, sched.gains, 8).run(sched.segments, sched.x0,
-                                                              sched.times)
-    assert err.value.field == "segment[0].blend"       # the first blend that fails
+        Integrator(sched.library.limits, sched.gains, 8).run(sched.segments, sched.x0, sched.times)
+    assert err.value.field == "segment[0].blend"  # the first blend that fails
     assert "the shortest blend that works is" in err.value.message
     result = invoke("simulate", "--schedule", path, "--out", tmp_path / "out")
     assert result.exit_code == 2
@@ -170,18 +180,26 @@ def test_a_too_short_blend_is_refused_with_the_shortest_that_works(tmp_path):
 
 
 def test_schedule_switching_table_and_per_segment_override(tmp_path):
-    base = (EXPERIMENTS / "iiwa_rehab_instant.toml").read_text().replace(
-        '"../libraries/iiwa.h5"', repr(str(ROOT / "libraries" / "iiwa.h5")).replace("'", '"'))
+    base = (
+        (EXPERIMENTS / "iiwa_rehab_instant.toml")
+        .read_text()
+        .replace(
+            '"../libraries/iiwa.h5"', repr(str(ROOT / "libraries" / "iiwa.h5")).replace("'", '"')
+        )
+    )
     text = base.replace("[cpg]", "[switching]\nblend = 6.0\n\n[cpg]", 1).replace(
-        "period = 7.0\n", "period = 7.0\nblend = 8.0\nalign = true\n", 1)
+        "period = 7.0\n", "period = 7.0\nblend = 8.0\nalign = true\n", 1
+    )
     path = tmp_path / "s.toml"
     path.write_text(text)
     segs = Schedule.load(path).segments
     assert [s.blend for s in segs] == [6.0, 8.0, 6.0, 6.0, 6.0]
     assert [s.align for s in segs] == [False, True, False, False, False]
-    for table, field in (("[switching]\nblend = -1.0\n", "switching.blend"),
-                         ("[switching]\nalign = 1\n", "switching.align"),
-                         ("[switching]\nblend = 30.0\n", "segment[0].blend")):
+    for table, field in (
+        ("[switching]\nblend = -1.0\n", "switching.blend"),
+        ("[switching]\nalign = 1\n", "switching.align"),
+        ("[switching]\nblend = 30.0\n", "segment[0].blend"),
+    ):
         p = tmp_path / "bad.toml"
         p.write_text(base.replace("[cpg]", table + "\n[cpg]", 1))
         with pytest.raises(CpgtoolError) as err:
@@ -196,13 +214,22 @@ def test_schedule_switching_table_and_per_segment_override(tmp_path):
 MOTIONS = list(IIWA.names)
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from(MOTIONS), st.sampled_from(MOTIONS), st.floats(7.0, 20.0),
-       st.floats(7.0, 20.0), st.floats(1.0, 8.0), st.floats(2.0, 6.0),
-       st.lists(st.floats(-0.95, 0.95), min_size=7, max_size=7), st.booleans())
-def test_bounds_and_speed_limits_hold_strictly_during_blends(a, b, ta, tb, tau, t_switch,
-                                                            start, align):
+@settings(
+    max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(
+    st.sampled_from(MOTIONS),
+    st.sampled_from(MOTIONS),
+    st.floats(7.0, 20.0),
+    st.floats(7.0, 20.0),
+    st.floats(1.0, 8.0),
+    st.floats(2.0, 6.0),
+    st.lists(st.floats(-0.95, 0.95), min_size=7, max_size=7),
+    st.booleans(),
+)
+def test_bounds_and_speed_limits_hold_strictly_during_blends(
+    a, b, ta, tb, tau, t_switch, start, align
+):
     """Random motions, periods, blend times, switch times and initial states: wherever a blend
     passes its check, the output stays strictly inside the bounds and under the speed limit
     at every sample of the blend, and y, ydot, yddot are continuous across its ends."""
@@ -232,7 +259,7 @@ def test_bounds_and_speed_limits_hold_strictly_during_blends(a, b, ta, tb, tau, 
     assert np.all(np.abs(v) < lim.velocity)
     acc = tr.yddot
     k = np.flatnonzero(inside)
-    jumps = np.abs(np.diff(acc[k[0] - 1:k[-1] + 2], axis=0)).max()
+    jumps = np.abs(np.diff(acc[k[0] - 1 : k[-1] + 2], axis=0)).max()
     assert jumps <= 0.05 * max(np.abs(acc).max(), 1e-3)
 
 
@@ -255,12 +282,13 @@ def test_online_blend_agrees_with_the_offline_integrator_and_is_prechecked():
     assert not cpg.in_blend
     t = np.arange(1, n + 1) * dt
     tr = Integrator(IIWA.limits, GAINS, 8).run(
-        [Segment(0.0, A, 10.0), Segment(3.0, B, 7.0, 4.0)], x0, np.r_[0.0, t])
+        [Segment(0.0, A, 10.0), Segment(3.0, B, 7.0, 4.0)], x0, np.r_[0.0, t]
+    )
     assert np.abs(ys - tr.y[1:]).max() <= 1e-6
     assert np.abs(accs - tr.yddot[1:]).max() <= 1e-5
     assert np.abs(np.diff(accs, axis=0)).max() <= 0.05
     with pytest.raises(CpgtoolError) as err:
-        cpg.switch(A, 10.0, blend=0.5)             # too short: refused, named, with a hint
+        cpg.switch(A, 10.0, blend=0.5)  # too short: refused, named, with a hint
     assert err.value.field == "blend" and "shortest blend that works" in err.value.message
     with pytest.raises(CpgtoolError):
         cpg.switch(A, 10.0, blend=float("nan"))
@@ -291,34 +319,44 @@ def test_a_sweep_of_blended_schedules_batched_agrees_with_the_single_engine(tmp_
     from cpgtool.runs.sweep_batch import run_batch
 
     grid = tmp_path / "grid.toml"
-    for schedule, scales, dt in ((EXPERIMENTS / "iiwa_rehab.toml", "[1.0, 1.2]", 0.005),
-                                 (EXPERIMENTS / "biped_walk.toml", "[1.0]", 0.001)):
+    for schedule, scales, dt in (
+        (EXPERIMENTS / "iiwa_rehab.toml", "[1.0, 1.2]", 0.005),
+        (EXPERIMENTS / "biped_walk.toml", "[1.0]", 0.001),
+    ):
         # (the biped's stops are sized for its own strides: at 1.2 x they are refused)
-        grid.write_text(f"batch = 3\ndt = {dt}\n[parameters]\ngamma = [0.0, 10.0]\n"
-                        f"period_scale = {scales}\n")
+        grid.write_text(
+            f"batch = 3\ndt = {dt}\n[parameters]\ngamma = [0.0, 10.0]\nperiod_scale = {scales}\n"
+        )
         plan = plan_sweep(schedule, grid)
         specs = plan.specs[:3]
         rows = run_batch(str(plan.schedule_path), plan.settings, specs)
         for row, spec in zip(rows, specs, strict=True):
             ref = run_single(str(plan.schedule_path), plan.settings, spec)
             assert row["finite"] and ref["finite"]
-            for key, tol in (("closest_bound_distance_rad", 1e-5),
-                             ("peak_speed_over_limit_rad_s", 1e-5)):
+            for key, tol in (
+                ("closest_bound_distance_rad", 1e-5),
+                ("peak_speed_over_limit_rad_s", 1e-5),
+            ):
                 assert row[key] == pytest.approx(ref[key], abs=tol), (schedule.name, key)
             assert row["peak_acceleration_rad_s2"] == pytest.approx(
-                ref["peak_acceleration_rad_s2"], rel=1e-3)
+                ref["peak_acceleration_rad_s2"], rel=1e-3
+            )
             for i in range(len(Schedule.load(schedule).segments)):
                 key = f"converge_time_s_{i}"
                 assert row[key] == pytest.approx(ref[key], abs=0.02, nan_ok=True), key
     # a blend ending between output samples is refused for the batched engine
     text = (EXPERIMENTS / "iiwa_rehab.toml").read_text().replace("blend = 5.0", "blend = 5.003")
     odd = tmp_path / "odd.toml"
-    odd.write_text(text.replace('"../libraries/iiwa.h5"',
-                                repr(str(ROOT / "libraries" / "iiwa.h5")).replace("'", '"')))
+    odd.write_text(
+        text.replace(
+            '"../libraries/iiwa.h5"', repr(str(ROOT / "libraries" / "iiwa.h5")).replace("'", '"')
+        )
+    )
     with pytest.raises(CpgtoolError) as err:
         plan_sweep(odd, grid)
     assert err.value.field == "engine" and "between the schedule's output samples" in str(
-        err.value.message)
+        err.value.message
+    )
 
 
 def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
@@ -328,8 +366,7 @@ def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
     from cpgtool.engine.integrator import lowest_lyapunov_phase
 
     sched, integ, segs = _run(EXPERIMENTS / "iiwa_rehab_instant.toml")
-    aligned = integ.run([dataclasses.replace(s, align=True) for s in segs], sched.x0,
-                        sched.times)
+    aligned = integ.run([dataclasses.replace(s, align=True) for s in segs], sched.x0, sched.times)
     for i in (1, 2, 3):
         k = np.flatnonzero(aligned.segment == i)[0]
         seg = segs[i]
@@ -338,8 +375,9 @@ def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
         phi = lowest_lyapunov_phase(integ.engine, p, x, seg.played_period)
         assert phi == pytest.approx(x[-1], abs=1e-12)
         X = np.tile(x, (64, 1))
-        X[:, -1] = np.r_[np.linspace(0, seg.played_period, 63, endpoint=False),
-                         aligned.x[k - 1, -1]]
+        X[:, -1] = np.r_[
+            np.linspace(0, seg.played_period, 63, endpoint=False), aligned.x[k - 1, -1]
+        ]
         V = integ.engine.outputs(X, p)[:, integ.model.output_slices()["V"]][:, 0]
         assert aligned.V[k] <= V.min() + 1e-12
 
@@ -359,9 +397,9 @@ def test_the_biped_walks_table_iv_smoothly_without_sliding_a_foot():
     table = zmp_table(result, walking_view(result))
     steady = table["steady_peak_torque_Nm"].max()
     view = walking_view(result)
-    assert view.margin.min() > 0.0 and view.full_margin.min() > 0.0   # every sample
+    assert view.margin.min() > 0.0 and view.full_margin.min() > 0.0  # every sample
     assert view.lowest_sole_point().min() >= -0.002
-    for _, row in table.iterrows():                      # every transition
+    for _, row in table.iterrows():  # every transition
         assert row["transition_min_margin_m"] > 0.0
         assert row["transition_min_full_margin_m"] > 0.0
         assert row["transition_lowest_sole_point_m"] >= -0.002

@@ -30,11 +30,13 @@ def test_condition16_worst_margin_matches_a_brute_force_grid(data):
         assert jc.condition16_margin <= brute[j] + 1e-9
         assert jc.condition16_margin >= brute[j] - 1e-6
         fj, dfj, _ = motion.evaluate([jc.condition16_phase], period)
-        m = 1 - ((fj[0, j] - lim.center[j]) / lim.half_range[j]) ** 2 - abs(dfj[0, j]) / \
-            lim.velocity[j]
+        m = (
+            1
+            - ((fj[0, j] - lim.center[j]) / lim.half_range[j]) ** 2
+            - abs(dfj[0, j]) / lim.velocity[j]
+        )
         assert abs(m - jc.condition16_margin) < 1e-12
-        assert jc.speed_margin == pytest.approx(lim.velocity[j] - np.abs(df[:, j]).max(),
-                                                abs=1e-4)
+        assert jc.speed_margin == pytest.approx(lim.velocity[j] - np.abs(df[:, j]).max(), abs=1e-4)
 
 
 def test_minimum_period_is_where_the_speed_limit_binds():
@@ -57,7 +59,7 @@ def test_a32_is_checked_per_joint_with_a_clear_message():
         Gains(15, 10, 25, 10, p=-2)
     with pytest.raises(CpgtoolError, match="finite"):
         Gains(float("nan"), 10, 25, 10)
-    Gains(15, 10, 1, 10).check(bounded=False)   # eq. (1) needs no D
+    Gains(15, 10, 1, 10).check(bounded=False)  # eq. (1) needs no D
 
 
 def test_initial_state_is_refused_on_a_bound_and_clipped_on_request():

@@ -21,8 +21,11 @@ def test_demo_figure_is_byte_identical_across_runs(tmp_path):
     outs = []
     for k in range(2):
         out = tmp_path / f"run{k}"
-        proc = subprocess.run([sys.executable, "-m", "cpgtool", "demo", "--out", str(out)],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            [sys.executable, "-m", "cpgtool", "demo", "--out", str(out)],
+            capture_output=True,
+            text=True,
+        )
         assert proc.returncode == 0, proc.stderr
         outs.append(out)
     for name in ("demo.png", "demo.pdf"):

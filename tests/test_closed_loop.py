@@ -37,11 +37,17 @@ kd = [150, 150, 20, 150, 150, 20]
 
 
 def _plants():
-    yield "iiwa14", fixed_base_plant(urdf_path("iiwa14"), 100.0, 10.0, frames=("flange",)), \
-        ("flange",)
+    yield (
+        "iiwa14",
+        fixed_base_plant(urdf_path("iiwa14"), 100.0, 10.0, frames=("flange",)),
+        ("flange",),
+    )
     frames = ("heel1", "toe1", "heel2", "toe2", "hip1", "knee2", "ankle1")
-    yield "biped7", planar_walker_plant(urdf_path("biped7"), 100.0, 10.0, feet=FEET,
-                                        frames=frames), frames
+    yield (
+        "biped7",
+        planar_walker_plant(urdf_path("biped7"), 100.0, 10.0, feet=FEET, frames=frames),
+        frames,
+    )
 
 
 @pytest.mark.parametrize("name,plant,frames", list(_plants()), ids=["iiwa14", "biped7"])
@@ -77,17 +83,20 @@ def test_mujoco_model_agrees_with_pinocchio(name, plant, frames):
         d.qpos[:], d.qvel[:] = q, v
         mujoco.mj_forward(m, d)
         pin.framesForwardKinematics(model, data, q)
-        for frame in frames:       # joint and link frames: lengths and kinematics
-            np.testing.assert_allclose(d.site_xpos[plant.sites[frame]],
-                                       data.oMf[model.getFrameId(frame)].translation,
-                                       atol=1e-9)
+        for frame in frames:  # joint and link frames: lengths and kinematics
+            np.testing.assert_allclose(
+                d.site_xpos[plant.sites[frame]],
+                data.oMf[model.getFrameId(frame)].translation,
+                atol=1e-9,
+            )
         M = np.zeros((m.nv, m.nv))
         mujoco.mj_fullM(m, M, d.qM) if hasattr(d, "qM") else mujoco.mj_fullM(m, d, M)
         Mp = pin.crba(model, data, q)
         Mp = np.triu(Mp) + np.triu(Mp, 1).T
         np.testing.assert_allclose(M, Mp, atol=1e-9)
-        np.testing.assert_allclose(d.qfrc_bias, pin.rnea(model, data, q, v, np.zeros(m.nv)),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            d.qfrc_bias, pin.rnea(model, data, q, v, np.zeros(m.nv)), atol=1e-9
+        )
 
 
 @pytest.mark.parametrize("name", ["iiwa14", "biped7"])
@@ -130,7 +139,6 @@ def test_resampled_reference_is_exact_on_quintics_and_twice_continuous():
     def poly(x, der=0):
         return np.polyval(np.polyder(c[::-1], der) if der else c[::-1], x)
 
-
     ref = JointReference(t, poly(t)[:, None], poly(t, 1)[:, None], poly(t, 2)[:, None])
     fine, _ = ref.resampled(1e-3)
     for der, arr in enumerate((fine.q, fine.qd, fine.qdd)):
@@ -148,9 +156,17 @@ def test_resampled_reference_is_exact_on_quintics_and_twice_continuous():
 
 def _biped(duration: float, rest: str) -> str:
     """A biped schedule: Table IV's gains, the walker's [plant] gains, then ``rest``."""
-    return "\n".join([f'library = "{LIBS / "biped.h5"}"', f"duration = {duration}",
-                      "sample_rate = 200.0", "[cpg]",
-                      *(f"{k} = {v}" for k, v in BIPED_GAINS.items()), BIPED_PLANT, rest])
+    return "\n".join(
+        [
+            f'library = "{LIBS / "biped.h5"}"',
+            f"duration = {duration}",
+            "sample_rate = 200.0",
+            "[cpg]",
+            *(f"{k} = {v}" for k, v in BIPED_GAINS.items()),
+            BIPED_PLANT,
+            rest,
+        ]
+    )
 
 
 _schedule = write_schedule
@@ -160,9 +176,17 @@ _run = simulated
 @pytest.fixture(scope="module")
 def arm_run(tmp_path_factory):
     """A 30 s iiwa run: a blended switch between two circles."""
-    return _run(tmp_path_factory.mktemp("arm"), "arm", schedule_text(
-        LIBS / "iiwa.h5", 30.0, "vertical_circle_center",
-        [(0.0, "horizontal_circle", 10.0), (15.0, "vertical_circle", 7.0)], blend=5.0))
+    return _run(
+        tmp_path_factory.mktemp("arm"),
+        "arm",
+        schedule_text(
+            LIBS / "iiwa.h5",
+            30.0,
+            "vertical_circle_center",
+            [(0.0, "horizontal_circle", 10.0), (15.0, "vertical_circle", 7.0)],
+            blend=5.0,
+        ),
+    )
 
 
 def test_arm_tracks_its_circles_within_a_millimetre_and_its_torque_limits(arm_run, tmp_path):
@@ -177,8 +201,12 @@ def test_arm_tracks_its_circles_within_a_millimetre_and_its_torque_limits(arm_ru
     assert cli.exit_code == 0, cli.stderr
     assert cli.stdout.strip().splitlines()[-1].startswith("closed loop: holds")
     invoke("--quiet", "closed-loop", arm_run, "--out", tmp_path / "b")
-    for name in ("closed_loop.csv", "closed_loop_summary.csv", "closed_loop_switches.csv",
-                 "fig_closed_loop_tracking.png"):
+    for name in (
+        "closed_loop.csv",
+        "closed_loop_summary.csv",
+        "closed_loop_switches.csv",
+        "fig_closed_loop_tracking.png",
+    ):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     summary = pd.read_csv(tmp_path / "a" / "closed_loop_summary.csv")
     assert list(summary["window"]) == ["segment", "segment", "switch"]
@@ -193,8 +221,12 @@ def test_torque_limits_are_enforced_and_saturation_reported():
     t = np.arange(0, 2.0, 1e-3)
     w = 2 * np.pi * 4.0
     q = 0.8 * np.sin(w * t)[:, None] * np.ones(7)
-    ref = JointReference(t, q, 0.8 * w * np.cos(w * t)[:, None] * np.ones(7),
-                         -0.8 * w ** 2 * np.sin(w * t)[:, None] * np.ones(7))
+    ref = JointReference(
+        t,
+        q,
+        0.8 * w * np.cos(w * t)[:, None] * np.ones(7),
+        -0.8 * w**2 * np.sin(w * t)[:, None] * np.ones(7),
+    )
     plant = fixed_base_plant(urdf_path("iiwa14"), 2000.0, 100.0)
     ro = run_plant(ComputedTorque(plant, model, ref), t.size)
     assert np.all(np.abs(ro.force) <= plant.effort_limit * (1 + 1e-12))
@@ -218,13 +250,20 @@ def test_a_non_finite_command_is_a_result_not_a_crash():
 
 @pytest.fixture(scope="module")
 def standing_run(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("stand"), "stand", _biped(10.0, """
+    return _run(
+        tmp_path_factory.mktemp("stand"),
+        "stand",
+        _biped(
+            10.0,
+            """
 [initial]
 motion = "stand"
 [[segment]]
 start = 0.0
 motion = "stand"
-"""))
+""",
+        ),
+    )
 
 
 def test_standing_biped_stays_still(standing_run):
@@ -249,7 +288,7 @@ def test_a_jump_is_reported_as_a_fall_not_a_crash(standing_run):
     ref = setup.reference
     t = ref.t
     s = np.clip((t - 1.0) / 0.15, 0, 1)
-    bump = s ** 3 * (10 - 15 * s + 6 * s ** 2)
+    bump = s**3 * (10 - 15 * s + 6 * s**2)
     dbump = np.gradient(bump, t)
     q, qd, qdd = ref.q.copy(), ref.qd.copy(), ref.qdd.copy()
     for j, amp in ((0, 0.3), (1, 0.3)):
@@ -259,8 +298,7 @@ def test_a_jump_is_reported_as_a_fall_not_a_crash(standing_run):
     jump = JointReference(t, q, qd, qdd)
     shares = np.full(t.size, 0.5)
     controller = WalkerController(setup.plant, biped_model().model, jump, shares)
-    checks = (FallCheck(setup.plant, jump, setup.settings),
-              FloorCheck(setup.plant, setup.settings))
+    checks = (FallCheck(setup.plant, jump, setup.settings), FloorCheck(setup.plant, setup.settings))
     ro = run_plant(controller, t.size, checks)
     assert ro.failure is not None and any(w in ro.failure for w in ("fell", "lost contact"))
     assert 1.0 < ro.failure_time < 3.0 and np.isfinite(ro.qpos).all()
@@ -269,7 +307,12 @@ def test_a_jump_is_reported_as_a_fall_not_a_crash(standing_run):
 @pytest.fixture(scope="module")
 def walk_run(tmp_path_factory):
     """Start walk_L50_T2 from its double-support posture, stop through stand at 7 s."""
-    return _run(tmp_path_factory.mktemp("walk"), "walk", _biped(13.0, """
+    return _run(
+        tmp_path_factory.mktemp("walk"),
+        "walk",
+        _biped(
+            13.0,
+            """
 [switching]
 blend = 3.0
 align = true
@@ -284,7 +327,9 @@ align = false
 start = 7.0
 motion = "stand"
 blend = 5.0
-"""))
+""",
+        ),
+    )
 
 
 def test_walker_feedforward_and_load_shares(walk_run):
@@ -294,7 +339,7 @@ def test_walker_feedforward_and_load_shares(walk_run):
     assert np.all((shares >= 0) & (shares <= 1))
     single = ~view.double_support
     assert np.all(shares[single] == (view.stance[single] == 1))
-    assert np.abs(np.diff(shares)).max() < 0.05          # no step: ramps where feet land
+    assert np.abs(np.diff(shares)).max() < 0.05  # no step: ramps where feet land
     # in single support the feedforward is the RNEA of the paper-coordinate model with the
     # whole ground wrench on the stance foot (an independent code path)
     rows = np.flatnonzero(single)[::400]
@@ -316,19 +361,30 @@ def test_biped_walks_starts_and_stops_in_closed_loop(walk_run, tmp_path):
     cli = invoke("--quiet", "closed-loop", walk_run, "--out", tmp_path / "o", "--no-switches")
     assert cli.exit_code == 0
     assert {p.name for p in (tmp_path / "o").iterdir()} >= {
-        "closed_loop.csv", "closed_loop_summary.csv", "closed_loop.json",
-        "fig_closed_loop_balance.png", "fig_closed_loop_snapshots.png",
-        "fig_closed_loop_tracking.png"}
+        "closed_loop.csv",
+        "closed_loop_summary.csv",
+        "closed_loop.json",
+        "fig_closed_loop_balance.png",
+        "fig_closed_loop_snapshots.png",
+        "fig_closed_loop_tracking.png",
+    }
 
 
 def test_an_instantaneous_start_falls_short_with_exit_status_1(tmp_path):
-    run = _run(tmp_path, "kick", _biped(4.0, """
+    run = _run(
+        tmp_path,
+        "kick",
+        _biped(
+            4.0,
+            """
 [initial]
 motion = "stand"
 [[segment]]
 start = 0.0
 motion = "walk_L80_T1.7"
-"""))
+""",
+        ),
+    )
     cli = invoke("--quiet", "closed-loop", run, "--out", tmp_path / "o")
     assert cli.exit_code == 1, cli.stderr
     assert cli.stdout.strip().splitlines()[-1].startswith("closed loop: falls short (")
@@ -339,11 +395,15 @@ motion = "walk_L80_T1.7"
 
 def test_bad_plant_settings_are_one_line_errors(tmp_path, standing_run):
     base = (standing_run.parent / "stand.toml").read_text()
-    for bad, field in (("[plant]\nkp = 5.0\nkd = 1.0\nfoo = 1\n", "plant.foo"),
-                       ("[plant]\ntimestep = 0.001\ncontact_time_constant = 0.001\n",
-                        "plant.contact_time_constant"),
-                       ("[plant]\nkp = [1.0, 2.0]\n", "plant.kd"),
-                       ("[plant]\nengine = \"bullet\"\n", "plant.engine")):
+    for bad, field in (
+        ("[plant]\nkp = 5.0\nkd = 1.0\nfoo = 1\n", "plant.foo"),
+        (
+            "[plant]\ntimestep = 0.001\ncontact_time_constant = 0.001\n",
+            "plant.contact_time_constant",
+        ),
+        ("[plant]\nkp = [1.0, 2.0]\n", "plant.kd"),
+        ('[plant]\nengine = "bullet"\n', "plant.engine"),
+    ):
         text = base.replace(BIPED_PLANT, "\n" + bad)
         path = _schedule(tmp_path, "bad", text)
         with pytest.raises(CpgtoolError) as err:
@@ -351,8 +411,11 @@ def test_bad_plant_settings_are_one_line_errors(tmp_path, standing_run):
         assert str(path) in str(err.value) and field in str(err.value)
     # a gain list of the wrong length is refused with the schedule (simulate and validate
     # read it alike), not when the plant is built: file and field named
-    path = _schedule(tmp_path, "short", base.replace(
-        BIPED_PLANT, "\n[plant]\nkp = [1.0, 2.0]\nkd = [1.0, 2.0]\n"))
+    path = _schedule(
+        tmp_path,
+        "short",
+        base.replace(BIPED_PLANT, "\n[plant]\nkp = [1.0, 2.0]\nkd = [1.0, 2.0]\n"),
+    )
     with pytest.raises(CpgtoolError, match="expected 1 or 6 numbers") as err:
         Schedule.load(path)
     assert err.value.file == str(path) and err.value.field == "plant.kp"
@@ -361,8 +424,11 @@ def test_bad_plant_settings_are_one_line_errors(tmp_path, standing_run):
 def test_ctrl_c_stops_a_closed_loop_with_nothing_written(tmp_path, standing_run):
     from test_house import _interrupt
 
-    text = (standing_run.parent / "stand.toml").read_text().replace("duration = 10.0",
-                                                                    "duration = 300.0")
+    text = (
+        (standing_run.parent / "stand.toml")
+        .read_text()
+        .replace("duration = 10.0", "duration = 300.0")
+    )
     run = _run(tmp_path, "long", text)
     before = sorted(p.name for p in run.iterdir())
     code, err, seconds = _interrupt(["closed-loop", run], tmp_path, "closed loop: ")

@@ -11,8 +11,10 @@ import pytest
 from cli_runner import invoke
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md",
-                                                 ROOT / "cpgtool" / "data" / "README.md"]
+DOCS = sorted((ROOT / "docs").glob("*.md")) + [
+    ROOT / "README.md",
+    ROOT / "cpgtool" / "data" / "README.md",
+]
 LIBRARY = ROOT / "libraries" / "iiwa.h5"
 
 
@@ -38,8 +40,13 @@ def _tables(text: str) -> list[tuple[int, list[str]]]:
         line = lines[i]
         if line.lstrip().startswith("```"):
             fenced = not fenced
-        if (not fenced and re.match(r" {0,3}\S", line) and "|" in line
-                and DELIMITER.fullmatch(lines[i + 1]) and "-" in lines[i + 1]):
+        if (
+            not fenced
+            and re.match(r" {0,3}\S", line)
+            and "|" in line
+            and DELIMITER.fullmatch(lines[i + 1])
+            and "-" in lines[i + 1]
+        ):
             start, rows = i + 1, []
             while lines[i].strip():
                 rows.append(lines[i])
@@ -59,8 +66,9 @@ def test_every_markdown_table_renders_as_written(path):
             where = f"{path.name}:{start + k}"
             # a line that does not start with | right after a table is one more row of it
             assert row.lstrip().startswith("|"), f"{where}: a paragraph inside the table"
-            assert len(_cells(row)) == width, (f"{where}: {len(_cells(row))} cells, the "
-                                               f"header has {width}: {row[:80]}")
+            assert len(_cells(row)) == width, (
+                f"{where}: {len(_cells(row))} cells, the header has {width}: {row[:80]}"
+            )
 
 
 # -- what each command writes and prints ------------------------------------------------------
@@ -96,40 +104,61 @@ def _printed(cell: str) -> tuple[str | None, list[re.Pattern]]:
 def inputs(tmp_path_factory) -> dict[str, Path]:
     base = tmp_path_factory.mktemp("documented")
     schedule = base / "s.toml"
-    schedule.write_text(f'library = "{LIBRARY}"\nduration = 12.0\nsample_rate = 20.0\n'
-                        '[cpg]\nB = 15.0\nK = 10.0\nD = 25.0\ngamma = 10.0\n'
-                        '[initial]\nmotion = "vertical_circle_center"\n'
-                        '[[segment]]\nstart = 0.0\nmotion = "horizontal_circle"\n'
-                        'period = 10.0\n[[segment]]\nstart = 6.0\nmotion = "vertical_circle"\n'
-                        'period = 10.0\nblend = 5.0\n')
+    schedule.write_text(
+        f'library = "{LIBRARY}"\nduration = 12.0\nsample_rate = 20.0\n'
+        "[cpg]\nB = 15.0\nK = 10.0\nD = 25.0\ngamma = 10.0\n"
+        '[initial]\nmotion = "vertical_circle_center"\n'
+        '[[segment]]\nstart = 0.0\nmotion = "horizontal_circle"\n'
+        'period = 10.0\n[[segment]]\nstart = 6.0\nmotion = "vertical_circle"\n'
+        "period = 10.0\nblend = 5.0\n"
+    )
     grid = base / "g.toml"
     grid.write_text('runs = "grid"\ndt = 0.01\n[parameters]\ngamma = [0.0, 10.0]\n')
     recipe = base / "r.toml"
-    recipe.write_text((ROOT / "libraries" / "iiwa.toml").read_text().split("[[motion]]")[0]
-                      + '[[motion]]\nname = "rest"\ntype = "posture"\n'
-                        'position = [0.55, 0.0, 0.60]\n')
+    recipe.write_text(
+        (ROOT / "libraries" / "iiwa.toml").read_text().split("[[motion]]")[0]
+        + '[[motion]]\nname = "rest"\ntype = "posture"\n'
+        "position = [0.55, 0.0, 0.60]\n"
+    )
     run = base / "run"
     assert invoke("--quiet", "simulate", "--schedule", schedule, "--out", run).exit_code == 0
-    return {"S": schedule, "G": grid, "RECIPE": recipe, "RUN": run, "LIBRARY": LIBRARY,
-            "base": base}
+    return {
+        "S": schedule,
+        "G": grid,
+        "RECIPE": recipe,
+        "RUN": run,
+        "LIBRARY": LIBRARY,
+        "base": base,
+    }
 
 
 def _case(command: str, inputs: dict, out: Path) -> list:
     """The command line of a row, with the inputs and ``out`` in place of its names."""
     run = inputs["RUN"]
-    if command in ("report", "closed-loop"):      # into a copy: a run folder is their target
+    if command in ("report", "closed-loop"):  # into a copy: a run folder is their target
         import shutil
 
         shutil.copytree(run, out)
         return [command, out]
-    return {"demo": ["demo", "--out", out],
-            "simulate": ["simulate", "--schedule", inputs["S"], "--out", out],
-            "export ros2": ["export", "ros2", run, "--out", out],
-            "export c": ["export", "c", LIBRARY, "--out", out],
-            "validate": ["validate", LIBRARY, "--csv", out],
-            "sweep": ["sweep", "--schedule", inputs["S"], "--grid", inputs["G"], "--out", out,
-                      "--workers", "1"],
-            "build-library": ["build-library", inputs["RECIPE"], "--out", out]}[command]
+    return {
+        "demo": ["demo", "--out", out],
+        "simulate": ["simulate", "--schedule", inputs["S"], "--out", out],
+        "export ros2": ["export", "ros2", run, "--out", out],
+        "export c": ["export", "c", LIBRARY, "--out", out],
+        "validate": ["validate", LIBRARY, "--csv", out],
+        "sweep": [
+            "sweep",
+            "--schedule",
+            inputs["S"],
+            "--grid",
+            inputs["G"],
+            "--out",
+            out,
+            "--workers",
+            "1",
+        ],
+        "build-library": ["build-library", inputs["RECIPE"], "--out", out],
+    }[command]
 
 
 ROWS = _documented()
@@ -150,8 +179,11 @@ def test_each_command_writes_and_prints_what_the_docs_say(command, inputs):
     if single:
         assert out.is_file() and sorted(out.parent.iterdir()) == [out]
     else:
-        changed = sorted(p for p in out.rglob("*") if p.is_file() and p.name[0] != "."
-                         and before.get(p) != p.stat().st_mtime_ns)
+        changed = sorted(
+            p
+            for p in out.rglob("*")
+            if p.is_file() and p.name[0] != "." and before.get(p) != p.stat().st_mtime_ns
+        )
         assert changed == sorted(expected), command
     lines = [line for line in result.stdout.splitlines() if line.strip()]
     wrote = [i for i, line in enumerate(lines) if line.startswith("wrote ")]

@@ -43,7 +43,8 @@ def assert_input_error(result, file, out: Path | None = None, field: str | None 
 def work(tmp_path):
     shutil.copy(LIBRARY, tmp_path / "iiwa.h5")
     (tmp_path / "schedule.toml").write_text(
-        SCHEDULE_TEXT.replace("../libraries/iiwa.h5", "iiwa.h5"))
+        SCHEDULE_TEXT.replace("../libraries/iiwa.h5", "iiwa.h5")
+    )
     (tmp_path / "grid.toml").write_text(GRID_TEXT)
     (tmp_path / "recipe.toml").write_text(RECIPE_TEXT)
     return tmp_path
@@ -71,39 +72,49 @@ def damaged_run(run_dir, tmp_path) -> Path:
 
 # -- files that are not UTF-8 ------------------------------------------------------------
 
+
 @pytest.mark.parametrize("which", ["schedule", "grid", "recipe"])
 def test_files_that_are_not_utf8(work, which):
     path = work / f"{which}.toml"
     path.write_bytes(path.read_bytes()[:40] + b"\xff\xfe\x00bad" + path.read_bytes()[40:])
     out = work / "out"
-    args = {"schedule": ("simulate", "--schedule", path, "--out", out),
-            "grid": ("sweep", "--schedule", work / "schedule.toml", "--grid", path,
-                     "--out", out),
-            "recipe": ("build-library", path, "--out", out / "lib.h5")}[which]
+    args = {
+        "schedule": ("simulate", "--schedule", path, "--out", out),
+        "grid": ("sweep", "--schedule", work / "schedule.toml", "--grid", path, "--out", out),
+        "recipe": ("build-library", path, "--out", out / "lib.h5"),
+    }[which]
     assert_input_error(invoke(*args), path, out)
 
 
 def test_provenance_that_is_not_utf8(run_dir, tmp_path):
     run = damaged_run(run_dir, tmp_path)
     (run / "provenance.json").write_bytes(b"\xff" + (run / "provenance.json").read_bytes())
-    assert_input_error(invoke("report", run, "--out", tmp_path / "rep"),
-                       run / "provenance.json", tmp_path / "rep")
+    assert_input_error(
+        invoke("report", run, "--out", tmp_path / "rep"), run / "provenance.json", tmp_path / "rep"
+    )
 
 
 # -- extreme numbers ------------------------------------------------------------------------
 
-@pytest.mark.parametrize("old,new,field", [
-    ("duration = 120.0", "duration = 1e9", "duration"),
-    ("sample_rate = 100.0", "sample_rate = 1e300", "sample_rate"),
-    ("B = 15.0", "B = 1e300", "cpg.B"),
-    ("K = 10.0", "K = 1e-300", "cpg.K"),
-    ("gamma = 10.0", "gamma = 1e300", "cpg.gamma"),
-    ("duration = 120.0", "duration = 120.0\nrtol = 1e-300", "rtol"),
-    ("duration = 120.0", "duration = 120.0\natol = 1e300", "atol"),
-    ("duration = 120.0", "duration = 120.0\nstep_rate = 1e300", "step_rate"),
-    ("duration = 120.0", "duration = 120.0\nconvergence_tolerance = 1e300",
-     "convergence_tolerance"),
-])
+
+@pytest.mark.parametrize(
+    "old,new,field",
+    [
+        ("duration = 120.0", "duration = 1e9", "duration"),
+        ("sample_rate = 100.0", "sample_rate = 1e300", "sample_rate"),
+        ("B = 15.0", "B = 1e300", "cpg.B"),
+        ("K = 10.0", "K = 1e-300", "cpg.K"),
+        ("gamma = 10.0", "gamma = 1e300", "cpg.gamma"),
+        ("duration = 120.0", "duration = 120.0\nrtol = 1e-300", "rtol"),
+        ("duration = 120.0", "duration = 120.0\natol = 1e300", "atol"),
+        ("duration = 120.0", "duration = 120.0\nstep_rate = 1e300", "step_rate"),
+        (
+            "duration = 120.0",
+            "duration = 120.0\nconvergence_tolerance = 1e300",
+            "convergence_tolerance",
+        ),
+    ],
+)
 def test_extreme_numbers_in_a_schedule(work, old, new, field):
     path = work / "schedule.toml"
     assert old in SCHEDULE_TEXT
@@ -116,11 +127,13 @@ def test_recipe_margin_larger_than_a_half_range(work):
     path = work / "recipe.toml"
     path.write_text(RECIPE_TEXT.replace("joint_margin_deg = 10", "joint_margin_deg = 500"))
     out = work / "out"
-    assert_input_error(invoke("build-library", path, "--out", out / "lib.h5"), path, out,
-                       "ik.joint_margin_deg")
+    assert_input_error(
+        invoke("build-library", path, "--out", out / "lib.h5"), path, out, "ik.joint_margin_deg"
+    )
 
 
 # -- damaged HDF5 libraries and run files -----------------------------------------------------
+
 
 def _flip_bytes(path: Path, fraction: float):
     data = bytearray(path.read_bytes())
@@ -131,8 +144,10 @@ def _flip_bytes(path: Path, fraction: float):
     path.write_bytes(bytes(data))
 
 
-@pytest.mark.parametrize("damage", ["bit_flips", "missing_group", "soft_link_loop",
-                                    "external_link", "truncated", "nan_data"])
+@pytest.mark.parametrize(
+    "damage",
+    ["bit_flips", "missing_group", "soft_link_loop", "external_link", "truncated", "nan_data"],
+)
 def test_damaged_libraries(work, damage):
     lib = work / "iiwa.h5"
     if damage == "bit_flips":
@@ -181,10 +196,17 @@ def test_damaged_run_files(run_dir, tmp_path, damage):
 
 # -- damaged provenance.json -----------------------------------------------------------------
 
-@pytest.mark.parametrize("text,field", [
-    ("{not json", None), ("[1, 2, 3]", None), ("drop gains", "gains"),
-    ("gains as a string", "gains"), ("schedule as a number", "schedule"),
-])
+
+@pytest.mark.parametrize(
+    "text,field",
+    [
+        ("{not json", None),
+        ("[1, 2, 3]", None),
+        ("drop gains", "gains"),
+        ("gains as a string", "gains"),
+        ("schedule as a number", "schedule"),
+    ],
+)
 def test_damaged_provenance(run_dir, tmp_path, text, field):
     run = damaged_run(run_dir, tmp_path)
     prov_path = run / "provenance.json"
@@ -205,11 +227,11 @@ def test_damaged_provenance(run_dir, tmp_path, text, field):
 
 # -- output paths ----------------------------------------------------------------------------
 
+
 def test_output_folder_that_is_a_file(work):
     out = work / "out"
     out.write_text("in the way")
-    assert_input_error(invoke("simulate", "--schedule", work / "schedule.toml", "--out", out),
-                       out)
+    assert_input_error(invoke("simulate", "--schedule", work / "schedule.toml", "--out", out), out)
     assert out.read_text() == "in the way"
 
 
@@ -221,25 +243,34 @@ def test_output_file_that_is_a_directory(work):
 
 def test_output_name_too_long(work):
     out = work / ("x" * 300)
-    assert_input_error(invoke("simulate", "--schedule", work / "schedule.toml", "--out", out),
-                       out)
+    assert_input_error(invoke("simulate", "--schedule", work / "schedule.toml", "--out", out), out)
 
 
 def test_output_folder_below_a_file(work):
     (work / "afile").write_text("")
     out = work / "afile" / "run"
-    assert_input_error(invoke("simulate", "--schedule", work / "schedule.toml", "--out", out),
-                       out)
+    assert_input_error(invoke("simulate", "--schedule", work / "schedule.toml", "--out", out), out)
 
 
 # -- CLI options, deep TOML ------------------------------------------------------------------
 
-@pytest.mark.parametrize("option,value", [("--workers", "-1"), ("--workers", "0"),
-                                          ("--scheduler", "not a url")])
+
+@pytest.mark.parametrize(
+    "option,value", [("--workers", "-1"), ("--workers", "0"), ("--scheduler", "not a url")]
+)
 def test_bad_sweep_options(work, option, value):
     out = work / "out"
-    result = invoke("sweep", "--schedule", work / "schedule.toml", "--grid", work / "grid.toml",
-                    "--out", out, option, value)
+    result = invoke(
+        "sweep",
+        "--schedule",
+        work / "schedule.toml",
+        "--grid",
+        work / "grid.toml",
+        "--out",
+        out,
+        option,
+        value,
+    )
     assert_input_error(result, option, out)
 
 
@@ -260,12 +291,15 @@ def test_deeply_nested_toml(work):
 
 # -- sizes with no sanity check --------------------------------------------------------------
 
+
 def test_a_huge_grid_needs_yes(work):
     path = work / "grid.toml"
-    path.write_text(GRID_TEXT.replace("gamma = [0.0, 2.0, 5.0, 10.0, 20.0]",
-                                      "gamma = [" + ", ".join(str(0.01 * i) for i in range(500))
-                                      + "]").replace("initial_states = 4",
-                                                     "initial_states = 4000"))
+    path.write_text(
+        GRID_TEXT.replace(
+            "gamma = [0.0, 2.0, 5.0, 10.0, 20.0]",
+            "gamma = [" + ", ".join(str(0.01 * i) for i in range(500)) + "]",
+        ).replace("initial_states = 4", "initial_states = 4000")
+    )
     out = work / "out"
     result = invoke("sweep", "--schedule", work / "schedule.toml", "--grid", path, "--out", out)
     assert_input_error(result, path, out, "runs")
@@ -274,8 +308,11 @@ def test_a_huge_grid_needs_yes(work):
 
 def test_a_billion_random_samples_are_refused(work):
     path = work / "grid.toml"
-    path.write_text(GRID_TEXT.replace('runs = "grid"', 'runs = "random"\nsamples = 1000000000')
-                    .replace("gamma = [0.0, 2.0, 5.0, 10.0, 20.0]", "gamma = [0.0, 20.0]"))
+    path.write_text(
+        GRID_TEXT.replace('runs = "grid"', 'runs = "random"\nsamples = 1000000000').replace(
+            "gamma = [0.0, 2.0, 5.0, 10.0, 20.0]", "gamma = [0.0, 20.0]"
+        )
+    )
     out = work / "out"
     result = invoke("sweep", "--schedule", work / "schedule.toml", "--grid", path, "--out", out)
     assert_input_error(result, path, out, "samples")
@@ -285,5 +322,6 @@ def test_a_300_harmonic_recipe_is_refused(work):
     path = work / "recipe.toml"
     path.write_text(RECIPE_TEXT.replace("harmonics = 8 ", "harmonics = 300 "))
     out = work / "out"
-    assert_input_error(invoke("build-library", path, "--out", out / "lib.h5"), path, out,
-                       "ik.harmonics")
+    assert_input_error(
+        invoke("build-library", path, "--out", out / "lib.h5"), path, out, "ik.harmonics"
+    )

@@ -33,9 +33,17 @@ def _read(path):
 
 @pytest.fixture(scope="module")
 def arm_run(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("export_arm"), "arm", schedule_text(
-        LIBS / "iiwa.h5", 12.0, "vertical_circle_center", [(0.0, "horizontal_circle", 10.0)],
-        blend=5.0))
+    return _run(
+        tmp_path_factory.mktemp("export_arm"),
+        "arm",
+        schedule_text(
+            LIBS / "iiwa.h5",
+            12.0,
+            "vertical_circle_center",
+            [(0.0, "horizontal_circle", 10.0)],
+            blend=5.0,
+        ),
+    )
 
 
 @pytest.mark.parametrize("chunk", [None, 0.5])
@@ -54,23 +62,32 @@ def test_arm_run_as_joint_trajectory(arm_run, tmp_path, chunk):
     np.testing.assert_allclose(t, run.t, atol=1e-9)
     if chunk:
         assert len(docs) == 24
-        for d in docs[1:]:          # streamed chunks: each point after its stamp, <= chunk
-            tfs = [p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"]
-                   for p in d["points"]]
-            assert 0 < tfs[0] and tfs[-1] <= chunk + 0.01 + 1e-9   # the last holds the end
+        for d in docs[1:]:  # streamed chunks: each point after its stamp, <= chunk
+            tfs = [
+                p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"]
+                for p in d["points"]
+            ]
+            assert 0 < tfs[0] and tfs[-1] <= chunk + 0.01 + 1e-9  # the last holds the end
     else:
         assert len(docs) == 1
 
 
 def test_biped_run_in_urdf_joints(tmp_path):
-    run_dir = _run(tmp_path, "walk", _biped(6.0, """
+    run_dir = _run(
+        tmp_path,
+        "walk",
+        _biped(
+            6.0,
+            """
 [initial]
 motion = "walk_L50_T2"
 phase = 0.0
 [[segment]]
 start = 0.0
 motion = "walk_L50_T2"
-"""))
+""",
+        ),
+    )
     out = tmp_path / "walk.yaml"
     assert invoke("--quiet", "export", "ros2", run_dir, "--out", out).exit_code == 0
     _, names, t, q, qd, qdd = _read(out)
@@ -78,9 +95,14 @@ motion = "walk_L50_T2"
     run = load_result(run_dir)
     view = walking_view(run)
     bm = biped_model()
-    for k in range(0, t.size, 97):          # the per-sample map, not the mapped one
-        qp, vp, ap = bm.pinocchio_state(run.y[k], run.ydot[k], run.trajectory.yddot[k],
-                                        int(view.stance[k]), float(view.stance_x[k]))
+    for k in range(0, t.size, 97):  # the per-sample map, not the mapped one
+        qp, vp, ap = bm.pinocchio_state(
+            run.y[k],
+            run.ydot[k],
+            run.trajectory.yddot[k],
+            int(view.stance[k]),
+            float(view.stance_x[k]),
+        )
         np.testing.assert_allclose(q[k], qp[3:], atol=1e-12)
         np.testing.assert_allclose(qd[k], vp[3:], atol=1e-12)
         np.testing.assert_allclose(qdd[k], ap[3:], atol=1e-9)
@@ -162,8 +184,13 @@ def c_build(tmp_path_factory):
     assert cli.exit_code == 0, cli.stderr
     (out / "driver.c").write_text(DRIVER)
     for src in ("cpg.c", "example.c", "driver.c"):
-        subprocess.run([cc, *CFLAGS, "-c", src, "-o", src[:-2] + ".o"], cwd=out, check=True,
-                       capture_output=True, text=True)
+        subprocess.run(
+            [cc, *CFLAGS, "-c", src, "-o", src[:-2] + ".o"],
+            cwd=out,
+            check=True,
+            capture_output=True,
+            text=True,
+        )
     for prog in ("example", "driver"):
         subprocess.run([cc, f"{prog}.o", "cpg.o", "-lm", "-o", prog], cwd=out, check=True)
     return out
@@ -172,8 +199,9 @@ def c_build(tmp_path_factory):
 def _c_rows(build, *args) -> tuple[np.ndarray, str]:
     import subprocess
 
-    proc = subprocess.run([str(build / args[0]), *map(str, args[1:])], capture_output=True,
-                          text=True, check=True)
+    proc = subprocess.run(
+        [str(build / args[0]), *map(str, args[1:])], capture_output=True, text=True, check=True
+    )
     return np.loadtxt(proc.stdout.splitlines(), delimiter=","), proc.stderr
 
 
@@ -193,8 +221,10 @@ def test_exported_c_builds_warning_free_and_matches_the_online_generator(c_build
     from cpgtool.engine.online import OnlineCPG
     from cpgtool.library.store import MotionLibrary
 
-    assert "cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm" in (
-        c_build / "README.md").read_text()
+    assert (
+        "cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm"
+        in (c_build / "README.md").read_text()
+    )
     rows, _ = _c_rows(c_build, "example", 10, 0.001)
     lib = MotionLibrary.load(LIBS / "iiwa.h5")
     cpg = OnlineCPG(lib.limits, Gains(15.0, 10.0, 25.0, 10.0, n=7), lib[lib.names[0]])
@@ -214,8 +244,11 @@ def test_exported_c_switches_and_guards_like_the_online_generator(c_build):
     gains = Gains(15.0, 10.0, 25.0, 10.0, n=7)
     m = [lib[name] for name in lib.names]
     rows, _ = _c_rows(c_build, "driver", 1)
-    ref = _python_rows(OnlineCPG(lib.limits, gains, m[0]), 14000,
-                       switches={2000: (m[1], None, 5.0), 9000: (m[2], None, 0.0)})
+    ref = _python_rows(
+        OnlineCPG(lib.limits, gains, m[0]),
+        14000,
+        switches={2000: (m[1], None, 5.0), 9000: (m[2], None, 0.0)},
+    )
     assert np.abs(rows - ref).max() < 1e-9
     y0 = m[0].evaluate([0.0])[0][0]
     y0[1] = lib.limits.upper[1] - 1e-9

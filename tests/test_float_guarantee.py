@@ -111,14 +111,13 @@ def test_a_joint_driven_into_its_bound_is_braked_as_the_exact_flow_brakes_it():
         states.append(cpg.state)
     states, outputs = np.array(states), np.array(outputs)
     assert cpg.stats["substeps"] > 0 and "cvodes_intervals" not in cpg.stats
-    assert states[0, 0] > 19.9 and abs(outputs[0, 1]) < 1e-12        # braked at the bound
+    assert states[0, 0] > 19.9 and abs(outputs[0, 1]) < 1e-12  # braked at the bound
     assert np.abs(states - ref.x[1:]).max() < 1e-4
     assert np.abs(outputs[:, 0] - ref.y[1:, 0]).max() < 1e-7
     assert np.abs(outputs[:, 1] - ref.ydot[1:, 0]).max() < 1e-4
 
 
-def test_an_interval_past_the_substep_budget_goes_to_cvodes_else_a_located_error(
-        monkeypatch):
+def test_an_interval_past_the_substep_budget_goes_to_cvodes_else_a_located_error(monkeypatch):
     """Every stepper bounds the substep attempts of one interval (no interval can run for
     ever): past the budget CVODES covers the interval and agrees with the substeps that the
     default budget lets finish (33 for this braking step); where CVODES fails too the call
@@ -164,7 +163,7 @@ def test_full_speed_runs_into_and_off_a_bound_complete_every_step(s1):
     gains = Gains(B=0.155, K=20.3, D=0.0088, gamma=30.0, p=0.66)
     cpg = OnlineCPG(lim, gains, Motion.constant("rest", [-2.176]), state=[s1, -13.834, 0.0])
     out = np.array([np.concatenate(cpg.step(2.9e-3)) for _ in range(4000)])
-    assert "cvodes_intervals" not in cpg.stats             # no step needed the last resort
+    assert "cvodes_intervals" not in cpg.stats  # no step needed the last resort
     assert np.all(np.isfinite(out))
     assert np.all(out[:, 0] > lim.lower) and np.all(out[:, 0] < lim.upper)
     assert np.all(np.abs(out[:, 1]) < lim.velocity)
@@ -192,11 +191,11 @@ def test_guarded_intervals_follow_cvodes_on_a_joint_swinging_between_its_speed_l
     gains = case.gains.for_joints(lim.n).check()
     engine = compiled_oscillator(lim.n, harmonics_bucket(4), "eq17")
     p = engine.model.layout.pack(seg.motion, seg.period, lim, gains)
-    x0 = [0.07717442, 0.02515057, -1.19352237, -0.87601092, -1.94016364, 0.61232974,
-          2.04458306]
+    x0 = [0.07717442, 0.02515057, -1.19352237, -0.87601092, -1.94016364, 0.61232974, 2.04458306]
     interval = float(case.t[1] - case.t[0]) / 16
-    X, _ = engine.cvodes(x0, p, 0.0, interval * np.arange(1, 17), rtol=1e-12, atol=1e-12,
-                         max_steps=10**7)
+    X, _ = engine.cvodes(
+        x0, p, 0.0, interval * np.arange(1, 17), rtol=1e-12, atol=1e-12, max_steps=10**7
+    )
     X = np.vstack([x0, X])
     stepper = GuardedStepper(engine)
     stepper.set_parameters(p)
@@ -205,8 +204,8 @@ def test_guarded_intervals_follow_cvodes_on_a_joint_swinging_between_its_speed_l
         stepper.set_state(X[k])
         y, ydot = stepper.advance(interval)
         exact = engine.outputs(X[k + 1][None, :], p)[0]
-        y_err.append(np.abs(y - exact[:lim.n]) / ((lim.upper - lim.lower) / 2))
-        v_err.append(np.abs(ydot - exact[lim.n:2 * lim.n]) / lim.velocity)
+        y_err.append(np.abs(y - exact[: lim.n]) / ((lim.upper - lim.lower) / 2))
+        v_err.append(np.abs(ydot - exact[lim.n : 2 * lim.n]) / lim.velocity)
     assert stepper.stats["rk4_rejected"] == 16 and stepper.stats["substeps"] > 16
     assert np.max(y_err) < 2e-3 and np.max(v_err) < 0.2
 
@@ -286,8 +285,7 @@ def test_output_map_rounds_inwards_and_reports_the_exact_distance():
 
 def test_a_state_beyond_the_range_is_refused_and_bounds_too_close_for_float64():
     with pytest.raises(CpgtoolError, match="must not exceed"):
-        OnlineCPG(LIM, GAINS, CIRCLE, period=10.0,
-                  state=[STATE_LIMIT + 1, 0.0, 0.0, 0.0, 0.0])
+        OnlineCPG(LIM, GAINS, CIRCLE, period=10.0, state=[STATE_LIMIT + 1, 0.0, 0.0, 0.0, 0.0])
     with pytest.raises(CpgtoolError, match="too close"):
         JointLimits([1.0], [np.nextafter(np.nextafter(1.0, 2), 2)], [1.0])
 
@@ -297,8 +295,7 @@ def test_posture_under_eq17_has_a_finite_jacobian():
     import casadi as ca
 
     model = oscillator_model(2, 0, "eq17")
-    p = model.layout.pack(Motion.constant("c", [0.0, 0.5]), None, LIM,
-                          Gains(15, 10, 25, 10, p=1.4))
+    p = model.layout.pack(Motion.constant("c", [0.0, 0.5]), None, LIM, Gains(15, 10, 25, 10, p=1.4))
     J = ca.Function("J", [model.x, model.p], [ca.jacobian(model.xdot, model.x)])
     for x in ([0.1, -0.2, 0.3, 0.0, 1.0], [-9.5, -9.0, -11.0, 12.5, 3.2]):
         assert np.all(np.isfinite(np.array(J(x, p))))
@@ -321,8 +318,7 @@ def test_batched_columns_fall_back_to_the_guarded_stepper_and_match_single_runs(
     assert np.all(np.isfinite(ys)) and np.all(ys < LIM.upper) and np.all(ys > LIM.lower)
     t = np.arange(301) * 1e-2
     for c in range(2):
-        single = integrate([Segment(0.0, CIRCLE, 10.0)], LIM, GAINS, X[c], t, method="rk4",
-                           dt=1e-3)
+        single = integrate([Segment(0.0, CIRCLE, 10.0)], LIM, GAINS, X[c], t, method="rk4", dt=1e-3)
         np.testing.assert_allclose(ys[:, c], single.y[1:], rtol=0, atol=1e-12)
 
 
@@ -348,5 +344,5 @@ def test_relaxed_psi_of_eq17_never_rounds_onto_the_limit():
             sat = a / (1 + a ** D(pv)) ** (1 / D(pv))
             exact = float((((1 + sat) / (1 - sat)).ln() / 2).copy_sign(D(float(uv))))
             assert np.isfinite(slope)
-            if abs(exact) < 40:          # beyond, psi is held at 40.35 (s2 is clipped at 40)
+            if abs(exact) < 40:  # beyond, psi is held at 40.35 (s2 is clipped at 40)
                 assert abs(got - exact) <= 1e-12 * max(1.0, abs(exact)), (uv, pv, got, exact)

@@ -27,8 +27,13 @@ from cpgtool.core.hdf5_integrity import seal
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = int(os.environ.get("CPGTOOL_FUZZ_EXAMPLES", "40"))
-FUZZ = settings(max_examples=EXAMPLES, derandomize=True, deadline=None, database=None,
-                suppress_health_check=list(HealthCheck))
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    derandomize=True,
+    deadline=None,
+    database=None,
+    suppress_health_check=list(HealthCheck),
+)
 
 SCHEDULE = """title = "fuzz"
 library = "iiwa.h5"
@@ -107,9 +112,26 @@ type = "posture"
 center_of = "circle"
 """
 
-VALUES = ["nan", "inf", "-inf", "1e300", "-1e300", "1e-300", "-1", "0", '"text"', "[]",
-          "{}", "true", "[1, 2, 3]", "1000000000000000000000000000000", '"../../etc/passwd"',
-          "[nan, 1]", "-0.0", "2.5"]
+VALUES = [
+    "nan",
+    "inf",
+    "-inf",
+    "1e300",
+    "-1e300",
+    "1e-300",
+    "-1",
+    "0",
+    '"text"',
+    "[]",
+    "{}",
+    "true",
+    "[1, 2, 3]",
+    "1000000000000000000000000000000",
+    '"../../etc/passwd"',
+    "[nan, 1]",
+    "-0.0",
+    "2.5",
+]
 
 
 def check_outcome(result, out: Path | None, files: list[Path]):
@@ -196,8 +218,17 @@ def test_mutated_grids(base, tmp_path_factory, data):
     path = work / "grid.toml"
     path.write_bytes(data.draw(text_mutations(GRID)))
     out = work / "out"
-    result = invoke("sweep", "--schedule", work / "schedule.toml", "--grid", path,
-                       "--out", out, "--workers", "1")
+    result = invoke(
+        "sweep",
+        "--schedule",
+        work / "schedule.toml",
+        "--grid",
+        path,
+        "--out",
+        out,
+        "--workers",
+        "1",
+    )
     check_outcome(result, out, [path])
 
 
@@ -227,7 +258,7 @@ def h5_mutation(draw, path: Path):
         data = bytearray(path.read_bytes())
         # positions as fractions of the length: file sizes vary with the paths inside
         if kind == "truncate":
-            data = data[:int(draw(st.floats(0, 1)) * (len(data) - 1))]
+            data = data[: int(draw(st.floats(0, 1)) * (len(data) - 1))]
         else:
             start = int(draw(st.floats(0, 1)) * (len(data) - 1))
             for _ in range(draw(st.integers(1, 64))):
@@ -241,8 +272,12 @@ def h5_mutation(draw, path: Path):
         obj = h5[name]
         if kind == "delete":
             del h5[name]
-        elif (kind == "overwrite" and isinstance(obj, h5py.Dataset) and obj.dtype.kind == "f"
-              and obj.size > 0):
+        elif (
+            kind == "overwrite"
+            and isinstance(obj, h5py.Dataset)
+            and obj.dtype.kind == "f"
+            and obj.size > 0
+        ):
             value = draw(st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1.0, 0.0]))
             arr = obj[()]
             if np.ndim(arr) == 0:
@@ -254,8 +289,9 @@ def h5_mutation(draw, path: Path):
         else:
             keys = list(obj.attrs) or ["format"]
             key = draw(st.sampled_from(keys))
-            obj.attrs[key] = draw(st.sampled_from([np.nan, -7, "garbage", b"\xff\xfe",
-                                                   np.zeros(3)]))
+            obj.attrs[key] = draw(
+                st.sampled_from([np.nan, -7, "garbage", b"\xff\xfe", np.zeros(3)])
+            )
     if draw(st.booleans()):
         # a structurally valid file with wrong contents, sealed again as if written by a
         # faulty tool: the reader's own checks (not the digest) must catch it
@@ -304,16 +340,31 @@ def test_mutated_run_folders(base, tmp_path_factory, data):
         data.draw(h5_mutation(run_dir / "run.h5"))
     out = work / "report"
     result = invoke("report", run_dir, "--out", out)
-    check_outcome(result, out, [run_dir / "provenance.json", run_dir / "run.h5",
-                                   work / "schedule.toml", run_dir])
+    check_outcome(
+        result,
+        out,
+        [run_dir / "provenance.json", run_dir / "run.h5", work / "schedule.toml", run_dir],
+    )
 
 
 def test_the_fuzz_inputs_are_valid_to_start_with(base):
     """The mutations start from inputs every command accepts (so a refusal is the mutation's)."""
     out = base / "report"
     assert invoke("report", base / "run", "--out", out)[0] == 0
-    assert invoke("sweep", "--schedule", base / "schedule.toml", "--grid", base / "grid.toml",
-                  "--out", base / "sweep", "--workers", "1")[0] == 0
+    assert (
+        invoke(
+            "sweep",
+            "--schedule",
+            base / "schedule.toml",
+            "--grid",
+            base / "grid.toml",
+            "--out",
+            base / "sweep",
+            "--workers",
+            "1",
+        )[0]
+        == 0
+    )
     assert invoke("build-library", base / "recipe.toml", "--out", base / "lib.h5")[0] == 0
     assert re.search(r"fig0?3_condition16\.png", " ".join(p.name for p in out.iterdir()))
 
@@ -337,13 +388,15 @@ def test_fuzzed_names_are_refused_or_survive_every_writer(tmp_path_factory, name
         assert "\n" not in str(err.value)
         return
     body = c_string_literal(name)[1:-1]
-    assert set(body) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789"
-                            "_ .,:;=+/-\\")
+    assert set(body) <= set(
+        "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_ .,:;=+/-\\"
+    )
     assert body.encode().decode("unicode_escape").encode("latin-1") == name.encode()
     assert yaml.safe_load(yaml_string(name)) == name
     path = tmp_path_factory.mktemp("n") / "lib.h5"
-    lib = MotionLibrary("fuzz", "iiwa14", JointLimits([-1.0], [1.0], [1.0], [name]),
-                        [Motion.constant(name, [0.0])])
+    lib = MotionLibrary(
+        "fuzz", "iiwa14", JointLimits([-1.0], [1.0], [1.0], [name]), [Motion.constant(name, [0.0])]
+    )
     lib.save(path)
     back = MotionLibrary.load(path)
     assert back.names == [name] and back.joint_names == [name]
@@ -373,8 +426,10 @@ def _special(kind: str, path: Path) -> Path:
 
 
 @FUZZ
-@given(kind=st.sampled_from(SPECIAL),
-       role=st.sampled_from(["schedule", "recipe", "grid", "library", "limits", "run"]))
+@given(
+    kind=st.sampled_from(SPECIAL),
+    role=st.sampled_from(["schedule", "recipe", "grid", "library", "limits", "run"]),
+)
 def test_special_files_in_every_input_role(base, tmp_path_factory, kind, role):
     """A FIFO, /dev/zero, a folder, a symlink loop, a dangling link or a socket where a file
     goes: one line naming it, exit 2, at once (an alarm turns a hang into a failure)."""
@@ -383,14 +438,31 @@ def test_special_files_in_every_input_role(base, tmp_path_factory, kind, role):
     work = fresh(base, tmp_path_factory.mktemp("x"))
     special = _special(kind, work / f"special.{'h5' if role == 'library' else 'toml'}")
     out = work / "out"
-    args = {"schedule": ("simulate", "--schedule", special, "--out", out),
-            "recipe": ("build-library", special, "--out", out / "lib.h5"),
-            "grid": ("sweep", "--schedule", work / "schedule.toml", "--grid", special,
-                     "--out", out, "--workers", "1"),
-            "library": ("validate", special),
-            "limits": ("build-library", work / "recipe.toml", "--out", out / "lib.h5",
-                       "--limits", special),
-            "run": ("report", special, "--out", out)}[role]
+    args = {
+        "schedule": ("simulate", "--schedule", special, "--out", out),
+        "recipe": ("build-library", special, "--out", out / "lib.h5"),
+        "grid": (
+            "sweep",
+            "--schedule",
+            work / "schedule.toml",
+            "--grid",
+            special,
+            "--out",
+            out,
+            "--workers",
+            "1",
+        ),
+        "library": ("validate", special),
+        "limits": (
+            "build-library",
+            work / "recipe.toml",
+            "--out",
+            out / "lib.h5",
+            "--limits",
+            special,
+        ),
+        "run": ("report", special, "--out", out),
+    }[role]
 
     def hung(signum, frame):
         raise TimeoutError(f"{role} as {kind} hung")
@@ -470,7 +542,8 @@ def test_unsealed_library_damage_fuzz_count(tmp_path):
             other = lib[m.name]
             assert np.array_equal(other.a, m.a) and np.array_equal(other.b, m.b)
             assert np.array_equal(other.a0, m.a0)
-            assert (other.nominal_period == m.nominal_period or
-                    (other.nominal_period is None and m.nominal_period is None))
+            assert other.nominal_period == m.nominal_period or (
+                other.nominal_period is None and m.nominal_period is None
+            )
             assert other.metadata == m.metadata
         assert lib.preview_error == reference.preview_error

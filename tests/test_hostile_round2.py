@@ -34,14 +34,42 @@ CC = shutil.which("cc") or shutil.which("gcc")
 
 #: valid names a hostile user would choose: quotes, backslashes, comment and trigraph
 #: openers, format strings, code, YAML's special words and non-ASCII text
-HOSTILE_NAMES = ['a"b', "back\\slash", "end* *x", "??=trigraph", "%s%n", "x\\",
-                 '"); system("echo pwned"); int x = (1', "{}", "yes", "#3", "j: 2", "é-ünï",
-                 "日本", "emoji😀", "~", "null", "[x]", "1e3"]
+HOSTILE_NAMES = [
+    'a"b',
+    "back\\slash",
+    "end* *x",
+    "??=trigraph",
+    "%s%n",
+    "x\\",
+    '"); system("echo pwned"); int x = (1',
+    "{}",
+    "yes",
+    "#3",
+    "j: 2",
+    "é-ünï",
+    "日本",
+    "emoji😀",
+    "~",
+    "null",
+    "[x]",
+    "1e3",
+]
 #: names the one rule refuses, with what it must say
-BAD_NAMES = [("", "empty"), (".", "'.'"), ("..", "'.'"), ("a/b", "'/'"),
-             ("a\nb", "U+000A"), ("a\tb", "U+0009"), (" a", "space"), ("a ", "space"),
-             ("a\u202eb", "U+202E"), ("a\x00b", "U+0000"), ("x" * 129, "at most 128"),
-             ("e\u0301", "NFC"), ("a\u2028b", "U+2028")]
+BAD_NAMES = [
+    ("", "empty"),
+    (".", "'.'"),
+    ("..", "'.'"),
+    ("a/b", "'/'"),
+    ("a\nb", "U+000A"),
+    ("a\tb", "U+0009"),
+    (" a", "space"),
+    ("a ", "space"),
+    ("a\u202eb", "U+202E"),
+    ("a\x00b", "U+0000"),
+    ("x" * 129, "at most 128"),
+    ("e\u0301", "NFC"),
+    ("a\u2028b", "U+2028"),
+]
 
 
 def one_error_line(result, file) -> str:
@@ -55,8 +83,10 @@ def one_error_line(result, file) -> str:
 
 def hostile_library(names=HOSTILE_NAMES, joints=('A"1', "A\\2*/")) -> MotionLibrary:
     limits = JointLimits([-1.0, -2.0], [1.0, 2.0], [1.0, 1.5], list(joints))
-    motions = [Motion.fourier(name, 4.0 + k, [0.1, -0.2], [[0.2], [0.3]], [[0.1], [0.0]])
-               for k, name in enumerate(names)]
+    motions = [
+        Motion.fourier(name, 4.0 + k, [0.1, -0.2], [[0.2], [0.3]], [[0.1], [0.0]])
+        for k, name in enumerate(names)
+    ]
     return MotionLibrary('lib"name\\', 'robot "x" */', limits, motions)
 
 
@@ -79,10 +109,26 @@ def test_hostile_names_compile_and_never_reach_the_c_unescaped(tmp_path):
         "        if (cpg_motion_index(line) != i) ++bad;\n"
         "        if (strcmp(cpg_motion_name(i), line) != 0) ++bad;\n"
         "        ++i;\n    }\n"
-        '    printf("%d %d\\n", i, bad);\n    return bad != 0;\n}\n')
-    build = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-O0", "check.c",
-                            "cpg.c", "-lm", "-o", "check"], cwd=out, capture_output=True,
-                           text=True)
+        '    printf("%d %d\\n", i, bad);\n    return bad != 0;\n}\n'
+    )
+    build = subprocess.run(
+        [
+            CC,
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-O0",
+            "check.c",
+            "cpg.c",
+            "-lm",
+            "-o",
+            "check",
+        ],
+        cwd=out,
+        capture_output=True,
+        text=True,
+    )
     assert build.returncode == 0, build.stderr
     run = subprocess.run(["./check", "names.txt"], cwd=out, capture_output=True, text=True)
     assert run.stdout.split() == [str(len(HOSTILE_NAMES)), "0"], run.stdout
@@ -97,9 +143,23 @@ def test_hostile_names_compile_and_never_reach_the_c_unescaped(tmp_path):
                 assert name not in blanked, (file, name)
         for name in HOSTILE_NAMES:
             assert c_string_literal(name) in text or file == "cpg.h", (file, name)
-    example = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "example.c",
-                              "cpg.c", "-lm", "-o", "example"], cwd=out, capture_output=True,
-                             text=True)
+    example = subprocess.run(
+        [
+            CC,
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "example.c",
+            "cpg.c",
+            "-lm",
+            "-o",
+            "example",
+        ],
+        cwd=out,
+        capture_output=True,
+        text=True,
+    )
     assert example.returncode == 0, example.stderr
 
 
@@ -144,7 +204,8 @@ def _recipe_text(motion_name: str) -> str:
     text = (ROOT / "tests" / "test_fuzz_inputs.py").read_text()
     recipe = text.split('RECIPE = """', 1)[1].split('"""', 1)[0]
     return recipe.replace('name = "circle"', f"name = {motion_name}", 1).replace(
-        'center_of = "circle"', 'position = [0.55, 0.0, 0.6]')
+        'center_of = "circle"', "position = [0.55, 0.0, 0.6]"
+    )
 
 
 @pytest.mark.parametrize("toml_name", ['""', '"."', '"a/b"', '"a\\nb"', '"walk\\u202e"'])
@@ -159,11 +220,16 @@ def test_a_recipe_with_a_bad_motion_name_is_refused_before_any_solve(tmp_path, t
     assert not out.exists()
 
 
-@pytest.mark.parametrize("edit,message", [
-    (lambda h5: h5.move("motions/horizontal_circle", "motions/a\tb"), "U+0009"),
-    (lambda h5: h5.copy("motions/horizontal_circle", "motions/Horizontal_Circle"),
-     "appears twice"),
-])
+@pytest.mark.parametrize(
+    "edit,message",
+    [
+        (lambda h5: h5.move("motions/horizontal_circle", "motions/a\tb"), "U+0009"),
+        (
+            lambda h5: h5.copy("motions/horizontal_circle", "motions/Horizontal_Circle"),
+            "appears twice",
+        ),
+    ],
+)
 def test_a_library_file_with_a_crafted_motion_name_fails_validate(tmp_path, edit, message):
     """A name the rule refuses, or two motions of one name, written by another tool and
     sealed again: refused by the reader itself."""
@@ -177,10 +243,14 @@ def test_a_library_file_with_a_crafted_motion_name_fails_validate(tmp_path, edit
 
 # -- special files ------------------------------------------------------------------------------
 def _cpgtool(*args, cwd=None, timeout=60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", "from cpgtool.cli import main; main()",
-                           *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, "CPGTOOL_DEBUG": ""})
+    return subprocess.run(
+        [sys.executable, "-c", "from cpgtool.cli import main; main()", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "CPGTOOL_DEBUG": ""},
+    )
 
 
 def test_fifos_devices_and_loops_are_one_line_refusals_not_hangs(tmp_path):
@@ -192,10 +262,16 @@ def test_fifos_devices_and_loops_are_one_line_refusals_not_hangs(tmp_path):
         (("simulate", "--schedule", fifo, "--out", tmp_path / "o1"), fifo, "FIFO"),
         (("validate", LIBRARY, "--schedule", fifo), fifo, "FIFO"),
         (("build-library", fifo, "--out", tmp_path / "o2.h5"), fifo, "FIFO"),
-        (("simulate", "--schedule", "/dev/zero", "--out", tmp_path / "o3"), "/dev/zero",
-         "character device"),
-        (("build-library", "/dev/urandom", "--out", tmp_path / "o4.h5"), "/dev/urandom",
-         "character device"),
+        (
+            ("simulate", "--schedule", "/dev/zero", "--out", tmp_path / "o3"),
+            "/dev/zero",
+            "character device",
+        ),
+        (
+            ("build-library", "/dev/urandom", "--out", tmp_path / "o4.h5"),
+            "/dev/urandom",
+            "character device",
+        ),
         (("validate", loop), loop, "loop of symbolic links"),
         (("export", "c", loop, "--out", tmp_path / "o5"), loop, "loop of symbolic links"),
         (("validate", tmp_path), tmp_path, "folder"),
@@ -221,21 +297,31 @@ def test_fifo_limits_file_and_recording_are_refused(tmp_path):
     csv = tmp_path / "rec.csv"
     os.mkfifo(csv)
     text = _recipe_text('"circle"') + (
-        '\n[[motion]]\nname = "rec"\ntype = "joint_samples"\ncsv = "rec.csv"\nunits = "deg"\n')
+        '\n[[motion]]\nname = "rec"\ntype = "joint_samples"\ncsv = "rec.csv"\nunits = "deg"\n'
+    )
     recipe.write_text(text)
     proc = _cpgtool("build-library", recipe, "--out", tmp_path / "o.h5")
     assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
     assert "FIFO" in proc.stderr and "motion[2].csv" in proc.stderr
 
 
-@pytest.mark.parametrize("kind,text,what", [
-    ("toml", "a = " + "[" * 5000 + "]" * 5000, "nested more than 32"),
-    ("toml", "x = 1\n" * 300_000, "larger than 1 MiB"),
-    ("yaml", "[" * 5000 + "]" * 5000, "YAML"),
-    ("yaml", "a: &a [x,x,x,x,x,x,x,x,x]\n" + "".join(
-        f"{chr(98 + i)}: &{chr(98 + i)} [" + ",".join(["*" + chr(97 + i)] * 9) + "]\n"
-        for i in range(8)), "nodes (aliases expanded)"),
-])
+@pytest.mark.parametrize(
+    "kind,text,what",
+    [
+        ("toml", "a = " + "[" * 5000 + "]" * 5000, "nested more than 32"),
+        ("toml", "x = 1\n" * 300_000, "larger than 1 MiB"),
+        ("yaml", "[" * 5000 + "]" * 5000, "YAML"),
+        (
+            "yaml",
+            "a: &a [x,x,x,x,x,x,x,x,x]\n"
+            + "".join(
+                f"{chr(98 + i)}: &{chr(98 + i)} [" + ",".join(["*" + chr(97 + i)] * 9) + "]\n"
+                for i in range(8)
+            ),
+            "nodes (aliases expanded)",
+        ),
+    ],
+)
 def test_nesting_size_and_alias_bombs_are_bounded_before_parsing(tmp_path, kind, text, what):
     from cpgtool.core.input_files import read_toml, read_yaml
 
@@ -252,38 +338,44 @@ def test_vendor_degrees_tag_and_bad_flags_in_a_limits_file(tmp_path):
     from cpgtool.core.input_files import read_yaml
 
     path = tmp_path / "joint_limits.yaml"
-    path.write_text("joint_limits:\n  A1: {has_position_limits: true, max_position: "
-                    "!degrees 90.0, min_position: !degrees -90.0}\n")
+    path.write_text(
+        "joint_limits:\n  A1: {has_position_limits: true, max_position: "
+        "!degrees 90.0, min_position: !degrees -90.0}\n"
+    )
     doc = read_yaml(path, {"!degrees": lambda s: np.radians(float(s))})
     assert doc["joint_limits"]["A1"]["max_position"] == pytest.approx(np.pi / 2)
     recipe = tmp_path / "r.toml"
     recipe.write_text(_recipe_text('"circle"'))
     path.write_text('joint_limits:\n  A1: {has_position_limits: "no"}\n')
-    line = one_error_line(invoke("build-library", recipe, "--out", tmp_path / "o.h5",
-                                 "--limits", path), path)
+    line = one_error_line(
+        invoke("build-library", recipe, "--out", tmp_path / "o.h5", "--limits", path), path
+    )
     assert "joint_limits.A1.has_position_limits" in line
     path.write_text("joint_limits:\n  A9: {has_velocity_limits: true, max_velocity: 1}\n")
-    line = one_error_line(invoke("build-library", recipe, "--out", tmp_path / "o.h5",
-                                 "--limits", path), path)
+    line = one_error_line(
+        invoke("build-library", recipe, "--out", tmp_path / "o.h5", "--limits", path), path
+    )
     assert "no joint 'A9'" in line
 
 
 # -- parser noise -------------------------------------------------------------------------------
-@pytest.mark.parametrize("urdf", [
-    "<robot name='r'><link name='a'/><link name='b'/><joint name='j' type='revolute'>",
-    "<robot name='r'><link name='a'/><link name='b'><inertial><mass value='1'/><inertia "
-    "ixx='1' ixy='0' ixz='0' iyy='1' iyz='0' izz='1'/></inertial></link><joint name='j' "
-    "type='revolute'><parent link='a'/><child link='b'/><origin xyz='nan 0 0'/><axis "
-    "xyz='0 0 1'/><limit lower='-1' upper='1' velocity='1' effort='1'/></joint></robot>",
-    "<robot name='r'><link name='a'/><link name='b'/><joint name='j&#10;x' type='revolute'>"
-    "<parent link='a'/><child link='b'/><axis xyz='0 0 1'/><limit lower='-1' upper='1' "
-    "velocity='1' effort='1'/></joint></robot>",
-])
+@pytest.mark.parametrize(
+    "urdf",
+    [
+        "<robot name='r'><link name='a'/><link name='b'/><joint name='j' type='revolute'>",
+        "<robot name='r'><link name='a'/><link name='b'><inertial><mass value='1'/><inertia "
+        "ixx='1' ixy='0' ixz='0' iyy='1' iyz='0' izz='1'/></inertial></link><joint name='j' "
+        "type='revolute'><parent link='a'/><child link='b'/><origin xyz='nan 0 0'/><axis "
+        "xyz='0 0 1'/><limit lower='-1' upper='1' velocity='1' effort='1'/></joint></robot>",
+        "<robot name='r'><link name='a'/><link name='b'/><joint name='j&#10;x' type='revolute'>"
+        "<parent link='a'/><child link='b'/><axis xyz='0 0 1'/><limit lower='-1' upper='1' "
+        "velocity='1' effort='1'/></joint></robot>",
+    ],
+)
 def test_urdfdom_messages_become_one_line_naming_the_urdf(tmp_path, urdf):
     (tmp_path / "bad.urdf").write_text(urdf)
     recipe = tmp_path / "r.toml"
-    recipe.write_text(_recipe_text('"circle"').replace('robot = "iiwa14"',
-                                                       'robot = "bad.urdf"'))
+    recipe.write_text(_recipe_text('"circle"').replace('robot = "iiwa14"', 'robot = "bad.urdf"'))
     proc = _cpgtool("build-library", recipe, "--out", tmp_path / "o.h5")
     lines = proc.stderr.splitlines()
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
@@ -297,8 +389,10 @@ def _unsealed_copy(tmp_path) -> Path:
     fresh = tmp_path / "fresh.h5"
     MotionLibrary.load(LIBRARY).save(fresh)
     path = tmp_path / "unsealed.h5"
-    with h5py.File(fresh) as a, h5py.File(path, "w", libver=("earliest", "v110"),
-                                          track_order=True) as b:
+    with (
+        h5py.File(fresh) as a,
+        h5py.File(path, "w", libver=("earliest", "v110"), track_order=True) as b,
+    ):
         for k, v in a.attrs.items():
             b.attrs[k] = v
         for k in a:
@@ -309,10 +403,12 @@ def _unsealed_copy(tmp_path) -> Path:
 def _content(path: Path) -> dict:
     out = {}
     with h5py.File(path) as f:
+
         def record(name, obj):
             out[name] = repr(sorted((k, repr(v)) for k, v in obj.attrs.items()))
             if isinstance(obj, h5py.Dataset):
                 out[name + "#"] = repr(obj[()].tolist())
+
         record("/", f)
         f.visititems(record)
     return out
@@ -334,7 +430,7 @@ def test_unsealed_library_damage_is_caught_by_the_per_object_digests(tmp_path):
         if result.exit_code == 2:
             refused += 1
             continue
-        silent += 1      # accepted: then nothing a reader sees may have changed
+        silent += 1  # accepted: then nothing a reader sees may have changed
         assert _content(flipped) == good, f"byte {pos}: damage accepted"
     assert refused > silent
 
@@ -365,16 +461,20 @@ def _schedule_with(tmp_path, extra_initial: str = "", plant: str = "") -> Path:
     return path
 
 
-@pytest.mark.parametrize("extra_initial,plant,field", [
-    ("y = [0, 0, 0, 0, 0, 0, 0]", "", "initial.y"),
-    ("", "\n[plant]\nkp = [100, 100, 100]\nkd = [10, 10, 10]\n", "plant.kp"),
-    ('phi = 1e300', "", "initial.phi"),
-])
-def test_simulate_and_validate_refuse_the_same_schedule_keys(tmp_path, extra_initial, plant,
-                                                             field):
+@pytest.mark.parametrize(
+    "extra_initial,plant,field",
+    [
+        ("y = [0, 0, 0, 0, 0, 0, 0]", "", "initial.y"),
+        ("", "\n[plant]\nkp = [100, 100, 100]\nkd = [10, 10, 10]\n", "plant.kp"),
+        ("phi = 1e300", "", "initial.phi"),
+    ],
+)
+def test_simulate_and_validate_refuse_the_same_schedule_keys(tmp_path, extra_initial, plant, field):
     sched = _schedule_with(tmp_path, extra_initial, plant)
-    for args in (("simulate", "--schedule", sched, "--out", tmp_path / "o"),
-                 ("validate", LIBRARY, "--schedule", sched)):
+    for args in (
+        ("simulate", "--schedule", sched, "--out", tmp_path / "o"),
+        ("validate", LIBRARY, "--schedule", sched),
+    ):
         line = one_error_line(invoke(*args), sched)
         assert f": {field}:" in line, line
     assert not (tmp_path / "o").exists()
@@ -387,12 +487,10 @@ def test_a_run_estimated_too_long_is_refused_before_work(tmp_path):
     assert "method" not in text
     sched.write_text('method = "rk4"\nstep_rate = 1e7\n' + text)
     t0 = time.perf_counter()
-    line = one_error_line(invoke("simulate", "--schedule", sched, "--out", tmp_path / "o"),
-                          sched)
+    line = one_error_line(invoke("simulate", "--schedule", sched, "--out", tmp_path / "o"), sched)
     assert "time_budget" in line and time.perf_counter() - t0 < 30
     sched.write_text(sched.read_text().replace("step_rate = 1e7", "step_rate = 1e6"))
-    line = one_error_line(invoke("simulate", "--schedule", sched, "--out", tmp_path / "o"),
-                          sched)
+    line = one_error_line(invoke("simulate", "--schedule", sched, "--out", tmp_path / "o"), sched)
     assert "--yes" in line
     assert not (tmp_path / "o").exists()
 
@@ -409,12 +507,15 @@ def test_a_run_past_its_time_budget_stops_with_a_located_error():
     assert err.value.field == "time_budget"
 
 
-@pytest.mark.parametrize("change,field", [
-    (("double_support = 0.3", "double_support = 1"), "design.double_support"),
-    (('robot = "biped7"', 'robot = "iiwa14"'), "library.robot"),
-    (('near = "walk_L50_T2"', 'near = "nowhere"'), "stand.near"),
-    (('name = "walk_L50_T1"', 'name = "Walk_L50_T2"'), "gait[1].name"),
-])
+@pytest.mark.parametrize(
+    "change,field",
+    [
+        (("double_support = 0.3", "double_support = 1"), "design.double_support"),
+        (('robot = "biped7"', 'robot = "iiwa14"'), "library.robot"),
+        (('near = "walk_L50_T2"', 'near = "nowhere"'), "stand.near"),
+        (('name = "walk_L50_T1"', 'name = "Walk_L50_T2"'), "gait[1].name"),
+    ],
+)
 def test_biped_recipes_are_checked_whole_before_the_first_solve(tmp_path, change, field):
     recipe = tmp_path / "biped.toml"
     recipe.write_text((ROOT / "libraries" / "biped.toml").read_text().replace(*change, 1))
@@ -428,11 +529,15 @@ def test_biped_recipes_are_checked_whole_before_the_first_solve(tmp_path, change
 
 def test_an_ipopt_budget_that_runs_out_is_a_located_error(tmp_path):
     recipe = tmp_path / "r.toml"
-    recipe.write_text(_recipe_text('"circle"').replace(
-        'description = "one small circle and its centre"',
-        'description = "x"\nmax_solver_iterations = 1'))
-    line = one_error_line(invoke("--quiet", "build-library", recipe, "--out",
-                                 tmp_path / "o.h5"), recipe)
+    recipe.write_text(
+        _recipe_text('"circle"').replace(
+            'description = "one small circle and its centre"',
+            'description = "x"\nmax_solver_iterations = 1',
+        )
+    )
+    line = one_error_line(
+        invoke("--quiet", "build-library", recipe, "--out", tmp_path / "o.h5"), recipe
+    )
     assert "library.max_solver_iterations" in line and "budget of 1 iterations" in line
 
 

@@ -32,7 +32,7 @@ def test_a_failed_write_leaves_nothing_and_a_good_one_appears_whole(tmp_path):
         (stage / "a.csv").write_text("a")
         (stage / "sub").mkdir()
         (stage / "sub" / "b.csv").write_text("b")
-        assert not target.exists()          # nothing visible until the end
+        assert not target.exists()  # nothing visible until the end
     assert (target / "a.csv").read_text() == "a" and (target / "sub" / "b.csv").is_file()
 
 
@@ -45,10 +45,12 @@ def test_stale_staging_folders_are_cleaned_and_a_second_writer_is_refused(tmp_pa
     part.write_text("a temporary file of a killed writer")
     with output_lock(target):
         assert not stale.exists() and not part.exists()
-        script = ("import sys; from cpgtool.core.output_paths import output_lock\n"
-                  "from cpgtool import CpgtoolError\n"
-                  f"try:\n    output_lock({str(target)!r}).__enter__()\n"
-                  "except CpgtoolError as e:\n    print(e); sys.exit(7)\n")
+        script = (
+            "import sys; from cpgtool.core.output_paths import output_lock\n"
+            "from cpgtool import CpgtoolError\n"
+            f"try:\n    output_lock({str(target)!r}).__enter__()\n"
+            "except CpgtoolError as e:\n    print(e); sys.exit(7)\n"
+        )
         proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
         assert proc.returncode == 7 and "another cpgtool process" in proc.stdout
 
@@ -62,11 +64,15 @@ def test_a_damaged_compile_cache_is_rebuilt(tmp_path, monkeypatch):
     assert first.compiled
     so = first.library
     assert {p.suffix for p in tmp_path.iterdir() if p.stem == so.stem} == {
-        ".c", ".h", ".so", ".sha256"}
+        ".c",
+        ".h",
+        ".so",
+        ".sha256",
+    }
     good = so.read_bytes()
     damaged = tmp_path / "damaged"
-    damaged.write_bytes(good[: len(good) // 2])   # a truncated library (disk full, kill),
-    os.replace(damaged, so)                      # a new file: this process maps the old one
+    damaged.write_bytes(good[: len(good) // 2])  # a truncated library (disk full, kill),
+    os.replace(damaged, so)  # a new file: this process maps the old one
     second = CompiledOscillator(oscillator_model(2, 1, "eq11"))
     assert second.library == so and so.read_bytes() == good
 
@@ -101,17 +107,20 @@ def test_damaged_sweep_rows_are_recomputed_and_non_finite_runs_fail_the_sweep(tm
     again = run_sweep(schedule, grid, out, workers=1, progress=messages.append)
     assert messages[0] == "2 runs, 1 already done, 1 to run"
     assert "1 cut, damaged or foreign" in messages[1]
-    np.testing.assert_array_equal(again["closest_bound_distance_rad"],
-                                  full["closest_bound_distance_rad"])
+    np.testing.assert_array_equal(
+        again["closest_bound_distance_rad"], full["closest_bound_distance_rad"]
+    )
     # a stored run that is not finite: no convergence time, and the command exits 1
     rows = [json.loads(x) for x in journal_lines(again)]
     rows[0]["finite"] = False
     interrupted(out, "".join(json.dumps(r) + "\n" for r in rows))
-    code, _, err = invoke("sweep", "--schedule", schedule, "--grid", grid, "--out", out,
-                          "--workers", "1")
+    code, _, err = invoke(
+        "sweep", "--schedule", schedule, "--grid", grid, "--out", out, "--workers", "1"
+    )
     assert code == 1 and "1 of 2 runs are not finite" in err
-    table = json.loads(json.dumps(run_sweep(schedule, grid, out, workers=1).to_dict("records"),
-                                  default=str))
+    table = json.loads(
+        json.dumps(run_sweep(schedule, grid, out, workers=1).to_dict("records"), default=str)
+    )
     bad = next(r for r in table if not r["finite"])
     assert all(np.isnan(v) for k, v in bad.items() if k.startswith("converge_time_s_"))
 
@@ -119,8 +128,15 @@ def test_damaged_sweep_rows_are_recomputed_and_non_finite_runs_fail_the_sweep(tm
 def test_version_quiet_and_help_examples():
     code, out, _ = invoke("--version")
     assert code == 0 and out.strip().startswith("cpgtool 0.")
-    for command in ("simulate", "validate", "report", "sweep", "reproduce", "build-library",
-                    "demo"):
+    for command in (
+        "simulate",
+        "validate",
+        "report",
+        "sweep",
+        "reproduce",
+        "build-library",
+        "demo",
+    ):
         code, out, _ = invoke(command, "--help")
         assert code == 0 and "Example: cpgtool" in out, command
     code, out, err = invoke("--quiet", "validate", ROOT / "libraries" / "iiwa.h5")
@@ -137,13 +153,14 @@ def test_bad_command_line_usage_is_one_line():
 def test_no_import_time_side_effects():
     """Importing cpgtool (every layer) switches no matplotlib backend and changes no
     directory."""
-    script = ("import os, matplotlib; cwd = os.getcwd(); b = matplotlib.get_backend()\n"
-              "import cpgtool, cpgtool.cli, cpgtool.reports.report, cpgtool.figures.biped\n"
-              "assert matplotlib.get_backend() == b and os.getcwd() == cwd\n"
-              "import matplotlib.pyplot\n")
+    script = (
+        "import os, matplotlib; cwd = os.getcwd(); b = matplotlib.get_backend()\n"
+        "import cpgtool, cpgtool.cli, cpgtool.reports.report, cpgtool.figures.biped\n"
+        "assert matplotlib.get_backend() == b and os.getcwd() == cwd\n"
+        "import matplotlib.pyplot\n"
+    )
     env = dict(os.environ, MPLBACKEND="svg")
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          env=env)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr
 
 
@@ -152,35 +169,66 @@ def test_reproduce_from_a_regular_wheel_install(tmp_path):
     """Build a wheel, install it (no editable link, no source tree on the path) and run
     ``cpgtool reproduce`` from an unrelated folder: the shipped experiments and libraries
     are found as package data."""
-    source = tmp_path / "source"       # a copy: an in-tree build would leave build/ behind
-    shutil.copytree(ROOT, source, symlinks=True, ignore=shutil.ignore_patterns(
-        ".venv", ".git", "results", "runs", "build", "*.egg-info", "__pycache__", ".*cache"))
+    source = tmp_path / "source"  # a copy: an in-tree build would leave build/ behind
+    shutil.copytree(
+        ROOT,
+        source,
+        symlinks=True,
+        ignore=shutil.ignore_patterns(
+            ".venv", ".git", "results", "runs", "build", "*.egg-info", "__pycache__", ".*cache"
+        ),
+    )
     wheels = tmp_path / "wheels"
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w",
-                           str(wheels), str(source)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(source)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     wheel = next(wheels.glob("cpgtool-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert "cpgtool/data/experiments/iiwa_rehab.toml" in names
     assert "cpgtool/data/libraries/biped.h5" in names
-    assert "cpgtool/export/c_runtime/cpg_runtime.c" in names     # the C runtime, as files
+    assert "cpgtool/export/c_runtime/cpg_runtime.c" in names  # the C runtime, as files
     site = tmp_path / "site"
-    proc = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q",
-                           "--target", str(site), str(wheel)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "-q",
+            "--target",
+            str(site),
+            str(wheel),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = dict(os.environ, PYTHONPATH=str(site))
-    check = subprocess.run([sys.executable, "-c", "import cpgtool; print(cpgtool.__file__)"],
-                           capture_output=True, text=True, cwd=elsewhere, env=env)
+    check = subprocess.run(
+        [sys.executable, "-c", "import cpgtool; print(cpgtool.__file__)"],
+        capture_output=True,
+        text=True,
+        cwd=elsewhere,
+        env=env,
+    )
     assert check.stdout.strip().startswith(str(site)), check.stdout
-    proc = subprocess.run([sys.executable, "-m", "cpgtool", "--quiet", "reproduce", "--out",
-                           "results"], capture_output=True, text=True, cwd=elsewhere, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-m", "cpgtool", "--quiet", "reproduce", "--out", "results"],
+        capture_output=True,
+        text=True,
+        cwd=elsewhere,
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     for name in ("iiwa_rehab", "biped_walk", "biped_as_vs_aos"):
         assert (elsewhere / "results" / name / "validation.txt").is_file()
     assert (elsewhere / "results" / "iiwa_rehab" / "fig08_flange_path.png").is_file()
-
 
 
 def _interrupt(args, cwd, ready: str, timeout: float = 600.0, sig=None):
@@ -193,9 +241,14 @@ def _interrupt(args, cwd, ready: str, timeout: float = 600.0, sig=None):
     import time
 
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "cpgtool", *map(str, args)], cwd=cwd,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cpgtool", *map(str, args)],
+        cwd=cwd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     seen, lines = threading.Event(), []
 
     def watch():
@@ -203,12 +256,12 @@ def _interrupt(args, cwd, ready: str, timeout: float = 600.0, sig=None):
             lines.append(line)
             if ready in line:
                 seen.set()
-        seen.set()                       # the command ended first: the assertions say so
+        seen.set()  # the command ended first: the assertions say so
 
     reader = threading.Thread(target=watch, daemon=True)
     reader.start()
     assert seen.wait(timeout), f"no progress line with {ready!r} in {timeout:g} s"
-    time.sleep(0.5)                      # inside the phase that printed it
+    time.sleep(0.5)  # inside the phase that printed it
     proc.send_signal(signal.SIGINT if sig is None else sig)
     t0 = time.perf_counter()
     try:
@@ -221,23 +274,39 @@ def _interrupt(args, cwd, ready: str, timeout: float = 600.0, sig=None):
 
 
 def test_ctrl_c_stops_a_build_at_once_with_nothing_written(tmp_path):
-    code, err, seconds = _interrupt(["build-library", ROOT / "libraries" / "biped.toml",
-                                     "--out", tmp_path / "biped.h5"], tmp_path, "solving")
+    code, err, seconds = _interrupt(
+        ["build-library", ROOT / "libraries" / "biped.toml", "--out", tmp_path / "biped.h5"],
+        tmp_path,
+        "solving",
+    )
     assert code == 130 and err.strip().splitlines()[-1].startswith("interrupted"), err
     assert seconds < 5.0
-    assert list(tmp_path.iterdir()) == []           # no library, no temporary file
+    assert list(tmp_path.iterdir()) == []  # no library, no temporary file
 
 
 def test_ctrl_c_stops_a_sweep_and_its_workers(tmp_path):
     grid = tmp_path / "grid.toml"
-    grid.write_text("batch = 2\ndt = 0.005\ninitial_states = 16\n[parameters]\n"
-                    "gamma = [0.0, 5.0, 10.0, 20.0]\n")
+    grid.write_text(
+        "batch = 2\ndt = 0.005\ninitial_states = 16\n[parameters]\ngamma = [0.0, 5.0, 10.0, 20.0]\n"
+    )
     out = tmp_path / "sweep"
-    code, err, seconds = _interrupt(["sweep", "--schedule", ROOT / "experiments" /
-                                     "iiwa_rehab_instant.toml", "--grid", grid, "--out", out,
-                                     "--workers", "2"], tmp_path, "already done")
+    code, err, seconds = _interrupt(
+        [
+            "sweep",
+            "--schedule",
+            ROOT / "experiments" / "iiwa_rehab_instant.toml",
+            "--grid",
+            grid,
+            "--out",
+            out,
+            "--workers",
+            "2",
+        ],
+        tmp_path,
+        "already done",
+    )
     assert code == 130, err
     assert seconds < 5.0
     assert not (out / "runs.csv").exists() and not (out / "runs.parquet").exists()
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
-    assert str(grid) not in ps           # no worker left computing
+    assert str(grid) not in ps  # no worker left computing

@@ -23,7 +23,7 @@ from cpgtool.robots.shipped import load_model
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "libraries" / "iiwa.toml"
 LIBRARY = ROOT / "libraries" / "iiwa.h5"
-DENSE = 2400      # phases per period
+DENSE = 2400  # phases per period
 
 
 @pytest.fixture(scope="module")
@@ -68,8 +68,9 @@ def test_library_interface(lib):
         lib["spiral"]
 
 
-@pytest.mark.parametrize("name,normal", [("horizontal_circle", [0, 0, 1]),
-                                         ("vertical_circle", [1, 0, 0])])
+@pytest.mark.parametrize(
+    "name,normal", [("horizontal_circle", [0, 0, 1]), ("vertical_circle", [1, 0, 0])]
+)
 def test_circles_tracked_within_half_a_millimetre_and_degree(lib, recipe, name, normal):
     motion = lib[name]
     circle = circle_of(recipe, name)
@@ -96,7 +97,7 @@ def test_circles_tracked_within_half_a_millimetre_and_degree(lib, recipe, name, 
 def test_centre_posture_within_a_tenth_of_a_millimetre(lib, recipe):
     motion = lib["vertical_circle_center"]
     assert motion.is_constant
-    (p, R), = flange_poses(motion, [0.0])
+    ((p, R),) = flange_poses(motion, [0.0])
     np.testing.assert_allclose(p, circle_of(recipe, "vertical_circle").center, atol=1e-4)
     assert np.degrees(np.minimum(motion.a0 - lib.lower, lib.upper - motion.a0).min()) >= 5.0
 
@@ -106,11 +107,12 @@ def test_condition16_margins_are_stored_and_hold_at_the_scheduled_periods(lib):
         for m in lib:
             g = h5["motions"][m.name]["condition16"]
             report = check_motion(m, lib.limits)
-            np.testing.assert_allclose(g["margin"][()],
-                                       [j.condition16_margin for j in report.joints])
+            np.testing.assert_allclose(
+                g["margin"][()], [j.condition16_margin for j in report.joints]
+            )
             assert bool(g.attrs["holds"]) == report.condition16
     for name in ("horizontal_circle", "vertical_circle"):
-        for period in (7.0, 10.0, 15.0):     # Table II
+        for period in (7.0, 10.0, 15.0):  # Table II
             assert check_motion(lib[name], lib.limits, period).condition16
 
 
@@ -146,21 +148,30 @@ def corrupt_copy(tmp_path, edit):
     path.write_bytes(LIBRARY.read_bytes())
     with h5py.File(path, "r+") as h5:
         edit(h5)
-    seal(path)       # as if a faulty tool wrote it: the reader's structural checks must name it
+    seal(path)  # as if a faulty tool wrote it: the reader's structural checks must name it
     return path
 
 
-@pytest.mark.parametrize("edit,field", [
-    (lambda h5: h5.attrs.__setitem__("format_version", 99), "/@format_version"),
-    (lambda h5: h5["motions/vertical_circle"].__delitem__("a0"), "/motions/vertical_circle/a0"),
-    (lambda h5: h5["motions/vertical_circle/b"].__setitem__((0, 0), np.nan),
-     "/motions/vertical_circle/b"),
-    (lambda h5: h5["motions/vertical_circle"].attrs.__setitem__("nominal_period", -1.0),
-     "/motions/vertical_circle"),
-    (lambda h5: h5["motions/vertical_circle"].attrs.__delitem__("kind"),
-     "/motions/vertical_circle@kind"),
-    (lambda h5: h5["joints"].__delitem__("upper"), "/joints/upper"),
-])
+@pytest.mark.parametrize(
+    "edit,field",
+    [
+        (lambda h5: h5.attrs.__setitem__("format_version", 99), "/@format_version"),
+        (lambda h5: h5["motions/vertical_circle"].__delitem__("a0"), "/motions/vertical_circle/a0"),
+        (
+            lambda h5: h5["motions/vertical_circle/b"].__setitem__((0, 0), np.nan),
+            "/motions/vertical_circle/b",
+        ),
+        (
+            lambda h5: h5["motions/vertical_circle"].attrs.__setitem__("nominal_period", -1.0),
+            "/motions/vertical_circle",
+        ),
+        (
+            lambda h5: h5["motions/vertical_circle"].attrs.__delitem__("kind"),
+            "/motions/vertical_circle@kind",
+        ),
+        (lambda h5: h5["joints"].__delitem__("upper"), "/joints/upper"),
+    ],
+)
 def test_load_names_file_and_field_of_a_fault(tmp_path, edit, field):
     path = corrupt_copy(tmp_path, edit)
     with pytest.raises(CpgtoolError) as err:
@@ -177,7 +188,7 @@ def test_load_refuses_a_truncated_or_edited_file_before_hdf5_reads_it(tmp_path):
     assert err.value.file == str(path)
     edited = tmp_path / "edited.h5"
     edited.write_bytes(LIBRARY.read_bytes())
-    with h5py.File(edited, "r+") as h5:          # a valid HDF5 edit, not re-sealed
+    with h5py.File(edited, "r+") as h5:  # a valid HDF5 edit, not re-sealed
         h5["motions/vertical_circle/b"][0, 0] = 0.5
     with pytest.raises(CpgtoolError, match="SHA-256"):
         MotionLibrary.load(edited)
@@ -209,10 +220,15 @@ def test_build_library_cli_reports_a_bad_recipe_in_one_line(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(RECIPE.read_text().replace("radius = 0.10", "radius = -0.1", 1))
     out = tmp_path / "out.h5"
-    proc = subprocess.run([sys.executable, "-m", "cpgtool", "build-library", str(bad), "--out",
-                           str(out)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "cpgtool", "build-library", str(bad), "--out", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1] == \
-        f"error: {bad}: motion[0].radius: must be positive, got -0.1"
+    assert (
+        proc.stderr.strip().splitlines()[-1]
+        == f"error: {bad}: motion[0].radius: must be positive, got -0.1"
+    )
     assert "Traceback" not in proc.stderr
     assert not out.exists()

@@ -11,15 +11,33 @@ from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import load_model
 
 # shared/spec/scenarios.md, section A
-AXIS_POINTS = np.array([[0, 0, 0.1525], [0, -0.0130, 0.3600], [0, 0, 0.5925],
-                        [0, 0.0110, 0.7800], [0, 0, 0.9925], [0, -0.0620, 1.1800],
-                        [0, 0, 1.2596]])
-AXES = np.array([[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1]],
-                dtype=float)
+AXIS_POINTS = np.array(
+    [
+        [0, 0, 0.1525],
+        [0, -0.0130, 0.3600],
+        [0, 0, 0.5925],
+        [0, 0.0110, 0.7800],
+        [0, 0, 0.9925],
+        [0, -0.0620, 1.1800],
+        [0, 0, 1.2596],
+    ]
+)
+AXES = np.array(
+    [[0, 0, 1], [0, 1, 0], [0, 0, 1], [0, -1, 0], [0, 0, 1], [0, 1, 0], [0, 0, 1]], dtype=float
+)
 FLANGE = np.array([0, 0, 1.306])
 MASSES = [6.404, 7.89, 2.54, 4.82, 1.76, 2.5, 0.42]
-COMS = np.array([[0, -0.014, 0.2545], [0, 0.003, 0.424], [0, 0.019, 0.6905], [0, -0.009, 0.866],
-                 [0, -0.013, 1.0585], [0, -0.002, 1.196], [0, 0, 1.2706]])
+COMS = np.array(
+    [
+        [0, -0.014, 0.2545],
+        [0, 0.003, 0.424],
+        [0, 0.019, 0.6905],
+        [0, -0.009, 0.866],
+        [0, -0.013, 1.0585],
+        [0, -0.002, 1.196],
+        [0, 0, 1.2706],
+    ]
+)
 LIMITS_DEG = [170, 120, 170, 120, 170, 120, 170]
 
 
@@ -32,8 +50,7 @@ def test_zero_configuration_matches_the_spec(model):
     data = model.createData()
     pin.computeJointJacobians(model, data, np.zeros(7))
     pin.updateFramePlacements(model, data)
-    np.testing.assert_allclose(data.oMf[model.getFrameId("flange")].translation, FLANGE,
-                               atol=1e-12)
+    np.testing.assert_allclose(data.oMf[model.getFrameId("flange")].translation, FLANGE, atol=1e-12)
     for i in range(7):
         M = data.oMi[i + 1]
         np.testing.assert_allclose(M.rotation, np.eye(3), atol=1e-12)
@@ -111,9 +128,14 @@ def random_chain(seed: int) -> pin.Model:
             joint = pin.JointModelPrismaticUnaligned(*(rng.normal(size=3)))
         jid = model.addJoint(parent if i != 4 else 2, joint, placement, f"j{i}")
         model.appendBodyToJoint(jid, pin.Inertia.Random(), pin.SE3.Identity())
-        model.addFrame(pin.Frame(f"tip{i}", jid, pin.SE3(pin.exp3(rng.normal(size=3)),
-                                                          rng.normal(size=3)),
-                                 pin.FrameType.OP_FRAME))
+        model.addFrame(
+            pin.Frame(
+                f"tip{i}",
+                jid,
+                pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3)),
+                pin.FrameType.OP_FRAME,
+            )
+        )
         parent = jid
     return model
 
@@ -135,5 +157,7 @@ def test_casadi_kinematics_agree_with_pinocchio_on_random_trees(seed):
             np.testing.assert_allclose(p.ravel(), data.oMf[fid].translation, atol=1e-9)
             np.testing.assert_allclose(R, data.oMf[fid].rotation, atol=1e-9)
             np.testing.assert_allclose(
-                np.asarray(jac(q)), pin.getFrameJacobian(model, data, fid,
-                                                         pin.LOCAL_WORLD_ALIGNED), atol=1e-9)
+                np.asarray(jac(q)),
+                pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED),
+                atol=1e-9,
+            )

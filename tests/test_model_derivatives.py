@@ -67,7 +67,7 @@ def test_psi_derivatives_agree_with_finite_differences(data, variant):
         fd = (psi_at(x + e) - psi_at(x - e)) / (2 * h)
         assert abs(psi_s1[j] - fd[j]) <= 1e-5 * (1 + abs(fd[j]))
         others = np.delete(fd, j)
-        assert np.all(np.abs(others) < 1e-8)   # psi_j depends on s1_j only
+        assert np.all(np.abs(others) < 1e-8)  # psi_j depends on s1_j only
 
 
 @SETTINGS

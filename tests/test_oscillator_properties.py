@@ -9,8 +9,11 @@ from strategies import gains, limits, motions, robot_states
 
 from cpgtool import Gains, Segment, integrate, state_from_robot
 
-SETTINGS = settings(max_examples=20, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+SETTINGS = settings(
+    max_examples=20,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 
 def run(motion, period, lim, g, y0, v0, duration, rate=20.0, phi0=0.0, **kw):

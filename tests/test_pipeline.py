@@ -33,8 +33,7 @@ def results(tmp_path_factory):
 
 def test_pipeline_is_byte_reproducible(results):
     a, b = results
-    files = sorted(p.relative_to(b) for p in b.rglob("*") if p.suffix in (".csv", ".png",
-                                                                           ".txt"))
+    files = sorted(p.relative_to(b) for p in b.rglob("*") if p.suffix in (".csv", ".png", ".txt"))
     assert len(files) >= 20
     for rel in files:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
@@ -58,7 +57,7 @@ def test_closed_loop_of_the_paper_runs(results):
     instant = table.loc["biped_walk_instant"]
     assert not instant["holds"] and instant["failure_time_s"] < 2.0
     switches = pd.read_csv(results[0] / "biped_walk_instant" / "closed_loop_switches.csv")
-    assert not switches["survived"].iloc[:-1].any()      # every switch into a gait fails
+    assert not switches["survived"].iloc[:-1].any()  # every switch into a gait fails
     for name in ("fig_closed_loop_balance.png", "fig_closed_loop_snapshots.png"):
         assert (results[0] / "biped_walk" / name).is_file()
 
@@ -76,8 +75,9 @@ def test_iiwa_run_stays_inside_and_converges_to_each_circle(results):
     data = model.createData()
     fid = model.getFrameId("flange")
     for i, row in summary.iterrows():
-        idx = np.flatnonzero((run.trajectory.segment == i)
-                             & (run.t >= row.start + row.converge_time_s))
+        idx = np.flatnonzero(
+            (run.trajectory.segment == i) & (run.t >= row.start + row.converge_time_s)
+        )
         for k in idx[::50]:
             pin.framesForwardKinematics(model, data, run.y[k])
             p = data.oMf[fid].translation.copy()
@@ -88,10 +88,17 @@ def test_iiwa_run_stays_inside_and_converges_to_each_circle(results):
 @pytest.mark.parametrize("run", ["biped_walk", "biped_walk_instant"])
 def test_biped_zmp_report_covers_every_segment(results, run):
     table = pd.read_csv(results[0] / run / "zmp_margins.csv")
-    gaits = ["walk_L50_T2", "walk_L50_T1", "walk_L80_T1.7", "walk_L50_T2", "walk_L20_T4",
-             "walk_L10_T4", "stand"]
+    gaits = [
+        "walk_L50_T2",
+        "walk_L50_T1",
+        "walk_L80_T1.7",
+        "walk_L50_T2",
+        "walk_L20_T4",
+        "walk_L10_T4",
+        "stand",
+    ]
     motions = list(table["motion"])
-    if run == "biped_walk":           # every change of gait goes through standing
+    if run == "biped_walk":  # every change of gait goes through standing
         assert motions[::2] == gaits[:-1] and set(motions[1::2]) == {"stand"}
     else:
         assert motions == gaits
@@ -113,8 +120,9 @@ def test_as_aos_comparison_matches_effort(results):
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "cpgtool", *map(str, args)],
-                          capture_output=True, text=True)
+    return subprocess.run(
+        [sys.executable, "-m", "cpgtool", *map(str, args)], capture_output=True, text=True
+    )
 
 
 def bad_schedule(tmp_path, old, new, name="iiwa_rehab"):
@@ -126,17 +134,23 @@ def bad_schedule(tmp_path, old, new, name="iiwa_rehab"):
     return path
 
 
-@pytest.mark.parametrize("old,new,field,message", [
-    ('motion = "vertical_circle"', 'motion = "spiral"', "segment[2].motion", "unknown motion"),
-    ("D = 25.0", "D = 10.0", "cpg", "A3.2 fails"),
-    ("period = 7.0", "period = nan", "segment[1].period", "finite"),
-    ("start = 48.0", "start = 20.0", "segment[2].start", "must increase"),
-    ('motion = "vertical_circle_center"      # at rest on the rest posture',
-     'y = [0, 0, 0, 2.5, 0, 0, 0]',
-     "initial.y", "on or outside"),
-    ("duration = 120.0", "duration = 120.0\nspeed = 3", "speed", "unknown key"),
-    ("period = 10.0", "period = 1.0", "segment[0]", "over its limit"),
-])
+@pytest.mark.parametrize(
+    "old,new,field,message",
+    [
+        ('motion = "vertical_circle"', 'motion = "spiral"', "segment[2].motion", "unknown motion"),
+        ("D = 25.0", "D = 10.0", "cpg", "A3.2 fails"),
+        ("period = 7.0", "period = nan", "segment[1].period", "finite"),
+        ("start = 48.0", "start = 20.0", "segment[2].start", "must increase"),
+        (
+            'motion = "vertical_circle_center"      # at rest on the rest posture',
+            "y = [0, 0, 0, 2.5, 0, 0, 0]",
+            "initial.y",
+            "on or outside",
+        ),
+        ("duration = 120.0", "duration = 120.0\nspeed = 3", "speed", "unknown key"),
+        ("period = 10.0", "period = 1.0", "segment[0]", "over its limit"),
+    ],
+)
 def test_bad_schedules_get_one_line_errors(tmp_path, old, new, field, message):
     path = bad_schedule(tmp_path, old, new)
     out = tmp_path / "out"

@@ -10,17 +10,21 @@ from hypothesis import strategies as st
 
 from cpgtool import CpgtoolError, Motion, ReferenceTimeline, Segment
 
-MOTIONS = [Motion.fourier("a", 2.0, [0.1, -0.2], [[0.3], [0.1]], [[0.0], [0.2]]),
-           Motion.constant("b", [0.4, 0.0])]
+MOTIONS = [
+    Motion.fourier("a", 2.0, [0.1, -0.2], [[0.3], [0.1]], [[0.0], [0.2]]),
+    Motion.constant("b", [0.4, 0.0]),
+]
 
 
 @settings(max_examples=60, derandomize=True, deadline=None)
-@given(gaps=st.lists(st.floats(0.01, 3.0), min_size=1, max_size=5),
-       rate=st.sampled_from([10.0, 33.0, 100.0]), duration=st.floats(0.5, 12.0))
+@given(
+    gaps=st.lists(st.floats(0.01, 3.0), min_size=1, max_size=5),
+    rate=st.sampled_from([10.0, 33.0, 100.0]),
+    duration=st.floats(0.5, 12.0),
+)
 def test_pieces_cover_the_grid_once_and_stop_at_every_switch_inside_it(gaps, rate, duration):
     starts = np.concatenate([[0.0], np.cumsum(gaps)])
-    timeline = ReferenceTimeline([Segment(float(s), MOTIONS[i % 2]) for i, s in
-                                  enumerate(starts)])
+    timeline = ReferenceTimeline([Segment(float(s), MOTIONS[i % 2]) for i, s in enumerate(starts)])
     grid = np.arange(int(duration * rate) + 1) / rate
     owner = timeline.index_at(grid)
     seen = np.zeros(grid.size, dtype=int)

@@ -45,13 +45,15 @@ def test_batched_rows_agree_with_the_single_run_engine(grid):
         ref = run_single(str(plan.schedule_path), plan.settings, spec)
         assert row["finite"] and ref["finite"]
         assert row["closest_bound_distance_rad"] == pytest.approx(
-            ref["closest_bound_distance_rad"], abs=1e-5)
+            ref["closest_bound_distance_rad"], abs=1e-5
+        )
         assert row["peak_speed_over_limit_rad_s"] == pytest.approx(
-            ref["peak_speed_over_limit_rad_s"], abs=1e-5)
+            ref["peak_speed_over_limit_rad_s"], abs=1e-5
+        )
         assert row["final_phi_minus_t"] == pytest.approx(ref["final_phi_minus_t"], abs=1e-4)
         for i in range(5):
             key = f"converge_time_s_{i}"
-            assert row[key] == pytest.approx(ref[key], abs=0.02)   # two output samples
+            assert row[key] == pytest.approx(ref[key], abs=0.02)  # two output samples
         # bounds hold from random states anywhere inside them
         assert row["closest_bound_distance_rad"] > 0
         assert row["peak_speed_over_limit_rad_s"] < 0
@@ -81,7 +83,7 @@ def test_sweep_resumes_without_recomputing(tmp_path, grid):
     full = run_sweep(SCHEDULE, grid, out, workers=2)
     assert len(full) == 8 and (out / "runs.parquet").is_file()
     pd.testing.assert_frame_equal(pd.read_parquet(out / "runs.parquet"), full)
-    assert not (out / "runs.partial.jsonl").exists()     # finished: the journal is done
+    assert not (out / "runs.partial.jsonl").exists()  # finished: the journal is done
     # an interruption after three runs (and half a line): the journal, no table yet
     lines = journal_lines(full)
     interrupted(out, "\n".join(lines[:3]) + "\n" + lines[3][:40])
@@ -98,8 +100,9 @@ def test_sweep_resumes_without_recomputing(tmp_path, grid):
 def test_dask_local_cluster_gives_the_local_results(tmp_path, grid):
     distributed = pytest.importorskip("distributed")
     local = run_sweep(SCHEDULE, grid, tmp_path / "local", workers=1)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
-                                  dashboard_address=None, processes=True) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None, processes=True
+    ) as cluster:
         remote = run_sweep(SCHEDULE, grid, tmp_path / "dask", scheduler=cluster.scheduler_address)
     pd.testing.assert_frame_equal(remote, local)
 
@@ -121,9 +124,11 @@ def test_bad_grids_name_file_and_field(tmp_path):
 
 def test_random_sampling_is_seeded(tmp_path):
     path = tmp_path / "random.toml"
-    path.write_text(GRID.replace('runs = "grid"', 'runs = "random"\nsamples = 3')
-                    .replace("gamma = [0.0, 10.0]", "gamma = [0.0, 20.0]")
-                    .replace("D = [25.0, 40.0]", "D = [25.0, 40.0]"))
+    path.write_text(
+        GRID.replace('runs = "grid"', 'runs = "random"\nsamples = 3')
+        .replace("gamma = [0.0, 10.0]", "gamma = [0.0, 20.0]")
+        .replace("D = [25.0, 40.0]", "D = [25.0, 40.0]")
+    )
     a, b = plan_sweep(SCHEDULE, path), plan_sweep(SCHEDULE, path)
     assert [s["key"] for s in a.specs] == [s["key"] for s in b.specs]
     gammas = {s["gamma"] for s in a.specs}
@@ -138,11 +143,11 @@ def test_single_engine_sweep_rows_match_the_batched_ones(tmp_path, grid):
     b = run_sweep(SCHEDULE, single, tmp_path / "b", workers=1)
     assert list(a.columns) == list(b.columns)
     assert (b["method"] == "cvodes").all()
-    np.testing.assert_allclose(a["closest_bound_distance_rad"], b["closest_bound_distance_rad"],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        a["closest_bound_distance_rad"], b["closest_bound_distance_rad"], atol=1e-5
+    )
     for i in range(5):
-        np.testing.assert_allclose(a[f"converge_time_s_{i}"], b[f"converge_time_s_{i}"],
-                                   atol=0.02)
+        np.testing.assert_allclose(a[f"converge_time_s_{i}"], b[f"converge_time_s_{i}"], atol=0.02)
 
 
 def test_per_joint_gains_of_the_schedule_are_swept_per_joint(tmp_path):
@@ -153,11 +158,14 @@ def test_per_joint_gains_of_the_schedule_are_swept_per_joint(tmp_path):
     from cpgtool.engine.integrator import Integrator
     from cpgtool.runs.schedule import Schedule
 
-    text = SCHEDULE.read_text().replace('"../libraries/iiwa.h5"',
-                                        json.dumps(str(ROOT / "libraries" / "iiwa.h5")))
-    text = text.replace("B = 15.0\nK = 10.0\nD = 25.0",
-                        "B = [15.0, 12.0, 15.0, 9.0, 15.0, 15.0, 6.0]\nK = 10.0\n"
-                        "D = [25.0, 25.0, 30.0, 25.0, 25.0, 40.0, 25.0]")
+    text = SCHEDULE.read_text().replace(
+        '"../libraries/iiwa.h5"', json.dumps(str(ROOT / "libraries" / "iiwa.h5"))
+    )
+    text = text.replace(
+        "B = 15.0\nK = 10.0\nD = 25.0",
+        "B = [15.0, 12.0, 15.0, 9.0, 15.0, 15.0, 6.0]\nK = 10.0\n"
+        "D = [25.0, 25.0, 30.0, 25.0, 25.0, 40.0, 25.0]",
+    )
     sched_path = tmp_path / "per_joint.toml"
     sched_path.write_text(text)
     grid = tmp_path / "grid.toml"
@@ -174,10 +182,16 @@ def test_per_joint_gains_of_the_schedule_are_swept_per_joint(tmp_path):
         assert json.loads(row["B"]) == spec["B"]
         full = Gains(sched.gains.B, sched.gains.K, sched.gains.D, spec["gamma"])
         joint0 = Gains(15.0, 10.0, 25.0, spec["gamma"], n=lim.n)
-        ref, wrong = (Integrator(lim, g, sched.library.max_harmonics).run(
-            segments, sched.x0, sched.times, rtol=1e-10, atol=1e-12) for g in (full, joint0))
+        ref, wrong = (
+            Integrator(lim, g, sched.library.max_harmonics).run(
+                segments, sched.x0, sched.times, rtol=1e-10, atol=1e-12
+            )
+            for g in (full, joint0)
+        )
         assert row["closest_bound_distance_rad"] == pytest.approx(
-            float(ref.bound_distance.min()), abs=1e-5)
+            float(ref.bound_distance.min()), abs=1e-5
+        )
         assert row["peak_acceleration_rad_s2"] == pytest.approx(
-            float(np.abs(ref.yddot).max()), rel=1e-3)
+            float(np.abs(ref.yddot).max()), rel=1e-3
+        )
         assert abs(float(np.abs(wrong.yddot).max()) - row["peak_acceleration_rad_s2"]) > 1e-2

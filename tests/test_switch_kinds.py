@@ -23,7 +23,7 @@ from cpgtool.runs.sweep_batch import run_schedule_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 LIB = MotionLibrary.load(ROOT / "libraries" / "iiwa.h5")
-GAINS = Gains(15.0, 10.0, 25.0, 0.0)     # AS: phidot = 1, the phase a clean witness
+GAINS = Gains(15.0, 10.0, 25.0, 0.0)  # AS: phidot = 1, the phase a clean witness
 SWITCH = 4.0
 
 
@@ -40,8 +40,10 @@ class PhaseReset(Switch):
 
 
 def _segments(kind) -> list[Segment]:
-    return [Segment(0.0, LIB["horizontal_circle"], 10.0),
-            Segment(SWITCH, LIB["vertical_circle"], 10.0, switch=kind)]
+    return [
+        Segment(0.0, LIB["horizontal_circle"], 10.0),
+        Segment(SWITCH, LIB["vertical_circle"], 10.0, switch=kind),
+    ]
 
 
 def _x0() -> np.ndarray:
@@ -56,9 +58,13 @@ T = np.round(np.arange(0, 6.0 + 1e-9, 0.01), 10)
 @pytest.fixture(scope="module")
 def offline():
     integ = Integrator(LIB.limits, GAINS, LIB.max_harmonics)
-    return {(method, reset): integ.run(_segments(PhaseReset(0.0) if reset else None), _x0(),
-                                       T, method=method, dt=1e-3)
-            for method in ("cvodes", "rk4") for reset in (False, True)}
+    return {
+        (method, reset): integ.run(
+            _segments(PhaseReset(0.0) if reset else None), _x0(), T, method=method, dt=1e-3
+        )
+        for method in ("cvodes", "rk4")
+        for reset in (False, True)
+    }
 
 
 def test_the_kind_is_chosen_once_from_the_segment():
@@ -80,8 +86,7 @@ def test_cvodes_and_rk4_play_the_new_kind(offline, method):
 
 
 def test_cvodes_and_rk4_agree_through_the_new_kind(offline):
-    np.testing.assert_allclose(offline[("rk4", True)].y, offline[("cvodes", True)].y,
-                               atol=1e-6)
+    np.testing.assert_allclose(offline[("rk4", True)].y, offline[("cvodes", True)].y, atol=1e-6)
 
 
 def test_the_online_stepper_plays_the_new_kind(offline):
@@ -104,15 +109,21 @@ def test_the_batched_sweep_plays_the_new_kind(offline):
     sched = Schedule.load(ROOT / "experiments" / "iiwa_rehab_instant.toml")
     rows = {}
     for reset in (False, True):
-        s = dataclasses.replace(sched, segments=_segments(PhaseReset(0.0) if reset else None),
-                                x0=_x0(), duration=6.0, sample_rate=100.0)
+        s = dataclasses.replace(
+            sched,
+            segments=_segments(PhaseReset(0.0) if reset else None),
+            x0=_x0(),
+            duration=6.0,
+            sample_rate=100.0,
+        )
         spec = {**GAINS.to_dict(), "period_scale": 1.0, "run": 0, "key": "k"}
         rows[reset] = run_schedule_batch(s, SweepSettings(batch=2, dt=1e-3), [spec])[0]
     for reset in (False, True):
         rk4 = offline[("rk4", reset)]
         assert abs(rows[reset]["final_phi_minus_t"] - (rk4.phi[-1] - T[-1])) < 1e-9
-    assert rows[True]["final_phi_minus_t"] - rows[False]["final_phi_minus_t"] == \
-        pytest.approx(-SWITCH, abs=0.1)
+    assert rows[True]["final_phi_minus_t"] - rows[False]["final_phi_minus_t"] == pytest.approx(
+        -SWITCH, abs=0.1
+    )
 
 
 def test_every_model_output_is_a_named_attribute_of_a_trajectory(offline):

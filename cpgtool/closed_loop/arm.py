@@ -45,19 +45,28 @@ class ArmSetup:
 
 def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
     lib = result.schedule.library
-    model = lib.robot_model()                   # reduced to the library's joints
+    model = lib.robot_model()  # reduced to the library's joints
     names = list(model.names[1:])
     if list(lib.joint_names) != names:
-        raise CpgtoolError(f"the library's joints {lib.joint_names} are not the joints of "
-                           f"its robot model {names}", field="robot")
+        raise CpgtoolError(
+            f"the library's joints {lib.joint_names} are not the joints of its robot model {names}",
+            field="robot",
+        )
     frame = str(lib.metadata.get("frame", model.frames[-1].name))
     clock = ControllerClock.of(result, settings.timestep)
     g = ServoGains.from_settings(settings, model, clock.reference.q[0], np.arange(model.nv))
-    plant = fixed_base_plant(urdf_path(lib.robot), g.kp, g.kd, frames=(frame,),
-                             timestep=settings.timestep, joints=tuple(names),
-                             held=lib.metadata.get("held_joints"))
-    return ArmSetup(result, settings, clock, model, plant,
-                    ComputedTorque(plant, model, clock.reference), frame)
+    plant = fixed_base_plant(
+        urdf_path(lib.robot),
+        g.kp,
+        g.kd,
+        frames=(frame,),
+        timestep=settings.timestep,
+        joints=tuple(names),
+        held=lib.metadata.get("held_joints"),
+    )
+    return ArmSetup(
+        result, settings, clock, model, plant, ComputedTorque(plant, model, clock.reference), frame
+    )
 
 
 def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopResult:
@@ -71,9 +80,15 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
     flange = np.linalg.norm(p_sim - p_ref, axis=1)
     act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, q_sim - ref.q[rows])
     names = act.names
-    table = pd.DataFrame({**s.clock.sample_columns(rows, ro.t), "flange_error_m": flange,
-                          **act.error_columns(), **act.torque_columns(),
-                          **act.limit_columns()})
+    table = pd.DataFrame(
+        {
+            **s.clock.sample_columns(rows, ro.t),
+            "flange_error_m": flange,
+            **act.error_columns(),
+            **act.torque_columns(),
+            **act.limit_columns(),
+        }
+    )
     lines = []
     for row, r in windows_of(s.result, ro.t):
         row["max_flange_error_mm"] = 1e3 * float(flange[r].max())
@@ -81,16 +96,32 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
         lines.append(row)
     summary = pd.DataFrame(lines)
     peak = act.peak_ratio
-    headline = {"max_flange_error_mm": 1e3 * float(flange.max()) if n else float("nan"),
-                **act.headline()}
-    holds = (ro.completed and headline["max_flange_error_mm"] <= 1e3 *
-             s.settings.max_flange_error and headline["saturated_samples"] == 0)
-    parts = [f"max flange error {headline['max_flange_error_mm']:.4f} mm "
-             f"(limit {1e3 * s.settings.max_flange_error:g} mm)",
-             f"{headline['saturated_samples']} saturated samples",
-             "peak torque / limit " + ", ".join(f"{nm} {p:.0%}" for nm, p in
-                                                zip(names, peak, strict=True))]
+    headline = {
+        "max_flange_error_mm": 1e3 * float(flange.max()) if n else float("nan"),
+        **act.headline(),
+    }
+    holds = (
+        ro.completed
+        and headline["max_flange_error_mm"] <= 1e3 * s.settings.max_flange_error
+        and headline["saturated_samples"] == 0
+    )
+    parts = [
+        f"max flange error {headline['max_flange_error_mm']:.4f} mm "
+        f"(limit {1e3 * s.settings.max_flange_error:g} mm)",
+        f"{headline['saturated_samples']} saturated samples",
+        "peak torque / limit "
+        + ", ".join(f"{nm} {p:.0%}" for nm, p in zip(names, peak, strict=True)),
+    ]
     verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)
-    return ClosedLoopResult("arm", s.result, s.settings, ro, table, summary, headline, holds,
-                            verdict, {"flange": flange, "ratio": act.ratio,
-                                      "limit": act.limit, "names": names})
+    return ClosedLoopResult(
+        "arm",
+        s.result,
+        s.settings,
+        ro,
+        table,
+        summary,
+        headline,
+        holds,
+        verdict,
+        {"flange": flange, "ratio": act.ratio, "limit": act.limit, "names": names},
+    )

@@ -25,7 +25,7 @@ class ClosedLoopResult:
     """A closed-loop run: per controller sample ``table`` (t, errors, torques, contacts...),
     per segment and switch ``summary``, the headline ``figures`` and the ``verdict``."""
 
-    kind: str                               # "arm" or "walker"
+    kind: str  # "arm" or "walker"
     run: SimulationResult
     settings: PlantSettings
     rollout: Rollout
@@ -34,17 +34,24 @@ class ClosedLoopResult:
     headline: dict
     holds: bool
     verdict: str
-    extras: dict = field(default_factory=dict)   # arrays the figures draw
-    timing: dict = field(default_factory=dict)   # wall time, real-time factor (not data)
+    extras: dict = field(default_factory=dict)  # arrays the figures draw
+    timing: dict = field(default_factory=dict)  # wall time, real-time factor (not data)
 
     def provenance(self) -> dict:
         s = self.run.schedule
-        return {"software": software_versions(), "inputs_sha256": s.input_hashes(),
-                "schedule": str(s.path) if s.path else None, "plant": self.settings.to_dict(),
-                "kind": self.kind, "headline": self.headline, "verdict": self.verdict,
-                "timing": self.timing,
-                "holds": self.holds, "failure": self.rollout.failure,
-                "failure_time_s": self.rollout.failure_time}
+        return {
+            "software": software_versions(),
+            "inputs_sha256": s.input_hashes(),
+            "schedule": str(s.path) if s.path else None,
+            "plant": self.settings.to_dict(),
+            "kind": self.kind,
+            "headline": self.headline,
+            "verdict": self.verdict,
+            "timing": self.timing,
+            "holds": self.holds,
+            "failure": self.rollout.failure,
+            "failure_time_s": self.rollout.failure_time,
+        }
 
     def write(self, out: str | Path, every: int | None = None) -> list[Path]:
         """closed_loop.csv (every ``every``-th controller sample: by default the run's output
@@ -52,12 +59,18 @@ class ClosedLoopResult:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         if every is None:
-            every = max(1, int(round(1.0 / (self.run.schedule.sample_rate *
-                                            self.settings.timestep))))
-        paths = [write_table(self.table.iloc[::every], out / "closed_loop.csv"),
-                 write_table(self.summary, out / "closed_loop_summary.csv")]
-        write_text(out / "closed_loop.json", json.dumps(json.loads(canonical_json(
-            self.provenance())), indent=2, sort_keys=True) + "\n")
+            every = max(
+                1, int(round(1.0 / (self.run.schedule.sample_rate * self.settings.timestep)))
+            )
+        paths = [
+            write_table(self.table.iloc[::every], out / "closed_loop.csv"),
+            write_table(self.summary, out / "closed_loop_summary.csv"),
+        ]
+        write_text(
+            out / "closed_loop.json",
+            json.dumps(json.loads(canonical_json(self.provenance())), indent=2, sort_keys=True)
+            + "\n",
+        )
         return [*paths, out / "closed_loop.json"]
 
 
@@ -65,18 +78,21 @@ class ClosedLoopResult:
 class ControllerClock:
     """The run resampled onto the controller's clock."""
 
-    reference: JointReference      # library coordinates
+    reference: JointReference  # library coordinates
     phi: np.ndarray
     segment: np.ndarray
-    blend_progress: np.ndarray     # NaN outside blends
-    motion_names: np.ndarray       # per segment
+    blend_progress: np.ndarray  # NaN outside blends
+    motion_names: np.ndarray  # per segment
 
     @classmethod
     def of(cls, result: SimulationResult, dt: float) -> ControllerClock:
         tr = result.trajectory
         ref, k = JointReference(tr.t, tr.y, tr.ydot, tr.yddot).resampled(dt)
-        phase = JointReference(tr.t, tr.phi[:, None], tr.phidot[:, None],
-                               np.zeros((tr.t.size, 1))).resampled(dt)[0].q[:, 0]
+        phase = (
+            JointReference(tr.t, tr.phi[:, None], tr.phidot[:, None], np.zeros((tr.t.size, 1)))
+            .resampled(dt)[0]
+            .q[:, 0]
+        )
         sigma = tr.blend_progress
         if sigma is None:
             sigma1 = np.full(ref.t.size, np.nan)
@@ -85,28 +101,45 @@ class ControllerClock:
             frac = (ref.t - tr.t[k]) / (tr.t[nxt] - tr.t[k] + (nxt == k))
             inside = np.isfinite(sigma[k]) & np.isfinite(sigma[nxt])
             sigma1 = np.where(inside, sigma[k] + (sigma[nxt] - sigma[k]) * frac, sigma[k])
-        return cls(ref, phase, tr.segment[k], sigma1,
-                   np.array([seg.motion.name for seg in tr.segments]))
+        return cls(
+            ref, phase, tr.segment[k], sigma1, np.array([seg.motion.name for seg in tr.segments])
+        )
 
     def sample_columns(self, rows: np.ndarray, t: np.ndarray) -> dict:
         """The first columns of closed_loop.csv at the controller steps ``rows``."""
-        return {"t": t, "segment": self.segment[rows],
-                "motion": self.motion_names[self.segment[rows]]}
+        return {
+            "t": t,
+            "segment": self.segment[rows],
+            "motion": self.motion_names[self.segment[rows]],
+        }
 
 
 def segment_windows(result: SimulationResult, t_start: float, t_end: float) -> list[dict]:
     """Per segment [start, end) and per switch the transition (blend and TRANSITION_TAIL s
     after it), those that overlap [t_start, t_end] (what the closed loop covered)."""
     segs = result.trajectory.segments
-    rows = []
+    rows: list[dict] = []
     for i, seg in enumerate(segs):
         end = segs[i + 1].start if i + 1 < len(segs) else result.schedule.duration
-        rows.append({"window": "segment", "index": i, "motion": seg.motion.name,
-                     "start_s": seg.start, "end_s": end})
+        rows.append(
+            {
+                "window": "segment",
+                "index": i,
+                "motion": seg.motion.name,
+                "start_s": seg.start,
+                "end_s": end,
+            }
+        )
         if i > 0:
-            rows.append({"window": "switch", "index": i, "motion": seg.motion.name,
-                         "start_s": seg.start,
-                         "end_s": min(end, seg.blend_end + TRANSITION_TAIL)})
+            rows.append(
+                {
+                    "window": "switch",
+                    "index": i,
+                    "motion": seg.motion.name,
+                    "start_s": seg.start,
+                    "end_s": min(end, seg.blend_end + TRANSITION_TAIL),
+                }
+            )
     return [r for r in rows if r["start_s"] <= t_end and r["end_s"] > t_start]
 
 
@@ -121,8 +154,7 @@ def windows_of(result: SimulationResult, t: np.ndarray):
             yield dict(w), mask
 
 
-def verdict_line(holds: bool, parts: list[str], failure: str | None,
-                 when: float | None) -> str:
+def verdict_line(holds: bool, parts: list[str], failure: str | None, when: float | None) -> str:
     head = "closed loop: holds" if holds else "closed loop: falls short"
     if failure:
         parts = [f"{failure} at {when:.3f} s", *parts]
@@ -133,8 +165,9 @@ class Actuation:
     """What every robot's closed loop reports about its joints: tracking error, torque
     against the effort limits, saturation (asked for more than a limit)."""
 
-    def __init__(self, ro: Rollout, names: tuple[str, ...], limit: np.ndarray,
-                 joint_error: np.ndarray):
+    def __init__(
+        self, ro: Rollout, names: tuple[str, ...], limit: np.ndarray, joint_error: np.ndarray
+    ):
         self.names, self.limit, self.error, self.force = names, limit, joint_error, ro.force
         self.ratio = np.abs(ro.force) / limit
         self.saturated = np.any(np.abs(ro.demand) > limit * (1 + 1e-9), axis=1)
@@ -146,14 +179,18 @@ class Actuation:
         return {f"{name}_torque_Nm": self.force[:, j] for j, name in enumerate(self.names)}
 
     def limit_columns(self) -> dict:
-        return {"peak_torque_ratio": self.ratio.max(axis=1) if self.ratio.size else
-                np.empty(0), "saturated": self.saturated.astype(int)}
+        return {
+            "peak_torque_ratio": self.ratio.max(axis=1) if self.ratio.size else np.empty(0),
+            "saturated": self.saturated.astype(int),
+        }
 
     def window(self, rows: np.ndarray) -> dict:
         """The summary columns over the samples ``rows`` (a boolean mask)."""
-        return {"max_joint_error_rad": float(np.abs(self.error[rows]).max()),
-                "peak_torque_ratio": float(self.ratio[rows].max()),
-                "saturated_samples": int(self.saturated[rows].sum())}
+        return {
+            "max_joint_error_rad": float(np.abs(self.error[rows]).max()),
+            "peak_torque_ratio": float(self.ratio[rows].max()),
+            "saturated_samples": int(self.saturated[rows].sum()),
+        }
 
     @property
     def peak_ratio(self) -> np.ndarray:
@@ -162,9 +199,13 @@ class Actuation:
     def headline(self) -> dict:
         n = self.error.shape[0]
         peak_force = np.abs(self.force).max(axis=0) if n else np.zeros(len(self.names))
-        return {"max_joint_error_rad": float(np.abs(self.error).max()) if n else float("nan"),
-                "saturated_samples": int(self.saturated.sum()),
-                "peak_torque_ratio": {nm: round(float(p), 4) for nm, p in
-                                      zip(self.names, self.peak_ratio, strict=True)},
-                "peak_torque_Nm": {nm: round(float(p), 1) for nm, p in
-                                   zip(self.names, peak_force, strict=True)}}
+        return {
+            "max_joint_error_rad": float(np.abs(self.error).max()) if n else float("nan"),
+            "saturated_samples": int(self.saturated.sum()),
+            "peak_torque_ratio": {
+                nm: round(float(p), 4) for nm, p in zip(self.names, self.peak_ratio, strict=True)
+            },
+            "peak_torque_Nm": {
+                nm: round(float(p), 1) for nm, p in zip(self.names, peak_force, strict=True)
+            },
+        }

@@ -49,10 +49,14 @@ def prepare(run_dir: str | Path, engine: str | None = None):
         raise err.located(file=str(result.schedule.path), field="plant") from None
 
 
-def closed_loop(run_dir: str | Path, engine: str | None = None,
-                progress: Callable[[str], None] | None = None, *,
-                window: tuple[float, float] | None = None, prepared=None
-                ) -> ClosedLoopResult:
+def closed_loop(
+    run_dir: str | Path,
+    engine: str | None = None,
+    progress: Callable[[str], None] | None = None,
+    *,
+    window: tuple[float, float] | None = None,
+    prepared=None,
+) -> ClosedLoopResult:
     """Simulate the robot of the run in ``run_dir`` under its ``[plant]`` settings, over the
     whole run or over ``window`` = (start, stop) s, starting on the reference there."""
     module, setup = prepared or prepare(run_dir, engine)
@@ -65,14 +69,18 @@ def closed_loop(run_dir: str | Path, engine: str | None = None,
     n = last - first + 1
     kind = module.KIND
     if progress:
-        progress(f"closed loop: {(n - 1) * settings.timestep:g} s of the {kind} at "
-                 f"{1 / settings.timestep:g} Hz ({n} steps)")
+        progress(
+            f"closed loop: {(n - 1) * settings.timestep:g} s of the {kind} at "
+            f"{1 / settings.timestep:g} Hz ({n} steps)"
+        )
     step = max(1, n // 10)
 
     def tick(k: int, total: int) -> None:
         if progress and k and k % step < max(1, total // 200):
-            progress(f"closed loop: {k * settings.timestep:.1f} of "
-                     f"{(total - 1) * settings.timestep:.1f} s simulated")
+            progress(
+                f"closed loop: {k * settings.timestep:.1f} of "
+                f"{(total - 1) * settings.timestep:.1f} s simulated"
+            )
 
     t0 = time.perf_counter()
     rollout = run_plant(setup.controller, n, setup.new_checks(), tick, start=first)
@@ -80,16 +88,23 @@ def closed_loop(run_dir: str | Path, engine: str | None = None,
     if rollout.interrupted:
         raise KeyboardInterrupt
     simulated = float(max(rollout.t.size - 1, 0) * settings.timestep)
-    rollout.stats = {"wall_s": wall, "simulated_s": simulated,
-                     "real_time_factor": simulated / wall if wall > 0 else 0.0}
+    rollout.stats = {
+        "wall_s": wall,
+        "simulated_s": simulated,
+        "real_time_factor": simulated / wall if wall > 0 else 0.0,
+    }
     out = module.evaluate(setup, rollout, (first, last))
     out.timing = {k: round(v, 3) for k, v in rollout.stats.items()}
     return out
 
 
-def switch_survival(run_dir: str | Path, lead: float = 1.0, engine: str | None = None,
-                    progress: Callable[[str], None] | None = None, prepared=None
-                    ) -> pd.DataFrame:
+def switch_survival(
+    run_dir: str | Path,
+    lead: float = 1.0,
+    engine: str | None = None,
+    progress: Callable[[str], None] | None = None,
+    prepared=None,
+) -> pd.DataFrame:
     """Each switch on its own: the robot starts on the reference ``lead`` s before the switch
     and runs to the next switch (or the end). One row per switch: survived, or when and why
     not."""
@@ -101,19 +116,37 @@ def switch_survival(run_dir: str | Path, lead: float = 1.0, engine: str | None =
         start = max(0.0, segs[i].start - lead)
         res = closed_loop(run_dir, window=(start, stop), prepared=(module, setup))
         ro = res.rollout
-        rows.append({"switch": i, "time_s": segs[i].start, "from": segs[i - 1].motion.name,
-                     "to": segs[i].motion.name, "window_start_s": start, "window_end_s": stop,
-                     "survived": ro.failure is None,
-                     "failure_time_s": ro.failure_time if ro.failure else np.nan,
-                     "after_switch_s": (ro.failure_time - segs[i].start) if ro.failure
-                     else np.nan,
-                     "cause": ro.failure or ""})
+        rows.append(
+            {
+                "switch": i,
+                "time_s": segs[i].start,
+                "from": segs[i - 1].motion.name,
+                "to": segs[i].motion.name,
+                "window_start_s": start,
+                "window_end_s": stop,
+                "survived": ro.failure is None,
+                "failure_time_s": ro.failure_time if ro.failure else np.nan,
+                "after_switch_s": (ro.failure_time - segs[i].start) if ro.failure else np.nan,
+                "cause": ro.failure or "",
+            }
+        )
         if progress:
-            progress(f"switch {i} at {segs[i].start:g} s into {segs[i].motion.name}: "
-                     + ("survived" if ro.failure is None else
-                        f"{ro.failure} at {ro.failure_time:.3f} s"))
+            progress(
+                f"switch {i} at {segs[i].start:g} s into {segs[i].motion.name}: "
+                + ("survived" if ro.failure is None else f"{ro.failure} at {ro.failure_time:.3f} s")
+            )
     return pd.DataFrame(rows, columns=SWITCH_COLUMNS)
 
 
-SWITCH_COLUMNS = ["switch", "time_s", "from", "to", "window_start_s", "window_end_s",
-                  "survived", "failure_time_s", "after_switch_s", "cause"]
+SWITCH_COLUMNS = [
+    "switch",
+    "time_s",
+    "from",
+    "to",
+    "window_start_s",
+    "window_end_s",
+    "survived",
+    "failure_time_s",
+    "after_switch_s",
+    "cause",
+]

@@ -52,14 +52,16 @@ class WalkerSetup:
     settings: PlantSettings
     clock: ControllerClock
     view: WalkingView
-    reference: JointReference       # URDF coordinates
+    reference: JointReference  # URDF coordinates
     plant: Plant
     controller: WalkerController
-    sole_points: ca.Function        # URDF q -> (x, y, z) of heel1, toe1, heel2, toe2
+    sole_points: ca.Function  # URDF q -> (x, y, z) of heel1, toe1, heel2, toe2
 
     def new_checks(self) -> tuple:
-        return (FallCheck(self.plant, self.reference, self.settings),
-                FloorCheck(self.plant, self.settings))
+        return (
+            FallCheck(self.plant, self.reference, self.settings),
+            FloorCheck(self.plant, self.settings),
+        )
 
 
 class FallCheck:
@@ -68,8 +70,10 @@ class FallCheck:
 
     def __init__(self, plant: Plant, reference: JointReference, settings: PlantSettings):
         m = plant.model
-        adr = [int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)])
-               for n in plant.root]
+        adr = [
+            int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)])
+            for n in plant.root
+        ]
         self.z, self.pitch = adr[1], adr[2]
         self.z_ref, self.pitch_ref = reference.q[:, self.z], reference.q[:, self.pitch]
         self.height, self.angle = settings.fall_height, settings.fall_pitch
@@ -98,8 +102,7 @@ class FloorCheck:
         if n == 0:
             self.airborne += 1
             if self.airborne > self.flight_steps:
-                return (f"lost contact: both feet off the floor for "
-                        f"{self.airborne - 1} steps")
+                return f"lost contact: both feet off the floor for {self.airborne - 1} steps"
             return None
         self.airborne = 0
         deepest = float(d.contact.dist[:n].min())
@@ -114,15 +117,31 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
     clock = ControllerClock.of(result, settings.timestep)
     ref = clock.reference
     tr = result.trajectory
-    view = view_of(ref.t, ref.q, ref.qd, ref.qdd, clock.phi, clock.segment, tr.segments,
-                   clock.blend_progress, tr.blends, zmp=False)
+    view = view_of(
+        ref.t,
+        ref.q,
+        ref.qd,
+        ref.qdd,
+        clock.phi,
+        clock.segment,
+        tr.segments,
+        clock.blend_progress,
+        tr.blends,
+        zmp=False,
+    )
     # the load shares' zero moment point: the run's, on its grid, linearly interpolated
     zmp = np.interp(ref.t, tr.t, walking_view(result).zmp_full)
     qp, vp, ap = bm.pinocchio_trajectory(ref.q, ref.qd, ref.qdd, view.stance, view.stance_x)
     reference = JointReference(ref.t, qp, vp, ap)
-    shares = load_shares(view.t, view.stance, view.double_support, zmp,
-                         view.frames["ankle1"][:, 0], view.frames["ankle2"][:, 0],
-                         settings.load_share_ramp)
+    shares = load_shares(
+        view.t,
+        view.stance,
+        view.double_support,
+        zmp,
+        view.frames["ankle1"][:, 0],
+        view.frames["ankle2"][:, 0],
+        settings.load_share_ramp,
+    )
     feet = {}
     for i, foot in enumerate(FEET, start=1):
         heel = model.frames[model.getFrameId(f"heel{i}")].placement.translation[0]
@@ -130,17 +149,25 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         feet[foot] = (float(-heel), float(toe))
     n_root = len(planar_root(model))
     g = ServoGains.from_settings(settings, model, qp[0], np.arange(n_root, model.nv))
-    plant = planar_walker_plant(urdf_path(result.schedule.library.robot), g.kp, g.kd, feet=feet,
-                                frames=SOLE_POINTS, timestep=settings.timestep,
-                                contact=ContactSettings(
-                                    friction=settings.friction,
-                                    time_constant=settings.contact_time_constant))
-    controller = WalkerController(plant, model, reference, shares,
-                                  TorsoGains(settings.torso_kp, settings.torso_kd))
+    plant = planar_walker_plant(
+        urdf_path(result.schedule.library.robot),
+        g.kp,
+        g.kd,
+        feet=feet,
+        frames=SOLE_POINTS,
+        timestep=settings.timestep,
+        contact=ContactSettings(
+            friction=settings.friction, time_constant=settings.contact_time_constant
+        ),
+    )
+    controller = WalkerController(
+        plant, model, reference, shares, TorsoGains(settings.torso_kp, settings.torso_kd)
+    )
     kin = CasadiKinematics(model)
     q = ca.SX.sym("q", model.nq)
-    sole = ca.Function("sole_points", [q], [ca.vertcat(*[kin.placement(q, name)[1]
-                                                         for name in SOLE_POINTS])])
+    sole = ca.Function(
+        "sole_points", [q], [ca.vertcat(*[kin.placement(q, name)[1] for name in SOLE_POINTS])]
+    )
     return WalkerSetup(result, settings, clock, view, reference, plant, controller, sole)
 
 
@@ -153,8 +180,9 @@ def centre_of_pressure(feet: np.ndarray) -> np.ndarray:
     return np.divide(moment, total, out=np.full(total.shape, np.nan), where=total > 1e-9)
 
 
-def step_slips(t: np.ndarray, down: np.ndarray, heel_x: np.ndarray,
-               toe_x: np.ndarray) -> tuple[list[tuple[float, float, float]], np.ndarray]:
+def step_slips(
+    t: np.ndarray, down: np.ndarray, heel_x: np.ndarray, toe_x: np.ndarray
+) -> tuple[list[tuple[float, float, float]], np.ndarray]:
     """Per contact period of one foot: (start, end, slip) with slip the smaller of the heel's
     and the toe's x range over it; and per sample the slip so far in the current period."""
     so_far = np.zeros(t.size)
@@ -162,8 +190,10 @@ def step_slips(t: np.ndarray, down: np.ndarray, heel_x: np.ndarray,
     edges = np.flatnonzero(np.diff(np.r_[0, down.astype(int), 0]))
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         h, p = heel_x[a:b], toe_x[a:b]
-        run = np.minimum(np.maximum.accumulate(h) - np.minimum.accumulate(h),
-                         np.maximum.accumulate(p) - np.minimum.accumulate(p))
+        run = np.minimum(
+            np.maximum.accumulate(h) - np.minimum.accumulate(h),
+            np.maximum.accumulate(p) - np.minimum.accumulate(p),
+        )
         so_far[a:b] = run
         periods.append((float(t[a]), float(t[b - 1]), float(run[-1])))
     return periods, so_far
@@ -173,9 +203,10 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     """The table, summary and verdict of a rollout asked to cover steps ``planned``."""
     n, rows = ro.t.size, ro.rows
     ref = s.reference
-    pts = (np.asarray(s.sole_points.map(n)(ro.qpos.T)).T if n else
-           np.empty((0, 3 * len(SOLE_POINTS))))
-    sole = {name: pts[:, 3 * i:3 * i + 3] for i, name in enumerate(SOLE_POINTS)}
+    pts = (
+        np.asarray(s.sole_points.map(n)(ro.qpos.T)).T if n else np.empty((0, 3 * len(SOLE_POINTS)))
+    )
+    sole = {name: pts[:, 3 * i : 3 * i + 3] for i, name in enumerate(SOLE_POINTS)}
     fx, fz = ro.feet[..., 0], ro.feet[..., 1]
     cop = centre_of_pressure(ro.feet)
     down = fz > CONTACT_FORCE
@@ -185,15 +216,14 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     front = np.where(down, toe_x, -np.inf).max(axis=1)
     with np.errstate(invalid="ignore"):
         margin = np.minimum(cop - rear, front - cop)
-    margin = np.where(np.isfinite(margin), margin, np.nan)     # NaN: no foot down
+    margin = np.where(np.isfinite(margin), margin, np.nan)  # NaN: no foot down
     inside = np.nan_to_num(margin, nan=-np.inf) >= s.settings.cop_edge
     slips, so_far = [], np.zeros((n, 2))
     for f in (0, 1):
         per, so_far[:, f] = step_slips(ro.t, down[:, f], heel_x[:, f], toe_x[:, f])
         slips += [(f + 1, *p) for p in per]
     ja = s.plant.qpos_index
-    act = Actuation(ro, s.plant.actuated, s.plant.effort_limit,
-                    ro.qpos[:, ja] - ref.q[rows][:, ja])
+    act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, ro.qpos[:, ja] - ref.q[rows][:, ja])
     cols = s.clock.sample_columns(rows, ro.t)
     for j, label in enumerate(("base_x_m", "base_z_m", "base_pitch_rad")):
         cols[label] = ro.qpos[:, j]
@@ -229,27 +259,39 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     summary = pd.DataFrame(lines)
     max_slip = max((p[3] for p in slips), default=0.0)
     rel = abs(dist_sim - full_ref) / abs(full_ref) if abs(full_ref) > 0.1 else 0.0
-    headline = {"fell": ro.failure is not None, "failure": ro.failure,
-                "failure_time_s": ro.failure_time,
-                "cop_inside_fraction": float(inside.mean()) if n else 0.0,
-                "min_cop_margin_cm": 100 * _nanmin(margin),
-                "max_slip_per_step_mm": 1e3 * max_slip, "steps": len(slips),
-                "walked_m": dist_sim, "reference_walked_m": full_ref,
-                "reference_walked_until_stop_m": dist_ref, "distance_error": rel,
-                **act.headline()}
+    headline = {
+        "fell": ro.failure is not None,
+        "failure": ro.failure,
+        "failure_time_s": ro.failure_time,
+        "cop_inside_fraction": float(inside.mean()) if n else 0.0,
+        "min_cop_margin_cm": 100 * _nanmin(margin),
+        "max_slip_per_step_mm": 1e3 * max_slip,
+        "steps": len(slips),
+        "walked_m": dist_sim,
+        "reference_walked_m": full_ref,
+        "reference_walked_until_stop_m": dist_ref,
+        "distance_error": rel,
+        **act.headline(),
+    }
     st = s.settings
-    holds = (ro.completed and headline["cop_inside_fraction"] >= st.min_cop_inside and
-             max_slip < st.max_slip and rel <= st.distance_tolerance)
-    parts = [f"centre of pressure inside on {headline['cop_inside_fraction']:.2%} of samples "
-             f"(needs {st.min_cop_inside:.0%})",
-             f"max slip {1e3 * max_slip:.2f} mm per step (limit {1e3 * st.max_slip:g} mm)",
-             f"walked {dist_sim:.3f} m of {full_ref:.3f} m ({rel:.1%} off, limit "
-             f"{st.distance_tolerance:.0%})"]
+    holds = (
+        ro.completed
+        and headline["cop_inside_fraction"] >= st.min_cop_inside
+        and max_slip < st.max_slip
+        and rel <= st.distance_tolerance
+    )
+    parts = [
+        f"centre of pressure inside on {headline['cop_inside_fraction']:.2%} of samples "
+        f"(needs {st.min_cop_inside:.0%})",
+        f"max slip {1e3 * max_slip:.2f} mm per step (limit {1e3 * st.max_slip:g} mm)",
+        f"walked {dist_sim:.3f} m of {full_ref:.3f} m ({rel:.1%} off, limit "
+        f"{st.distance_tolerance:.0%})",
+    ]
     verdict = verdict_line(holds, parts, ro.failure, ro.failure_time)
-    extras = {"ratio": act.ratio, "names": act.names, "limit": act.limit,
-              "reference": ref.q}
-    return ClosedLoopResult("walker", s.result, s.settings, ro, table, summary, headline,
-                            holds, verdict, extras)
+    extras = {"ratio": act.ratio, "names": act.names, "limit": act.limit, "reference": ref.q}
+    return ClosedLoopResult(
+        "walker", s.result, s.settings, ro, table, summary, headline, holds, verdict, extras
+    )
 
 
 def _nanmin(a: np.ndarray) -> float:

@@ -15,8 +15,15 @@ from pathlib import Path
 from cpgtool.core.errors import CpgtoolError
 
 #: Errors of the storage rather than of cpgtool: reported as bad output (exit status 2).
-STORAGE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES,
-                  errno.EPERM, errno.EIO}
+STORAGE_ERRNOS = {
+    errno.ENOSPC,
+    errno.EDQUOT,
+    errno.EFBIG,
+    errno.EROFS,
+    errno.EACCES,
+    errno.EPERM,
+    errno.EIO,
+}
 
 
 def storage_error(err: BaseException, target: str | os.PathLike) -> CpgtoolError | None:
@@ -36,8 +43,7 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     target = Path(target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
-                                   suffix=".part")
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
     except OSError as err:
         raise (storage_error(err, target) or err) from None
     os.close(fd)

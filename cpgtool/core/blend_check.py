@@ -36,36 +36,46 @@ def _profile() -> ca.Function:
     """:func:`cpgtool.core.oscillator.blend_profile` (the model's own expressions) as a
     Function (sigma, w_from, w_to, shape_start, shape_end) -> (weight, dweight/dsigma, omega),
     the derivative by AD; a row of sigmas evaluates them all."""
-    sigma, w_from, w_to, start, end = (ca.SX.sym(n) for n in ("sigma", "w_from", "w_to",
-                                                              "start", "end"))
+    sigma, w_from, w_to, start, end = (
+        ca.SX.sym(n) for n in ("sigma", "w_from", "w_to", "start", "end")
+    )
     weight, omega = blend_profile(sigma, w_from, w_to, start, end)
-    return ca.Function("blend_profile", [sigma, w_from, w_to, start, end],
-                       [weight, ca.jacobian(weight, sigma), omega])
+    return ca.Function(
+        "blend_profile",
+        [sigma, w_from, w_to, start, end],
+        [weight, ca.jacobian(weight, sigma), omega],
+    )
 
 
 def blend_profile_at(sigma: np.ndarray, blend: Blend):
     """(weight, dweight/dsigma, omega) of ``blend`` at the blend progresses ``sigma``."""
-    out = _profile()(ca.DM(np.asarray(sigma, dtype=float)).T,
-                     blend.source.angular_frequency(blend.source_period),
-                     blend.target.angular_frequency(blend.target_period), *blend.shape_window)
+    out = _profile()(
+        ca.DM(np.asarray(sigma, dtype=float)).T,
+        blend.source.angular_frequency(blend.source_period),
+        blend.target.angular_frequency(blend.target_period),
+        *blend.shape_window,
+    )
     return tuple(np.asarray(v).ravel() for v in out)
 
 
-def blended_target(blend: Blend, sigma: np.ndarray, theta: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def blended_target(
+    blend: Blend, sigma: np.ndarray, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """f and its nominal rate f' (arrays (len(sigma) * len(theta), n), sigma-major) of the
     blended target at blend progress ``sigma`` and cycle angle ``theta`` (rad, of the
     target)."""
     TH = np.tile(theta, sigma.size)
     two_pi = 2 * np.pi
-    fa, dfa, _ = blend.source.evaluate(TH - blend.shift, None if blend.source.is_constant
-                                       else two_pi)
+    fa, dfa, _ = blend.source.evaluate(
+        TH - blend.shift, None if blend.source.is_constant else two_pi
+    )
     fb, dfb, _ = blend.target.evaluate(TH, None if blend.target.is_constant else two_pi)
     w, dw, omega = (np.repeat(v, theta.size) for v in blend_profile_at(sigma, blend))
     omega = omega[:, None]
     f = (1 - w)[:, None] * fa + w[:, None] * fb
     df = omega * ((1 - w)[:, None] * dfa + w[:, None] * dfb) + (dw / blend.duration)[:, None] * (
-        fb - fa)
+        fb - fa
+    )
     return f, df
 
 
@@ -75,7 +85,7 @@ class BlendCheck:
 
     speed_margin: float
     condition16_margin: float
-    sigma: float           # blend progress of the worst condition (16) margin
+    sigma: float  # blend progress of the worst condition (16) margin
     joint: str
 
     def ok(self, relaxed: bool) -> bool:
@@ -89,16 +99,19 @@ def check_blend(blend: Blend, limits: JointLimits) -> BlendCheck:
     m = condition16_margin(f, df, limits)
     k, j = np.unravel_index(int(np.argmin(m)), m.shape)
     speed = limits.velocity - np.abs(df)
-    return BlendCheck(float(speed.min()), float(m[k, j]), float(sigma[k // ANGLE_SAMPLES]),
-                      limits.names[j])
+    return BlendCheck(
+        float(speed.min()), float(m[k, j]), float(sigma[k // ANGLE_SAMPLES]), limits.names[j]
+    )
 
 
-def shortest_blend(blend: Blend, limits: JointLimits, relaxed: bool,
-                   longest: float = 600.0, floor: float = 0.01) -> float | None:
+def shortest_blend(
+    blend: Blend, limits: JointLimits, relaxed: bool, longest: float = 600.0, floor: float = 0.01
+) -> float | None:
     """The shortest blend time (to 1 %) that passes :func:`check_blend`: searched upwards
     from ``blend.duration`` to ``longest`` where the blend fails (None if none passes), and
     downwards to ``floor`` seconds where it passes (a passing blend's own duration is the
     answer when a 1/1.25 shorter one fails)."""
+
     def passes(tau: float) -> bool:
         return check_blend(_with_duration(blend, tau), limits).ok(relaxed)
 
@@ -126,10 +139,17 @@ def shortest_blend(blend: Blend, limits: JointLimits, relaxed: bool,
 
 def _with_duration(blend: Blend, tau: float) -> Blend:
     start = blend.shape_start
-    if start is not None:           # the same slowing-down time: the stop angle is kept
+    if start is not None:  # the same slowing-down time: the stop angle is kept
         start = min(1.0, start * blend.duration / tau)
-    return Blend(blend.source, blend.source_period, blend.target, blend.target_period, tau,
-                 blend.shift, start)
+    return Blend(
+        blend.source,
+        blend.source_period,
+        blend.target,
+        blend.target_period,
+        tau,
+        blend.shift,
+        start,
+    )
 
 
 #: A stop leaves the shape at least this fraction of the blend.
@@ -137,8 +157,9 @@ STOP_SHAPE_FRACTION = 0.2
 STOP_ANGLES = 512
 
 
-def _posture_distance(motion: Motion, posture: np.ndarray, limits: JointLimits
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def _posture_distance(
+    motion: Motion, posture: np.ndarray, limits: JointLimits
+) -> tuple[np.ndarray, np.ndarray]:
     """Cycle angles (rad) and the joint-scaled squared distance sum(((f - posture) / dy)^2)
     of ``motion`` to ``posture`` there."""
     theta = np.arange(STOP_ANGLES) * 2 * np.pi / STOP_ANGLES
@@ -146,8 +167,9 @@ def _posture_distance(motion: Motion, posture: np.ndarray, limits: JointLimits
     return theta, (((f - posture) / limits.half_range) ** 2).sum(1)
 
 
-def stop_angles(source: Motion, period: float | None, posture: np.ndarray,
-                limits: JointLimits) -> np.ndarray:
+def stop_angles(
+    source: Motion, period: float | None, posture: np.ndarray, limits: JointLimits
+) -> np.ndarray:
     """The cycle angles (rad) where the source passes closest to ``posture``: the local
     minima of the joint-scaled distance within 50 % of the least value (a symmetric gait
     passes a symmetric posture twice a stride)."""
@@ -162,8 +184,15 @@ def closest_angle(motion: Motion, posture: np.ndarray, limits: JointLimits) -> f
     return float(theta[np.argmin(cost)])
 
 
-def stopping_blend(source: Motion, period: float | None, target: Motion, duration: float,
-                   angle: float, limits: JointLimits, field: str) -> Blend:
+def stopping_blend(
+    source: Motion,
+    period: float | None,
+    target: Motion,
+    duration: float,
+    angle: float,
+    limits: JointLimits,
+    field: str,
+) -> Blend:
     """A blend from a periodic source into a posture that stops the source where it passes
     closest to the posture: from cycle angle ``angle`` at the switch, the tempo falls to 0
     over the part of the blend that advances the phase by exactly Delta to the next stop
@@ -175,26 +204,38 @@ def stopping_blend(source: Motion, period: float | None, target: Motion, duratio
     start = 2 * delta / (w * duration)
     if start > 1 - STOP_SHAPE_FRACTION:
         needed = 2 * delta / (w * (1 - STOP_SHAPE_FRACTION))
-        raise CpgtoolError(f"the blend of {duration:g} s into {target.name!r} is too short to "
-                           f"stop {source.name!r} where it passes closest to it ({delta:.3g} "
-                           f"rad of its cycle ahead); the shortest blend that works here is "
-                           f"{needed:.3g} s", field=field)
+        raise CpgtoolError(
+            f"the blend of {duration:g} s into {target.name!r} is too short to "
+            f"stop {source.name!r} where it passes closest to it ({delta:.3g} "
+            f"rad of its cycle ahead); the shortest blend that works here is "
+            f"{needed:.3g} s",
+            field=field,
+        )
     return Blend(source, period, target, None, duration, 0.0, start)
 
 
-def require_blend_playable(blend: Blend, limits: JointLimits, relaxed: bool, field: str
-                           ) -> BlendCheck:
+def require_blend_playable(
+    blend: Blend, limits: JointLimits, relaxed: bool, field: str
+) -> BlendCheck:
     """Raise a one-line error naming the segment (``field``) and the shortest blend that
     works where the blended target breaks the speed limit, or condition (16) with eq. (11)."""
     report = check_blend(blend, limits)
     if report.ok(relaxed):
         return report
-    what = (f"its target's speed exceeds the limit by {-report.speed_margin:.3g} rad/s"
-            if report.speed_margin <= 0 else
-            f"it breaks condition (16) at joint {report.joint} (margin "
-            f"{report.condition16_margin:.3g} at blend progress {report.sigma:.2f})")
+    what = (
+        f"its target's speed exceeds the limit by {-report.speed_margin:.3g} rad/s"
+        if report.speed_margin <= 0
+        else f"it breaks condition (16) at joint {report.joint} (margin "
+        f"{report.condition16_margin:.3g} at blend progress {report.sigma:.2f})"
+    )
     shortest = shortest_blend(blend, limits, relaxed)
-    hint = (f"the shortest blend that works is {shortest:.3g} s" if shortest is not None
-            else "no blend up to 600 s works")
-    raise CpgtoolError(f"the blend of {blend.duration:g} s from {blend.source.name!r} to "
-                       f"{blend.target.name!r}: {what}; {hint}", field=field)
+    hint = (
+        f"the shortest blend that works is {shortest:.3g} s"
+        if shortest is not None
+        else "no blend up to 600 s works"
+    )
+    raise CpgtoolError(
+        f"the blend of {blend.duration:g} s from {blend.source.name!r} to "
+        f"{blend.target.name!r}: {what}; {hint}",
+        field=field,
+    )

@@ -26,12 +26,12 @@ class JointCheck:
     """Worst values of one joint over a period (phases in seconds)."""
 
     joint: str
-    condition16_margin: float      # min of m(phi), dimensionless; >= 0 where (16) holds
+    condition16_margin: float  # min of m(phi), dimensionless; >= 0 where (16) holds
     condition16_phase: float
-    lower_margin: float            # min of f - y_min (rad)
-    upper_margin: float            # min of y_max - f (rad)
-    speed_margin: float            # min of dv - |f'| (rad/s)
-    peak_speed: float              # max |f'| (rad/s)
+    lower_margin: float  # min of f - y_min (rad)
+    upper_margin: float  # min of y_max - f (rad)
+    speed_margin: float  # min of dv - |f'| (rad/s)
+    peak_speed: float  # max |f'| (rad/s)
 
     @property
     def inside_bounds(self) -> bool:
@@ -67,11 +67,15 @@ class MotionCheck:
         """A one-line description of the first bound or speed violation, or None."""
         for j in self.joints:
             if j.lower_margin <= 0 or j.upper_margin <= 0:
-                return (f"joint {j.joint} leaves its position bounds by "
-                        f"{-min(j.lower_margin, j.upper_margin):.4g} rad")
+                return (
+                    f"joint {j.joint} leaves its position bounds by "
+                    f"{-min(j.lower_margin, j.upper_margin):.4g} rad"
+                )
             if j.speed_margin <= 0:
-                return (f"joint {j.joint} reaches {j.peak_speed:.4g} rad/s, over its limit "
-                        f"by {-j.speed_margin:.4g} rad/s")
+                return (
+                    f"joint {j.joint} reaches {j.peak_speed:.4g} rad/s, over its limit "
+                    f"by {-j.speed_margin:.4g} rad/s"
+                )
         return None
 
 
@@ -103,12 +107,15 @@ def _refined_minimum(motion, limits, T, phi, m):
     return worst, phase
 
 
-def check_motion(motion: Motion, limits: JointLimits, period: float | None = None,
-                 samples: int = DEFAULT_SAMPLES) -> MotionCheck:
+def check_motion(
+    motion: Motion, limits: JointLimits, period: float | None = None, samples: int = DEFAULT_SAMPLES
+) -> MotionCheck:
     """Bounds, speed and condition (16) of a motion played with ``period``."""
     if motion.n_joints != limits.n:
-        raise CpgtoolError(f"motion has {motion.n_joints} joints, the limits {limits.n}",
-                           field=f"motions/{motion.name}")
+        raise CpgtoolError(
+            f"motion has {motion.n_joints} joints, the limits {limits.n}",
+            field=f"motions/{motion.name}",
+        )
     T = motion.period(period)
     phi = motion.phase_grid(samples, T)
     f, df, _ = motion.evaluate(phi, T)
@@ -116,13 +123,17 @@ def check_motion(motion: Motion, limits: JointLimits, period: float | None = Non
     worst, phase = _refined_minimum(motion, limits, T, phi, m)
     joints = []
     for j in range(limits.n):
-        joints.append(JointCheck(
-            joint=limits.names[j], condition16_margin=float(worst[j]),
-            condition16_phase=float(phase[j]),
-            lower_margin=float((f[:, j] - limits.lower[j]).min()),
-            upper_margin=float((limits.upper[j] - f[:, j]).min()),
-            speed_margin=float(limits.velocity[j] - np.abs(df[:, j]).max()),
-            peak_speed=float(np.abs(df[:, j]).max())))
+        joints.append(
+            JointCheck(
+                joint=limits.names[j],
+                condition16_margin=float(worst[j]),
+                condition16_phase=float(phase[j]),
+                lower_margin=float((f[:, j] - limits.lower[j]).min()),
+                upper_margin=float((limits.upper[j] - f[:, j]).min()),
+                speed_margin=float(limits.velocity[j] - np.abs(df[:, j]).max()),
+                peak_speed=float(np.abs(df[:, j]).max()),
+            )
+        )
     return MotionCheck(motion.name, T, tuple(joints))
 
 
@@ -135,18 +146,22 @@ def minimum_period(motion: Motion, limits: JointLimits, samples: int = DEFAULT_S
     return float(motion.nominal_period * np.max(peak / limits.velocity))
 
 
-def require_playable(motion: Motion, limits: JointLimits, period: float | None,
-                     relaxed: bool, field: str) -> MotionCheck:
+def require_playable(
+    motion: Motion, limits: JointLimits, period: float | None, relaxed: bool, field: str
+) -> MotionCheck:
     """Raise a clear error when the oscillator cannot track this motion at this period."""
     report = check_motion(motion, limits, period)
     problem = report.first_violation()
     if problem:
-        raise CpgtoolError(f"motion {motion.name!r} at period {report.period}: {problem}",
-                           field=field)
+        raise CpgtoolError(
+            f"motion {motion.name!r} at period {report.period}: {problem}", field=field
+        )
     if not relaxed and not report.condition16:
         j = report.worst_joint()
         raise CpgtoolError(
             f"motion {motion.name!r} at period {report.period} breaks condition (16) at joint "
             f"{j.joint} (margin {j.condition16_margin:.3g} at phase {j.condition16_phase:.3g} s):"
-            f" psi of eq. (11) is undefined there; set cpg.p to use eq. (17)", field=field)
+            f" psi of eq. (11) is undefined there; set cpg.p to use eq. (17)",
+            field=field,
+        )
     return report

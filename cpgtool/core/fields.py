@@ -62,8 +62,10 @@ class Fields:
         except CpgtoolError as err:
             raise self.error(err.message, key) from None
 
-    def number(self, key: str, default=_MISSING, *, positive=False, minimum=None,
-               maximum=None) -> float:
+    def number(
+        self, key: str, default=_MISSING, *, positive=False, minimum=None, maximum=None
+    ) -> Any:
+        """A number (float), or None where the key is absent and ``default`` is None."""
         v = self.raw(key, default)
         if v is None and default is None:
             return None
@@ -96,13 +98,15 @@ class Fields:
             raise self.error(f"must be <= {maximum}, got {v}", key)
         return v
 
-    def vector(self, key: str, size: int | None = None, default=_MISSING, *,
-               allow_scalar=False) -> np.ndarray:
+    def vector(
+        self, key: str, size: int | None = None, default=_MISSING, *, allow_scalar=False
+    ) -> np.ndarray:
         v = self.raw(key, default)
         if allow_scalar and isinstance(v, int | float) and not isinstance(v, bool):
             v = [v] * (size or 1)
         if not isinstance(v, list) or not all(
-                isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+            isinstance(x, int | float) and not isinstance(x, bool) for x in v
+        ):
             raise self.error("expected a list of numbers", key)
         arr = np.asarray(v, dtype=float)
         if size is not None and arr.size != size:
@@ -130,5 +134,6 @@ class Fields:
     def reject_unknown(self, known: set[str]) -> None:
         extra = sorted(set(self.table) - known)
         if extra:
-            raise self.error(f"unknown key {extra[0]!r} (known: {', '.join(sorted(known))})",
-                             extra[0])
+            raise self.error(
+                f"unknown key {extra[0]!r} (known: {', '.join(sorted(known))})", extra[0]
+            )

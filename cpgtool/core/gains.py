@@ -56,14 +56,22 @@ class Gains:
     def to_dict(self) -> dict:
         """The gains as JSON-ready data: B, K and D a number where every joint has the same
         value, else a list per joint; gamma; p (None for eq. 11). Inverse: :meth:`from_dict`."""
+
         def compact(v: np.ndarray):
             return float(v[0]) if np.all(v == v[0]) else [float(x) for x in v]
-        return {"B": compact(self.B), "K": compact(self.K), "D": compact(self.D),
-                "gamma": self.gamma, "p": self.p}
+
+        return {
+            "B": compact(self.B),
+            "K": compact(self.K),
+            "D": compact(self.D),
+            "gamma": self.gamma,
+            "p": self.p,
+        }
 
     @classmethod
-    def from_dict(cls, data, n: int | None = None, *, file: str | None = None,
-                  field: str = "gains") -> Gains:
+    def from_dict(
+        cls, data, n: int | None = None, *, file: str | None = None, field: str = "gains"
+    ) -> Gains:
         """Gains from :meth:`to_dict`'s form; a missing, unknown or malformed entry raises a
         located :class:`CpgtoolError` (``field.B`` and so on)."""
         if not isinstance(data, dict):
@@ -76,8 +84,9 @@ class Gains:
         try:
             return cls(data["B"], data["K"], data["D"], data["gamma"], data["p"], n=n)
         except CpgtoolError as err:
-            raise CpgtoolError(err.message, file=file,
-                               field=f"{field}.{(err.field or '').split('.')[-1]}") from None
+            raise CpgtoolError(
+                err.message, file=file, field=f"{field}.{(err.field or '').split('.')[-1]}"
+            ) from None
         except (TypeError, ValueError) as err:
             raise CpgtoolError(f"not numbers ({err})", file=file, field=field) from None
 
@@ -90,8 +99,9 @@ class Gains:
         if self.n == n:
             return self
         if self.n != 1:
-            raise CpgtoolError(f"gains are given for {self.n} joints, the motion has {n}",
-                               field="cpg")
+            raise CpgtoolError(
+                f"gains are given for {self.n} joints, the motion has {n}", field="cpg"
+            )
         return Gains(self.B, self.K, self.D, self.gamma, self.p, n=n)
 
     def a32_margin(self) -> np.ndarray:
@@ -119,8 +129,13 @@ class Gains:
             m = self.a32_margin()
             if np.any(m <= 0):
                 j = int(np.argmin(m))
-                out.append(("cpg", f"A3.2 fails at joint {j}: K D = {self.K[j] * self.D[j]:g} "
-                                   f"must exceed B^2 = {self.B[j] ** 2:g}"))
+                out.append(
+                    (
+                        "cpg",
+                        f"A3.2 fails at joint {j}: K D = {self.K[j] * self.D[j]:g} "
+                        f"must exceed B^2 = {self.B[j] ** 2:g}",
+                    )
+                )
         return out
 
     def check(self, *, bounded: bool = True) -> Gains:

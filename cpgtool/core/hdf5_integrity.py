@@ -71,12 +71,16 @@ def verify(path: str | Path) -> bool:
     if not head.startswith(_MAGIC):
         if head.startswith(HDF5_SIGNATURE):
             return False
-        raise CpgtoolError("not an HDF5 file written by cpgtool (or its header is damaged)",
-                           file=str(path))
-    stored = head[len(_MAGIC):len(_MAGIC) + 64].decode("ascii", "replace")
+        raise CpgtoolError(
+            "not an HDF5 file written by cpgtool (or its header is damaged)", file=str(path)
+        )
+    stored = head[len(_MAGIC) : len(_MAGIC) + 64].decode("ascii", "replace")
     if len(head) < USERBLOCK_SIZE or stored != _digest_after_block(path):
-        raise CpgtoolError("damaged: its contents do not match the SHA-256 written with it "
-                           "(a changed byte or a cut-off file)", file=str(path))
+        raise CpgtoolError(
+            "damaged: its contents do not match the SHA-256 written with it "
+            "(a changed byte or a cut-off file)",
+            file=str(path),
+        )
     return True
 
 
@@ -92,8 +96,9 @@ def dataset_digest(data: np.ndarray) -> str:
 
 def strings_digest(values) -> str:
     """SHA-256 of a list of strings (JSON, as written)."""
-    text = json.dumps([v.decode() if isinstance(v, bytes) else str(v) for v in values],
-                      separators=(",", ":"))
+    text = json.dumps(
+        [v.decode() if isinstance(v, bytes) else str(v) for v in values], separators=(",", ":")
+    )
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -118,11 +123,13 @@ def attrs_digest(obj) -> str:
 
 def stamp_attributes(h5) -> None:
     """Give the file, every group and every dataset its attributes' digest."""
+
     def stamp(obj):
         obj.attrs[ATTRS_DIGEST] = attrs_digest(obj)
         if hasattr(obj, "keys"):
             for key in obj:
                 stamp(obj[key])
+
     stamp(h5)
 
 
@@ -160,7 +167,7 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
             keys = list(obj.attrs)
             if not sealed:
                 for key in keys:
-                    obj.attrs[key]        # every attribute readable
+                    obj.attrs[key]  # every attribute readable
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
             fault(f"attributes cannot be read ({' '.join(str(err).split())})", where)
         extra = sorted(set(keys) - set(attr_names) - {ATTRS_DIGEST})
@@ -178,12 +185,13 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
             return
         stored = obj.attrs.get(ATTRS_DIGEST)
         if stored is None and not sealed:
-            fault("has no digest of its attributes, and the file no seal: it cannot be "
-                  "checked", where)
-        if stored is not None and (stored.decode() if isinstance(stored, bytes)
-                                   else str(stored)) != attrs_digest(obj):
-            fault("its attributes do not match their stored SHA-256: the file is damaged",
-                  where)
+            fault(
+                "has no digest of its attributes, and the file no seal: it cannot be checked", where
+            )
+        if stored is not None and (
+            stored.decode() if isinstance(stored, bytes) else str(stored)
+        ) != attrs_digest(obj):
+            fault("its attributes do not match their stored SHA-256: the file is damaged", where)
         if members is None:
             if not isinstance(obj, h5py.Dataset):
                 fault("is a group, expected a dataset", where)
@@ -197,8 +205,11 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
                     fault("has no SHA-256, and the file no seal: it cannot be checked", where)
                 return
             digest = digest.decode() if isinstance(digest, bytes) else str(digest)
-            actual = (strings_digest(np.atleast_1d(data).tolist())
-                      if obj.dtype.kind in "OSU" else dataset_digest(np.asarray(data, float)))
+            actual = (
+                strings_digest(np.atleast_1d(data).tolist())
+                if obj.dtype.kind in "OSU"
+                else dataset_digest(np.asarray(data, float))
+            )
             if digest != actual:
                 fault("does not match its stored SHA-256: the file is damaged", where)
             return
@@ -217,7 +228,7 @@ def check_structure(h5, schema: dict, *, sealed: bool) -> None:
         walk(obj[key], child)
 
     if not sealed:
-        try:                              # HDF5's own walk reads every object header
+        try:  # HDF5's own walk reads every object header
             h5.visititems(lambda name, obj: None)
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
             fault(f"damaged ({' '.join(str(err).split())})", "/")
@@ -235,10 +246,10 @@ def parsed_in_a_child(path: str | Path, parse) -> None:
 
     read_end, write_end = os.pipe()
     pid = os.fork()
-    if pid == 0:                                   # the child: report, then exit at once
+    if pid == 0:  # the child: report, then exit at once
         import faulthandler
 
-        faulthandler.disable()                     # a crash here is the parent's to report
+        faulthandler.disable()  # a crash here is the parent's to report
         os.close(read_end)
         code, payload = 0, b""
         try:
@@ -256,13 +267,16 @@ def parsed_in_a_child(path: str | Path, parse) -> None:
     _, status = os.waitpid(pid, 0)
     if os.WIFSIGNALED(status):
         name = signal.Signals(os.WTERMSIG(status)).name
-        raise CpgtoolError(f"damaged: the HDF5 library crashed reading it ({name}); a file "
-                           "without cpgtool's seal cannot be checked before HDF5 parses it",
-                           file=str(path))
+        raise CpgtoolError(
+            f"damaged: the HDF5 library crashed reading it ({name}); a file "
+            "without cpgtool's seal cannot be checked before HDF5 parses it",
+            file=str(path),
+        )
     code = os.WEXITSTATUS(status)
     if code == 1:
         message, field = pickle.loads(payload)
         raise CpgtoolError(message, file=str(path), field=field)
     if code != 0:
-        raise CpgtoolError(f"damaged or malformed ({payload.decode('utf-8', 'replace')})",
-                           file=str(path))
+        raise CpgtoolError(
+            f"damaged or malformed ({payload.decode('utf-8', 'replace')})", file=str(path)
+        )

@@ -17,9 +17,16 @@ from cpgtool.core.limits import JointLimits
 from cpgtool.core.oscillator import STATE_LIMIT
 
 
-def state_from_robot(y0, ydot0, limits: JointLimits, phi0: float = 0.0, *,
-                     clip_margin: float | None = None, bounded: bool = True,
-                     field: str = "initial") -> np.ndarray:
+def state_from_robot(
+    y0,
+    ydot0,
+    limits: JointLimits,
+    phi0: float = 0.0,
+    *,
+    clip_margin: float | None = None,
+    bounded: bool = True,
+    field: str = "initial",
+) -> np.ndarray:
     """x0 = (s1, s2, phi) for the robot state (y0, ydot0); see the module docstring."""
     n = limits.n
     y = np.broadcast_to(np.asarray(y0, dtype=float), (n,)).copy()
@@ -32,8 +39,10 @@ def state_from_robot(y0, ydot0, limits: JointLimits, phi0: float = 0.0, *,
         raise CpgtoolError(f"clip margin must be in (0, 1), got {clip_margin}", field=field)
     r = (y - limits.center) / limits.half_range
     rv = v / limits.velocity
-    for name, ratio, arr, scale, unit in (("y", r, y, limits.half_range, "rad"),
-                                          ("ydot", rv, v, limits.velocity, "rad/s")):
+    for name, ratio, arr, scale, unit in (
+        ("y", r, y, limits.half_range, "rad"),
+        ("ydot", rv, v, limits.velocity, "rad/s"),
+    ):
         bad = np.abs(ratio) >= 1 if clip_margin is None else np.abs(ratio) > 1 - clip_margin
         if not np.any(bad):
             continue
@@ -42,14 +51,18 @@ def state_from_robot(y0, ydot0, limits: JointLimits, phi0: float = 0.0, *,
         if clip_margin is None:
             raise CpgtoolError(
                 f"initial {what} of joint {limits.names[j]} = {arr[j]:.6g} {unit} is on or "
-                f"outside its bound; move it inside or allow clipping", field=f"{field}.{name}")
+                f"outside its bound; move it inside or allow clipping",
+                field=f"{field}.{name}",
+            )
         limit = 1 - clip_margin
         ratio[bad] = np.clip(ratio[bad], -limit, limit)
         warnings.warn(
             f"initial {what} of {int(bad.sum())} joint(s) clipped to {clip_margin:g} of the "
             f"half-range inside the bound (joint {limits.names[j]}: {arr[j]:.6g} -> "
             f"{(limits.center[j] if name == 'y' else 0) + ratio[j] * scale[j]:.6g} {unit})",
-            RuntimeWarning, stacklevel=2)
+            RuntimeWarning,
+            stacklevel=2,
+        )
     return np.concatenate([np.arctanh(r), np.arctanh(rv), [float(phi0)]])
 
 
@@ -59,7 +72,10 @@ def checked_state(state, n: int, *, field: str = "initial") -> np.ndarray:
     x = np.asarray(state, dtype=float).ravel()
     if x.size != 2 * n + 1 or not np.all(np.isfinite(x)):
         raise CpgtoolError(f"state must be {2 * n + 1} finite numbers", field=field)
-    if np.any(np.abs(x[:2 * n]) > STATE_LIMIT):
-        raise CpgtoolError(f"|s1| and |s2| must not exceed {STATE_LIMIT:g} (y would be within "
-                           f"2 dy exp(-{2 * STATE_LIMIT:g}) of a bound)", field=field)
+    if np.any(np.abs(x[: 2 * n]) > STATE_LIMIT):
+        raise CpgtoolError(
+            f"|s1| and |s2| must not exceed {STATE_LIMIT:g} (y would be within "
+            f"2 dy exp(-{2 * STATE_LIMIT:g}) of a bound)",
+            field=field,
+        )
     return x

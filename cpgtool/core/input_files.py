@@ -23,19 +23,31 @@ from cpgtool.core.errors import CpgtoolError
 
 MiB = 2**20
 #: Largest input read, per kind (bytes).
-SIZE_LIMITS = {"toml": 1 * MiB, "yaml": 1 * MiB, "json": 64 * MiB, "csv": 64 * MiB,
-               "urdf": 32 * MiB, "hdf5": 8 * 2**30,
-               # a sweep's own journal and table: up to 2,000,000 runs of about 600 bytes
-               "jsonl": 4 * 2**30, "parquet": 4 * 2**30}
+SIZE_LIMITS = {
+    "toml": 1 * MiB,
+    "yaml": 1 * MiB,
+    "json": 64 * MiB,
+    "csv": 64 * MiB,
+    "urdf": 32 * MiB,
+    "hdf5": 8 * 2**30,
+    # a sweep's own journal and table: up to 2,000,000 runs of about 600 bytes
+    "jsonl": 4 * 2**30,
+    "parquet": 4 * 2**30,
+}
 #: Deepest nesting of tables and lists in a TOML or YAML file.
 MAX_NESTING = 32
 #: Most nodes a YAML file may describe, its aliases expanded (a "billion laughs" guard).
 MAX_YAML_NODES = 200_000
 
-_KINDS = ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a folder"),
-          (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
-          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"),
-          (stat.S_ISREG, "a regular file"))
+_KINDS = (
+    (stat.S_ISLNK, "a symbolic link"),
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+    (stat.S_ISREG, "a regular file"),
+)
 
 
 def file_kind(mode: int) -> str:
@@ -62,8 +74,9 @@ def _open_error(err: OSError, path: Path) -> CpgtoolError:
 
 def _size_error(path: Path, limit: int) -> CpgtoolError:
     size = f"{limit // 2**30} GiB" if limit >= 2**30 else f"{limit // MiB} MiB"
-    return CpgtoolError(f"larger than {size}: not a cpgtool input file of this kind",
-                        file=str(path))
+    return CpgtoolError(
+        f"larger than {size}: not a cpgtool input file of this kind", file=str(path)
+    )
 
 
 def check_input_file(path: str | Path, kind: str) -> Path:
@@ -121,9 +134,11 @@ def decoded_text(data: bytes, path: str | Path) -> str:
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
-        line = data[:err.start].count(b"\n") + 1
-        raise CpgtoolError(f"not UTF-8 text (byte {err.start}, line {line}: "
-                           f"{data[err.start:err.start + 1]!r})", file=str(path)) from None
+        line = data[: err.start].count(b"\n") + 1
+        raise CpgtoolError(
+            f"not UTF-8 text (byte {err.start}, line {line}: {data[err.start : err.start + 1]!r})",
+            file=str(path),
+        ) from None
 
 
 def resolved(path: str | Path) -> Path:
@@ -186,6 +201,7 @@ def read_json(path: str | Path) -> Any:
 
 def _yaml_loader():
     import yaml
+
     return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
@@ -194,7 +210,7 @@ def _yaml_bounds(text: str, path: Path) -> None:
     at most MAX_YAML_NODES nodes with every alias counted as the nodes it repeats."""
     import yaml
 
-    stack: list[list] = []          # [anchor, nodes in the collection so far] per open one
+    stack: list[list] = []  # [anchor, nodes in the collection so far] per open one
     sizes: dict[str, int] = {}
     total = 0
 
@@ -204,8 +220,9 @@ def _yaml_bounds(text: str, path: Path) -> None:
         if stack:
             stack[-1][1] += count
         if total > MAX_YAML_NODES:
-            raise CpgtoolError(f"invalid YAML: more than {MAX_YAML_NODES} nodes (aliases "
-                               "expanded)", file=str(path))
+            raise CpgtoolError(
+                f"invalid YAML: more than {MAX_YAML_NODES} nodes (aliases expanded)", file=str(path)
+            )
 
     for event in yaml.parse(text, Loader=_yaml_loader()):
         if isinstance(event, yaml.AliasEvent):
@@ -218,14 +235,15 @@ def _yaml_bounds(text: str, path: Path) -> None:
             appear(1)
             stack.append([event.anchor, 1])
             if len(stack) > MAX_NESTING:
-                raise CpgtoolError(f"invalid YAML: nested more than {MAX_NESTING} deep",
-                                   file=str(path))
+                raise CpgtoolError(
+                    f"invalid YAML: nested more than {MAX_NESTING} deep", file=str(path)
+                )
         elif isinstance(event, yaml.CollectionEndEvent):
             anchor, count = stack.pop()
             if anchor:
                 sizes[anchor] = count
             if stack:
-                stack[-1][1] += count - 1     # its own node was counted at its start
+                stack[-1][1] += count - 1  # its own node was counted at its start
 
 
 def read_yaml(path: str | Path, constructors: dict | None = None) -> Any:
@@ -242,13 +260,14 @@ def parse_yaml(text: str, path: str | Path, constructors: dict | None = None) ->
     path = Path(path)
     try:
         _yaml_bounds(text, path)
-        loader = type("BoundedLoader", (_yaml_loader(),), {})
+        loader: Any = type("BoundedLoader", (_yaml_loader(),), {})
         for tag, fn in (constructors or {}).items():
             loader.add_constructor(tag, lambda ld, node, fn=fn: fn(ld.construct_scalar(node)))
         return yaml.load(text, Loader=loader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.YAMLError as err:
-        raise CpgtoolError(f"invalid YAML: {' '.join(str(err).split())[:300]}",
-                           file=str(path)) from None
+        raise CpgtoolError(
+            f"invalid YAML: {' '.join(str(err).split())[:300]}", file=str(path)
+        ) from None
     except RecursionError:
         raise CpgtoolError("invalid YAML: nested too deeply", file=str(path)) from None
 

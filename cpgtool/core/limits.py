@@ -43,8 +43,10 @@ class JointLimits:
             raise CpgtoolError(f"upper bound must exceed lower bound (joint {j})", field="upper")
         if np.any(np.nextafter(lo, np.inf) >= np.nextafter(up, -np.inf)):
             j = int(np.argmax(np.nextafter(lo, np.inf) >= np.nextafter(up, -np.inf)))
-            raise CpgtoolError(f"joint {j}: the bounds are too close to hold a value strictly "
-                               "inside in float64", field="upper")
+            raise CpgtoolError(
+                f"joint {j}: the bounds are too close to hold a value strictly inside in float64",
+                field="upper",
+            )
         if np.any(vel <= 0):
             raise CpgtoolError("speed limits must be positive", field="velocity_limit")
         names = tuple(names) if names is not None else tuple(f"q{i + 1}" for i in range(n))
@@ -73,8 +75,11 @@ class JointLimits:
     def inner_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The outermost float64 values strictly inside the bounds: nextafter(lower, +inf),
         nextafter(upper, -inf) and nextafter(velocity, 0). The output map never leaves them."""
-        return (np.nextafter(self.lower, np.inf), np.nextafter(self.upper, -np.inf),
-                np.nextafter(self.velocity, 0.0))
+        return (
+            np.nextafter(self.lower, np.inf),
+            np.nextafter(self.upper, -np.inf),
+            np.nextafter(self.velocity, 0.0),
+        )
 
     def output(self, s1, s2) -> tuple[np.ndarray, np.ndarray]:
         """The output map y = y_avg + dy tanh(s1), ydot = dv tanh(s2), evaluated as the model

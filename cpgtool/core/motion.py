@@ -69,8 +69,9 @@ class Motion:
         if a.shape != b.shape:
             raise CpgtoolError("cosine and sine coefficients differ in shape", field=where)
         if self.kind not in (FOURIER, CONSTANT):
-            raise CpgtoolError(f"unknown kind {self.kind!r} (fourier or constant)",
-                               field=f"{where}/kind")
+            raise CpgtoolError(
+                f"unknown kind {self.kind!r} (fourier or constant)", field=f"{where}/kind"
+            )
         for key, arr in (("a0", a0), ("a", a), ("b", b)):
             if not np.all(np.isfinite(arr)):
                 raise CpgtoolError("coefficients must be finite", field=f"{where}/{key}")
@@ -78,8 +79,10 @@ class Motion:
         if self.kind == FOURIER:
             T = self.nominal_period
             if T is None or not np.isfinite(T) or T <= 0:
-                raise CpgtoolError("a periodic motion needs a positive nominal period",
-                                   field=f"{where}/nominal_period")
+                raise CpgtoolError(
+                    "a periodic motion needs a positive nominal period",
+                    field=f"{where}/nominal_period",
+                )
             object.__setattr__(self, "nominal_period", float(T))
         else:
             if a.shape[1] and (np.any(a) or np.any(b)):
@@ -99,8 +102,9 @@ class Motion:
     @classmethod
     def constant(cls, name, posture, metadata=None) -> Motion:
         q = np.atleast_1d(np.asarray(posture, dtype=float))
-        return cls(name, CONSTANT, q, np.zeros((q.size, 0)), np.zeros((q.size, 0)), None,
-                   metadata or {})
+        return cls(
+            name, CONSTANT, q, np.zeros((q.size, 0)), np.zeros((q.size, 0)), None, metadata or {}
+        )
 
     @classmethod
     def fit(cls, name, samples, nominal_period, harmonics, metadata=None) -> Motion:
@@ -114,8 +118,8 @@ class Motion:
             raise CpgtoolError(f"{N} samples cannot fix {harmonics} harmonics", field=name)
         c = np.fft.rfft(q, axis=0) / N
         a0 = c[0].real
-        a = 2.0 * c[1:harmonics + 1].real.T
-        b = -2.0 * c[1:harmonics + 1].imag.T
+        a = 2.0 * c[1 : harmonics + 1].real.T
+        b = -2.0 * c[1 : harmonics + 1].imag.T
         return cls.fourier(name, nominal_period, a0, a, b, metadata)
 
     # -- properties ---------------------------------------------------------------------
@@ -154,8 +158,15 @@ class Motion:
             return self
         h = np.arange(1, self.n_harmonics + 1)[None, :] * shift
         c, s = np.cos(h), np.sin(h)
-        return Motion(self.name, self.kind, self.a0, self.a * c + self.b * s,
-                      self.b * c - self.a * s, self.nominal_period, self.metadata)
+        return Motion(
+            self.name,
+            self.kind,
+            self.a0,
+            self.a * c + self.b * s,
+            self.b * c - self.a * s,
+            self.nominal_period,
+            self.metadata,
+        )
 
     def padded_coefficients(self, n_harmonics: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(a0, a, b) with zero harmonics appended up to n_harmonics."""
@@ -181,7 +192,7 @@ class Motion:
         c, s = np.cos(ang), np.sin(ang)
         f += c @ self.a.T + s @ self.b.T
         df += (s * -kw) @ self.a.T + (c * kw) @ self.b.T
-        ddf += (c * -kw**2) @ self.a.T + (s * -kw**2) @ self.b.T
+        ddf += (c * -(kw**2)) @ self.a.T + (s * -(kw**2)) @ self.b.T
         return f, df, ddf
 
     def phase_grid(self, samples: int, period: float | None = None) -> np.ndarray:

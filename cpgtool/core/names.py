@@ -50,8 +50,9 @@ def name_problem(name: object, *, group: bool = False) -> str | None:
     return None
 
 
-def check_name(name: object, *, group: bool = False, file: str | None = None,
-               field: str | None = None) -> str:
+def check_name(
+    name: object, *, group: bool = False, file: str | None = None, field: str | None = None
+) -> str:
     """``name`` if valid, else a located :class:`CpgtoolError`."""
     problem = name_problem(name, group=group)
     if problem:
@@ -64,8 +65,14 @@ def name_key(name: str) -> str:
     return unicodedata.normalize("NFKC", name).casefold()
 
 
-def check_names(names: Iterable[object], *, what: str, group: bool = False,
-                file: str | None = None, field: str | None = None) -> list[str]:
+def check_names(
+    names: Iterable[object],
+    *,
+    what: str,
+    group: bool = False,
+    file: str | None = None,
+    field: str | None = None,
+) -> list[str]:
     """Every name valid and no two alike (see :func:`name_key`); raises located."""
     seen: dict[str, str] = {}
     out = []
@@ -110,8 +117,12 @@ def yaml_string(text: str) -> str:
         code = ord(ch)
         if ch in '"\\':
             out.append("\\" + ch)
-        elif code < 0x20 or 0x7F <= code <= 0x9F or 0xD800 <= code <= 0xDFFF or code in (
-                0xFFFE, 0xFFFF):
+        elif (
+            code < 0x20
+            or 0x7F <= code <= 0x9F
+            or 0xD800 <= code <= 0xDFFF
+            or code in (0xFFFE, 0xFFFF)
+        ):
             out.append(f"\\u{code:04x}")
         else:
             out.append(ch)

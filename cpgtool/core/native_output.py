@@ -25,8 +25,11 @@ class NativeOutput:
 
     def summary(self, limit: int = 300) -> str:
         """The caught messages on one line, without urdfdom's source locations."""
-        lines = [_PREFIX.sub("", line).strip() for line in self.text.splitlines()
-                 if line.strip() and not _NOISE.match(line)]
+        lines = [
+            _PREFIX.sub("", line).strip()
+            for line in self.text.splitlines()
+            if line.strip() and not _NOISE.match(line)
+        ]
         return "; ".join(dict.fromkeys(lines))[:limit]
 
 
@@ -53,15 +56,20 @@ def native_output_caught(fds: tuple[int, ...] = (1, 2)) -> Iterator[NativeOutput
             for fd in fds:
                 try:
                     saved.append((fd, os.dup(fd)))
-                except OSError:         # fd not open (a daemon): nothing to catch
+                except OSError:  # fd not open (a daemon): nothing to catch
                     continue
                 os.dup2(sink.fileno(), fd)
             # cpgtool's own messages (progress from a solver's callback) still get out
             for fd, copy in saved:
                 if fd in (1, 2) and _writes_to(streams[fd - 1], fd):
-                    stream = open(copy, "w", closefd=False, buffering=1,  # noqa: SIM115
-                                  encoding=getattr(streams[fd - 1], "encoding", None),
-                                  errors="replace")
+                    stream = open(
+                        copy,
+                        "w",
+                        closefd=False,
+                        buffering=1,  # noqa: SIM115
+                        encoding=getattr(streams[fd - 1], "encoding", None),
+                        errors="replace",
+                    )
                     setattr(sys, ("stdout", "stderr")[fd - 1], stream)
             yield caught
         finally:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -38,8 +39,21 @@ STATE_LIMIT = 40.0
 VARIANTS = ("eq11", "eq17", "unbounded")
 
 #: Names of the rows returned by :attr:`OscillatorModel.outputs`, in order.
-OUTPUT_NAMES = ("y", "ydot", "yddot", "e1", "e2", "V", "W", "psi", "phidot", "bound_distance",
-                "dV_dt", "f", "fp")
+OUTPUT_NAMES = (
+    "y",
+    "ydot",
+    "yddot",
+    "e1",
+    "e2",
+    "V",
+    "W",
+    "psi",
+    "phidot",
+    "bound_distance",
+    "dV_dt",
+    "f",
+    "fp",
+)
 
 
 def uses_relaxed_psi(variant: str) -> bool:
@@ -65,15 +79,38 @@ class ParameterLayout:
     @property
     def slices(self) -> dict[str, slice]:
         n, h = self.n, self.harmonics
-        sizes = [("a0", n), ("a", n * h), ("b", n * h), ("w", 1), ("center", n),
-                 ("half_range", n), ("velocity", n), ("B", n), ("K", n), ("D", n),
-                 ("gamma", 1), ("p", 1), ("lower", n), ("upper", n), ("inner_lower", n),
-                 ("inner_upper", n), ("inner_velocity", n)]
+        sizes = [
+            ("a0", n),
+            ("a", n * h),
+            ("b", n * h),
+            ("w", 1),
+            ("center", n),
+            ("half_range", n),
+            ("velocity", n),
+            ("B", n),
+            ("K", n),
+            ("D", n),
+            ("gamma", 1),
+            ("p", 1),
+            ("lower", n),
+            ("upper", n),
+            ("inner_lower", n),
+            ("inner_upper", n),
+            ("inner_velocity", n),
+        ]
         if self.blended:
             # a blend from the motion above (a0, a, b, played at w_from, evaluated at w) to
             # (a0_to, a_to, b_to) over 1 / inv_tau seconds; see OscillatorModel
-            sizes += [("a0_to", n), ("a_to", n * h), ("b_to", n * h), ("w_from", 1),
-                      ("w_to", 1), ("inv_tau", 1), ("shape_start", 1), ("shape_end", 1)]
+            sizes += [
+                ("a0_to", n),
+                ("a_to", n * h),
+                ("b_to", n * h),
+                ("w_from", 1),
+                ("w_to", 1),
+                ("inv_tau", 1),
+                ("shape_start", 1),
+                ("shape_end", 1),
+            ]
         out, i = {}, 0
         for name, size in sizes:
             out[name] = slice(i, i + size)
@@ -84,12 +121,15 @@ class ParameterLayout:
     def size(self) -> int:
         return max(s.stop for s in self.slices.values())
 
-    def pack(self, motion: Motion, period: float | None, limits: JointLimits,
-             gains: Gains) -> np.ndarray:
+    def pack(
+        self, motion: Motion, period: float | None, limits: JointLimits, gains: Gains
+    ) -> np.ndarray:
         if motion.n_joints != self.n or limits.n != self.n:
             raise CpgtoolError(
                 f"motion {motion.name!r} has {motion.n_joints} joints, the model {self.n}, "
-                f"the limits {limits.n}", field=f"motions/{motion.name}")
+                f"the limits {limits.n}",
+                field=f"motions/{motion.name}",
+            )
         gains = gains.for_joints(self.n)
         a0, a, b = motion.padded_coefficients(self.harmonics)
         v = np.empty(self.size)
@@ -116,13 +156,17 @@ class ParameterLayout:
             raise ValueError("pack_blend needs the blended layout")
         plain = ParameterLayout(self.n, self.harmonics)
         v = np.empty(self.size)
-        v[:plain.size] = plain.pack(blend.source.rotated(-blend.shift), blend.source_period,
-                                    limits, gains)
+        v[: plain.size] = plain.pack(
+            blend.source.rotated(-blend.shift), blend.source_period, limits, gains
+        )
         s = self.slices
         a0, a, b = blend.target.padded_coefficients(self.harmonics)
         if blend.target.n_joints != self.n:
-            raise CpgtoolError(f"motion {blend.target.name!r} has {blend.target.n_joints} "
-                               f"joints, the model {self.n}", field=f"motions/{blend.target.name}")
+            raise CpgtoolError(
+                f"motion {blend.target.name!r} has {blend.target.n_joints} "
+                f"joints, the model {self.n}",
+                field=f"motions/{blend.target.name}",
+            )
         v[s["a0_to"]], v[s["a_to"]], v[s["b_to"]] = a0, a.ravel(order="F"), b.ravel(order="F")
         v[s["w"]] = blend.reference_frequency
         v[s["w_from"]] = blend.source.angular_frequency(blend.source_period)
@@ -153,9 +197,11 @@ def blend_profile(sigma, w_from, w_to, shape_start, shape_end):
     whenever both motions do (the region of (16) is convex in (f, f'))."""
     slowest = ca.fmin(w_from, w_to)
     weight = smoothstep((sigma - shape_start) / (shape_end - shape_start))
-    omega = (w_from + (slowest - w_from) * smoothstep(sigma / ca.fmax(shape_start, 1e-300))
-             + (w_to - slowest) * smoothstep((sigma - shape_end)
-                                             / ca.fmax(1 - shape_end, 1e-300)))
+    omega = (
+        w_from
+        + (slowest - w_from) * smoothstep(sigma / ca.fmax(shape_start, 1e-300))
+        + (w_to - slowest) * smoothstep((sigma - shape_end) / ca.fmax(1 - shape_end, 1e-300))
+    )
     return weight, omega
 
 
@@ -192,8 +238,10 @@ class Blend:
     def reference_frequency(self) -> float:
         """The frequency both series are evaluated at during the blend: the target's, else
         the source's (blending into a posture), else 1 (posture to posture)."""
-        for motion, period in ((self.target, self.target_period),
-                               (self.source, self.source_period)):
+        for motion, period in (
+            (self.target, self.target_period),
+            (self.source, self.source_period),
+        ):
             w = motion.angular_frequency(period)
             if w > 0:
                 return w
@@ -244,7 +292,7 @@ def sat_p(u, p):
     carries a^p log(a) (for p), which is 0 * -inf = NaN at a = 0 even with a zero seed; that
     NaN reached the Jacobian (and so CVODES and the substeps) at every state of a posture."""
     a = ca.fabs(u)
-    a_p = ca.if_else(a > 0, a ** p, 0)
+    a_p = ca.if_else(a > 0, a**p, 0)
     return u / (1 + a_p) ** (1 / p)
 
 
@@ -257,7 +305,7 @@ def relaxed_psi(u, p):
     kept >= 2 exp(-2 STATE_LIMIT), so |psi| <= STATE_LIMIT + 0.35 (s2 is clipped to 40)."""
     a = ca.fabs(u)
     near = a <= 1
-    far_a = ca.if_else(near, 2, a)              # keeps the branch not taken finite
+    far_a = ca.if_else(near, 2, a)  # keeps the branch not taken finite
     d = ca.fmax(-ca.expm1(-ca.log1p(far_a ** (-p)) / p), 2 * np.exp(-2 * STATE_LIMIT))
     far = ca.sign(u) * 0.5 * (ca.log(2 - d) - ca.log(d))
     return ca.if_else(near, ca.atanh(sat_p(u, p)), far)
@@ -271,8 +319,9 @@ class OscillatorModel:
     ``psi_terms`` -> (psi, psi_phi, diag psi_s1) for checks.
     """
 
-    def __init__(self, n_joints: int, n_harmonics: int, variant: str = "eq11",
-                 blended: bool = False):
+    def __init__(
+        self, n_joints: int, n_harmonics: int, variant: str = "eq11", blended: bool = False
+    ):
         if variant not in VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; one of {VARIANTS}")
         self.n, self.harmonics, self.variant = int(n_joints), int(n_harmonics), variant
@@ -281,14 +330,18 @@ class OscillatorModel:
         n = self.n
         x = ca.SX.sym("x", 2 * n + 1 + self.blended)
         p = ca.SX.sym("p", self.layout.size)
-        s1, s2, phi = x[:n], x[n:2 * n], x[2 * n]
+        s1, s2, phi = x[:n], x[n : 2 * n], x[2 * n]
         sl = self.layout.slices
         par = {k: p[v] for k, v in sl.items()}
 
         def series(prefix):
-            return fourier_series_sx(phi, par[f"a0{prefix}"],
-                                     ca.reshape(par[f"a{prefix}"], n, self.harmonics),
-                                     ca.reshape(par[f"b{prefix}"], n, self.harmonics), par["w"])
+            return fourier_series_sx(
+                phi,
+                par[f"a0{prefix}"],
+                ca.reshape(par[f"a{prefix}"], n, self.harmonics),
+                ca.reshape(par[f"b{prefix}"], n, self.harmonics),
+                par["w"],
+            )
 
         f = series("")
         if self.blended:
@@ -297,15 +350,16 @@ class OscillatorModel:
             # state; the phase advances at r = w(sigma) / w_ref with the played frequency
             # blended too, so neither the target's phase nor its tempo jumps
             sigma = x[2 * n + 1]
-            weight, omega = blend_profile(sigma, par["w_from"], par["w_to"],
-                                          par["shape_start"], par["shape_end"])
+            weight, omega = blend_profile(
+                sigma, par["w_from"], par["w_to"], par["shape_start"], par["shape_end"]
+            )
             f = (1 - weight) * f + weight * series("_to")
             tempo = omega / par["w"]
 
-            def phase_rate(e):           # the rate of e along the phase at fixed sigma
+            def phase_rate(e):  # the rate of e along the phase at fixed sigma
                 return tempo * ca.jacobian(e, phi)
 
-            def rate(e):                 # the nominal rate of e: phase and blend clock
+            def rate(e):  # the nominal rate of e: phase and blend clock
                 return phase_rate(e) + par["inv_tau"] * ca.jacobian(e, sigma)
         else:
             tempo = 1
@@ -322,22 +376,21 @@ class OscillatorModel:
             e1, e2 = s1 - f, s2 - fp
             s1dot = s2
             s2dot = fpp - B * e2 - K * e1
-            W = ca.dot(e1, K * fp_phase) + ca.dot(e2, fpp if not self.blended
-                                                 else phase_rate(fp))
+            W = ca.dot(e1, K * fp_phase) + ca.dot(e2, fpp if not self.blended else phase_rate(fp))
             V = 0.5 * ca.dot(K * e1, e1) + 0.5 * ca.dot(e2, e2)
             y, ydot, psi = s1, s2, fp
             yddot = s2dot
             bound_distance = ca.DM.inf(n)
             psi_phi = rate(psi)
-            psi_s1 = ca.DM.zeros(n)
+            psi_s1: Any = ca.DM.zeros(n)
         else:
             c, dy, dv = par["center"], par["half_range"], par["velocity"]
             r = (f - c) / dy
             g_p = ca.atanh(r)
-            J_gp = dy * (1 - r**2)                       # dy (1 - tanh(g_p)^2)
+            J_gp = dy * (1 - r**2)  # dy (1 - tanh(g_p)^2)
             t2 = ca.tanh(s2)
-            J_s1 = dy * sech2(s1)                        # dy (1 - tanh(s1)^2), no cancellation
-            u = (J_s1 / J_gp) * (fp / dv)                # tanh(g_v) = f' / dv
+            J_s1 = dy * sech2(s1)  # dy (1 - tanh(s1)^2), no cancellation
+            u = (J_s1 / J_gp) * (fp / dv)  # tanh(g_v) = f' / dv
             if variant == "eq11":
                 # eq. (11) is defined for |u| < 1, which condition (16) gives on the whole
                 # state space; the clamp only continues psi where rounding puts |u| on 1.
@@ -346,12 +399,17 @@ class OscillatorModel:
             else:
                 tanh_psi = sat_p(u, par["p"])
                 psi = relaxed_psi(u, par["p"])
-            s1dot = dv * t2 / J_s1                       # (8a)
-            psi_phi = rate(psi)                          # the feed-forward: nominal rate
+            s1dot = dv * t2 / J_s1  # (8a)
+            psi_phi = rate(psi)  # the feed-forward: nominal rate
             psi_s1 = ca.diag(ca.jacobian(psi, s1))
             e1, e2 = s1 - g_p, s2 - psi
-            s2dot = (psi_phi + ca.jtimes(psi, s1, s1dot) - B * e1 - K * e2
-                     - (D / B) * dv * (t2 - tanh_psi) / J_s1)          # (8b)
+            s2dot = (
+                psi_phi
+                + ca.jtimes(psi, s1, s1dot)
+                - B * e1
+                - K * e2
+                - (D / B) * dv * (t2 - tanh_psi) / J_s1
+            )  # (8b)
             g_p_dot = fp_phase / J_gp
             psi_phase = psi_phi if not self.blended else phase_rate(psi)
             W = ca.dot(D * e1 + B * e2, g_p_dot) + ca.dot(B * e1 + K * e2, psi_phase)
@@ -367,16 +425,35 @@ class OscillatorModel:
         self.x, self.p, self.xdot = x, p, xdot
         self.rhs = ca.Function("rhs", [x, p], [xdot], ["x", "p"], ["xdot"])
         self.outputs = ca.Function(
-            "outputs", [x, p],
-            [ca.cse(ca.densify(ca.vertcat(y, ydot, yddot, e1, e2, V, W, psi, phidot, bound_distance,
-                                   dV_dt, f, fp)))],
-            ["x", "p"], ["out"])
-        self.psi_terms = ca.Function("psi_terms", [x, p], [ca.densify(v) for v in
-                                                           (psi, psi_phi, psi_s1)],
-                                     ["x", "p"], ["psi", "psi_phi", "psi_s1"])
+            "outputs",
+            [x, p],
+            [
+                ca.cse(
+                    ca.densify(
+                        ca.vertcat(
+                            y, ydot, yddot, e1, e2, V, W, psi, phidot, bound_distance, dV_dt, f, fp
+                        )
+                    )
+                )
+            ],
+            ["x", "p"],
+            ["out"],
+        )
+        self.psi_terms = ca.Function(
+            "psi_terms",
+            [x, p],
+            [ca.densify(v) for v in (psi, psi_phi, psi_s1)],
+            ["x", "p"],
+            ["psi", "psi_phi", "psi_s1"],
+        )
         # f, its nominal rate and second rate: of (phi, p), or of (x, p) for a blend
-        self.desired = ca.Function("desired", [x if self.blended else phi, p], [f, fp, fpp],
-                                   ["x" if self.blended else "phi", "p"], ["f", "fp", "fpp"])
+        self.desired = ca.Function(
+            "desired",
+            [x if self.blended else phi, p],
+            [f, fp, fpp],
+            ["x" if self.blended else "phi", "p"],
+            ["f", "fp", "fpp"],
+        )
 
     @property
     def bounded(self) -> bool:
@@ -401,14 +478,18 @@ class OscillatorModel:
         out = {}
         for name, sl in self.output_slices().items():
             block = res[:, sl]
-            out[name] = block[:, 0] if sl.stop - sl.start == 1 and name in (
-                "V", "W", "phidot", "dV_dt") else block
+            out[name] = (
+                block[:, 0]
+                if sl.stop - sl.start == 1 and name in ("V", "W", "phidot", "dV_dt")
+                else block
+            )
         return out
 
 
 @functools.lru_cache(maxsize=64)
-def oscillator_model(n_joints: int, n_harmonics: int, variant: str = "eq11",
-                     blended: bool = False) -> OscillatorModel:
+def oscillator_model(
+    n_joints: int, n_harmonics: int, variant: str = "eq11", blended: bool = False
+) -> OscillatorModel:
     """The shared model for a shape and variant (built once per process)."""
     return OscillatorModel(n_joints, n_harmonics, variant, blended)
 

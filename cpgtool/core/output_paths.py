@@ -38,8 +38,23 @@ from cpgtool.core.input_files import file_kind
 #: The file that marks a folder as cpgtool's output, with what each command wrote into it.
 MARKER = ".cpgtool-output.json"
 #: Folders no output goes into (nor is replaced), whatever ``--force`` says.
-SYSTEM_FOLDERS = ("/", "/bin", "/boot", "/dev", "/etc", "/lib", "/lib32", "/lib64",
-                  "/libx32", "/proc", "/run", "/sbin", "/sys", "/usr", "/var")
+SYSTEM_FOLDERS = (
+    "/",
+    "/bin",
+    "/boot",
+    "/dev",
+    "/etc",
+    "/lib",
+    "/lib32",
+    "/lib64",
+    "/libx32",
+    "/proc",
+    "/run",
+    "/sbin",
+    "/sys",
+    "/usr",
+    "/var",
+)
 _FORCED: contextvars.ContextVar[bool] = contextvars.ContextVar("forced_outputs", default=False)
 
 
@@ -71,7 +86,8 @@ def _absolute(path: str | os.PathLike) -> Path:
 def _system(path: Path) -> bool:
     real = Path(os.path.realpath(path))
     return any(str(p) in SYSTEM_FOLDERS for p in {path, real}) or any(
-        str(p).startswith(("/proc/", "/sys/", "/dev/")) for p in {path, real})
+        str(p).startswith(("/proc/", "/sys/", "/dev/")) for p in {path, real}
+    )
 
 
 def _check_parents(path: Path) -> None:
@@ -99,8 +115,11 @@ def _legacy(folder: Path) -> bool:
     for name in LEGACY_OUTPUTS:
         try:
             st = os.lstat(folder / name)
-            if stat.S_ISREG(st.st_mode) and st.st_size < 2**26 and b"cpgtool" in (
-                    folder / name).read_bytes()[:1 << 20]:
+            if (
+                stat.S_ISREG(st.st_mode)
+                and st.st_size < 2**26
+                and b"cpgtool" in (folder / name).read_bytes()[: 1 << 20]
+            ):
                 return True
         except OSError:
             continue
@@ -117,8 +136,11 @@ def read_marker(folder: Path) -> dict | None:
         data = json.loads(marker.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return {"format": "cpgtool.output", "sets": {}} if _legacy(folder) else None
-    if not isinstance(data, dict) or data.get("format") != "cpgtool.output" or not isinstance(
-            data.get("sets"), dict):
+    if (
+        not isinstance(data, dict)
+        or data.get("format") != "cpgtool.output"
+        or not isinstance(data.get("sets"), dict)
+    ):
         return None
     return data
 
@@ -131,8 +153,10 @@ def check_output_folder(path: str | os.PathLike, replacing: str | None = None) -
     path = _absolute(path)
     _check_parents(path)
     if _system(path) or _system(path.parent):
-        raise CpgtoolError("is the filesystem root, a system folder or directly in one: give "
-                           "a folder of your own", file=str(path))
+        raise CpgtoolError(
+            "is the filesystem root, a system folder or directly in one: give a folder of your own",
+            file=str(path),
+        )
     if not os.path.lexists(path):
         return path
     st = os.lstat(path)
@@ -142,9 +166,11 @@ def check_output_folder(path: str | os.PathLike, replacing: str | None = None) -
         raise CpgtoolError("cannot write in this folder (permission denied)", file=str(path))
     entries = [e for e in os.listdir(path)]
     if entries and read_marker(path) is None and not _FORCED.get():
-        raise CpgtoolError(f"exists, holds {len(entries)} entries and was not made by "
-                           "cpgtool: give a new or empty folder (or --force to write into it)",
-                           file=str(path))
+        raise CpgtoolError(
+            f"exists, holds {len(entries)} entries and was not made by "
+            "cpgtool: give a new or empty folder (or --force to write into it)",
+            file=str(path),
+        )
     if replacing is not None and entries:
         _refuse_claimed(path, read_marker(path), replacing)
     return path
@@ -153,9 +179,11 @@ def check_output_folder(path: str | os.PathLike, replacing: str | None = None) -
 def _refuse_claimed(target: Path, marker: dict | None, command: str) -> None:
     claimed = sorted(set((marker or {}).get("sets", {})) & CLAIMING_COMMANDS)
     if claimed:
-        raise CpgtoolError(f"holds the results of cpgtool {', '.join(claimed)}, which a new "
-                           f"{command} set would replace whole: give another folder",
-                           file=str(target))
+        raise CpgtoolError(
+            f"holds the results of cpgtool {', '.join(claimed)}, which a new "
+            f"{command} set would replace whole: give another folder",
+            file=str(target),
+        )
 
 
 def check_output_file(path: str | os.PathLike) -> Path:
@@ -163,15 +191,18 @@ def check_output_file(path: str | os.PathLike) -> Path:
     path = _absolute(path)
     _check_parents(path)
     if _system(path.parent) or _system(path):
-        raise CpgtoolError("is in the filesystem root or a system folder: give a path of "
-                           "your own", file=str(path))
+        raise CpgtoolError(
+            "is in the filesystem root or a system folder: give a path of your own", file=str(path)
+        )
     if os.path.lexists(path):
         mode = os.lstat(path).st_mode
         if stat.S_ISDIR(mode):
             raise CpgtoolError("is a folder: give a file name", file=str(path))
         if not stat.S_ISREG(mode):
-            raise CpgtoolError(f"exists and is {file_kind(mode)}: cpgtool replaces only regular "
-                               "files", file=str(path))
+            raise CpgtoolError(
+                f"exists and is {file_kind(mode)}: cpgtool replaces only regular files",
+                file=str(path),
+            )
     return path
 
 
@@ -190,10 +221,11 @@ def output_lock(target: str | os.PathLike) -> Iterator[None]:
         except OSError as err:
             os.close(fd)
             if err.errno in (errno.EAGAIN, errno.EACCES):
-                raise CpgtoolError("another cpgtool process is writing here",
-                                   file=str(target)) from None
+                raise CpgtoolError(
+                    "another cpgtool process is writing here", file=str(target)
+                ) from None
             raise
-        try:                           # the file may have been removed by its last holder
+        try:  # the file may have been removed by its last holder
             same = os.fstat(fd).st_ino == os.stat(lock_path).st_ino
         except FileNotFoundError:
             same = False
@@ -206,7 +238,7 @@ def output_lock(target: str | os.PathLike) -> Iterator[None]:
         for stale in target.parent.glob(f".{target.name}.replaced-*"):
             shutil.rmtree(stale, ignore_errors=True)
         for stale in target.parent.glob(f".{target.name}.*.part"):
-            stale.unlink(missing_ok=True)      # a temporary file of a killed writer
+            stale.unlink(missing_ok=True)  # a temporary file of a killed writer
         yield
     finally:
         with contextlib.suppress(OSError):
@@ -218,14 +250,17 @@ def output_lock(target: str | os.PathLike) -> Iterator[None]:
 def _write_marker(folder: Path, sets: dict) -> None:
     marker = folder / MARKER
     tmp = folder / f".{MARKER}.part"
-    tmp.write_text(json.dumps({"format": "cpgtool.output", "sets": sets}, indent=1,
-                              sort_keys=True) + "\n", encoding="utf-8")
+    tmp.write_text(
+        json.dumps({"format": "cpgtool.output", "sets": sets}, indent=1, sort_keys=True) + "\n",
+        encoding="utf-8",
+    )
     os.replace(tmp, marker)
 
 
 @contextlib.contextmanager
-def staged_folder(target: str | os.PathLike, command: str = "cpgtool", *,
-                  replace: str = "all") -> Iterator[Path]:
+def staged_folder(
+    target: str | os.PathLike, command: str = "cpgtool", *, replace: str = "all"
+) -> Iterator[Path]:
     """Yield a staging folder for the outputs of ``command`` into ``target``; on success move
     them into place. ``replace="all"``: a cpgtool folder is replaced whole by the new set (a
     new run); ``"own"``: only this command's earlier set is replaced, other sets stay (a report
@@ -237,22 +272,22 @@ def staged_folder(target: str | os.PathLike, command: str = "cpgtool", *,
     target = check_output_folder(target, command if replace == "all" else None)
     with output_lock(target):
         try:
-            stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-",
-                                          dir=target.parent))
+            stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
         except OSError as err:
             raise (storage_error(err, target) or err) from None
         try:
             yield stage
             _install(stage, target, command, replace)
-        except (OSError, RuntimeError) as err:    # a full disk while writing the set
+        except (OSError, RuntimeError) as err:  # a full disk while writing the set
             located = storage_error(err, target)
             if located is None:
                 raise
             raise located from None
-        except CpgtoolError as err:               # named by its place in the target
+        except CpgtoolError as err:  # named by its place in the target
             if err.file and err.file.startswith(str(stage)):
-                raise CpgtoolError(err.message, file=str(target) + err.file[len(str(stage)):],
-                                   field=err.field) from None
+                raise CpgtoolError(
+                    err.message, file=str(target) + err.file[len(str(stage)) :], field=err.field
+                ) from None
             raise
         finally:
             shutil.rmtree(stage, ignore_errors=True)
@@ -266,7 +301,7 @@ def _install(stage: Path, target: Path, command: str, replace: str) -> None:
     """Move a finished staging folder's set into ``target`` (see :func:`staged_folder`)."""
     files = sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file())
     marker = read_marker(target) if target.exists() else None
-    if replace == "all":              # checked up front too; the folder may have changed since
+    if replace == "all":  # checked up front too; the folder may have changed since
         _refuse_claimed(target, marker, command)
     if not target.exists() or (marker is not None and replace == "all"):
         _write_marker(stage, {command: files})
@@ -278,7 +313,7 @@ def _install(stage: Path, target: Path, command: str, replace: str) -> None:
         try:
             os.replace(stage, target)
         except OSError:
-            os.replace(old / "folder", target)      # the earlier set back in place
+            os.replace(old / "folder", target)  # the earlier set back in place
             raise
         finally:
             shutil.rmtree(old, ignore_errors=True)
@@ -309,7 +344,7 @@ def claim_folder(path: str | os.PathLike, command: str) -> Path:
         if command not in sets:
             sets[command] = []
             _write_marker(path, sets)
-    except OSError as err:            # a full disk: no half-made folder stays
+    except OSError as err:  # a full disk: no half-made folder stays
         with contextlib.suppress(OSError):
             (path / f".{MARKER}.part").unlink(missing_ok=True)
             if created:

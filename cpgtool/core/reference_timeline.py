@@ -73,16 +73,21 @@ class ReferenceTimeline:
             raise CpgtoolError("at least one segment is needed", field="segment")
         for i, (a, b) in enumerate(zip(segs, segs[1:], strict=False)):
             if not b.start > a.start:
-                raise CpgtoolError(f"segment starts must increase ({a.start} then {b.start})",
-                                   field=f"segment[{i + 1}].start")
+                raise CpgtoolError(
+                    f"segment starts must increase ({a.start} then {b.start})",
+                    field=f"segment[{i + 1}].start",
+                )
         for i, seg in enumerate(segs):
             if not (np.isfinite(seg.blend) and seg.blend >= 0):
-                raise CpgtoolError(f"blend time must be >= 0 s, got {seg.blend}",
-                                   field=f"segment[{i}].blend")
+                raise CpgtoolError(
+                    f"blend time must be >= 0 s, got {seg.blend}", field=f"segment[{i}].blend"
+                )
             if i + 1 < len(segs) and seg.blend_end > segs[i + 1].start:
-                raise CpgtoolError(f"the blend ends at {seg.blend_end:g} s, after the next "
-                                   f"switch ({segs[i + 1].start:g} s)",
-                                   field=f"segment[{i}].blend")
+                raise CpgtoolError(
+                    f"the blend ends at {seg.blend_end:g} s, after the next "
+                    f"switch ({segs[i + 1].start:g} s)",
+                    field=f"segment[{i}].blend",
+                )
         self.segments = segs
         self.starts = np.array([s.start for s in segs], dtype=float)
 
@@ -106,8 +111,11 @@ class ReferenceTimeline:
 
     def require_covers(self, t0: float) -> None:
         if self.starts[0] > t0:
-            raise CpgtoolError(f"the first segment starts at {self.starts[0]} s, after the "
-                               f"first output time {t0} s", field="segment[0].start")
+            raise CpgtoolError(
+                f"the first segment starts at {self.starts[0]} s, after the "
+                f"first output time {t0} s",
+                field="segment[0].start",
+            )
 
     def pieces(self, t_grid: np.ndarray) -> Iterator[Piece]:
         """The output grid cut at the switches, in order, for integration segment by
@@ -165,6 +173,11 @@ class ReferenceTimeline:
 
     def with_periods_scaled(self, factor: float) -> ReferenceTimeline:
         """The same switches with every periodic motion played ``factor`` times slower."""
-        return ReferenceTimeline([dataclasses.replace(
-            s, period=None if s.motion.is_constant else s.motion.period(s.period) * factor)
-            for s in self.segments])
+        return ReferenceTimeline(
+            [
+                dataclasses.replace(
+                    s, period=None if s.motion.is_constant else float(s.played_period or 0) * factor
+                )
+                for s in self.segments
+            ]
+        )

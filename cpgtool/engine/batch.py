@@ -26,8 +26,9 @@ from cpgtool.engine.guarded_stepper import GuardedStepper
 
 
 @functools.lru_cache(maxsize=16)
-def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: int,
-                    blended: bool = False):
+def batch_functions(
+    n: int, harmonics: int, variant: str, columns: int, steps: int, blended: bool = False
+):
     """The mapped step (Z, P, dt) -> (Z after `steps` RK4 steps, outputs there, the largest
     scaled error of the steps), Z = (x, rhs(x)) per column, and the mapped right-hand side
     (X, P) -> rhs, which refills the rhs part of Z after a change of state or parameters;
@@ -41,7 +42,7 @@ def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: i
     Zs, err = Z0, ca.MX(0)
     for _ in range(steps):
         Zs, e = step(Zs, P, DT)
-        err = ca.fmax(err, e)              # e is never NaN (inf where not finite)
+        err = ca.fmax(err, e)  # e is never NaN (inf where not finite)
     tag = f"batch_{variant}{'_blend' if blended else ''}_n{n}_h{harmonics}_c{columns}_s{steps}"
     single = ca.Function(f"{tag}_col", [Z0, P, DT], [Zs, model.outputs(Zs[:nx], P), err])
     mapped = single.map(tag, "serial", columns, [2], [])
@@ -58,10 +59,12 @@ def batch_functions(n: int, harmonics: int, variant: str, columns: int, steps: i
 class BatchIntegrator:
     """Advance N states by fixed RK4 steps and return the model outputs at each sample."""
 
-    def __init__(self, n: int, harmonics: int, variant: str, columns: int, steps: int,
-                 blended: bool = False):
-        self.fn, self._rhs, self.model = batch_functions(n, harmonics, variant, columns, steps,
-                                                         blended)
+    def __init__(
+        self, n: int, harmonics: int, variant: str, columns: int, steps: int, blended: bool = False
+    ):
+        self.fn, self._rhs, self.model = batch_functions(
+            n, harmonics, variant, columns, steps, blended
+        )
         self.columns, self.steps = columns, steps
         self.nx = self.model.state_size
         self.np_ = self.model.layout.size
@@ -69,12 +72,12 @@ class BatchIntegrator:
         self._Z = self.fn.inputs[0].reshape(columns, 2 * self.nx)
         self._P = self.fn.inputs[1].reshape(columns, self.np_)
         self._shape = (n, harmonics, variant, blended)
-        self._stepper: GuardedStepper | None = None     # built at the first fallback
+        self._stepper: GuardedStepper | None = None  # built at the first fallback
         #: columns and samples recomputed by the guarded single-run stepper
         self.fallbacks = 0
 
     def set_state(self, X: np.ndarray) -> None:
-        self._Z[:, :self.nx] = np.asarray(X, dtype=float).reshape(self.columns, self.nx)
+        self._Z[:, : self.nx] = np.asarray(X, dtype=float).reshape(self.columns, self.nx)
         self._refresh_rhs()
 
     def set_parameters(self, P: np.ndarray) -> None:
@@ -82,10 +85,10 @@ class BatchIntegrator:
         self._refresh_rhs()
 
     def _refresh_rhs(self) -> None:
-        self._rhs.inputs[0][:] = self._Z[:, :self.nx].ravel()
+        self._rhs.inputs[0][:] = self._Z[:, : self.nx].ravel()
         self._rhs.inputs[1][:] = self._P.ravel()
         self._rhs()
-        self._Z[:, self.nx:] = self._rhs.outputs[0].reshape(self.columns, self.nx)
+        self._Z[:, self.nx :] = self._rhs.outputs[0].reshape(self.columns, self.nx)
 
     def advance(self, dt: float) -> np.ndarray:
         """`steps` RK4 steps of dt; returns the outputs (columns, n_out) at the new state."""
@@ -94,13 +97,14 @@ class BatchIntegrator:
         out = self.fn.outputs[1].reshape(self.columns, self.n_out)
         err = self.fn.outputs[2]
         redone = []
-        if not (err <= 1.0).all():          # the input buffer still holds the old states
+        if not (err <= 1.0).all():  # the input buffer still holds the old states
             for c in np.flatnonzero(~(err <= 1.0)):
-                redone.append((c, self._guarded(self._Z[c, :self.nx], self._P[c], dt)))
+                redone.append((c, self._guarded(self._Z[c, : self.nx], self._P[c], dt)))
         self.fn.inputs[0][:] = self.fn.outputs[0]
         for c, z in redone:
             self._Z[c] = z
-            out[c] = self._stepper.engine.outputs(self._Z[c:c + 1, :self.nx], self._P[c])[0]
+            assert self._stepper is not None  # built by _guarded
+            out[c] = self._stepper.engine.outputs(self._Z[c : c + 1, : self.nx], self._P[c])[0]
             self.fallbacks += 1
         return out
 
@@ -117,4 +121,4 @@ class BatchIntegrator:
 
     @property
     def state(self) -> np.ndarray:
-        return self._Z[:, :self.nx].copy()
+        return self._Z[:, : self.nx].copy()

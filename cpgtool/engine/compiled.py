@@ -34,8 +34,9 @@ from cpgtool.core.atomic_files import atomic_path, write_text
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
 #: Where a compilation is announced (the command line's progress): a first use of a model
 #: compiles for seconds to minutes, which a user should see, not a silent wait.
-compile_progress: contextvars.ContextVar[Callable[[str], None] | None] = \
-    contextvars.ContextVar("compile_progress", default=None)
+compile_progress: contextvars.ContextVar[Callable[[str], None] | None] = contextvars.ContextVar(
+    "compile_progress", default=None
+)
 
 
 def cache_dir() -> Path:
@@ -69,12 +70,17 @@ def _cached(target: Path) -> bool:
 
 
 def _fall_back(message: str) -> None:
-    warnings.warn(f"{message}: cpgtool runs this model in CasADi's virtual machine (slower, "
-                  "same numbers to rounding)", RuntimeWarning, stacklevel=4)
+    warnings.warn(
+        f"{message}: cpgtool runs this model in CasADi's virtual machine (slower, "
+        "same numbers to rounding)",
+        RuntimeWarning,
+        stacklevel=4,
+    )
 
 
-def compile_functions(name: str, functions: list[ca.Function],
-                      jacobians: tuple[str, ...] = ()) -> Path | None:
+def compile_functions(
+    name: str, functions: list[ca.Function], jacobians: tuple[str, ...] = ()
+) -> Path | None:
     """Generate C for ``functions`` (plus the Jacobians of those named) and build a shared
     library in the cache; return its path, or None (with a warning) where no compiler is
     available or the library cannot be built or loaded.
@@ -97,26 +103,34 @@ def compile_functions(name: str, functions: list[ca.Function],
         cg.generate(str(tmp_dir) + os.sep)
         src = tmp_dir / f"{name}.c"
         code = src.read_bytes()
-        key = hashlib.sha256(code + " ".join((cc, *CFLAGS, ca.__version__)).encode())
+        key = hashlib.sha256(
+            code + " ".join((cc, *CFLAGS, getattr(ca, "__version__", "?"))).encode()
+        )
         target = cache_dir() / f"{name}_{key.hexdigest()[:20]}.so"
         if _cached(target):
             return target
         out = tmp_dir / "out.so"
         announce = compile_progress.get()
         if announce is not None:
-            announce(f"  compiling {name} ({len(code) // 1024} kB of C, first use of this "
-                     f"model; cached in {target.parent}) ...")
+            announce(
+                f"  compiling {name} ({len(code) // 1024} kB of C, first use of this "
+                f"model; cached in {target.parent}) ..."
+            )
         started = time.perf_counter()
-        proc = subprocess.run([cc, *CFLAGS, str(src), "-o", str(out), "-lm"],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            [cc, *CFLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True
+        )
         if announce is not None and proc.returncode == 0:
             announce(f"  compiled {name} in {time.perf_counter() - started:.1f} s")
         if proc.returncode != 0:
             _fall_back(f"compiling {name} failed ({proc.stderr.strip()[:300]})")
             return None
         try:
-            for built, dest in ((src, target.with_suffix(".c")),
-                                (tmp_dir / f"{name}.h", target.with_suffix(".h")), (out, target)):
+            for built, dest in (
+                (src, target.with_suffix(".c")),
+                (tmp_dir / f"{name}.h", target.with_suffix(".h")),
+                (out, target),
+            ):
                 with atomic_path(dest) as partial:
                     shutil.copyfile(built, partial)
             write_text(target.with_suffix(".sha256"), _digest(out) + "\n")
@@ -139,7 +153,7 @@ class CFunction:
         name = fn.name()
         self._fn = getattr(self._lib, name)
         int_size = getattr(self._lib, f"{name}_casadi_int_size", None)
-        itype = ctypes.c_longlong
+        itype: type[ctypes.c_longlong] | type[ctypes.c_int] = ctypes.c_longlong
         if int_size is not None and int_size() == 4:
             itype = ctypes.c_int
         for i in range(fn.n_in()):
@@ -157,8 +171,13 @@ class CFunction:
         self._w = (ctypes.c_double * max(fn.sz_w(), 1))()
         self._fn.restype = ctypes.c_int
         self._fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
-        self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res),
-                      ctypes.addressof(self._iw), ctypes.addressof(self._w), 0)
+        self._args = (
+            ctypes.addressof(self._arg),
+            ctypes.addressof(self._res),
+            ctypes.addressof(self._iw),
+            ctypes.addressof(self._w),
+            0,
+        )
 
         #: the bare call, returning the generated function's status (0 on success): no
         #: Python frame, for loops where a call costs microseconds

@@ -12,6 +12,7 @@ be accepted (NaN compares false). Steps keep |s1|, |s2| <= :data:`STATE_LIMIT`.
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -61,8 +62,8 @@ def in_state_range(model: OscillatorModel, x):
     n = model.n
     if not model.bounded or n == 0:
         return x
-    s = ca.fmin(ca.fmax(x[:2 * n], -STATE_LIMIT), STATE_LIMIT)
-    return ca.vertcat(s, x[2 * n:])
+    s = ca.fmin(ca.fmax(x[: 2 * n], -STATE_LIMIT), STATE_LIMIT)
+    return ca.vertcat(s, x[2 * n :])
 
 
 def braked_in_bound_layer(model: OscillatorModel, x, p):
@@ -77,11 +78,11 @@ def braked_in_bound_layer(model: OscillatorModel, x, p):
     n = model.n
     if not model.bounded or n == 0:
         return x
-    s1, s2 = x[:n], x[n:2 * n]
+    s1, s2 = x[:n], x[n : 2 * n]
     sl = model.layout.slices
     s1_star = s1 + s2 * p[sl["B"]] / p[sl["D"]]
     into = ca.logic_and(ca.fabs(s1) >= BOUND_LAYER, s1_star * ca.sign(s1) >= BOUND_LAYER)
-    return ca.vertcat(ca.if_else(into, s1_star, s1), ca.if_else(into, 0, s2), x[2 * n:])
+    return ca.vertcat(ca.if_else(into, s1_star, s1), ca.if_else(into, 0, s2), x[2 * n :])
 
 
 def rk4_guarded_update(model: OscillatorModel, z, p, dt):
@@ -100,19 +101,26 @@ def rk4_guarded_update(model: OscillatorModel, z, p, dt):
     return ca.vertcat(x_next, k_next), error_norm(dt / 6 * (k4 - k_next), x_next)
 
 
-def rk4_step_function(model: OscillatorModel, name: str = "rk4_step", *,
-                      with_outputs: bool = True) -> ca.Function:
+def rk4_step_function(
+    model: OscillatorModel, name: str = "rk4_step", *, with_outputs: bool = True
+) -> ca.Function:
     """:func:`rk4_guarded_update` as a Function (z, p, dt) -> (z_next, y, ydot, err), with y
     and ydot at x_next; without them (the batched integrator) (z, p, dt) -> (z_next, err)."""
     z, p, dt = ca.SX.sym("z", 2 * model.state_size), model.p, ca.SX.sym("dt")
     z_next, err = rk4_guarded_update(model, z, p, dt)
     if not with_outputs:
-        return ca.Function(name, [z, p, dt], ca.cse([z_next, err]), ["z", "p", "dt"],
-                           ["z_next", "err"])
+        return ca.Function(
+            name, [z, p, dt], ca.cse([z_next, err]), ["z", "p", "dt"], ["z_next", "err"]
+        )
     n = model.n
-    out = model.outputs(z_next[:model.state_size], p)
-    return ca.Function(name, [z, p, dt], ca.cse([z_next, out[:n], out[n:2 * n], err]),
-                       ["z", "p", "dt"], ["z_next", "y", "ydot", "err"])
+    out = model.outputs(z_next[: model.state_size], p)
+    return ca.Function(
+        name,
+        [z, p, dt],
+        ca.cse([z_next, out[:n], out[n : 2 * n], err]),
+        ["z", "p", "dt"],
+        ["z_next", "y", "ydot", "err"],
+    )
 
 
 def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first, growth):
@@ -148,17 +156,23 @@ def substep_error(model: OscillatorModel, x, p, dt, xdot, x_next, x_first, growt
 
     def output_error(i):
         rows = slice(i * n, (i + 1) * n)
-        return ca.fmin(ca.fabs(error[rows]),
-                       far * ca.fabs(ca.tanh(x_next[rows]) - ca.tanh(x_first[rows])))
+        return ca.fmin(
+            ca.fabs(error[rows]), far * ca.fabs(ca.tanh(x_next[rows]) - ca.tanh(x_first[rows]))
+        )
 
     weight = ca.fmin(1, sech2(s1) * far)
-    slow = (1 - weight) * (error[n:2 * n] + p[sl["D"]] / p[sl["B"]] * error[:n])
-    speed = ca.fmax(output_error(1), weight * ca.fabs(error[n:2 * n]))
-    move = ca.vertcat(dt * xdot[:n] / MAX_MOVE_S1, dt * xdot[n:2 * n] / MAX_MOVE_S2)
+    slow = (1 - weight) * (error[n : 2 * n] + p[sl["D"]] / p[sl["B"]] * error[:n])
+    speed = ca.fmax(output_error(1), weight * ca.fabs(error[n : 2 * n]))
+    move = ca.vertcat(dt * xdot[:n] / MAX_MOVE_S1, dt * xdot[n : 2 * n] / MAX_MOVE_S2)
     grow = dt * ca.fmax(growth, 0)
-    return ca.vertcat(output_error(0), speed, slow, error[2 * n:],
-                      STEP_TOLERANCE * ca.fabs(move) ** SUBSTEP_ERROR_ORDER,
-                      STEP_TOLERANCE * grow ** SUBSTEP_ERROR_ORDER)
+    return ca.vertcat(
+        output_error(0),
+        speed,
+        slow,
+        error[2 * n :],
+        STEP_TOLERANCE * ca.fabs(move) ** SUBSTEP_ERROR_ORDER,
+        STEP_TOLERANCE * grow**SUBSTEP_ERROR_ORDER,
+    )
 
 
 def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") -> ca.Function:
@@ -185,13 +199,19 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") 
         K.append(ca.solve(M, RODAS3_GAMMA * (dt * f + coupling)))
     x_step = x + sum(m * K_i for m, K_i in zip(RODAS3_M, K, strict=True) if m)
     x_next = in_state_range(model, braked_in_bound_layer(model, x_step, p))
-    err = error_norm(substep_error(model, x, p, dt, xdot, x_step, x_step - K[-1],
-                                         ca.diag(J)), x_next)
+    err = error_norm(
+        substep_error(model, x, p, dt, xdot, x_step, x_step - K[-1], ca.diag(J)), x_next
+    )
     n = model.n
     out = model.outputs(x_next, p)
-    x_next, y, ydot, err = ca.cse([x_next, out[:n], out[n:2 * n], err])
-    return ca.Function(name, [x_in, p, dt], [x_next, y, ydot, err],
-                       ["x", "p", "dt"], ["x_next", "y", "ydot", "err"])
+    x_next, y, ydot, err = ca.cse([x_next, out[:n], out[n : 2 * n], err])
+    return ca.Function(
+        name,
+        [x_in, p, dt],
+        [x_next, y, ydot, err],
+        ["x", "p", "dt"],
+        ["x_next", "y", "ydot", "err"],
+    )
 
 
 OUTPUT_CHUNK = 256
@@ -205,38 +225,51 @@ class CompiledOscillator:
         t = ca.SX.sym("t")
         empty = ca.SX.sym("z", 0)
         none = ca.SX(0, 1)
-        tag = (f"cpg_{model.variant}{'_blend' if model.blended else ''}_n{model.n}"
-               f"_h{model.harmonics}")
-        dae = ca.Function(f"{tag}_dae", [t, model.x, empty, model.p, ca.SX.sym("u", 0)],
-                          [model.xdot, none, none, none], ca.dyn_in(), ca.dyn_out())
+        tag = (
+            f"cpg_{model.variant}{'_blend' if model.blended else ''}_n{model.n}_h{model.harmonics}"
+        )
+        dae = ca.Function(
+            f"{tag}_dae",
+            [t, model.x, empty, model.p, ca.SX.sym("u", 0)],
+            [model.xdot, none, none, none],
+            ca.dyn_in(),
+            ca.dyn_out(),
+        )
         step = rk4_step_function(model, f"{tag}_step")
         ros = rosenbrock_step_function(model, f"{tag}_rodas3")
         rhs = ca.Function(f"{tag}_rhs", [model.x, model.p], [model.xdot], ["x", "p"], ["xdot"])
-        outputs = ca.Function(f"{tag}_out", [model.x, model.p],
-                              [model.outputs(model.x, model.p)], ["x", "p"], ["out"])
+        outputs = ca.Function(
+            f"{tag}_out", [model.x, model.p], [model.outputs(model.x, model.p)], ["x", "p"], ["out"]
+        )
         chunk = outputs.map(f"{tag}_outmap", "serial", OUTPUT_CHUNK, [1], [])
-        self.library = compile_functions(tag, [dae, step, ros, rhs, chunk],
-                                         jacobians=(dae.name(),))
+        self.library = compile_functions(tag, [dae, step, ros, rhs, chunk], jacobians=(dae.name(),))
         self.compiled = self.library is not None
         self.dae = ca.external(dae.name(), str(self.library)) if self.compiled else dae
         self._outputs = outputs
-        self._chunk = CFunction(self.library, chunk) if self.compiled else None
+        self._chunk = CFunction(self.library, chunk) if self.library is not None else None
         self._step_fn, self._ros_fn, self._rhs_fn = step, ros, rhs
 
-    def cvodes(self, x0, p, t0: float, times, *, rtol: float, atol: float,
-               max_steps: int) -> tuple[np.ndarray | None, dict[str, int]]:
+    def cvodes(
+        self, x0, p, t0: float, times, *, rtol: float, atol: float, max_steps: int
+    ) -> tuple[np.ndarray | None, dict[str, int]]:
         """States at ``times`` (> t0) by CVODES (BDF up to order 5, Newton with the generated
         Jacobian and a pivoting sparse LU); where that fails, again limited to BDF2 (A-stable:
         fast oscillating modes can make orders 3-5 unstable). Returns (X of shape
         (len(times), 2n+1), or None where both fail; counts of failures, steps, evaluations).
         """
-        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps,
-                "linear_solver": "csparse", "disable_internal_warnings": True,
-                "show_eval_warnings": False}
+        opts = {
+            "abstol": atol,
+            "reltol": rtol,
+            "max_num_steps": max_steps,
+            "linear_solver": "csparse",
+            "disable_internal_warnings": True,
+            "show_eval_warnings": False,
+        }
         stats = {"cvodes_failures": 0, "steps": 0, "rhs_evaluations": 0}
         for extra in ({}, {"max_order": 2}):
             try:
-                integ = ca.integrator("cpg", "cvodes", self.dae, t0, times, {**opts, **extra})
+                options: dict[str, Any] = {**opts, **extra}
+                integ = ca.integrator("cpg", "cvodes", self.dae, t0, times, options)
                 X = np.asarray(integ(x0=x0, p=p)["xf"]).T
             except RuntimeError:
                 stats["cvodes_failures"] += 1
@@ -259,26 +292,30 @@ class CompiledOscillator:
         pin[:] = p
         for i in range(0, N, OUTPUT_CHUNK):
             k = min(OUTPUT_CHUNK, N - i)
-            xin[:k * nx] = X[i:i + k].ravel()
+            xin[: k * nx] = X[i : i + k].ravel()
             if k < OUTPUT_CHUNK:
-                xin[k * nx:] = np.tile(X[i + k - 1], OUTPUT_CHUNK - k)
+                xin[k * nx :] = np.tile(X[i + k - 1], OUTPUT_CHUNK - k)
             self._chunk()
-            res[i:i + k] = out.reshape(OUTPUT_CHUNK, m)[:k]
+            res[i : i + k] = out.reshape(OUTPUT_CHUNK, m)[:k]
         return res
 
     def _callable(self, fn: ca.Function) -> CFunction | VMFunction:
-        return CFunction(self.library, fn) if self.compiled else VMFunction(fn)
+        return CFunction(self.library, fn) if self.library is not None else VMFunction(fn)
 
     def step_functions(self) -> tuple[CFunction | VMFunction, ...]:
         """Fresh callables with their own buffers: the RK4 step ((x, k1), p, dt) -> ((x_next,
         k_next), y, ydot, err), the RODAS3 substep (x, p, dt) -> (x_next, y, ydot, err) and the
         right-hand side (x, p) -> xdot. See
         :class:`cpgtool.engine.guarded_stepper.GuardedStepper`."""
-        return (self._callable(self._step_fn), self._callable(self._ros_fn),
-                self._callable(self._rhs_fn))
+        return (
+            self._callable(self._step_fn),
+            self._callable(self._ros_fn),
+            self._callable(self._rhs_fn),
+        )
 
 
 @functools.lru_cache(maxsize=64)
-def compiled_oscillator(n_joints: int, n_harmonics: int, variant: str,
-                        blended: bool = False) -> CompiledOscillator:
+def compiled_oscillator(
+    n_joints: int, n_harmonics: int, variant: str, blended: bool = False
+) -> CompiledOscillator:
     return CompiledOscillator(oscillator_model(n_joints, n_harmonics, variant, blended))

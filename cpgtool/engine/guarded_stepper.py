@@ -67,13 +67,13 @@ class GuardedStepper:
         #: substep attempts allowed in one interval; past it, CVODES, else CpgtoolError
         self.max_substeps = max_substeps
         nx = engine.model.state_size
-        self._z = self._rk4.inputs[0]             # (x, k1)
+        self._z = self._rk4.inputs[0]  # (x, k1)
         self._x, self._k1 = self._z[:nx], self._z[nx:]
         # the fast path touches these only (attribute look-ups cost as much as the checks)
         self._dt, self._err = self._rk4.inputs[2], self._rk4.outputs[3]
         self._z_next, self._y, self._ydot = self._rk4.outputs[:3]
         self._rk4_status = self._rk4.call_status
-        self._h = math.inf                    # last accepted substep length, reused
+        self._h = math.inf  # last accepted substep length, reused
         self.stats = {"rk4_rejected": 0, "substeps": 0, "substep_rejections": 0}
 
     # -- state and parameters --------------------------------------------------------------
@@ -110,7 +110,7 @@ class GuardedStepper:
         self._dt[0] = dt
         if self._rk4_status():
             raise FloatingPointError("the generated RK4 step reported an error")
-        if self._err[0] <= 1.0:            # False for NaN too
+        if self._err[0] <= 1.0:  # False for NaN too
             self._z[:] = self._z_next
             return self._y, self._ydot
         self.stats["rk4_rejected"] += 1
@@ -128,18 +128,25 @@ class GuardedStepper:
         self._first_stage()
         out = self.engine.outputs(x[None, :], self._rhs.inputs[1])[0]
         n = self.engine.model.n
-        return out[:n], out[n:2 * n]
+        return out[:n], out[n : 2 * n]
 
     def _cvodes(self, dt: float) -> np.ndarray | None:
         """The interval by CVODES (BDF, Newton with a pivoting sparse LU), the last resort
         where the Rosenbrock substeps cannot complete the interval. None if it fails."""
-        X, _ = self.engine.cvodes(self._x, self._rhs.inputs[1], 0.0, [dt], rtol=1e-10,
-                                   atol=1e-10, max_steps=CVODES_MAX_STEPS)
+        X, _ = self.engine.cvodes(
+            self._x,
+            self._rhs.inputs[1],
+            0.0,
+            [dt],
+            rtol=1e-10,
+            atol=1e-10,
+            max_steps=CVODES_MAX_STEPS,
+        )
         if X is None:
             return None
         x = X[0]
         n = self.engine.model.n
-        x[:2 * n] = np.clip(x[:2 * n], -STATE_LIMIT, STATE_LIMIT)
+        x[: 2 * n] = np.clip(x[: 2 * n], -STATE_LIMIT, STATE_LIMIT)
         return x if np.all(np.isfinite(x)) else None
 
     def _rosenbrock_substeps(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -158,7 +165,9 @@ class GuardedStepper:
             if attempts > self.max_substeps:
                 raise CpgtoolError(
                     f"the step of {dt:.6g} s needs more than {self.max_substeps} substeps "
-                    f"from the state {np.array2string(self._x, precision=6)}", field="dt")
+                    f"from the state {np.array2string(self._x, precision=6)}",
+                    field="dt",
+                )
             if err <= 1.0:
                 x[:] = ros.outputs[0]
                 y, ydot = ros.outputs[1].copy(), ros.outputs[2].copy()
@@ -175,7 +184,8 @@ class GuardedStepper:
                     raise CpgtoolError(
                         "no step of the oscillator is finite from the state "
                         f"{np.array2string(x, precision=6)} (float64 cannot resolve it)",
-                        field="state")
+                        field="state",
+                    )
         self._x[:] = x
         self._first_stage()
         return y, ydot

@@ -136,11 +136,11 @@ class Trajectory:
 
     @property
     def s1(self) -> np.ndarray:
-        return self.x[:, :self.n]
+        return self.x[:, : self.n]
 
     @property
     def s2(self) -> np.ndarray:
-        return self.x[:, self.n:2 * self.n]
+        return self.x[:, self.n : 2 * self.n]
 
     @property
     def phi(self) -> np.ndarray:
@@ -166,8 +166,11 @@ class TimeBudget:
 
     def check(self, t: float) -> None:
         if time.monotonic() > self.deadline:
-            raise CpgtoolError(f"the run used its budget of {self.seconds:g} s of wall clock "
-                               f"at t = {t:.6g} s (raise {self.field})", field=self.field)
+            raise CpgtoolError(
+                f"the run used its budget of {self.seconds:g} s of wall clock "
+                f"at t = {t:.6g} s (raise {self.field})",
+                field=self.field,
+            )
 
 
 class Integrator:
@@ -179,8 +182,9 @@ class Integrator:
         self.gains.check(bounded=bounded)
         self.variant = variant_for(self.gains, bounded=bounded)
         self.harmonics = harmonics_bucket(harmonics)
-        self.engine: CompiledOscillator = compiled_oscillator(limits.n, self.harmonics,
-                                                              self.variant)
+        self.engine: CompiledOscillator = compiled_oscillator(
+            limits.n, self.harmonics, self.variant
+        )
         self.model = self.engine.model
         self._blend_engine: CompiledOscillator | None = None
 
@@ -188,34 +192,54 @@ class Integrator:
     def blend_engine(self) -> CompiledOscillator:
         """The blended model of the same shape and variant (built on first use)."""
         if self._blend_engine is None:
-            self._blend_engine = compiled_oscillator(self.limits.n, self.harmonics,
-                                                     self.variant, True)
+            self._blend_engine = compiled_oscillator(
+                self.limits.n, self.harmonics, self.variant, True
+            )
         return self._blend_engine
 
     # -- the SwitchContext of cpgtool.engine.switches ---------------------------------------
     def parameters(self, segment: Segment, index: int = 0) -> np.ndarray:
         """The plain model's parameters of a segment, its motion checked playable first."""
         if self.model.bounded:
-            require_playable(segment.motion, self.limits, segment.period,
-                             relaxed=uses_relaxed_psi(self.variant), field=f"segment[{index}]")
+            require_playable(
+                segment.motion,
+                self.limits,
+                segment.period,
+                relaxed=uses_relaxed_psi(self.variant),
+                field=f"segment[{index}]",
+            )
         return self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
 
     def blend_parameters(self, blend: Blend) -> np.ndarray:
         return self.blend_engine.model.layout.pack_blend(blend, self.limits, self.gains)
 
     def check_blend(self, blend: Blend, field: str) -> BlendCheck:
-        return require_blend_playable(blend, self.limits, uses_relaxed_psi(self.variant) or
-                                      not self.model.bounded, field=field)
+        return require_blend_playable(
+            blend,
+            self.limits,
+            uses_relaxed_psi(self.variant) or not self.model.bounded,
+            field=field,
+        )
 
-    def blend_into(self, timeline: ReferenceTimeline, i: int, x: np.ndarray
-                   ) -> tuple[Blend, BlendCheck]:
+    def blend_into(
+        self, timeline: ReferenceTimeline, i: int, x: np.ndarray
+    ) -> tuple[Blend, BlendCheck | None]:
         """The blend into segment i from state x (at its start), checked
         (:func:`cpgtool.engine.switches.blend_into`)."""
         return blend_into(self, timeline, i, x)
 
-    def run(self, segments: ReferenceTimeline | Sequence[Segment], x0, t_grid, *,
-            method: str = "cvodes", rtol: float = 1e-10, atol: float = 1e-10,
-            dt: float = 1e-3, budget: TimeBudget | None = None) -> Trajectory:
+    def run(
+        self,
+        segments: ReferenceTimeline | Sequence[Segment],
+        x0,
+        t_grid,
+        *,
+        method: str = "cvodes",
+        rtol: float = 1e-10,
+        atol: float = 1e-10,
+        dt: float = 1e-3,
+        budget: TimeBudget | None = None,
+    ) -> Trajectory:
         t_grid = np.asarray(t_grid, dtype=float)
         if t_grid.ndim != 1 or t_grid.size < 1 or np.any(np.diff(t_grid) <= 0):
             raise CpgtoolError("the output grid must be strictly increasing", field="t")
@@ -224,8 +248,9 @@ class Integrator:
         segs = timeline.segments
         x0 = np.asarray(x0, dtype=float).ravel()
         if x0.size != self.model.state_size or not np.all(np.isfinite(x0)):
-            raise CpgtoolError(f"initial state must be {self.model.state_size} finite numbers",
-                               field="initial")
+            raise CpgtoolError(
+                f"initial state must be {self.model.state_size} finite numbers", field="initial"
+            )
         if self.model.bounded:
             x0 = checked_state(x0, self.model.n)
         if method not in ("cvodes", "rk4"):
@@ -236,7 +261,7 @@ class Integrator:
         sigma = np.full(t_grid.size, np.nan)
         slices = self.model.output_slices()
         res = np.empty((t_grid.size, max(s.stop for s in slices.values())))
-        stats = {"steps": 0, "rhs_evaluations": 0}
+        stats: dict[str, float] = {"steps": 0, "rhs_evaluations": 0}
         blends = []
         x = x0
         t = float(t_grid[0])
@@ -244,14 +269,17 @@ class Integrator:
             i, idx, stop_times = piece.index, piece.rows, piece.stop_times
             seg = segs[i]
             if piece.blend and t > seg.start:
-                raise CpgtoolError(f"the output grid starts at {t:.9g} s, inside the "
-                                   f"blend from {seg.start:g} s: start it at or before "
-                                   "the blend", field=f"segment[{i}].blend")
-            if piece.blend or t == seg.start:         # a switch: its kind says how
+                raise CpgtoolError(
+                    f"the output grid starts at {t:.9g} s, inside the "
+                    f"blend from {seg.start:g} s: start it at or before "
+                    "the blend",
+                    field=f"segment[{i}].blend",
+                )
+            if piece.blend or t == seg.start:  # a switch: its kind says how
                 entry = switch_of(seg, i).enter(self, timeline, i, x)
                 if entry.record is not None:
                     blends.append(entry.record)
-            else:                     # inside the segment: after its blend, or the grid's start
+            else:  # inside the segment: after its blend, or the grid's start
                 entry = Entry(params[i], x)
             engine = self.blend_engine if entry.blended else self.engine
             p, state = entry.parameters, entry.state
@@ -259,33 +287,46 @@ class Integrator:
                 budget.check(t)
             try:
                 if method == "cvodes":
-                    xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i,
-                                      budget)
+                    xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i, budget)
                 else:
                     xs = self._rk4(engine, state, t, stop_times, p, dt, stats, budget)
             except CpgtoolError as err:
                 if err.field == getattr(budget, "field", None):
                     raise
-                raise CpgtoolError(f"integration from t = {t:.9g} s: {err.message}",
-                                   field=f"segment[{i}]") from None
+                raise CpgtoolError(
+                    f"integration from t = {t:.9g} s: {err.message}", field=f"segment[{i}]"
+                ) from None
             if not np.all(np.isfinite(xs)):
-                raise CpgtoolError(f"integration produced non-finite values from t = {t:.9g} s",
-                                   field=f"segment[{i}]")
+                raise CpgtoolError(
+                    f"integration produced non-finite values from t = {t:.9g} s",
+                    field=f"segment[{i}]",
+                )
             if idx.size:
-                res[idx] = engine.outputs(xs[:idx.size], p)
+                res[idx] = engine.outputs(xs[: idx.size], p)
             if entry.blended:
-                sigma[idx] = xs[:idx.size, -1]
-                xs = leave_blend(xs)     # leave the blend on the new motion's phase
-            X[idx] = xs[:idx.size]
+                sigma[idx] = xs[: idx.size, -1]
+                xs = leave_blend(xs)  # leave the blend on the new motion's phase
+            X[idx] = xs[: idx.size]
             x, t = xs[-1], float(stop_times[-1])
-        traj = Trajectory(t_grid, X, seg_of, segs, self.limits, self.gains, self.variant,
-                          stats=stats, blend_progress=sigma, blends=blends)
-        traj.outputs = {name: res[:, sl][:, 0] if name in ("V", "W", "phidot", "dV_dt")
-                        else res[:, sl] for name, sl in slices.items()}
+        traj = Trajectory(
+            t_grid,
+            X,
+            seg_of,
+            segs,
+            self.limits,
+            self.gains,
+            self.variant,
+            stats=stats,
+            blend_progress=sigma,
+            blends=blends,
+        )
+        traj.outputs = {
+            name: res[:, sl][:, 0] if name in ("V", "W", "phidot", "dV_dt") else res[:, sl]
+            for name, sl in slices.items()
+        }
         return traj
 
-    def _cvodes(self, engine, x, t0, times, p, rtol, atol, stats, index, budget=None
-                ) -> np.ndarray:
+    def _cvodes(self, engine, x, t0, times, p, rtol, atol, stats, index, budget=None) -> np.ndarray:
         """CVODES (BDF up to order 5); where it fails, again limited to BDF2 (A-stable: fast
         oscillating modes can make orders 3-5 unstable); where that fails too, the guarded
         stepper (RK4, else L-stable RODAS3 substeps at local error STEP_TOLERANCE), with a
@@ -297,15 +338,20 @@ class Integrator:
             first = 1
         if first == times.size:
             return xs
-        X, counts = engine.cvodes(x, p, t0, times[first:], rtol=rtol, atol=atol,
-                                  max_steps=1_000_000)
+        X, counts = engine.cvodes(
+            x, p, t0, times[first:], rtol=rtol, atol=atol, max_steps=1_000_000
+        )
         _add_counts(stats, counts)
         if X is not None:
             xs[first:] = X
             return xs
-        warnings.warn(f"segment[{index}]: CVODES failed from t = {t0:.9g} s, also at BDF order "
-                      f"2; integrated with the guarded RODAS3 stepper (local error "
-                      f"{STEP_TOLERANCE:g}) instead", RuntimeWarning, stacklevel=4)
+        warnings.warn(
+            f"segment[{index}]: CVODES failed from t = {t0:.9g} s, also at BDF order "
+            f"2; integrated with the guarded RODAS3 stepper (local error "
+            f"{STEP_TOLERANCE:g}) instead",
+            RuntimeWarning,
+            stacklevel=4,
+        )
         stats["guarded_segments"] = stats.get("guarded_segments", 0) + 1
         stepper = GuardedStepper(engine)
         stepper.set_state(x)
@@ -345,9 +391,19 @@ class Integrator:
         return xs
 
 
-def integrate(segments: Sequence[Segment], limits: JointLimits, gains: Gains, x0, t_grid, *,
-              method: str = "cvodes", rtol: float = 1e-10, atol: float = 1e-10,
-              dt: float = 1e-3, bounded: bool = True) -> Trajectory:
+def integrate(
+    segments: Sequence[Segment],
+    limits: JointLimits,
+    gains: Gains,
+    x0,
+    t_grid,
+    *,
+    method: str = "cvodes",
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+    dt: float = 1e-3,
+    bounded: bool = True,
+) -> Trajectory:
     """Run the oscillator through ``segments`` from state ``x0`` and sample it on ``t_grid``."""
     harmonics = max(s.motion.n_harmonics for s in segments) if segments else 0
     integ = Integrator(limits, gains, harmonics, bounded=bounded)

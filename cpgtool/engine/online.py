@@ -50,9 +50,20 @@ _INF = math.inf
 class OnlineCPG:
     """Bounded-output CPG advanced by ``step(dt)``; ``switch`` changes the motion at any step."""
 
-    def __init__(self, limits: JointLimits, gains: Gains, motion: Motion,
-                 period: float | None = None, *, y0=None, ydot0=None, phi0: float = 0.0,
-                 state=None, harmonics: int | None = None, clip_margin: float | None = None):
+    def __init__(
+        self,
+        limits: JointLimits,
+        gains: Gains,
+        motion: Motion,
+        period: float | None = None,
+        *,
+        y0=None,
+        ydot0=None,
+        phi0: float = 0.0,
+        state=None,
+        harmonics: int | None = None,
+        clip_margin: float | None = None,
+    ):
         self.limits = limits
         self.gains = gains.for_joints(limits.n).check()
         self.variant = variant_for(self.gains)
@@ -74,7 +85,7 @@ class OnlineCPG:
         blended = compiled_oscillator(self.limits.n, self._harmonics, self.variant, True)
         self._blend_stepper = GuardedStepper(blended, max_substeps=ONLINE_MAX_SUBSTEPS)
         self._advance = self._stepper.advance
-        self._blend_end = None             # time the running blend ends, None outside one
+        self._blend_end = None  # time the running blend ends, None outside one
         self._checked: set = set()
 
     def _relaxed(self) -> bool:
@@ -91,26 +102,36 @@ class OnlineCPG:
         for source, source_period, target, target_period in switches:
             self._check_motion(target, target_period)
             if blend > 0:
-                self._check_blend(Blend(source, source_period, target, target_period,
-                                        float(blend)))
+                self._check_blend(Blend(source, source_period, target, target_period, float(blend)))
 
     def _check_motion(self, motion: Motion, period) -> None:
         key = ("motion", *self._key(motion, period))
         if key not in self._checked:
-            require_playable(motion, self.limits, period, relaxed=self._relaxed(),
-                             field="motion")
+            require_playable(motion, self.limits, period, relaxed=self._relaxed(), field="motion")
             self._checked.add(key)
 
     def _check_blend(self, blend: Blend) -> None:
-        key = ("blend", *self._key(blend.source, blend.source_period),
-               *self._key(blend.target, blend.target_period), blend.duration, blend.shift,
-               blend.shape_start)
+        key = (
+            "blend",
+            *self._key(blend.source, blend.source_period),
+            *self._key(blend.target, blend.target_period),
+            blend.duration,
+            blend.shift,
+            blend.shape_start,
+        )
         if key not in self._checked:
             require_blend_playable(blend, self.limits, self._relaxed(), field="blend")
             self._checked.add(key)
 
-    def switch(self, motion: Motion, period: float | None = None, *, blend: float = 0.0,
-               align: bool = False, kind: Switch | None = None) -> None:
+    def switch(
+        self,
+        motion: Motion,
+        period: float | None = None,
+        *,
+        blend: float = 0.0,
+        align: bool = False,
+        kind: Switch | None = None,
+    ) -> None:
         """Track ``motion`` played with ``period`` from the next step on: at once (``blend``
         0, the paper's switch) or blended in over ``blend`` seconds. With ``align`` a
         periodic motion enters at the phase of least Lyapunov value from the state, and a
@@ -131,7 +152,7 @@ class OnlineCPG:
             # a switch inside a blend starts from the blend's target motion, not from the
             # blended target it had reached: that switch is C1 (like blend 0), not C2
             self._finish_blend()
-        first = self.segment is None        # the first motion: nothing to blend from
+        first = self.segment is None  # the first motion: nothing to blend from
         segment = Segment(self.t, motion, period, 0.0 if first else float(blend), align, kind)
         #: what is tracked now and before: the two segments a switch looks at
         self._timeline = [segment] if first else [self._timeline[-1], segment]
@@ -141,7 +162,7 @@ class OnlineCPG:
             self._blend_stepper.set_parameters(entry.parameters)
             self._blend_stepper.set_state(entry.state)
             self._blend_end = self.t + segment.blend
-            self._params = self.parameters(segment, i)      # the target's, after the blend
+            self._params = self.parameters(segment, i)  # the target's, after the blend
         else:
             self._params = entry.parameters
             self._stepper.set_state(entry.state)
@@ -157,8 +178,9 @@ class OnlineCPG:
 
     def parameters(self, segment: Segment, index: int) -> np.ndarray:
         self._check_motion(segment.motion, segment.period)
-        return self._engine.model.layout.pack(segment.motion, segment.period, self.limits,
-                                              self.gains)
+        return self._engine.model.layout.pack(
+            segment.motion, segment.period, self.limits, self.gains
+        )
 
     def blend_parameters(self, blend: Blend) -> np.ndarray:
         layout = self._blend_stepper.engine.model.layout
@@ -177,8 +199,9 @@ class OnlineCPG:
         (copies), finite and at least one ulp strictly inside the bounds, and with
         ``acceleration`` also yddot (rad/s^2)."""
         if not 0.0 < dt < _INF:
-            raise CpgtoolError(f"the step must be a positive, finite number of seconds, got "
-                               f"{dt!r}", field="dt")
+            raise CpgtoolError(
+                f"the step must be a positive, finite number of seconds, got {dt!r}", field="dt"
+            )
         if self._blend_end is None:
             y, ydot = self._advance(dt)
             stepper = self._stepper
@@ -198,7 +221,7 @@ class OnlineCPG:
                 else:
                     out = self._engine.outputs(stepper.x[None, :], self._params)[0]
                     n = self.limits.n
-                    y, ydot = out[:n], out[n:2 * n]
+                    y, ydot = out[:n], out[n : 2 * n]
         self.t += dt
         if not acceleration:
             return y.copy(), ydot.copy()
@@ -207,8 +230,8 @@ class OnlineCPG:
     def _acceleration(self, stepper: GuardedStepper) -> np.ndarray:
         """yddot = dv sech^2(s2) s2dot from the stepper's kept rhs(x) (no extra evaluation)."""
         n = self.limits.n
-        s2 = stepper.x[n:2 * n]
-        s2dot = stepper.z[stepper.x.size + n:stepper.x.size + 2 * n]
+        s2 = stepper.x[n : 2 * n]
+        s2dot = stepper.z[stepper.x.size + n : stepper.x.size + 2 * n]
         if not stepper.engine.model.bounded:
             return s2dot.copy()
         return self.limits.velocity * (1.0 - np.tanh(s2) ** 2) * s2dot
@@ -220,7 +243,7 @@ class OnlineCPG:
         x = stepper.x.copy()
         n = self.limits.n
         robot = state_from_robot(y, ydot, self.limits, 0.0)
-        x[:2 * n] = robot[:2 * n]
+        x[: 2 * n] = robot[: 2 * n]
         stepper.set_state(x)
 
     @property

@@ -37,16 +37,26 @@ from cpgtool.core.gains import Gains
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
-from cpgtool.core.reference_timeline import Segment
+from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
 from cpgtool.engine.compiled_oscillator import CompiledOscillator
+
+#: the segments a switch looks at: a schedule's timeline, or the online stepper's last two
+Timeline = Sequence[Segment] | ReferenceTimeline
 
 
 class SwitchContext(Protocol):
     """What a :class:`Switch` asks of the integrator that plays it."""
 
-    engine: CompiledOscillator            # the plain model
-    limits: JointLimits
-    gains: Gains
+    @property
+    def engine(self) -> CompiledOscillator:
+        """The plain model."""
+        ...
+
+    @property
+    def limits(self) -> JointLimits: ...
+
+    @property
+    def gains(self) -> Gains: ...
 
     def parameters(self, segment: Segment, index: int) -> np.ndarray:
         """The plain model's parameters of a segment (its motion checked playable)."""
@@ -79,8 +89,7 @@ class Switch:
     #: whether the segment's blend window runs on the blended model
     blended = False
 
-    def enter(self, ctx: SwitchContext, timeline: Sequence[Segment], i: int,
-              x: np.ndarray) -> Entry:
+    def enter(self, ctx: SwitchContext, timeline: Timeline, i: int, x: np.ndarray) -> Entry:
         """The entry into segment ``i`` of ``timeline`` from state ``x`` at its start."""
         return Entry(ctx.parameters(timeline[i], i), np.asarray(x, dtype=float))
 
@@ -92,6 +101,7 @@ class AlignedSwitch(Switch):
     def enter(self, ctx, timeline, i, x) -> Entry:
         seg = timeline[i]
         p = ctx.parameters(seg, i)
+        assert seg.played_period is not None  # switch_of: periodic motions
         phase = lowest_lyapunov_phase(ctx.engine, p, x, seg.played_period)
         return Entry(p, np.r_[x[:-1], phase])
 
@@ -106,11 +116,15 @@ class BlendedSwitch(Switch):
 
     def enter(self, ctx, timeline, i, x) -> Entry:
         blend, report = blend_into(ctx, timeline, i, x)
-        record = {"segment": i, "shift_rad": blend.shift,
-                  "shape_window": list(blend.shape_window),
-                  **(report.__dict__ if report is not None else {})}
-        return Entry(ctx.blend_parameters(blend), np.r_[x[:-1], blend.entry_phase(x[-1]), 0.0],
-                     True, record)
+        record = {
+            "segment": i,
+            "shift_rad": blend.shift,
+            "shape_window": list(blend.shape_window),
+            **(report.__dict__ if report is not None else {}),
+        }
+        return Entry(
+            ctx.blend_parameters(blend), np.r_[x[:-1], blend.entry_phase(x[-1]), 0.0], True, record
+        )
 
 
 INSTANT, ALIGNED, BLENDED = Switch(), AlignedSwitch(), BlendedSwitch()
@@ -120,7 +134,7 @@ def switch_of(segment: Segment, index: int) -> Switch:
     """The kind of the switch into a segment: its own (``Segment.switch``), else blended
     where it has a blend time, aligned where it asks for ``align`` into a periodic motion
     after the first segment, else instantaneous."""
-    if segment.switch is not None:
+    if isinstance(segment.switch, Switch):
         return segment.switch
     if segment.blend > 0:
         return BLENDED
@@ -139,8 +153,9 @@ def leave_blend(x: np.ndarray) -> np.ndarray:
 ALIGNMENT_PHASES = 512
 
 
-def lowest_lyapunov_phase(engine: CompiledOscillator, p: np.ndarray, x: np.ndarray,
-                          period: float) -> float:
+def lowest_lyapunov_phase(
+    engine: CompiledOscillator, p: np.ndarray, x: np.ndarray, period: float
+) -> float:
     """Phase alignment: the phase (s, in [0, period)) at which the motion of the parameters
     ``p`` should be entered from the state x = (s1, s2, .) so the oscillator is closest to
     its orbit, measured by its own Lyapunov function V3 (e1, e2 against g_p and psi there):
@@ -157,9 +172,19 @@ def lowest_lyapunov_phase(engine: CompiledOscillator, p: np.ndarray, x: np.ndarr
     return float((phis[k] + np.clip(shift, -1, 1) * period / ALIGNMENT_PHASES) % period)
 
 
-def build_blend(engine: CompiledOscillator, limits: JointLimits, gains: Gains, source: Motion,
-                source_period: float | None, target: Motion, target_period: float | None,
-                duration: float, align: bool, x: np.ndarray, field: str) -> Blend:
+def build_blend(
+    engine: CompiledOscillator,
+    limits: JointLimits,
+    gains: Gains,
+    source: Motion,
+    source_period: float | None,
+    target: Motion,
+    target_period: float | None,
+    duration: float,
+    align: bool,
+    x: np.ndarray,
+    field: str,
+) -> Blend:
     """The blend from ``source`` (tracked in state x) into ``target`` over ``duration`` s, not
     yet checked. Without ``align`` the target enters at the cycle fraction the source is at.
     With it: into a posture, the source stops where it passes closest to it
@@ -168,32 +193,49 @@ def build_blend(engine: CompiledOscillator, limits: JointLimits, gains: Gains, s
     motions, at the phase of least Lyapunov value (:func:`lowest_lyapunov_phase`)."""
     phase_angle = source.angular_frequency(source_period) * x[2 * engine.model.n]
     if align and target.is_constant and not source.is_constant:
-        return stopping_blend(source, source_period, target, duration, phase_angle, limits,
-                              field=field)
+        return stopping_blend(
+            source, source_period, target, duration, phase_angle, limits, field=field
+        )
     shift = 0.0
     if align and not target.is_constant:
         if source.is_constant:
             angle = closest_angle(target, source.a0, limits)
         else:
             p = engine.model.layout.pack(target, target_period, limits, gains)
+            played = target.period(target_period)
+            assert played is not None  # a periodic target
             angle = target.angular_frequency(target_period) * lowest_lyapunov_phase(
-                engine, p, x, target.period(target_period))
+                engine, p, x, played
+            )
         shift = float(np.mod(angle - phase_angle, 2 * np.pi))
     return Blend(source, source_period, target, target_period, duration, shift)
 
 
-def blend_into(ctx: SwitchContext, timeline: Sequence[Segment], i: int, x: np.ndarray
-               ) -> tuple[Blend, BlendCheck | None]:
+def blend_into(
+    ctx: SwitchContext, timeline: Timeline, i: int, x: np.ndarray
+) -> tuple[Blend, BlendCheck | None]:
     """The blend into segment i from state x at its start, checked by the context: from the
     previous segment's motion, or for the first segment from the posture the state is at."""
     seg = timeline[i]
     if i > 0:
         source, source_period = timeline[i - 1].motion, timeline[i - 1].period
     else:
-        y0 = ctx.engine.outputs(x[None, :], ctx.engine.model.layout.pack(
-            seg.motion, seg.period, ctx.limits, ctx.gains))[0, :ctx.engine.model.n]
+        y0 = ctx.engine.outputs(
+            x[None, :], ctx.engine.model.layout.pack(seg.motion, seg.period, ctx.limits, ctx.gains)
+        )[0, : ctx.engine.model.n]
         source, source_period = Motion.constant("initial posture", y0), None
     field = f"segment[{i}].blend"
-    blend = build_blend(ctx.engine, ctx.limits, ctx.gains, source, source_period, seg.motion,
-                        seg.period, seg.blend, seg.align, x, field)
+    blend = build_blend(
+        ctx.engine,
+        ctx.limits,
+        ctx.gains,
+        source,
+        source_period,
+        seg.motion,
+        seg.period,
+        seg.blend,
+        seg.align,
+        x,
+        field,
+    )
     return blend, ctx.check_blend(blend, field)

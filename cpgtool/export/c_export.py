@@ -63,10 +63,13 @@ def _generated_model(model_plain, model_blend) -> tuple[str, dict[str, ca.Functi
         funcs[f"{tag}_rhs"] = ca.Function(f"cpg_{tag}_rhs", [model.x, model.p], [model.xdot])
         n = model.n
         out = model.outputs(model.x, model.p)
-        funcs[f"{tag}_out"] = ca.Function(f"cpg_{tag}_out", [model.x, model.p],
-                                          [out[:n], out[n:2 * n]])
-    gen = ca.CodeGenerator("cpg_model.c", {"with_header": False, "casadi_real": "double",
-                                           "casadi_int": "long long int"})
+        funcs[f"{tag}_out"] = ca.Function(
+            f"cpg_{tag}_out", [model.x, model.p], [out[:n], out[n : 2 * n]]
+        )
+    gen = ca.CodeGenerator(
+        "cpg_model.c",
+        {"with_header": False, "casadi_real": "double", "casadi_int": "long long int"},
+    )
     for f in funcs.values():
         gen.add(f)
     return gen.dump(), funcs
@@ -77,14 +80,22 @@ def _motions(library: MotionLibrary, names: list[str] | None) -> list[Motion]:
     names = names or all_names
     unknown = [m for m in names if m not in all_names]
     if unknown:
-        raise CpgtoolError(f"no motion {unknown[0]!r} in the library (it has "
-                           f"{', '.join(all_names)})", field="--motion")
+        raise CpgtoolError(
+            f"no motion {unknown[0]!r} in the library (it has {', '.join(all_names)})",
+            field="--motion",
+        )
     return [library[m] for m in names]
 
 
-def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | None = None,
-             gains: Gains | None = None, library_path: Path | None = None,
-             progress: Callable[[str], None] = print) -> list[Path]:
+def export_c(
+    library: MotionLibrary,
+    out: str | Path,
+    *,
+    motions: list[str] | None = None,
+    gains: Gains | None = None,
+    library_path: Path | None = None,
+    progress: Callable[[str], None] = print,
+) -> list[Path]:
     """Write cpg.h, cpg.c, example.c and README.md into ``out`` (see the module docstring)."""
     out = check_output_folder(out, "export-c")
     chosen = _motions(library, motions)
@@ -93,13 +104,17 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
     gains = (gains or Gains.from_dict(DEFAULT_GAINS, n)).for_joints(n).check()
     variant = variant_for(gains)
     relaxed = uses_relaxed_psi(variant)
-    for m in chosen:             # each motion playable at the nominal period the C code uses
+    for m in chosen:  # each motion playable at the nominal period the C code uses
         try:
-            require_playable(m, limits, None if m.is_constant else m.nominal_period,
-                             relaxed=relaxed, field=f"motion {m.name!r}")
+            require_playable(
+                m,
+                limits,
+                None if m.is_constant else m.nominal_period,
+                relaxed=relaxed,
+                field=f"motion {m.name!r}",
+            )
         except CpgtoolError as err:
-            raise err.located(file=None if library_path is None else str(library_path)) \
-                from None
+            raise err.located(file=None if library_path is None else str(library_path)) from None
     H = harmonics_bucket(max(m.n_harmonics for m in chosen))
     plain = oscillator_model(n, H, variant)
     blend = oscillator_model(n, H, variant, blended=True)
@@ -109,77 +124,121 @@ def export_c(library: MotionLibrary, out: str | Path, *, motions: list[str] | No
     p_template = lp.pack(chosen[0], None, limits, gains)
     pb_template = lb.pack_blend(Blend(chosen[0], None, chosen[0], None, 1.0), limits, gains)
     sp, sb = lp.slices, lb.slices
-    for f in funcs.values():     # the C runtime passes argument arrays of exactly n_in
+    for f in funcs.values():  # the C runtime passes argument arrays of exactly n_in
         if f.sz_arg() > f.n_in() or f.sz_res() > f.n_out():
             raise RuntimeError(f"{f.name()} needs scratch argument slots the runtime lacks")
-    header = _header(library, chosen, n, H, plain.state_size, lp.size, lb.size, variant,
-                     gains, library_path)
+    header = _header(
+        library, chosen, n, H, plain.state_size, lp.size, lb.size, variant, gains, library_path
+    )
     padded = [m.padded_coefficients(H) for m in chosen]
-    data = "".join([
-        _array("cpg_p_template", p_template), _array("cpg_pb_template", pb_template),
-        _array("cpg_a0", np.concatenate([a0 for a0, _, _ in padded])),
-        _array("cpg_a", np.concatenate([a.ravel(order="F") for _, a, _ in padded])),
-        _array("cpg_b", np.concatenate([b.ravel(order="F") for _, _, b in padded])),
-        _array("cpg_periods", [0.0 if m.is_constant else float(m.nominal_period)
-                               for m in chosen]),
-        _array("cpg_center", limits.center), _array("cpg_half_range", limits.half_range),
-        _array("cpg_velocity", limits.velocity),
-        "static const char *const cpg_names[CPG_MOTIONS] = {"
-        + ", ".join(c_string_literal(m.name) for m in chosen) + "};\n",
-    ])
-    offsets = "".join(f"#define CPG_P_{k.upper()} {sp[k].start}\n" for k in
-                      ("a0", "a", "b", "w")) + "".join(
-        f"#define CPG_PB_{k.upper()} {sb[k].start}\n" for k in
-        ("a0", "a", "b", "w", "a0_to", "a_to", "b_to", "w_from", "w_to", "inv_tau",
-         "shape_start", "shape_end"))
+    data = "".join(
+        [
+            _array("cpg_p_template", p_template),
+            _array("cpg_pb_template", pb_template),
+            _array("cpg_a0", np.concatenate([a0 for a0, _, _ in padded])),
+            _array("cpg_a", np.concatenate([a.ravel(order="F") for _, a, _ in padded])),
+            _array("cpg_b", np.concatenate([b.ravel(order="F") for _, _, b in padded])),
+            _array("cpg_periods", [float(m.period(None) or 0.0) for m in chosen]),
+            _array("cpg_center", limits.center),
+            _array("cpg_half_range", limits.half_range),
+            _array("cpg_velocity", limits.velocity),
+            "static const char *const cpg_names[CPG_MOTIONS] = {"
+            + ", ".join(c_string_literal(m.name) for m in chosen)
+            + "};\n",
+        ]
+    )
+    offsets = "".join(
+        f"#define CPG_P_{k.upper()} {sp[k].start}\n" for k in ("a0", "a", "b", "w")
+    ) + "".join(
+        f"#define CPG_PB_{k.upper()} {sb[k].start}\n"
+        for k in (
+            "a0",
+            "a",
+            "b",
+            "w",
+            "a0_to",
+            "a_to",
+            "b_to",
+            "w_from",
+            "w_to",
+            "inv_tau",
+            "shape_start",
+            "shape_end",
+        )
+    )
     w_size = max(1, *(f.sz_w() for f in funcs.values()))
     iw_size = max(1, *(f.sz_iw() for f in funcs.values()))
-    source = (_runtime("cpg_head.c")
-              + "\n/* ---- generated by CasADi from cpgtool's oscillator model ---- */\n"
-              + "#if defined(__GNUC__)\n#pragma GCC diagnostic push\n"
-              "#pragma GCC diagnostic ignored \"-Wunused-parameter\"\n"
-              "#pragma GCC diagnostic ignored \"-Wunused-function\"\n"
-              "#pragma GCC diagnostic ignored \"-Wunused-variable\"\n#endif\n" + code
-              + "#if defined(__GNUC__)\n#pragma GCC diagnostic pop\n#endif\n"
-              + "\n/* ---- the library's data ---- */\n" + offsets
-              + f"#define CPG_W_SIZE {w_size}\n#define CPG_IW_SIZE {iw_size}\n"
-              + f"#define CPG_MAX_SUBSTEPS {ONLINE_MAX_SUBSTEPS}\n"
-              + f"#define CPG_SMALLEST_SUBSTEP {SMALLEST_SUBSTEP!r}\n" + data
-              + _runtime("cpg_runtime.c"))
-    files = {"cpg.h": header, "cpg.c": source, "example.c": _runtime("example.c"),
-             "README.md": _readme(library, chosen, gains, variant)}
-    with staged_folder(out, "export-c") as stage:    # the four files appear together, or none
+    source = (
+        _runtime("cpg_head.c")
+        + "\n/* ---- generated by CasADi from cpgtool's oscillator model ---- */\n"
+        + "#if defined(__GNUC__)\n#pragma GCC diagnostic push\n"
+        '#pragma GCC diagnostic ignored "-Wunused-parameter"\n'
+        '#pragma GCC diagnostic ignored "-Wunused-function"\n'
+        '#pragma GCC diagnostic ignored "-Wunused-variable"\n#endif\n'
+        + code
+        + "#if defined(__GNUC__)\n#pragma GCC diagnostic pop\n#endif\n"
+        + "\n/* ---- the library's data ---- */\n"
+        + offsets
+        + f"#define CPG_W_SIZE {w_size}\n#define CPG_IW_SIZE {iw_size}\n"
+        + f"#define CPG_MAX_SUBSTEPS {ONLINE_MAX_SUBSTEPS}\n"
+        + f"#define CPG_SMALLEST_SUBSTEP {SMALLEST_SUBSTEP!r}\n"
+        + data
+        + _runtime("cpg_runtime.c")
+    )
+    files = {
+        "cpg.h": header,
+        "cpg.c": source,
+        "example.c": _runtime("example.c"),
+        "README.md": _readme(library, chosen, gains, variant),
+    }
+    with staged_folder(out, "export-c") as stage:  # the four files appear together, or none
         for name, text in files.items():
             write_text(stage / name, text)
     return [out / name for name in files]
 
 
 def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path) -> str:
-    digest = (hashlib.sha256(Path(library_path).read_bytes()).hexdigest()
-              if library_path else "")
+    digest = hashlib.sha256(Path(library_path).read_bytes()).hexdigest() if library_path else ""
     return _runtime(
         "cpg.h.in",
-        version=__version__, library=c_comment_text(library.name),
-        robot=c_comment_text(library.robot), digest=digest,
-        variant=variant, n=n, harmonics=H, motions=len(chosen), nx=nx, np=n_p, npb=n_pb,
-        nxb=nx + 1, names=", ".join(c_comment_text(m.name) for m in chosen),
+        version=__version__,
+        library=c_comment_text(library.name),
+        robot=c_comment_text(library.robot),
+        digest=digest,
+        variant=variant,
+        n=n,
+        harmonics=H,
+        motions=len(chosen),
+        nx=nx,
+        np=n_p,
+        npb=n_pb,
+        nxb=nx + 1,
+        names=", ".join(c_comment_text(m.name) for m in chosen),
         joints=", ".join(c_comment_text(j) for j in library.joint_names),
-        gains=", ".join(f"{k} = {[float(v) for v in np.atleast_1d(getattr(gains, k))]}"
-                        for k in ("B", "K", "D")) + f", gamma = {float(gains.gamma)}"
-        + ("" if gains.p is None else f", p = {float(gains.p)}"))
+        gains=", ".join(
+            f"{k} = {[float(v) for v in np.atleast_1d(getattr(gains, k))]}" for k in ("B", "K", "D")
+        )
+        + f", gamma = {float(gains.gamma)}"
+        + ("" if gains.p is None else f", p = {float(gains.p)}"),
+    )
 
 
 def _readme(library, chosen, gains, variant) -> str:
     rows = "\n".join(
         f"| {i} | `{c_string_literal(m.name)}` | "
         f"{'posture' if m.is_constant else format(m.nominal_period, 'g') + ' s'} |"
-        for i, m in enumerate(chosen))
-    return _runtime("README.md.in", library=c_comment_text(library.name),
-                         robot=c_comment_text(library.robot), rows=rows,
-                         first=c_string_literal(chosen[0].name),
-                         joints=", ".join(c_comment_text(j) for j in library.joint_names),
-                         variant=variant,
-                         version=__version__)
+        for i, m in enumerate(chosen)
+    )
+    return _runtime(
+        "README.md.in",
+        library=c_comment_text(library.name),
+        robot=c_comment_text(library.robot),
+        rows=rows,
+        first=c_string_literal(chosen[0].name),
+        joints=", ".join(c_comment_text(j) for j in library.joint_names),
+        variant=variant,
+        version=__version__,
+    )
 
 
 #: The C runtime and the templates of the exported files: package data beside this module,
@@ -199,4 +258,3 @@ def _runtime(name: str, **values) -> str:
     if "@{" in text:
         raise RuntimeError(f"{name}: a placeholder is left unfilled")
     return text
-

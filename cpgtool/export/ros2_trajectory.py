@@ -53,16 +53,18 @@ def urdf_joint_samples(result: SimulationResult) -> JointSamples:
     if lib.kind == "biped":
         bm = biped_model()
         view = walking_view(result)
-        qp, vp, ap = bm.pinocchio_trajectory(tr.y, tr.ydot, tr.yddot, view.stance,
-                                             view.stance_x)
+        qp, vp, ap = bm.pinocchio_trajectory(tr.y, tr.ydot, tr.yddot, view.stance, view.stance_x)
         n_root = len(planar_root(bm.model))
-        names = tuple(bm.model.names[1 + n_root:])
+        names = tuple(bm.model.names[1 + n_root :])
         return JointSamples(names, tr.t, qp[:, n_root:], vp[:, n_root:], ap[:, n_root:])
     model = lib.robot_model()
     names = tuple(model.names[1:])
     if tuple(lib.joint_names) != names:
-        raise CpgtoolError(f"the library's joints {list(lib.joint_names)} are not the joints "
-                           f"of {lib.robot}'s URDF {list(names)}", field="robot")
+        raise CpgtoolError(
+            f"the library's joints {list(lib.joint_names)} are not the joints "
+            f"of {lib.robot}'s URDF {list(names)}",
+            field="robot",
+        )
     return JointSamples(names, tr.t, tr.y, tr.ydot, tr.yddot)
 
 
@@ -83,28 +85,38 @@ def trajectory_yaml(samples: JointSamples, chunk: float | None = None) -> str:
         starts = [0]
     else:
         if not (CHUNK_RANGE[0] <= chunk <= CHUNK_RANGE[1]) or not math.isfinite(chunk):
-            raise CpgtoolError(f"must be in [{CHUNK_RANGE[0]:g}, {CHUNK_RANGE[1]:g}] s, got "
-                               f"{chunk:g}", field="--chunk")
+            raise CpgtoolError(
+                f"must be in [{CHUNK_RANGE[0]:g}, {CHUNK_RANGE[1]:g}] s, got {chunk:g}",
+                field="--chunk",
+            )
         edges = np.arange(0.0, t[-1], chunk)
         starts = sorted({int(np.searchsorted(t, e - 1e-9)) for e in edges})
     bounds = [*starts, t.size]
     docs = []
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         stamp = 0.0 if chunk is None else t[a - 1] if a > 0 else 0.0
-        lines = ["header:", f"  stamp: {_duration(stamp)}", "  frame_id: ''",
-                 "joint_names: [" + ", ".join(map(yaml_string, samples.names)) + "]", "points:"]
+        lines = [
+            "header:",
+            f"  stamp: {_duration(stamp)}",
+            "  frame_id: ''",
+            "joint_names: [" + ", ".join(map(yaml_string, samples.names)) + "]",
+            "points:",
+        ]
         for k in range(a, b):
-            lines += [f"- positions: {_numbers(samples.q[k])}",
-                      f"  velocities: {_numbers(samples.qd[k])}",
-                      f"  accelerations: {_numbers(samples.qdd[k])}",
-                      "  effort: []",
-                      f"  time_from_start: {_duration(t[k] - stamp)}"]
+            lines += [
+                f"- positions: {_numbers(samples.q[k])}",
+                f"  velocities: {_numbers(samples.qd[k])}",
+                f"  accelerations: {_numbers(samples.qdd[k])}",
+                "  effort: []",
+                f"  time_from_start: {_duration(t[k] - stamp)}",
+            ]
         docs.append("\n".join(lines) + "\n")
     return "---\n".join(docs)
 
 
-def export_ros2(run: SimulationResult | str | Path, out: str | Path,
-                chunk: float | None = None) -> Path:
+def export_ros2(
+    run: SimulationResult | str | Path, out: str | Path, chunk: float | None = None
+) -> Path:
     """Write a run (a result, or a run folder) as JointTrajectory YAML to ``out``
     (atomically; the path is checked before any work)."""
     out = check_output_file(out)

@@ -20,8 +20,14 @@ def joints_figure(result: SimulationResult, stem):
     for j in range(n):
         ax_p, ax_v = axes[j, 0], axes[j, 1]
         ax_p.plot(t, np.degrees(result.y[:, j]), color="k", label="CPG output")
-        ax_p.plot(t, np.degrees(result.desired[:, j]), color="tab:green", ls="--", lw=0.8,
-                  label="desired f(phi)")
+        ax_p.plot(
+            t,
+            np.degrees(result.desired[:, j]),
+            color="tab:green",
+            ls="--",
+            lw=0.8,
+            label="desired f(phi)",
+        )
         ax_p.axhline(np.degrees(lim.lower[j]), color="tab:red", ls=":")
         ax_p.axhline(np.degrees(lim.upper[j]), color="tab:red", ls=":")
         ax_v.plot(t, np.degrees(result.ydot[:, j]), color="k")
@@ -67,7 +73,7 @@ def task_frame_figure(result: SimulationResult, stem, frame: str):
 
     everything = np.vstack([path] + [desired_path(s) for s in segs])
     centre = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
-    half = 50 * np.ptp(everything, axis=0).max() + 2.0          # cm
+    half = 50 * np.ptp(everything, axis=0).max() + 2.0  # cm
     with_axes = len(segs)
     fig = new_figure(1, 1, figsize=(4.0 * with_axes, 4.2))[0]
     fig.clf()
@@ -79,11 +85,9 @@ def task_frame_figure(result: SimulationResult, stem, frame: str):
             ax.plot(*(100 * prev.T), color="tab:blue", ls="--", lw=1.0, label="previous")
         new = desired_path(seg)
         style = {"marker": "o", "ls": ""} if seg.motion.is_constant else {"ls": "--"}
-        ax.plot(*(100 * new.T), color="tab:green", lw=2.5, alpha=0.6, label="new desired",
-                **style)
+        ax.plot(*(100 * new.T), color="tab:green", lw=2.5, alpha=0.6, label="new desired", **style)
         ax.plot(*(100 * path[idx].T), color="k", lw=0.7, label="CPG output")
-        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), 100 * centre,
-                             strict=True):
+        for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), 100 * centre, strict=True):
             setter(c - half, c + half)
         ax.set_box_aspect((1, 1, 1))
         end = segs[i + 1].start if i + 1 < len(segs) else result.schedule.duration

@@ -47,9 +47,14 @@ def phase_portraits_figure(result: SimulationResult, stem):
         for row, j in enumerate((0, 5)):
             ax = axes[row, i]
             for motion, period, style, label in (
-                    (segs[i - 1].motion if i else None, segs[i - 1].period if i else None,
-                     dict(color="tab:blue", ls="--"), "previous"),
-                    (seg.motion, seg.period, dict(color="tab:green", ls=":", lw=1.6), "new")):
+                (
+                    segs[i - 1].motion if i else None,
+                    segs[i - 1].period if i else None,
+                    dict(color="tab:blue", ls="--"),
+                    "previous",
+                ),
+                (seg.motion, seg.period, dict(color="tab:green", ls=":", lw=1.6), "new"),
+            ):
                 if motion is None:
                     continue
                 if motion.is_constant:
@@ -57,14 +62,16 @@ def phase_portraits_figure(result: SimulationResult, stem):
                     continue
                 f, df, _ = motion.evaluate(motion.phase_grid(400, period), period)
                 ax.plot(np.degrees(f[:, j]), np.degrees(df[:, j]), label=label, **style)
-            ax.plot(np.degrees(result.y[idx, j]), np.degrees(result.ydot[idx, j]), color="k",
-                    lw=0.7)
+            ax.plot(
+                np.degrees(result.y[idx, j]), np.degrees(result.ydot[idx, j]), color="k", lw=0.7
+            )
             ax.set_xlabel(f"{LABELS[j]} (deg)", fontsize=7)
             ax.set_ylabel(f"d{LABELS[j]}/dt (deg/s)", fontsize=7)
             if row == 0:
                 end = segs[i + 1].start if i + 1 < len(segs) else result.schedule.duration
-                ax.set_title(f"({chr(97 + i)}) {seg.motion.name}\nt = ({seg.start:g}, {end:g})",
-                             fontsize=7)
+                ax.set_title(
+                    f"({chr(97 + i)}) {seg.motion.name}\nt = ({seg.start:g}, {end:g})", fontsize=7
+                )
     axes[0, 1 if len(segs) > 1 else 0].legend(fontsize=6)
     fig.suptitle("Fig. 12: phase portraits (CPG black, previous orbit dashed, new dotted)")
     fig.tight_layout()
@@ -97,8 +104,15 @@ def stick_figures(result: SimulationResult, view: WalkingView, stem, snapshots: 
         hip = fr["hip1"][k]
         head = hip + GEOMETRY.torso * np.array([np.cos(result.y[k, 5]), np.sin(result.y[k, 5])])
         for leg, color in (("1", "tab:red"), ("2", "tab:blue")):
-            pts = np.array([fr[f"toe{leg}"][k], fr[f"heel{leg}"][k], fr[f"ankle{leg}"][k],
-                            fr[f"knee{leg}"][k], hip])
+            pts = np.array(
+                [
+                    fr[f"toe{leg}"][k],
+                    fr[f"heel{leg}"][k],
+                    fr[f"ankle{leg}"][k],
+                    fr[f"knee{leg}"][k],
+                    hip,
+                ]
+            )
             ax.plot(pts[:, 0], pts[:, 1], color=color, lw=1.5)
             ax.plot(*fr[f"ankle{leg}"][k], "o", color=color, ms=2)
         ax.plot([hip[0], head[0]], [hip[1], head[1]], color="k", lw=2.5)
@@ -114,28 +128,38 @@ def stick_figures(result: SimulationResult, view: WalkingView, stem, snapshots: 
         ax.set_title(f"t = {t[k]:.1f} s\n{result.trajectory.motion_names[k]}", fontsize=6)
     for ax in axes.ravel()[snapshots:]:
         ax.set_visible(False)
-    fig.suptitle("Fig. 14: snapshots (leg 1 red, leg 2 blue; support polygon green, "
-                 "ZMP triangle)")
+    fig.suptitle("Fig. 14: snapshots (leg 1 red, leg 2 blue; support polygon green, ZMP triangle)")
     fig.tight_layout()
     return save_figure(fig, stem)
 
 
 def zmp_figure(result: SimulationResult, view: WalkingView, stem):
     """Fig. 15: zmp_x against time with the support polygon, relative to the stance ankle."""
-    fig, axes = new_figure(2, 1, figsize=(10, 5.5), sharex=True,
-                           gridspec_kw={"height_ratios": [3, 1]})
+    fig, axes = new_figure(
+        2, 1, figsize=(10, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
     x0 = view.stance_x
     ax = axes[0]
     ax.plot(result.t, view.rear - x0, color="tab:green", lw=0.9, label="support polygon")
     ax.plot(result.t, view.front - x0, color="tab:green", lw=0.9)
-    ax.plot(result.t, np.clip(view.zmp - x0, -1.5, 0.6), color="k", lw=0.8,
-            label="zmp_x (eq. 21), clipped to the axes")
+    ax.plot(
+        result.t,
+        np.clip(view.zmp - x0, -1.5, 0.6),
+        color="k",
+        lw=0.8,
+        label="zmp_x (eq. 21), clipped to the axes",
+    )
     ax.set_ylim(-1.2, 0.4)
     ax.set_ylabel("x - stance ankle x (m)")
     _switches(ax, result)
     ax.legend(fontsize=7, loc="lower left")
-    axes[1].plot(result.t, np.clip(view.margin, -0.2, 0.4) * 100, color="k", lw=0.8,
-                 label="distance of the ZMP inside the polygon")
+    axes[1].plot(
+        result.t,
+        np.clip(view.margin, -0.2, 0.4) * 100,
+        color="k",
+        lw=0.8,
+        label="distance of the ZMP inside the polygon",
+    )
     axes[1].axhline(0, color="tab:red", lw=0.8, label="the polygon's edge")
     axes[1].set_ylabel("margin (cm)")
     axes[1].set_xlabel("t (s)")
@@ -158,20 +182,30 @@ def zmp_table(result: SimulationResult, view: WalkingView) -> pd.DataFrame:
             continue
         m = view.margin[idx]
         k = int(np.argmin(m))
-        outside = [iv for iv in view.outside_intervals()
-                   if iv[0] >= tr.t[idx[0]] and iv[0] <= tr.t[idx[-1]]]
-        rows.append({"start": seg.start, "motion": seg.motion.name,
-                     "min_margin_m": float(m.min()), "min_margin_time_s": float(tr.t[idx[k]]),
-                     "time_outside_s": float((m < 0).sum() * dt),
-                     "intervals_outside": "; ".join(f"{a:.3f}-{b:.3f}" for a, b in outside),
-                     "min_margin_after_first_second_m": _min_after(m, tr.t[idx],
-                                                                   seg.start + 1.0),
-                     "blend_s": seg.blend,
-                     "min_margin_in_blend_m": float(m[tr.t[idx] < seg.blend_end].min())
-                     if seg.blend > 0 and np.any(tr.t[idx] < seg.blend_end) else np.nan,
-                     "min_margin_after_blend_and_one_second_m": _min_after(
-                         m, tr.t[idx], seg.blend_end + 1.0),
-                     **_transition(view, tr, idx, i)})
+        outside = [
+            iv
+            for iv in view.outside_intervals()
+            if iv[0] >= tr.t[idx[0]] and iv[0] <= tr.t[idx[-1]]
+        ]
+        rows.append(
+            {
+                "start": seg.start,
+                "motion": seg.motion.name,
+                "min_margin_m": float(m.min()),
+                "min_margin_time_s": float(tr.t[idx[k]]),
+                "time_outside_s": float((m < 0).sum() * dt),
+                "intervals_outside": "; ".join(f"{a:.3f}-{b:.3f}" for a, b in outside),
+                "min_margin_after_first_second_m": _min_after(m, tr.t[idx], seg.start + 1.0),
+                "blend_s": seg.blend,
+                "min_margin_in_blend_m": float(m[tr.t[idx] < seg.blend_end].min())
+                if seg.blend > 0 and np.any(tr.t[idx] < seg.blend_end)
+                else np.nan,
+                "min_margin_after_blend_and_one_second_m": _min_after(
+                    m, tr.t[idx], seg.blend_end + 1.0
+                ),
+                **_transition(view, tr, idx, i),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -181,16 +215,18 @@ def _transition(view: WalkingView, tr, idx: np.ndarray, i: int) -> dict:
     should stand slides."""
     seg = tr.segments[i]
     end = tr.segments[i + 1].start if i + 1 < len(tr.segments) else tr.t[-1]
-    window = transition_rows(tr.t, idx, seg, end)[1 if idx[0] > 0 else 0:]
+    window = transition_rows(tr.t, idx, seg, end)[1 if idx[0] > 0 else 0 :]
     steady = idx[tr.t[idx] > seg.blend_end + TRANSITION_TAIL]
     tau_w = np.abs(view.torques(window)).max()
     tau_s = np.abs(view.torques(steady[::4])).max() if steady.size else np.nan
-    return {"transition_min_margin_m": float(view.margin[window].min()),
-            "transition_min_full_margin_m": float(view.full_margin[window].min()),
-            "transition_peak_torque_Nm": float(tau_w),
-            "steady_peak_torque_Nm": float(tau_s),
-            "transition_lowest_sole_point_m": float(view.lowest_sole_point()[window].min()),
-            "transition_foot_slide_m": view.other_foot_slide(window)}
+    return {
+        "transition_min_margin_m": float(view.margin[window].min()),
+        "transition_min_full_margin_m": float(view.full_margin[window].min()),
+        "transition_peak_torque_Nm": float(tau_w),
+        "steady_peak_torque_Nm": float(tau_s),
+        "transition_lowest_sole_point_m": float(view.lowest_sole_point()[window].min()),
+        "transition_foot_slide_m": view.other_foot_slide(window),
+    }
 
 
 def _min_after(margin: np.ndarray, t: np.ndarray, t0: float) -> float:

@@ -31,14 +31,13 @@ def _ratio_floor(peaks: np.ndarray) -> float:
 def _marks(ax, res: ClosedLoopResult) -> None:
     """Switch lines and the failure time, each labelled once (for the legend)."""
     t = res.rollout.t
-    label = "switch"
+    label: str | None = "switch"
     for seg in res.run.trajectory.segments[1:]:
         if t.size and t[0] <= seg.start <= t[-1]:
             ax.axvline(seg.start, color="tab:blue", lw=0.5, alpha=0.6, label=label)
             label = None
     if res.rollout.failure_time is not None:
-        ax.axvline(res.rollout.failure_time, color="tab:red", lw=1.2, ls="--",
-                   label="failure")
+        ax.axvline(res.rollout.failure_time, color="tab:red", lw=1.2, ls="--", label="failure")
 
 
 def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
@@ -46,14 +45,18 @@ def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
     t = res.rollout.t
     k = _thin(t.size)
     walker = res.kind != "arm"
-    fig, axes = new_figure(3 if walker else 2, 1, figsize=(10, 7.0 if walker else 5.2),
-                           sharex=True)
+    fig, axes = new_figure(3 if walker else 2, 1, figsize=(10, 7.0 if walker else 5.2), sharex=True)
     for ax in axes:
         _marks(ax, res)
     if not walker:
         axes[0].plot(t[k], 1e3 * res.extras["flange"][k], color="k", label="flange error")
-        axes[0].axhline(1e3 * res.settings.max_flange_error, color="tab:red", lw=0.8, ls=":",
-                        label="limit of the verdict")
+        axes[0].axhline(
+            1e3 * res.settings.max_flange_error,
+            color="tab:red",
+            lw=0.8,
+            ls=":",
+            label="limit of the verdict",
+        )
         axes[0].set_ylabel("flange error (mm)")
         axes[0].set_yscale("log")
     else:
@@ -67,13 +70,17 @@ def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
     peaks = ratio.max(axis=0) if ratio.shape[0] else np.zeros(ratio.shape[1])
     floor = _ratio_floor(peaks)
     for j, name in enumerate(res.extras["names"]):
-        axes[-1].plot(t[k], np.maximum(ratio[k, j], floor), lw=0.8,
-                      label=f"{name} (peak {100 * peaks[j]:.2g} %)")
+        axes[-1].plot(
+            t[k],
+            np.maximum(ratio[k, j], floor),
+            lw=0.8,
+            label=f"{name} (peak {100 * peaks[j]:.2g} %)",
+        )
     axes[-1].axhline(1.0, color="tab:red", lw=0.8, ls=":", label="torque limit")
     axes[-1].set_yscale("log")
     axes[-1].set_ylim(floor, 2.0)
     axes[-1].set_ylabel("|torque| / limit (log)")
-    for ax in axes:          # outside the axes: nothing drawn is hidden behind a legend
+    for ax in axes:  # outside the axes: nothing drawn is hidden behind a legend
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(res.verdict, fontsize=7)
@@ -90,16 +97,32 @@ def balance_figure(res: ClosedLoopResult, stem) -> list[Path]:
     fig, axes = new_figure(3, 1, figsize=(10, 7), sharex=True)
     rear = tab["support_rear_m"].to_numpy() - hip
     front = tab["support_front_m"].to_numpy() - hip
-    axes[0].fill_between(t[k], rear[k], front[k], color="tab:green", alpha=0.3, lw=0,
-                         label="support polygon (feet down)")
-    axes[0].plot(t[k], tab["cop_x_m"].to_numpy()[k] - hip[k], color="k", lw=0.7,
-                 label="centre of pressure")
+    axes[0].fill_between(
+        t[k],
+        rear[k],
+        front[k],
+        color="tab:green",
+        alpha=0.3,
+        lw=0,
+        label="support polygon (feet down)",
+    )
+    axes[0].plot(
+        t[k], tab["cop_x_m"].to_numpy()[k] - hip[k], color="k", lw=0.7, label="centre of pressure"
+    )
     axes[0].set_ylabel("x - hip x (m)")
-    for ax, col, label in ((axes[1], "base_z_m", "hip height (m)"),
-                           (axes[2], "base_pitch_rad", "torso pitch (rad)")):
+    for ax, col, label in (
+        (axes[1], "base_z_m", "hip height (m)"),
+        (axes[2], "base_pitch_rad", "torso pitch (rad)"),
+    ):
         ax.plot(t[k], tab[col].to_numpy()[k], color="k", lw=0.9, label="MuJoCo")
-        ax.plot(t[k], tab[f"ref_{col}"].to_numpy()[k], color="tab:orange", lw=0.9, ls="--",
-                label="reference")
+        ax.plot(
+            t[k],
+            tab[f"ref_{col}"].to_numpy()[k],
+            color="tab:orange",
+            lw=0.9,
+            ls="--",
+            label="reference",
+        )
         ax.set_ylabel(label)
     for ax in axes:
         _marks(ax, res)
@@ -116,8 +139,10 @@ def _stick(q: np.ndarray) -> dict[str, np.ndarray]:
     bm = biped_model()
     model, data = bm.model, bm.model.createData()
     pin.framesForwardKinematics(model, data, q)
-    out = {n: data.oMf[model.getFrameId(n)].translation[[0, 2]].copy() for n in
-           ("hip1", "knee1", "ankle1", "heel1", "toe1", "knee2", "ankle2", "heel2", "toe2")}
+    out = {
+        n: data.oMf[model.getFrameId(n)].translation[[0, 2]].copy()
+        for n in ("hip1", "knee1", "ankle1", "heel1", "toe1", "knee2", "ankle2", "heel2", "toe2")
+    }
     R = data.oMi[model.getJointId("root_pitch")].rotation
     out["head"] = out["hip1"] + (R @ np.array([0, 0, GEOMETRY.torso]))[[0, 2]]
     return out
@@ -131,17 +156,26 @@ def snapshots_figure(res: ClosedLoopResult, stem, snapshots: int = 16) -> list[P
     cols = 8
     nrows = int(np.ceil(snapshots / cols))
     fig, axes = new_figure(nrows, cols, figsize=(2.0 * cols, 2.6 * nrows), squeeze=False)
-    picks = np.linspace(0, t.size - 1, snapshots).round().astype(int) if t.size else []
+    picks = np.linspace(0, t.size - 1, snapshots if t.size else 0).round().astype(int)
     for ax, k in zip(axes.ravel(), picks, strict=False):
-        for q, style in ((ref[rows_ref[k]], dict(color="0.6", lw=1.0, ls="--")),
-                         (q_sim[k], None)):
+        for q, style in ((ref[rows_ref[k]], dict(color="0.6", lw=1.0, ls="--")), (q_sim[k], None)):
             fr = _stick(q)
             for leg, color in (("1", "tab:red"), ("2", "tab:blue")):
-                pts = np.array([fr[f"toe{leg}"], fr[f"heel{leg}"], fr[f"ankle{leg}"],
-                                fr[f"knee{leg}"], fr["hip1"]])
+                pts = np.array(
+                    [
+                        fr[f"toe{leg}"],
+                        fr[f"heel{leg}"],
+                        fr[f"ankle{leg}"],
+                        fr[f"knee{leg}"],
+                        fr["hip1"],
+                    ]
+                )
                 ax.plot(pts[:, 0], pts[:, 1], **(style or dict(color=color, lw=1.5)))
-            ax.plot([fr["hip1"][0], fr["head"][0]], [fr["hip1"][1], fr["head"][1]],
-                    **(style or dict(color="k", lw=2.5)))
+            ax.plot(
+                [fr["hip1"][0], fr["head"][0]],
+                [fr["hip1"][1], fr["head"][1]],
+                **(style or dict(color="k", lw=2.5)),
+            )
         hip = q_sim[k, 0]
         ax.axhline(0, color="0.5", lw=0.8)
         ax.set_xlim(hip - 0.8, hip + 0.8)
@@ -151,10 +185,9 @@ def snapshots_figure(res: ClosedLoopResult, stem, snapshots: int = 16) -> list[P
         ax.set_yticks([])
         scale_bar(ax, hip - 0.75, 1.7)
         ax.set_title(f"t = {t[k]:.1f} s\n{res.table['motion'].iloc[k]}", fontsize=6)
-    for ax in axes.ravel()[len(picks):]:
+    for ax in axes.ravel()[len(picks) :]:
         ax.set_visible(False)
-    fig.suptitle("closed loop in MuJoCo (leg 1 red, leg 2 blue) over the reference (grey "
-                 "dashed)")
+    fig.suptitle("closed loop in MuJoCo (leg 1 red, leg 2 blue) over the reference (grey dashed)")
     fig.tight_layout()
     return save_figure(fig, stem)
 

@@ -14,13 +14,21 @@ def as_aos_figure(comp: Comparison, stem):
     table = comp.table().set_index("mode")
     for name, r in comp.runs.items():
         row = table.loc[name]
-        label = (f"{name}: gamma = {row.gamma:g}, B = {row.B:.3g}, converged "
-                 f"{row.convergence_time_s:.2f} s")
+        label = (
+            f"{name}: gamma = {row.gamma:g}, B = {row.B:.3g}, converged "
+            f"{row.convergence_time_s:.2f} s"
+        )
         axes[0].semilogy(r.t, np.maximum(e1_norm(r), 1e-12), color=colors[name], label=label)
-        axes[1].plot(r.t, comp.torque[name], color=colors[name], lw=0.8,
-                     label=f"{name}: RMS {row.rms_torque_norm_Nm:.1f} N m")
-    axes[0].axhline(comp.settings.convergence_tolerance, color="0.5", ls=":",
-                    label="convergence tolerance")
+        axes[1].plot(
+            r.t,
+            comp.torque[name],
+            color=colors[name],
+            lw=0.8,
+            label=f"{name}: RMS {row.rms_torque_norm_Nm:.1f} N m",
+        )
+    axes[0].axhline(
+        comp.settings.convergence_tolerance, color="0.5", ls=":", label="convergence tolerance"
+    )
     axes[0].set_xlabel("t (s)")
     axes[0].set_ylabel("|e1| = |s1 - g_p|")
     axes[1].set_xlabel("t (s)")

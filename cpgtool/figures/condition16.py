@@ -20,24 +20,36 @@ def condition16_figure(library: MotionLibrary, stem, periods: dict[str, set] | N
         ax.fill_between(r, -(1 - r**2), 1 - r**2, color="0.9", label="condition (16) holds")
         ax.plot(r, 1 - r**2, color="0.4", lw=0.8)
         ax.plot(r, -(1 - r**2), color="0.4", lw=0.8)
-        for T in sorted(((periods or {}).get(m.name) or {m.nominal_period}),
-                        key=lambda v: -1 if v is None else v):
+        for T in sorted(
+            ((periods or {}).get(m.name) or {m.nominal_period}),
+            key=lambda v: -1 if v is None else v,
+        ):
             phi = m.phase_grid(600, T)
             f, df, _ = m.evaluate(phi, T)
             rr = (f - lim.center) / lim.half_range
             vv = df / lim.velocity
             for j in range(lim.n):
-                ax.plot(rr[:, j], vv[:, j], lw=1.0, marker="o" if m.is_constant else None,
-                        ms=3, label=f"{lim.names[j]}" if T == m.period(None) or m.is_constant
-                        else None)
-        title = m.name if m.is_constant else f"{m.name} (T = " + ", ".join(
-            f"{t:g}" for t in sorted((periods or {}).get(m.name) or {m.nominal_period})) + " s)"
+                ax.plot(
+                    rr[:, j],
+                    vv[:, j],
+                    lw=1.0,
+                    marker="o" if m.is_constant else None,
+                    ms=3,
+                    label=f"{lim.names[j]}" if T == m.period(None) or m.is_constant else None,
+                )
+        title = (
+            m.name
+            if m.is_constant
+            else f"{m.name} (T = "
+            + ", ".join(f"{t:g}" for t in sorted((periods or {}).get(m.name) or {m.nominal_period}))
+            + " s)"
+        )
         ax.set_title(title, fontsize=8)
         ax.set_xlim(-1.05, 1.05)
         ax.set_ylim(-1.05, 1.05)
         ax.set_xlabel("(f - y_avg) / dy")
         ax.set_ylabel("f' / dv")
-    for ax in axes.ravel()[len(motions):]:
+    for ax in axes.ravel()[len(motions) :]:
         ax.set_visible(False)
     axes.ravel()[0].legend(fontsize=6, loc="lower left", ncol=2)
     fig.suptitle(f"Condition (16): acceptable region and the motions of {library.name}")

@@ -42,9 +42,11 @@ def save_figure(fig, stem: str | os.PathLike, formats=("png", "pdf")) -> list[Pa
     with mpl.rc_context(RC):
         for fmt in formats:
             target = Path(f"{stem}.{fmt}")
-            metadata = {"Software": None} if fmt == "png" else {"Creator": None,
-                                                                "Producer": None,
-                                                                "CreationDate": None}
+            metadata = (
+                {"Software": None}
+                if fmt == "png"
+                else {"Creator": None, "Producer": None, "CreationDate": None}
+            )
             with atomic_path(target) as tmp:
                 fig.savefig(tmp, format=fmt, metadata=metadata)
             paths.append(target)
@@ -55,5 +57,4 @@ def scale_bar(ax, x: float, y: float, length: float = 0.5, unit: str = "m") -> N
     """A horizontal bar of ``length`` (data units, labelled with ``unit``) starting at (x, y):
     the scale of a picture drawn without axis ticks (equal aspect, so it holds vertically)."""
     ax.plot([x, x + length], [y, y], color="k", lw=1.5, solid_capstyle="butt")
-    ax.text(x + 0.5 * length, y + 0.03, f"{length:g} {unit}", ha="center", va="bottom",
-            fontsize=6)
+    ax.text(x + 0.5 * length, y + 0.03, f"{length:g} {unit}", ha="center", va="bottom", fontsize=6)

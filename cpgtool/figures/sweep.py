@@ -9,8 +9,10 @@ from cpgtool.figures.style import new_figure, save_figure
 
 
 def sweep_figures(table, out):
-    conv_cols = sorted((c for c in table.columns if c.startswith("converge_time_s_")),
-                       key=lambda c: int(c.rsplit("_", 1)[1]))
+    conv_cols = sorted(
+        (c for c in table.columns if c.startswith("converge_time_s_")),
+        key=lambda c: int(c.rsplit("_", 1)[1]),
+    )
     fig, axes = new_figure(1, 2, figsize=(10, 3.8))
     ax = axes[0]
     gam = table["gamma"].to_numpy()
@@ -28,11 +30,9 @@ def sweep_figures(table, out):
         "non-finite": int((~table["finite"].astype(bool)).sum()),
         "not converged": int(table[conv_cols].isna().any(axis=1).sum()) if conv_cols else 0,
     }
-    bars = axes[1].bar(list(counts), list(counts.values()),
-                       color=["tab:red"] * 3 + ["tab:gray"])
+    bars = axes[1].bar(list(counts), list(counts.values()), color=["tab:red"] * 3 + ["tab:gray"])
     # the count on every bar, so that an all-zero panel reads "0", not an empty axis
-    axes[1].bar_label(bars, labels=[f"{v} of {len(table)}" for v in counts.values()],
-                      fontsize=7)
+    axes[1].bar_label(bars, labels=[f"{v} of {len(table)}" for v in counts.values()], fontsize=7)
     axes[1].set_ylim(0, max(len(table), 1) * 1.12)
     axes[1].set_ylabel("runs")
     axes[1].set_title("Violations (red, expected: none) and runs not converged")

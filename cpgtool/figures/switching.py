@@ -16,8 +16,13 @@ def _window(result: SimulationResult, t0: float, t1: float) -> np.ndarray:
     return np.flatnonzero((result.t >= t0) & (result.t <= t1))
 
 
-def switching_figure(instant: SimulationResult, smooth: SimulationResult, segment: int,
-                     stem: str | Path, walking: bool = False) -> list[Path]:
+def switching_figure(
+    instant: SimulationResult,
+    smooth: SimulationResult,
+    segment: int,
+    stem: str | Path,
+    walking: bool = False,
+) -> list[Path]:
     """Around the switch into ``segment`` of both runs (the same schedule with blend 0 and
     with blends): max_j |yddot_j|, max_j |jerk_j| (finite differences of the output grid),
     and with ``walking`` the zero moment point's margin (eq. 21) and max_j |torque_j|."""
@@ -26,8 +31,10 @@ def switching_figure(instant: SimulationResult, smooth: SimulationResult, segmen
     rows = 4 if walking else 2
     fig, axes = new_figure(rows, 1, figsize=(8, 2.1 * rows + 0.6), sharex=True)
     views: dict[str, WalkingView] = {}
-    for label, result, style in (("instantaneous", instant, dict(color="tab:red", lw=0.9)),
-                                 (f"blend {seg.blend:g} s", smooth, dict(color="k", lw=1.1))):
+    for label, result, style in (
+        ("instantaneous", instant, dict(color="tab:red", lw=0.9)),
+        (f"blend {seg.blend:g} s", smooth, dict(color="k", lw=1.1)),
+    ):
         k = _window(result, t0, t1)
         t = result.t[k]
         acc = result.trajectory.yddot[k]

@@ -55,10 +55,22 @@ IK_ITERATIONS, IK_SECONDS = 500, 300.0
 class ArmInverseKinematics:
     """IPOPT problems on one arm frame, with the arm's joint limits less a margin."""
 
-    def __init__(self, model: pin.Model, frame: str, lower, upper, *, margin: float,
-                 orientation: np.ndarray | None, reference: np.ndarray, samples: int = 128,
-                 harmonics: int = 8, smoothness: float = 1.0, tol: float = 1e-10,
-                 budget: SolverBudget | None = None):
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str,
+        lower,
+        upper,
+        *,
+        margin: float,
+        orientation: np.ndarray | None,
+        reference: np.ndarray,
+        samples: int = 128,
+        harmonics: int = 8,
+        smoothness: float = 1.0,
+        tol: float = 1e-10,
+        budget: SolverBudget | None = None,
+    ):
         """``orientation`` None: the frame's position only (an arm with fewer than six
         joints, or a task that does not care)."""
         self.model, self.frame = model, frame
@@ -74,8 +86,13 @@ class ArmInverseKinematics:
 
     def _solve(self, x, f, g, x0, lbx, ubx, lbg, ubg, what):
         nlp = {"x": x, "f": f, "g": g}
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                "ipopt.tol": self.tol, **self.budget.ipopt_options()}
+        opts = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": self.tol,
+            **self.budget.ipopt_options(),
+        }
         solver = ca.nlpsol("ik", "ipopt", nlp, opts)
         with native_output_caught():
             res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
@@ -83,8 +100,11 @@ class ArmInverseKinematics:
         self.budget.check(stats["return_status"], what)
         if not stats["success"]:
             raise CpgtoolError(f"IPOPT did not converge ({stats['return_status']})", field=what)
-        info = {"solver": "ipopt via casadi.nlpsol (exact Hessian)",
-                "solver_status": stats["return_status"], "iterations": stats["iter_count"]}
+        info = {
+            "solver": "ipopt via casadi.nlpsol (exact Hessian)",
+            "solver_status": stats["return_status"],
+            "iterations": stats["iter_count"],
+        }
         return np.asarray(res["x"]).ravel(), info
 
     def _pose_constraints(self, q, point) -> tuple[list, np.ndarray, np.ndarray]:
@@ -99,20 +119,38 @@ class ArmInverseKinematics:
             for i in set(range(3)) - set(rows):
                 const = float(ca.Function("c", [q], [p[i]])(self.reference))
                 if abs(const - point[i]) > 1e-9:
-                    raise CpgtoolError(f"the frame cannot leave the plane where its "
-                                       f"coordinate {'xyz'[i]} = {const:.6g} m (the path asks "
-                                       f"{point[i]:.6g})", field="ik.frame")
+                    raise CpgtoolError(
+                        f"the frame cannot leave the plane where its "
+                        f"coordinate {'xyz'[i]} = {const:.6g} m (the path asks "
+                        f"{point[i]:.6g})",
+                        field="ik.frame",
+                    )
             return [p[rows] - point[rows]], np.zeros(len(rows)), np.zeros(len(rows))
-        return ([p - point, rotation_error(ca.DM(self.orientation), R),
-                 ca.trace(ca.DM(self.orientation).T @ R)],
-                np.r_[np.zeros(6), 1.0], np.r_[np.zeros(6), np.inf])
+        return (
+            [
+                p - point,
+                rotation_error(ca.DM(self.orientation), R),
+                ca.trace(ca.DM(self.orientation).T @ R),
+            ],
+            np.r_[np.zeros(6), 1.0],
+            np.r_[np.zeros(6), np.inf],
+        )
 
     def posture(self, position, name: str) -> tuple[np.ndarray, dict]:
         """The joint posture closest to the reference that puts the frame at ``position``."""
         q = ca.SX.sym("q", self.model.nq)
         eqs, lbg, ubg = self._pose_constraints(q, np.asarray(position, float))
-        return self._solve(q, ca.sumsqr(q - self.reference), ca.vertcat(*eqs),
-                           self.reference, self.lo, self.hi, lbg, ubg, name)
+        return self._solve(
+            q,
+            ca.sumsqr(q - self.reference),
+            ca.vertcat(*eqs),
+            self.reference,
+            self.lo,
+            self.hi,
+            lbg,
+            ubg,
+            name,
+        )
 
     def path(self, path: TaskPath, q_center: np.ndarray) -> Motion:
         """The Fourier motion that runs the frame around ``path``, near ``q_center``."""
@@ -129,19 +167,33 @@ class ArmInverseKinematics:
             ubg.append(hi)
             f += ca.sumsqr(Q[:, k] - q_center) / N
             f += self.smoothness * step_scale * ca.sumsqr(Q[:, (k + 1) % N] - Q[:, k]) / N
-        x, info = self._solve(ca.vec(Q), f, ca.vertcat(*g), np.tile(q_center, N),
-                              np.tile(self.lo, N), np.tile(self.hi, N), np.concatenate(lbg),
-                              np.concatenate(ubg), path.name)
+        x, info = self._solve(
+            ca.vec(Q),
+            f,
+            ca.vertcat(*g),
+            np.tile(q_center, N),
+            np.tile(self.lo, N),
+            np.tile(self.hi, N),
+            np.concatenate(lbg),
+            np.concatenate(ubg),
+            path.name,
+        )
         samples = x.reshape(N, nq)
-        meta = {"method": f"inverse kinematics of the sampled {path.kind}, then "
-                          "least-squares Fourier fit",
-                "task": {"type": path.kind, **path.spec}, "samples": N,
-                "harmonics": self.harmonics, "regularisation_posture": q_center, **info}
+        meta = {
+            "method": f"inverse kinematics of the sampled {path.kind}, then "
+            "least-squares Fourier fit",
+            "task": {"type": path.kind, **path.spec},
+            "samples": N,
+            "harmonics": self.harmonics,
+            "regularisation_posture": q_center,
+            **info,
+        }
         return Motion.fit(path.name, samples, path.nominal_period, self.harmonics, meta)
 
 
-def verify_pose_tracking(model: pin.Model, frame: str, motion: Motion, orientation,
-                         targets, phi) -> dict[str, float]:
+def verify_pose_tracking(
+    model: pin.Model, frame: str, motion: Motion, orientation, targets, phi
+) -> dict[str, float]:
     """Pinocchio check of a stored motion: frame position error against ``targets`` (m) and
     orientation error (deg; 0 for a free orientation, ``orientation`` None) at the phases
     ``phi``."""
@@ -177,12 +229,15 @@ def _limits(joints, model, names, base: Path, urdf_joints):
     lower, upper, velocity = model_limits(model)
     source = None
     if joints.has("limits_file"):
-        lower, upper, velocity, source = _ros2_limits(joints, base, names, lower, upper,
-                                                      velocity, urdf_joints)
+        lower, upper, velocity, source = _ros2_limits(
+            joints, base, names, lower, upper, velocity, urdf_joints
+        )
     if joints.has("position_limit_deg"):
         if joints.has("lower_deg") or joints.has("upper_deg"):
-            raise joints.error("give position_limit_deg (symmetric) or lower_deg/upper_deg, "
-                               "not both", "position_limit_deg")
+            raise joints.error(
+                "give position_limit_deg (symmetric) or lower_deg/upper_deg, not both",
+                "position_limit_deg",
+            )
         upper = np.radians(joints.vector("position_limit_deg", n, allow_scalar=True))
         lower = -upper
     if joints.has("lower_deg"):
@@ -193,13 +248,17 @@ def _limits(joints, model, names, base: Path, urdf_joints):
         velocity = np.radians(joints.vector("velocity_limit_deg", n, allow_scalar=True))
     for j, name in enumerate(names):
         if not (np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
-            raise joints.error(f"joint {name}: the bounds [{lower[j]:.6g}, {upper[j]:.6g}] rad "
-                               "are not a finite interval (set lower_deg and upper_deg)",
-                               "upper_deg")
+            raise joints.error(
+                f"joint {name}: the bounds [{lower[j]:.6g}, {upper[j]:.6g}] rad "
+                "are not a finite interval (set lower_deg and upper_deg)",
+                "upper_deg",
+            )
         if not (np.isfinite(velocity[j]) and velocity[j] > 0):
-            raise joints.error(f"joint {name}: speed limit {velocity[j]:.6g} rad/s is not "
-                               "positive and finite (set velocity_limit_deg)",
-                               "velocity_limit_deg")
+            raise joints.error(
+                f"joint {name}: speed limit {velocity[j]:.6g} rad/s is not "
+                "positive and finite (set velocity_limit_deg)",
+                "velocity_limit_deg",
+            )
     return JointLimits(lower, upper, velocity, names), source
 
 
@@ -208,54 +267,71 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
     min_position, max_position, has_velocity_limits, max_velocity, ...}}; returns the
     limits and the file's path and SHA-256."""
     path = Path(joints.string("limits_file"))
-    path = path if path.is_absolute() else base / path      # named as given in errors
+    path = path if path.is_absolute() else base / path  # named as given in errors
     # faults of the limits file name the limits file (and the key in it), not the recipe
     raw = read_bytes(path, "yaml")
     try:
-        doc = parse_yaml(decoded_text(raw, path), path,
-                         {"!degrees": lambda text: math.radians(float(text))})
-    except ValueError as err:           # a !degrees scalar that is not a number
+        doc = parse_yaml(
+            decoded_text(raw, path), path, {"!degrees": lambda text: math.radians(float(text))}
+        )
+    except ValueError as err:  # a !degrees scalar that is not a number
         raise CpgtoolError(f"!degrees: {err}", file=str(path)) from None
     table = doc.get("joint_limits") if isinstance(doc, dict) else None
     if not isinstance(table, dict):
-        raise CpgtoolError("expected a joint_limits table", file=str(path),
-                           field="joint_limits")
+        raise CpgtoolError("expected a joint_limits table", file=str(path), field="joint_limits")
     lower, upper, velocity = lower.copy(), upper.copy(), velocity.copy()
     stray = [k for k in table if k not in urdf_joints]
     if stray:
-        raise CpgtoolError(f"no joint {stray[0]!r} in the robot's URDF (it has "
-                           f"{', '.join(urdf_joints)})", file=str(path),
-                           field=f"joint_limits.{stray[0]}")
+        raise CpgtoolError(
+            f"no joint {stray[0]!r} in the robot's URDF (it has {', '.join(urdf_joints)})",
+            file=str(path),
+            field=f"joint_limits.{stray[0]}",
+        )
     for j, name in enumerate(names):
         entry = table.get(name, {})
         if not isinstance(entry, dict):
             raise CpgtoolError("expected a table", file=str(path), field=f"joint_limits.{name}")
         for flag in ("has_position_limits", "has_velocity_limits"):
             if flag in entry and not isinstance(entry[flag], bool):
-                raise CpgtoolError(f"expected true or false, got {entry[flag]!r}",
-                                   file=str(path), field=f"joint_limits.{name}.{flag}")
+                raise CpgtoolError(
+                    f"expected true or false, got {entry[flag]!r}",
+                    file=str(path),
+                    field=f"joint_limits.{name}.{flag}",
+                )
         try:
             if entry.get("has_position_limits"):
                 lower[j], upper[j] = float(entry["min_position"]), float(entry["max_position"])
             if entry.get("has_velocity_limits"):
                 velocity[j] = float(entry["max_velocity"])
         except KeyError as err:
-            raise CpgtoolError("missing", file=str(path),
-                               field=f"joint_limits.{name}.{err.args[0]}") from None
+            raise CpgtoolError(
+                "missing", file=str(path), field=f"joint_limits.{name}.{err.args[0]}"
+            ) from None
         except (TypeError, ValueError) as err:
-            raise CpgtoolError(f"expected a number ({err})", file=str(path),
-                               field=f"joint_limits.{name}") from None
+            raise CpgtoolError(
+                f"expected a number ({err})", file=str(path), field=f"joint_limits.{name}"
+            ) from None
         if entry.get("has_position_limits") and not (
-                np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
-            raise CpgtoolError(f"[{lower[j]:.6g}, {upper[j]:.6g}] is not a finite interval "
-                               "(min_position < max_position)", file=str(path),
-                               field=f"joint_limits.{name}.max_position")
-        if entry.get("has_velocity_limits") and not (np.isfinite(velocity[j])
-                                                     and velocity[j] > 0):
-            raise CpgtoolError(f"{velocity[j]:.6g} is not a positive finite speed",
-                               file=str(path), field=f"joint_limits.{name}.max_velocity")
-    return lower, upper, velocity, {"path": str(resolved(path)),
-                                    "sha256": hashlib.sha256(raw).hexdigest()}
+            np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]
+        ):
+            raise CpgtoolError(
+                f"[{lower[j]:.6g}, {upper[j]:.6g}] is not a finite interval "
+                "(min_position < max_position)",
+                file=str(path),
+                field=f"joint_limits.{name}.max_position",
+            )
+        if entry.get("has_velocity_limits") and not (np.isfinite(velocity[j]) and velocity[j] > 0):
+            raise CpgtoolError(
+                f"{velocity[j]:.6g} is not a positive finite speed",
+                file=str(path),
+                field=f"joint_limits.{name}.max_velocity",
+            )
+    return (
+        lower,
+        upper,
+        velocity,
+        {"path": str(resolved(path)), "sha256": hashlib.sha256(raw).hexdigest()},
+    )
 
 
 def build_arm_path_library(recipe, text: str, progress=print):
@@ -269,8 +345,9 @@ def build_arm_path_library(recipe, text: str, progress=print):
     base = Path(recipe.file).parent
     recipe.reject_unknown({"library", "joints", "ik", "motion"})
     lib = recipe.subtable("library")
-    lib.reject_unknown({"name", "builder", "robot", "description", "max_solver_iterations",
-                        "max_solver_seconds"})
+    lib.reject_unknown(
+        {"name", "builder", "robot", "description", "max_solver_iterations", "max_solver_seconds"}
+    )
     library_name = lib.name("name")
     budget = SolverBudget.from_fields(lib, IK_ITERATIONS, IK_SECONDS)
     robot_spec = lib.string("robot")
@@ -280,58 +357,95 @@ def build_arm_path_library(recipe, text: str, progress=print):
         raise lib.error(err.message, "robot") from None
     robot = robot_spec if robot_spec in SHIPPED else str(urdf)
     joints = recipe.subtable("joints", {})
-    joints.reject_unknown({"names", "hold", "position_limit_deg", "lower_deg", "upper_deg",
-                           "velocity_limit_deg", "limits_file"})
+    joints.reject_unknown(
+        {
+            "names",
+            "hold",
+            "position_limit_deg",
+            "lower_deg",
+            "upper_deg",
+            "velocity_limit_deg",
+            "limits_file",
+        }
+    )
     full = load_model(robot)
     names = joints.names("names", [str(nm) for nm in full.names[1:]])
     if not names:
         raise joints.error("needs at least one joint (omit it for every URDF joint)", "names")
-    held_table = joints.subtable("hold", {})      # rad (revolute) or m (prismatic)
+    held_table = joints.subtable("hold", {})  # rad (revolute) or m (prismatic)
     held = {k: held_table.number(k) for k in held_table.table}
     try:
         model = load_model(robot, joints=names, held=held)
     except CpgtoolError as err:
         raise joints.error(err.message, "names") from None
     n = model.nq
-    limits, limits_source = _limits(joints, model, names, base,
-                                    [str(nm) for nm in full.names[1:]])
+    limits, limits_source = _limits(joints, model, names, base, [str(nm) for nm in full.names[1:]])
     ik = recipe.subtable("ik")
-    ik.reject_unknown({"frame", "orientation", "orientation_rpy_deg", "reference_posture_deg",
-                       "joint_margin_deg", "samples", "harmonics", "smoothness_weight",
-                       "path_tolerance_mm", "orientation_tolerance_deg"})
+    ik.reject_unknown(
+        {
+            "frame",
+            "orientation",
+            "orientation_rpy_deg",
+            "reference_posture_deg",
+            "joint_margin_deg",
+            "samples",
+            "harmonics",
+            "smoothness_weight",
+            "path_tolerance_mm",
+            "orientation_tolerance_deg",
+        }
+    )
     frame = ik.string("frame")
     if not model.existFrame(frame):
         frames = sorted({f.name for f in model.frames})
-        raise ik.error(f"no frame {frame!r} in robot {urdf.name} (it has "
-                       f"{', '.join(frames[:12])}{', ...' if len(frames) > 12 else ''})",
-                       "frame")
+        raise ik.error(
+            f"no frame {frame!r} in robot {urdf.name} (it has "
+            f"{', '.join(frames[:12])}{', ...' if len(frames) > 12 else ''})",
+            "frame",
+        )
     orientation = _orientation(ik)
     margin = np.radians(ik.number("joint_margin_deg", positive=True))
     if margin >= limits.half_range.min():
         j = int(np.argmin(limits.half_range))
-        raise ik.error(f"{np.degrees(margin):g} deg leaves no room inside joint {names[j]}'s "
-                       f"half-range of {np.degrees(limits.half_range[j]):g} deg",
-                       "joint_margin_deg")
+        raise ik.error(
+            f"{np.degrees(margin):g} deg leaves no room inside joint {names[j]}'s "
+            f"half-range of {np.degrees(limits.half_range[j]):g} deg",
+            "joint_margin_deg",
+        )
     samples = ik.integer("samples", 128, minimum=16, maximum=MAX_SAMPLES)
     harmonics = ik.integer("harmonics", 8, minimum=1, maximum=MAX_HARMONICS)
     if 2 * harmonics >= samples:
-        raise ik.error(f"{harmonics} harmonics need more than {2 * harmonics} samples "
-                       f"(samples = {samples})", "harmonics")
+        raise ik.error(
+            f"{harmonics} harmonics need more than {2 * harmonics} samples (samples = {samples})",
+            "harmonics",
+        )
     path_tol = 1e-3 * ik.number("path_tolerance_mm", 0.5, positive=True, maximum=1e3)
     ang_tol = ik.number("orientation_tolerance_deg", 0.5, positive=True, maximum=180.0)
-    reference = (np.radians(ik.vector("reference_posture_deg", n)) if
-                 ik.has("reference_posture_deg") else 0.5 * (limits.lower + limits.upper))
+    reference = (
+        np.radians(ik.vector("reference_posture_deg", n))
+        if ik.has("reference_posture_deg")
+        else 0.5 * (limits.lower + limits.upper)
+    )
     if np.any(reference < limits.lower) or np.any(reference > limits.upper):
         raise ik.error("outside the joint bounds", "reference_posture_deg")
     solver = ArmInverseKinematics(
-        model, frame, limits.lower, limits.upper, margin=margin, orientation=orientation,
-        reference=reference, samples=samples, harmonics=harmonics,
-        smoothness=ik.number("smoothness_weight", 1.0, minimum=0.0), budget=budget)
+        model,
+        frame,
+        limits.lower,
+        limits.upper,
+        margin=margin,
+        orientation=orientation,
+        reference=reference,
+        samples=samples,
+        harmonics=harmonics,
+        smoothness=ik.number("smoothness_weight", 1.0, minimum=0.0),
+        budget=budget,
+    )
     paths: dict[str, TaskPath] = {}
     motions = []
     entries = recipe.tables("motion")
     seen: set[str] = set()
-    for entry in entries:                     # every entry checked before the first solve
+    for entry in entries:  # every entry checked before the first solve
         name, kind = entry.name("name"), entry.string("type")
         if name_key(name) in seen:
             raise entry.error(f"a second motion named {name!r}", "name")
@@ -342,8 +456,10 @@ def build_arm_path_library(recipe, text: str, progress=print):
         elif kind == "posture":
             entry.reject_unknown({"name", "type", "description", "position", "center_of"})
             if entry.has("center_of") == entry.has("position"):
-                raise entry.error("give center_of (a path's name) or position, one of them",
-                                  "center_of" if entry.has("center_of") else "position")
+                raise entry.error(
+                    "give center_of (a path's name) or position, one of them",
+                    "center_of" if entry.has("center_of") else "position",
+                )
             if not entry.has("center_of"):
                 entry.vector("position", 3)
         elif kind == "joint_samples":
@@ -353,15 +469,20 @@ def build_arm_path_library(recipe, text: str, progress=print):
             except CpgtoolError as err:
                 raise entry.error(err.one_line(), "csv") from None
         elif kind not in ("posture", "joint_samples"):
-            raise entry.error(f"unknown motion type {kind!r} (known: "
-                              f"{', '.join([*PATHS, 'posture', 'joint_samples'])})", "type")
+            raise entry.error(
+                f"unknown motion type {kind!r} (known: "
+                f"{', '.join([*PATHS, 'posture', 'joint_samples'])})",
+                "type",
+            )
     for entry in entries:
         if entry.has("center_of") and entry.string("center_of") not in paths:
             raise entry.error(f"no path named {entry.string('center_of')!r}", "center_of")
     for k, entry in enumerate(entries, 1):
         name, kind = entry.name("name"), entry.string("type")
-        progress(f"[{k}/{len(entries)}] solving {name} ({kind}"
-                 f"{', IPOPT' if kind != 'joint_samples' else ''})")
+        progress(
+            f"[{k}/{len(entries)}] solving {name} ({kind}"
+            f"{', IPOPT' if kind != 'joint_samples' else ''})"
+        )
         try:
             if kind in PATHS:
                 path = paths[name]
@@ -377,67 +498,109 @@ def build_arm_path_library(recipe, text: str, progress=print):
                 else:
                     position = entry.vector("position", 3)
                 q, info = solver.posture(position, name)
-                motion = Motion.constant(name, q, {
-                    "method": "inverse kinematics of a posture", **info,
-                    "task": {"type": "posture", "position": position,
-                             **({"center_of": entry.string("center_of")}
-                                if entry.has("center_of") else {})}})
+                motion = Motion.constant(
+                    name,
+                    q,
+                    {
+                        "method": "inverse kinematics of a posture",
+                        **info,
+                        "task": {
+                            "type": "posture",
+                            "position": position,
+                            **(
+                                {"center_of": entry.string("center_of")}
+                                if entry.has("center_of")
+                                else {}
+                            ),
+                        },
+                    },
+                )
                 phi, targets = np.zeros(1), position[None, :]
             else:
                 motion = motion_from_recording(entry, base, names, harmonics)
-                phi = targets = None
+                phi, targets = None, None
         except CpgtoolError as err:
             if err.file:
                 raise
             if (err.field or "").startswith("library."):
                 raise err.located(file=recipe.file) from None
-            hint = (": the target may be out of the arm's reach, or the joint margins or the "
-                    "tool orientation too tight" if "IPOPT" in err.message else "")
+            hint = (
+                ": the target may be out of the arm's reach, or the joint margins or the "
+                "tool orientation too tight"
+                if "IPOPT" in err.message
+                else ""
+            )
             raise entry.error(f"{name}: {err.message}{hint}", "type") from None
         errors = dict(motion.metadata.get("achieved", {}))
         if targets is not None:
-            errors.update(verify_pose_tracking(model, frame, motion, orientation, targets,
-                                               phi))
+            errors.update(verify_pose_tracking(model, frame, motion, orientation, targets, phi))
             if errors["max_position_error_m"] > path_tol:
                 raise entry.error(
                     f"{harmonics} harmonics miss the {kind} by "
                     f"{errors['max_position_error_m'] * 1e3:.3g} mm (path_tolerance_mm = "
                     f"{path_tol * 1e3:g}): more harmonics or samples, or a smoother path",
-                    "type")
+                    "type",
+                )
             if errors["max_orientation_error_deg"] > ang_tol:
                 raise entry.error(
                     f"the tool orientation is missed by "
                     f"{errors['max_orientation_error_deg']:.3g} deg (orientation_tolerance_deg"
-                    f" = {ang_tol:g})", "type")
+                    f" = {ang_tol:g})",
+                    "type",
+                )
         report = check_motion(motion, limits)
         f, df, _ = motion.evaluate(motion.phase_grid(VERIFY_SAMPLES))
         margin_now = np.minimum(f - limits.lower, limits.upper - f).min()
         if margin_now <= 0:
-            raise entry.error(f"leaves the joint bounds by {np.degrees(-margin_now):.3g} deg",
-                              "type")
-        errors.update({"verify_samples": VERIFY_SAMPLES,
-                       "min_joint_limit_margin_deg": float(np.degrees(margin_now)),
-                       "max_speed_at_nominal_period_deg_s": float(np.degrees(np.abs(df).max())),
-                       "condition16_worst_margin": report.condition16_margin})
+            raise entry.error(
+                f"leaves the joint bounds by {np.degrees(-margin_now):.3g} deg", "type"
+            )
+        errors.update(
+            {
+                "verify_samples": VERIFY_SAMPLES,
+                "min_joint_limit_margin_deg": float(np.degrees(margin_now)),
+                "max_speed_at_nominal_period_deg_s": float(np.degrees(np.abs(df).max())),
+                "condition16_worst_margin": report.condition16_margin,
+            }
+        )
         meta = dict(motion.metadata)
         meta["achieved"] = errors
         meta["description"] = entry.string("description", "")
-        motions.append(Motion(motion.name, motion.kind, motion.a0, motion.a, motion.b,
-                              motion.nominal_period, meta))
+        motions.append(
+            Motion(
+                motion.name, motion.kind, motion.a0, motion.a, motion.b, motion.nominal_period, meta
+            )
+        )
         if targets is not None:
-            progress(f"  {name}: position error {errors['max_position_error_m'] * 1e3:.2e} mm,"
-                     f" orientation error {errors['max_orientation_error_deg']:.2e} deg, joint "
-                     f"margin {errors['min_joint_limit_margin_deg']:.1f} deg")
-    metadata = {"builder": lib.string("builder"), "frame": frame,
-                "tool_orientation_matrix": orientation if orientation is not None else "free"}
+            progress(
+                f"  {name}: position error {errors['max_position_error_m'] * 1e3:.2e} mm,"
+                f" orientation error {errors['max_orientation_error_deg']:.2e} deg, joint "
+                f"margin {errors['min_joint_limit_margin_deg']:.1f} deg"
+            )
+    metadata = {
+        "builder": lib.string("builder"),
+        "frame": frame,
+        "tool_orientation_matrix": orientation if orientation is not None else "free",
+    }
     if limits_source is not None:
         metadata["limits_file"] = limits_source
     if robot not in SHIPPED or list(names) != [str(nm) for nm in full.names[1:]]:
-        metadata.update({"urdf_sha256": urdf_digest(robot), "urdf_joints": list(names),
-                         "held_joints": {k: float(v) for k, v in held.items()}})
-    return MotionLibrary(library_name, robot, limits, motions,
-                         description=lib.string("description", ""), recipe=text,
-                         metadata=metadata)
+        metadata.update(
+            {
+                "urdf_sha256": urdf_digest(robot),
+                "urdf_joints": list(names),
+                "held_joints": {k: float(v) for k, v in held.items()},
+            }
+        )
+    return MotionLibrary(
+        library_name,
+        robot,
+        limits,
+        motions,
+        description=lib.string("description", ""),
+        recipe=text,
+        metadata=metadata,
+    )
 
 
 def _orientation(ik) -> np.ndarray | None:

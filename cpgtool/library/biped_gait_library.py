@@ -24,8 +24,11 @@ from cpgtool.robots.biped_model import (
     biped_model,
 )
 
-DESIGN_FIELDS = {f.name: f for f in dataclasses.fields(GaitDesign)
-                 if f.name not in ("name", "step_length", "step_time", "extra")}
+DESIGN_FIELDS = {
+    f.name: f
+    for f in dataclasses.fields(GaitDesign)
+    if f.name not in ("name", "step_length", "step_time", "extra")
+}
 
 
 #: The robot this builder designs for, and the default budget of one gait's IPOPT solve.
@@ -33,12 +36,17 @@ BIPED_ROBOT = "biped7"
 GAIT_ITERATIONS, GAIT_SECONDS = 3000, 900.0
 
 #: Ranges of the integer design fields (harmonics per joint, NLP samples per step).
-INTEGER_RANGES = {"harmonics": (1, 64), "samples": (8, 2000)}
+INTEGER_RANGES: dict[str, tuple[int, int | None]] = {"harmonics": (1, 64), "samples": (8, 2000)}
 #: Ranges of the design fields that are fractions or bounded by the robot (the rest: >= 0).
-FLOAT_RANGES = {"double_support": (0.05, 0.5), "speed_fraction": (0.1, 1.0),
-                "condition16_margin": (0.0, 0.5), "bound_margin": (0.0, 0.5),
-                "zmp_margin": (0.0, 0.1), "clearance": (0.0, 0.3),
-                "clearance_floor": (0.0, 0.3)}
+FLOAT_RANGES: dict[str, tuple[float, float | None]] = {
+    "double_support": (0.05, 0.5),
+    "speed_fraction": (0.1, 1.0),
+    "condition16_margin": (0.0, 0.5),
+    "bound_margin": (0.0, 0.5),
+    "zmp_margin": (0.0, 0.1),
+    "clearance": (0.0, 0.3),
+    "clearance_floor": (0.0, 0.3),
+}
 
 
 def _design_values(table, defaults: dict) -> dict:
@@ -46,8 +54,8 @@ def _design_values(table, defaults: dict) -> dict:
     for key, f in DESIGN_FIELDS.items():
         if table.has(key):
             if f.type in (int, "int"):
-                low, high = INTEGER_RANGES.get(key, (0, None))
-                values[key] = table.integer(key, minimum=low, maximum=high)
+                ilow, ihigh = INTEGER_RANGES.get(key, (0, None))
+                values[key] = table.integer(key, minimum=ilow, maximum=ihigh)
             else:
                 low, high = FLOAT_RANGES.get(key, (0.0, None))
                 values[key] = table.number(key, minimum=low, maximum=high)
@@ -55,23 +63,38 @@ def _design_values(table, defaults: dict) -> dict:
 
 
 def _design(entry, defaults: dict) -> GaitDesign:
-    entry.reject_unknown(set(DESIGN_FIELDS) | {"name", "step_length", "step_time",
-                                               "description"})
+    entry.reject_unknown(set(DESIGN_FIELDS) | {"name", "step_length", "step_time", "description"})
     values = _design_values(entry, defaults)
-    return GaitDesign(entry.name("name"), entry.number("step_length", positive=True),
-                      entry.number("step_time", positive=True), **values)
+    return GaitDesign(
+        entry.name("name"),
+        entry.number("step_length", positive=True),
+        entry.number("step_time", positive=True),
+        **values,
+    )
 
 
 def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary:
     recipe.reject_unknown({"library", "design", "gait", "stand"})
     lib = recipe.subtable("library")
-    lib.reject_unknown({"name", "builder", "robot", "description", "allow_failures",
-                        "max_solver_iterations", "max_solver_seconds"})
+    lib.reject_unknown(
+        {
+            "name",
+            "builder",
+            "robot",
+            "description",
+            "allow_failures",
+            "max_solver_iterations",
+            "max_solver_seconds",
+        }
+    )
     # everything is checked before the first solve
     library_name = lib.name("name")
     if lib.string("robot") != BIPED_ROBOT:
-        raise lib.error(f"the biped_gaits builder designs gaits for the shipped seven-link "
-                        f"biped: robot must be {BIPED_ROBOT!r}", "robot")
+        raise lib.error(
+            f"the biped_gaits builder designs gaits for the shipped seven-link "
+            f"biped: robot must be {BIPED_ROBOT!r}",
+            "robot",
+        )
     budget = SolverBudget.from_fields(lib, GAIT_ITERATIONS, GAIT_SECONDS)
     allow_failures = lib.boolean("allow_failures", False)
     defaults = {}
@@ -98,8 +121,10 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
     gaits = {}
     summary = []
     for k, (entry, design) in enumerate(zip(entries, designs, strict=True), 1):
-        progress(f"[{k}/{len(entries) + 1}] solving {design.name} (L = {design.step_length} m, "
-                 f"T = {design.step_time} s, IPOPT)")
+        progress(
+            f"[{k}/{len(entries) + 1}] solving {design.name} (L = {design.step_length} m, "
+            f"T = {design.step_time} s, IPOPT)"
+        )
         sol = design_gait(design, progress, budget.ipopt_options())
         if not allow_failures:
             budget.check(sol.status, f"gait {design.name}", recipe.file)
@@ -107,13 +132,15 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
         failures = acceptance_failures(report)
         meta = {
             "method": "IPOPT over symmetric Fourier coefficients, lifted with the samples "
-                      "(casadi.nlpsol, exact Hessian), seeded by the paper's construction (hip "
-                      "and swing-foot paths, two-link inverse kinematics, eq. 20); ZMP of eq. "
-                      "21 and with rotational inertia, double support as a closed chain "
-                      "(docs/biped_gaits.md)",
+            "(casadi.nlpsol, exact Hessian), seeded by the paper's construction (hip "
+            "and swing-foot paths, two-link inverse kinematics, eq. 20); ZMP of eq. "
+            "21 and with rotational inertia, double support as a closed chain "
+            "(docs/biped_gaits.md)",
             "design": {k: v for k, v in dataclasses.asdict(design).items() if k != "extra"},
-            "solver_status": sol.status, "iterations": sol.iterations,
-            "achieved": report, "acceptance_failures": failures,
+            "solver_status": sol.status,
+            "iterations": sol.iterations,
+            "achieved": report,
+            "acceptance_failures": failures,
             "stance_rule": "step 1 (phase in [0, T)): foot 1 stance at x = 0; step 2: foot 2",
             "description": entry.string("description", ""),
         }
@@ -123,18 +150,25 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
         motions.append(Motion(m.name, m.kind, m.a0, m.a, m.b, m.nominal_period, meta))
         gaits[design.name] = m
         summary.append((design.name, report, meta["acceptance_failures"]))
-        progress(f"  {design.name}: {sol.status}, {sol.iterations} iterations; ZMP margin "
-                 f"{report['zmp_min_margin_m'] * 100:.2f} cm (full inertia "
-                 f"{report['zmp_full_min_margin_m'] * 100:.2f} cm; other foot's frame "
-                 f"{report['zmp_full_double_support_other_frame_min_margin_m'] * 100:.2f} cm), "
-                 f"clearance {report['swing_foot_mid_swing_clearance_m'] * 100:.2f} cm, rear "
-                 f"foot in double support <= "
-                 f"{report['double_support_foot_acceleration_max_m_s2']:.3f} m/s^2, condition "
-                 f"(16) margin {report['condition16_min_margin']:.3f}"
-                 + (f"; FAILS: {'; '.join(meta['acceptance_failures'])}"
-                    if meta["acceptance_failures"] else ""))
-    progress(f"[{len(entries) + 1}/{len(entries) + 1}] solving {name} (posture near the mean "
-             f"of {near}, IPOPT)")
+        progress(
+            f"  {design.name}: {sol.status}, {sol.iterations} iterations; ZMP margin "
+            f"{report['zmp_min_margin_m'] * 100:.2f} cm (full inertia "
+            f"{report['zmp_full_min_margin_m'] * 100:.2f} cm; other foot's frame "
+            f"{report['zmp_full_double_support_other_frame_min_margin_m'] * 100:.2f} cm), "
+            f"clearance {report['swing_foot_mid_swing_clearance_m'] * 100:.2f} cm, rear "
+            f"foot in double support <= "
+            f"{report['double_support_foot_acceleration_max_m_s2']:.3f} m/s^2, condition "
+            f"(16) margin {report['condition16_min_margin']:.3f}"
+            + (
+                f"; FAILS: {'; '.join(meta['acceptance_failures'])}"
+                if meta["acceptance_failures"]
+                else ""
+            )
+        )
+    progress(
+        f"[{len(entries) + 1}/{len(entries) + 1}] solving {name} (posture near the mean "
+        f"of {near}, IPOPT)"
+    )
     q, info = standing_posture(gaits[near].a0, solver_options=budget.ipopt_options())
     budget.check(info["solver_status"], f"posture {name}", recipe.file)
     if not info["success"]:
@@ -143,23 +177,44 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
     zero = np.zeros((1, 6))
     zmp = float(bm.zmp_point_mass(q[None, :], zero, zero, 1)[0])
     g = GEOMETRY
-    motions.append(Motion.constant(name, q, {
-        "method": "IPOPT: feet flat side by side, centre of mass over the middle of the feet, "
-                  f"closest to the mean posture of {near}",
-        "solver_status": info["solver_status"], "iterations": info["iterations"],
-        "achieved": {"zmp_x_m": zmp, "zmp_min_margin_m": min(zmp + g.heel, g.toe - zmp),
-                     "knee_flexion_deg": float(np.degrees(np.pi - q[1]))},
-        "description": stand.string("description", "")}))
-    library = MotionLibrary(library_name, lib.string("robot"), biped_limits(), motions,
-                            description=lib.string("description", ""), recipe=text,
-                            metadata={"builder": "biped_gaits",
-                                      "coordinates": "q = [theta1..theta5, theta0], see "
-                                                     "scenarios.md section B",
-                                      "geometry": dataclasses.asdict(GEOMETRY)})
+    motions.append(
+        Motion.constant(
+            name,
+            q,
+            {
+                "method": "IPOPT: feet flat side by side, centre of mass over the middle of "
+                f"the feet, closest to the mean posture of {near}",
+                "solver_status": info["solver_status"],
+                "iterations": info["iterations"],
+                "achieved": {
+                    "zmp_x_m": zmp,
+                    "zmp_min_margin_m": min(zmp + g.heel, g.toe - zmp),
+                    "knee_flexion_deg": float(np.degrees(np.pi - q[1])),
+                },
+                "description": stand.string("description", ""),
+            },
+        )
+    )
+    library = MotionLibrary(
+        library_name,
+        lib.string("robot"),
+        biped_limits(),
+        motions,
+        description=lib.string("description", ""),
+        recipe=text,
+        metadata={
+            "builder": "biped_gaits",
+            "coordinates": "q = [theta1..theta5, theta0], see scenarios.md section B",
+            "geometry": dataclasses.asdict(GEOMETRY),
+        },
+    )
     failed = [(n, f) for n, _, f in summary if f]
     if failed and not allow_failures:
         n, f = failed[0]
-        raise CpgtoolError(f"gait {n} misses its acceptance criteria: {'; '.join(f)} "
-                           "(set library.allow_failures = true to store it marked)",
-                           file=recipe.file, field=f"gait.{n}")
+        raise CpgtoolError(
+            f"gait {n} misses its acceptance criteria: {'; '.join(f)} "
+            "(set library.allow_failures = true to store it marked)",
+            file=recipe.file,
+            field=f"gait.{n}",
+        )
     return library

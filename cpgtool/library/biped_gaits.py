@@ -45,11 +45,20 @@ KNEE_FLEXION_NLP = (5.5 * DEG, 99.5 * DEG)  # imposed on the samples, inside KNE
 def mirror(q: np.ndarray) -> np.ndarray:
     """S(q): the posture with the roles of the legs exchanged (works on (..., 6) arrays)."""
     q = np.asarray(q, dtype=float)
-    return np.stack([q[..., 4], 2 * np.pi - q[..., 3], 2 * np.pi - q[..., 2],
-                     2 * np.pi - q[..., 1], q[..., 0], q[..., 5]], axis=-1)
+    return np.stack(
+        [
+            q[..., 4],
+            2 * np.pi - q[..., 3],
+            2 * np.pi - q[..., 2],
+            2 * np.pi - q[..., 1],
+            q[..., 0],
+            q[..., 5],
+        ],
+        axis=-1,
+    )
 
 
-MIRROR_P = mirror(np.eye(6)) - mirror(np.zeros((1, 6)))   # S(q) = q @ MIRROR_P + MIRROR_C
+MIRROR_P = mirror(np.eye(6)) - mirror(np.zeros((1, 6)))  # S(q) = q @ MIRROR_P + MIRROR_C
 MIRROR_C = mirror(np.zeros(6))
 
 
@@ -60,24 +69,24 @@ class GaitDesign:
     name: str
     step_length: float
     step_time: float
-    double_support: float = 0.3          # fraction of the step
+    double_support: float = 0.3  # fraction of the step
     harmonics: int = 12
-    samples: int = 80                    # per step, for the NLP
-    hip_height: float | None = None      # seed only
-    zmp_margin: float = 0.025            # m, NLP, both ways and both frames (acceptance: 0.02)
-    clearance: float = 0.042             # m at mid-swing, NLP (acceptance: 0.04)
-    clearance_floor: float = 0.012       # m over the middle 60 % of the swing (0.01)
-    foot_tolerance: float = 0.0003       # m: rear ankle's x and z in double support
+    samples: int = 80  # per step, for the NLP
+    hip_height: float | None = None  # seed only
+    zmp_margin: float = 0.025  # m, NLP, both ways and both frames (acceptance: 0.02)
+    clearance: float = 0.042  # m at mid-swing, NLP (acceptance: 0.04)
+    clearance_floor: float = 0.012  # m over the middle 60 % of the swing (0.01)
+    foot_tolerance: float = 0.0003  # m: rear ankle's x and z in double support
     foot_angle_tolerance: float = 0.0003  # rad: rear sole's angle in double support
     foot_speed_tolerance: float = 0.002  # m/s, the rear ankle's in double support
-    foot_angular_speed_tolerance: float = 0.005    # rad/s
-    foot_acceleration_tolerance: float = 0.03      # m/s^2
+    foot_angular_speed_tolerance: float = 0.005  # rad/s
+    foot_acceleration_tolerance: float = 0.03  # m/s^2
     foot_angular_acceleration_tolerance: float = 0.03  # rad/s^2
     bound_margin: float = 3 * DEG
     speed_fraction: float = 0.9
     condition16_margin: float = 0.02
     torso_weight: float = 10.0
-    hip_height_weight: float = 0.0       # objective weight on (z_hip - seed hip height)^2
+    hip_height_weight: float = 0.0  # objective weight on (z_hip - seed hip height)^2
     extra: dict = field(default_factory=dict)
 
     @property
@@ -92,14 +101,16 @@ def _fourier_rows(t, H, w):
     c, s = np.cos(k * w * t), np.sin(k * w * t)
     z = np.zeros((t.shape[0], 1))
     kw = k * w
-    return (np.hstack([z + 1, c, s]), np.hstack([z, -kw * s, kw * c]),
-            np.hstack([z, -kw**2 * c, -kw**2 * s]))
+    return (
+        np.hstack([z + 1, c, s]),
+        np.hstack([z, -kw * s, kw * c]),
+        np.hstack([z, -(kw**2) * c, -(kw**2) * s]),
+    )
 
 
 def coefficients_to_motion(C: np.ndarray, design: GaitDesign, meta: dict) -> Motion:
     H = design.harmonics
-    return Motion.fourier(design.name, design.stride, C[:, 0], C[:, 1:H + 1], C[:, H + 1:],
-                          meta)
+    return Motion.fourier(design.name, design.stride, C[:, 0], C[:, 1 : H + 1], C[:, H + 1 :], meta)
 
 
 # -- the paper's construction, used as the seed -------------------------------------------------
@@ -121,8 +132,9 @@ def seed_hip_height(design: GaitDesign) -> float:
     g = GEOMETRY
     if design.hip_height is not None:
         return design.hip_height
-    return float(min(0.80, np.sqrt((0.96 * (g.shank + g.thigh)) ** 2
-                                   - (design.step_length / 2 + 0.05) ** 2)))
+    return float(
+        min(0.80, np.sqrt((0.96 * (g.shank + g.thigh)) ** 2 - (design.step_length / 2 + 0.05) ** 2))
+    )
 
 
 def seed_samples(design: GaitDesign, n_stride: int = 256) -> np.ndarray:
@@ -150,8 +162,17 @@ def seed_samples(design: GaitDesign, n_stride: int = 256) -> np.ndarray:
     aS1, aT1 = _two_link(ankle1, hip, g.shank, g.thigh, -1.0)
     aT2, aS2 = _two_link(hip, ankle2, g.thigh, g.shank, +1.0)
     aF2 = np.zeros(n)
-    q = np.stack([aS1, np.pi - (aT1 - aS1), aT2 - aT1, np.pi - (aS2 - aT2),
-                  aS2 + np.pi - aF2, np.full(n, np.pi / 2)], axis=1)
+    q = np.stack(
+        [
+            aS1,
+            np.pi - (aT1 - aS1),
+            aT2 - aT1,
+            np.pi - (aS2 - aT2),
+            aS2 + np.pi - aF2,
+            np.full(n, np.pi / 2),
+        ],
+        axis=1,
+    )
     centre = (LOWER + UPPER) / 2
     q = centre + np.mod(q - centre + np.pi, 2 * np.pi) - np.pi
     return np.vstack([q, mirror(q)])
@@ -174,9 +195,17 @@ class GaitSolution:
 
 
 #: The outputs of :func:`sample_function`, in order (each one row unless a count is given).
-SAMPLE_OUTPUTS = (("zmp_band", 4), ("heel2_z", 1), ("toe2_z", 1), ("foot_pose", 3),
-                  ("foot_velocity", 3), ("foot_acceleration", 3), ("q", 6), ("qd", 6),
-                  ("condition16", 6))
+SAMPLE_OUTPUTS = (
+    ("zmp_band", 4),
+    ("heel2_z", 1),
+    ("toe2_z", 1),
+    ("foot_pose", 3),
+    ("foot_velocity", 3),
+    ("foot_acceleration", 3),
+    ("q", 6),
+    ("qd", 6),
+    ("condition16", 6),
+)
 
 
 def _output_slices() -> dict[str, slice]:
@@ -213,17 +242,36 @@ def sample_function(design: GaitDesign) -> ca.Function:
     terms = bm.zmp_terms_expression(q, qd, qdd, 1, 0.0)
     num, spin, den = terms[0], terms[1], terms[2]
     weight = bm.mass * GRAVITY
-    zmp_rows = ca.vertcat(num - band[0] * den, band[1] * den - num,
-                          num - spin - band[0] * den, band[1] * den - num + spin) / weight
+    zmp_rows = (
+        ca.vertcat(
+            num - band[0] * den,
+            band[1] * den - num,
+            num - spin - band[0] * den,
+            band[1] * den - num + spin,
+        )
+        / weight
+    )
     center, half = (LOWER + UPPER) / 2, (UPPER - LOWER) / 2
     r = (q - center) / half
     m16 = 1 - r**2 - ca.sqrt(qd**2 + 1e-12) / SPEED_LIMIT
-    out = ca.vertcat(zmp_rows, heel2[1], toe2[1], foot[:, 0] + ca.DM([L, 0, 0]), foot[:, 1],
-                     foot[:, 2], q, qd, m16)
+    out = ca.vertcat(
+        zmp_rows,
+        heel2[1],
+        toe2[1],
+        foot[:, 0] + ca.DM([L, 0, 0]),
+        foot[:, 1],
+        foot[:, 2],
+        q,
+        qd,
+        m16,
+    )
     assert out.shape[0] == N_OUTPUTS
     hip_z = fr[1, 8]
-    cost = (ca.sumsqr(qdd) + design.torso_weight * (q[5] - np.pi / 2) ** 2
-            + design.hip_height_weight * (hip_z - seed_hip_height(design)) ** 2)
+    cost = (
+        ca.sumsqr(qdd)
+        + design.torso_weight * (q[5] - np.pi / 2) ** 2
+        + design.hip_height_weight * (hip_z - seed_hip_height(design)) ** 2
+    )
     return ca.Function("gait_sample", [q, qd, qdd, band], [out, cost])
 
 
@@ -234,7 +282,7 @@ def swing_clearance(design: GaitDesign, s: np.ndarray) -> np.ndarray:
     and acceleration at zero), so the foot rises like s^3, which a profile growing like s
     would forbid."""
     lower = design.clearance * np.sin(np.pi * s) ** 3
-    middle = (s >= 0.17) & (s <= 0.83)       # the floor from a little before 20 % to 80 %
+    middle = (s >= 0.17) & (s <= 0.83)  # the floor from a little before 20 % to 80 %
     return np.where(middle, np.maximum(lower, design.clearance_floor), lower)
 
 
@@ -262,12 +310,19 @@ def sample_bounds(design: GaitDesign, t: np.ndarray) -> tuple[np.ndarray, np.nda
     for key in ("heel2_z", "toe2_z"):
         lo[ss, OUTPUT[key]] = clearance[ss, None]
     tol = design.foot_tolerance
-    bands = {"foot_pose": [tol, tol, design.foot_angle_tolerance],
-             "foot_velocity": [design.foot_speed_tolerance, design.foot_speed_tolerance,
-                               design.foot_angular_speed_tolerance],
-             "foot_acceleration": [design.foot_acceleration_tolerance,
-                                   design.foot_acceleration_tolerance,
-                                   design.foot_angular_acceleration_tolerance]}
+    bands = {
+        "foot_pose": [tol, tol, design.foot_angle_tolerance],
+        "foot_velocity": [
+            design.foot_speed_tolerance,
+            design.foot_speed_tolerance,
+            design.foot_angular_speed_tolerance,
+        ],
+        "foot_acceleration": [
+            design.foot_acceleration_tolerance,
+            design.foot_acceleration_tolerance,
+            design.foot_angular_acceleration_tolerance,
+        ],
+    }
     for key, band in bands.items():
         lo[ds, OUTPUT[key]] = -np.array(band)
         hi[ds, OUTPUT[key]] = np.array(band)
@@ -305,8 +360,9 @@ def _symmetry_offset(ncoef: int) -> ca.DM:
     return ca.DM(np.r_[MIRROR_C, np.zeros(6 * (ncoef - 1))])
 
 
-def _lifted_derivatives(design: GaitDesign, band: np.ndarray, n_coef: int, A: ca.DM,
-                        sym: ca.DM, keep: np.ndarray) -> tuple[ca.Function, ca.Function]:
+def _lifted_derivatives(
+    design: GaitDesign, band: np.ndarray, n_coef: int, A: ca.DM, sym: ca.DM, keep: np.ndarray
+) -> tuple[ca.Function, ca.Function]:
     """The constraint Jacobian and the Lagrangian's Hessian of the lifted NLP (see
     :func:`design_gait`), assembled from per-sample SX blocks (CasADi AD of the sample
     function): the Jacobian is [[S, 0], [-A, I], [0, P blockdiag(J_k)]] with P the kept rows,
@@ -320,37 +376,46 @@ def _lifted_derivatives(design: GaitDesign, band: np.ndarray, n_coef: int, A: ca
     sigma = ca.SX.sym("sigma")
     b = ca.SX.sym("band", 2)
     out, cost = fn(z[:6], z[6:12], z[12:], b)
-    jac_block = ca.Function("gait_jacobian_block", [z, b], [out, ca.jacobian(out, z)]
-                            ).map(N, "serial")
-    hess_block = ca.Function("gait_hessian_block", [z, b, lam, sigma], [
-        ca.triu(ca.hessian(sigma * cost / N + ca.dot(lam, out), z)[0])]).map(N, "serial")
+    jac_block = ca.Function("gait_jacobian_block", [z, b], [out, ca.jacobian(out, z)]).map(
+        N, "serial"
+    )
+    hess_block = ca.Function(
+        "gait_hessian_block",
+        [z, b, lam, sigma],
+        [ca.triu(ca.hessian(sigma * cost / N + ca.dot(lam, out), z)[0])],
+    ).map(N, "serial")
     kept = np.flatnonzero(keep)
-    P = ca.DM(ca.Sparsity.triplet(kept.size, m * N, list(range(kept.size)), kept.tolist()),
-              1.0)
+    P = ca.DM(ca.Sparsity.triplet(kept.size, m * N, list(range(kept.size)), kept.tolist()), 1.0)
     n_eq = sym.shape[0] + 18 * N
     x = ca.MX.sym("x", n_coef + 18 * N)
     p = ca.MX.sym("p", 0)
     c, zs = x[:n_coef], x[n_coef:]
     Z = ca.reshape(zs, 18, N)
     outs, Js = jac_block(Z, ca.DM(band))
-    J_out = P @ ca.diagcat(*(Js[:, 18 * k:18 * (k + 1)] for k in range(N)))
-    J = ca.vertcat(ca.horzcat(sym, ca.DM(sym.shape[0], 18 * N)),
-                   ca.horzcat(-A, ca.DM.eye(18 * N)),
-                   ca.horzcat(ca.DM(kept.size, n_coef), J_out))
+    J_out = P @ ca.diagcat(*(Js[:, 18 * k : 18 * (k + 1)] for k in range(N)))
+    J = ca.vertcat(
+        ca.horzcat(sym, ca.DM(sym.shape[0], 18 * N)),
+        ca.horzcat(-A, ca.DM.eye(18 * N)),
+        ca.horzcat(ca.DM(kept.size, n_coef), J_out),
+    )
     g = ca.vertcat(sym @ c - _symmetry_offset(n_coef // 6), zs - A @ c, P @ ca.vec(outs))
     jac_g = ca.Function("jac_g", [x, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", n_eq + kept.size)
     Lam = ca.reshape(P.T @ lam_g[n_eq:], m, N)
     Hs = hess_block(Z, ca.DM(band), Lam, lam_f)
-    Hess = ca.diagcat(ca.DM(n_coef, n_coef), *(Hs[:, 18 * k:18 * (k + 1)] for k in range(N)))
-    hess = ca.Function("hess_lag", [x, p, lam_f, lam_g], [Hess],
-                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    Hess = ca.diagcat(ca.DM(n_coef, n_coef), *(Hs[:, 18 * k : 18 * (k + 1)] for k in range(N)))
+    hess = ca.Function(
+        "hess_lag", [x, p, lam_f, lam_g], [Hess], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]
+    )
     return jac_g, hess
 
 
-def design_gait(design: GaitDesign, progress: Callable[[str], None] | None = None,
-                solver_options: dict | None = None) -> GaitSolution:
+def design_gait(
+    design: GaitDesign,
+    progress: Callable[[str], None] | None = None,
+    solver_options: dict | None = None,
+) -> GaitSolution:
     """Solve the gait NLP of the module docstring with IPOPT (exact Hessian).
 
     The problem is lifted: besides the Fourier coefficients c, the samples z_k = (q, qd, qdd)
@@ -367,12 +432,11 @@ def design_gait(design: GaitDesign, progress: Callable[[str], None] | None = Non
     n_coef = 6 * ncoef
     t = sample_times(design)
     N = t.size
-    F = np.stack(_fourier_rows(t, H, w), axis=1)          # (N, 3, ncoef)
-    x = ca.MX.sym("x", n_coef + 18 * N)                     # vec(C) column-major, vec(Z)
+    F = np.stack(_fourier_rows(t, H, w), axis=1)  # (N, 3, ncoef)
+    x = ca.MX.sym("x", n_coef + 18 * N)  # vec(C) column-major, vec(Z)
     Z = ca.reshape(x[n_coef:], 18, N)
     band = zmp_band(design, t)
-    _, cost = sample_function(design).map(N, "serial")(Z[:6, :], Z[6:12, :], Z[12:, :],
-                                                        ca.DM(band))
+    _, cost = sample_function(design).map(N, "serial")(Z[:6, :], Z[6:12, :], Z[12:, :], ca.DM(band))
     lo, hi = sample_bounds(design, t)
     lo, hi = lo.T.ravel(order="F"), hi.T.ravel(order="F")
     keep = np.isfinite(lo) | np.isfinite(hi)
@@ -385,12 +449,20 @@ def design_gait(design: GaitDesign, progress: Callable[[str], None] | None = Non
     lbg = np.concatenate([np.zeros(n_eq), lo[keep]])
     ubg = np.concatenate([np.zeros(n_eq), hi[keep]])
     nlp = {"x": x, "f": ca.sum2(cost) / N, "g": g}
-    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-            "ipopt.max_iter": 3000, "ipopt.tol": 1e-8, "ipopt.acceptable_tol": 1e-6,
-            "ipopt.mu_strategy": "adaptive", "jac_g": jac_g, "hess_lag": hess}
+    opts = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.max_iter": 3000,
+        "ipopt.tol": 1e-8,
+        "ipopt.acceptable_tol": 1e-6,
+        "ipopt.mu_strategy": "adaptive",
+        "jac_g": jac_g,
+        "hess_lag": hess,
+    }
     opts.update(solver_options or {})
     opts, callback = with_progress(opts, nlp, progress, "gait_progress")
-    solver = ca.nlpsol("gait", "ipopt", nlp, opts)
+    solver = ca.nlpsol("gait", "ipopt", nlp, opts)  # type: ignore[arg-type]
     C0 = seed_coefficients(design)
     c0 = C0.ravel(order="F")
     res = solver(x0=np.concatenate([c0, np.asarray(A @ c0).ravel()]), lbg=lbg, ubg=ubg)
@@ -400,8 +472,13 @@ def design_gait(design: GaitDesign, progress: Callable[[str], None] | None = Non
     Copt = np.asarray(res["x"][:n_coef]).reshape(6, ncoef, order="F")
     meta = {"solver_status": st["return_status"], "iterations": st["iter_count"]}
     seed = coefficients_to_motion(C0, design, {})
-    return GaitSolution(coefficients_to_motion(Copt, design, meta), seed, st["return_status"],
-                        st["iter_count"], bool(st["success"]))
+    return GaitSolution(
+        coefficients_to_motion(Copt, design, meta),
+        seed,
+        st["return_status"],
+        st["iter_count"],
+        bool(st["success"]),
+    )
 
 
 # -- verification on a dense grid ----------------------------------------------------------------
@@ -431,9 +508,11 @@ def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -
     q, qd, qdd = motion.evaluate(t)
     second = t >= T
     out = {"t": t, "q": q, "qd": qd, "qdd": qdd, "second_step": second}
-    frames = {}
-    zmp = {key: np.empty(samples) for key in ("point_mass", "full", "point_mass_other",
-                                                "full_other", "centroidal")}
+    frames: dict[str, np.ndarray] = {}
+    zmp = {
+        key: np.empty(samples)
+        for key in ("point_mass", "full", "point_mass_other", "full_other", "centroidal")
+    }
     foot = np.empty((samples, 3, 3))
     for stance, mask, x0, other_x0 in ((1, ~second, 0.0, -L), (2, second, L, 0.0)):
         other = 3 - stance
@@ -443,10 +522,9 @@ def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -
         args = (q[mask], qd[mask], qdd[mask])
         zmp["point_mass"][mask], zmp["full"][mask] = bm.zmps(*args, stance, x0)
         zmp["centroidal"][mask] = bm.zmp_centroidal(*args, stance, x0)
-        zmp["point_mass_other"][mask], zmp["full_other"][mask] = bm.zmps(*args, other,
-                                                                         other_x0)
+        zmp["point_mass_other"][mask], zmp["full_other"][mask] = bm.zmps(*args, other, other_x0)
         pose = bm.foot_motion(*args, stance, x0)
-        pose[:, 0, 0] -= other_x0            # deviation from where the other foot belongs
+        pose[:, 0, 0] -= other_x0  # deviation from where the other foot belongs
         foot[mask] = pose
     out["frames"], out["zmp"], out["foot_motion"] = frames, zmp, foot
     out["polygon"] = support_polygon(t, design)
@@ -485,8 +563,7 @@ def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict
     # landing, seen from foot 1 (the frame before the switch of reference foot)
     landing = second & (local <= d * T)
     seen = biped_model().frames(k["q"][landing], 1, 0.0)
-    landing_error = np.max(np.abs(np.c_[seen["heel2"] - [L - g.heel, 0.0],
-                                        seen["toe2"][:, 1]]))
+    landing_error = np.max(np.abs(np.c_[seen["heel2"] - [L - g.heel, 0.0], seen["toe2"][:, 1]]))
     rear, front = k["polygon"]
     z = k["zmp"]
 
@@ -516,23 +593,27 @@ def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict
         "zmp_min_margin_time_s": float(t[imin]),
         "zmp_full_min_margin_m": float(margin(z["full"]).min()),
         "zmp_double_support_other_frame_min_margin_m": float(
-            margin(z["point_mass_other"])[ds].min()),
+            margin(z["point_mass_other"])[ds].min()
+        ),
         "zmp_full_double_support_other_frame_min_margin_m": float(
-            margin(z["full_other"])[ds].min()),
-        "zmp_double_support_frame_difference_max_m": float(max(
-            np.abs(z["point_mass"] - z["point_mass_other"])[ds].max(),
-            np.abs(z["full"] - z["full_other"])[ds].max())),
-        "zmp_point_mass_vs_centroidal_max_m": float(np.abs(z["point_mass"]
-                                                           - z["centroidal"]).max()),
-        "zmp_full_vs_pinocchio_centroidal_max_m": float(np.abs(z["full"]
-                                                               - z["centroidal"]).max()),
+            margin(z["full_other"])[ds].min()
+        ),
+        "zmp_double_support_frame_difference_max_m": float(
+            max(
+                np.abs(z["point_mass"] - z["point_mass_other"])[ds].max(),
+                np.abs(z["full"] - z["full_other"])[ds].max(),
+            )
+        ),
+        "zmp_point_mass_vs_centroidal_max_m": float(
+            np.abs(z["point_mass"] - z["centroidal"]).max()
+        ),
+        "zmp_full_vs_pinocchio_centroidal_max_m": float(np.abs(z["full"] - z["centroidal"]).max()),
         "double_support_foot_offset_max_m": float(np.abs(fm[:, :2, 0]).max()),
         "double_support_foot_angle_max_deg": float(np.degrees(np.abs(fm[:, 2, 0]).max())),
         "double_support_foot_speed_max_m_s": float(np.abs(fm[:, :2, 1]).max()),
         "double_support_foot_angular_speed_max_rad_s": float(np.abs(fm[:, 2, 1]).max()),
         "double_support_foot_acceleration_max_m_s2": float(np.abs(fm[:, :2, 2]).max()),
-        "double_support_foot_angular_acceleration_max_rad_s2": float(
-            np.abs(fm[:, 2, 2]).max()),
+        "double_support_foot_angular_acceleration_max_rad_s2": float(np.abs(fm[:, 2, 2]).max()),
         "bound_min_margin_deg": float(bound_margin),
         "max_speed_deg_s": float(np.degrees(np.abs(qd).max())),
         "knee_flexion_min_deg": float(min(flex1.min(), flex2.min())),
@@ -563,12 +644,16 @@ ACCEPTANCE = {
 def acceptance_failures(report: dict[str, float]) -> list[str]:
     """The acceptance criteria of a gait that its verification report does not meet."""
     ops = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal, ">": np.greater}
-    return [f"{key} = {report[key]:.4g} (needs {op} {limit:g})"
-            for key, (op, limit) in ACCEPTANCE.items() if not ops[op](report[key], limit)]
+    return [
+        f"{key} = {report[key]:.4g} (needs {op} {limit:g})"
+        for key, (op, limit) in ACCEPTANCE.items()
+        if not ops[op](report[key], limit)
+    ]
 
 
-def standing_posture(reference: np.ndarray, com_x: float | None = None,
-                     solver_options: dict | None = None) -> tuple[np.ndarray, dict]:
+def standing_posture(
+    reference: np.ndarray, com_x: float | None = None, solver_options: dict | None = None
+) -> tuple[np.ndarray, dict]:
     """Both feet flat side by side, the centre of mass over the middle of the feet, knees bent
     (flexion in the design range), as close as possible to ``reference`` (IPOPT)."""
     bm = biped_model()
@@ -576,17 +661,32 @@ def standing_posture(reference: np.ndarray, com_x: float | None = None,
     target = (g.toe - g.heel) / 2 if com_x is None else com_x
     q = ca.SX.sym("q", 6)
     zero = ca.SX.zeros(6)
-    cons = ca.vertcat(q[2] - np.pi, q[3] - (2 * np.pi - q[1]), q[4] - q[0],
-                      bm.zmp_expression(q, zero, zero, 1, 0.0) - target)
+    cons = ca.vertcat(
+        q[2] - np.pi,
+        q[3] - (2 * np.pi - q[1]),
+        q[4] - q[0],
+        bm.zmp_expression(q, zero, zero, 1, 0.0) - target,
+    )
     lo = LOWER + 3 * DEG
     hi = UPPER - 3 * DEG
     lo[1], hi[1] = np.pi - KNEE_FLEXION_NLP[1], np.pi - KNEE_FLEXION_NLP[0]
     lo[3], hi[3] = np.pi + KNEE_FLEXION_NLP[0], np.pi + KNEE_FLEXION_NLP[1]
-    solver = ca.nlpsol("stand", "ipopt", {"x": q, "f": ca.sumsqr(q - reference), "g": cons},
-                       {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                        "ipopt.tol": 1e-12, **(solver_options or {})})
+    solver = ca.nlpsol(
+        "stand",
+        "ipopt",
+        {"x": q, "f": ca.sumsqr(q - reference), "g": cons},
+        {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-12,
+            **(solver_options or {}),
+        },
+    )
     res = solver(x0=np.clip(reference, lo, hi), lbx=lo, ubx=hi, lbg=0, ubg=0)
     st = solver.stats()
-    return np.asarray(res["x"]).ravel(), {"solver_status": st["return_status"],
-                                          "iterations": st["iter_count"],
-                                          "success": bool(st["success"])}
+    return np.asarray(res["x"]).ravel(), {
+        "solver_status": st["return_status"],
+        "iterations": st["iter_count"],
+        "success": bool(st["success"]),
+    }

@@ -12,9 +12,11 @@ from cpgtool.core.errors import CpgtoolError
 #: Documented ranges of the two recipe keys.
 ITERATION_RANGE = (1, 100_000)
 SECONDS_RANGE = (1.0, 86_400.0)
-_OUT_OF_BUDGET = {"Maximum_Iterations_Exceeded": ("iterations", "max_solver_iterations"),
-                  "Maximum_WallTime_Exceeded": ("seconds", "max_solver_seconds"),
-                  "Maximum_CpuTime_Exceeded": ("seconds", "max_solver_seconds")}
+_OUT_OF_BUDGET = {
+    "Maximum_Iterations_Exceeded": ("iterations", "max_solver_iterations"),
+    "Maximum_WallTime_Exceeded": ("seconds", "max_solver_seconds"),
+    "Maximum_CpuTime_Exceeded": ("seconds", "max_solver_seconds"),
+}
 
 
 @dataclass(frozen=True)
@@ -25,10 +27,17 @@ class SolverBudget:
     @classmethod
     def from_fields(cls, lib, iterations: int, seconds: float) -> SolverBudget:
         """The ``[library]`` table's limits, else the given defaults."""
-        return cls(lib.integer("max_solver_iterations", iterations, minimum=ITERATION_RANGE[0],
-                               maximum=ITERATION_RANGE[1]),
-                   lib.number("max_solver_seconds", seconds, minimum=SECONDS_RANGE[0],
-                              maximum=SECONDS_RANGE[1]))
+        return cls(
+            lib.integer(
+                "max_solver_iterations",
+                iterations,
+                minimum=ITERATION_RANGE[0],
+                maximum=ITERATION_RANGE[1],
+            ),
+            lib.number(
+                "max_solver_seconds", seconds, minimum=SECONDS_RANGE[0], maximum=SECONDS_RANGE[1]
+            ),
+        )
 
     def ipopt_options(self) -> dict:
         return {"ipopt.max_iter": self.iterations, "ipopt.max_wall_time": self.seconds}
@@ -38,5 +47,8 @@ class SolverBudget:
         if status in _OUT_OF_BUDGET:
             unit, key = _OUT_OF_BUDGET[status]
             limit = self.iterations if unit == "iterations" else f"{self.seconds:g}"
-            raise CpgtoolError(f"{what}: IPOPT ran out of its budget of {limit} {unit} "
-                               f"(raise library.{key})", file=file, field=f"library.{key}")
+            raise CpgtoolError(
+                f"{what}: IPOPT ran out of its budget of {limit} {unit} (raise library.{key})",
+                file=file,
+                field=f"library.{key}",
+            )

@@ -13,8 +13,15 @@ class IpoptProgress(ca.Callback):
     ``progress`` (a callback that may raise KeyboardInterrupt: the solve then stops at once
     and :meth:`reraise` raises it again once the solver has returned)."""
 
-    def __init__(self, name: str, nx: int, ng: int, np_: int,
-                 progress: Callable[[str], None], every: int = 25):
+    def __init__(
+        self,
+        name: str,
+        nx: int,
+        ng: int,
+        np_: int,
+        progress: Callable[[str], None],
+        every: int = 25,
+    ):
         ca.Callback.__init__(self)
         self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
         self._progress, self._every = progress, every
@@ -42,11 +49,12 @@ class IpoptProgress(ca.Callback):
         self.iterations += 1
         if self.iterations % self._every == 0:
             try:
-                self._progress(f"    IPOPT iteration {self.iterations}: objective "
-                               f"{float(arg[1]):.6g}")
+                self._progress(
+                    f"    IPOPT iteration {self.iterations}: objective {float(arg[1]):.6g}"
+                )
             except KeyboardInterrupt:
                 self.interrupted = True
-                return [1]                    # non-zero: IPOPT stops (User_Requested_Stop)
+                return [1]  # non-zero: IPOPT stops (User_Requested_Stop)
         return [0]
 
     def reraise(self) -> None:
@@ -54,8 +62,9 @@ class IpoptProgress(ca.Callback):
             raise KeyboardInterrupt
 
 
-def with_progress(opts: dict, nlp: dict, progress: Callable[[str], None] | None,
-                  name: str) -> tuple[dict, IpoptProgress | None]:
+def with_progress(
+    opts: dict, nlp: dict, progress: Callable[[str], None] | None, name: str
+) -> tuple[dict, IpoptProgress | None]:
     """``opts`` plus an iteration callback reporting to ``progress`` (None: unchanged)."""
     if progress is None:
         return opts, None

@@ -48,10 +48,17 @@ from cpgtool.core.names import check_name, check_names
 FORMAT = "cpgtool.motion_library"
 FORMAT_VERSION = 1
 PREVIEW_SAMPLES = 200
-UNITS = {"position": "rad", "velocity": "rad/s", "acceleration": "rad/s^2", "time": "s",
-         "phase": "s"}
-SERIES = ("f(phi) = a0 + sum_{k=1..H} a_k cos(2 pi k phi / T) + b_k sin(2 pi k phi / T), "
-          "phi in s; played with period T (nominal T_n unless a schedule says otherwise)")
+UNITS = {
+    "position": "rad",
+    "velocity": "rad/s",
+    "acceleration": "rad/s^2",
+    "time": "s",
+    "phase": "s",
+}
+SERIES = (
+    "f(phi) = a0 + sum_{k=1..H} a_k cos(2 pi k phi / T) + b_k sin(2 pi k phi / T), "
+    "phi in s; played with period T (nominal T_n unless a schedule says otherwise)"
+)
 
 
 def software_versions() -> dict[str, str]:
@@ -60,9 +67,15 @@ def software_versions() -> dict[str, str]:
     import pinocchio
 
     from cpgtool.core.version import __version__
-    return {"cpgtool": __version__, "casadi": casadi.__version__,
-            "pinocchio": pinocchio.__version__, "numpy": np.__version__,
-            "h5py": h5py.__version__, "python": platform.python_version()}
+
+    return {
+        "cpgtool": __version__,
+        "casadi": getattr(casadi, "__version__", "?"),
+        "pinocchio": pinocchio.__version__,
+        "numpy": np.__version__,
+        "h5py": h5py.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def canonical_json(value: Any) -> str:
@@ -87,9 +100,17 @@ LIBRARY_KINDS = ("arm", "biped", "joints")
 class MotionLibrary:
     """A set of motions for one robot's joints, with their bounds and speed limits."""
 
-    def __init__(self, name: str, robot: str, limits: JointLimits,
-                 motions: Mapping[str, Motion] | list[Motion], *, description: str = "",
-                 recipe: str = "", metadata: Mapping[str, Any] | None = None):
+    def __init__(
+        self,
+        name: str,
+        robot: str,
+        limits: JointLimits,
+        motions: Mapping[str, Motion] | list[Motion],
+        *,
+        description: str = "",
+        recipe: str = "",
+        metadata: Mapping[str, Any] | None = None,
+    ):
         check_name(name, group=True, field="name")
         self.name, self.robot, self.limits = name, robot, limits
         items = list(motions.values()) if isinstance(motions, Mapping) else list(motions)
@@ -97,13 +118,15 @@ class MotionLibrary:
         self._motions: dict[str, Motion] = {}
         for m in items:
             if m.n_joints != limits.n:
-                raise CpgtoolError(f"motion has {m.n_joints} joints, the library {limits.n}",
-                                   field=f"motions/{m.name}")
+                raise CpgtoolError(
+                    f"motion has {m.n_joints} joints, the library {limits.n}",
+                    field=f"motions/{m.name}",
+                )
             self._motions[m.name] = m
         self.description, self.recipe = description, recipe
         self.metadata = dict(metadata or {})
         #: arm, biped or joints (:data:`BUILDER_KINDS`): the one key of every dispatch
-        self.kind: str = BUILDER_KINDS.get(self.metadata.get("builder"), "joints")
+        self.kind: str = BUILDER_KINDS.get(str(self.metadata.get("builder")), "joints")
         #: per motion, the largest difference (rad, rad/s, rad/s^2) between the preview samples
         #: stored in the file and the coefficients evaluated again (filled by :meth:`load`)
         self.preview_error: dict[str, float] = {}
@@ -115,8 +138,9 @@ class MotionLibrary:
         from cpgtool.robots.shipped import load_model
 
         joints = self.metadata.get("urdf_joints")
-        return load_model(self.robot, joints=joints,
-                          held=self.metadata.get("held_joints") if joints else None)
+        return load_model(
+            self.robot, joints=joints, held=self.metadata.get("held_joints") if joints else None
+        )
 
     @property
     def names(self) -> list[str]:
@@ -127,8 +151,9 @@ class MotionLibrary:
             return self._motions[name]
         except KeyError:
             known = ", ".join(self._motions)
-            raise CpgtoolError(f"unknown motion {name!r} (library has: {known})",
-                               field="motion") from None
+            raise CpgtoolError(
+                f"unknown motion {name!r} (library has: {known})", field="motion"
+            ) from None
 
     def __contains__(self, name: str) -> bool:
         return name in self._motions
@@ -188,11 +213,16 @@ class MotionLibrary:
         root["recipe"] = self.recipe
         root["recipe_sha256"] = hashlib.sha256(self.recipe.encode()).hexdigest()
         root["software"] = canonical_json(self.metadata.get("software", software_versions()))
-        root["metadata"] = canonical_json({k: v for k, v in self.metadata.items()
-                                           if k != "software"})
+        root["metadata"] = canonical_json(
+            {k: v for k, v in self.metadata.items() if k != "software"}
+        )
         joints = h5.create_group("joints", track_order=True)
-        names = joints.create_dataset("names", data=np.array(self.joint_names, dtype=object),
-                                      dtype=_str_dtype(), track_times=False)
+        names = joints.create_dataset(
+            "names",
+            data=np.array(self.joint_names, dtype=object),
+            dtype=_str_dtype(),
+            track_times=False,
+        )
         names.attrs["sha256"] = strings_digest(self.joint_names)
         dset(joints, "lower", self.lower, units="rad")
         dset(joints, "upper", self.upper, units="rad")
@@ -205,8 +235,9 @@ class MotionLibrary:
             g.attrs["n_harmonics"] = m.n_harmonics
             g.attrs["index"] = index
             g.attrs["description"] = str(m.metadata.get("description", ""))
-            g.attrs["provenance"] = canonical_json({k: v for k, v in m.metadata.items()
-                                                    if k != "description"})
+            g.attrs["provenance"] = canonical_json(
+                {k: v for k, v in m.metadata.items() if k != "description"}
+            )
             dset(g, "a0", m.a0, units="rad")
             dset(g, "a", m.a, units="rad")
             dset(g, "b", m.b, units="rad")
@@ -236,7 +267,7 @@ class MotionLibrary:
         path = Path(path)
         check_input_file(path, "hdf5")
         sealed = verify(path)
-        if not sealed:        # nothing vouched for these bytes before HDF5 parses them
+        if not sealed:  # nothing vouched for these bytes before HDF5 parses them
             parsed_in_a_child(path, lambda: cls._check_unsealed(path, check_previews))
         try:
             h5 = h5py.File(path, "r")
@@ -248,10 +279,19 @@ class MotionLibrary:
                 return cls._read(h5, check_previews)
         except CpgtoolError as err:
             raise err.located(file=str(path)) from None
-        except (KeyError, ValueError, TypeError, AttributeError, OSError, RuntimeError,
-                json.JSONDecodeError, RecursionError) as err:
-            raise CpgtoolError(f"damaged or malformed library ({' '.join(str(err).split())})",
-                               file=str(path)) from None
+        except (
+            KeyError,
+            ValueError,
+            TypeError,
+            AttributeError,
+            OSError,
+            RuntimeError,
+            json.JSONDecodeError,
+            RecursionError,
+        ) as err:
+            raise CpgtoolError(
+                f"damaged or malformed library ({' '.join(str(err).split())})", file=str(path)
+            ) from None
 
     @classmethod
     def _check_unsealed(cls, path: Path, check_previews: bool) -> None:
@@ -272,33 +312,43 @@ class MotionLibrary:
         def array(group, key, where, ndim):
             v = read_dataset(group, key, where)
             if v.ndim != ndim:
-                raise CpgtoolError(f"expected {ndim} dimension(s), got {v.ndim}",
-                                   field=f"{where}/{key}")
+                raise CpgtoolError(
+                    f"expected {ndim} dimension(s), got {v.ndim}", field=f"{where}/{key}"
+                )
             if not np.all(np.isfinite(v)):
                 raise CpgtoolError("contains NaN or inf", field=f"{where}/{key}")
             return v
 
         if attr(h5, "format", "/") != FORMAT:
-            raise CpgtoolError(f"not a cpgtool motion library (format {h5.attrs['format']!r})",
-                               field="/@format")
+            raise CpgtoolError(
+                f"not a cpgtool motion library (format {h5.attrs['format']!r})", field="/@format"
+            )
         version = int(attr(h5, "format_version", "/"))
         if version != FORMAT_VERSION:
-            raise CpgtoolError(f"format version {version} is not supported (this cpgtool "
-                               f"reads {FORMAT_VERSION})", field="/@format_version")
+            raise CpgtoolError(
+                f"format version {version} is not supported (this cpgtool reads {FORMAT_VERSION})",
+                field="/@format_version",
+            )
         if "joints" not in h5:
             raise CpgtoolError("missing group", field="/joints")
         j = h5["joints"]
         if "names" not in j:
             raise CpgtoolError("missing dataset", field="/joints/names")
         names = [n.decode() if isinstance(n, bytes) else str(n) for n in j["names"][()]]
-        if "sha256" in j["names"].attrs and str(_text(j["names"].attrs["sha256"])) != \
-                strings_digest(names):
-            raise CpgtoolError("does not match its stored SHA-256: the file is damaged",
-                               field="/joints/names")
-        if attr(h5, "recipe_sha256", "/") != hashlib.sha256(
-                str(attr(h5, "recipe", "/")).encode()).hexdigest():
-            raise CpgtoolError("does not match the recipe stored with it: the file is damaged",
-                               field="/@recipe_sha256")
+        if "sha256" in j["names"].attrs and str(
+            _text(j["names"].attrs["sha256"])
+        ) != strings_digest(names):
+            raise CpgtoolError(
+                "does not match its stored SHA-256: the file is damaged", field="/joints/names"
+            )
+        if (
+            attr(h5, "recipe_sha256", "/")
+            != hashlib.sha256(str(attr(h5, "recipe", "/")).encode()).hexdigest()
+        ):
+            raise CpgtoolError(
+                "does not match the recipe stored with it: the file is damaged",
+                field="/@recipe_sha256",
+            )
         lower, upper = array(j, "lower", "/joints", 1), array(j, "upper", "/joints", 1)
         velocity = array(j, "velocity_limit", "/joints", 1)
         try:
@@ -321,8 +371,9 @@ class MotionLibrary:
             a0 = array(g, "a0", where, 1)
             a, b = array(g, "a", where, 2), array(g, "b", where, 2)
             if a0.size != limits.n or a.shape[0] != limits.n or a.shape != b.shape:
-                raise CpgtoolError(f"coefficients do not match the {limits.n} joints",
-                                   field=f"{where}/a")
+                raise CpgtoolError(
+                    f"coefficients do not match the {limits.n} joints", field=f"{where}/a"
+                )
             try:
                 if kind == FOURIER:
                     m = Motion.fourier(name, period, a0, a, b, meta)
@@ -337,9 +388,15 @@ class MotionLibrary:
                 preview_error[name] = _preview_error(m, g["preview"], f"{where}/preview")
         meta = json.loads(attr(h5, "metadata", "/") or "{}")
         meta["software"] = json.loads(attr(h5, "software", "/") or "{}")
-        lib = cls(str(attr(h5, "name", "/")), str(attr(h5, "robot", "/")), limits, motions,
-                  description=str(attr(h5, "description", "/")),
-                  recipe=str(attr(h5, "recipe", "/")), metadata=meta)
+        lib = cls(
+            str(attr(h5, "name", "/")),
+            str(attr(h5, "robot", "/")),
+            limits,
+            motions,
+            description=str(attr(h5, "description", "/")),
+            recipe=str(attr(h5, "recipe", "/")),
+            metadata=meta,
+        )
         lib.preview_error = preview_error
         return lib
 
@@ -348,13 +405,29 @@ class MotionLibrary:
 #: attributes and members; ``*`` is any motion name. Anything else is refused.
 _DATA_ATTRS = {"units", "sha256"}
 LIBRARY_SCHEMA = {
-    "/": ({"format", "format_version", "name", "robot", "description", "units", "series",
-           "recipe", "recipe_sha256", "software", "metadata"}, {"joints", "motions"}),
+    "/": (
+        {
+            "format",
+            "format_version",
+            "name",
+            "robot",
+            "description",
+            "units",
+            "series",
+            "recipe",
+            "recipe_sha256",
+            "software",
+            "metadata",
+        },
+        {"joints", "motions"},
+    ),
     "/joints": (set(), {"names", "lower", "upper", "velocity_limit"}),
     "/joints/*": (_DATA_ATTRS, None),
     "/motions": (set(), {"*"}),
-    "/motions/*": ({"kind", "nominal_period", "n_harmonics", "index", "description",
-                    "provenance"}, {"a0", "a", "b", "preview", "condition16"}),
+    "/motions/*": (
+        {"kind", "nominal_period", "n_harmonics", "index", "description", "provenance"},
+        {"a0", "a", "b", "preview", "condition16"},
+    ),
     "/motions/*/preview": (set(), {"phase", "q", "dq", "ddq"}),
     "/motions/*/condition16": ({"holds", "period", "definition"}, {"margin", "phase"}),
     "/motions/*/*": (_DATA_ATTRS, None),
@@ -384,13 +457,13 @@ def read_dataset(group, key: str, where: str) -> np.ndarray:
         v = np.asarray(obj[()], dtype=float)
         stored = obj.attrs.get("sha256")
     except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
-        raise CpgtoolError(f"cannot be read ({' '.join(str(err).split())})",
-                           field=field) from None
+        raise CpgtoolError(f"cannot be read ({' '.join(str(err).split())})", field=field) from None
     if stored is not None:
         stored = stored.decode() if isinstance(stored, bytes) else str(stored)
         if stored != dataset_digest(v):
-            raise CpgtoolError("does not match its stored SHA-256: the file is damaged",
-                               field=field)
+            raise CpgtoolError(
+                "does not match its stored SHA-256: the file is damaged", field=field
+            )
     return v
 
 
@@ -402,12 +475,14 @@ def _preview_error(motion: Motion, group, where: str) -> float:
     for key, value in (("q", f), ("dq", df), ("ddq", ddf)):
         stored = read_dataset(group, key, where)
         if stored.shape != value.shape:
-            raise CpgtoolError(f"shape {stored.shape}, expected {value.shape}",
-                               field=f"{where}/{key}")
+            raise CpgtoolError(
+                f"shape {stored.shape}, expected {value.shape}", field=f"{where}/{key}"
+            )
         worst = max(worst, float(np.abs(stored - value).max(initial=0.0)))
     return worst
 
 
 def _str_dtype():
     import h5py
+
     return h5py.string_dtype(encoding="utf-8")

@@ -10,6 +10,7 @@ keys and impossible values naming the field.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,15 +58,16 @@ class TaskPath:
 class PlanarCurve(TaskPath):
     """center + x(th) u + y(th) v in the plane through ``center`` with axes u, v."""
 
-    u: np.ndarray = None
-    v: np.ndarray = None
-    x_of: object = None
-    y_of: object = None
+    u: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    v: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    x_of: Callable[[np.ndarray], np.ndarray] = np.cos
+    y_of: Callable[[np.ndarray], np.ndarray] = np.sin
 
     def points(self, phi) -> np.ndarray:
         th = self.angle(phi)
-        return (self.center[None, :] + self.x_of(th)[:, None] * self.u
-                + self.y_of(th)[:, None] * self.v)
+        return (
+            self.center[None, :] + self.x_of(th)[:, None] * self.u + self.y_of(th)[:, None] * self.v
+        )
 
 
 @dataclass(frozen=True)
@@ -81,8 +83,14 @@ def _circle(f: Fields, base: dict) -> TaskPath:
     f.reject_unknown(COMMON_KEYS | {"center", "normal", "start", "radius"})
     r = f.number("radius", positive=True)
     u, v = _plane(f.vector("normal", 3), f.vector("start", 3), f, "start")
-    return PlanarCurve(**base, center=f.vector("center", 3), u=u, v=v,
-                       x_of=lambda th: r * np.cos(th), y_of=lambda th: r * np.sin(th))
+    return PlanarCurve(
+        **base,
+        center=f.vector("center", 3),
+        u=u,
+        v=v,
+        x_of=lambda th: r * np.cos(th),
+        y_of=lambda th: r * np.sin(th),
+    )
 
 
 def _ellipse(f: Fields, base: dict) -> TaskPath:
@@ -91,8 +99,14 @@ def _ellipse(f: Fields, base: dict) -> TaskPath:
     if not (a > 0 and b > 0):
         raise f.error("both radii must be positive", "radii")
     u, v = _plane(f.vector("normal", 3), f.vector("start", 3), f, "start")
-    return PlanarCurve(**base, center=f.vector("center", 3), u=u, v=v,
-                       x_of=lambda th: a * np.cos(th), y_of=lambda th: b * np.sin(th))
+    return PlanarCurve(
+        **base,
+        center=f.vector("center", 3),
+        u=u,
+        v=v,
+        x_of=lambda th: a * np.cos(th),
+        y_of=lambda th: b * np.sin(th),
+    )
 
 
 def _figure_eight(f: Fields, base: dict) -> TaskPath:
@@ -101,9 +115,14 @@ def _figure_eight(f: Fields, base: dict) -> TaskPath:
     if not (length > 0 and width > 0):
         raise f.error("length and width must be positive", "size")
     u, v = _plane(f.vector("normal", 3), f.vector("start", 3), f, "start")
-    return PlanarCurve(**base, center=f.vector("center", 3), u=u, v=v,
-                       x_of=lambda th: length / 2 * np.sin(th),
-                       y_of=lambda th: width / 2 * np.sin(2 * th))
+    return PlanarCurve(
+        **base,
+        center=f.vector("center", 3),
+        u=u,
+        v=v,
+        x_of=lambda th: length / 2 * np.sin(th),
+        y_of=lambda th: width / 2 * np.sin(2 * th),
+    )
 
 
 def _line(f: Fields, base: dict) -> TaskPath:
@@ -113,16 +132,29 @@ def _line(f: Fields, base: dict) -> TaskPath:
         raise f.error("must not be zero", "direction")
     length = f.number("length", positive=True)
     d = d / np.linalg.norm(d)
-    return PlanarCurve(**base, center=f.vector("center", 3), u=d, v=np.zeros(3),
-                       x_of=lambda th: length / 2 * np.cos(th), y_of=lambda th: 0 * th)
+    return PlanarCurve(
+        **base,
+        center=f.vector("center", 3),
+        u=d,
+        v=np.zeros(3),
+        x_of=lambda th: length / 2 * np.cos(th),
+        y_of=lambda th: 0 * th,
+    )
 
 
 def _waypoints(f: Fields, base: dict) -> TaskPath:
     f.reject_unknown(COMMON_KEYS | {"points"})
     raw = f.raw("points")
-    if not isinstance(raw, list) or len(raw) < 3 or not all(
-            isinstance(p, list) and len(p) == 3 and all(
-                isinstance(x, int | float) and not isinstance(x, bool) for x in p) for p in raw):
+    if (
+        not isinstance(raw, list)
+        or len(raw) < 3
+        or not all(
+            isinstance(p, list)
+            and len(p) == 3
+            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in p)
+            for p in raw
+        )
+    ):
         raise f.error("expected three or more points [x, y, z]", "points")
     P = np.asarray(raw, dtype=float)
     if not np.all(np.isfinite(P)):
@@ -135,14 +167,22 @@ def _waypoints(f: Fields, base: dict) -> TaskPath:
     return SplineLoop(**base, center=P.mean(axis=0), spline=spline)
 
 
-PATHS = {"circle": _circle, "ellipse": _ellipse, "figure_eight": _figure_eight,
-         "line": _line, "waypoints": _waypoints}
+PATHS = {
+    "circle": _circle,
+    "ellipse": _ellipse,
+    "figure_eight": _figure_eight,
+    "line": _line,
+    "waypoints": _waypoints,
+}
 
 
 def path_from_entry(f: Fields) -> TaskPath:
     """The path a recipe's ``[[motion]]`` entry describes (its ``type`` one of PATHS)."""
     kind = f.string("type")
-    base = {"name": f.name("name"), "kind": kind,
-            "nominal_period": f.number("nominal_period", positive=True, maximum=1e5),
-            "spec": {k: v for k, v in f.table.items() if k not in ("name", "description")}}
+    base = {
+        "name": f.name("name"),
+        "kind": kind,
+        "nominal_period": f.number("nominal_period", positive=True, maximum=1e5),
+        "spec": {k: v for k, v in f.table.items() if k not in ("name", "description")},
+    }
     return PATHS[kind](f, base)

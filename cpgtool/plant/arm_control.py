@@ -11,8 +11,9 @@ from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
 
 
-def inverse_dynamics(model: pin.Model, q: np.ndarray, qd: np.ndarray,
-                     qdd: np.ndarray) -> np.ndarray:
+def inverse_dynamics(
+    model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+) -> np.ndarray:
     """RNEA along samples (N, nv): the joint torques that produce qdd at (q, qd)."""
     data = model.createData()
     out = np.empty_like(q)

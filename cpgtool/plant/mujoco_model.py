@@ -35,11 +35,11 @@ from cpgtool.robots.shipped import urdf_model
 class ContactSettings:
     """Floor and foot contact (SI units; see ``docs/closed_loop.md``)."""
 
-    friction: float = 1.0            # Coulomb coefficient, foot on floor
-    time_constant: float = 0.004     # s, MuJoCo solref: stiff contact (>= 2 timesteps)
+    friction: float = 1.0  # Coulomb coefficient, foot on floor
+    time_constant: float = 0.004  # s, MuJoCo solref: stiff contact (>= 2 timesteps)
     damping_ratio: float = 1.0
-    foot_thickness: float = 0.02     # m, box above the sole
-    foot_width: float = 0.10         # m, across the sagittal plane
+    foot_thickness: float = 0.02  # m, box above the sole
+    foot_width: float = 0.10  # m, across the sagittal plane
 
 
 @dataclass
@@ -47,13 +47,13 @@ class Plant:
     """A compiled MuJoCo model with the names cpgtool needs to drive and read it."""
 
     model: mujoco.MjModel
-    actuated: tuple[str, ...]               # joint names, in actuator order
-    qpos_index: np.ndarray                  # per actuated joint, its qpos address
-    dof_index: np.ndarray                   # per actuated joint, its dof address
-    effort_limit: np.ndarray                # N m (or N), from the URDF
-    sites: dict[str, int] = field(default_factory=dict)   # pinocchio frame -> site id
-    feet: dict[str, int] = field(default_factory=dict)    # foot body name -> geom id
-    root: tuple[str, ...] = ()              # planar root joints (x, z, pitch) if any
+    actuated: tuple[str, ...]  # joint names, in actuator order
+    qpos_index: np.ndarray  # per actuated joint, its qpos address
+    dof_index: np.ndarray  # per actuated joint, its dof address
+    effort_limit: np.ndarray  # N m (or N), from the URDF
+    sites: dict[str, int] = field(default_factory=dict)  # pinocchio frame -> site id
+    feet: dict[str, int] = field(default_factory=dict)  # foot body name -> geom id
+    root: tuple[str, ...] = ()  # planar root joints (x, z, pitch) if any
     held: dict[int, float] = field(default_factory=dict)  # qpos address -> held value
 
     @property
@@ -97,8 +97,9 @@ def _spec(urdf: Path, timestep: float) -> mujoco.MjSpec:
         except ValueError as err:
             spec, reason = None, " ".join(str(err).split())
     if spec is None:
-        raise CpgtoolError(f"MuJoCo cannot read this URDF ({caught.summary() or reason})",
-                           file=str(urdf))
+        raise CpgtoolError(
+            f"MuJoCo cannot read this URDF ({caught.summary() or reason})", file=str(urdf)
+        )
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.compiler.balanceinertia = False
@@ -114,18 +115,25 @@ def _add_sites(spec: mujoco.MjSpec, model: pin.Model, frames: tuple[str, ...]) -
         spec.body(link).add_site(name=name, pos=np.array(f.placement.translation))
 
 
-def _add_actuators(spec: mujoco.MjSpec, joints: tuple[str, ...], model: pin.Model,
-                   kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
+def _add_actuators(
+    spec: mujoco.MjSpec, joints: tuple[str, ...], model: pin.Model, kp: np.ndarray, kd: np.ndarray
+) -> np.ndarray:
     limits = []
     for j, name in enumerate(joints):
         effort = float(model.effortLimit[model.joints[model.getJointId(name)].idx_v])
         limits.append(effort)
-        spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                          gaintype=mujoco.mjtGain.mjGAIN_FIXED,
-                          biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-                          gainprm=[kp[j]] + [0] * 9, biasprm=[0, -kp[j], -kd[j]] + [0] * 7,
-                          forcelimited=True, forcerange=[-effort, effort],
-                          ctrllimited=False)
+        spec.add_actuator(
+            name=name,
+            target=name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            gainprm=[kp[j]] + [0] * 9,
+            biasprm=[0, -kp[j], -kd[j]] + [0] * 7,
+            forcelimited=True,
+            forcerange=[-effort, effort],
+            ctrllimited=False,
+        )
     return np.array(limits)
 
 
@@ -136,24 +144,43 @@ def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None) 
         except ValueError as err:
             m, reason = None, " ".join(str(err).split())
     if m is None:
-        raise CpgtoolError("MuJoCo cannot build the plant from this URDF "
-                           f"({caught.summary() or reason})", file=str(urdf))
+        raise CpgtoolError(
+            f"MuJoCo cannot build the plant from this URDF ({caught.summary() or reason})",
+            file=str(urdf),
+        )
 
     def joint_id(name):
         return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
 
     ids = [joint_id(n) for n in joints]
     site_ids = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in sites}
-    foot_ids = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_sole")
-                for n in (feet or {})}
+    foot_ids = {
+        n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_sole") for n in (feet or {})
+    }
     held_adr = {int(m.jnt_qposadr[joint_id(n)]): v for n, v in (held or {}).items()}
-    return Plant(m, tuple(joints), m.jnt_qposadr[ids].copy(), m.jnt_dofadr[ids].copy(),
-                 limits, site_ids, foot_ids, tuple(root), held_adr)
+    return Plant(
+        m,
+        tuple(joints),
+        m.jnt_qposadr[ids].copy(),
+        m.jnt_dofadr[ids].copy(),
+        limits,
+        site_ids,
+        foot_ids,
+        tuple(root),
+        held_adr,
+    )
 
 
-def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
-                     timestep: float = 0.001, joints: tuple[str, ...] | None = None,
-                     held: dict[str, float] | None = None) -> Plant:
+def fixed_base_plant(
+    urdf: str | Path,
+    kp,
+    kd,
+    *,
+    frames: tuple[str, ...] = (),
+    timestep: float = 0.001,
+    joints: tuple[str, ...] | None = None,
+    held: dict[str, float] | None = None,
+) -> Plant:
     """The URDF's robot on a fixed base, gravity on, no contacts (its visual and collision
     geometry is dropped, so meshes are never loaded). ``joints`` are actuated (default:
     all); every other joint is held at ``held`` (0 where not given) by a joint equality
@@ -168,49 +195,67 @@ def fixed_base_plant(urdf: str | Path, kp, kd, *, frames: tuple[str, ...] = (),
     others = [n for n in model.names[1:] if n not in joints]
     held = {n: float((held or {}).get(n, 0.0)) for n in others}
     for name, value in held.items():
-        spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=name,
-                          data=[value] + [0.0] * 11)
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=name, data=[value] + [0.0] * 11)
     _add_sites(spec, model, frames)
-    limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
-                            np.broadcast_to(kd, len(joints)))
+    limits = _add_actuators(
+        spec, joints, model, np.broadcast_to(kp, len(joints)), np.broadcast_to(kd, len(joints))
+    )
     return _compiled(spec, urdf, joints, limits, frames, held=held)
 
 
-def planar_walker_plant(urdf: str | Path, kp, kd, *, feet: dict[str, tuple[float, float]],
-                        frames: tuple[str, ...] = (), timestep: float = 0.001,
-                        contact: ContactSettings = ContactSettings()) -> Plant:
+def planar_walker_plant(
+    urdf: str | Path,
+    kp,
+    kd,
+    *,
+    feet: dict[str, tuple[float, float]],
+    frames: tuple[str, ...] = (),
+    timestep: float = 0.001,
+    contact: ContactSettings = ContactSettings(),
+) -> Plant:
     """A walker with a planar root (slide x, slide z, hinge) on a floor at z = 0.
 
     ``feet`` maps each foot link to (heel, toe): how far the sole reaches behind and ahead of
     the link's origin along its x axis; the sole is the link's z = 0 plane."""
     model = urdf_model(urdf)
     spec = _spec(Path(urdf), timestep)
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC   # efc rows: normal, then tangents
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # efc rows: normal, then tangents
     root = planar_root(model)
     body = spec.body(_child_link(model, root[-1]))
     for name in root:
         joint = spec.joint(name)
         jtype, axis, rng = joint.type, np.array(joint.axis), np.array(joint.range)
         spec.delete(joint)
-        body.add_joint(name=name, type=jtype, axis=axis, range=rng,
-                       limited=mujoco.mjtLimited.mjLIMITED_FALSE)
+        body.add_joint(
+            name=name, type=jtype, axis=axis, range=rng, limited=mujoco.mjtLimited.mjLIMITED_FALSE
+        )
     # feet touch the floor, never each other (the legs of a planar walker share a plane)
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
-                            size=[0, 0, 0.05], friction=[contact.friction, 0.005, 0.0001],
-                            contype=1, conaffinity=2)
+    spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0, 0, 0.05],
+        friction=[contact.friction, 0.005, 0.0001],
+        contype=1,
+        conaffinity=2,
+    )
     for foot, (heel, toe) in feet.items():
         spec.body(foot).add_geom(
-            name=f"{foot}_sole", type=mujoco.mjtGeom.mjGEOM_BOX,
+            name=f"{foot}_sole",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[(heel + toe) / 2, contact.foot_width / 2, contact.foot_thickness / 2],
-            pos=[(toe - heel) / 2, 0, contact.foot_thickness / 2], density=0,
-            contype=2, conaffinity=1,
-            friction=[contact.friction, 0.005, 0.0001])
+            pos=[(toe - heel) / 2, 0, contact.foot_thickness / 2],
+            density=0,
+            contype=2,
+            conaffinity=1,
+            friction=[contact.friction, 0.005, 0.0001],
+        )
     for g in spec.geoms:
         g.solref = [contact.time_constant, contact.damping_ratio]
     joints = tuple(n for n in model.names[1:] if n not in root)
     _add_sites(spec, model, frames)
-    limits = _add_actuators(spec, joints, model, np.broadcast_to(kp, len(joints)),
-                            np.broadcast_to(kd, len(joints)))
+    limits = _add_actuators(
+        spec, joints, model, np.broadcast_to(kp, len(joints)), np.broadcast_to(kd, len(joints))
+    )
     return _compiled(spec, urdf, joints, limits, frames, feet, root)
 
 

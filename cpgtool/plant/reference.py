@@ -31,8 +31,8 @@ class JointReference:
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 2)
         h = (self.t[k + 1] - self.t[k])[:, None]
         s = (t - self.t[k])[:, None] / h
-        p0, v0, a0 = self.q[k], self.qd[k] * h, self.qdd[k] * h ** 2
-        p1, v1, a1 = self.q[k + 1], self.qd[k + 1] * h, self.qdd[k + 1] * h ** 2
+        p0, v0, a0 = self.q[k], self.qd[k] * h, self.qdd[k] * h**2
+        p1, v1, a1 = self.q[k + 1], self.qd[k + 1] * h, self.qdd[k + 1] * h**2
         # p(s) = sum c_i s^i with p, p', p'' matching at s = 0 and s = 1 (p' = dp/ds)
         c3 = 10 * (p1 - p0) - 6 * v0 - 4 * v1 - 1.5 * a0 + 0.5 * a1
         c4 = -15 * (p1 - p0) + 8 * v0 + 7 * v1 + 1.5 * a0 - a1
@@ -40,5 +40,5 @@ class JointReference:
         c2 = 0.5 * a0
         q = p0 + s * (v0 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
         qd = (v0 + s * (2 * c2 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))) / h
-        qdd = (2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))) / h ** 2
+        qdd = (2 * c2 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))) / h**2
         return JointReference(t, q, qd, qdd), k

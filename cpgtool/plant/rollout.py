@@ -44,14 +44,14 @@ class Rollout:
     t: np.ndarray
     qpos: np.ndarray
     qvel: np.ndarray
-    force: np.ndarray                 # applied actuator forces (N m)
-    demand: np.ndarray                # requested, before the effort limits
-    feet: np.ndarray                  # (N, feet, 3): ground force x, z; centre of pressure x
-    failure: str | None = None        # cause of an early stop
+    force: np.ndarray  # applied actuator forces (N m)
+    demand: np.ndarray  # requested, before the effort limits
+    feet: np.ndarray  # (N, feet, 3): ground force x, z; centre of pressure x
+    failure: str | None = None  # cause of an early stop
     failure_time: float | None = None
     interrupted: bool = False
     stats: dict = field(default_factory=dict)
-    start: int = 0                    # the controller step of the first sample
+    start: int = 0  # the controller step of the first sample
 
     @property
     def rows(self) -> np.ndarray:
@@ -63,8 +63,13 @@ class Rollout:
         return self.failure is None and not self.interrupted
 
 
-def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, ...] = (),
-              progress: Callable[[int, int], None] | None = None, start: int = 0) -> Rollout:
+def run_plant(
+    controller: Controller,
+    n_steps: int,
+    checks: tuple[FailureCheck, ...] = (),
+    progress: Callable[[int, int], None] | None = None,
+    start: int = 0,
+) -> Rollout:
     """Step ``controller.plant`` n_steps times (one control step each) from the controller's
     step ``start``, where the plant starts on the reference."""
     plant = controller.plant
@@ -81,11 +86,15 @@ def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, 
     W = np.empty((n_steps, feet.size, 6))
     P = np.empty((n_steps, feet.size, 3))
     # MuJoCo resets a simulation whose state or command is not finite, and says so here
-    warnings = [(d.warning[int(w)], what) for w, what in (
-        (mujoco.mjtWarning.mjWARN_BADQACC, "acceleration"),
-        (mujoco.mjtWarning.mjWARN_BADQVEL, "velocity"),
-        (mujoco.mjtWarning.mjWARN_BADQPOS, "position"),
-        (mujoco.mjtWarning.mjWARN_BADCTRL, "actuator command"))]
+    warnings = [
+        (d.warning[int(w)], what)
+        for w, what in (
+            (mujoco.mjtWarning.mjWARN_BADQACC, "acceleration"),
+            (mujoco.mjtWarning.mjWARN_BADQVEL, "velocity"),
+            (mujoco.mjtWarning.mjWARN_BADQPOS, "position"),
+            (mujoco.mjtWarning.mjWARN_BADCTRL, "actuator command"),
+        )
+    ]
     failure, when, done, interrupted = None, None, 0, False
     report_every = max(1, n_steps // 200)
     step, post = mujoco.mj_step, mujoco.mj_rnePostConstraint
@@ -120,8 +129,18 @@ def run_plant(controller: Controller, n_steps: int, checks: tuple[FailureCheck, 
     if not (np.isfinite(Q).all() and np.isfinite(V).all()):
         failure = failure or "the simulation diverged (non-finite state)"
     demand = plant.servo_force(U, Q[:, plant.qpos_index], V[:, plant.dof_index])
-    return Rollout(dt * (start + np.arange(done)), Q, V, F, demand, foot_wrenches(W, P),
-                   failure, when, interrupted, start=start)
+    return Rollout(
+        dt * (start + np.arange(done)),
+        Q,
+        V,
+        F,
+        demand,
+        foot_wrenches(W, P),
+        failure,
+        when,
+        interrupted,
+        start=start,
+    )
 
 
 def foot_wrenches(W: np.ndarray, P: np.ndarray) -> np.ndarray:

@@ -40,25 +40,31 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
 LEVER_GAP = 0.05
 
 
-def load_shares(t: np.ndarray, stance: np.ndarray, double_support: np.ndarray,
-                cop: np.ndarray, ankle1: np.ndarray, ankle2: np.ndarray,
-                ramp: float = 0.25) -> np.ndarray:
+def load_shares(
+    t: np.ndarray,
+    stance: np.ndarray,
+    double_support: np.ndarray,
+    cop: np.ndarray,
+    ankle1: np.ndarray,
+    ankle2: np.ndarray,
+    ramp: float = 0.25,
+) -> np.ndarray:
     """(N,): foot 1's share of the weight (foot 2 carries the rest); see module docstring."""
     share = np.where(stance == 1, 1.0, 0.0)
     gap, mid = ankle2 - ankle1, 0.5 * (ankle1 + ankle2)
     # (ankle2 - cop) / gap, regularised so that feet side by side share equally
-    lever = np.clip(0.5 + (mid - cop) * gap / (gap ** 2 + LEVER_GAP ** 2), 0.0, 1.0)
+    lever = np.clip(0.5 + (mid - cop) * gap / (gap**2 + LEVER_GAP**2), 0.0, 1.0)
     edges = np.flatnonzero(np.diff(np.r_[0, double_support.astype(int), 0]))
     N = t.size
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         rows = np.arange(a, b)
         s1 = lever[rows].copy()
         T = min(ramp, 0.5 * (t[b - 1] - t[a])) if b - 1 > a else 0.0
-        if a > 0:                       # a foot landed at a: the one not standing before
+        if a > 0:  # a foot landed at a: the one not standing before
             landed = 3 - stance[a - 1]
             cap = smoothstep((t[rows] - t[a]) / T) if T > 0 else np.ones(rows.size)
             s1 = np.minimum(s1, cap) if landed == 1 else np.maximum(s1, 1 - cap)
-        if b < N:                       # a foot lifts after b - 1: the one not standing then
+        if b < N:  # a foot lifts after b - 1: the one not standing then
             lifted = 3 - stance[b]
             cap = smoothstep((t[b - 1] - t[rows]) / T) if T > 0 else np.ones(rows.size)
             s1 = np.minimum(s1, cap) if lifted == 1 else np.maximum(s1, 1 - cap)
@@ -68,8 +74,8 @@ def load_shares(t: np.ndarray, stance: np.ndarray, double_support: np.ndarray,
 
 @dataclass(frozen=True)
 class TorsoGains:
-    kp: float = 400.0       # N m / rad
-    kd: float = 40.0        # N m s / rad
+    kp: float = 400.0  # N m / rad
+    kd: float = 40.0  # N m s / rad
 
 
 class WalkerController:
@@ -77,16 +83,23 @@ class WalkerController:
     actuated joints); ``shares`` is (N,) foot 1's load share, for feet in ``plant.feet``
     order."""
 
-    def __init__(self, plant: Plant, model: pin.Model, reference: JointReference,
-                 shares: np.ndarray, torso: TorsoGains = TorsoGains(),
-                 foot_half_length: float = 0.15):
+    def __init__(
+        self,
+        plant: Plant,
+        model: pin.Model,
+        reference: JointReference,
+        shares: np.ndarray,
+        torso: TorsoGains = TorsoGains(),
+        foot_half_length: float = 0.15,
+    ):
         self.plant = plant
         self.reference = reference
         self.shares = np.stack([shares, 1 - shares], axis=1)
         m = plant.model
         self.feedforward = self._feedforward(model, reference, foot_half_length)
-        self._ctrl = plant.servo_command(reference.q[:, plant.qpos_index],
-                                         reference.qd[:, plant.dof_index], self.feedforward)
+        self._ctrl = plant.servo_command(
+            reference.q[:, plant.qpos_index], reference.qd[:, plant.dof_index], self.feedforward
+        )
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
         self._pitch_ref = reference.q[:, self._pitch_q]
@@ -118,22 +131,21 @@ class WalkerController:
         share = ca.SX.sym("share", len(feet))
         Js = [kin.jacobian(q, foot)[[0, 2, 4], :] for foot in feet]
         A = ca.horzcat(*[J[:, :n_root].T for J in Js])
-        W = ca.vertcat(*[share[i] * ca.DM([1.0, 1.0, half_length ** 2])
-                         for i in range(len(feet))])
+        W = ca.vertcat(*[share[i] * ca.DM([1.0, 1.0, half_length**2]) for i in range(len(feet))])
         AW = A * ca.repmat(W.T, n_root, 1)
         wrench = W * (A.T @ ca.solve(AW @ A.T, tau[:n_root]))
         rest = tau
         for i, J in enumerate(Js):
-            rest = rest - J.T @ wrench[3 * i:3 * i + 3]
-        return ca.Function("ground_wrench_split", [q, tau, share],
-                           [rest[n_root:], wrench])
+            rest = rest - J.T @ wrench[3 * i : 3 * i + 3]
+        return ca.Function("ground_wrench_split", [q, tau, share], [rest[n_root:], wrench])
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
     def apply(self, k: int, data: mujoco.MjData) -> None:
-        u = (self._torso.kp * (data.qpos[self._pitch_q] - self._pitch_ref[k]) +
-             self._torso.kd * (data.qvel[self._pitch_v] - self._pitch_rate_ref[k]))
+        u = self._torso.kp * (data.qpos[self._pitch_q] - self._pitch_ref[k]) + self._torso.kd * (
+            data.qvel[self._pitch_v] - self._pitch_rate_ref[k]
+        )
         ctrl = data.ctrl
         ctrl[:] = self._ctrl[k]
         h1, h2 = self._hips

@@ -13,10 +13,14 @@ from cpgtool.core.tables import write_table
 from cpgtool.figures.closed_loop import closed_loop_figures
 
 
-def closed_loop_report(run_dir: str | Path, out: str | Path | None = None, *,
-                       engine: str | None = None, switches: bool = True,
-                       progress: Callable[[str], None] = print
-                       ) -> tuple[ClosedLoopResult, list[Path]]:
+def closed_loop_report(
+    run_dir: str | Path,
+    out: str | Path | None = None,
+    *,
+    engine: str | None = None,
+    switches: bool = True,
+    progress: Callable[[str], None] = print,
+) -> tuple[ClosedLoopResult, list[Path]]:
     """Simulate the run in ``run_dir`` in closed loop and write, into ``out`` (default: the
     run folder), closed_loop.csv, closed_loop_summary.csv, closed_loop.json, the figures and,
     with ``switches``, closed_loop_switches.csv (each switch on its own, starting on the
@@ -25,10 +29,9 @@ def closed_loop_report(run_dir: str | Path, out: str | Path | None = None, *,
     out = check_output_folder(out or run_dir)
     prepared = prepare(run_dir, engine)
     result = closed_loop(run_dir, progress=progress, prepared=prepared)
-    table = switch_survival(run_dir, progress=progress, prepared=prepared) if switches \
-        else None
+    table = switch_survival(run_dir, progress=progress, prepared=prepared) if switches else None
     progress("figures: closed loop")
-    with staged_folder(out, "closed-loop", replace="own") as stage:   # together, or none
+    with staged_folder(out, "closed-loop", replace="own") as stage:  # together, or none
         paths = result.write(stage)
         if table is not None:
             paths.append(write_table(table, stage / "closed_loop_switches.csv"))

@@ -20,13 +20,19 @@ DEMO_LIMITS = JointLimits([-1.0, -0.5], [1.0, 1.5], [1.2, 1.2], names=["joint_1"
 
 def demo_segments() -> list[Segment]:
     """An ellipse near the bounds, the same played faster, a figure-eight, then a posture."""
-    ellipse = Motion.fourier("ellipse", 8.0, [0.1, 0.6], [[0.75, 0.0], [0.0, 0.0]],
-                             [[0.0, 0.0], [0.6, 0.0]])
-    eight = Motion.fourier("figure_eight", 6.0, [0.0, 0.5], [[0.6, 0.0], [0.0, 0.0]],
-                           [[0.0, 0.0], [0.0, 0.5]])
+    ellipse = Motion.fourier(
+        "ellipse", 8.0, [0.1, 0.6], [[0.75, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.6, 0.0]]
+    )
+    eight = Motion.fourier(
+        "figure_eight", 6.0, [0.0, 0.5], [[0.6, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 0.5]]
+    )
     rest = Motion.constant("rest", [-0.4, 1.0])
-    return [Segment(0.0, ellipse, 8.0), Segment(20.0, ellipse, 5.0),
-            Segment(35.0, eight, 6.0), Segment(50.0, rest)]
+    return [
+        Segment(0.0, ellipse, 8.0),
+        Segment(20.0, ellipse, 5.0),
+        Segment(35.0, eight, 6.0),
+        Segment(50.0, rest),
+    ]
 
 
 def run_demo(duration: float = 60.0, rate: float = 100.0) -> Trajectory:
@@ -40,7 +46,7 @@ def demo_figure(traj: Trajectory, stem: str | Path) -> list[Path]:
     fig, ax = new_figure(4, 1, figsize=(7, 8), sharex=True)
     lim = traj.limits
     for j, name in enumerate(lim.names):
-        line, = ax[0].plot(traj.t, traj.y[:, j], label=name)
+        (line,) = ax[0].plot(traj.t, traj.y[:, j], label=name)
         ax[0].axhline(lim.lower[j], color=line.get_color(), ls=":")
         ax[0].axhline(lim.upper[j], color=line.get_color(), ls=":")
         ax[1].plot(traj.t, traj.ydot[:, j], color=line.get_color())

@@ -20,8 +20,9 @@ def scheduled_periods(result: SimulationResult) -> dict[str, set]:
     return periods
 
 
-def report_result(result: SimulationResult, out: str | Path,
-                  progress: Callable[[str], None] = print) -> list[Path]:
+def report_result(
+    result: SimulationResult, out: str | Path, progress: Callable[[str], None] = print
+) -> list[Path]:
     """Figures (PNG and PDF) and tables for a run: the summary, the condition (16) region,
     and the figure set of the kind of library (its builder's metadata; joints against time for
     any other library)."""
@@ -53,8 +54,9 @@ def arm_task_figures(result: SimulationResult, out: Path, progress) -> list[Path
 FIGURE_SETS = {"arm": arm_task_figures, "biped": biped_figures, "joints": joint_figures}
 
 
-def report(run_dir: str | Path, out: str | Path | None = None,
-           progress: Callable[[str], None] = print) -> list[Path]:
+def report(
+    run_dir: str | Path, out: str | Path | None = None, progress: Callable[[str], None] = print
+) -> list[Path]:
     """The report of a written run (``cpgtool simulate --out run_dir``)."""
     run_dir = Path(run_dir)
     out = check_output_folder(out or run_dir)
@@ -65,6 +67,7 @@ def report(run_dir: str | Path, out: str | Path | None = None,
 
         def make(folder, progress):
             return report_result(result, folder, progress)
+
     with staged_folder(out, "report", replace="own") as stage:
         paths = make(stage, progress)
     return moved(paths, stage, out)
@@ -87,4 +90,5 @@ def report_comparison(run_dir: Path) -> Callable[[Path, Callable[[str], None]], 
         paths = as_aos_figure(comp, out / "fig16_as_vs_aos")
         paths.append(write_table(comp.table(), out / "comparison.csv"))
         return paths
+
     return write

@@ -30,8 +30,13 @@ from cpgtool.runs.simulate_file import simulate_file
 from cpgtool.runs.simulation import load_result
 from cpgtool.runs.validate import validate
 
-EXPERIMENTS = ("iiwa_rehab", "iiwa_rehab_instant", "biped_walk", "biped_walk_instant",
-               "biped_as_vs_aos")
+EXPERIMENTS = (
+    "iiwa_rehab",
+    "iiwa_rehab_instant",
+    "biped_walk",
+    "biped_walk_instant",
+    "biped_as_vs_aos",
+)
 RECIPES = ("iiwa", "biped")
 
 
@@ -40,9 +45,14 @@ def shipped_data(folder: str) -> Path:
     return Path(str(resources.files("cpgtool") / "data" / folder))
 
 
-def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path | None = None,
-              closed_loop: bool = True, progress: Callable[[str], None] = print
-              ) -> list[Path]:
+def reproduce(
+    out: str | Path,
+    *,
+    rebuild: bool = False,
+    experiments_dir: Path | None = None,
+    closed_loop: bool = True,
+    progress: Callable[[str], None] = print,
+) -> list[Path]:
     out = claim_folder(out, "reproduce")
     exp_dir = Path(experiments_dir) if experiments_dir else shipped_data("experiments")
     paths: list[Path] = []
@@ -52,14 +62,15 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
         recipes = shipped_data("libraries")
         for name in RECIPES:
             progress(f"building {out / 'libraries' / f'{name}.h5'}")
-            shutil.copyfile(recipes / f"{name}.toml", _writable(out / "libraries",
-                                                                f"{name}.toml"))
-            build_library_file(out / "libraries" / f"{name}.toml",
-                               out / "libraries" / f"{name}.h5", progress)
+            shutil.copyfile(recipes / f"{name}.toml", _writable(out / "libraries", f"{name}.toml"))
+            build_library_file(
+                out / "libraries" / f"{name}.toml", out / "libraries" / f"{name}.h5", progress
+            )
             paths.append(out / "libraries" / f"{name}.h5")
         for name in EXPERIMENTS:
-            shutil.copyfile(exp_dir / f"{name}.toml", _writable(out / "experiments",
-                                                                f"{name}.toml"))
+            shutil.copyfile(
+                exp_dir / f"{name}.toml", _writable(out / "experiments", f"{name}.toml")
+            )
         exp_dir = out / "experiments"
     for name in EXPERIMENTS:
         schedule_path = exp_dir / f"{name}.toml"
@@ -69,7 +80,7 @@ def reproduce(out: str | Path, *, rebuild: bool = False, experiments_dir: Path |
         check = validate(sched.library, sched, progress)
         progress(f"[{name}] simulating")
         paths += simulate_file(schedule_path, run_dir, progress)
-        write_text(run_dir / "validation.txt", check.text() + "\n")   # beside the new run
+        write_text(run_dir / "validation.txt", check.text() + "\n")  # beside the new run
         paths.append(run_dir / "validation.txt")
         progress(f"[{name}] reporting")
         paths += report(run_dir, run_dir, progress)
@@ -98,14 +109,25 @@ CLOSED_LOOP_RUNS = ("iiwa_rehab_instant", "iiwa_rehab", "biped_walk", "biped_wal
 def closed_loop_row(name: str, result, run_dir: Path) -> dict:
     """One line of closed_loop_comparison.csv: the verdict and its numbers."""
     h = result.headline
-    row = {"run": name, "holds": result.holds, "failure": h.get("failure") or "",
-           "failure_time_s": result.rollout.failure_time,
-           "max_joint_error_rad": h["max_joint_error_rad"],
-           "saturated_samples": h["saturated_samples"],
-           "peak_torque_ratio": max(h["peak_torque_ratio"].values()),
-           "peak_torque_Nm": max(h["peak_torque_Nm"].values())}
-    for key in ("max_flange_error_mm", "cop_inside_fraction", "min_cop_margin_cm",
-                "max_slip_per_step_mm", "walked_m", "reference_walked_m", "distance_error"):
+    row = {
+        "run": name,
+        "holds": result.holds,
+        "failure": h.get("failure") or "",
+        "failure_time_s": result.rollout.failure_time,
+        "max_joint_error_rad": h["max_joint_error_rad"],
+        "saturated_samples": h["saturated_samples"],
+        "peak_torque_ratio": max(h["peak_torque_ratio"].values()),
+        "peak_torque_Nm": max(h["peak_torque_Nm"].values()),
+    }
+    for key in (
+        "max_flange_error_mm",
+        "cop_inside_fraction",
+        "min_cop_margin_cm",
+        "max_slip_per_step_mm",
+        "walked_m",
+        "reference_walked_m",
+        "distance_error",
+    ):
         row[key] = h.get(key, float("nan"))
     switches = run_dir / "closed_loop_switches.csv"
     if switches.is_file():

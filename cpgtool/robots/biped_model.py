@@ -39,12 +39,12 @@ KNEE_FLEXION = (np.radians(5.0), np.radians(100.0))
 class BipedGeometry:
     """Table III and the spec's choices (m, kg)."""
 
-    shank: float = 0.4428      # l1 = l3
-    thigh: float = 0.441       # l2 = l4
-    torso: float = 0.846       # l0
-    torso_com: float = 0.423   # above the hip
-    heel: float = 0.10         # b1, behind the ankle
-    toe: float = 0.205         # b2, ahead of the ankle
+    shank: float = 0.4428  # l1 = l3
+    thigh: float = 0.441  # l2 = l4
+    torso: float = 0.846  # l0
+    torso_com: float = 0.423  # above the hip
+    heel: float = 0.10  # b1, behind the ankle
+    toe: float = 0.205  # b2, ahead of the ankle
     m_shank: float = 3.72
     m_thigh: float = 8.0
     m_torso: float = 46.24
@@ -99,10 +99,18 @@ def points(q, stance: int, x0=0.0, g: BipedGeometry = GEOMETRY) -> dict:
         hip = knee2 - g.thigh * _u(a["T2"])
         knee1 = hip - g.thigh * _u(a["T1"])
         ankle1 = knee1 - g.shank * _u(a["S1"])
-    return {"ankle1": ankle1, "knee1": knee1, "hip": hip, "knee2": knee2, "ankle2": ankle2,
-            "heel1": ankle1 - g.heel * _u(a["F1"]), "toe1": ankle1 + g.toe * _u(a["F1"]),
-            "heel2": ankle2 - g.heel * _u(a["F2"]), "toe2": ankle2 + g.toe * _u(a["F2"]),
-            "head": hip + g.torso * _u(a["torso"])}
+    return {
+        "ankle1": ankle1,
+        "knee1": knee1,
+        "hip": hip,
+        "knee2": knee2,
+        "ankle2": ankle2,
+        "heel1": ankle1 - g.heel * _u(a["F1"]),
+        "toe1": ankle1 + g.toe * _u(a["F1"]),
+        "heel2": ankle2 - g.heel * _u(a["F2"]),
+        "toe2": ankle2 + g.toe * _u(a["F2"]),
+        "head": hip + g.torso * _u(a["torso"]),
+    }
 
 
 def to_pinocchio(q, stance: int, x0=0.0):
@@ -111,9 +119,17 @@ def to_pinocchio(q, stance: int, x0=0.0):
     a = absolute_angles(q, stance)
     hip = points(q, stance, x0)["hip"]
     t1, t2, t4, t5, t0 = q[0], q[1], q[3], q[4], q[5]
-    return ca.vertcat(hip[0], hip[1], t0 - np.pi / 2,
-                      a["T1"] - t0, t2 - np.pi, np.pi / 2 - t1,
-                      a["T2"] - t0 - np.pi, np.pi - t4, np.pi / 2 - t5)
+    return ca.vertcat(
+        hip[0],
+        hip[1],
+        t0 - np.pi / 2,
+        a["T1"] - t0,
+        t2 - np.pi,
+        np.pi / 2 - t1,
+        a["T2"] - t0 - np.pi,
+        np.pi - t4,
+        np.pi / 2 - t5,
+    )
 
 
 class BipedModel:
@@ -151,22 +167,35 @@ class BipedModel:
                 W = Rdot @ R.T
                 omega = ca.vertcat(W[2, 1], W[0, 2], W[1, 0])
                 spin += rate((R @ ca.DM(inertia) @ R.T @ omega)[1])
-            self._zmp_terms[stance] = ca.Function(f"zmp_terms{stance}", [q, qd, qdd, x0],
-                                                  [ca.vertcat(num, spin, den)])
+            self._zmp_terms[stance] = ca.Function(
+                f"zmp_terms{stance}", [q, qd, qdd, x0], [ca.vertcat(num, spin, den)]
+            )
             frames = {}
-            for name in ("heel1", "toe1", "heel2", "toe2", "ankle1", "ankle2", "knee1",
-                         "knee2", "hip1"):
+            for name in (
+                "heel1",
+                "toe1",
+                "heel2",
+                "toe2",
+                "ankle1",
+                "ankle2",
+                "knee1",
+                "knee2",
+                "hip1",
+            ):
                 _, p = self.kin.placement(qp, name)
                 frames[name] = p[[0, 2]]
-            self._frames[stance] = ca.Function(f"frames{stance}", [q, x0],
-                                               [ca.horzcat(*frames.values())])
+            self._frames[stance] = ca.Function(
+                f"frames{stance}", [q, x0], [ca.horzcat(*frames.values())]
+            )
             self.frame_names = tuple(frames)
             other = 3 - stance
             sole = frames[f"toe{other}"] - frames[f"heel{other}"]
             pose = ca.vertcat(frames[f"ankle{other}"], ca.atan2(sole[1], sole[0]))
             self._foot_motion[stance] = ca.Function(
-                f"foot_motion{stance}", [q, qd, qdd, x0],
-                [ca.horzcat(pose, rate(pose), rate(rate(pose)))])
+                f"foot_motion{stance}",
+                [q, qd, qdd, x0],
+                [ca.horzcat(pose, rate(pose), rate(rate(pose)))],
+            )
 
     def bodies(self, qp) -> list[tuple[float, ca.SX, ca.SX, np.ndarray]]:
         """(mass, centre of mass in the world, rotation to the world, rotational inertia about
@@ -177,8 +206,14 @@ class BipedModel:
             inertia = self.model.inertias[i]
             if inertia.mass > 0:
                 R, p = placements[i]
-                out.append((float(inertia.mass), p + R @ ca.DM(np.array(inertia.lever)), R,
-                            np.array(inertia.inertia)))
+                out.append(
+                    (
+                        float(inertia.mass),
+                        p + R @ ca.DM(np.array(inertia.lever)),
+                        R,
+                        np.array(inertia.inertia),
+                    )
+                )
         return out
 
     # -- symbolic -----------------------------------------------------------------------
@@ -253,8 +288,9 @@ class BipedModel:
         for s in (1, 2):
             rows = np.flatnonzero(stance == s)
             if rows.size:
-                res = self._map[s].map(rows.size)(q[rows].T, qd[rows].T, qdd[rows].T,
-                                                  stance_x[rows][None, :])
+                res = self._map[s].map(rows.size)(
+                    q[rows].T, qd[rows].T, qdd[rows].T, stance_x[rows][None, :]
+                )
                 for o, r in zip(out, res, strict=True):
                     o[rows] = np.asarray(r).T
         return tuple(out)
@@ -284,7 +320,7 @@ class BipedModel:
             pin.computeJointJacobians(self.model, self.data, qp)
             pin.updateFramePlacements(self.model, self.data)
             J = pin.getFrameJacobian(self.model, self.data, foot, pin.LOCAL_WORLD_ALIGNED)
-            Jc = J[[0, 2, 4], :]           # x, z force; moment about y, planar
+            Jc = J[[0, 2, 4], :]  # x, z force; moment about y, planar
             f = np.linalg.solve(Jc[:, :3].T, tau[:3])
             out[k] = (tau - Jc.T @ f)[3:]
         return out

@@ -10,8 +10,9 @@ import pinocchio as pin
 
 
 def _skew(a):
-    return ca.vertcat(ca.horzcat(0, -a[2], a[1]), ca.horzcat(a[2], 0, -a[0]),
-                      ca.horzcat(-a[1], a[0], 0))
+    return ca.vertcat(
+        ca.horzcat(0, -a[2], a[1]), ca.horzcat(a[2], 0, -a[0]), ca.horzcat(-a[1], a[0], 0)
+    )
 
 
 def axis_rotation(axis: np.ndarray, angle):
@@ -41,9 +42,17 @@ class CasadiKinematics:
             kind = "revolute" if np.linalg.norm(S[3:]) > 0.5 else "prismatic"
             axis = S[3:] if kind == "revolute" else S[:3]
             M = model.jointPlacements[i]
-            self._joints.append(dict(parent=model.parents[i], R=np.array(M.rotation),
-                                     p=np.array(M.translation), axis=axis, kind=kind,
-                                     iq=jm.idx_q, iv=jm.idx_v))
+            self._joints.append(
+                dict(
+                    parent=model.parents[i],
+                    R=np.array(M.rotation),
+                    p=np.array(M.translation),
+                    axis=axis,
+                    kind=kind,
+                    iq=jm.idx_q,
+                    iv=jm.idx_v,
+                )
+            )
 
     @property
     def nq(self) -> int:
@@ -73,7 +82,8 @@ class CasadiKinematics:
         f = self.model.frames[self.frame_id(frame)]
         R0, p0 = self.joint_placements(q)[f.parentJoint]
         return R0 @ ca.DM(np.array(f.placement.rotation)), p0 + R0 @ ca.DM(
-            np.array(f.placement.translation))
+            np.array(f.placement.translation)
+        )
 
     def jacobian(self, q, frame: str):
         f = self.model.frames[self.frame_id(frame)]

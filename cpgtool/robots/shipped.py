@@ -28,8 +28,11 @@ def urdf_path(robot: str, base: str | Path | None = None) -> Path:
     if not path.is_absolute() and base is not None:
         path = Path(base) / path
     if path.suffix.lower() != ".urdf" or not os.path.lexists(path):
-        raise CpgtoolError(f"unknown robot {robot!r}: a shipped name ({', '.join(SHIPPED)}) "
-                           "or the path of a .urdf file", field="robot")
+        raise CpgtoolError(
+            f"unknown robot {robot!r}: a shipped name ({', '.join(SHIPPED)}) "
+            "or the path of a .urdf file",
+            field="robot",
+        )
     return check_input_file(resolved(path), "urdf")
 
 
@@ -50,14 +53,17 @@ def urdf_model(path: str | Path) -> pin.Model:
     if model is None:
         detail = caught.summary() or reason
         raise CpgtoolError(f"not a URDF pinocchio can read ({detail})", file=str(path))
-    check_names([str(n) for n in model.names[1:]], what="joint", file=str(path),
-                field="joint")
+    check_names([str(n) for n in model.names[1:]], what="joint", file=str(path), field="joint")
     return model
 
 
-def load_model(robot: str, base: str | Path | None = None, *,
-               joints: Sequence[str] | None = None,
-               held: Mapping[str, float] | None = None) -> pin.Model:
+def load_model(
+    robot: str,
+    base: str | Path | None = None,
+    *,
+    joints: Sequence[str] | None = None,
+    held: Mapping[str, float] | None = None,
+) -> pin.Model:
     """The pinocchio model of ``robot`` (see :func:`urdf_path`). With ``joints``, the model
     reduced to those joints (in their URDF order), every other joint held at ``held`` (rad or
     m; 0 where not given)."""
@@ -68,13 +74,18 @@ def load_model(robot: str, base: str | Path | None = None, *,
     names = list(model.names[1:])
     unknown = [j for j in joints if j not in names]
     if unknown:
-        raise CpgtoolError(f"no joint {unknown[0]!r} in {path.name} (it has "
-                           f"{', '.join(names)})", field="joints.names")
+        raise CpgtoolError(
+            f"no joint {unknown[0]!r} in {path.name} (it has {', '.join(names)})",
+            field="joints.names",
+        )
     held = dict(held or {})
     stray = [j for j in held if j not in names or j in joints]
     if stray:
-        raise CpgtoolError(f"{stray[0]!r} is not a held joint of {path.name} (held joints are "
-                           "the URDF joints not in joints.names)", field="joints.hold")
+        raise CpgtoolError(
+            f"{stray[0]!r} is not a held joint of {path.name} (held joints are "
+            "the URDF joints not in joints.names)",
+            field="joints.hold",
+        )
     q = pin.neutral(model)
     locked = []
     for name in names:
@@ -83,20 +94,26 @@ def load_model(robot: str, base: str | Path | None = None, *,
         jid = model.getJointId(name)
         jm = model.joints[jid]
         if jm.nq != 1:
-            raise CpgtoolError(f"joint {name!r} has {jm.nq} coordinates; only one-dof joints "
-                               "can be held", field="joints.hold")
+            raise CpgtoolError(
+                f"joint {name!r} has {jm.nq} coordinates; only one-dof joints can be held",
+                field="joints.hold",
+            )
         q[jm.idx_q] = float(held.get(name, 0.0))
         locked.append(jid)
     reduced = pin.buildReducedModel(model, locked, q)
-    if list(reduced.names[1:]) != list(joints):      # the data's order is the labels'
-        raise CpgtoolError("joints.names must list joints in their URDF order: "
-                           f"{', '.join(n for n in names if n in joints)}",
-                           field="joints.names")
+    if list(reduced.names[1:]) != list(joints):  # the data's order is the labels'
+        raise CpgtoolError(
+            "joints.names must list joints in their URDF order: "
+            f"{', '.join(n for n in names if n in joints)}",
+            field="joints.names",
+        )
     return reduced
 
 
 def model_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(lower, upper, velocity) of a model's joints, from its URDF."""
-    return (np.array(model.lowerPositionLimit, dtype=float),
-            np.array(model.upperPositionLimit, dtype=float),
-            np.array(model.velocityLimit, dtype=float))
+    return (
+        np.array(model.lowerPositionLimit, dtype=float),
+        np.array(model.upperPositionLimit, dtype=float),
+        np.array(model.velocityLimit, dtype=float),
+    )

@@ -42,8 +42,11 @@ class ComparisonSettings:
         match = f.raw("match_effort", True)
         if not isinstance(match, bool):
             raise f.error("expected true or false", "match_effort")
-        return cls(window=f.number("window", 10.0, positive=True), match_effort=match,
-                   convergence_tolerance=f.number("convergence_tolerance", 0.01, positive=True))
+        return cls(
+            window=f.number("window", 10.0, positive=True),
+            match_effort=match,
+            convergence_tolerance=f.number("convergence_tolerance", 0.01, positive=True),
+        )
 
     @classmethod
     def for_schedule(cls, schedule: Schedule) -> ComparisonSettings:
@@ -53,13 +56,19 @@ class ComparisonSettings:
         file = None if schedule.path is None else str(schedule.path)
         settings = cls.from_table(schedule.comparison or {}, file)
         if schedule.library.kind != "biped":
-            raise CpgtoolError("the AS/AOS effort comparison needs a library of biped gaits "
-                               f"(the schedule's library is {schedule.library.name!r})",
-                               file=file, field="comparison")
+            raise CpgtoolError(
+                "the AS/AOS effort comparison needs a library of biped gaits "
+                f"(the schedule's library is {schedule.library.name!r})",
+                file=file,
+                field="comparison",
+            )
         if settings.window > schedule.duration:
-            raise CpgtoolError(f"must be at most the schedule's duration "
-                               f"{schedule.duration:g} s, got {settings.window:g}", file=file,
-                               field="comparison.window")
+            raise CpgtoolError(
+                f"must be at most the schedule's duration "
+                f"{schedule.duration:g} s, got {settings.window:g}",
+                file=file,
+                field="comparison.window",
+            )
         return settings
 
 
@@ -69,8 +78,9 @@ def torque_norm(result: SimulationResult) -> np.ndarray:
     from cpgtool.runs.walking_view import walking_view
 
     if result.schedule.library.kind != "biped":
-        raise CpgtoolError("the AS/AOS effort comparison needs a library of biped gaits",
-                           field="comparison")
+        raise CpgtoolError(
+            "the AS/AOS effort comparison needs a library of biped gaits", field="comparison"
+        )
     view = walking_view(result)
     tr = result.trajectory
     bm = biped_model()
@@ -84,7 +94,6 @@ def torque_norm(result: SimulationResult) -> np.ndarray:
 
 def e1_norm(result: SimulationResult) -> np.ndarray:
     return np.linalg.norm(result.trajectory.e1, axis=1)
-
 
 
 @dataclass
@@ -102,14 +111,23 @@ class Comparison:
             inside = t <= w
             tau = self.torque[name]
             g = r.schedule.gains
-            rows.append({"mode": name, "gamma": g.gamma, "B": g.B[0], "K": g.K[0], "D": g.D[0],
-                         "gain_scale": self.scale if name == "AS" else 1.0,
-                         "rms_torque_norm_Nm": float(np.sqrt(np.mean(tau[inside] ** 2))),
-                         "peak_torque_norm_Nm": float(tau[inside].max()),
-                         "convergence_time_s": time_to_converge(
-                             t, e1_norm(r), self.settings.convergence_tolerance, 0.0),
-                         "convergence_tolerance": self.settings.convergence_tolerance,
-                         "window_s": w})
+            rows.append(
+                {
+                    "mode": name,
+                    "gamma": g.gamma,
+                    "B": g.B[0],
+                    "K": g.K[0],
+                    "D": g.D[0],
+                    "gain_scale": self.scale if name == "AS" else 1.0,
+                    "rms_torque_norm_Nm": float(np.sqrt(np.mean(tau[inside] ** 2))),
+                    "peak_torque_norm_Nm": float(tau[inside].max()),
+                    "convergence_time_s": time_to_converge(
+                        t, e1_norm(r), self.settings.convergence_tolerance, 0.0
+                    ),
+                    "convergence_tolerance": self.settings.convergence_tolerance,
+                    "window_s": w,
+                }
+            )
         return pd.DataFrame(rows)
 
 
@@ -117,8 +135,7 @@ def _with_gains(schedule: Schedule, gains: Gains) -> Schedule:
     return dataclasses.replace(schedule, gains=gains)
 
 
-def run_comparison(schedule: Schedule, settings: ComparisonSettings, progress=None
-                   ) -> Comparison:
+def run_comparison(schedule: Schedule, settings: ComparisonSettings, progress=None) -> Comparison:
     g = schedule.gains
     aos = simulate(schedule)
     tau_aos = torque_norm(aos)
@@ -146,8 +163,7 @@ def run_comparison(schedule: Schedule, settings: ComparisonSettings, progress=No
             c = float(np.exp(mid))
             r_as, tau_as, effort = as_run(c)
             if progress:
-                progress(f"  AS gain scale {c:.4f}: RMS |tau| {effort:.3f} N m "
-                         f"(AOS {target:.3f})")
+                progress(f"  AS gain scale {c:.4f}: RMS |tau| {effort:.3f} N m (AOS {target:.3f})")
             if effort > target:
                 hi = mid
             else:

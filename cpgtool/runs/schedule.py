@@ -46,12 +46,12 @@ from cpgtool.library.store import MotionLibrary
 from cpgtool.plant.settings import PlantSettings
 
 #: Documented ranges of a schedule's numbers (docs/schedule_format.md), checked before any work.
-MAX_DURATION = 1e6             # s
-MAX_SAMPLE_RATE = 1e5          # Hz
-MAX_STEP_RATE = 1e7            # Hz (RK4)
-MAX_SAMPLES = 5e6              # duration x sample_rate: the rows of trajectory.csv
+MAX_DURATION = 1e6  # s
+MAX_SAMPLE_RATE = 1e5  # Hz
+MAX_STEP_RATE = 1e7  # Hz (RK4)
+MAX_SAMPLES = 5e6  # duration x sample_rate: the rows of trajectory.csv
 TOLERANCE_RANGE = (1e-14, 1e-2)  # rtol and atol of CVODES
-MAX_BLEND = 600.0              # s, a switch's blend time
+MAX_BLEND = 600.0  # s, a switch's blend time
 #: The wall-clock budget of one run (s): ``time_budget``, default and range.
 TIME_BUDGET, TIME_BUDGET_RANGE = 3600.0, (1.0, 1e7)
 #: Above this estimated time (s) a run needs ``--yes``.
@@ -60,9 +60,25 @@ CONFIRM_SECONDS = 600.0
 #: the guarded stepper, one output sample of CVODES on a non-stiff motion.
 RK4_STEP_SECONDS, CVODES_SAMPLE_SECONDS = 15e-6, 3e-4
 
-TOP_KEYS = {"library", "duration", "sample_rate", "method", "rtol", "atol", "step_rate",
-            "title", "cpg", "initial", "segment", "convergence_tolerance", "clip_margin",
-            "comparison", "switching", "plant", "time_budget"}
+TOP_KEYS = {
+    "library",
+    "duration",
+    "sample_rate",
+    "method",
+    "rtol",
+    "atol",
+    "step_rate",
+    "title",
+    "cpg",
+    "initial",
+    "segment",
+    "convergence_tolerance",
+    "clip_margin",
+    "comparison",
+    "switching",
+    "plant",
+    "time_budget",
+}
 
 
 @dataclass
@@ -102,16 +118,26 @@ class Schedule:
         :data:`CONFIRM_SECONDS` without ``confirmed`` (``--yes``)."""
         estimate = self.estimated_seconds()
         where = str(self.path) if self.path else None
-        what = (f"{self.duration * self.step_rate:.3g} RK4 steps" if self.method == "rk4"
-                else f"{self.duration * self.sample_rate:.3g} CVODES samples")
+        what = (
+            f"{self.duration * self.step_rate:.3g} RK4 steps"
+            if self.method == "rk4"
+            else f"{self.duration * self.sample_rate:.3g} CVODES samples"
+        )
         if estimate > self.time_budget:
-            raise CpgtoolError(f"{what}, estimated {estimate:.3g} s, more than the run's "
-                               f"budget of {self.time_budget:g} s (raise time_budget, or "
-                               "shorten the run)", file=where, field="time_budget")
+            raise CpgtoolError(
+                f"{what}, estimated {estimate:.3g} s, more than the run's "
+                f"budget of {self.time_budget:g} s (raise time_budget, or "
+                "shorten the run)",
+                file=where,
+                field="time_budget",
+            )
         if estimate > CONFIRM_SECONDS and not confirmed:
-            raise CpgtoolError(f"{what}, estimated {estimate / 60:.3g} min: give --yes to "
-                               f"run more than {CONFIRM_SECONDS / 60:g} min", file=where,
-                               field="duration")
+            raise CpgtoolError(
+                f"{what}, estimated {estimate / 60:.3g} min: give --yes to "
+                f"run more than {CONFIRM_SECONDS / 60:g} min",
+                file=where,
+                field="duration",
+            )
 
     @property
     def times(self) -> np.ndarray:
@@ -138,18 +164,21 @@ class Schedule:
             try:
                 library = MotionLibrary.load(lib_path)
             except CpgtoolError as err:
-                raise CpgtoolError(f"library {lib_path}: {err.one_line()}", file=str(path),
-                                   field="library") from None
+                raise CpgtoolError(
+                    f"library {lib_path}: {err.one_line()}", file=str(path), field="library"
+                ) from None
         n = library.limits.n
         duration = f.number("duration", positive=True, maximum=MAX_DURATION)
         cpg = f.subtable("cpg")
         cpg.reject_unknown({"B", "K", "D", "gamma", "p"})
         try:
-            gains = Gains(cpg.vector("B", n, allow_scalar=True),
-                          cpg.vector("K", n, allow_scalar=True),
-                          cpg.vector("D", n, allow_scalar=True),
-                          cpg.number("gamma", minimum=0.0),
-                          cpg.number("p", None, positive=True) if cpg.has("p") else None)
+            gains = Gains(
+                cpg.vector("B", n, allow_scalar=True),
+                cpg.vector("K", n, allow_scalar=True),
+                cpg.vector("D", n, allow_scalar=True),
+                cpg.number("gamma", minimum=0.0),
+                cpg.number("p", None, positive=True) if cpg.has("p") else None,
+            )
             gains.check()
         except CpgtoolError as err:
             if err.file:
@@ -166,37 +195,54 @@ class Schedule:
             seg.reject_unknown({"start", "motion", "period", "blend", "align"})
             name = seg.string("motion")
             if name not in library:
-                raise seg.error(f"unknown motion {name!r} (library has: "
-                                f"{', '.join(library.names)})", "motion")
+                raise seg.error(
+                    f"unknown motion {name!r} (library has: {', '.join(library.names)})", "motion"
+                )
             motion = library[name]
             period = seg.number("period", None, positive=True) if seg.has("period") else None
             if period is not None and motion.is_constant:
                 raise seg.error(f"{name} is a posture: it has no period", "period")
-            segments.append(Segment(seg.number("start", minimum=0.0), motion, period,
-                                    seg.number("blend", blend, minimum=0.0, maximum=MAX_BLEND),
-                                    seg.boolean("align", align)))
+            segments.append(
+                Segment(
+                    seg.number("start", minimum=0.0),
+                    motion,
+                    period,
+                    seg.number("blend", blend, minimum=0.0, maximum=MAX_BLEND),
+                    seg.boolean("align", align),
+                )
+            )
         for i, (a, b) in enumerate(zip(segments, segments[1:], strict=False)):
             if not b.start > a.start:
-                raise CpgtoolError(f"starts must increase ({a.start} then {b.start})",
-                                   file=str(path), field=f"segment[{i + 1}].start")
+                raise CpgtoolError(
+                    f"starts must increase ({a.start} then {b.start})",
+                    file=str(path),
+                    field=f"segment[{i + 1}].start",
+                )
             if a.blend_end > b.start:
-                raise CpgtoolError(f"the blend ends at {a.blend_end:g} s, after the next "
-                                   f"switch ({b.start:g} s)", file=str(path),
-                                   field=f"segment[{i}].blend")
+                raise CpgtoolError(
+                    f"the blend ends at {a.blend_end:g} s, after the next switch ({b.start:g} s)",
+                    file=str(path),
+                    field=f"segment[{i}].blend",
+                )
         if segments[0].start != 0.0:
-            raise CpgtoolError("the first segment must start at 0", file=str(path),
-                               field="segment[0].start")
+            raise CpgtoolError(
+                "the first segment must start at 0", file=str(path), field="segment[0].start"
+            )
         if segments[-1].start >= duration:
-            raise CpgtoolError(f"starts at {segments[-1].start} s, after the end ({duration} s)",
-                               file=str(path), field=f"segment[{len(segments) - 1}].start")
+            raise CpgtoolError(
+                f"starts at {segments[-1].start} s, after the end ({duration} s)",
+                file=str(path),
+                field=f"segment[{len(segments) - 1}].start",
+            )
         init = f.subtable("initial")
         init.reject_unknown({"motion", "phase", "y", "ydot", "phi"})
         clip = f.number("clip_margin", None, positive=True) if f.has("clip_margin") else None
         phi0 = init.number("phi", 0.0, minimum=-MAX_DURATION, maximum=MAX_DURATION)
         state_keys = [k for k in ("y", "ydot") if init.has(k)]
         if init.has("motion") and state_keys:
-            raise init.error("give a motion (with its phase) or a state (y, ydot), not both",
-                             state_keys[0])
+            raise init.error(
+                "give a motion (with its phase) or a state (y, ydot), not both", state_keys[0]
+            )
         if init.has("phase") and not init.has("motion"):
             raise init.error("a phase belongs to an initial motion", "phase")
         try:
@@ -206,7 +252,7 @@ class Schedule:
                     raise init.error(f"unknown motion {name!r}", "motion")
                 q, _, _ = library[name].evaluate([init.number("phase", 0.0)])
                 y0, v0 = q[0], np.zeros(n)
-                initial = {"motion": name}
+                initial: dict[str, object] = {"motion": name}
             else:
                 y0, v0 = init.vector("y", n), init.vector("ydot", n, np.zeros(n).tolist())
                 initial = {"y": y0.tolist(), "ydot": v0.tolist()}
@@ -217,25 +263,40 @@ class Schedule:
             raise CpgtoolError(err.message, file=str(path), field=err.field) from None
         sample_rate = f.number("sample_rate", 100.0, positive=True, maximum=MAX_SAMPLE_RATE)
         if duration * sample_rate > MAX_SAMPLES:
-            raise f.error(f"{duration:g} s at {sample_rate:g} Hz is {duration * sample_rate:.3g} "
-                          f"samples, more than the {MAX_SAMPLES:g} a run may hold", "sample_rate")
+            raise f.error(
+                f"{duration:g} s at {sample_rate:g} Hz is {duration * sample_rate:.3g} "
+                f"samples, more than the {MAX_SAMPLES:g} a run may hold",
+                "sample_rate",
+            )
         step_rate = f.number("step_rate", 1000.0, positive=True, maximum=MAX_STEP_RATE)
         method = f.string("method", "cvodes")
         if method not in ("cvodes", "rk4"):
             raise f.error(f"unknown method {method!r} (cvodes or rk4)", "method")
-        return cls(library=library, gains=gains, segments=segments, x0=x0, duration=duration,
-                   sample_rate=sample_rate, method=method,
-                   rtol=f.number("rtol", 1e-10, minimum=TOLERANCE_RANGE[0],
-                                 maximum=TOLERANCE_RANGE[1]),
-                   atol=f.number("atol", 1e-10, minimum=TOLERANCE_RANGE[0],
-                                 maximum=TOLERANCE_RANGE[1]),
-                   step_rate=step_rate, title=f.string("title", ""),
-                   convergence_tolerance=f.number("convergence_tolerance", 1e-3, positive=True,
-                                                  maximum=1.0),
-                   path=resolved(path), library_path=lib_path, initial=initial, text=text,
-                   comparison=table.get("comparison"),
-                   time_budget=f.number("time_budget", TIME_BUDGET,
-                                        minimum=TIME_BUDGET_RANGE[0],
-                                        maximum=TIME_BUDGET_RANGE[1]),
-                   plant=PlantSettings.from_fields(f.subtable("plant") if f.has("plant")
-                                                   else None, n))
+        return cls(
+            library=library,
+            gains=gains,
+            segments=segments,
+            x0=x0,
+            duration=duration,
+            sample_rate=sample_rate,
+            method=method,
+            rtol=f.number("rtol", 1e-10, minimum=TOLERANCE_RANGE[0], maximum=TOLERANCE_RANGE[1]),
+            atol=f.number("atol", 1e-10, minimum=TOLERANCE_RANGE[0], maximum=TOLERANCE_RANGE[1]),
+            step_rate=step_rate,
+            title=f.string("title", ""),
+            convergence_tolerance=f.number(
+                "convergence_tolerance", 1e-3, positive=True, maximum=1.0
+            ),
+            path=resolved(path),
+            library_path=lib_path,
+            initial=initial,
+            text=text,
+            comparison=table.get("comparison"),
+            time_budget=f.number(
+                "time_budget",
+                TIME_BUDGET,
+                minimum=TIME_BUDGET_RANGE[0],
+                maximum=TIME_BUDGET_RANGE[1],
+            ),
+            plant=PlantSettings.from_fields(f.subtable("plant") if f.has("plant") else None, n),
+        )

@@ -12,17 +12,22 @@ from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulation import simulate
 
 
-def simulate_file(schedule_path: str | Path, out: str | Path,
-                  progress: Callable[[str], None] | None = None, *,
-                  confirmed: bool = False) -> list[Path]:
+def simulate_file(
+    schedule_path: str | Path,
+    out: str | Path,
+    progress: Callable[[str], None] | None = None,
+    *,
+    confirmed: bool = False,
+) -> list[Path]:
     """``cpgtool simulate``: one run, or the two runs of a ``[comparison]`` schedule, written
     together into ``out`` (staged, then moved into place: see
     :func:`cpgtool.core.output_paths.staged_folder`). A run estimated longer than
     :data:`~cpgtool.runs.schedule.CONFIRM_SECONDS` needs ``confirmed`` (``--yes``)."""
     out = check_output_folder(out, "simulate")
     schedule = Schedule.load(schedule_path)
-    settings = (ComparisonSettings.for_schedule(schedule) if schedule.comparison is not None
-                else None)
+    settings = (
+        ComparisonSettings.for_schedule(schedule) if schedule.comparison is not None else None
+    )
     schedule.check_cost(confirmed)
     if settings is not None:
         comp = run_comparison(schedule, settings, progress)

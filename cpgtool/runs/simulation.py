@@ -38,8 +38,8 @@ class SimulationResult:
 
     schedule: Schedule
     trajectory: Trajectory
-    desired: np.ndarray          # f(phi) of the active motion, (N, n)
-    desired_dot: np.ndarray      # f'(phi)
+    desired: np.ndarray  # f(phi) of the active motion, (N, n)
+    desired_dot: np.ndarray  # f'(phi)
 
     @property
     def t(self) -> np.ndarray:
@@ -85,23 +85,29 @@ class SimulationResult:
             window = transition_rows(tr.t, idx, seg, end)
             acc = tr.yddot[window]
             jerk = np.abs(np.diff(acc, axis=0)) / np.diff(tr.t[window])[:, None]
-            rows.append({
-                "start": seg.start, "end": end, "motion": seg.motion.name,
-                "period": np.nan if seg.played_period is None else seg.played_period,
-                "closest_bound_distance_rad": float(bd.min()),
-                "closest_bound_joint": lim.names[j],
-                "closest_bound_time": float(tr.t[idx[k]]),
-                "peak_speed_ratio": float(ratio.max()),
-                "peak_speed_over_limit_rad_s": float((np.abs(tr.ydot[idx]) - lim.velocity).max()),
-                "converge_time_s": conv,
-                "convergence_tolerance_rad": tol,
-                "final_tracking_error_rad": float(err[idx[-1]]),
-                "final_phi_minus_t": float(tr.phi[idx[-1]] - tr.t[idx[-1]]),
-                "blend_s": seg.blend,
-                "time_to_orbit_s": time_to_converge(tr.t[idx], orbit_err, tol, seg.start),
-                "transition_peak_yddot_rad_s2": float(np.abs(acc).max()),
-                "transition_peak_jerk_rad_s3": float(jerk.max()) if jerk.size else np.nan,
-            })
+            rows.append(
+                {
+                    "start": seg.start,
+                    "end": end,
+                    "motion": seg.motion.name,
+                    "period": np.nan if seg.played_period is None else seg.played_period,
+                    "closest_bound_distance_rad": float(bd.min()),
+                    "closest_bound_joint": lim.names[j],
+                    "closest_bound_time": float(tr.t[idx[k]]),
+                    "peak_speed_ratio": float(ratio.max()),
+                    "peak_speed_over_limit_rad_s": float(
+                        (np.abs(tr.ydot[idx]) - lim.velocity).max()
+                    ),
+                    "converge_time_s": conv,
+                    "convergence_tolerance_rad": tol,
+                    "final_tracking_error_rad": float(err[idx[-1]]),
+                    "final_phi_minus_t": float(tr.phi[idx[-1]] - tr.t[idx[-1]]),
+                    "blend_s": seg.blend,
+                    "time_to_orbit_s": time_to_converge(tr.t[idx], orbit_err, tol, seg.start),
+                    "transition_peak_yddot_rad_s2": float(np.abs(acc).max()),
+                    "transition_peak_jerk_rad_s3": float(jerk.max()) if jerk.size else np.nan,
+                }
+            )
         return pd.DataFrame(rows)
 
     def blend_progress_column(self) -> np.ndarray:
@@ -120,30 +126,42 @@ class SimulationResult:
 
     def provenance(self) -> dict:
         s = self.schedule
-        return {"software": software_versions(), "inputs_sha256": s.input_hashes(),
-                "schedule": str(s.path) if s.path else None,
-                "library": str(s.library_path) if s.library_path else None,
-                "method": s.method, "rtol": s.rtol, "atol": s.atol,
-                "gains": s.gains.to_dict(),
-                "variant": self.trajectory.variant, "solver_stats": self.trajectory.stats,
-                "blends": self.trajectory.blends}
+        return {
+            "software": software_versions(),
+            "inputs_sha256": s.input_hashes(),
+            "schedule": str(s.path) if s.path else None,
+            "library": str(s.library_path) if s.library_path else None,
+            "method": s.method,
+            "rtol": s.rtol,
+            "atol": s.atol,
+            "gains": s.gains.to_dict(),
+            "variant": self.trajectory.variant,
+            "solver_stats": self.trajectory.stats,
+            "blends": self.trajectory.blends,
+        }
 
     def write(self, out: str | Path) -> list[Path]:
         """trajectory.csv, summary.csv, run.h5 and provenance.json in ``out`` (atomically)."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        paths = [out / "trajectory.csv", out / "summary.csv", out / "run.h5",
-                 out / "provenance.json"]
+        paths = [
+            out / "trajectory.csv",
+            out / "summary.csv",
+            out / "run.h5",
+            out / "provenance.json",
+        ]
         write_table(self.trajectory_table(), paths[0])
         write_table(self.summary(), paths[1])
         self._write_h5(paths[2])
-        write_text(paths[3], json.dumps(json.loads(canonical_json(self.provenance())),
-                                        indent=2, sort_keys=True) + "\n")
+        write_text(
+            paths[3],
+            json.dumps(json.loads(canonical_json(self.provenance())), indent=2, sort_keys=True)
+            + "\n",
+        )
         return paths
 
     def _write_h5(self, path: Path) -> None:
-        data = sealed_hdf5_bytes(self._write_h5_data, libver=("earliest", "v110"),
-                                 track_order=True)
+        data = sealed_hdf5_bytes(self._write_h5_data, libver=("earliest", "v110"), track_order=True)
         with atomic_path(path) as tmp:
             tmp.write_bytes(data)
 
@@ -155,17 +173,30 @@ class SimulationResult:
         h5.attrs["format_version"] = 1
         h5.attrs["schedule"] = self.schedule.text
         h5.attrs["provenance"] = canonical_json(self.provenance())
-        h5.attrs["units"] = canonical_json({"t": "s", "phi": "s", "y": "rad",
-                                            "ydot": "rad/s", "yddot": "rad/s^2"})
-        h5.create_dataset("joint_names", data=np.array(self.joint_names, dtype=object),
-                          dtype=h5py.string_dtype(), track_times=False)
-        h5.create_dataset("motion_names", data=np.array([s.motion.name for s in
-                                                         tr.segments], dtype=object),
-                          dtype=h5py.string_dtype(), track_times=False)
-        arrays = {"t": tr.t, "x": tr.x, "segment": tr.segment, "desired": self.desired,
-                  "desired_dot": self.desired_dot,
-                  "segment_start": [s.start for s in tr.segments],
-                  "blend_progress": self.blend_progress_column()}
+        h5.attrs["units"] = canonical_json(
+            {"t": "s", "phi": "s", "y": "rad", "ydot": "rad/s", "yddot": "rad/s^2"}
+        )
+        h5.create_dataset(
+            "joint_names",
+            data=np.array(self.joint_names, dtype=object),
+            dtype=h5py.string_dtype(),
+            track_times=False,
+        )
+        h5.create_dataset(
+            "motion_names",
+            data=np.array([s.motion.name for s in tr.segments], dtype=object),
+            dtype=h5py.string_dtype(),
+            track_times=False,
+        )
+        arrays = {
+            "t": tr.t,
+            "x": tr.x,
+            "segment": tr.segment,
+            "desired": self.desired,
+            "desired_dot": self.desired_dot,
+            "segment_start": [s.start for s in tr.segments],
+            "blend_progress": self.blend_progress_column(),
+        }
         arrays.update(tr.outputs)
         for name, value in arrays.items():
             d = h5.create_dataset(name, data=np.asarray(value), track_times=False)
@@ -184,27 +215,35 @@ def transition_rows(t: np.ndarray, idx: np.ndarray, seg, end: float) -> np.ndarr
     return np.r_[idx[0] - 1, rows] if idx[0] > 0 else rows
 
 
-def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None
-             ) -> SimulationResult:
+def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None) -> SimulationResult:
     """Run the schedule's segments from its initial state on its output grid."""
     lib = schedule.library
     file = None if schedule.path is None else str(schedule.path)
     relaxed = uses_relaxed_psi(variant_for(schedule.gains))
-    for i, seg in enumerate(schedule.segments):    # every segment checked before any work
+    for i, seg in enumerate(schedule.segments):  # every segment checked before any work
         try:
-            require_playable(seg.motion, lib.limits, seg.period, relaxed=relaxed,
-                             field=f"segment[{i}]")
+            require_playable(
+                seg.motion, lib.limits, seg.period, relaxed=relaxed, field=f"segment[{i}]"
+            )
         except CpgtoolError as err:
             raise err.located(file=file) from None
     integ = Integrator(lib.limits, schedule.gains, lib.max_harmonics)
     if progress:
-        progress(f"simulating {schedule.duration:g} s, {len(schedule.segments)} segments, "
-                 f"{integ.variant}, {schedule.method}")
+        progress(
+            f"simulating {schedule.duration:g} s, {len(schedule.segments)} segments, "
+            f"{integ.variant}, {schedule.method}"
+        )
     try:
-        traj = integ.run(schedule.segments, schedule.x0, schedule.times,
-                         method=schedule.method, rtol=schedule.rtol, atol=schedule.atol,
-                         dt=1.0 / schedule.step_rate,
-                         budget=TimeBudget(schedule.time_budget, "time_budget"))
+        traj = integ.run(
+            schedule.segments,
+            schedule.x0,
+            schedule.times,
+            method=schedule.method,
+            rtol=schedule.rtol,
+            atol=schedule.atol,
+            dt=1.0 / schedule.step_rate,
+            budget=TimeBudget(schedule.time_budget, "time_budget"),
+        )
     except CpgtoolError as err:
         raise err.located(file=None if schedule.path is None else str(schedule.path)) from None
     desired, desired_dot = ReferenceTimeline(traj.segments).desired(traj.phi, traj.segment)
@@ -223,9 +262,12 @@ def _check_inputs_unchanged(prov: dict, schedule: Schedule, prov_path: Path) -> 
         raise CpgtoolError("expected a table", file=str(prov_path), field="inputs_sha256")
     for path, digest in schedule.input_hashes().items():
         if path in recorded and recorded[path] != digest:
-            raise CpgtoolError(f"changed since the run {prov_path.parent} was made (its "
-                               "SHA-256 differs from the one in provenance.json): simulate "
-                               "again", file=path)
+            raise CpgtoolError(
+                f"changed since the run {prov_path.parent} was made (its "
+                "SHA-256 differs from the one in provenance.json): simulate "
+                "again",
+                file=path,
+            )
 
 
 def load_result(run_dir: str | Path) -> SimulationResult:
@@ -241,27 +283,27 @@ def load_result(run_dir: str | Path) -> SimulationResult:
     run_dir = Path(run_dir)
     prov_path, h5_path = run_dir / "provenance.json", run_dir / "run.h5"
     if not os.path.lexists(prov_path) or not os.path.lexists(h5_path):
-        raise CpgtoolError("not a run folder (needs provenance.json and run.h5)",
-                           file=str(run_dir))
+        raise CpgtoolError("not a run folder (needs provenance.json and run.h5)", file=str(run_dir))
     check_input_file(h5_path, "hdf5")
     prov = read_json(prov_path)
     if not isinstance(prov, dict):
         raise CpgtoolError("expected a JSON object", file=str(prov_path))
     sched_text = prov.get("schedule")
     if not isinstance(sched_text, str):
-        raise CpgtoolError("expected the schedule's path", file=str(prov_path),
-                           field="schedule")
+        raise CpgtoolError("expected the schedule's path", file=str(prov_path), field="schedule")
     variant = prov.get("variant")
     if variant not in VARIANTS:
-        raise CpgtoolError(f"expected one of {', '.join(VARIANTS)}", file=str(prov_path),
-                           field="variant")
+        raise CpgtoolError(
+            f"expected one of {', '.join(VARIANTS)}", file=str(prov_path), field="variant"
+        )
     stats = prov.get("solver_stats", {})
     if not isinstance(stats, dict):
         raise CpgtoolError("expected a table", file=str(prov_path), field="solver_stats")
     sched_path = Path(sched_text)
     if not os.path.lexists(sched_path):
-        raise CpgtoolError(f"the run's schedule {sched_path} is gone", file=str(prov_path),
-                           field="schedule")
+        raise CpgtoolError(
+            f"the run's schedule {sched_path} is gone", file=str(prov_path), field="schedule"
+        )
     schedule = Schedule.load(sched_path)
     _check_inputs_unchanged(prov, schedule, prov_path)
     gains = Gains.from_dict(prov.get("gains"), schedule.library.limits.n, file=str(prov_path))
@@ -270,45 +312,71 @@ def load_result(run_dir: str | Path) -> SimulationResult:
     try:
         h5 = h5py.File(h5_path, "r")
     except OSError as err:
-        raise CpgtoolError(f"not a readable HDF5 file ({' '.join(str(err).split())})",
-                           file=str(h5_path)) from None
+        raise CpgtoolError(
+            f"not a readable HDF5 file ({' '.join(str(err).split())})", file=str(h5_path)
+        ) from None
     try:
         with h5:
             if h5.attrs.get("schedule") != schedule.text:
                 # the schedule on disk matches provenance.json's hash (checked above), so
                 # a run.h5 made from another schedule (another robot) is not this run's
-                raise CpgtoolError(f"was not made from {sched_path}, the schedule "
-                                   "provenance.json names (a run file of another run or "
-                                   "robot): simulate again", file=str(h5_path))
-            arrays = {k: read_dataset(h5, k, "") for k in
-                      ("t", "x", "segment", "desired", "desired_dot", *OUTPUT_NAMES)}
+                raise CpgtoolError(
+                    f"was not made from {sched_path}, the schedule "
+                    "provenance.json names (a run file of another run or "
+                    "robot): simulate again",
+                    file=str(h5_path),
+                )
+            arrays = {
+                k: read_dataset(h5, k, "")
+                for k in ("t", "x", "segment", "desired", "desired_dot", *OUTPUT_NAMES)
+            }
             # runs written before blended switches have no blend_progress: none blends
-            arrays["blend_progress"] = (read_dataset(h5, "blend_progress", "")
-                                        if "blend_progress" in h5 else
-                                        np.full(arrays["t"].shape, -1.0))
+            arrays["blend_progress"] = (
+                read_dataset(h5, "blend_progress", "")
+                if "blend_progress" in h5
+                else np.full(arrays["t"].shape, -1.0)
+            )
     except CpgtoolError as err:
         raise err.located(file=str(h5_path)) from None
     except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
-        raise CpgtoolError(f"damaged run file ({' '.join(str(err).split())})",
-                           file=str(h5_path)) from None
+        raise CpgtoolError(
+            f"damaged run file ({' '.join(str(err).split())})", file=str(h5_path)
+        ) from None
     n_samples = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
     for key, value in arrays.items():
         if value.ndim == 0 or value.shape[0] != n_samples:
-            raise CpgtoolError(f"has {value.shape[0] if value.ndim else 0} samples, t has "
-                               f"{n_samples}", file=str(h5_path), field=f"/{key}")
+            raise CpgtoolError(
+                f"has {value.shape[0] if value.ndim else 0} samples, t has {n_samples}",
+                file=str(h5_path),
+                field=f"/{key}",
+            )
         if not np.all(np.isfinite(value)):
             raise CpgtoolError("contains NaN or inf", file=str(h5_path), field=f"/{key}")
     segment = arrays.pop("segment")
-    if np.any(segment != np.round(segment)) or np.any(segment < 0) or np.any(
-            segment >= len(schedule.segments)):
-        raise CpgtoolError("segment indices do not match the schedule", file=str(h5_path),
-                           field="/segment")
+    if (
+        np.any(segment != np.round(segment))
+        or np.any(segment < 0)
+        or np.any(segment >= len(schedule.segments))
+    ):
+        raise CpgtoolError(
+            "segment indices do not match the schedule", file=str(h5_path), field="/segment"
+        )
     outputs = {k: arrays[k] for k in OUTPUT_NAMES}
     sigma = arrays["blend_progress"]
     blends = prov.get("blends", [])
     if not isinstance(blends, list) or not all(isinstance(b, dict) for b in blends):
         raise CpgtoolError("expected a list of tables", file=str(prov_path), field="blends")
-    traj = Trajectory(arrays["t"], arrays["x"], segment.astype(int),
-                      tuple(schedule.segments), schedule.library.limits, schedule.gains,
-                      variant, outputs, stats, np.where(sigma >= 0, sigma, np.nan), blends)
+    traj = Trajectory(
+        arrays["t"],
+        arrays["x"],
+        segment.astype(int),
+        tuple(schedule.segments),
+        schedule.library.limits,
+        schedule.gains,
+        variant,
+        outputs,
+        stats,
+        np.where(sigma >= 0, sigma, np.nan),
+        blends,
+    )
     return SimulationResult(schedule, traj, arrays["desired"], arrays["desired_dot"])

@@ -24,14 +24,16 @@ def scaled_timeline(sched: Schedule, scale: float) -> ReferenceTimeline:
     return ReferenceTimeline(sched.segments).with_periods_scaled(scale)
 
 
-def spec_gains(spec: dict, n: int) -> Gains:
+def spec_gains(spec: dict, n: int | None) -> Gains:
     return Gains.from_dict({k: spec[k] for k in Gains.FIELDS}, n)
 
 
 def gain_cells(spec: dict) -> dict:
     """The run's gains as table cells: a number, or a JSON list where joints differ."""
-    cells = {k: json.dumps(spec[k]) if isinstance(spec[k], list) else spec[k]
-             for k in ("B", "K", "D", "gamma")}
+    cells = {
+        k: json.dumps(spec[k]) if isinstance(spec[k], list) else spec[k]
+        for k in ("B", "K", "D", "gamma")
+    }
     cells["p"] = np.nan if spec["p"] is None else spec["p"]
     return cells
 
@@ -48,11 +50,12 @@ class BatchMetrics:
         self.error = np.zeros((samples, runs))
 
     def observe(self, k: int, outputs: np.ndarray) -> None:
-        o, sl = outputs[:self._runs], self._sl
+        o, sl = outputs[: self._runs], self._sl
         self.finite &= np.all(np.isfinite(o), axis=1)
         self.bound = np.minimum(self.bound, o[:, sl["bound_distance"]].min(axis=1))
         self.speed_over = np.maximum(
-            self.speed_over, (np.abs(o[:, sl["ydot"]]) - self._velocity).max(axis=1))
+            self.speed_over, (np.abs(o[:, sl["ydot"]]) - self._velocity).max(axis=1)
+        )
         self.accel = np.maximum(self.accel, np.abs(o[:, sl["yddot"]]).max(axis=1))
         self.error[k] = np.abs(o[:, sl["y"]] - o[:, sl["f"]]).max(axis=1)
 
@@ -80,17 +83,22 @@ class Columns:
         for c in range(self._columns):
             r = self._run(c)
             timeline = self._timelines[r]
-            entries.append(switch_of(timeline[i], i).enter(self._contexts[r], timeline, i,
-                                                           X[c]))
-        return (entries[0].blended, np.array([e.parameters for e in entries]),
-                np.array([e.state for e in entries]))
+            entries.append(switch_of(timeline[i], i).enter(self._contexts[r], timeline, i, X[c]))
+        return (
+            entries[0].blended,
+            np.array([e.parameters for e in entries]),
+            np.array([e.state for e in entries]),
+        )
 
     def parameters(self, i: int) -> np.ndarray:
         """Every column's plain parameters of segment i (after its blend window)."""
         if i not in self._plain:
-            self._plain[i] = np.array([
-                self._contexts[self._run(c)].parameters(self._timelines[self._run(c)][i], i)
-                for c in range(self._columns)])
+            self._plain[i] = np.array(
+                [
+                    self._contexts[self._run(c)].parameters(self._timelines[self._run(c)][i], i)
+                    for c in range(self._columns)
+                ]
+            )
         return self._plain[i]
 
 
@@ -108,11 +116,13 @@ def run_schedule_batch(sched: Schedule, settings, specs: list[dict]) -> list[dic
     h = harmonics_bucket(sched.library.max_harmonics)
     plain = BatchIntegrator(lim.n, h, variant, settings.batch, steps)
     timeline = ReferenceTimeline(sched.segments)
-    blended = (BatchIntegrator(lim.n, h, variant, settings.batch, steps, blended=True)
-               if timeline.blended else None)
+    blended = (
+        BatchIntegrator(lim.n, h, variant, settings.batch, steps, blended=True)
+        if timeline.blended
+        else None
+    )
     cols = Columns(sched, specs, gains, settings.batch)
-    x0 = [state_from_robot(r["y0"], r["ydot0"], lim) if "y0" in r else sched.x0
-          for r in specs]
+    x0 = [state_from_robot(r["y0"], r["ydot0"], lim) if "y0" in r else sched.x0 for r in specs]
     X0 = np.array(x0 + [x0[-1]] * (settings.batch - len(specs)))
     t = sched.times
     seg_of = timeline.index_at(t)
@@ -123,7 +133,9 @@ def run_schedule_batch(sched: Schedule, settings, specs: list[dict]) -> list[dic
         """Switch every column into segment i (the kinds of cpgtool.engine.switches); the
         integrator that runs it and the outputs at the switch."""
         is_blend, P, states = cols.enter(i, X)
-        active = blended if is_blend else plain
+        if is_blend and blended is None:
+            raise RuntimeError("a blended switch where the timeline has no blend time")
+        active = blended if is_blend and blended is not None else plain
         active.set_state(states)
         active.set_parameters(P)
         return active, np.asarray(active.model.outputs(states.T, P.T)).T
@@ -143,22 +155,32 @@ def run_schedule_batch(sched: Schedule, settings, specs: list[dict]) -> list[dic
             active, out = enter(j, active.state)
         metrics.observe(k, out)
     final = leave_blend(active.state) if active is blended else active.state
-    phi_minus_t = final[:len(specs), -1] - t[-1]
+    phi_minus_t = final[: len(specs), -1] - t[-1]
     rows = []
     for c, r in enumerate(specs):
-        row = {"run": r["run"], "key": r["key"], **gain_cells(r),
-               "period_scale": r["period_scale"], "variant": variant,
-               "y0": json.dumps(r.get("y0")), "ydot0": json.dumps(r.get("ydot0")),
-               "finite": bool(metrics.finite[c]),
-               "closest_bound_distance_rad": float(metrics.bound[c]),
-               "peak_speed_over_limit_rad_s": float(metrics.speed_over[c]),
-               "peak_acceleration_rad_s2": float(metrics.accel[c]),
-               "final_phi_minus_t": float(phi_minus_t[c]),
-               "method": "batched RK4", "dt": settings.dt, "rk4_steps": int(
-                   (t.size - 1) * steps), "batch_columns": settings.batch, "cvodes_steps": 0}
+        row = {
+            "run": r["run"],
+            "key": r["key"],
+            **gain_cells(r),
+            "period_scale": r["period_scale"],
+            "variant": variant,
+            "y0": json.dumps(r.get("y0")),
+            "ydot0": json.dumps(r.get("ydot0")),
+            "finite": bool(metrics.finite[c]),
+            "closest_bound_distance_rad": float(metrics.bound[c]),
+            "peak_speed_over_limit_rad_s": float(metrics.speed_over[c]),
+            "peak_acceleration_rad_s2": float(metrics.accel[c]),
+            "final_phi_minus_t": float(phi_minus_t[c]),
+            "method": "batched RK4",
+            "dt": settings.dt,
+            "rk4_steps": int((t.size - 1) * steps),
+            "batch_columns": settings.batch,
+            "cvodes_steps": 0,
+        }
         for i, start in enumerate(timeline.starts):
             idx = np.flatnonzero(seg_of == i)
             row[f"converge_time_s_{i}"] = time_to_converge(
-                t[idx], metrics.error[idx, c], settings.convergence_tolerance, start)
+                t[idx], metrics.error[idx, c], settings.convergence_tolerance, start
+            )
         rows.append(row)
     return rows

@@ -19,61 +19,94 @@ from cpgtool.runs.schedule import Schedule
 
 @dataclass
 class ValidationReport:
-    motions: pd.DataFrame        # one row per motion, period and joint
-    gains: pd.DataFrame          # one row per joint (A3.2), empty without a schedule
-    relaxed: bool                # the schedule uses eq. (17)
+    motions: pd.DataFrame  # one row per motion, period and joint
+    gains: pd.DataFrame  # one row per joint (A3.2), empty without a schedule
+    relaxed: bool  # the schedule uses eq. (17)
     blends: pd.DataFrame = field(default_factory=pd.DataFrame)  # one row per blended switch
 
     @property
     def ok(self) -> bool:
-        return bool(self.motions["ok"].all() and (self.gains.empty or self.gains["ok"].all())
-                    and (self.blends.empty or self.blends["ok"].all()))
+        return bool(
+            self.motions["ok"].all()
+            and (self.gains.empty or self.gains["ok"].all())
+            and (self.blends.empty or self.blends["ok"].all())
+        )
 
     def failures(self) -> list[str]:
-        out = [f"{r.motion} (T = {r.period:g} s) joint {r.joint}: {r.verdict}"
-               for r in self.motions.itertuples() if not r.ok]
-        out += [f"gains joint {r.joint}: {r.verdict}" for r in self.gains.itertuples()
-                if not r.ok]
-        out += [f"segment[{r.segment}] blend {r.blend:g} s ({r.source} -> {r.target}): "
-                f"{r.verdict}" for r in self.blends.itertuples() if not r.ok]
+        out = [
+            f"{r.motion} (T = {r.period:g} s) joint {r.joint}: {r.verdict}"
+            for r in self.motions.itertuples()
+            if not r.ok
+        ]
+        out += [f"gains joint {r.joint}: {r.verdict}" for r in self.gains.itertuples() if not r.ok]
+        out += [
+            f"segment[{r.segment}] blend {r.blend:g} s ({r.source} -> {r.target}): {r.verdict}"
+            for r in self.blends.itertuples()
+            if not r.ok
+        ]
         return out
 
     def text(self) -> str:
         deg = np.degrees
         m = self.motions.copy()
-        table = pd.DataFrame({
-            "motion": m["motion"], "T (s)": m["period"].map(lambda v: f"{v:g}"),
-            "joint": m["joint"],
-            "bound margin (deg)": deg(np.minimum(m["lower_margin"], m["upper_margin"])).map(
-                lambda v: f"{v:.2f}"),
-            "peak speed (deg/s)": deg(m["peak_speed"]).map(lambda v: f"{v:.2f}"),
-            "limit (deg/s)": deg(m["speed_limit"]).map(lambda v: f"{v:.0f}"),
-            "(16) margin": m["condition16_margin"].map(lambda v: f"{v:.4f}"),
-            "at phase (s)": m["condition16_phase"].map(lambda v: f"{v:.3f}"),
-            "verdict": m["verdict"]})
+        table = pd.DataFrame(
+            {
+                "motion": m["motion"],
+                "T (s)": m["period"].map(lambda v: f"{v:g}"),
+                "joint": m["joint"],
+                "bound margin (deg)": deg(np.minimum(m["lower_margin"], m["upper_margin"])).map(
+                    lambda v: f"{v:.2f}"
+                ),
+                "peak speed (deg/s)": deg(m["peak_speed"]).map(lambda v: f"{v:.2f}"),
+                "limit (deg/s)": deg(m["speed_limit"]).map(lambda v: f"{v:.0f}"),
+                "(16) margin": m["condition16_margin"].map(lambda v: f"{v:.4f}"),
+                "at phase (s)": m["condition16_phase"].map(lambda v: f"{v:.3f}"),
+                "verdict": m["verdict"],
+            }
+        )
         parts = [table.to_string(index=False)]
         if not self.gains.empty:
             g = self.gains
-            parts.append(pd.DataFrame({
-                "joint": g["joint"], "B": g["B"], "K": g["K"], "D": g["D"],
-                "KD/B - B": g["a32_margin"].map(lambda v: f"{v:.4g}"),
-                "verdict": g["verdict"]}).to_string(index=False))
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "joint": g["joint"],
+                        "B": g["B"],
+                        "K": g["K"],
+                        "D": g["D"],
+                        "KD/B - B": g["a32_margin"].map(lambda v: f"{v:.4g}"),
+                        "verdict": g["verdict"],
+                    }
+                ).to_string(index=False)
+            )
         if not self.blends.empty:
             b = self.blends
-            parts.append(pd.DataFrame({
-                "segment": b["segment"], "from": b["source"], "to": b["target"],
-                "blend (s)": b["blend"].map(lambda v: f"{v:g}"),
-                "speed margin (deg/s)": np.degrees(b["speed_margin"]).map(
-                    lambda v: f"{v:.2f}"),
-                "(16) margin": b["condition16_margin"].map(lambda v: f"{v:.4f}"),
-                "shortest (s)": b["shortest"].map(lambda v: "none" if np.isnan(v) else
-                                                  f"{v:.3g}"),
-                "verdict": b["verdict"]}).to_string(index=False)
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "segment": b["segment"],
+                        "from": b["source"],
+                        "to": b["target"],
+                        "blend (s)": b["blend"].map(lambda v: f"{v:g}"),
+                        "speed margin (deg/s)": np.degrees(b["speed_margin"]).map(
+                            lambda v: f"{v:.2f}"
+                        ),
+                        "(16) margin": b["condition16_margin"].map(lambda v: f"{v:.4f}"),
+                        "shortest (s)": b["shortest"].map(
+                            lambda v: "none" if np.isnan(v) else f"{v:.3g}"
+                        ),
+                        "verdict": b["verdict"],
+                    }
+                ).to_string(index=False)
                 + "\nshortest: the shortest blend whose target keeps the speed limit and "
-                  "condition (16) (a walker's balance is the report's ZMP check)")
+                "condition (16) (a walker's balance is the report's ZMP check)"
+            )
         fails = self.failures()
-        parts.append("all checks hold" if not fails else
-                     f"{len(fails)} check(s) fail:\n  " + "\n  ".join(fails))
+        parts.append(
+            "all checks hold"
+            if not fails
+            else f"{len(fails)} check(s) fail:\n  " + "\n  ".join(fails)
+        )
         return "\n\n".join(parts)
 
 
@@ -82,8 +115,11 @@ class ValidationReport:
 PREVIEW_TOLERANCE = 1e-9
 
 
-def validate(library: MotionLibrary, schedule: Schedule | None = None,
-             progress: Callable[[str], None] | None = None) -> ValidationReport:
+def validate(
+    library: MotionLibrary,
+    schedule: Schedule | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> ValidationReport:
     """Every motion at its nominal period and at every period the schedule plays it, and
     every blended switch of the schedule with the shortest blend that works (``progress``
     hears of each: the search takes seconds)."""
@@ -98,9 +134,17 @@ def validate(library: MotionLibrary, schedule: Schedule | None = None,
         margin = g.a32_margin()
         for j, name in enumerate(library.joint_names):
             ok = bool(g.B[j] > 0 and g.K[j] > 0 and g.D[j] > 0 and margin[j] > 0)
-            gains_rows.append({"joint": name, "B": g.B[j], "K": g.K[j], "D": g.D[j],
-                               "a32_margin": margin[j], "ok": ok,
-                               "verdict": "A3.2 holds" if ok else "A3.2 FAILS (K D <= B^2)"})
+            gains_rows.append(
+                {
+                    "joint": name,
+                    "B": g.B[j],
+                    "K": g.K[j],
+                    "D": g.D[j],
+                    "a32_margin": margin[j],
+                    "ok": ok,
+                    "verdict": "A3.2 holds" if ok else "A3.2 FAILS (K D <= B^2)",
+                }
+            )
     rows = []
     for m in library:
         for period in sorted(periods[m.name], key=lambda v: -1 if v is None else v):
@@ -113,30 +157,45 @@ def validate(library: MotionLibrary, schedule: Schedule | None = None,
                     problems.append("over the speed limit")
                 preview = library.preview_error.get(m.name, 0.0)
                 if preview > PREVIEW_TOLERANCE:
-                    problems.append(f"stored preview differs from its coefficients by "
-                                    f"{preview:.2g}: damaged file")
+                    problems.append(
+                        f"stored preview differs from its coefficients by "
+                        f"{preview:.2g}: damaged file"
+                    )
                 c16 = jc.condition16
                 if not c16 and not relaxed:
                     problems.append("breaks (16): needs eq. (17), set cpg.p")
-                verdict = "; ".join(problems) if problems else (
-                    "ok" if c16 else "breaks (16), eq. (17) in use")
-                rows.append({"motion": m.name,
-                             "period": np.nan if period is None else period,
-                             "joint": library.joint_names[j],
-                             "lower_margin": jc.lower_margin, "upper_margin": jc.upper_margin,
-                             "peak_speed": jc.peak_speed,
-                             "speed_limit": library.velocity_limit[j],
-                             "condition16_margin": jc.condition16_margin,
-                             "condition16_phase": jc.condition16_phase,
-                             "preview_error": preview,
-                             "ok": not problems, "verdict": verdict})
-    blends = pd.DataFrame(_blend_rows(schedule, relaxed, progress)) if schedule is not None else (
-        pd.DataFrame())
+                verdict = (
+                    "; ".join(problems)
+                    if problems
+                    else ("ok" if c16 else "breaks (16), eq. (17) in use")
+                )
+                rows.append(
+                    {
+                        "motion": m.name,
+                        "period": np.nan if period is None else period,
+                        "joint": library.joint_names[j],
+                        "lower_margin": jc.lower_margin,
+                        "upper_margin": jc.upper_margin,
+                        "peak_speed": jc.peak_speed,
+                        "speed_limit": library.velocity_limit[j],
+                        "condition16_margin": jc.condition16_margin,
+                        "condition16_phase": jc.condition16_phase,
+                        "preview_error": preview,
+                        "ok": not problems,
+                        "verdict": verdict,
+                    }
+                )
+    blends = (
+        pd.DataFrame(_blend_rows(schedule, relaxed, progress))
+        if schedule is not None
+        else (pd.DataFrame())
+    )
     return ValidationReport(pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends)
 
 
-def _blend_rows(schedule: Schedule, relaxed: bool,
-                progress: Callable[[str], None] | None = None) -> list[dict]:
+def _blend_rows(
+    schedule: Schedule, relaxed: bool, progress: Callable[[str], None] | None = None
+) -> list[dict]:
     """The blended target of every blended switch over its whole window (entry shift 0; an
     aligned switch's shift is chosen from the state and checked again when integrating)."""
     lim = schedule.library.limits
@@ -151,8 +210,10 @@ def _blend_rows(schedule: Schedule, relaxed: bool,
         else:
             source, period = schedule.segments[i - 1].motion, schedule.segments[i - 1].period
         if progress:
-            progress(f"checking the blend into segment {i} ({source.name} -> "
-                     f"{seg.motion.name}) and its shortest")
+            progress(
+                f"checking the blend into segment {i} ({source.name} -> "
+                f"{seg.motion.name}) and its shortest"
+            )
         blend = Blend(source, period, seg.motion, seg.period, seg.blend)
         rep = check_blend(blend, lim)
         ok = rep.ok(relaxed)
@@ -164,11 +225,22 @@ def _blend_rows(schedule: Schedule, relaxed: bool,
         else:
             verdict = f"breaks (16) at joint {rep.joint}"
         if not ok:
-            verdict += ("; no blend up to 600 s works" if shortest is None
-                        else f"; the shortest blend that works is {shortest:.3g} s")
-        rows.append({"segment": i, "source": source.name, "target": seg.motion.name,
-                     "blend": seg.blend, "speed_margin": rep.speed_margin,
-                     "condition16_margin": rep.condition16_margin,
-                     "shortest": np.nan if shortest is None else shortest, "ok": ok,
-                     "verdict": verdict})
+            verdict += (
+                "; no blend up to 600 s works"
+                if shortest is None
+                else f"; the shortest blend that works is {shortest:.3g} s"
+            )
+        rows.append(
+            {
+                "segment": i,
+                "source": source.name,
+                "target": seg.motion.name,
+                "blend": seg.blend,
+                "speed_margin": rep.speed_margin,
+                "condition16_margin": rep.condition16_margin,
+                "shortest": np.nan if shortest is None else shortest,
+                "ok": ok,
+                "verdict": verdict,
+            }
+        )
     return rows

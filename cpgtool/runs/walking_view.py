@@ -24,14 +24,14 @@ from cpgtool.runs.simulation import SimulationResult
 @dataclass
 class WalkingView:
     t: np.ndarray
-    stance: np.ndarray          # 1 or 2 per sample
-    stance_x: np.ndarray        # x of the stance ankle (m)
+    stance: np.ndarray  # 1 or 2 per sample
+    stance_x: np.ndarray  # x of the stance ankle (m)
     double_support: np.ndarray  # bool
-    frames: dict                # name -> (N, 2) world (x, z)
-    zmp: np.ndarray             # eq. (21), world x (m)
+    frames: dict  # name -> (N, 2) world (x, z)
+    zmp: np.ndarray  # eq. (21), world x (m)
     rear: np.ndarray
     front: np.ndarray
-    zmp_full: np.ndarray        # with the links' rotational inertias, world x (m)
+    zmp_full: np.ndarray  # with the links' rotational inertias, world x (m)
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
@@ -55,8 +55,7 @@ class WalkingView:
 
     def lowest_sole_point(self) -> np.ndarray:
         """Per sample, the lowest heel or toe height of either foot (m; < 0: in the floor)."""
-        return np.min([self.frames[n][:, 1] for n in ("heel1", "toe1", "heel2", "toe2")],
-                      axis=0)
+        return np.min([self.frames[n][:, 1] for n in ("heel1", "toe1", "heel2", "toe2")], axis=0)
 
     def other_foot_slide(self, rows: np.ndarray) -> float:
         """Over ``rows``, how far the non-stance foot's ankle moves along the floor while both
@@ -107,12 +106,14 @@ def gait_phase(motion, period, phi):
 
 def walking_view(result: SimulationResult) -> WalkingView:
     tr = result.trajectory
-    return view_of(tr.t, tr.y, tr.ydot, tr.yddot, tr.phi, tr.segment, tr.segments,
-                   tr.blend_progress, tr.blends)
+    return view_of(
+        tr.t, tr.y, tr.ydot, tr.yddot, tr.phi, tr.segment, tr.segments, tr.blend_progress, tr.blends
+    )
 
 
-def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
-            blends=(), zmp: bool = True) -> WalkingView:
+def view_of(
+    t, q, qd, qdd, phi, segment_index, segments, blend_progress=None, blends=(), zmp: bool = True
+) -> WalkingView:
     """The view along samples; inside a blend into a posture (``blend_progress`` and the
     run's ``blends`` records) the source gait's rule holds while the gait still plays (before
     the blend's shape window), then its last stance foot stands alone until the blend ends."""
@@ -134,15 +135,14 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
             prev = segments[i - 1] if i > 0 else None
             playing = idx[np.isfinite(sigma[idx]) & (sigma[idx] < windows.get(i, [0, 1])[0])]
             if prev is not None and not prev.motion.is_constant and playing.size:
-                stance[playing], ds[playing] = gait_phase(prev.motion, prev.period,
-                                                          phi[playing])
+                stance[playing], ds[playing] = gait_phase(prev.motion, prev.period, phi[playing])
                 placing = idx[np.isfinite(sigma[idx]) & (sigma[idx] >= windows[i][0])]
                 stance[placing], ds[placing] = stance[playing[-1]], False
         else:
             stance[idx], ds[idx] = ph
         last = int(stance[idx[-1]])
     stance_x = np.empty(N)
-    frames = {}
+    frames: dict[str, np.ndarray] = {}
     zmps = np.full(N, np.nan)
     zmps_full = np.full(N, np.nan)
     runs = np.flatnonzero(np.diff(stance)) + 1
@@ -152,7 +152,7 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         if a > 0:
             prev = int(stance[a - 1])
-            seen = bm.frames(q[a:a + 1], prev, stance_x[a - 1])
+            seen = bm.frames(q[a : a + 1], prev, stance_x[a - 1])
             x0 = float(seen[f"ankle{int(stance[a])}"][0, 0])
         stance_x[a:b] = x0
     # then every sample of each stance foot at once
@@ -164,11 +164,7 @@ def view_of(t, q, qd, qdd, phi, segment_index, segments, blend_progress=None,
         for name, v in fr.items():
             frames.setdefault(name, np.empty((N, 2)))[rows] = v
         if zmp:
-            zmps[rows], zmps_full[rows] = bm.zmps(q[rows], qd[rows], qdd[rows], s,
-                                                  stance_x[rows])
-    rear = np.where(ds, np.minimum(frames["heel1"][:, 0], frames["heel2"][:, 0]),
-                    stance_x - g.heel)
-    front = np.where(ds, np.maximum(frames["toe1"][:, 0], frames["toe2"][:, 0]),
-                     stance_x + g.toe)
-    return WalkingView(t, stance, stance_x, ds, frames, zmps, rear, front, zmps_full, q, qd,
-                       qdd)
+            zmps[rows], zmps_full[rows] = bm.zmps(q[rows], qd[rows], qdd[rows], s, stance_x[rows])
+    rear = np.where(ds, np.minimum(frames["heel1"][:, 0], frames["heel2"][:, 0]), stance_x - g.heel)
+    front = np.where(ds, np.maximum(frames["toe1"][:, 0], frames["toe2"][:, 0]), stance_x + g.toe)
+    return WalkingView(t, stance, stance_x, ds, frames, zmps, rear, front, zmps_full, q, qd, qdd)
