@@ -14,7 +14,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from cpgtool.runs.sweep import plan_sweep, run_single, run_sweep
+from cpgtool.runs.sweep import run_sweep
+from cpgtool.runs.sweep_executors import run_single
+from cpgtool.runs.sweep_plan import plan_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEDULE = ROOT / "experiments" / "iiwa_rehab_instant.toml"

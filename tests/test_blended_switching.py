@@ -315,8 +315,9 @@ def test_a_sweep_of_blended_schedules_batched_agrees_with_the_single_engine(tmp_
     """The batched engine through blends (the iiwa's aligned and plain, the biped's stops and
     starts through standing) gives the single-run engine's rows: bound distance and speed
     within 1e-5, peak acceleration within 0.1 %, convergence within two samples."""
-    from cpgtool.runs.sweep import plan_sweep, run_single
     from cpgtool.runs.sweep_batch import run_batch
+    from cpgtool.runs.sweep_executors import run_single
+    from cpgtool.runs.sweep_plan import plan_sweep
 
     grid = tmp_path / "grid.toml"
     for schedule, scales, dt in (

@@ -481,7 +481,7 @@ def test_a_finished_sweep_leaves_no_journal_and_is_not_computed_again(
     assert invoke("--quiet", *args).exit_code == 0
     assert not (out / "runs.partial.jsonl").exists() and leftovers(out) == []
     first = (out / "runs.csv").read_bytes()
-    monkeypatch.setattr("cpgtool.runs.sweep.run_specs", _must_not_run)
+    monkeypatch.setattr("cpgtool.runs.sweep_executors.run_specs", _must_not_run)
     result = invoke(*args)
     assert result.exit_code == 0 and "2 already done, 0 to run" in result.stderr
     assert (out / "runs.csv").read_bytes() == first

@@ -10,7 +10,10 @@ import pandas as pd
 import pytest
 
 from cpgtool import CpgtoolError
-from cpgtool.runs.sweep import plan_sweep, run_batch, run_single, run_sweep
+from cpgtool.runs.sweep import run_sweep
+from cpgtool.runs.sweep_batch import run_batch
+from cpgtool.runs.sweep_executors import run_single
+from cpgtool.runs.sweep_plan import plan_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEDULE = ROOT / "experiments" / "iiwa_rehab_instant.toml"

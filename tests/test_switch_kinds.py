@@ -18,8 +18,8 @@ from cpgtool.engine.online import OnlineCPG
 from cpgtool.engine.switches import Switch, switch_of
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
-from cpgtool.runs.sweep import SweepSettings
 from cpgtool.runs.sweep_batch import run_schedule_batch
+from cpgtool.runs.sweep_plan import SweepSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 LIB = MotionLibrary.load(ROOT / "libraries" / "iiwa.h5")

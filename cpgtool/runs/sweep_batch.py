@@ -1,6 +1,6 @@
 """One batch of a sweep: up to ``batch`` runs of one schedule (one variant), integrated
 together by :class:`cpgtool.engine.batch.BatchIntegrator`, reduced to one metrics row per run
-(the same row :func:`cpgtool.runs.sweep.run_single` computes with the single-run engine)."""
+(the row :func:`cpgtool.runs.sweep_executors.run_single` computes with the single-run engine)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,134 @@
+"""Where a sweep's batches run: in this process, in local worker processes (ended with their
+parent), or on a Dask cluster; and the single-run reference engine (:func:`run_single`)."""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.initial_state import state_from_robot
+from cpgtool.core.oscillator import variant_for
+from cpgtool.runs.convergence import time_to_converge
+from cpgtool.runs.schedule import Schedule
+from cpgtool.runs.sweep_batch import gain_cells, run_batch, scaled_timeline, spec_gains
+from cpgtool.runs.sweep_plan import SweepPlan, SweepSettings
+
+
+def batches_of(specs: list[dict], size: int) -> list[list[dict]]:
+    groups: dict[str, list[dict]] = {}
+    for r in specs:
+        groups.setdefault(variant_for(spec_gains(r, None)), []).append(r)
+    out = []
+    for group in groups.values():
+        out += [group[i : i + size] for i in range(0, len(group), size)]
+    return out
+
+
+def run_specs(schedule_path: str, settings: SweepSettings, specs: list[dict]) -> list[dict]:
+    """One unit of work: a batch (``engine = "batched"``) or single adaptive runs."""
+    if settings.engine == "single":
+        return [run_single(schedule_path, settings, spec) for spec in specs]
+    return run_batch(schedule_path, settings, specs)
+
+
+def execute(plan: SweepPlan, batches, scheduler, workers):
+    args = [(str(plan.schedule_path), plan.settings, b) for b in batches]
+    if not args:
+        return
+    if scheduler:
+        try:
+            from distributed import Client
+            from distributed import as_completed as dask_completed
+        except ImportError:
+            raise CpgtoolError(
+                "the Dask scheduler needs the 'distributed' package (pip install cpgtool[cluster])",
+                field="--scheduler",
+            ) from None
+        try:
+            client = Client(scheduler, timeout=10)
+        except OSError as err:
+            raise CpgtoolError(
+                f"cannot reach the Dask scheduler ({err})", field="--scheduler"
+            ) from None
+        with client:
+            futures = [client.submit(run_specs, *a, pure=False) for a in args]
+            for fut in dask_completed(futures):
+                yield fut.result()
+        return
+    if workers == 1 or len(args) == 1:
+        for a in args:
+            yield run_specs(*a)
+        return
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(args)), initializer=_end_with_parent)
+    try:
+        for fut in as_completed([pool.submit(run_specs, *a) for a in args]):
+            yield fut.result()
+    except BaseException:
+        # Ctrl-C or a failed batch: stop every worker now, not after the running batches
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _end_with_parent() -> None:
+    """In a worker: receive SIGTERM when the parent process dies (Linux), so that a killed
+    sweep leaves no orphan computing; Ctrl-C is the parent's to handle."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
+    """The same metrics row as :func:`run_batch`, from one run of the single-run engine
+    (adaptive CVODES on the schedule's output grid): the reference the batches are held to."""
+    from cpgtool.engine.integrator import Integrator
+
+    sched = Schedule.load(schedule_path)
+    lib = sched.library
+    lim = lib.limits
+    g = spec_gains(spec, lim.n)
+    x0 = state_from_robot(spec["y0"], spec["ydot0"], lim) if "y0" in spec else sched.x0
+    integ = Integrator(lim, g, lib.max_harmonics)
+    tr = integ.run(
+        scaled_timeline(sched, spec["period_scale"]),
+        x0,
+        sched.times,
+        rtol=sched.rtol,
+        atol=sched.atol,
+    )
+    err = np.abs(tr.y - tr.f).max(axis=1)
+    row = {
+        "run": spec["run"],
+        "key": spec["key"],
+        "variant": tr.variant,
+        "finite": bool(np.all(np.isfinite(tr.y))),
+        **gain_cells(spec),
+        "period_scale": spec["period_scale"],
+        "y0": json.dumps(spec.get("y0")),
+        "ydot0": json.dumps(spec.get("ydot0")),
+        "closest_bound_distance_rad": float(tr.bound_distance.min()),
+        "peak_speed_over_limit_rad_s": float((np.abs(tr.ydot) - lim.velocity).max()),
+        "peak_acceleration_rad_s2": float(np.abs(tr.yddot).max()),
+        "final_phi_minus_t": float(tr.phi[-1] - tr.t[-1]),
+        "method": "cvodes",
+        "dt": np.nan,
+        "rk4_steps": 0,
+        "batch_columns": 1,
+        "cvodes_steps": int(tr.stats["steps"]),
+    }
+    tol = settings.convergence_tolerance
+    for i, seg in enumerate(tr.segments):
+        idx = np.flatnonzero(tr.segment == i)
+        row[f"converge_time_s_{i}"] = time_to_converge(tr.t[idx], err[idx], tol, seg.start)
+    return row
