@@ -9,13 +9,10 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.motion import Motion
 from cpgtool.core.names import name_key
-from cpgtool.library.biped_gaits import (
-    GaitDesign,
-    acceptance_failures,
-    design_gait,
-    standing_posture,
-    verify_gait,
-)
+from cpgtool.library.biped_gait_check import acceptance_failures, verify_gait
+from cpgtool.library.biped_gait_nlp import design_gait
+from cpgtool.library.biped_gaits import GaitDesign
+from cpgtool.library.biped_standing import standing_posture
 from cpgtool.library.solver_budget import SolverBudget
 from cpgtool.library.store import MotionLibrary
 from cpgtool.robots.biped_model import (
