@@ -154,113 +154,20 @@ class Schedule:
 
     @classmethod
     def load(cls, path: str | Path, *, library: MotionLibrary | None = None) -> Schedule:
+        """A schedule file, every table checked (unknown keys refused) before anything runs;
+        ``library``: the motion library to use instead of the one the file names."""
         path = Path(path)
         table, text = read_toml(path)
         f = Fields(table, path)
         f.reject_unknown(TOP_KEYS)
         lib_path = None
         if library is None:
-            lib_path = resolved(path.parent / f.string("library"))
-            try:
-                library = MotionLibrary.load(lib_path)
-            except CpgtoolError as err:
-                raise CpgtoolError(
-                    f"library {lib_path}: {err.one_line()}", file=str(path), field="library"
-                ) from None
+            library, lib_path = _library_of(f, path)
         n = library.limits.n
         duration = f.number("duration", positive=True, maximum=MAX_DURATION)
-        cpg = f.subtable("cpg")
-        cpg.reject_unknown({"B", "K", "D", "gamma", "p"})
-        try:
-            gains = Gains(
-                cpg.vector("B", n, allow_scalar=True),
-                cpg.vector("K", n, allow_scalar=True),
-                cpg.vector("D", n, allow_scalar=True),
-                cpg.number("gamma", minimum=0.0),
-                cpg.number("p", None, positive=True) if cpg.has("p") else None,
-            )
-            gains.check()
-        except CpgtoolError as err:
-            if err.file:
-                raise
-            raise CpgtoolError(err.message, file=str(path), field=err.field) from None
-        blend, align = 0.0, False
-        if f.has("switching"):
-            sw = f.subtable("switching")
-            sw.reject_unknown({"blend", "align"})
-            blend = sw.number("blend", 0.0, minimum=0.0, maximum=MAX_BLEND)
-            align = sw.boolean("align", False)
-        segments = []
-        for seg in f.tables("segment"):
-            seg.reject_unknown({"start", "motion", "period", "blend", "align"})
-            name = seg.string("motion")
-            if name not in library:
-                raise seg.error(
-                    f"unknown motion {name!r} (library has: {', '.join(library.names)})", "motion"
-                )
-            motion = library[name]
-            period = seg.number("period", None, positive=True) if seg.has("period") else None
-            if period is not None and motion.is_constant:
-                raise seg.error(f"{name} is a posture: it has no period", "period")
-            segments.append(
-                Segment(
-                    seg.number("start", minimum=0.0),
-                    motion,
-                    period,
-                    seg.number("blend", blend, minimum=0.0, maximum=MAX_BLEND),
-                    seg.boolean("align", align),
-                )
-            )
-        for i, (a, b) in enumerate(zip(segments, segments[1:], strict=False)):
-            if not b.start > a.start:
-                raise CpgtoolError(
-                    f"starts must increase ({a.start} then {b.start})",
-                    file=str(path),
-                    field=f"segment[{i + 1}].start",
-                )
-            if a.blend_end > b.start:
-                raise CpgtoolError(
-                    f"the blend ends at {a.blend_end:g} s, after the next switch ({b.start:g} s)",
-                    file=str(path),
-                    field=f"segment[{i}].blend",
-                )
-        if segments[0].start != 0.0:
-            raise CpgtoolError(
-                "the first segment must start at 0", file=str(path), field="segment[0].start"
-            )
-        if segments[-1].start >= duration:
-            raise CpgtoolError(
-                f"starts at {segments[-1].start} s, after the end ({duration} s)",
-                file=str(path),
-                field=f"segment[{len(segments) - 1}].start",
-            )
-        init = f.subtable("initial")
-        init.reject_unknown({"motion", "phase", "y", "ydot", "phi"})
-        clip = f.number("clip_margin", None, positive=True) if f.has("clip_margin") else None
-        phi0 = init.number("phi", 0.0, minimum=-MAX_DURATION, maximum=MAX_DURATION)
-        state_keys = [k for k in ("y", "ydot") if init.has(k)]
-        if init.has("motion") and state_keys:
-            raise init.error(
-                "give a motion (with its phase) or a state (y, ydot), not both", state_keys[0]
-            )
-        if init.has("phase") and not init.has("motion"):
-            raise init.error("a phase belongs to an initial motion", "phase")
-        try:
-            if init.has("motion"):
-                name = init.string("motion")
-                if name not in library:
-                    raise init.error(f"unknown motion {name!r}", "motion")
-                q, _, _ = library[name].evaluate([init.number("phase", 0.0)])
-                y0, v0 = q[0], np.zeros(n)
-                initial: dict[str, object] = {"motion": name}
-            else:
-                y0, v0 = init.vector("y", n), init.vector("ydot", n, np.zeros(n).tolist())
-                initial = {"y": y0.tolist(), "ydot": v0.tolist()}
-            x0 = state_from_robot(y0, v0, library.limits, phi0, clip_margin=clip)
-        except CpgtoolError as err:
-            if err.file:
-                raise
-            raise CpgtoolError(err.message, file=str(path), field=err.field) from None
+        gains = _gains_of(f, n, path)
+        segments = _segments_of(f, library, duration, path)
+        x0, initial = _initial_state_of(f, library, path)
         sample_rate = f.number("sample_rate", 100.0, positive=True, maximum=MAX_SAMPLE_RATE)
         if duration * sample_rate > MAX_SAMPLES:
             raise f.error(
@@ -300,3 +207,126 @@ class Schedule:
             ),
             plant=PlantSettings.from_fields(f.subtable("plant") if f.has("plant") else None, n),
         )
+
+
+def _library_of(f: Fields, path: Path) -> tuple[MotionLibrary, Path]:
+    """The library the schedule names (relative to the schedule's folder), and its path."""
+    lib_path = resolved(path.parent / f.string("library"))
+    try:
+        return MotionLibrary.load(lib_path), lib_path
+    except CpgtoolError as err:
+        raise CpgtoolError(
+            f"library {lib_path}: {err.one_line()}", file=str(path), field="library"
+        ) from None
+
+
+def _gains_of(f: Fields, n: int, path: Path) -> Gains:
+    """``[cpg]``: B, K, D (one for all joints or one per joint), gamma and p, A3.2 checked."""
+    cpg = f.subtable("cpg")
+    cpg.reject_unknown({"B", "K", "D", "gamma", "p"})
+    try:
+        gains = Gains(
+            cpg.vector("B", n, allow_scalar=True),
+            cpg.vector("K", n, allow_scalar=True),
+            cpg.vector("D", n, allow_scalar=True),
+            cpg.number("gamma", minimum=0.0),
+            cpg.number("p", None, positive=True) if cpg.has("p") else None,
+        )
+        gains.check()
+    except CpgtoolError as err:
+        if err.file:
+            raise
+        raise CpgtoolError(err.message, file=str(path), field=err.field) from None
+    return gains
+
+
+def _segments_of(f: Fields, library: MotionLibrary, duration: float, path: Path) -> list[Segment]:
+    """``[switching]`` and the ``[[segment]]`` tables: motions of the library, starts that
+    increase from 0 and end before ``duration``, blends that end before the next switch."""
+    blend, align = 0.0, False
+    if f.has("switching"):
+        sw = f.subtable("switching")
+        sw.reject_unknown({"blend", "align"})
+        blend = sw.number("blend", 0.0, minimum=0.0, maximum=MAX_BLEND)
+        align = sw.boolean("align", False)
+    segments = []
+    for seg in f.tables("segment"):
+        seg.reject_unknown({"start", "motion", "period", "blend", "align"})
+        name = seg.string("motion")
+        if name not in library:
+            raise seg.error(
+                f"unknown motion {name!r} (library has: {', '.join(library.names)})", "motion"
+            )
+        motion = library[name]
+        period = seg.number("period", None, positive=True) if seg.has("period") else None
+        if period is not None and motion.is_constant:
+            raise seg.error(f"{name} is a posture: it has no period", "period")
+        segments.append(
+            Segment(
+                seg.number("start", minimum=0.0),
+                motion,
+                period,
+                seg.number("blend", blend, minimum=0.0, maximum=MAX_BLEND),
+                seg.boolean("align", align),
+            )
+        )
+    for i, (a, b) in enumerate(zip(segments, segments[1:], strict=False)):
+        if not b.start > a.start:
+            raise CpgtoolError(
+                f"starts must increase ({a.start} then {b.start})",
+                file=str(path),
+                field=f"segment[{i + 1}].start",
+            )
+        if a.blend_end > b.start:
+            raise CpgtoolError(
+                f"the blend ends at {a.blend_end:g} s, after the next switch ({b.start:g} s)",
+                file=str(path),
+                field=f"segment[{i}].blend",
+            )
+    if segments[0].start != 0.0:
+        raise CpgtoolError(
+            "the first segment must start at 0", file=str(path), field="segment[0].start"
+        )
+    if segments[-1].start >= duration:
+        raise CpgtoolError(
+            f"starts at {segments[-1].start} s, after the end ({duration} s)",
+            file=str(path),
+            field=f"segment[{len(segments) - 1}].start",
+        )
+    return segments
+
+
+def _initial_state_of(
+    f: Fields, library: MotionLibrary, path: Path
+) -> tuple[np.ndarray, dict[str, object]]:
+    """``[initial]``: a motion at a phase, or a state (y, ydot); the oscillator state x0 and
+    what the schedule said (for the provenance)."""
+    n = library.limits.n
+    init = f.subtable("initial")
+    init.reject_unknown({"motion", "phase", "y", "ydot", "phi"})
+    clip = f.number("clip_margin", None, positive=True) if f.has("clip_margin") else None
+    phi0 = init.number("phi", 0.0, minimum=-MAX_DURATION, maximum=MAX_DURATION)
+    state_keys = [k for k in ("y", "ydot") if init.has(k)]
+    if init.has("motion") and state_keys:
+        raise init.error(
+            "give a motion (with its phase) or a state (y, ydot), not both", state_keys[0]
+        )
+    if init.has("phase") and not init.has("motion"):
+        raise init.error("a phase belongs to an initial motion", "phase")
+    try:
+        if init.has("motion"):
+            name = init.string("motion")
+            if name not in library:
+                raise init.error(f"unknown motion {name!r}", "motion")
+            q, _, _ = library[name].evaluate([init.number("phase", 0.0)])
+            y0, v0 = q[0], np.zeros(n)
+            initial: dict[str, object] = {"motion": name}
+        else:
+            y0, v0 = init.vector("y", n), init.vector("ydot", n, np.zeros(n).tolist())
+            initial = {"y": y0.tolist(), "ydot": v0.tolist()}
+        x0 = state_from_robot(y0, v0, library.limits, phi0, clip_margin=clip)
+    except CpgtoolError as err:
+        if err.file:
+            raise
+        raise CpgtoolError(err.message, file=str(path), field=err.field) from None
+    return x0, initial
