@@ -499,8 +499,10 @@ def test_a_killed_command_leaves_no_lock_and_nothing_of_its_output(schedule, tmp
         .replace("duration = 12.0", "duration = 3000.0")
         .replace("sample_rate = 20.0", "sample_rate = 100.0")
     )
+    minute = schedule.with_name("minute.toml")  # a closed loop of seconds, not a blink
+    minute.write_text(schedule.read_text().replace("duration = 12.0", "duration = 120.0"))
     run = tmp_path / "run"
-    assert invoke("--quiet", "simulate", "--schedule", schedule, "--out", run).exit_code == 0
+    assert invoke("--quiet", "simulate", "--schedule", minute, "--out", run).exit_code == 0
     before = sorted(p.name for p in run.iterdir())
     for args, ready in (
         (("simulate", "--schedule", long, "--out", tmp_path / "new"), "simulating"),
