@@ -139,3 +139,27 @@ def test_every_model_output_is_a_named_attribute_of_a_trajectory(offline):
         assert isinstance(members.get(name), property), name
         assert getattr(traj, name) is traj.outputs[name]
     assert "__getattr__" not in Trajectory.__dict__
+
+
+def test_the_online_stepper_aligns_an_instantaneous_switch_as_the_offline_run_does():
+    """``align`` with blend 0: the phase of least Lyapunov value, online as offline (the
+    online stepper ignored it before the switch kinds were one description)."""
+    lim = LIB.limits
+    gains = Gains(15.0, 10.0, 25.0, 10.0)
+    segs = [
+        Segment(0.0, LIB["horizontal_circle"], 10.0),
+        Segment(SWITCH, LIB["vertical_circle"], 10.0, align=True),
+    ]
+    rk4 = Integrator(lim, gains, LIB.max_harmonics).run(segs, _x0(), T, method="rk4", dt=1e-3)
+    cpg = OnlineCPG(lim, gains, LIB["horizontal_circle"], 10.0, state=_x0())
+    for _ in range(int(round(SWITCH / 1e-3))):
+        cpg.step(1e-3)
+    before = cpg.phi
+    cpg.switch(LIB["vertical_circle"], 10.0, align=True)
+    k = int(np.flatnonzero(np.isclose(T, SWITCH))[0])
+    assert abs(cpg.phi - rk4.phi[k]) < 1e-9 and abs(cpg.phi - before) > 1e-3  # it moved
+    for _ in range(2000):
+        y, _ = cpg.step(1e-3)
+    np.testing.assert_allclose(
+        y, rk4.y[int(np.flatnonzero(np.isclose(T, SWITCH + 2.0))[0])], atol=1e-9
+    )
