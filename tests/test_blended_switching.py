@@ -364,7 +364,7 @@ def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
     """align at an instantaneous switch enters the new circle at the phase of least V3 (the
     oscillator's own distance to its orbit) among 512: V3 just after each switch is no larger
     than at any of 64 other phases (the phase before the switch among them, to a sample)."""
-    from cpgtool.engine.integrator import lowest_lyapunov_phase
+    from cpgtool.engine.switches import lowest_lyapunov_phase
 
     sched, integ, segs = _run(EXPERIMENTS / "iiwa_rehab_instant.toml")
     aligned = integ.run([dataclasses.replace(s, align=True) for s in segs], sched.x0, sched.times)

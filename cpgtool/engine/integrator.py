@@ -37,14 +37,7 @@ from cpgtool.engine.compiled_oscillator import (
     compiled_oscillator,
 )
 from cpgtool.engine.guarded_stepper import GuardedStepper
-from cpgtool.engine.switches import (  # noqa: F401  (build_blend, lowest_lyapunov_phase: API)
-    Entry,
-    blend_into,
-    build_blend,
-    leave_blend,
-    lowest_lyapunov_phase,
-    switch_of,
-)
+from cpgtool.engine.switches import Entry, leave_blend, switch_of
 
 
 @dataclass
@@ -220,13 +213,6 @@ class Integrator:
             uses_relaxed_psi(self.variant) or not self.model.bounded,
             field=field,
         )
-
-    def blend_into(
-        self, timeline: ReferenceTimeline, i: int, x: np.ndarray
-    ) -> tuple[Blend, BlendCheck | None]:
-        """The blend into segment i from state x (at its start), checked
-        (:func:`cpgtool.engine.switches.blend_into`)."""
-        return blend_into(self, timeline, i, x)
 
     def run(
         self,

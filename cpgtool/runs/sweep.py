@@ -29,7 +29,7 @@ from cpgtool.core.atomic_files import atomic_path, storage_error
 from cpgtool.core.output_paths import MARKER, check_output_folder, claim_folder, output_lock
 from cpgtool.core.tables import write_table
 from cpgtool.runs.sweep_executors import batches_of, execute
-from cpgtool.runs.sweep_journal import COLUMNS, resumed_rows
+from cpgtool.runs.sweep_journal import COLUMNS, JOURNAL, resumed_rows
 from cpgtool.runs.sweep_plan import SweepPlan, check_scheduler, check_workers, plan_sweep
 
 
@@ -68,7 +68,7 @@ def run_sweep(
 def _remove_if_nothing_done(out: Path) -> None:
     """Remove the folder this sweep made when it holds nothing but the marker and an empty
     journal (a full disk or Ctrl-C before the first batch finished): nothing to resume."""
-    journal = out / "runs.partial.jsonl"
+    journal = out / JOURNAL
     try:
         names = set(os.listdir(out))
         empty = not journal.exists() or journal.stat().st_size == 0
@@ -79,7 +79,7 @@ def _remove_if_nothing_done(out: Path) -> None:
 
 
 def _run_plan(plan: SweepPlan, out: Path, scheduler, workers, progress) -> pd.DataFrame:
-    partial = out / "runs.partial.jsonl"
+    partial = out / JOURNAL
     done, dropped = resumed_rows(out, plan)
     todo = [r for r in plan.specs if r["key"] not in done]
     if progress:
@@ -92,16 +92,17 @@ def _run_plan(plan: SweepPlan, out: Path, scheduler, workers, progress) -> pd.Da
     batches = batches_of(todo, plan.settings.batch)
     total = len(todo)
     finished = 0
-    with open(partial, "a", encoding="utf-8") if todo else open(os.devnull, "w") as log:
-        for rows in execute(plan, batches, scheduler, workers):
-            for row in rows:
-                log.write(json.dumps(row, sort_keys=True) + "\n")
-                done[row["key"]] = row
-            log.flush()
-            os.fsync(log.fileno())
-            finished += len(rows)
-            if progress:
-                progress(f"  {finished}/{total} runs")
+    if todo:  # a finished sweep run again opens no journal
+        with open(partial, "a", encoding="utf-8") as log:
+            for rows in execute(plan, batches, scheduler, workers):
+                for row in rows:
+                    log.write(json.dumps(row, sort_keys=True) + "\n")
+                    done[row["key"]] = row
+                log.flush()
+                os.fsync(log.fileno())
+                finished += len(rows)
+                if progress:
+                    progress(f"  {finished}/{total} runs")
     table = pd.DataFrame([done[r["key"]] for r in plan.specs]).sort_values("run")
     conv = sorted(
         (c for c in table.columns if c.startswith("converge_time_s_")),

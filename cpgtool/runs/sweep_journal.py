@@ -14,6 +14,8 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.input_files import check_input_file, read_text
 from cpgtool.runs.sweep_plan import SweepPlan
 
+#: the file a sweep appends each finished batch's rows to, until runs.parquet holds them all
+JOURNAL = "runs.partial.jsonl"
 COLUMNS = (
     "run",
     "key",
@@ -65,7 +67,7 @@ def resumed_rows(out: Path, plan: SweepPlan) -> tuple[dict[str, dict], int]:
     nseg = None
     done: dict[str, dict] = {}
     dropped = 0
-    partial = out / "runs.partial.jsonl"
+    partial = out / JOURNAL
     lines: list[str | dict] = []
     try:
         if partial.is_file():
