@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import c_build as c_build_helpers
 import numpy as np
 import pytest
 import yaml
@@ -133,13 +134,12 @@ def test_export_refuses_bad_options_in_one_line(arm_run, tmp_path):
 
 # -- export c ----------------------------------------------------------------------------------
 
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
-
 DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include "cpg.h"
-/* driver SCRIPT: 1 = a blended and an instantaneous switch, 2 = from just inside a bound */
+/* driver SCRIPT: 1 = a blended and an instantaneous switch, 2 = from just inside a bound,
+ * 3 = an aligned instantaneous switch */
 int main(int argc, char **argv)
 {
     cpg_t c;
@@ -149,7 +149,7 @@ int main(int argc, char **argv)
     int j, script;
     if (argc < 2) return 2;
     script = atoi(argv[1]);
-    if (script == 1) {
+    if (script == 1 || script == 3) {
         cpg_init(&c, 0, 0.0, 0.0);
         n = 14000;
     } else {
@@ -160,6 +160,7 @@ int main(int argc, char **argv)
     for (k = 0; k < n; ++k) {
         if (script == 1 && k == 2000) cpg_switch(&c, 1, 0.0, 5.0);
         if (script == 1 && k == 9000) cpg_switch(&c, 2, 0.0, 0.0);
+        if (script == 3 && k == 3000) cpg_switch_as(&c, CPG_SWITCH_ALIGNED, 1, 0.0, 0.0);
         if (cpg_step(&c, dt, y, yd, ydd) != CPG_OK) return 1;
         for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", y[j]);
         for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", yd[j]);
@@ -173,43 +174,20 @@ int main(int argc, char **argv)
 
 @pytest.fixture(scope="module")
 def c_build(tmp_path_factory):
-    import shutil
-    import subprocess
-
-    cc = shutil.which("cc")
-    if cc is None:
-        pytest.skip("no C compiler")
     out = tmp_path_factory.mktemp("cexport") / "cpg"
     cli = invoke("--quiet", "export", "c", LIBS / "iiwa.h5", "--out", out)
     assert cli.exit_code == 0, cli.stderr
-    (out / "driver.c").write_text(DRIVER)
-    for src in ("cpg.c", "example.c", "driver.c"):
-        subprocess.run(
-            [cc, *CFLAGS, "-c", src, "-o", src[:-2] + ".o"],
-            cwd=out,
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-    for prog in ("example", "driver"):
-        subprocess.run([cc, f"{prog}.o", "cpg.o", "-lm", "-o", prog], cwd=out, check=True)
-    return out
+    return c_build_helpers.build(out, {"example": None, "driver": DRIVER})
 
 
-def _c_rows(build, *args) -> tuple[np.ndarray, str]:
-    import subprocess
-
-    proc = subprocess.run(
-        [str(build / args[0]), *map(str, args[1:])], capture_output=True, text=True, check=True
-    )
-    return np.loadtxt(proc.stdout.splitlines(), delimiter=","), proc.stderr
+_c_rows = c_build_helpers.rows
 
 
 def _python_rows(cpg, steps, dt=0.001, switches=None):
     rows = []
     for k in range(steps):
         if switches and k in switches:
-            cpg.switch(*switches[k][:2], blend=switches[k][2])
+            cpg.switch(*switches[k][:2], blend=switches[k][2], align=switches[k][3:] == (True,))
         rows.append(np.concatenate(cpg.step(dt, acceleration=True)))
     return np.array(rows)
 
@@ -259,6 +237,28 @@ def test_exported_c_switches_and_guards_like_the_online_generator(c_build):
     rejected, substeps = map(int, stats.split())
     assert rejected == cpg.stats["rk4_rejected"] > 0 and substeps == cpg.stats["substeps"]
     assert np.all(rows[:, :7] < lib.limits.upper) and np.all(rows[:, :7] > lib.limits.lower)
+
+
+def test_exported_c_aligns_a_switch_like_the_online_generator(c_build):
+    """``cpg_switch_as(CPG_SWITCH_ALIGNED, ...)``: the phase of least Lyapunov value, chosen
+    in C as OnlineCPG chooses it (align with blend 0); the two follow each other to 1e-9
+    rad, and the aligned entry is not the plain one."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.online import OnlineCPG
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(LIBS / "iiwa.h5")
+    gains = Gains(15.0, 10.0, 25.0, 10.0, n=7)
+    m = [lib[name] for name in lib.names]
+    rows, _ = _c_rows(c_build, "driver", 3)
+    aligned = _python_rows(
+        OnlineCPG(lib.limits, gains, m[0]), 14000, switches={3000: (m[1], None, 0.0, True)}
+    )
+    plain = _python_rows(
+        OnlineCPG(lib.limits, gains, m[0]), 14000, switches={3000: (m[1], None, 0.0)}
+    )
+    assert np.abs(rows - aligned).max() < 1e-9
+    assert np.abs(rows - plain).max() > 1e-3
 
 
 def test_export_c_refuses_bad_input_in_one_line(tmp_path):

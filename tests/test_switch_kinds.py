@@ -1,6 +1,7 @@
 """One description of a switch, played by every integrator (issue 28): a kind of switch
 defined once, here, in a few lines, is seen by CVODES and RK4 (``Integrator.run``), by the
-batched sweep integrator and by the online stepper, and they agree on it."""
+batched sweep integrator, by the online stepper and by the exported C, and they agree on
+it."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.integrator import Integrator
 from cpgtool.engine.online import OnlineCPG
-from cpgtool.engine.switches import Switch, switch_of
+from cpgtool.engine.switches import AlignedSwitch, Switch, switch_of
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.sweep_batch import run_schedule_batch
@@ -31,12 +32,21 @@ class PhaseReset(Switch):
     """The dummy kind: at the switch the phase restarts at ``phase`` (what a CPG's phase
     resetting does on a sensory event such as a touchdown); the rest as the paper's switch."""
 
+    name = "phase_reset"
+
     def __init__(self, phase: float):
         self.phase = phase
 
     def enter(self, ctx, timeline, i, x):
         entry = super().enter(ctx, timeline, i, x)
         return dataclasses.replace(entry, state=np.r_[entry.state[:-1], self.phase])
+
+    def c_entry(self) -> str:
+        return (
+            "static int cpg_enter_phase_reset(cpg_t *c, int motion, double played, double blend)\n"
+            "{\n    (void)motion; (void)played; (void)blend;\n"
+            f"    c->z[CPG_NX - 1] = {self.phase!r};\n    return CPG_OK;\n}}\n"
+        )
 
 
 def _segments(kind) -> list[Segment]:
@@ -163,3 +173,61 @@ def test_the_online_stepper_aligns_an_instantaneous_switch_as_the_offline_run_do
     np.testing.assert_allclose(
         y, rk4.y[int(np.flatnonzero(np.isclose(T, SWITCH + 2.0))[0])], atol=1e-9
     )
+
+
+C_DRIVER = r"""
+#include <stdio.h>
+#include "cpg.h"
+/* the horizontal circle from rest at its phase 0, the new kind into the vertical circle at
+ * 4 s; y per 1 ms step */
+int main(void)
+{
+    cpg_t c;
+    double y[CPG_JOINTS], yd[CPG_JOINTS];
+    long k;
+    int j;
+    if (cpg_init(&c, cpg_motion_index("horizontal_circle"), 10.0, 0.0) != CPG_OK) return 3;
+    for (k = 0; k < 6000; ++k) {
+        if (k == 4000)
+            cpg_switch_as(&c, CPG_SWITCH_PHASE_RESET, cpg_motion_index("vertical_circle"), 10.0,
+                          0.0);
+        if (cpg_step(&c, 0.001, y, yd, NULL) != CPG_OK) return 1;
+        for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g%s", y[j], j + 1 < CPG_JOINTS ? "," : "\n");
+    }
+    return 0;
+}
+"""
+
+
+def test_the_exported_c_plays_the_new_kind(offline, tmp_path):
+    """The kind exported with the library (``export_c(..., switches=[kind])``): the C walk
+    calls its entry through ``CPG_SWITCH_PHASE_RESET`` and follows the RK4 run to 1e-9."""
+    import c_build
+
+    from cpgtool.export.c_export import export_c
+
+    export_c(LIB, tmp_path / "c", gains=GAINS, switches=[PhaseReset(0.0)], progress=lambda _: None)
+    assert "#define CPG_SWITCH_PHASE_RESET 3" in (tmp_path / "c" / "cpg.h").read_text()
+    rows, _ = c_build.rows(c_build.build(tmp_path / "c", {"driver": C_DRIVER}), "driver")
+    rk4 = offline[("rk4", True)]
+    steps = np.round(T[1:] / 1e-3).astype(int) - 1  # row s is the output at (s + 1) ms
+    assert np.abs(rows[steps] - rk4.y[1:]).max() < 1e-9
+
+
+def test_a_kind_whose_name_is_not_a_c_identifier_is_refused(tmp_path):
+    from cpgtool.core.errors import CpgtoolError
+    from cpgtool.export.c_export import export_c
+
+    class Hostile(PhaseReset):
+        name = 'x); system("rm -rf /"); ('
+
+    class WithoutC(Switch):
+        name = "without_c"
+
+    with pytest.raises(CpgtoolError, match="lower-case letters"):
+        export_c(LIB, tmp_path / "c", gains=GAINS, switches=[Hostile(0.0)], progress=print)
+    with pytest.raises(CpgtoolError, match="'without_c' has no C entry"):
+        export_c(LIB, tmp_path / "c", gains=GAINS, switches=[WithoutC()], progress=print)
+    with pytest.raises(CpgtoolError, match="two kinds of switch are named 'aligned'"):
+        export_c(LIB, tmp_path / "c", gains=GAINS, switches=[AlignedSwitch()], progress=print)
+    assert not (tmp_path / "c").exists()

@@ -166,6 +166,26 @@ class TimeBudget:
             )
 
 
+class _PackedRun:
+    """The :class:`~cpgtool.engine.switches.SwitchContext` of one run: the integrator's, with
+    the parameters of the run's segments checked and packed once, before the run."""
+
+    def __init__(self, integrator: Integrator, segments: Sequence[Segment], params: list):
+        self._integrator, self._segments, self._params = integrator, segments, params
+        self.engine, self.limits, self.gains = (
+            integrator.engine,
+            integrator.limits,
+            integrator.gains,
+        )
+        self.blend_parameters = integrator.blend_parameters
+        self.check_blend = integrator.check_blend
+
+    def parameters(self, segment: Segment, index: int) -> np.ndarray:
+        if index < len(self._segments) and self._segments[index] is segment:
+            return self._params[index]
+        return self._integrator.parameters(segment, index)
+
+
 class Integrator:
     """Integrates one shape of oscillator through segments. Build once, run many times."""
 
@@ -242,6 +262,7 @@ class Integrator:
         if method not in ("cvodes", "rk4"):
             raise CpgtoolError(f"unknown method {method!r} (cvodes or rk4)", field="method")
         params = [self.parameters(s, i) for i, s in enumerate(segs)]
+        packed = _PackedRun(self, segs, params)  # a switch reads them, not packs them again
         seg_of = timeline.index_at(t_grid)
         X = np.empty((t_grid.size, x0.size))
         sigma = np.full(t_grid.size, np.nan)
@@ -262,7 +283,7 @@ class Integrator:
                     field=f"segment[{i}].blend",
                 )
             if piece.blend or t == seg.start:  # a switch: its kind says how
-                entry = switch_of(seg, i).enter(self, timeline, i, x)
+                entry = switch_of(seg, i).enter(packed, timeline, i, x)
                 if entry.record is not None:
                     blends.append(entry.record)
             else:  # inside the segment: after its blend, or the grid's start

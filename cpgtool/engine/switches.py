@@ -22,17 +22,25 @@ The kinds (chosen by :func:`switch_of` unless a segment names its own):
 What a switch needs from its integrator is a :class:`SwitchContext`: the plain compiled
 model, the limits and gains, and how it packs and checks parameters (the online stepper
 caches its checks, the offline integrators record them).
+
+The exported C (:mod:`cpgtool.export.c_export`) plays the same kinds: each carries a
+``name`` and, in :meth:`Switch.c_entry`, its entry as a C function (the built-in kinds' are
+the files of ``switch_entries/`` beside this module). The export writes one
+``cpg_enter_<name>`` per kind and a ``CPG_SWITCH_<NAME>`` constant for
+``cpg_switch_as``; the C walk (``cpg_switch``, ``cpg_step``) is written once around them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from pathlib import Path
+from typing import ClassVar, Protocol
 
 import numpy as np
 
 from cpgtool.core.blend_check import BlendCheck, closest_angle, stopping_blend
+from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
@@ -83,9 +91,15 @@ class Entry:
     record: dict | None = None
 
 
+#: the C entries of the built-in kinds, package data
+C_ENTRIES = Path(__file__).resolve().parent / "switch_entries"
+
+
 class Switch:
     """The paper's instantaneous switch: the new motion's parameters, the state kept."""
 
+    #: what the kind is called (a C identifier: the exported ``cpg_enter_<name>``)
+    name: ClassVar[str] = "instant"
     #: whether the segment's blend window runs on the blended model
     blended = False
 
@@ -93,15 +107,36 @@ class Switch:
         """The entry into segment ``i`` of ``timeline`` from state ``x`` at its start."""
         return Entry(ctx.parameters(timeline[i], i), np.asarray(x, dtype=float))
 
+    def c_entry(self) -> str:
+        """The kind in exported C: the definition of
+        ``static int cpg_enter_<name>(cpg_t *c, int motion, double played, double blend)``.
+        ``cpg_switch_as`` calls it with ``c->p`` already the new motion's plain parameters
+        (``played`` its played period, 0 for a posture), ``c->z`` the state and
+        ``c->motion``, ``c->period`` still the previous motion's; it may set the state
+        ``c->z`` (the rate is recomputed after it) or start a blend (``c->zb``, ``c->pb``,
+        ``c->blend_end``, ``c->in_blend``) and returns ``CPG_OK``. Helpers it may call:
+        ``cpg_pack``, ``cpg_omega``, ``cpg_rhs``, ``cpg_lowest_lyapunov_phase``."""
+        path = C_ENTRIES / f"{self.name}.c"
+        if not path.is_file():
+            raise CpgtoolError(
+                f"the kind of switch {self.name!r} has no C entry (define its c_entry)",
+                field="switches",
+            )
+        return path.read_text(encoding="utf-8")
+
 
 class AlignedSwitch(Switch):
     """Instantaneous, entering the motion at the phase of least Lyapunov value from the state
-    (:func:`lowest_lyapunov_phase`); s1 and s2 kept."""
+    (:func:`lowest_lyapunov_phase`); s1 and s2 kept. Into a posture it is the instantaneous
+    switch."""
+
+    name = "aligned"
 
     def enter(self, ctx, timeline, i, x) -> Entry:
         seg = timeline[i]
         p = ctx.parameters(seg, i)
-        assert seg.played_period is not None  # switch_of: periodic motions
+        if seg.played_period is None:  # a posture has no phase to choose
+            return Entry(p, np.asarray(x, dtype=float))
         phase = lowest_lyapunov_phase(ctx.engine, p, x, seg.played_period)
         return Entry(p, np.r_[x[:-1], phase])
 
@@ -110,11 +145,15 @@ class BlendedSwitch(Switch):
     """The target moves in over the segment's blend time (``docs/oscillator.md``, "Blended
     switches"): the blend from the previous segment's motion (for the first segment: from
     the posture the state is at), checked over its whole window, entered with the phase
-    mapped so the target does not move."""
+    mapped so the target does not move. A segment without a blend time is entered as by
+    the instantaneous switch. (Exported C plays it without ``align``.)"""
 
+    name = "blended"
     blended = True
 
     def enter(self, ctx, timeline, i, x) -> Entry:
+        if not timeline[i].blend > 0:
+            return INSTANT.enter(ctx, timeline, i, x)
         blend, report = blend_into(ctx, timeline, i, x)
         record = {
             "segment": i,
@@ -128,6 +167,8 @@ class BlendedSwitch(Switch):
 
 
 INSTANT, ALIGNED, BLENDED = Switch(), AlignedSwitch(), BlendedSwitch()
+#: the kinds every export carries, in the order of their ``CPG_SWITCH_*`` numbers
+BUILT_IN = (INSTANT, ALIGNED, BLENDED)
 
 
 def switch_of(segment: Segment, index: int) -> Switch:

@@ -9,7 +9,9 @@ What is written (``docs/export.md``):
   (:mod:`cpgtool.core.oscillator`), then the library's motions (Fourier coefficients,
   nominal periods), the bounds, speed limits and gains as data, and the stepping and
   switching logic of :class:`cpgtool.engine.online.OnlineCPG` (without its last resort,
-  CVODES: a step the substeps cannot complete returns an error, the state unchanged);
+  CVODES: a step the substeps cannot complete returns an error, the state unchanged), the
+  walk through a switch written once around the entries of the kinds of switch
+  (:meth:`cpgtool.engine.switches.Switch.c_entry`: the built-in kinds and any given);
 * ``example.c``: ``example SECONDS DT`` prints ``t, y..., ydot..., yddot...`` per step for
   the first exported motion at its nominal period, from rest at its phase-0 position;
 * ``README.md``.
@@ -20,7 +22,8 @@ It compiles with ``cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm``.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
+import re
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -43,6 +46,7 @@ from cpgtool.core.output_paths import check_output_folder, staged_folder
 from cpgtool.core.version import __version__
 from cpgtool.engine.compiled_oscillator import rk4_step_function, rosenbrock_step_function
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, SMALLEST_SUBSTEP
+from cpgtool.engine.switches import ALIGNMENT_PHASES, BUILT_IN, Switch
 from cpgtool.library.store import MotionLibrary
 
 #: The gains of the example when no schedule gives them (the iiwa's of Table II).
@@ -66,6 +70,12 @@ def _generated_model(model_plain, model_blend) -> tuple[str, dict[str, ca.Functi
         funcs[f"{tag}_out"] = ca.Function(
             f"cpg_{tag}_out", [model.x, model.p], [out[:n], out[n : 2 * n]]
         )
+    v = model_plain.output_slices()["V"]
+    funcs["plain_lyapunov"] = ca.Function(
+        "cpg_plain_lyapunov",
+        [model_plain.x, model_plain.p],
+        [model_plain.outputs(model_plain.x, model_plain.p)[v.start : v.stop]],
+    )
     gen = ca.CodeGenerator(
         "cpg_model.c",
         {"with_header": False, "casadi_real": "double", "casadi_int": "long long int"},
@@ -94,10 +104,14 @@ def export_c(
     motions: list[str] | None = None,
     gains: Gains | None = None,
     library_path: Path | None = None,
+    switches: Sequence[Switch] = (),
     progress: Callable[[str], None] = print,
 ) -> list[Path]:
-    """Write cpg.h, cpg.c, example.c and README.md into ``out`` (see the module docstring)."""
+    """Write cpg.h, cpg.c, example.c and README.md into ``out`` (see the module docstring).
+    The C plays the built-in kinds of switch and ``switches`` (more kinds, each with its
+    :meth:`~cpgtool.engine.switches.Switch.c_entry`)."""
     out = check_output_folder(out, "export-c")
+    kinds = _switch_kinds(switches)
     chosen = _motions(library, motions)
     limits = library.limits
     n = limits.n
@@ -128,7 +142,17 @@ def export_c(
         if f.sz_arg() > f.n_in() or f.sz_res() > f.n_out():
             raise RuntimeError(f"{f.name()} needs scratch argument slots the runtime lacks")
     header = _header(
-        library, chosen, n, H, plain.state_size, lp.size, lb.size, variant, gains, library_path
+        library,
+        chosen,
+        n,
+        H,
+        plain.state_size,
+        lp.size,
+        lb.size,
+        variant,
+        gains,
+        library_path,
+        kinds,
     )
     padded = [m.padded_coefficients(H) for m in chosen]
     data = "".join(
@@ -182,8 +206,13 @@ def export_c(
         + f"#define CPG_W_SIZE {w_size}\n#define CPG_IW_SIZE {iw_size}\n"
         + f"#define CPG_MAX_SUBSTEPS {ONLINE_MAX_SUBSTEPS}\n"
         + f"#define CPG_SMALLEST_SUBSTEP {SMALLEST_SUBSTEP!r}\n"
+        + f"#define CPG_ALIGNMENT_PHASES {ALIGNMENT_PHASES}\n"
         + data
-        + _runtime("cpg_runtime.c")
+        + _runtime(
+            "cpg_runtime.c",
+            switch_entries="\n".join(entry for _, entry in kinds),
+            switch_table=", ".join(f"cpg_enter_{k.name}" for k, _ in kinds),
+        )
     )
     files = {
         "cpg.h": header,
@@ -197,7 +226,24 @@ def export_c(
     return [out / name for name in files]
 
 
-def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path) -> str:
+def _switch_kinds(extra: Sequence[Switch]) -> list[tuple[Switch, str]]:
+    """The built-in kinds, then ``extra``, with their C entries: one per name, each name a C
+    identifier (checked before any work)."""
+    kinds = list(BUILT_IN)
+    for kind in extra:
+        if not isinstance(kind, Switch) or not re.fullmatch(r"[a-z][a-z0-9_]{0,30}", kind.name):
+            raise CpgtoolError(
+                f"a kind of switch needs a name of lower-case letters, digits and _, "
+                f"got {getattr(kind, 'name', kind)!r}",
+                field="switches",
+            )
+        if any(k.name == kind.name for k in kinds):
+            raise CpgtoolError(f"two kinds of switch are named {kind.name!r}", field="switches")
+        kinds.append(kind)
+    return [(kind, kind.c_entry().strip() + "\n") for kind in kinds]
+
+
+def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path, kinds) -> str:
     digest = hashlib.sha256(Path(library_path).read_bytes()).hexdigest() if library_path else ""
     return _runtime(
         "cpg.h.in",
@@ -214,6 +260,10 @@ def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path) 
         npb=n_pb,
         nxb=nx + 1,
         names=", ".join(c_comment_text(m.name) for m in chosen),
+        switch_kinds="".join(
+            f"#define CPG_SWITCH_{k.name.upper()} {i}\n" for i, (k, _) in enumerate(kinds)
+        )
+        + f"#define CPG_SWITCH_KINDS {len(kinds)}\n",
         joints=", ".join(c_comment_text(j) for j in library.joint_names),
         gains=", ".join(
             f"{k} = {[float(v) for v in np.atleast_1d(getattr(gains, k))]}" for k in ("B", "K", "D")

@@ -168,44 +168,60 @@ int cpg_init(cpg_t *cpg, int motion, double period, double phi0)
     return cpg_start(cpg, motion, period, y, ydot, phi0);
 }
 
-int cpg_switch(cpg_t *c, int motion, double period, double blend)
+/* the least-V3 phase (s, in [0, period)) to enter the motion of p from the state z:
+ * cpgtool.engine.switches.lowest_lyapunov_phase */
+static double cpg_lowest_lyapunov_phase(const double *z, const double *p, double period)
 {
-    double w_src, w_tgt, w_ref, played;
-    if (!c || motion < 0 || motion >= CPG_MOTIONS || !(blend >= 0.0) || !isfinite(blend)
-        || !isfinite(period))
+    double x[CPG_NX], v[CPG_ALIGNMENT_PHASES], lo, mid, hi, curv, shift, phase;
+    const double *arg[2];
+    double *res[1];
+    int k, best = 0;
+    memcpy(x, z, sizeof(double) * CPG_NX);
+    arg[0] = x; arg[1] = p;
+    for (k = 0; k < CPG_ALIGNMENT_PHASES; ++k) {
+        x[CPG_NX - 1] = k * period / CPG_ALIGNMENT_PHASES;
+        res[0] = v + k;
+        cpg_call(cpg_plain_lyapunov, arg, res);
+        if (v[k] < v[best]) best = k;
+    }
+    lo = v[(best + CPG_ALIGNMENT_PHASES - 1) % CPG_ALIGNMENT_PHASES];
+    mid = v[best];
+    hi = v[(best + 1) % CPG_ALIGNMENT_PHASES];
+    curv = lo - 2 * mid + hi;
+    shift = curv > 0 ? 0.5 * (lo - hi) / curv : 0.0;
+    shift = shift < -1.0 ? -1.0 : (shift > 1.0 ? 1.0 : shift);
+    phase = fmod(best * period / CPG_ALIGNMENT_PHASES + shift * period / CPG_ALIGNMENT_PHASES,
+                 period);
+    return phase < 0.0 ? phase + period : phase;
+}
+
+/* ---- the kinds of switch (cpgtool.engine.switches: each kind's C entry) ---- */
+@{switch_entries}
+typedef int (*cpg_entry_fn)(cpg_t *, int, double, double);
+static const cpg_entry_fn cpg_entries[CPG_SWITCH_KINDS] = {@{switch_table}};
+
+int cpg_switch_as(cpg_t *c, int kind, int motion, double period, double blend)
+{
+    double played;
+    int status;
+    if (!c || kind < 0 || kind >= CPG_SWITCH_KINDS || motion < 0 || motion >= CPG_MOTIONS
+        || !(blend >= 0.0) || !isfinite(blend) || !isfinite(period))
         return CPG_BAD_ARGUMENT;
     played = cpg_played_period(motion, period);
     if (c->in_blend) cpg_finish_blend(c);
-    if (blend > 0.0) {
-        w_src = cpg_omega(c->period);
-        w_tgt = cpg_omega(played);
-        w_ref = w_tgt > 0.0 ? w_tgt : (w_src > 0.0 ? w_src : 1.0);
-        cpg_pack(c->pb, CPG_PB_A0, CPG_PB_A, CPG_PB_B, c->motion);
-        cpg_pack(c->pb, CPG_PB_A0_TO, CPG_PB_A_TO, CPG_PB_B_TO, motion);
-        c->pb[CPG_PB_W] = w_ref;
-        c->pb[CPG_PB_W_FROM] = w_src;
-        c->pb[CPG_PB_W_TO] = w_tgt;
-        c->pb[CPG_PB_INV_TAU] = 1.0 / blend;
-        if (fabs(w_src - w_tgt) <= 1e-12 * fabs(w_tgt)) {
-            c->pb[CPG_PB_SHAPE_START] = 0.0; c->pb[CPG_PB_SHAPE_END] = 1.0;
-        } else if (w_src > w_tgt) {
-            c->pb[CPG_PB_SHAPE_START] = 0.5; c->pb[CPG_PB_SHAPE_END] = 1.0;
-        } else {
-            c->pb[CPG_PB_SHAPE_START] = 0.0; c->pb[CPG_PB_SHAPE_END] = 0.5;
-        }
-        memcpy(c->zb, c->z, sizeof(double) * (CPG_NX - 1));
-        c->zb[CPG_NX - 1] = w_src * c->z[CPG_NX - 1] / w_ref;    /* entry phase */
-        c->zb[CPG_NX] = 0.0;                                     /* sigma */
-        cpg_rhs(cpg_blend_rhs, c->zb, c->pb, c->zb + CPG_NXB);
-        c->blend_end = c->t + blend;
-        c->in_blend = 1;
-    }
     cpg_pack(c->p, CPG_P_A0, CPG_P_A, CPG_P_B, motion);
     c->p[CPG_P_W] = cpg_omega(played);
+    status = cpg_entries[kind](c, motion, played, blend);
     cpg_rhs(cpg_plain_rhs, c->z, c->p, c->z + CPG_NX);
     c->motion = motion;
     c->period = played;
-    return CPG_OK;
+    return status;
+}
+
+int cpg_switch(cpg_t *c, int motion, double period, double blend)
+{
+    return cpg_switch_as(c, blend > 0.0 ? CPG_SWITCH_BLENDED : CPG_SWITCH_INSTANT, motion,
+                         period, blend);
 }
 
 static void cpg_acceleration(const double *z, int nx, double *yddot)
