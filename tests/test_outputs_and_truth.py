@@ -513,3 +513,26 @@ def test_a_killed_command_leaves_no_lock_and_nothing_of_its_output(schedule, tmp
         assert not (tmp_path / "new").exists()
         assert leftovers(tmp_path) == [], args
     assert sorted(p.name for p in run.iterdir()) == before
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_outputs_get_the_users_umask(tmp_path, umask):
+    """Folders and files appear as the user's umask makes them (the private modes of the
+    staging folder and of temporary files do not survive their rename into place)."""
+    from cpgtool.core.atomic_files import write_text
+    from cpgtool.core.output_paths import claim_folder, staged_folder
+
+    old = os.umask(umask)
+    try:
+        with staged_folder(tmp_path / "run", "simulate") as stage:
+            write_text(stage / "summary.csv", "a\n")  # through a temporary file
+            (stage / "figures").mkdir()
+            (stage / "figures" / "f.svg").write_text("<svg/>")  # as h5py or matplotlib write
+        claimed = claim_folder(tmp_path / "sweep", "sweep")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "run").stat().st_mode) == 0o777 & ~umask
+    assert stat.S_IMODE(claimed.stat().st_mode) == 0o777 & ~umask
+    for f in ("summary.csv", "figures/f.svg", MARKER):
+        assert stat.S_IMODE((tmp_path / "run" / f).stat().st_mode) == 0o666 & ~umask, f
+    assert stat.S_IMODE((tmp_path / "run" / "figures").stat().st_mode) == 0o777 & ~umask

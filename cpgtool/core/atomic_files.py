@@ -37,6 +37,15 @@ def storage_error(err: BaseException, target: str | os.PathLike) -> CpgtoolError
     return CpgtoolError(f"cannot write ({reason}): nothing was written", file=str(target))
 
 
+def user_mode(path: str | os.PathLike, mode: int) -> None:
+    """Give ``path`` the mode the user's umask gives a new file (0o666) or folder (0o777):
+    the temporary files and folders outputs are staged in are made private (0o600, 0o700),
+    and that mode would survive their rename into place."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, mode & ~umask)
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; on success rename it onto ``target``."""
@@ -47,9 +56,7 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     except OSError as err:
         raise (storage_error(err, target) or err) from None
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    user_mode(tmp, 0o666)
     tmp_path = Path(tmp)
     try:
         yield tmp_path

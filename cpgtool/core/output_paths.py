@@ -31,7 +31,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from cpgtool.core.atomic_files import storage_error
+from cpgtool.core.atomic_files import storage_error, user_mode
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.input_files import file_kind
 
@@ -273,6 +273,7 @@ def staged_folder(
     with output_lock(target):
         try:
             stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.staging-", dir=target.parent))
+            user_mode(stage, 0o777)  # the folder it becomes: as the user's umask makes it
         except OSError as err:
             raise (storage_error(err, target) or err) from None
         try:
