@@ -143,6 +143,31 @@ def test_version_quiet_and_help_examples():
     assert code == 0 and err == ""
 
 
+def test_shell_completion_completes_commands_and_options():
+    """Shell completion is on (``cpgtool --install-completion``): bash completes commands,
+    subcommands and options of the installed executable."""
+    exe = Path(sys.executable).parent / "cpgtool"
+    if not exe.exists():
+        pytest.skip("cpgtool is not installed beside this Python")
+
+    def complete(words: str) -> list[str]:
+        env = {
+            **os.environ,
+            "_CPGTOOL_COMPLETE": "complete_bash",
+            "COMP_WORDS": words,
+            "COMP_CWORD": str(len(words.split(" ")) - 1),
+        }
+        return subprocess.run([exe], env=env, capture_output=True, text=True).stdout.split()
+
+    assert complete("cpgtool sim") == ["simulate"]
+    assert complete("cpgtool export ") == ["ros2", "c"]
+    assert "--schedule" in complete("cpgtool simulate --sch")
+    code, out, _ = invoke("--help")
+    assert code == 0 and "--install-completion" in out
+    code, out, _ = invoke("export", "c", "-h")
+    assert code == 0 and "Usage: cpgtool export c" in out
+
+
 def test_bad_command_line_usage_is_one_line():
     code, _, err = invoke("simulate", "--schedule")
     assert code == 2 and len(err.strip().splitlines()) == 1 and err.startswith("error: ")
