@@ -139,7 +139,7 @@ DRIVER = r"""
 #include <stdlib.h>
 #include "cpg.h"
 /* driver SCRIPT: 1 = a blended and an instantaneous switch, 2 = from just inside a bound,
- * 3 = an aligned instantaneous switch */
+ * 3 = an aligned instantaneous switch, 4 = the joint table */
 int main(int argc, char **argv)
 {
     cpg_t c;
@@ -149,6 +149,12 @@ int main(int argc, char **argv)
     int j, script;
     if (argc < 2) return 2;
     script = atoi(argv[1]);
+    if (script == 4) {
+        for (j = 0; j < CPG_JOINTS; ++j)
+            printf("%s %.17g %.17g %.17g\n", cpg_joints[j].name, cpg_joints[j].lower,
+                   cpg_joints[j].upper, cpg_joints[j].velocity);
+        return 0;
+    }
     if (script == 1 || script == 3) {
         cpg_init(&c, 0, 0.0, 0.0);
         n = 14000;
@@ -267,3 +273,19 @@ def test_export_c_refuses_bad_input_in_one_line(tmp_path):
     assert not (tmp_path / "o").exists()
     cli = invoke("export", "c", tmp_path / "none.h5", "--out", tmp_path / "o")
     assert cli.exit_code == 2 and len(cli.stderr.strip().splitlines()) == 1
+
+
+def test_exported_c_carries_the_joints_names_bounds_and_speed_limits(c_build):
+    """``cpg_joints``: what a controller needs to check the references against its own
+    limits, exactly the library's (names in order, bounds and speed limits to the bit)."""
+    import subprocess
+
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(LIBS / "iiwa.h5")
+    out = subprocess.run([c_build / "driver", "4"], capture_output=True, text=True, check=True)
+    rows = [line.split() for line in out.stdout.splitlines()]
+    assert [r[0] for r in rows] == list(lib.joint_names)
+    table = np.array([[float(v) for v in r[1:]] for r in rows])
+    lim = lib.limits
+    np.testing.assert_array_equal(table, np.c_[lim.lower, lim.upper, lim.velocity])

@@ -169,6 +169,14 @@ def export_c(
             "static const char *const cpg_names[CPG_MOTIONS] = {"
             + ", ".join(c_string_literal(m.name) for m in chosen)
             + "};\n",
+            "const cpg_joint_t cpg_joints[CPG_JOINTS] = {\n"
+            + "".join(
+                f"    {{{c_string_literal(name)}, {float(lo)!r}, {float(hi)!r}, {float(v)!r}}},\n"
+                for name, lo, hi, v in zip(
+                    library.joint_names, limits.lower, limits.upper, limits.velocity, strict=True
+                )
+            )
+            + "};\n",
         ]
     )
     offsets = "".join(
@@ -288,6 +296,7 @@ def _readme(library, chosen, gains, variant) -> str:
         joints=", ".join(c_comment_text(j) for j in library.joint_names),
         variant=variant,
         version=__version__,
+        max_substeps=ONLINE_MAX_SUBSTEPS,
     )
 
 
