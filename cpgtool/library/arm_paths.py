@@ -338,17 +338,35 @@ def build_arm_path_library(recipe, text: str, progress=print):
     """Build a :class:`~cpgtool.library.store.MotionLibrary` from an ``arm_paths`` (or
     ``arm_circles``) recipe."""
     from cpgtool.core.conditions import check_motion
+    from cpgtool.library.playability import CPG_MODELS, effort_limits, playability, refusal
     from cpgtool.library.recorded_motion import motion_from_recording
     from cpgtool.library.store import MotionLibrary
-    from cpgtool.robots.shipped import SHIPPED, load_model, urdf_digest, urdf_path
+    from cpgtool.robots.shipped import (
+        SHIPPED,
+        continuous_joints,
+        load_model,
+        urdf_digest,
+        urdf_path,
+    )
 
     base = Path(recipe.file).parent
     recipe.reject_unknown({"library", "joints", "ik", "motion"})
     lib = recipe.subtable("library")
     lib.reject_unknown(
-        {"name", "builder", "robot", "description", "max_solver_iterations", "max_solver_seconds"}
+        {
+            "name",
+            "builder",
+            "robot",
+            "description",
+            "max_solver_iterations",
+            "max_solver_seconds",
+            "cpg_model",
+        }
     )
     library_name = lib.name("name")
+    cpg_model = lib.string("cpg_model", "eq11")
+    if cpg_model not in CPG_MODELS:
+        raise lib.error(f"expected one of {', '.join(CPG_MODELS)}, got {cpg_model!r}", "cpg_model")
     budget = SolverBudget.from_fields(lib, IK_ITERATIONS, IK_SECONDS)
     robot_spec = lib.string("robot")
     try:
@@ -366,8 +384,10 @@ def build_arm_path_library(recipe, text: str, progress=print):
             "upper_deg",
             "velocity_limit_deg",
             "limits_file",
+            "check_effort",
         }
     )
+    check_effort = joints.boolean("check_effort", True)
     full = load_model(robot)
     names = joints.names("names", [str(nm) for nm in full.names[1:]])
     if not names:
@@ -380,6 +400,18 @@ def build_arm_path_library(recipe, text: str, progress=print):
         raise joints.error(err.message, "names") from None
     n = model.nq
     limits, limits_source = _limits(joints, model, names, base, [str(nm) for nm in full.names[1:]])
+    effort = effort_limits(model) if check_effort else None
+    continuous = [j for j in continuous_joints(urdf) if j in names]
+    if continuous:
+        progress(
+            f"continuous joints {', '.join(continuous)}: bounds "
+            + ", ".join(
+                f"[{np.degrees(limits.lower[names.index(j)]):g}, "
+                f"{np.degrees(limits.upper[names.index(j)]):g}] deg"
+                for j in continuous
+            )
+            + " (set [joints] lower_deg, upper_deg to narrow them)"
+        )
     ik = recipe.subtable("ik")
     ik.reject_unknown(
         {
@@ -549,6 +581,10 @@ def build_arm_path_library(recipe, text: str, progress=print):
                     "type",
                 )
         report = check_motion(motion, limits)
+        play = playability(model if effort is not None else None, motion, limits, VERIFY_SAMPLES)
+        why = refusal(motion, limits, play, effort, cpg_model)
+        if why is not None:
+            raise entry.error(f"{name}: {why[0]}", why[1])
         f, df, _ = motion.evaluate(motion.phase_grid(VERIFY_SAMPLES))
         margin_now = np.minimum(f - limits.lower, limits.upper - f).min()
         if margin_now <= 0:
@@ -561,6 +597,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
                 "min_joint_limit_margin_deg": float(np.degrees(margin_now)),
                 "max_speed_at_nominal_period_deg_s": float(np.degrees(np.abs(df).max())),
                 "condition16_worst_margin": report.condition16_margin,
+                **play.record(limits, effort),
             }
         )
         meta = dict(motion.metadata)
@@ -579,6 +616,8 @@ def build_arm_path_library(recipe, text: str, progress=print):
             )
     metadata = {
         "builder": lib.string("builder"),
+        "cpg_model": cpg_model,
+        **({"continuous_joints": continuous} if continuous else {}),
         "frame": frame,
         "tool_orientation_matrix": orientation if orientation is not None else "free",
     }

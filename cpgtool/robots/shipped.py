@@ -1,9 +1,20 @@
 """Robot models as pinocchio models built from URDFs: the two shipped with cpgtool (by name),
-or any URDF file (by path), optionally reduced to some of its joints with the others held."""
+or any URDF file (by path), optionally reduced to some of its joints with the others held.
+
+A ``continuous`` joint (an unbounded revolute joint, as vendors ship wrist and base joints)
+is read as a revolute joint with one coordinate, its angle, as MuJoCo reads it: pinocchio
+would give it two (cos, sin), which no joint-space generator can bound. Its bounds are the
+``lower``/``upper`` its ``<limit>`` gives where they form an interval (the URDF standard
+ignores them, vendors often write +-2 pi), else one turn each way
+(:data:`CONTINUOUS_RANGE`); a recipe narrows them (``lower_deg``, ``upper_deg``), and a
+held continuous joint may be held at any angle.
+"""
 
 from __future__ import annotations
 
+import math
 import os
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -12,7 +23,13 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.input_files import check_input_file, file_sha256, resolved
+from cpgtool.core.input_files import (
+    check_input_file,
+    decoded_text,
+    file_sha256,
+    read_bytes,
+    resolved,
+)
 from cpgtool.core.names import check_names
 from cpgtool.core.native_output import native_output_caught
 
@@ -40,14 +57,58 @@ def urdf_digest(robot: str, base: str | Path | None = None) -> str:
     return file_sha256(urdf_path(robot, base), "urdf")
 
 
-def urdf_model(path: str | Path) -> pin.Model:
-    """pinocchio's model of the URDF file ``path``; a file pinocchio (urdfdom) cannot read,
-    or one whose joint names break the name rule (:mod:`cpgtool.core.names`), is one line
-    naming the file, with urdfdom's own messages as the reason."""
+#: The bounds of a continuous joint whose URDF gives none (rad): one turn each way.
+CONTINUOUS_RANGE = (-2 * math.pi, 2 * math.pi)
+
+
+def continuous_as_revolute(text: str) -> tuple[str | None, tuple[str, ...]]:
+    """The URDF ``text`` with its continuous joints as revolute ones (see the module's
+    docstring), and their names; (None, ()) when it has none (or is not XML: urdfdom then
+    says why)."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError:
+        return None, ()
+    names = []
+    for joint in root.iter("joint"):  # a transmission's <joint> has no type
+        if joint.get("type") != "continuous":
+            continue
+        joint.set("type", "revolute")
+        limit = joint.find("limit")
+        if limit is None:
+            limit = ET.SubElement(joint, "limit")
+        try:
+            lo, hi = float(limit.get("lower", "nan")), float(limit.get("upper", "nan"))
+        except ValueError:
+            lo = hi = math.nan
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            limit.set("lower", repr(CONTINUOUS_RANGE[0]))
+            limit.set("upper", repr(CONTINUOUS_RANGE[1]))
+        names.append(str(joint.get("name")))
+    if not names:
+        return None, ()
+    return ET.tostring(root, encoding="unicode"), tuple(names)
+
+
+def continuous_joints(path: str | Path) -> tuple[str, ...]:
+    """The names of the URDF's continuous joints (read as revolute, see the module)."""
     path = check_input_file(path, "urdf")
+    return continuous_as_revolute(decoded_text(read_bytes(path, "urdf"), path))[1]
+
+
+def urdf_model(path: str | Path) -> pin.Model:
+    """pinocchio's model of the URDF file ``path`` (continuous joints as revolute ones, see
+    the module); a file pinocchio (urdfdom) cannot read, or one whose joint names break the
+    name rule (:mod:`cpgtool.core.names`), is one line naming the file, with urdfdom's own
+    messages as the reason."""
+    path = check_input_file(path, "urdf")
+    revolute, _ = continuous_as_revolute(decoded_text(read_bytes(path, "urdf"), path))
     with native_output_caught() as caught:
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            if revolute is None:
+                model = pin.buildModelFromUrdf(str(path))
+            else:
+                model = pin.buildModelFromXML(revolute)
         except (RuntimeError, ValueError) as err:
             model, reason = None, " ".join(str(err).split())
     if model is None:

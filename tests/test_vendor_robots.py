@@ -1,0 +1,249 @@
+"""Robots as vendors ship them (issue 26): continuous joints, libraries the CPG cannot play or
+the robot cannot execute at their nominal period refused with what would work, and Kinova's
+Jaco2 from example-robot-data built and played unedited."""
+
+from __future__ import annotations
+
+import math
+import sysconfig
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_runner import invoke
+from schedules import ARM_GAINS, schedule_text, write_schedule
+
+from cpgtool.core.conditions import check_motion
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.library.build import build_library
+from cpgtool.library.playability import condition16_period
+from cpgtool.robots.shipped import CONTINUOUS_RANGE, continuous_joints, load_model, urdf_model
+
+
+def _urdf(path: Path, types=("revolute",) * 3, effort=50.0, continuous_bounds="") -> Path:
+    """A planar 3-link arm (links of 0.3 m about z), joint i of type ``types[i]``; its
+    continuous joints' <limit> has ``continuous_bounds`` (none by default)."""
+    parts, parent = [], "base"
+    for i, kind in enumerate(types, start=1):
+        origin = "0 0 0" if i == 1 else "0.3 0 0"
+        bounds = 'lower="-2.4" upper="2.4" ' if kind == "revolute" else continuous_bounds
+        parts.append(f"""
+  <joint name="j{i}" type="{kind}">
+    <parent link="{parent}"/><child link="l{i}"/>
+    <origin xyz="{origin}" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit {bounds}velocity="2.0" effort="{effort}"/>
+  </joint>
+  <link name="l{i}">
+    <inertial><origin xyz="0.15 0 0"/><mass value="1.0"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.0085" iyz="0" izz="0.0085"/></inertial>
+  </link>""")
+        parent = f"l{i}"
+    parts.append("""
+  <joint name="tip_joint" type="fixed"><parent link="l3"/><child link="tip"/>
+    <origin xyz="0.3 0 0" rpy="0 0 0"/></joint>
+  <link name="tip"/>""")
+    path.write_text(
+        f'<?xml version="1.0"?>\n<robot name="planar3">\n  <link name="base"/>{"".join(parts)}\n'
+        "</robot>\n"
+    )
+    return path
+
+
+def _recipe(tmp_path: Path, urdf: Path, *, period=8.0, library="", joints="") -> Path:
+    path = tmp_path / "recipe.toml"
+    path.write_text(
+        textwrap.dedent(f"""
+        [library]
+        name = "planar"
+        builder = "arm_paths"
+        robot = "{urdf.name}"
+        {library}
+        [joints]
+        {joints}
+        [ik]
+        frame = "tip"
+        orientation = "free"
+        joint_margin_deg = 5
+        [[motion]]
+        name = "circle"
+        type = "circle"
+        center = [0.5, 0.2, 0.0]
+        normal = [0, 0, 1]
+        start = [1, 0, 0]
+        radius = 0.1
+        nominal_period = {period}
+        [[motion]]
+        name = "rest"
+        type = "posture"
+        center_of = "circle"
+        """)
+    )
+    return path
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+def test_continuous_joints_are_one_angle_each_with_bounds_of_one_turn(tmp_path):
+    """pinocchio would give a continuous joint two coordinates (cos, sin); cpgtool reads it
+    as one angle, bounded by one turn each way, or by the bounds its <limit> writes."""
+    urdf = _urdf(tmp_path / "arm.urdf", ("continuous", "revolute", "continuous"))
+    model = urdf_model(urdf)
+    assert model.nq == model.nv == 3
+    assert continuous_joints(urdf) == ("j1", "j3")
+    np.testing.assert_array_equal(model.lowerPositionLimit[[0, 2]], CONTINUOUS_RANGE[0])
+    np.testing.assert_array_equal(model.upperPositionLimit[[0, 2]], CONTINUOUS_RANGE[1])
+    given = _urdf(
+        tmp_path / "given.urdf", ("continuous",) * 3, continuous_bounds='lower="-3" upper="3" '
+    )
+    np.testing.assert_array_equal(urdf_model(given).upperPositionLimit, 3.0)
+    empty = _urdf(
+        tmp_path / "empty.urdf", ("continuous",) * 3, continuous_bounds='lower="0" upper="0" '
+    )
+    np.testing.assert_array_equal(urdf_model(empty).upperPositionLimit, CONTINUOUS_RANGE[1])
+    # held at any angle: the reduced model's tip is where the angle puts it
+    import pinocchio as pin
+
+    reduced = load_model(str(urdf), joints=["j2", "j3"], held={"j1": 5.0})
+    data = reduced.createData()
+    pin.framesForwardKinematics(reduced, data, np.zeros(2))
+    tip = data.oMf[reduced.getFrameId("tip")].translation
+    np.testing.assert_allclose(tip[:2], 0.9 * np.array([math.cos(5.0), math.sin(5.0)]), atol=1e-12)
+
+
+def test_a_library_with_continuous_joints_builds_and_plays(tmp_path):
+    urdf = _urdf(tmp_path / "planar3.urdf", ("continuous", "revolute", "revolute"))
+    notes = []
+    lib = build_library(_recipe(tmp_path, urdf), notes.append)
+    assert lib.metadata["continuous_joints"] == ["j1"]
+    assert any("continuous joints j1: bounds [-360, 360] deg" in n for n in notes)
+    assert lib.limits.upper[0] == 2 * math.pi
+    for name in lib.names:
+        assert check_motion(lib[name], lib.limits).inside_bounds
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_period_condition_16_needs_is_where_its_margin_crosses_zero(seed):
+    """:func:`condition16_period` from the closed form, against check_motion's own margin on
+    a dense grid: (16) holds just above the period and fails just below it."""
+    from cpgtool.core.limits import JointLimits
+    from cpgtool.core.motion import Motion
+
+    rng = np.random.default_rng(seed)
+    n, H = 3, 3
+    a0 = rng.uniform(-0.3, 0.3, n)
+    a, b = rng.uniform(-0.3, 0.3, (H, n)), rng.uniform(-0.3, 0.3, (H, n))
+    motion = Motion("m", "fourier", a0, a, b, 4.0)
+    limits = JointLimits(-np.full(n, 2.0), np.full(n, 2.0), np.full(n, 1.0), ["a", "b", "c"])
+    T16 = condition16_period(motion, limits, 4096)
+    assert 0 < T16 < math.inf
+    assert check_motion(motion, limits, T16 * (1 + 1e-4)).condition16
+    assert not check_motion(motion, limits, T16 * (1 - 1e-3)).condition16
+
+
+def test_a_motion_eq11_cannot_play_is_refused_with_the_period_that_works(tmp_path):
+    urdf = _urdf(tmp_path / "planar3.urdf")
+    with pytest.raises(CpgtoolError) as err:
+        build_library(_recipe(tmp_path, urdf, period=0.9), _quiet)
+    assert err.value.field == "motion[0].nominal_period"
+    assert (
+        "breaks condition (16)" in err.value.message and 'cpg_model = "eq17"' in err.value.message
+    )
+    needed = float(err.value.message.split("periods of at least ")[1].split(" s")[0])
+    lib = build_library(_recipe(tmp_path, urdf, period=needed), _quiet)
+    assert check_motion(lib["circle"], lib.limits).condition16
+    lib = build_library(_recipe(tmp_path, urdf, period=0.9, library='cpg_model = "eq17"'), _quiet)
+    assert lib.metadata["cpg_model"] == "eq17"
+    assert not check_motion(lib["circle"], lib.limits).condition16
+    with pytest.raises(CpgtoolError, match="faster than its speed limit") as err:
+        build_library(_recipe(tmp_path, urdf, period=0.2, library='cpg_model = "eq17"'), _quiet)
+    assert err.value.field == "motion[0].nominal_period"
+    with pytest.raises(CpgtoolError, match="expected one of eq11, eq17") as err:
+        build_library(_recipe(tmp_path, urdf, library='cpg_model = "eq12"'), _quiet)
+    assert err.value.field == "library.cpg_model"
+
+
+def test_a_motion_over_the_effort_limits_is_refused_unless_asked(tmp_path):
+    """RNEA at the nominal period against the URDF's effort limits: the planar arm moves in
+    its horizontal plane (no gravity torque about z), so a short period is the load."""
+    urdf = _urdf(tmp_path / "planar3.urdf", effort=0.05)
+    with pytest.raises(CpgtoolError, match="over its effort limit of 0.05 N m") as err:
+        build_library(_recipe(tmp_path, urdf, period=3.0), _quiet)
+    assert "a longer nominal_period lowers the inertial part" in err.value.message
+    lib = build_library(_recipe(tmp_path, urdf, period=3.0, joints="check_effort = false"), _quiet)
+    assert "peak_torque_nm" not in lib["circle"].metadata["achieved"]
+    lib = build_library(_recipe(tmp_path, urdf, period=30.0), _quiet)
+    assert lib["circle"].metadata["achieved"]["peak_torque_over_effort_limit"] < 1
+
+
+def _robots() -> Path:
+    return Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share/example-robot-data/robots"
+
+
+@pytest.mark.skipif(not _robots().is_dir(), reason="example-robot-data is not installed")
+def test_kinova_jaco2_unedited_builds_validates_and_simulates(tmp_path):
+    """Three of its six joints are continuous; its ellipse breaks (16) at 8 s (the builder
+    says so and at which period it would not), so the library is built for eq. (17) and
+    played with cpg.p through a blended switch."""
+    urdf = _robots() / "kinova_description" / "robots" / "kinova.urdf"
+    names = [f"j2s6s200_joint_{i}" for i in range(1, 7)]
+    recipe = tmp_path / "kinova.toml"
+    recipe.write_text(
+        textwrap.dedent(f"""
+        [library]
+        name = "kinova"
+        builder = "arm_paths"
+        robot = "{urdf}"
+        cpg_model = "eq17"
+        [joints]
+        names = {names}
+        [ik]
+        frame = "j2s6s200_end_effector"
+        orientation_rpy_deg = [-3.5, 27.1, -105]
+        reference_posture_deg = [270, 160, 57, 240, 83, 75]
+        joint_margin_deg = 5
+        [[motion]]
+        name = "ellipse"
+        type = "ellipse"
+        center = [0.10, -0.22, 0.47]
+        normal = [0, 0, 1]
+        start = [1, 0, 0]
+        radii = [0.08, 0.05]
+        nominal_period = 8.0
+        [[motion]]
+        name = "rest"
+        type = "posture"
+        center_of = "ellipse"
+        """)
+    )
+    cli = invoke("--quiet", "build-library", recipe, "--out", tmp_path / "kinova.h5")
+    assert cli.exit_code == 0, cli.stderr
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(tmp_path / "kinova.h5")
+    assert lib.metadata["continuous_joints"] == [names[0], names[3], names[5]]
+    assert lib["ellipse"].metadata["achieved"]["peak_torque_over_effort_limit"] < 1
+    sched = write_schedule(
+        tmp_path,
+        "kinova_run",
+        schedule_text(
+            tmp_path / "kinova.h5",
+            30.0,
+            "rest",
+            [(0.0, "ellipse", None)],
+            blend=6.0,
+            sample_rate=50.0,
+            gains={**ARM_GAINS, "p": 1.0},
+        ),
+    )
+    cli = invoke("--quiet", "validate", tmp_path / "kinova.h5", "--schedule", sched)
+    assert cli.exit_code == 0, cli.stdout + cli.stderr
+    cli = invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run")
+    assert cli.exit_code == 0, cli.stderr
+    from cpgtool.runs.simulation import load_result
+
+    result = load_result(tmp_path / "run")
+    assert np.all(result.y < lib.limits.upper) and np.all(result.y > lib.limits.lower)
+    assert np.all(np.abs(result.ydot) < lib.limits.velocity)
