@@ -549,7 +549,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
                 )
                 phi, targets = np.zeros(1), position[None, :]
             else:
-                motion = motion_from_recording(entry, base, names, harmonics)
+                motion = motion_from_recording(entry, base, names, harmonics, progress)
                 phi, targets = None, None
         except CpgtoolError as err:
             if err.file:
