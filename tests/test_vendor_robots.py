@@ -247,3 +247,72 @@ def test_kinova_jaco2_unedited_builds_validates_and_simulates(tmp_path):
     result = load_result(tmp_path / "run")
     assert np.all(result.y < lib.limits.upper) and np.all(result.y > lib.limits.lower)
     assert np.all(np.abs(result.ydot) < lib.limits.velocity)
+
+
+def _bad_urdf(path: Path, dynamics: str = "") -> Path:
+    """Two links; the second an 'antenna' whose URDF inertia has a negative principal moment
+    (as Tiago's antenna links do); joint 1 with ``dynamics``."""
+    path.write_text(f"""<?xml version="1.0"?>
+<robot name="bad">
+  <link name="base"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="-2" upper="2" velocity="2" effort="50"/>
+    {dynamics}</joint>
+  <link name="l1"><inertial><origin xyz="0.15 0 0"/><mass value="1.0"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.0085" iyz="0" izz="0.0085"/></inertial></link>
+  <joint name="j2" type="fixed"><parent link="l1"/><child link="antenna"/>
+    <origin xyz="0.3 0 0"/></joint>
+  <link name="antenna"><inertial><origin xyz="0.05 0 0"/><mass value="0.1"/>
+      <inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-4" iyz="2e-4" izz="1e-6"/></inertial></link>
+</robot>
+""")
+    return path
+
+
+def test_an_inertia_mujoco_refuses_is_repaired_and_named(tmp_path):
+    from cpgtool.plant.mujoco_model import fixed_base_plant
+
+    plant = fixed_base_plant(_bad_urdf(tmp_path / "bad.urdf"), 100.0, 10.0)
+    assert len(plant.notes) == 1 and plant.notes[0].startswith("link antenna:")
+    body = plant.model.nbody - 1
+    A, B, C = np.sort(plant.model.body_inertia[body])
+    assert A > 0 and A + B >= C
+    # the antenna (on a fixed joint, so fused into its parent by MuJoCo) keeps its mass
+    assert plant.model.body_mass[body] == pytest.approx(1.1)
+
+
+def test_urdf_damping_and_friction_are_in_the_feedforward(tmp_path):
+    """MuJoCo plays the URDF's <dynamics damping friction>; RNEA alone does not know them.
+    With them in the feedforward the tracking error of a 1 Hz swing falls to the PD's own;
+    without, the joint lags by the losses over the servo's stiffness."""
+    import pinocchio as pin
+
+    from cpgtool.plant.arm_control import ComputedTorque
+    from cpgtool.plant.mujoco_model import fixed_base_plant
+    from cpgtool.plant.reference import JointReference
+    from cpgtool.plant.rollout import run_plant
+
+    urdf = _bad_urdf(tmp_path / "lossy.urdf", '<dynamics damping="2.0" friction="1.0"/>')
+    model = pin.buildModelFromUrdf(str(urdf))
+    t = np.arange(0, 2.0, 1e-3)
+    w = 2 * np.pi
+    ref = JointReference(
+        t,
+        0.5 * np.sin(w * t)[:, None],
+        0.5 * w * np.cos(w * t)[:, None],
+        -0.5 * w**2 * np.sin(w * t)[:, None],
+    )
+    plant = fixed_base_plant(urdf, 200.0, 5.0)
+    assert any(
+        "joint j1: the URDF's damping 2 N m s/rad and friction 1 N m" in n for n in plant.notes
+    )
+    errors = {}
+    for losses in (True, False):
+        lossless = model.copy()
+        if not losses:
+            lossless.damping[:] = 0.0
+            lossless.friction[:] = 0.0
+        ro = run_plant(ComputedTorque(plant, lossless, ref), t.size)
+        q = ro.qpos[:, plant.qpos_index[0]]
+        errors[losses] = np.abs(q[500:] - ref.q[ro.rows[500:], 0]).max()
+    assert errors[True] < 0.2 * errors[False], errors

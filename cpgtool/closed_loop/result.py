@@ -36,6 +36,7 @@ class ClosedLoopResult:
     verdict: str
     extras: dict = field(default_factory=dict)  # arrays the figures draw
     timing: dict = field(default_factory=dict)  # wall time, real-time factor (not data)
+    plant_notes: list = field(default_factory=list)  # what the plant repaired or modelled
 
     def provenance(self) -> dict:
         s = self.run.schedule
@@ -51,6 +52,7 @@ class ClosedLoopResult:
             "holds": self.holds,
             "failure": self.rollout.failure,
             "failure_time_s": self.rollout.failure_time,
+            **({"plant_notes": self.plant_notes} if self.plant_notes else {}),
         }
 
     def write(self, out: str | Path, every: int | None = None) -> list[Path]:

@@ -69,6 +69,8 @@ def closed_loop(
     n = last - first + 1
     kind = module.KIND
     if progress:
+        for note in setup.plant.notes:
+            progress(f"plant: {note}")
         progress(
             f"closed loop: {(n - 1) * settings.timestep:g} s of the {kind} at "
             f"{1 / settings.timestep:g} Hz ({n} steps)"
@@ -94,6 +96,7 @@ def closed_loop(
         "real_time_factor": simulated / wall if wall > 0 else 0.0,
     }
     out = module.evaluate(setup, rollout, (first, last))
+    out.plant_notes = list(setup.plant.notes)
     out.timing = {k: round(v, 3) for k, v in rollout.stats.items()}
     return out
 

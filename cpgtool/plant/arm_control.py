@@ -1,5 +1,6 @@
 """Joint-space computed torque for a fixed-base arm: the inverse dynamics of the reference
-(pinocchio's RNEA) as feedforward, plus PD on the joint error, within the effort limits."""
+(pinocchio's RNEA) and the URDF's joint damping and friction as feedforward, plus PD on the
+joint error, within the effort limits."""
 
 from __future__ import annotations
 
@@ -22,14 +23,28 @@ def inverse_dynamics(
     return out
 
 
+#: rad/s: the speed over which the feedforward's Coulomb friction turns from one sign to the
+#: other (tanh), so it stays smooth where a joint reverses.
+FRICTION_SPEED = 0.01
+
+
+def joint_loss_torques(model: pin.Model, qd: np.ndarray) -> np.ndarray:
+    """The URDF's joint damping and Coulomb friction (``<dynamics>``, pinocchio's
+    ``damping`` and ``friction``) at joint rates qd (N, nv): d qd + f tanh(qd / 0.01)."""
+    damping, friction = np.asarray(model.damping), np.asarray(model.friction)
+    return damping * qd + friction * np.tanh(qd / FRICTION_SPEED)
+
+
 class ComputedTorque:
-    """tau = RNEA(q_ref, qd_ref, qdd_ref) + kp (q_ref - q) + kd (qd_ref - qd), clipped to the
-    effort limits by the plant's actuators."""
+    """tau = RNEA(q_ref, qd_ref, qdd_ref) + losses(qd_ref) + kp (q_ref - q) + kd (qd_ref - qd),
+    clipped to the effort limits by the plant's actuators."""
 
     def __init__(self, plant: Plant, model: pin.Model, reference: JointReference):
         self.plant = plant
         self.reference = reference
-        self.feedforward = inverse_dynamics(model, reference.q, reference.qd, reference.qdd)
+        self.feedforward = inverse_dynamics(
+            model, reference.q, reference.qd, reference.qdd
+        ) + joint_loss_torques(model, reference.qd)
         self._ctrl = plant.servo_command(reference.q, reference.qd, self.feedforward)
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,13 @@ Every actuated joint gets one ``general`` actuator that is a PD servo plus a fee
 ``ctrl = q_ref + (tau_ff + kd qdot_ref) / kp`` so that the force is
 ``tau_ff + kp (q_ref - q) + kd (qdot_ref - qdot)``; the damping term is integrated implicitly
 (``implicitfast``), which keeps stiff joint damping stable at a 1 ms step on light links.
+
+A link whose URDF inertia MuJoCo refuses (a principal moment not positive, or breaking the
+triangle inequality A + B >= C, as some vendors' small links do) is repaired
+(:func:`repaired_inertias`: the least change of its principal moments that makes it valid,
+its axes kept) and named in the plant's ``notes``; pinocchio keeps the URDF's values. The
+URDF's joint damping and Coulomb friction (``<dynamics>``), which MuJoCo imports, are named
+in the notes too; the arm's feedforward models them.
 """
 
 from __future__ import annotations
@@ -55,6 +62,7 @@ class Plant:
     feet: dict[str, int] = field(default_factory=dict)  # foot body name -> geom id
     root: tuple[str, ...] = ()  # planar root joints (x, z, pitch) if any
     held: dict[int, float] = field(default_factory=dict)  # qpos address -> held value
+    notes: tuple[str, ...] = ()  # what the plant changed or modelled of the URDF
 
     @property
     def timestep(self) -> float:
@@ -106,6 +114,50 @@ def _spec(urdf: Path, timestep: float) -> mujoco.MjSpec:
     return spec
 
 
+#: The smallest principal moment a repaired link keeps, relative to its largest.
+SMALLEST_MOMENT = 1e-6
+
+
+def repaired_inertias(spec: mujoco.MjSpec) -> list[str]:
+    """Make every body's full inertia one MuJoCo accepts, in place: principal moments of at
+    least SMALLEST_MOMENT times the largest (and 1e-12 kg m^2), then the smallest raised so
+    the two smaller sum to the largest; axes kept. Returns one line per changed link."""
+    notes = []
+    for body in spec.bodies:
+        I6 = np.asarray(body.fullinertia, dtype=float)
+        if not body.explicitinertial or not np.all(np.isfinite(I6)) or body.mass <= 0:
+            continue
+        ixx, iyy, izz, ixy, ixz, iyz = I6
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        lam, axes = np.linalg.eigh(inertia)
+        fixed = np.maximum(lam, max(1e-12, SMALLEST_MOMENT * abs(lam).max()))
+        fixed[0] = max(fixed[0], fixed[2] - fixed[1] + SMALLEST_MOMENT * fixed[2])  # A + B > C
+        if np.allclose(fixed, lam, rtol=1e-9, atol=0.0) and np.all(lam > 0):
+            continue
+        new = axes @ np.diag(fixed) @ axes.T
+        body.fullinertia = [new[0, 0], new[1, 1], new[2, 2], new[0, 1], new[0, 2], new[1, 2]]
+        notes.append(
+            f"link {body.name}: the URDF's inertia (principal moments "
+            f"{', '.join(f'{v:.3g}' for v in lam)} kg m^2) is not a physical one; MuJoCo plays "
+            f"it as {', '.join(f'{v:.3g}' for v in fixed)} kg m^2"
+        )
+    return notes
+
+
+def joint_losses(spec: mujoco.MjSpec, joints) -> list[str]:
+    """One line per joint with URDF damping or friction (MuJoCo plays them)."""
+    notes = []
+    for name in joints:
+        j = spec.joint(name)
+        damping, friction = float(np.max(j.damping)), float(j.frictionloss)
+        if damping > 0 or friction > 0:
+            notes.append(
+                f"joint {name}: the URDF's damping {damping:g} N m s/rad and friction "
+                f"{friction:g} N m are in the plant and in the feedforward"
+            )
+    return notes
+
+
 def _add_sites(spec: mujoco.MjSpec, model: pin.Model, frames: tuple[str, ...]) -> None:
     """A site at each named pinocchio frame, on the body of the link its parent joint moves
     (a URDF link's frame is its joint's frame), where pinocchio places it."""
@@ -137,7 +189,7 @@ def _add_actuators(
     return np.array(limits)
 
 
-def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None) -> Plant:
+def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None, notes=()) -> Plant:
     with native_output_caught() as caught:
         try:
             m = spec.compile()
@@ -168,6 +220,7 @@ def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None) 
         foot_ids,
         tuple(root),
         held_adr,
+        tuple(notes),
     )
 
 
@@ -192,6 +245,7 @@ def fixed_base_plant(
         spec.delete(g)
     for mesh in list(spec.meshes):
         spec.delete(mesh)
+    notes = repaired_inertias(spec) + joint_losses(spec, joints)
     others = [n for n in model.names[1:] if n not in joints]
     held = {n: float((held or {}).get(n, 0.0)) for n in others}
     for name, value in held.items():
@@ -200,7 +254,7 @@ def fixed_base_plant(
     limits = _add_actuators(
         spec, joints, model, np.broadcast_to(kp, len(joints)), np.broadcast_to(kd, len(joints))
     )
-    return _compiled(spec, urdf, joints, limits, frames, held=held)
+    return _compiled(spec, urdf, joints, limits, frames, held=held, notes=notes)
 
 
 def planar_walker_plant(
