@@ -316,3 +316,29 @@ def test_urdf_damping_and_friction_are_in_the_feedforward(tmp_path):
         q = ro.qpos[:, plant.qpos_index[0]]
         errors[losses] = np.abs(q[500:] - ref.q[ro.rows[500:], 0]).max()
     assert errors[True] < 0.2 * errors[False], errors
+
+
+def test_mimic_joints_are_held_where_their_masters_are(tmp_path):
+    import pinocchio as pin
+
+    urdf = _urdf(tmp_path / "arm.urdf")
+    urdf.write_text(
+        urdf.read_text().replace(
+            '<joint name="j3" type="revolute">',
+            '<joint name="j3" type="revolute"><mimic joint="j2" multiplier="2" offset="0.1"/>',
+        )
+    )
+    model = load_model(str(urdf), joints=["j1"], held={"j2": 0.3})
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.zeros(1))
+    a2, a3 = 0.3, 0.3 + (2 * 0.3 + 0.1)
+    tip = 0.3 * np.array([1 + math.cos(a2) + math.cos(a3), math.sin(a2) + math.sin(a3)])
+    np.testing.assert_allclose(data.oMf[model.getFrameId("tip")].translation[:2], tip, atol=1e-12)
+    for joints, held, field, what in (
+        (["j1"], {"j2": 0.3, "j3": 0.2}, "joints.hold.j3", "held at 0.7, not 0.2"),
+        (["j1", "j2"], {}, "joints.names", "which the CPG drives"),
+        (["j1", "j3"], {"j2": 0.0}, "joints.names", "cpgtool holds mimic joints"),
+    ):
+        with pytest.raises(CpgtoolError, match=what) as err:
+            load_model(str(urdf), joints=joints, held=held)
+        assert err.value.field == field

@@ -344,6 +344,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     from cpgtool.robots.shipped import (
         SHIPPED,
         continuous_joints,
+        held_values,
         load_model,
         urdf_digest,
         urdf_path,
@@ -395,6 +396,8 @@ def build_arm_path_library(recipe, text: str, progress=print):
     held_table = joints.subtable("hold", {})  # rad (revolute) or m (prismatic)
     held = {k: held_table.number(k) for k in held_table.table}
     try:
+        if set(held) <= {str(nm) for nm in full.names[1:]} - set(names):
+            held = held_values(urdf, held, names)  # mimic joints where their masters are
         model = load_model(robot, joints=names, held=held)
     except CpgtoolError as err:
         raise joints.error(err.message, "names") from None

@@ -8,6 +8,10 @@ would give it two (cos, sin), which no joint-space generator can bound. Its boun
 ignores them, vendors often write +-2 pi), else one turn each way
 (:data:`CONTINUOUS_RANGE`); a recipe narrows them (``lower_deg``, ``upper_deg``), and a
 held continuous joint may be held at any angle.
+
+A ``<mimic>`` joint (a gripper's second finger) follows the joint it mimics; cpgtool holds
+mimic joints: one left out of ``hold`` is held where its master is held (multiplier x
+master + offset), and one whose master the CPG drives, or held elsewhere, is refused.
 """
 
 from __future__ import annotations
@@ -90,6 +94,30 @@ def continuous_as_revolute(text: str) -> tuple[str | None, tuple[str, ...]]:
     return ET.tostring(root, encoding="unicode"), tuple(names)
 
 
+def mimic_joints(path: str | Path) -> dict[str, tuple[str, float, float]]:
+    """The URDF's mimic joints: name -> (the joint it mimics, multiplier, offset)."""
+    path = check_input_file(path, "urdf")
+    try:
+        root = ET.fromstring(decoded_text(read_bytes(path, "urdf"), path))
+    except ET.ParseError:
+        return {}
+    out = {}
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if joint.get("type") is None or mimic is None:
+            continue
+        try:
+            factor = float(mimic.get("multiplier", "1"))
+            offset = float(mimic.get("offset", "0"))
+        except ValueError:
+            raise CpgtoolError(
+                f"joint {joint.get('name')!r}: <mimic> multiplier and offset must be numbers",
+                file=str(path),
+            ) from None
+        out[str(joint.get("name"))] = (str(mimic.get("joint")), factor, offset)
+    return out
+
+
 def continuous_joints(path: str | Path) -> tuple[str, ...]:
     """The names of the URDF's continuous joints (read as revolute, see the module)."""
     path = check_input_file(path, "urdf")
@@ -147,6 +175,7 @@ def load_model(
             "the URDF joints not in joints.names)",
             field="joints.hold",
         )
+    held = held_values(path, held, joints)
     q = pin.neutral(model)
     locked = []
     for name in names:
@@ -169,6 +198,36 @@ def load_model(
             field="joints.names",
         )
     return reduced
+
+
+def held_values(
+    path: str | Path, held: Mapping[str, float], joints: Sequence[str]
+) -> dict[str, float]:
+    """``held`` with every mimic joint of the URDF ``path`` held where its master is (see the
+    module); a mimic joint driven, or held elsewhere, is refused."""
+    out = dict(held)
+    for name, (master, factor, offset) in mimic_joints(path).items():
+        if name in joints:
+            raise CpgtoolError(
+                f"joint {name!r} mimics {master!r}: cpgtool holds mimic joints (drive "
+                f"{master!r} instead, or hold both)",
+                field="joints.names",
+            )
+        if master in joints:
+            raise CpgtoolError(
+                f"joint {name!r} mimics {master!r}, which the CPG drives: cpgtool holds mimic "
+                f"joints, so hold {master!r} too",
+                field="joints.names",
+            )
+        follows = factor * out.get(master, 0.0) + offset
+        if name in held and abs(held[name] - follows) > 1e-12 * max(1.0, abs(follows)):
+            raise CpgtoolError(
+                f"joint {name!r} mimics {master!r}, so it is held at {follows:g}, not "
+                f"{held[name]:g} (give {master!r} only)",
+                field=f"joints.hold.{name}",
+            )
+        out[name] = follows
+    return out
 
 
 def model_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
