@@ -342,3 +342,32 @@ def test_mimic_joints_are_held_where_their_masters_are(tmp_path):
         with pytest.raises(CpgtoolError, match=what) as err:
             load_model(str(urdf), joints=joints, held=held)
         assert err.value.field == field
+
+
+def test_simulate_checks_its_blends_before_it_compiles(tmp_path, monkeypatch):
+    """A blend that cannot be played is refused before the model is built (a first use of a
+    model compiles for seconds): the same located error the integrator gives, sooner."""
+    import cpgtool.runs.simulation as simulation
+    from cpgtool.runs.schedule import Schedule
+
+    libs = Path(__file__).resolve().parents[1] / "libraries"
+    sched = write_schedule(
+        tmp_path,
+        "short_blend",
+        schedule_text(
+            libs / "iiwa.h5",
+            20.0,
+            "horizontal_circle",
+            [(0.0, "horizontal_circle", None), (5.0, "vertical_circle", None)],
+            blend=0.05,
+        ),
+    )
+
+    def built(*args, **kwargs):
+        raise AssertionError("the model was built before the blends were checked")
+
+    monkeypatch.setattr(simulation, "Integrator", built)
+    with pytest.raises(CpgtoolError) as err:
+        simulation.simulate(Schedule.load(sched))
+    assert err.value.field == "segment[0].blend" and err.value.file == str(sched)
+    assert "the shortest blend that works" in err.value.message

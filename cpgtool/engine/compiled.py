@@ -95,14 +95,8 @@ def compile_functions(
         return None
     with tempfile.TemporaryDirectory() as tmp:
         tmp_dir = Path(tmp)
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
-        for fn in functions:
-            cg.add(fn)
-            if fn.name() in jacobians:
-                cg.add(fn.jacobian())
-        cg.generate(str(tmp_dir) + os.sep)
-        src = tmp_dir / f"{name}.c"
-        code = src.read_bytes()
+        units = _generated_units(tmp_dir, name, functions, jacobians)
+        code = b"".join(u.read_bytes() for u in units)
         key = hashlib.sha256(
             code + " ".join((cc, *CFLAGS, getattr(ca, "__version__", "?"))).encode()
         )
@@ -113,18 +107,21 @@ def compile_functions(
         announce = compile_progress.get()
         if announce is not None:
             announce(
-                f"  compiling {name} ({len(code) // 1024} kB of C, first use of this "
-                f"model; cached in {target.parent}) ..."
+                f"  compiling {name} ({len(code) // 1024} kB of C in {len(units)} units, first "
+                f"use of this model; cached in {target.parent}) ..."
             )
         started = time.perf_counter()
-        proc = subprocess.run(
-            [cc, *CFLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True
-        )
-        if announce is not None and proc.returncode == 0:
+        failure = _build(cc, units, out)
+        if announce is not None and failure is None:
             announce(f"  compiled {name} in {time.perf_counter() - started:.1f} s")
-        if proc.returncode != 0:
-            _fall_back(f"compiling {name} failed ({proc.stderr.strip()[:300]})")
+        if failure is not None:
+            _fall_back(f"compiling {name} failed ({failure[:300]})")
             return None
+        src = tmp_dir / f"{name}.c"
+        src.write_bytes(code)
+        (tmp_dir / f"{name}.h").write_bytes(
+            b"".join(u.with_suffix(".h").read_bytes() for u in units)
+        )
         try:
             for built, dest in (
                 (src, target.with_suffix(".c")),
@@ -139,6 +136,62 @@ def compile_functions(
             _fall_back(f"the compile cache {target.parent} is unusable ({err})")
             return None
         return target
+
+
+def _generated_units(
+    folder: Path, name: str, functions: list[ca.Function], jacobians: tuple[str, ...]
+) -> list[Path]:
+    """One C file (and header) per function, with its Jacobian where asked: the units are
+    compiled in parallel, and a C compiler's time grows faster than the size of one unit."""
+    units = []
+    for i, fn in enumerate(functions):
+        cg = ca.CodeGenerator(f"{name}_{i}.c", {"with_header": True})
+        cg.add(fn)
+        if fn.name() in jacobians:
+            cg.add(fn.jacobian())
+        cg.generate(str(folder) + os.sep)
+        units.append(folder / f"{name}_{i}.c")
+    return units
+
+
+def _build(cc: str, units: list[Path], out: Path) -> str | None:
+    """Compile the units into objects, as many at once as there are processors, and link
+    them into the shared library ``out``; the compiler's message where that fails."""
+    flags = [f for f in CFLAGS if f != "-shared"]
+    workers = max(1, min(len(units), os.cpu_count() or 1))
+    pending = list(units)
+    running: list[subprocess.Popen] = []
+    failure = None
+    try:
+        while pending or running:
+            while pending and len(running) < workers and failure is None:
+                unit = pending.pop(0)
+                running.append(
+                    subprocess.Popen(
+                        [cc, *flags, "-c", str(unit), "-o", str(unit.with_suffix(".o"))],
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.PIPE,
+                        text=True,
+                    )
+                )
+            if failure is not None:
+                pending.clear()
+            proc = running.pop(0)
+            _, err = proc.communicate()
+            if proc.returncode != 0 and failure is None:
+                failure = err.strip() or f"{cc} exited with {proc.returncode}"
+    finally:
+        for proc in running:  # a Ctrl-C or a failure: no compiler left behind
+            proc.kill()
+            proc.wait()
+    if failure is not None:
+        return failure
+    link = subprocess.run(
+        [cc, *CFLAGS, *(str(u.with_suffix(".o")) for u in units), "-o", str(out), "-lm"],
+        capture_output=True,
+        text=True,
+    )
+    return None if link.returncode == 0 else link.stderr.strip()
 
 
 class CFunction:

@@ -41,6 +41,8 @@ from cpgtool.core.fields import Fields
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.input_files import file_sha256, read_toml, resolved
+from cpgtool.core.motion import Motion
+from cpgtool.core.oscillator import Blend
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.library.store import MotionLibrary
 from cpgtool.plant.settings import PlantSettings
@@ -143,6 +145,24 @@ class Schedule:
     def times(self) -> np.ndarray:
         n = int(round(self.duration * self.sample_rate))
         return np.arange(n + 1) / self.sample_rate
+
+    def blends(self) -> list[tuple[int, Blend]]:
+        """Every blended switch (segment index, blend): from the previous segment's motion,
+        or into the first segment from the posture the initial state is at, entered at the
+        cycle fraction (shift 0: an aligned switch's shift is chosen from the state when it
+        is integrated)."""
+        lim = self.library.limits
+        out = []
+        for i, seg in enumerate(self.segments):
+            if seg.blend <= 0:
+                continue
+            if i == 0:
+                posture = lim.center + lim.half_range * np.tanh(self.x0[: lim.n])
+                source, period = Motion.constant("initial posture", posture), None
+            else:
+                source, period = self.segments[i - 1].motion, self.segments[i - 1].period
+            out.append((i, Blend(source, period, seg.motion, seg.period, seg.blend)))
+        return out
 
     def input_hashes(self) -> dict[str, str]:
         out = {}

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.core.atomic_files import atomic_path, write_text
+from cpgtool.core.blend_check import require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
@@ -220,13 +221,16 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None) 
     lib = schedule.library
     file = None if schedule.path is None else str(schedule.path)
     relaxed = uses_relaxed_psi(variant_for(schedule.gains))
-    for i, seg in enumerate(schedule.segments):  # every segment checked before any work
-        try:
+    try:  # every segment and every blend it can check ahead, before any work (or compiling)
+        for i, seg in enumerate(schedule.segments):
             require_playable(
                 seg.motion, lib.limits, seg.period, relaxed=relaxed, field=f"segment[{i}]"
             )
-        except CpgtoolError as err:
-            raise err.located(file=file) from None
+        for i, blend in schedule.blends():
+            if not schedule.segments[i].align:
+                require_blend_playable(blend, lib.limits, relaxed, field=f"segment[{i}].blend")
+    except CpgtoolError as err:
+        raise err.located(file=file) from None
     integ = Integrator(lib.limits, schedule.gains, lib.max_harmonics)
     if progress:
         progress(

@@ -11,8 +11,6 @@ import pandas as pd
 
 from cpgtool.core.blend_check import check_blend, shortest_blend
 from cpgtool.core.conditions import check_motion
-from cpgtool.core.motion import Motion
-from cpgtool.core.oscillator import Blend
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
 
@@ -199,22 +197,14 @@ def _blend_rows(
     """The blended target of every blended switch over its whole window (entry shift 0; an
     aligned switch's shift is chosen from the state and checked again when integrating)."""
     lim = schedule.library.limits
-    n = lim.n
     rows = []
-    for i, seg in enumerate(schedule.segments):
-        if seg.blend <= 0:
-            continue
-        if i == 0:
-            posture = lim.center + lim.half_range * np.tanh(schedule.x0[:n])
-            source, period = Motion.constant("initial posture", posture), None
-        else:
-            source, period = schedule.segments[i - 1].motion, schedule.segments[i - 1].period
+    for i, blend in schedule.blends():
+        seg, source = schedule.segments[i], blend.source
         if progress:
             progress(
                 f"checking the blend into segment {i} ({source.name} -> "
                 f"{seg.motion.name}) and its shortest"
             )
-        blend = Blend(source, period, seg.motion, seg.period, seg.blend)
         rep = check_blend(blend, lim)
         ok = rep.ok(relaxed)
         shortest = shortest_blend(blend, lim, relaxed)
