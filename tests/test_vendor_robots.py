@@ -371,3 +371,48 @@ def test_simulate_checks_its_blends_before_it_compiles(tmp_path, monkeypatch):
         simulation.simulate(Schedule.load(sched))
     assert err.value.field == "segment[0].blend" and err.value.file == str(sched)
     assert "the shortest blend that works" in err.value.message
+
+
+def test_prismatic_joints_are_in_metres_everywhere(tmp_path):
+    """A prismatic joint (a torso lift, a linear axis): its bounds and speeds stay in m and
+    m/s in the library (``/joints/kinds``), the recipe (``_deg`` keys give m for it), the
+    IK margin (``joint_margin_mm``) and validate's table."""
+    from cpgtool.library.store import MotionLibrary
+
+    urdf = _urdf(tmp_path / "planar3.urdf")
+    text = urdf.read_text().replace(
+        '<joint name="j1" type="revolute">', '<joint name="j1" type="prismatic">'
+    )
+    urdf.write_text(text.replace('<axis xyz="0 0 1"/>', '<axis xyz="1 0 0"/>', 1))
+    recipe = _recipe(
+        tmp_path,
+        urdf,
+        joints="lower_deg = [-0.1, -120, -120]\nupper_deg = [0.1, 120, 120]\n"
+        "velocity_limit_deg = [0.2, 90, 90]",
+    )
+    recipe.write_text(
+        recipe.read_text()
+        .replace(
+            "joint_margin_deg = 5",
+            "joint_margin_deg = 5\njoint_margin_mm = 10\nreference_posture_deg = [0.0, 40, -80]",
+        )
+        .replace("center = [0.5, 0.2, 0.0]", "center = [0.75, 0.15, 0.0]")
+    )
+    lib = build_library(recipe, _quiet)
+    assert lib.limits.kinds == ("prismatic", "revolute", "revolute")
+    np.testing.assert_allclose(lib.limits.upper, [0.1, math.radians(120), math.radians(120)])
+    np.testing.assert_allclose(lib.limits.velocity[0], 0.2)
+    f, _, _ = lib["circle"].evaluate(lib["circle"].phase_grid(512))
+    # the 10 mm margin at the IK samples (the series between them within a millimetre of it);
+    # read in rad, 5 deg would have left the slide 13 mm
+    assert 0.08 < np.abs(f[:, 0]).max() <= 0.1 - 0.010 + 1e-3
+    achieved = lib["circle"].metadata["achieved"]
+    assert "min_joint_limit_margin_m" in achieved and "max_speed_at_nominal_period_m_s" in achieved
+    lib.save(tmp_path / "lib.h5")
+    back = MotionLibrary.load(tmp_path / "lib.h5")
+    assert back.limits.kinds == lib.limits.kinds
+    cli = invoke("validate", tmp_path / "lib.h5")
+    rows = [line.split() for line in cli.stdout.splitlines()[1:4]]
+    assert "bound margin (deg or m)" in cli.stdout.splitlines()[0]
+    assert rows[0][2:4] == ["j1", "m"] and rows[1][2:4] == ["j2", "deg"]
+    assert float(rows[0][6]) == pytest.approx(0.2)  # the speed limit in m/s

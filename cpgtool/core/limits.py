@@ -24,16 +24,29 @@ def _vector(value, n: int | None, field: str) -> np.ndarray:
     return arr
 
 
+#: What a joint is: its position in rad (revolute, continuous) or in m (prismatic).
+JOINT_KINDS = ("revolute", "prismatic")
+
+
 @dataclass(frozen=True)
 class JointLimits:
-    """Bounds y_min < y < y_max and |ydot| < ydot_max per joint, in SI units (rad, rad/s)."""
+    """Bounds y_min < y < y_max and |ydot| < ydot_max per joint, in SI units: rad and rad/s
+    for a revolute joint, m and m/s for a prismatic one (``kinds``)."""
 
     lower: np.ndarray
     upper: np.ndarray
     velocity: np.ndarray
     names: tuple[str, ...]
+    kinds: tuple[str, ...]
 
-    def __init__(self, lower, upper, velocity, names: Sequence[str] | None = None):
+    def __init__(
+        self,
+        lower,
+        upper,
+        velocity,
+        names: Sequence[str] | None = None,
+        kinds: Sequence[str] | None = None,
+    ):
         lo = _vector(lower, None, "lower")
         n = lo.size
         up = _vector(upper, n, "upper")
@@ -53,10 +66,32 @@ class JointLimits:
         if len(names) != n:
             raise CpgtoolError(f"expected {n} joint names, got {len(names)}", field="joint_names")
         check_names(names, what="joint", field="joint_names")
+        kinds = tuple(kinds) if kinds is not None else ("revolute",) * n
+        if len(kinds) != n or any(k not in JOINT_KINDS for k in kinds):
+            raise CpgtoolError(
+                f"expected {n} joint kinds of {', '.join(JOINT_KINDS)}", field="joint_kinds"
+            )
         for k, v in (("lower", lo), ("upper", up), ("velocity", vel)):
             v.setflags(write=False)
             object.__setattr__(self, k, v)
         object.__setattr__(self, "names", names)
+        object.__setattr__(self, "kinds", kinds)
+
+    @property
+    def prismatic(self) -> np.ndarray:
+        """Per joint, whether it is prismatic (positions in m) rather than revolute (rad)."""
+        return np.array([k == "prismatic" for k in self.kinds], dtype=bool)
+
+    def shown(self, values, rate: bool = False) -> np.ndarray:
+        """Positions (or with ``rate`` speeds) per joint, last axis, in the units a user
+        reads: degrees for revolute joints, metres for prismatic ones (:meth:`unit`)."""
+        values = np.asarray(values, dtype=float)
+        return np.where(self.prismatic, values, np.degrees(values))
+
+    def unit(self, j: int, rate: bool = False) -> str:
+        """The unit :meth:`shown` gives joint ``j`` in: deg or m (deg/s or m/s)."""
+        base = "m" if self.kinds[j] == "prismatic" else "deg"
+        return base + ("/s" if rate else "")
 
     @property
     def n(self) -> int:

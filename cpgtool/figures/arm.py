@@ -12,29 +12,31 @@ from cpgtool.runs.simulation import SimulationResult
 
 
 def joints_figure(result: SimulationResult, stem):
-    """Fig. 7: joint positions and velocities (deg, deg/s) with the limits."""
+    """Fig. 7: joint positions and velocities (deg, deg/s; m, m/s for a prismatic joint)
+    with the limits."""
     lim = result.schedule.library.limits
     n = lim.n
     fig, axes = new_figure(n, 2, figsize=(10, 1.5 * n + 1), sharex=True)
     t = result.t
     for j in range(n):
         ax_p, ax_v = axes[j, 0], axes[j, 1]
-        ax_p.plot(t, np.degrees(result.y[:, j]), color="k", label="CPG output")
+        scale = 1.0 if lim.prismatic[j] else 180.0 / np.pi  # deg, or m for a prismatic joint
+        ax_p.plot(t, scale * result.y[:, j], color="k", label="CPG output")
         ax_p.plot(
             t,
-            np.degrees(result.desired[:, j]),
+            scale * result.desired[:, j],
             color="tab:green",
             ls="--",
             lw=0.8,
             label="desired f(phi)",
         )
-        ax_p.axhline(np.degrees(lim.lower[j]), color="tab:red", ls=":")
-        ax_p.axhline(np.degrees(lim.upper[j]), color="tab:red", ls=":")
-        ax_v.plot(t, np.degrees(result.ydot[:, j]), color="k")
-        ax_v.axhline(np.degrees(lim.velocity[j]), color="tab:red", ls=":")
-        ax_v.axhline(-np.degrees(lim.velocity[j]), color="tab:red", ls=":")
-        ax_p.set_ylabel(f"{lim.names[j]} (deg)")
-        ax_v.set_ylabel(f"{lim.names[j]} (deg/s)")
+        ax_p.axhline(scale * lim.lower[j], color="tab:red", ls=":")
+        ax_p.axhline(scale * lim.upper[j], color="tab:red", ls=":")
+        ax_v.plot(t, scale * result.ydot[:, j], color="k")
+        ax_v.axhline(scale * lim.velocity[j], color="tab:red", ls=":")
+        ax_v.axhline(-scale * lim.velocity[j], color="tab:red", ls=":")
+        ax_p.set_ylabel(f"{lim.names[j]} ({lim.unit(j)})")
+        ax_v.set_ylabel(f"{lim.names[j]} ({lim.unit(j, rate=True)})")
         for seg in result.trajectory.segments[1:]:
             ax_p.axvline(seg.start, color="tab:blue", lw=0.8)
             ax_v.axvline(seg.start, color="tab:blue", lw=0.8)

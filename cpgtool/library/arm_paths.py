@@ -62,7 +62,7 @@ class ArmInverseKinematics:
         lower,
         upper,
         *,
-        margin: float,
+        margin: float | np.ndarray,
         orientation: np.ndarray | None,
         reference: np.ndarray,
         samples: int = 128,
@@ -221,11 +221,19 @@ MAX_HARMONICS = 64
 def _limits(joints, model, names, base: Path, urdf_joints):
     """(the CPG's bounds, where they came from): the URDF's (asymmetric, per joint), a
     ros2_control joint_limits.yaml (``limits_file``; its path and SHA-256 are the second
-    item, else None), then the recipe's overrides, in that order."""
+    item, else None), then the recipe's overrides, in that order. The ``_deg`` keys are in
+    degrees for revolute joints and in metres (m/s) for prismatic ones."""
     from cpgtool.core.limits import JointLimits
-    from cpgtool.robots.shipped import model_limits
+    from cpgtool.robots.shipped import joint_kinds, model_limits
 
     n = len(names)
+    kinds = joint_kinds(model)
+    prismatic = np.array([k == "prismatic" for k in kinds])
+
+    def si(key: str) -> np.ndarray:
+        value = joints.vector(key, n, allow_scalar=True)
+        return np.where(prismatic, value, np.radians(value))
+
     lower, upper, velocity = model_limits(model)
     source = None
     if joints.has("limits_file"):
@@ -238,28 +246,29 @@ def _limits(joints, model, names, base: Path, urdf_joints):
                 "give position_limit_deg (symmetric) or lower_deg/upper_deg, not both",
                 "position_limit_deg",
             )
-        upper = np.radians(joints.vector("position_limit_deg", n, allow_scalar=True))
+        upper = si("position_limit_deg")
         lower = -upper
     if joints.has("lower_deg"):
-        lower = np.radians(joints.vector("lower_deg", n, allow_scalar=True))
+        lower = si("lower_deg")
     if joints.has("upper_deg"):
-        upper = np.radians(joints.vector("upper_deg", n, allow_scalar=True))
+        upper = si("upper_deg")
     if joints.has("velocity_limit_deg"):
-        velocity = np.radians(joints.vector("velocity_limit_deg", n, allow_scalar=True))
+        velocity = si("velocity_limit_deg")
     for j, name in enumerate(names):
+        unit = "m" if prismatic[j] else "rad"
         if not (np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
             raise joints.error(
-                f"joint {name}: the bounds [{lower[j]:.6g}, {upper[j]:.6g}] rad "
+                f"joint {name}: the bounds [{lower[j]:.6g}, {upper[j]:.6g}] {unit} "
                 "are not a finite interval (set lower_deg and upper_deg)",
                 "upper_deg",
             )
         if not (np.isfinite(velocity[j]) and velocity[j] > 0):
             raise joints.error(
-                f"joint {name}: speed limit {velocity[j]:.6g} rad/s is not "
+                f"joint {name}: speed limit {velocity[j]:.6g} {unit}/s is not "
                 "positive and finite (set velocity_limit_deg)",
                 "velocity_limit_deg",
             )
-    return JointLimits(lower, upper, velocity, names), source
+    return JointLimits(lower, upper, velocity, names, kinds), source
 
 
 def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints):
@@ -332,6 +341,19 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
         velocity,
         {"path": str(resolved(path)), "sha256": hashlib.sha256(raw).hexdigest()},
     )
+
+
+def _by_kind(key: str, margin, speed, turning, sliding) -> dict:
+    """The smallest bound margin and the largest speed at the nominal period, of the
+    revolute joints in deg (deg/s) and, where there are any, of the prismatic ones in m."""
+    out = {}
+    if turning.any():
+        out[f"{key}_deg"] = float(np.degrees(margin[turning].min()))
+        out["max_speed_at_nominal_period_deg_s"] = float(np.degrees(speed[turning].max()))
+    if sliding.any():
+        out[f"{key}_m"] = float(margin[sliding].min())
+        out["max_speed_at_nominal_period_m_s"] = float(speed[sliding].max())
+    return out
 
 
 def build_arm_path_library(recipe, text: str, progress=print):
@@ -423,6 +445,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
             "orientation_rpy_deg",
             "reference_posture_deg",
             "joint_margin_deg",
+            "joint_margin_mm",
             "samples",
             "harmonics",
             "smoothness_weight",
@@ -439,13 +462,19 @@ def build_arm_path_library(recipe, text: str, progress=print):
             "frame",
         )
     orientation = _orientation(ik)
-    margin = np.radians(ik.number("joint_margin_deg", positive=True))
-    if margin >= limits.half_range.min():
-        j = int(np.argmin(limits.half_range))
+    margin = np.where(
+        limits.prismatic,
+        1e-3 * ik.number("joint_margin_mm", 5.0, positive=True),
+        np.radians(ik.number("joint_margin_deg", positive=True)),
+    )
+    if np.any(margin >= limits.half_range):
+        j = int(np.argmax(margin >= limits.half_range))
+        key = "joint_margin_mm" if limits.prismatic[j] else "joint_margin_deg"
         raise ik.error(
-            f"{np.degrees(margin):g} deg leaves no room inside joint {names[j]}'s "
-            f"half-range of {np.degrees(limits.half_range[j]):g} deg",
-            "joint_margin_deg",
+            f"{limits.shown(margin)[j]:g} {limits.unit(j)} leaves no room inside joint "
+            f"{names[j]}'s half-range of {limits.shown(limits.half_range)[j]:g} "
+            f"{limits.unit(j)}",
+            key,
         )
     samples = ik.integer("samples", 128, minimum=16, maximum=MAX_SAMPLES)
     harmonics = ik.integer("harmonics", 8, minimum=1, maximum=MAX_HARMONICS)
@@ -457,7 +486,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     path_tol = 1e-3 * ik.number("path_tolerance_mm", 0.5, positive=True, maximum=1e3)
     ang_tol = ik.number("orientation_tolerance_deg", 0.5, positive=True, maximum=180.0)
     reference = (
-        np.radians(ik.vector("reference_posture_deg", n))
+        np.where(limits.prismatic, 1.0, np.pi / 180) * ik.vector("reference_posture_deg", n)
         if ik.has("reference_posture_deg")
         else 0.5 * (limits.lower + limits.upper)
     )
@@ -589,16 +618,21 @@ def build_arm_path_library(recipe, text: str, progress=print):
         if why is not None:
             raise entry.error(f"{name}: {why[0]}", why[1])
         f, df, _ = motion.evaluate(motion.phase_grid(VERIFY_SAMPLES))
-        margin_now = np.minimum(f - limits.lower, limits.upper - f).min()
-        if margin_now <= 0:
+        per_joint = np.minimum(f - limits.lower, limits.upper - f).min(axis=0)
+        if per_joint.min() <= 0:
+            j = int(np.argmin(per_joint))
             raise entry.error(
-                f"leaves the joint bounds by {np.degrees(-margin_now):.3g} deg", "type"
+                f"joint {names[j]} leaves its bounds by {limits.shown(-per_joint)[j]:.3g} "
+                f"{limits.unit(j)}",
+                "type",
             )
+        turning, sliding = ~limits.prismatic, limits.prismatic
         errors.update(
             {
                 "verify_samples": VERIFY_SAMPLES,
-                "min_joint_limit_margin_deg": float(np.degrees(margin_now)),
-                "max_speed_at_nominal_period_deg_s": float(np.degrees(np.abs(df).max())),
+                **_by_kind(
+                    "min_joint_limit_margin", per_joint, np.abs(df).max(axis=0), turning, sliding
+                ),
                 "condition16_worst_margin": report.condition16_margin,
                 **play.record(limits, effort),
             }
@@ -612,10 +646,11 @@ def build_arm_path_library(recipe, text: str, progress=print):
             )
         )
         if targets is not None:
+            j = int(np.argmin(np.where(limits.prismatic, per_joint * 1e3, np.degrees(per_joint))))
             progress(
                 f"  {name}: position error {errors['max_position_error_m'] * 1e3:.2e} mm,"
                 f" orientation error {errors['max_orientation_error_deg']:.2e} deg, joint "
-                f"margin {errors['min_joint_limit_margin_deg']:.1f} deg"
+                f"margin {limits.shown(per_joint)[j]:.3g} {limits.unit(j)} ({names[j]})"
             )
     metadata = {
         "builder": lib.string("builder"),

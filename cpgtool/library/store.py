@@ -8,6 +8,8 @@ Schema, format version 1 (documented in ``docs/library_format.md``)::
     /joints/names           joint names (strings), library order
     /joints/lower, upper    position bounds, rad            attrs: units
     /joints/velocity_limit  speed limits, rad/s             attrs: units
+    /joints/kinds           "revolute" or "prismatic" per joint, only where one is
+                            prismatic (its bounds in m, its speed limit in m/s)
     /motions/<name>         attrs: kind ("fourier" | "constant"), nominal_period (s, NaN for
                                    a posture), n_harmonics, index (library order), description,
                                    provenance (JSON: how it was made, solver status, errors)
@@ -224,9 +226,20 @@ class MotionLibrary:
             track_times=False,
         )
         names.attrs["sha256"] = strings_digest(self.joint_names)
-        dset(joints, "lower", self.lower, units="rad")
-        dset(joints, "upper", self.upper, units="rad")
-        dset(joints, "velocity_limit", self.velocity_limit, units="rad/s")
+        mixed = bool(self.limits.prismatic.any())
+        rad = "rad (m where /joints/kinds is prismatic)" if mixed else "rad"
+        dset(joints, "lower", self.lower, units=rad)
+        dset(joints, "upper", self.upper, units=rad)
+        speed = "rad/s (m/s where /joints/kinds is prismatic)" if mixed else "rad/s"
+        dset(joints, "velocity_limit", self.velocity_limit, units=speed)
+        if mixed:
+            kinds = joints.create_dataset(
+                "kinds",
+                data=np.array(self.limits.kinds, dtype=object),
+                dtype=_str_dtype(),
+                track_times=False,
+            )
+            kinds.attrs["sha256"] = strings_digest(list(self.limits.kinds))
         motions = h5.create_group("motions", track_order=True)
         for index, m in enumerate(self):
             g = motions.create_group(m.name, track_order=True)
@@ -351,8 +364,15 @@ class MotionLibrary:
             )
         lower, upper = array(j, "lower", "/joints", 1), array(j, "upper", "/joints", 1)
         velocity = array(j, "velocity_limit", "/joints", 1)
+        kinds = None
+        if "kinds" in j:
+            kinds = [k.decode() if isinstance(k, bytes) else str(k) for k in j["kinds"][()]]
+            if str(_text(j["kinds"].attrs.get("sha256", ""))) != strings_digest(kinds):
+                raise CpgtoolError(
+                    "does not match its stored SHA-256: the file is damaged", field="/joints/kinds"
+                )
         try:
-            limits = JointLimits(lower, upper, velocity, names)
+            limits = JointLimits(lower, upper, velocity, names, kinds)
         except CpgtoolError as err:
             raise CpgtoolError(err.message, field=f"/joints/{err.field}") from None
         if "motions" not in h5:
@@ -421,7 +441,7 @@ LIBRARY_SCHEMA = {
         },
         {"joints", "motions"},
     ),
-    "/joints": (set(), {"names", "lower", "upper", "velocity_limit"}),
+    "/joints": (set(), {"names", "lower", "upper", "velocity_limit", "kinds"}),
     "/joints/*": (_DATA_ATTRS, None),
     "/motions": (set(), {"*"}),
     "/motions/*": (

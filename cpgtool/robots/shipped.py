@@ -230,6 +230,15 @@ def held_values(
     return out
 
 
+def joint_kinds(model: pin.Model) -> tuple[str, ...]:
+    """Per joint of a model of one-coordinate joints: "prismatic" (m) or "revolute" (rad)."""
+    kinds = []
+    for joint in model.joints[1:]:
+        short = joint.shortname()
+        kinds.append("prismatic" if short.startswith("JointModelP") else "revolute")
+    return tuple(kinds)
+
+
 def model_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(lower, upper, velocity) of a model's joints, from its URDF."""
     return (

@@ -11,6 +11,7 @@ import pandas as pd
 
 from cpgtool.core.blend_check import check_blend, shortest_blend
 from cpgtool.core.conditions import check_motion
+from cpgtool.core.limits import JointLimits
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
 
@@ -21,6 +22,7 @@ class ValidationReport:
     gains: pd.DataFrame  # one row per joint (A3.2), empty without a schedule
     relaxed: bool  # the schedule uses eq. (17)
     blends: pd.DataFrame = field(default_factory=pd.DataFrame)  # one row per blended switch
+    limits: JointLimits | None = None  # the library's: the units each joint is shown in
 
     @property
     def ok(self) -> bool:
@@ -45,18 +47,33 @@ class ValidationReport:
         return out
 
     def text(self) -> str:
-        deg = np.degrees
         m = self.motions.copy()
+        lim = self.limits
+        mixed = lim is not None and bool(lim.prismatic.any())
+        if mixed:  # prismatic joints in m and m/s, revolute in deg and deg/s
+            assert lim is not None
+            slide = m["joint"].map(dict(zip(lim.names, lim.prismatic, strict=True))).to_numpy()
+        else:
+            slide = np.zeros(len(m), dtype=bool)
+
+        def shown(values, digits: str) -> list[str]:
+            return [
+                format(v, ".4g") if metres else format(np.degrees(v), digits)
+                for v, metres in zip(np.asarray(values, dtype=float), slide, strict=True)
+            ]
+
+        unit, rate = ("deg or m", "deg/s or m/s") if mixed else ("deg", "deg/s")
         table = pd.DataFrame(
             {
                 "motion": m["motion"],
                 "T (s)": m["period"].map(lambda v: f"{v:g}"),
                 "joint": m["joint"],
-                "bound margin (deg)": deg(np.minimum(m["lower_margin"], m["upper_margin"])).map(
-                    lambda v: f"{v:.2f}"
+                **({"unit": np.where(slide, "m", "deg")} if mixed else {}),
+                f"bound margin ({unit})": shown(
+                    np.minimum(m["lower_margin"], m["upper_margin"]), ".2f"
                 ),
-                "peak speed (deg/s)": deg(m["peak_speed"]).map(lambda v: f"{v:.2f}"),
-                "limit (deg/s)": deg(m["speed_limit"]).map(lambda v: f"{v:.0f}"),
+                f"peak speed ({rate})": shown(m["peak_speed"], ".2f"),
+                f"limit ({rate})": shown(m["speed_limit"], ".0f"),
                 "(16) margin": m["condition16_margin"].map(lambda v: f"{v:.4f}"),
                 "at phase (s)": m["condition16_phase"].map(lambda v: f"{v:.3f}"),
                 "verdict": m["verdict"],
@@ -188,7 +205,9 @@ def validate(
         if schedule is not None
         else (pd.DataFrame())
     )
-    return ValidationReport(pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends)
+    return ValidationReport(
+        pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends, library.limits
+    )
 
 
 def _blend_rows(
