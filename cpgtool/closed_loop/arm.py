@@ -64,9 +64,28 @@ def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
         joints=tuple(names),
         held=lib.metadata.get("held_joints"),
     )
-    return ArmSetup(
-        result, settings, clock, model, plant, ComputedTorque(plant, model, clock.reference), frame
-    )
+    controller = ComputedTorque(plant, model, clock.reference)
+    _require_executable(controller, plant, clock.reference.t)
+    return ArmSetup(result, settings, clock, model, plant, controller, frame)
+
+
+def _require_executable(controller: ComputedTorque, plant: Plant, t: np.ndarray) -> None:
+    """Refuse, before simulating, a run whose own feedforward (the torque the reference needs,
+    RNEA with the URDF's losses) exceeds an effort limit: no servo can track it."""
+    effort = plant.effort_limit
+    if not np.all(np.isfinite(effort)) or np.any(effort <= 0):
+        return
+    need = np.abs(controller.feedforward)
+    ratio = need.max(axis=0) / effort
+    j = int(np.argmax(ratio))
+    if ratio[j] > 1.0:
+        k = int(np.argmax(need[:, j]))
+        raise CpgtoolError(
+            f"the reference needs {need[k, j]:.4g} N m at joint {plant.actuated[j]} (t = "
+            f"{t[k]:.3f} s, RNEA of the run), over its effort limit of {effort[j]:.4g} N m: "
+            "the arm cannot execute this run (a slower period, or a path nearer the "
+            "arm's base)",
+        )
 
 
 def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopResult:

@@ -129,11 +129,11 @@ def repaired_inertias(spec: mujoco.MjSpec) -> list[str]:
             continue
         ixx, iyy, izz, ixy, ixz, iyz = I6
         inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        lam, axes = np.linalg.eigh(inertia)
+        lam, axes = np.linalg.eigh(inertia)  # ascending
+        if lam[0] > 0 and lam[0] + lam[1] >= lam[2]:
+            continue  # physical: MuJoCo takes it as it is
         fixed = np.maximum(lam, max(1e-12, SMALLEST_MOMENT * abs(lam).max()))
         fixed[0] = max(fixed[0], fixed[2] - fixed[1] + SMALLEST_MOMENT * fixed[2])  # A + B > C
-        if np.allclose(fixed, lam, rtol=1e-9, atol=0.0) and np.all(lam > 0):
-            continue
         new = axes @ np.diag(fixed) @ axes.T
         body.fullinertia = [new[0, 0], new[1, 1], new[2, 2], new[0, 1], new[0, 2], new[1, 2]]
         notes.append(
@@ -144,17 +144,34 @@ def repaired_inertias(spec: mujoco.MjSpec) -> list[str]:
     return notes
 
 
-def joint_losses(spec: mujoco.MjSpec, joints) -> list[str]:
-    """One line per joint with URDF damping or friction (MuJoCo plays them)."""
+def joint_losses(spec: mujoco.MjSpec, joints, kp) -> list[str]:
+    """One line per joint with URDF damping or friction (MuJoCo plays them); for friction,
+    how far off it can hold the joint against the servo's stiffness kp (f / kp)."""
     notes = []
-    for name in joints:
+    for name, stiffness in zip(joints, kp, strict=True):
         j = spec.joint(name)
         damping, friction = float(np.max(j.damping)), float(j.frictionloss)
-        if damping > 0 or friction > 0:
-            notes.append(
-                f"joint {name}: the URDF's damping {damping:g} N m s/rad and friction "
-                f"{friction:g} N m are in the plant and in the feedforward"
+        losses = [
+            f"{what} {value:g} {unit}"
+            for what, value, unit in (
+                ("damping", damping, "N m s/rad"),
+                ("friction", friction, "N m"),
             )
+            if value > 0
+        ]
+        if not losses:
+            continue
+        note = (
+            f"joint {name}: the URDF's {' and '.join(losses)} are in the plant and in the "
+            "feedforward"
+        )
+        if friction > 0:
+            note += (
+                f"; where the joint barely moves, friction can hold it up to f / kp = "
+                f"{friction / stiffness:.2g} rad off (kp = {stiffness:.3g} N m/rad; a higher "
+                "[plant] bandwidth lowers it)"
+            )
+        notes.append(note)
     return notes
 
 
@@ -245,7 +262,7 @@ def fixed_base_plant(
         spec.delete(g)
     for mesh in list(spec.meshes):
         spec.delete(mesh)
-    notes = repaired_inertias(spec) + joint_losses(spec, joints)
+    notes = repaired_inertias(spec) + joint_losses(spec, joints, np.broadcast_to(kp, len(joints)))
     others = [n for n in model.names[1:] if n not in joints]
     held = {n: float((held or {}).get(n, 0.0)) for n in others}
     for name, value in held.items():
