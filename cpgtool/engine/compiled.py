@@ -78,8 +78,16 @@ def _fall_back(message: str) -> None:
     )
 
 
+#: The flags of the units of functions that rarely run (a fallback): compiled in a quarter of
+#: the time, at about half the speed, to the same bits (no flag changes IEEE arithmetic here).
+RARELY_RUN_FLAGS = ("-O0",)
+
+
 def compile_functions(
-    name: str, functions: list[ca.Function], jacobians: tuple[str, ...] = ()
+    name: str,
+    functions: list[ca.Function],
+    jacobians: tuple[str, ...] = (),
+    rarely_run: tuple[str, ...] = (),
 ) -> Path | None:
     """Generate C for ``functions`` (plus the Jacobians of those named) and build a shared
     library in the cache; return its path, or None (with a warning) where no compiler is
@@ -87,7 +95,8 @@ def compile_functions(
 
     The cache keeps ``<name>_<key>.c``, ``.h``, ``.so`` and ``.sha256`` (the digest of the
     ``.so``) side by side; the key hashes the generated source, the compiler command and the
-    CasADi version. A library whose digest does not match (damaged, truncated) is rebuilt."""
+    CasADi version. A library whose digest does not match (damaged, truncated) is rebuilt.
+    The functions named in ``rarely_run`` are compiled with :data:`RARELY_RUN_FLAGS`."""
     cc = compiler()
     if cc is None:
         if os.environ.get("CPGTOOL_COMPILE", "1") != "0":
@@ -96,9 +105,12 @@ def compile_functions(
     with tempfile.TemporaryDirectory() as tmp:
         tmp_dir = Path(tmp)
         units = _generated_units(tmp_dir, name, functions, jacobians)
+        slow = {u for u, fn in zip(units, functions, strict=True) if fn.name() in rarely_run}
         code = b"".join(u.read_bytes() for u in units)
         key = hashlib.sha256(
-            code + " ".join((cc, *CFLAGS, getattr(ca, "__version__", "?"))).encode()
+            code
+            + " ".join((cc, *CFLAGS, getattr(ca, "__version__", "?"))).encode()
+            + " ".join(f"{u.name}:{' '.join(RARELY_RUN_FLAGS)}" for u in sorted(slow)).encode()
         )
         target = cache_dir() / f"{name}_{key.hexdigest()[:20]}.so"
         if _cached(target):
@@ -111,7 +123,7 @@ def compile_functions(
                 f"use of this model; cached in {target.parent}) ..."
             )
         started = time.perf_counter()
-        failure = _build(cc, units, out)
+        failure = _build(cc, units, out, slow)
         if announce is not None and failure is None:
             announce(f"  compiled {name} in {time.perf_counter() - started:.1f} s")
         if failure is not None:
@@ -154,12 +166,14 @@ def _generated_units(
     return units
 
 
-def _build(cc: str, units: list[Path], out: Path) -> str | None:
-    """Compile the units into objects, as many at once as there are processors, and link
-    them into the shared library ``out``; the compiler's message where that fails."""
+def _build(cc: str, units: list[Path], out: Path, slow: set[Path]) -> str | None:
+    """Compile the units into objects, as many at once as there are processors (the largest
+    first; those in ``slow`` without optimisation), and link them into the shared library
+    ``out``; the compiler's message where that fails."""
     flags = [f for f in CFLAGS if f != "-shared"]
+    rare = [*(f for f in flags if not f.startswith("-O")), *RARELY_RUN_FLAGS]
     workers = max(1, min(len(units), os.cpu_count() or 1))
-    pending = list(units)
+    pending = sorted(units, key=lambda u: (u not in slow, u.stat().st_size), reverse=True)
     running: list[subprocess.Popen] = []
     failure = None
     try:
@@ -168,7 +182,14 @@ def _build(cc: str, units: list[Path], out: Path) -> str | None:
                 unit = pending.pop(0)
                 running.append(
                     subprocess.Popen(
-                        [cc, *flags, "-c", str(unit), "-o", str(unit.with_suffix(".o"))],
+                        [
+                            cc,
+                            *(rare if unit in slow else flags),
+                            "-c",
+                            str(unit),
+                            "-o",
+                            str(unit.with_suffix(".o")),
+                        ],
                         stdout=subprocess.DEVNULL,
                         stderr=subprocess.PIPE,
                         text=True,

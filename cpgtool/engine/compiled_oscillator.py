@@ -242,7 +242,12 @@ class CompiledOscillator:
             f"{tag}_out", [model.x, model.p], [model.outputs(model.x, model.p)], ["x", "p"], ["out"]
         )
         chunk = outputs.map(f"{tag}_outmap", "serial", OUTPUT_CHUNK, [1], [])
-        self.library = compile_functions(tag, [dae, step, ros, rhs, chunk], jacobians=(dae.name(),))
+        self.library = compile_functions(
+            tag,
+            [dae, step, ros, rhs, chunk],
+            jacobians=(dae.name(),),
+            rarely_run=(ros.name(),),  # the guard's fallback substep
+        )
         self.compiled = self.library is not None
         self.dae = ca.external(dae.name(), str(self.library)) if self.compiled else dae
         self._outputs = outputs
