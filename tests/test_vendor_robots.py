@@ -416,3 +416,24 @@ def test_prismatic_joints_are_in_metres_everywhere(tmp_path):
     assert "bound margin (deg or m)" in cli.stdout.splitlines()[0]
     assert rows[0][2:4] == ["j1", "m"] and rows[1][2:4] == ["j2", "deg"]
     assert float(rows[0][6]) == pytest.approx(0.2)  # the speed limit in m/s
+
+
+def test_closed_loop_refuses_up_front_a_run_the_arm_cannot_execute(tmp_path):
+    """A library built with check_effort = false whose motion needs more torque than the
+    URDF allows: closed-loop says so (joint, torque, limit, time) before simulating."""
+    urdf = _urdf(tmp_path / "planar3.urdf", effort=0.05)
+    recipe = _recipe(tmp_path, urdf, period=3.0, joints="check_effort = false")
+    cli = invoke("--quiet", "build-library", recipe, "--out", tmp_path / "lib.h5")
+    assert cli.exit_code == 0, cli.stderr
+    sched = write_schedule(
+        tmp_path,
+        "run",
+        schedule_text(tmp_path / "lib.h5", 8.0, "rest", [(0.0, "circle", None)], blend=4.0),
+    )
+    cli = invoke("--quiet", "simulate", "--schedule", sched, "--out", tmp_path / "run")
+    assert cli.exit_code == 0, cli.stderr
+    cli = invoke("closed-loop", tmp_path / "run")
+    assert cli.exit_code == 2 and len(cli.stderr.strip().splitlines()) == 1, cli.stderr
+    assert "over its effort limit of 0.05 N m" in cli.stderr
+    assert "the arm cannot execute this run" in cli.stderr
+    assert not (tmp_path / "run" / "closed_loop.json").exists()
