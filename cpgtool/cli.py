@@ -383,6 +383,32 @@ def global_options_first(argv: list[str]) -> list[str]:
     return [*dict.fromkeys(flags), *rest, *argv[end:]]
 
 
+#: The packages of the optional extras (pyproject.toml), by the module they import as.
+PACKAGE_OF = {
+    "pinocchio": "pin",
+    "scipy": "scipy",
+    "pandas": "pandas",
+    "yaml": "pyyaml",
+    "matplotlib": "matplotlib",
+    "mujoco": "mujoco",
+    "pyarrow": "pyarrow",
+    "distributed": "distributed",
+    "dask": "distributed",
+}
+#: The extra each command's packages are in (the base install runs ``export c``).
+EXTRA_OF = {
+    "build-library": "build",
+    "validate": "sim",
+    "simulate": "sim",
+    "report": "sim",
+    "demo": "sim",
+    "export": "sim",
+    "closed-loop": "plant",
+    "sweep": "sweep",
+    "reproduce": "all",
+}
+
+
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default: ``sys.argv[1:]``) and return its exit status.
     This is the one error boundary: nothing escapes it but the status."""
@@ -409,6 +435,18 @@ def _run(argv: list[str]) -> int:
         return EXIT_BAD_INPUT
     except (KeyboardInterrupt, typer.Abort):
         status = EXIT_INTERRUPTED
+    except ModuleNotFoundError as err:  # an extra this command needs is not installed
+        package = PACKAGE_OF.get((err.name or "").split(".")[0])
+        if package is None:
+            raise
+        command = next((a for a in argv if not a.startswith("-")), "")
+        extra = EXTRA_OF.get(command, "all")
+        typer.echo(
+            f"error: cpgtool {command} needs {package}, which this install lacks: "
+            f"pip install 'cpgtool[{extra}]'",
+            err=True,
+        )
+        return EXIT_BAD_INPUT
     except Exception as err:  # the boundary: a bug, reported in one line
         flag = _INTERRUPTED.get(None)
         if flag is not None and flag.is_set():

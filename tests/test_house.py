@@ -168,6 +168,67 @@ def test_shell_completion_completes_commands_and_options():
     assert code == 0 and "Usage: cpgtool export c" in out
 
 
+OPTIONAL = ("pandas", "scipy", "pinocchio", "mujoco", "matplotlib", "pyarrow", "yaml")
+
+
+def _without(tmp_path: Path, modules) -> dict:
+    """An environment in which ``modules`` cannot be imported (as if not installed)."""
+    for m in modules:
+        (tmp_path / "absent" / m).mkdir(parents=True, exist_ok=True)
+        (tmp_path / "absent" / m / "__init__.py").write_text(
+            f"raise ModuleNotFoundError(\"No module named '{m}'\", name='{m}')\n"
+        )
+    return {**os.environ, "PYTHONPATH": str(tmp_path / "absent")}
+
+
+def test_the_base_install_runs_the_online_generator_and_the_c_export(tmp_path):
+    """``pip install cpgtool`` (typer, NumPy, CasADi, h5py): OnlineCPG steps and
+    ``export c`` writes its files with none of the extras' packages importable; a command
+    that needs one says which extra in one line."""
+    env = _without(tmp_path, OPTIONAL)
+    script = (
+        "from cpgtool.core.gains import Gains\n"
+        "from cpgtool.engine.online import OnlineCPG\n"
+        "from cpgtool.library.store import MotionLibrary\n"
+        f"lib = MotionLibrary.load({str(ROOT / 'libraries' / 'iiwa.h5')!r})\n"
+        "cpg = OnlineCPG(lib.limits, Gains(15.0, 10.0, 25.0, 10.0), lib['horizontal_circle'])\n"
+        "for _ in range(100): y, ydot = cpg.step(0.001)\n"
+        "assert (y < lib.limits.upper).all() and (y > lib.limits.lower).all()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    exe = [sys.executable, "-m", "cpgtool", "--quiet"]
+    proc = subprocess.run(
+        [*exe, "export", "c", ROOT / "libraries" / "iiwa.h5", "--out", tmp_path / "c"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (tmp_path / "c" / "cpg.c").is_file()
+    for args, package, extra in (
+        (
+            [
+                "simulate",
+                "--schedule",
+                ROOT / "experiments" / "iiwa_rehab.toml",
+                "--out",
+                tmp_path / "r",
+            ],
+            "pandas",
+            "sim",
+        ),
+        (
+            ["build-library", ROOT / "libraries" / "iiwa.toml", "--out", tmp_path / "l.h5"],
+            "",
+            "build",
+        ),
+    ):
+        proc = subprocess.run([*exe, *args], env=env, capture_output=True, text=True)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert f"pip install 'cpgtool[{extra}]'" in proc.stderr and package in proc.stderr
+
+
 def test_bad_command_line_usage_is_one_line():
     code, _, err = invoke("simulate", "--schedule")
     assert code == 2 and len(err.strip().splitlines()) == 1 and err.startswith("error: ")

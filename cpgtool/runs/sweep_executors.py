@@ -44,7 +44,7 @@ def execute(plan: SweepPlan, batches, scheduler, workers):
             from distributed import as_completed as dask_completed
         except ImportError:
             raise CpgtoolError(
-                "the Dask scheduler needs the 'distributed' package (pip install cpgtool[cluster])",
+                "the Dask scheduler needs the 'distributed' package (pip install 'cpgtool[sweep]')",
                 field="--scheduler",
             ) from None
         try:
