@@ -437,3 +437,27 @@ def test_closed_loop_refuses_up_front_a_run_the_arm_cannot_execute(tmp_path):
     assert "over its effort limit of 0.05 N m" in cli.stderr
     assert "the arm cannot execute this run" in cli.stderr
     assert not (tmp_path / "run" / "closed_loop.json").exists()
+
+
+def test_an_unreachable_path_names_its_worst_point_and_the_nearest_reach(tmp_path):
+    """IPOPT's bare 'Infeasible_Problem_Detected' becomes where and by how much: the worst
+    sample, its distance to the nearest pose inside the bounds less the margin, and the
+    joints on a bound there."""
+    urdf = _urdf(tmp_path / "planar3.urdf")
+    recipe = _recipe(tmp_path, urdf)
+    recipe.write_text(
+        recipe.read_text().replace("center = [0.5, 0.2, 0.0]", "center = [0.85, 0.2, 0.0]")
+    )
+    with pytest.raises(CpgtoolError) as err:
+        build_library(recipe, _quiet)
+    assert err.value.field == "motion[0].type" and err.value.file == str(recipe)
+    gap = float(err.value.message.split(" mm out of reach")[0].split()[-1])
+    # the circle's farthest point is |(0.85, 0.2)| + 0.1 = 0.9732 m out; the arm reaches 0.9 m
+    assert 72.5 < gap < 73.3, err.value.message
+    # within reach of the links, but not with joints 2 and 3 kept inside [-10, 10] deg
+    recipe = _recipe(
+        tmp_path, urdf, joints="lower_deg = [-140, -10, -10]\nupper_deg = [140, 10, 10]"
+    )
+    recipe.write_text(recipe.read_text().replace("joint_margin_deg = 5", "joint_margin_deg = 1"))
+    with pytest.raises(CpgtoolError, match="out of reach .* with j\\d(, j\\d)* on a bound"):
+        build_library(recipe, _quiet)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -134,6 +135,57 @@ class ArmInverseKinematics:
             ],
             np.r_[np.zeros(6), 1.0],
             np.r_[np.zeros(6), np.inf],
+        )
+
+    def reach_gap(self, points: np.ndarray) -> str:
+        """Why the frame cannot be put on ``points`` (k, 3): per point, the nearest pose the
+        arm reaches inside its bounds less the margin (least squares of the position error,
+        and of 0.1 m per rad of orientation error), and of the worst point how far it is,
+        where the frame gets instead and which joints sit on a bound there."""
+        q, pt = ca.SX.sym("q", self.model.nq), ca.SX.sym("pt", 3)
+        pos, R = self.fk(q)
+        f = ca.sumsqr(pos - pt)
+        if self.orientation is not None:
+            f += 0.01 * ca.sumsqr(rotation_error(ca.DM(self.orientation), R))
+        opts: dict[str, Any] = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": 200,
+            "ipopt.tol": 1e-12,
+        }
+        nearest = ca.nlpsol("reach", "ipopt", {"x": q, "p": pt, "f": f}, opts)
+        fk = ca.Function("fk", [q], [pos])
+        worst, k_worst = -1.0, 0
+        where, q_worst = np.zeros(3), self.reference
+        x0 = self.reference
+        for k, point in enumerate(np.atleast_2d(points)):
+            with native_output_caught():
+                res = nearest(x0=x0, p=point, lbx=self.lo, ubx=self.hi)
+            x0 = np.asarray(res["x"]).ravel()
+            reached = np.asarray(fk(x0)).ravel()
+            gap = float(np.linalg.norm(reached - point))
+            if gap > worst:
+                worst, where, q_worst, k_worst = gap, reached, x0, k
+        if worst < 1e-6:
+            return (
+                "every point is reachable on its own, so the path as a whole is not (a joint "
+                "would have to wrap or pass a singularity): try a reference_posture_deg "
+                "nearer the path, a smaller path, or a free orientation"
+            )
+        names = list(self.model.names[1:])
+        tight = 1e-6 * np.maximum(1.0, self.hi - self.lo)
+        on_bound = [
+            names[j]
+            for j in range(self.model.nq)
+            if q_worst[j] - self.lo[j] < tight[j] or self.hi[j] - q_worst[j] < tight[j]
+        ]
+        target = np.atleast_2d(points)[k_worst]
+        return (
+            f"point {k_worst} {np.round(target, 4).tolist()} m is {1e3 * worst:.3g} mm out of "
+            f"reach (the nearest the frame gets is {np.round(where, 4).tolist()} m"
+            + (f", with {', '.join(on_bound)} on a bound" if on_bound else "")
+            + "): move or shrink the path, or loosen the joint margin or the orientation"
         )
 
     def posture(self, position, name: str) -> tuple[np.ndarray, dict]:
@@ -588,12 +640,20 @@ def build_arm_path_library(recipe, text: str, progress=print):
                 raise
             if (err.field or "").startswith("library."):
                 raise err.located(file=recipe.file) from None
-            hint = (
-                ": the target may be out of the arm's reach, or the joint margins or the "
-                "tool orientation too tight"
-                if "IPOPT" in err.message
-                else ""
-            )
+            hint = ""
+            if "IPOPT did not converge" in err.message and kind in PATHS:
+                hint = ": " + solver.reach_gap(
+                    paths[name].points(
+                        np.arange(solver.samples) * paths[name].nominal_period / solver.samples
+                    )
+                )
+            elif "IPOPT did not converge" in err.message and kind == "posture":
+                target = (
+                    paths[entry.string("center_of")].center
+                    if entry.has("center_of")
+                    else entry.vector("position", 3)
+                )
+                hint = ": " + solver.reach_gap(np.asarray(target, float)[None, :])
             raise entry.error(f"{name}: {err.message}{hint}", "type") from None
         errors = dict(motion.metadata.get("achieved", {}))
         if targets is not None:
