@@ -461,3 +461,118 @@ def test_an_unreachable_path_names_its_worst_point_and_the_nearest_reach(tmp_pat
     recipe.write_text(recipe.read_text().replace("joint_margin_deg = 5", "joint_margin_deg = 1"))
     with pytest.raises(CpgtoolError, match="out of reach .* with j\\d(, j\\d)* on a bound"):
         build_library(recipe, _quiet)
+
+
+UR_LIMITS = """\
+# as ur_description/config/ur5/joint_limits.yaml ships it
+joint_limits:
+  shoulder_pan_joint:
+    has_acceleration_limits: false
+    has_effort_limits: true
+    has_position_limits: true
+    has_velocity_limits: true
+    max_effort: 150.0
+    max_position: !degrees  360.0
+    max_velocity: !degrees  180.0
+    min_position: !degrees -360.0
+  shoulder_lift_joint:
+    has_effort_limits: true
+    has_position_limits: true
+    has_velocity_limits: true
+    max_effort: 150.0
+    max_position: !degrees  360.0
+    max_velocity: !degrees  180.0
+    min_position: !degrees -360.0
+  elbow_joint:
+    has_effort_limits: true
+    has_position_limits: true
+    has_velocity_limits: true
+    max_effort: 150.0
+    max_position: !degrees  180.0
+    max_velocity: !degrees  180.0
+    min_position: !degrees -180.0
+  wrist_1_joint:
+    has_effort_limits: true
+    has_position_limits: true
+    has_velocity_limits: true
+    max_effort: 28.0
+    max_position: !degrees  360.0
+    max_velocity: !degrees  180.0
+    min_position: !degrees -360.0
+  wrist_2_joint:
+    has_effort_limits: true
+    has_position_limits: true
+    has_velocity_limits: true
+    max_effort: 28.0
+    max_position: !degrees  360.0
+    max_velocity: !degrees  180.0
+    min_position: !degrees -360.0
+  wrist_3_joint:
+    has_effort_limits: true
+    has_position_limits: true
+    has_velocity_limits: true
+    max_effort: 28.0
+    max_position: !degrees  360.0
+    max_velocity: !degrees  180.0
+    min_position: !degrees -360.0
+"""
+
+
+@pytest.mark.skipif(not _robots().is_dir(), reason="example-robot-data is not installed")
+def test_ur5_with_its_vendor_limits_file(tmp_path):
+    """UR's own joint_limits.yaml (!degrees, effort and acceleration keys) given with
+    --limits on the unedited UR5 URDF: its bounds are the library's; a key ros2_control
+    does not know is refused naming the limits file, not the recipe."""
+    import pinocchio as pin
+
+    urdf = _robots() / "ur_description" / "urdf" / "ur5_robot.urdf"
+    names = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"] + [
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+    ]
+    posture = [0, -70, 90, -110, -90, 0]
+    model = load_model(str(urdf), joints=names)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, np.radians(posture))
+    pose = data.oMf[model.getFrameId("ee_link")]
+    rpy = np.degrees(pin.rpy.matrixToRpy(pose.rotation)).round(3).tolist()
+    recipe = tmp_path / "ur5.toml"
+    recipe.write_text(
+        textwrap.dedent(f"""
+        [library]
+        name = "ur5"
+        builder = "arm_paths"
+        robot = "{urdf}"
+        [joints]
+        names = {names}
+        [ik]
+        frame = "ee_link"
+        orientation_rpy_deg = {rpy}
+        reference_posture_deg = {posture}
+        joint_margin_deg = 5
+        [[motion]]
+        name = "ellipse"
+        type = "ellipse"
+        center = {pose.translation.round(4).tolist()}
+        normal = [0, 0, 1]
+        start = [1, 0, 0]
+        radii = [0.06, 0.04]
+        nominal_period = 10.0
+        """)
+    )
+    limits = tmp_path / "joint_limits.yaml"
+    limits.write_text(UR_LIMITS)
+    cli = invoke(
+        "--quiet", "build-library", recipe, "--out", tmp_path / "ur5.h5", "--limits", limits
+    )
+    assert cli.exit_code == 0, cli.stderr
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(tmp_path / "ur5.h5")
+    np.testing.assert_allclose(lib.limits.upper[2], math.pi)
+    np.testing.assert_allclose(lib.limits.velocity, math.pi)
+    limits.write_text(UR_LIMITS.replace("max_effort: 28.0", "max_efort: 28.0", 1))
+    cli = invoke("build-library", recipe, "--out", tmp_path / "x.h5", "--limits", limits)
+    assert cli.exit_code == 2 and str(limits) in cli.stderr
+    assert "joint_limits.wrist_1_joint.max_efort" in cli.stderr and "unknown key" in cli.stderr

@@ -323,6 +323,31 @@ def _limits(joints, model, names, base: Path, urdf_joints):
     return JointLimits(lower, upper, velocity, names, kinds), source
 
 
+#: The keys of a joint in ros2_control's joint_limits.yaml (joint_limits/joint_limits_rosparam.hpp):
+#: cpgtool reads the position and velocity limits; the others are accepted and not used.
+ROS2_LIMIT_KEYS = {
+    "has_position_limits",
+    "min_position",
+    "max_position",
+    "has_velocity_limits",
+    "max_velocity",
+    "has_acceleration_limits",
+    "max_acceleration",
+    "has_deceleration_limits",
+    "max_deceleration",
+    "has_jerk_limits",
+    "max_jerk",
+    "has_effort_limits",
+    "max_effort",
+    "angle_wraparound",
+    "has_soft_limits",
+    "k_position",
+    "k_velocity",
+    "soft_lower_limit",
+    "soft_upper_limit",
+}
+
+
 def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints):
     """ros2_control's joint_limits.yaml: joint_limits: {NAME: {has_position_limits,
     min_position, max_position, has_velocity_limits, max_velocity, ...}}; returns the
@@ -352,6 +377,14 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
         entry = table.get(name, {})
         if not isinstance(entry, dict):
             raise CpgtoolError("expected a table", file=str(path), field=f"joint_limits.{name}")
+        stray_keys = sorted(set(entry) - ROS2_LIMIT_KEYS)
+        if stray_keys:
+            raise CpgtoolError(
+                f"unknown key {stray_keys[0]!r} (ros2_control's joint_limits keys: "
+                f"{', '.join(sorted(ROS2_LIMIT_KEYS))})",
+                file=str(path),
+                field=f"joint_limits.{name}.{stray_keys[0]}",
+            )
         for flag in ("has_position_limits", "has_velocity_limits"):
             if flag in entry and not isinstance(entry[flag], bool):
                 raise CpgtoolError(
