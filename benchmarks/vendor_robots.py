@@ -9,7 +9,7 @@ compile cache: its time includes compiling both models), ``report``, ``export ro
 ``closed-loop``, printed as a table of exit codes, seconds and the closed loop's verdict.
 Baxter is built twice: first at a posture whose gravity load its shoulder cannot carry (the
 builder refuses it, naming the torque), then where it can. Tiago's closed loop runs at the
-default servo bandwidth (5 Hz) and at 10 Hz (its URDF friction holds a wrist off by f / kp).
+default servo bandwidth (5 Hz, stiffened where its URDF has friction) and at 10 Hz.
 """
 
 from __future__ import annotations

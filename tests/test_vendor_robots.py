@@ -576,3 +576,22 @@ def test_ur5_with_its_vendor_limits_file(tmp_path):
     cli = invoke("build-library", recipe, "--out", tmp_path / "x.h5", "--limits", limits)
     assert cli.exit_code == 2 and str(limits) in cli.stderr
     assert "joint_limits.wrist_1_joint.max_efort" in cli.stderr and "unknown key" in cli.stderr
+
+
+def test_the_servo_is_stiff_enough_that_friction_cannot_hold_a_joint_off(tmp_path):
+    """The bandwidth rule raises kp where the URDF has Coulomb friction, to f / 1 mrad, not
+    above a natural frequency of 0.5 / timestep; a joint without friction keeps I w^2."""
+    import pinocchio as pin
+
+    from cpgtool.plant.servo_gains import STICTION_ERROR, ServoGains
+
+    urdf = _bad_urdf(tmp_path / "lossy.urdf", '<dynamics damping="0.5" friction="1.0"/>')
+    model = pin.buildModelFromUrdf(str(urdf))
+    plain = ServoGains.from_bandwidth(model, np.zeros(1), np.arange(1), 5.0, 1.0)
+    raised = ServoGains.from_bandwidth(model, np.zeros(1), np.arange(1), 5.0, 1.0, 1e-3)
+    assert plain.kp[0] < 1.0 / STICTION_ERROR
+    assert raised.kp[0] == pytest.approx(1.0 / STICTION_ERROR)
+    inertia = plain.kp[0] / (2 * np.pi * 5.0) ** 2
+    assert raised.kd[0] == pytest.approx(2 * np.sqrt(raised.kp[0] * inertia))  # zeta kept
+    capped = ServoGains.from_bandwidth(model, np.zeros(1), np.arange(1), 5.0, 1.0, 0.01)
+    assert np.sqrt(capped.kp[0] / inertia) == pytest.approx(0.5 / 0.01)

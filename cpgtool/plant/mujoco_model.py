@@ -168,8 +168,13 @@ def joint_losses(spec: mujoco.MjSpec, joints, kp) -> list[str]:
         if friction > 0:
             note += (
                 f"; where the joint barely moves, friction can hold it up to f / kp = "
-                f"{friction / stiffness:.2g} rad off (kp = {stiffness:.3g} N m/rad; a higher "
-                "[plant] bandwidth lowers it)"
+                f"{friction / stiffness:.2g} rad off (kp = {stiffness:.3g} N m/rad"
+                + (
+                    ""
+                    if friction / stiffness <= 1.001e-3
+                    else "; a higher [plant] bandwidth or kp lowers it"
+                )
+                + ")"
             )
         notes.append(note)
     return notes
