@@ -13,44 +13,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from cli_runner import invoke
+from planar_arm import planar_urdf
 from schedules import schedule_text, write_schedule
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.library.build import build_library, build_library_file
 from cpgtool.library.store import MotionLibrary
 
-PLANAR = """<?xml version="1.0"?>
-<robot name="planar3">
-  <link name="base"/>
-  {links}
-</robot>
-"""
-
 DENSE = 2000
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _planar_urdf(path: Path) -> Path:
-    parts, parent = [], "base"
-    for i, (lo, hi) in enumerate([(-2.6, 2.6), (-2.4, 2.4), (-2.4, 2.4)], start=1):
-        origin = "0 0 0" if i == 1 else "0.3 0 0"
-        parts.append(f"""
-  <joint name="j{i}" type="revolute">
-    <parent link="{parent}"/><child link="l{i}"/>
-    <origin xyz="{origin}" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="{lo}" upper="{hi}" velocity="2.0" effort="50"/>
-  </joint>
-  <link name="l{i}">
-    <inertial><origin xyz="0.15 0 0"/><mass value="1.0"/>
-      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.0085" iyz="0" izz="0.0085"/></inertial>
-  </link>""")
-        parent = f"l{i}"
-    parts.append("""
-  <joint name="tip_joint" type="fixed"><parent link="l3"/><child link="tip"/>
-    <origin xyz="0.3 0 0" rpy="0 0 0"/></joint>
-  <link name="tip"/>""")
-    path.write_text(PLANAR.format(links="".join(parts)))
-    return path
 
 
 def _recipe(tmp_path: Path, name: str, text: str) -> Path:
@@ -73,7 +44,7 @@ def _frame_path(model, frame, motion, phi) -> np.ndarray:
 @pytest.fixture(scope="module")
 def planar(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("planar")
-    urdf = _planar_urdf(tmp / "planar3.urdf")
+    urdf = planar_urdf(tmp / "planar3.urdf")
     t = np.sort(np.random.default_rng(4).uniform(0, 23.7, 1500))
     T = 7.3
     rec = np.stack(

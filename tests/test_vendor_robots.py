@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_runner import invoke
+from planar_arm import planar_urdf
 from schedules import ARM_GAINS, schedule_text, write_schedule
 
 from cpgtool.core.conditions import check_motion
@@ -22,32 +23,7 @@ from cpgtool.robots.shipped import CONTINUOUS_RANGE, continuous_joints, load_mod
 
 
 def _urdf(path: Path, types=("revolute",) * 3, effort=50.0, continuous_bounds="") -> Path:
-    """A planar 3-link arm (links of 0.3 m about z), joint i of type ``types[i]``; its
-    continuous joints' <limit> has ``continuous_bounds`` (none by default)."""
-    parts, parent = [], "base"
-    for i, kind in enumerate(types, start=1):
-        origin = "0 0 0" if i == 1 else "0.3 0 0"
-        bounds = 'lower="-2.4" upper="2.4" ' if kind == "revolute" else continuous_bounds
-        parts.append(f"""
-  <joint name="j{i}" type="{kind}">
-    <parent link="{parent}"/><child link="l{i}"/>
-    <origin xyz="{origin}" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit {bounds}velocity="2.0" effort="{effort}"/>
-  </joint>
-  <link name="l{i}">
-    <inertial><origin xyz="0.15 0 0"/><mass value="1.0"/>
-      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.0085" iyz="0" izz="0.0085"/></inertial>
-  </link>""")
-        parent = f"l{i}"
-    parts.append("""
-  <joint name="tip_joint" type="fixed"><parent link="l3"/><child link="tip"/>
-    <origin xyz="0.3 0 0" rpy="0 0 0"/></joint>
-  <link name="tip"/>""")
-    path.write_text(
-        f'<?xml version="1.0"?>\n<robot name="planar3">\n  <link name="base"/>{"".join(parts)}\n'
-        "</robot>\n"
-    )
-    return path
+    return planar_urdf(path, types, effort=effort, continuous_bounds=continuous_bounds)
 
 
 def _recipe(tmp_path: Path, urdf: Path, *, period=8.0, library="", joints="") -> Path:
