@@ -396,3 +396,33 @@ def test_ctrl_c_stops_a_sweep_and_its_workers(tmp_path):
     assert not (out / "runs.csv").exists() and not (out / "runs.parquet").exists()
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
     assert str(grid) not in ps  # no worker left computing
+
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_a_unit_that_does_not_compile_falls_back_to_the_virtual_machine(
+    tmp_path, monkeypatch, cores
+):
+    """The generated C is compiled in units, several at once: one unit the compiler refuses
+    stops the others, leaves no compiler running and falls back (a warning, no library)."""
+    import casadi as ca
+
+    import cpgtool.engine.compiled as compiled
+
+    cc = shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    script = tmp_path / "cc"
+    script.write_text(
+        f'#!/bin/sh\ncase "$*" in *_1.c*) echo "no: $*" >&2; exit 1;; esac\nexec {cc} "$@"\n'
+    )
+    script.chmod(0o755)
+    monkeypatch.setenv("CC", str(script))
+    monkeypatch.setenv("CPGTOOL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(compiled.os, "cpu_count", lambda: cores)
+    x = ca.SX.sym("x", 2)
+    functions = [ca.Function(f"f{i}", [x], [ca.sin(x) * (i + 1)]) for i in range(3)]
+    with pytest.warns(RuntimeWarning, match="compiling units failed"):
+        assert compiled.compile_functions("units", functions) is None
+    assert not list((tmp_path / "cache").glob("*.so"))
+    monkeypatch.delenv("CC")
+    assert compiled.compile_functions("units", functions) is not None

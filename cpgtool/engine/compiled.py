@@ -197,6 +197,8 @@ def _build(cc: str, units: list[Path], out: Path, slow: set[Path]) -> str | None
                 )
             if failure is not None:
                 pending.clear()
+            if not running:
+                break
             proc = running.pop(0)
             _, err = proc.communicate()
             if proc.returncode != 0 and failure is None:
