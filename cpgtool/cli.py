@@ -438,7 +438,7 @@ def _run(argv: list[str]) -> int:
     except ModuleNotFoundError as err:  # an extra this command needs is not installed
         package = PACKAGE_OF.get((err.name or "").split(".")[0])
         if package is None:
-            raise
+            return _internal_error(err)
         command = next((a for a in argv if not a.startswith("-")), "")
         extra = EXTRA_OF.get(command, "all")
         typer.echo(
@@ -448,23 +448,29 @@ def _run(argv: list[str]) -> int:
         )
         return EXIT_BAD_INPUT
     except Exception as err:  # the boundary: a bug, reported in one line
-        flag = _INTERRUPTED.get(None)
-        if flag is not None and flag.is_set():
-            # a Ctrl-C raised inside native code (CasADi's SWIG layer, pybind11) can surface
-            # as another exception type: it is still the interrupt
-            typer.echo("interrupted: nothing half-written is left", err=True)
-            return EXIT_INTERRUPTED
-        if os.environ.get("CPGTOOL_DEBUG"):
-            traceback.print_exc()
-        typer.echo(
-            f"error: internal error ({type(err).__name__}: {_one_line(err)[:300]}); "
-            "please report it with the command (CPGTOOL_DEBUG=1 shows the traceback)",
-            err=True,
-        )
-        return EXIT_INTERNAL
+        return _internal_error(err)
     if status == EXIT_INTERRUPTED:  # also typer's own form of a KeyboardInterrupt
         typer.echo("interrupted: nothing half-written is left", err=True)
     return status
+
+
+def _internal_error(err: BaseException) -> int:
+    """The boundary's last word on an exception that is not an input error: an interrupt
+    that surfaced as another type, else a bug, in one line."""
+    flag = _INTERRUPTED.get(None)
+    if flag is not None and flag.is_set():
+        # a Ctrl-C raised inside native code (CasADi's SWIG layer, pybind11) can surface
+        # as another exception type: it is still the interrupt
+        typer.echo("interrupted: nothing half-written is left", err=True)
+        return EXIT_INTERRUPTED
+    if os.environ.get("CPGTOOL_DEBUG"):
+        traceback.print_exc()
+    typer.echo(
+        f"error: internal error ({type(err).__name__}: {_one_line(err)[:300]}); "
+        "please report it with the command (CPGTOOL_DEBUG=1 shows the traceback)",
+        err=True,
+    )
+    return EXIT_INTERNAL
 
 
 #: the Ctrl-C flag of the running :func:`main` (a context variable, not a module global)

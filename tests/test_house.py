@@ -227,6 +227,13 @@ def test_the_base_install_runs_the_online_generator_and_the_c_export(tmp_path):
         proc = subprocess.run([*exe, *args], env=env, capture_output=True, text=True)
         assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert f"pip install 'cpgtool[{extra}]'" in proc.stderr and package in proc.stderr
+    # a base package missing is a broken install: one line, exit 3, no traceback
+    env = _without(tmp_path / "broken", ("h5py",))
+    proc = subprocess.run(
+        [*exe, "validate", ROOT / "libraries" / "iiwa.h5"], env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 3 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "internal error (ModuleNotFoundError" in proc.stderr
 
 
 def test_bad_command_line_usage_is_one_line():
