@@ -16,12 +16,15 @@ master + offset), and one whose master the CPG drives, or held elsewhere, is ref
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import pinocchio as pin
@@ -65,16 +68,37 @@ def urdf_digest(robot: str, base: str | Path | None = None) -> str:
 CONTINUOUS_RANGE = (-2 * math.pi, 2 * math.pi)
 
 
-def continuous_as_revolute(text: str) -> tuple[str | None, tuple[str, ...]]:
-    """The URDF ``text`` with its continuous joints as revolute ones (see the module's
-    docstring), and their names; (None, ()) when it has none (or is not XML: urdfdom then
-    says why)."""
+@dataclass(frozen=True)
+class UrdfJoints:
+    """What cpgtool reads of a URDF's joints beyond pinocchio: the URDF text with its
+    continuous joints as revolute ones (None when it has none), their names, and the mimic
+    joints (name -> (the joint it mimics, multiplier, offset))."""
+
+    revolute_text: str | None
+    continuous: tuple[str, ...]
+    mimics: Mapping[str, tuple[str, float, float]]
+
+
+def parsed_joints(text: str, file: str = "") -> UrdfJoints:
+    """:class:`UrdfJoints` of the URDF ``text`` (see the module's docstring); text that is
+    not XML has none of them (urdfdom then says why)."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError:
-        return None, ()
-    names = []
+        return UrdfJoints(None, (), MappingProxyType({}))
+    continuous, mimics = [], {}
     for joint in root.iter("joint"):  # a transmission's <joint> has no type
+        name = str(joint.get("name"))
+        mimic = joint.find("mimic")
+        if joint.get("type") is not None and mimic is not None:
+            try:
+                factor = float(mimic.get("multiplier", "1"))
+                offset = float(mimic.get("offset", "0"))
+            except ValueError:
+                raise CpgtoolError(
+                    f"joint {name!r}: <mimic> multiplier and offset must be numbers", file=file
+                ) from None
+            mimics[name] = (str(mimic.get("joint")), factor, offset)
         if joint.get("type") != "continuous":
             continue
         joint.set("type", "revolute")
@@ -88,40 +112,27 @@ def continuous_as_revolute(text: str) -> tuple[str | None, tuple[str, ...]]:
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             limit.set("lower", repr(CONTINUOUS_RANGE[0]))
             limit.set("upper", repr(CONTINUOUS_RANGE[1]))
-        names.append(str(joint.get("name")))
-    if not names:
-        return None, ()
-    return ET.tostring(root, encoding="unicode"), tuple(names)
+        continuous.append(name)
+    revolute = ET.tostring(root, encoding="unicode") if continuous else None
+    return UrdfJoints(revolute, tuple(continuous), MappingProxyType(mimics))
 
 
-def mimic_joints(path: str | Path) -> dict[str, tuple[str, float, float]]:
-    """The URDF's mimic joints: name -> (the joint it mimics, multiplier, offset)."""
+def urdf_joints(path: str | Path) -> UrdfJoints:
+    """:class:`UrdfJoints` of the URDF file ``path``, read and parsed once while the file
+    is unchanged (a build asks for it from several places)."""
     path = check_input_file(path, "urdf")
-    try:
-        root = ET.fromstring(decoded_text(read_bytes(path, "urdf"), path))
-    except ET.ParseError:
-        return {}
-    out = {}
-    for joint in root.iter("joint"):
-        mimic = joint.find("mimic")
-        if joint.get("type") is None or mimic is None:
-            continue
-        try:
-            factor = float(mimic.get("multiplier", "1"))
-            offset = float(mimic.get("offset", "0"))
-        except ValueError:
-            raise CpgtoolError(
-                f"joint {joint.get('name')!r}: <mimic> multiplier and offset must be numbers",
-                file=str(path),
-            ) from None
-        out[str(joint.get("name"))] = (str(mimic.get("joint")), factor, offset)
-    return out
+    st = os.stat(path)
+    return _urdf_joints(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _urdf_joints(path: str, mtime_ns: int, size: int) -> UrdfJoints:
+    return parsed_joints(decoded_text(read_bytes(path, "urdf"), path), path)
 
 
 def continuous_joints(path: str | Path) -> tuple[str, ...]:
     """The names of the URDF's continuous joints (read as revolute, see the module)."""
-    path = check_input_file(path, "urdf")
-    return continuous_as_revolute(decoded_text(read_bytes(path, "urdf"), path))[1]
+    return urdf_joints(path).continuous
 
 
 def urdf_model(path: str | Path) -> pin.Model:
@@ -130,7 +141,7 @@ def urdf_model(path: str | Path) -> pin.Model:
     name rule (:mod:`cpgtool.core.names`), is one line naming the file, with urdfdom's own
     messages as the reason."""
     path = check_input_file(path, "urdf")
-    revolute, _ = continuous_as_revolute(decoded_text(read_bytes(path, "urdf"), path))
+    revolute = urdf_joints(path).revolute_text
     with native_output_caught() as caught:
         try:
             if revolute is None:
@@ -206,7 +217,7 @@ def held_values(
     """``held`` with every mimic joint of the URDF ``path`` held where its master is (see the
     module); a mimic joint driven, or held elsewhere, is refused."""
     out = dict(held)
-    for name, (master, factor, offset) in mimic_joints(path).items():
+    for name, (master, factor, offset) in urdf_joints(path).mimics.items():
         if name in joints:
             raise CpgtoolError(
                 f"joint {name!r} mimics {master!r}: cpgtool holds mimic joints (drive "
