@@ -28,6 +28,13 @@ def _vector(value, n: int | None, field: str) -> np.ndarray:
 JOINT_KINDS = ("revolute", "prismatic")
 
 
+def from_shown(values, prismatic) -> np.ndarray:
+    """Positions (or speeds) per joint given in degrees for revolute joints and metres for
+    prismatic ones (``prismatic`` per joint), in SI units (rad, m)."""
+    values = np.asarray(values, dtype=float)
+    return np.where(prismatic, values, np.radians(values))
+
+
 @dataclass(frozen=True)
 class JointLimits:
     """Bounds y_min < y < y_max and |ydot| < ydot_max per joint, in SI units: rad and rad/s
@@ -82,9 +89,10 @@ class JointLimits:
         """Per joint, whether it is prismatic (positions in m) rather than revolute (rad)."""
         return np.array([k == "prismatic" for k in self.kinds], dtype=bool)
 
-    def shown(self, values, rate: bool = False) -> np.ndarray:
-        """Positions (or with ``rate`` speeds) per joint, last axis, in the units a user
-        reads: degrees for revolute joints, metres for prismatic ones (:meth:`unit`)."""
+    def shown(self, values) -> np.ndarray:
+        """Positions (or speeds) per joint, last axis, in the units a user reads: degrees for
+        revolute joints, metres for prismatic ones (:meth:`unit`); :func:`from_shown` is the
+        way back."""
         values = np.asarray(values, dtype=float)
         return np.where(self.prismatic, values, np.degrees(values))
 

@@ -204,12 +204,15 @@ class ArmInverseKinematics:
             name,
         )
 
+    def sampled(self, path: TaskPath) -> np.ndarray:
+        """The path's points (samples, 3) at the IK samples, evenly over its period."""
+        return path.points(np.arange(self.samples) * path.nominal_period / self.samples)
+
     def path(self, path: TaskPath, q_center: np.ndarray) -> Motion:
         """The Fourier motion that runs the frame around ``path``, near ``q_center``."""
         N, nq = self.samples, self.model.nq
         Q = ca.SX.sym("Q", nq, N)
-        phi = np.arange(N) * path.nominal_period / N
-        pts = path.points(phi)
+        pts = self.sampled(path)
         g, f, lbg, ubg = [], 0, [], []
         step_scale = (N / (2 * np.pi)) ** 2
         for k in range(N):
@@ -275,7 +278,7 @@ def _limits(joints, model, names, base: Path, urdf_joints):
     ros2_control joint_limits.yaml (``limits_file``; its path and SHA-256 are the second
     item, else None), then the recipe's overrides, in that order. The ``_deg`` keys are in
     degrees for revolute joints and in metres (m/s) for prismatic ones."""
-    from cpgtool.core.limits import JointLimits
+    from cpgtool.core.limits import JointLimits, from_shown
     from cpgtool.robots.shipped import joint_kinds, model_limits
 
     n = len(names)
@@ -283,8 +286,7 @@ def _limits(joints, model, names, base: Path, urdf_joints):
     prismatic = np.array([k == "prismatic" for k in kinds])
 
     def si(key: str) -> np.ndarray:
-        value = joints.vector(key, n, allow_scalar=True)
-        return np.where(prismatic, value, np.radians(value))
+        return from_shown(joints.vector(key, n, allow_scalar=True), prismatic)
 
     lower, upper, velocity = model_limits(model)
     source = None
@@ -428,10 +430,12 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
     )
 
 
-def _by_kind(key: str, margin, speed, turning, sliding) -> dict:
+def _by_kind(key: str, margin, speed, sliding) -> dict:
     """The smallest bound margin and the largest speed at the nominal period, of the
-    revolute joints in deg (deg/s) and, where there are any, of the prismatic ones in m."""
+    revolute joints in deg (deg/s) and, where there are any, of the prismatic ones
+    (``sliding``) in m."""
     out = {}
+    turning = ~sliding
     if turning.any():
         out[f"{key}_deg"] = float(np.degrees(margin[turning].min()))
         out["max_speed_at_nominal_period_deg_s"] = float(np.degrees(speed[turning].max()))
@@ -445,6 +449,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     """Build a :class:`~cpgtool.library.store.MotionLibrary` from an ``arm_paths`` (or
     ``arm_circles``) recipe."""
     from cpgtool.core.conditions import check_motion
+    from cpgtool.core.limits import from_shown
     from cpgtool.library.playability import CPG_MODELS, effort_limits, playability, refusal
     from cpgtool.library.recorded_motion import motion_from_recording
     from cpgtool.library.store import MotionLibrary
@@ -503,8 +508,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     held_table = joints.subtable("hold", {})  # rad (revolute) or m (prismatic)
     held = {k: held_table.number(k) for k in held_table.table}
     try:
-        if set(held) <= {str(nm) for nm in full.names[1:]} - set(names):
-            held = held_values(urdf, held, names)  # mimic joints where their masters are
+        held = held_values(urdf, held, names)  # mimic joints where their masters are
         model = load_model(robot, joints=names, held=held)
     except CpgtoolError as err:
         raise joints.error(err.message, "names") from None
@@ -571,7 +575,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
     path_tol = 1e-3 * ik.number("path_tolerance_mm", 0.5, positive=True, maximum=1e3)
     ang_tol = ik.number("orientation_tolerance_deg", 0.5, positive=True, maximum=180.0)
     reference = (
-        np.where(limits.prismatic, 1.0, np.pi / 180) * ik.vector("reference_posture_deg", n)
+        from_shown(ik.vector("reference_posture_deg", n), limits.prismatic)
         if ik.has("reference_posture_deg")
         else 0.5 * (limits.lower + limits.upper)
     )
@@ -632,10 +636,13 @@ def build_arm_path_library(recipe, text: str, progress=print):
             f"[{k}/{len(entries)}] solving {name} ({kind}"
             f"{', IPOPT' if kind != 'joint_samples' else ''})"
         )
+        goal = None  # the points the solve must reach: what an IPOPT failure is explained on
         try:
             if kind in PATHS:
                 path = paths[name]
+                goal = path.center[None, :]
                 q_c, _ = solver.posture(path.center, name)
+                goal = solver.sampled(path)
                 motion = solver.path(path, q_c)
                 phi = motion.phase_grid(VERIFY_SAMPLES)
                 targets = path.points(phi)
@@ -646,6 +653,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
                     position = np.asarray(paths[of].center)
                 else:
                     position = entry.vector("position", 3)
+                goal = np.asarray(position, float)[None, :]
                 q, info = solver.posture(position, name)
                 motion = Motion.constant(
                     name,
@@ -674,19 +682,8 @@ def build_arm_path_library(recipe, text: str, progress=print):
             if (err.field or "").startswith("library."):
                 raise err.located(file=recipe.file) from None
             hint = ""
-            if "IPOPT did not converge" in err.message and kind in PATHS:
-                hint = ": " + solver.reach_gap(
-                    paths[name].points(
-                        np.arange(solver.samples) * paths[name].nominal_period / solver.samples
-                    )
-                )
-            elif "IPOPT did not converge" in err.message and kind == "posture":
-                target = (
-                    paths[entry.string("center_of")].center
-                    if entry.has("center_of")
-                    else entry.vector("position", 3)
-                )
-                hint = ": " + solver.reach_gap(np.asarray(target, float)[None, :])
+            if "IPOPT did not converge" in err.message and goal is not None:
+                hint = ": " + solver.reach_gap(goal)
             raise entry.error(f"{name}: {err.message}{hint}", "type") from None
         errors = dict(motion.metadata.get("achieved", {}))
         if targets is not None:
@@ -719,12 +716,11 @@ def build_arm_path_library(recipe, text: str, progress=print):
                 f"{limits.unit(j)}",
                 "type",
             )
-        turning, sliding = ~limits.prismatic, limits.prismatic
         errors.update(
             {
                 "verify_samples": VERIFY_SAMPLES,
                 **_by_kind(
-                    "min_joint_limit_margin", per_joint, np.abs(df).max(axis=0), turning, sliding
+                    "min_joint_limit_margin", per_joint, np.abs(df).max(axis=0), limits.prismatic
                 ),
                 "condition16_worst_margin": report.condition16_margin,
                 **play.record(limits, effort),

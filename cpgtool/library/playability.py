@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.core.conditions import minimum_period
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 
@@ -72,11 +73,7 @@ def playability(
 ) -> Playability:
     """The periods the motion needs, and with a model its joint torques (RNEA, the URDF's
     inertias, no payload) at its nominal period."""
-    if motion.is_constant:
-        speed = 0.0
-    else:
-        peak = motion.peak_speed(None, samples)
-        speed = float(motion.nominal_period * np.max(peak / limits.velocity))
+    speed = minimum_period(motion, limits, samples)
     tau = grav = None
     if model is not None:
         data = model.createData()
