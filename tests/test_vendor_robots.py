@@ -5,12 +5,12 @@ Jaco2 from example-robot-data built and played unedited."""
 from __future__ import annotations
 
 import math
-import sysconfig
 import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+import vendor_arms
 from cli_runner import invoke
 from planar_arm import planar_urdf
 from schedules import ARM_GAINS, schedule_text, write_schedule
@@ -155,7 +155,7 @@ def test_a_motion_over_the_effort_limits_is_refused_unless_asked(tmp_path):
 
 
 def _robots() -> Path:
-    return Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix/share/example-robot-data/robots"
+    return vendor_arms.ROBOTS
 
 
 @pytest.mark.skipif(not _robots().is_dir(), reason="example-robot-data is not installed")
@@ -499,44 +499,7 @@ def test_ur5_with_its_vendor_limits_file(tmp_path):
     """UR's own joint_limits.yaml (!degrees, effort and acceleration keys) given with
     --limits on the unedited UR5 URDF: its bounds are the library's; a key ros2_control
     does not know is refused naming the limits file, not the recipe."""
-    import pinocchio as pin
-
-    urdf = _robots() / "ur_description" / "urdf" / "ur5_robot.urdf"
-    names = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint"] + [
-        "wrist_1_joint",
-        "wrist_2_joint",
-        "wrist_3_joint",
-    ]
-    posture = [0, -70, 90, -110, -90, 0]
-    model = load_model(str(urdf), joints=names)
-    data = model.createData()
-    pin.framesForwardKinematics(model, data, np.radians(posture))
-    pose = data.oMf[model.getFrameId("ee_link")]
-    rpy = np.degrees(pin.rpy.matrixToRpy(pose.rotation)).round(3).tolist()
-    recipe = tmp_path / "ur5.toml"
-    recipe.write_text(
-        textwrap.dedent(f"""
-        [library]
-        name = "ur5"
-        builder = "arm_paths"
-        robot = "{urdf}"
-        [joints]
-        names = {names}
-        [ik]
-        frame = "ee_link"
-        orientation_rpy_deg = {rpy}
-        reference_posture_deg = {posture}
-        joint_margin_deg = 5
-        [[motion]]
-        name = "ellipse"
-        type = "ellipse"
-        center = {pose.translation.round(4).tolist()}
-        normal = [0, 0, 1]
-        start = [1, 0, 0]
-        radii = [0.06, 0.04]
-        nominal_period = 10.0
-        """)
-    )
+    recipe = vendor_arms.recipe(tmp_path, "ur5", vendor_arms.ARMS["ur5"][3][0])
     limits = tmp_path / "joint_limits.yaml"
     limits.write_text(UR_LIMITS)
     cli = invoke(
