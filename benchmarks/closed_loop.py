@@ -11,12 +11,17 @@ the same process:
   also the foot Jacobians and the wrench solve), the PD in Python, and every contact's force
   from ``mj_contactForce``.
 
-Both start on the reference and must agree (their final states are compared). Times are the
-best of three repeats, the setup (reference, feedforward) reported separately.
+Both run the ideal loop (``servo = "implicit"``, no delay: the PD inside MuJoCo's actuators),
+start on the reference and must agree (their final states are compared). Then the default,
+realistic loop end to end (``cpgtool closed-loop --no-switches`` without writing: explicit
+servo torques from 1 ms late measurements, the walker's weight feedback and ankle limits, the
+arm's online load estimate). Times are the best of three repeats, the setup (reference,
+feedforward) reported separately.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import tempfile
 import time
@@ -105,7 +110,9 @@ def main():
             run = Path(tmp) / name
             simulate_file(EXPERIMENTS / f"{name}.toml", run)
             t0 = time.perf_counter()
-            module, setup = prepare(run)
+            plant = prepare(run)[1].settings
+            ideal = dataclasses.replace(plant, servo="implicit", delay=0.0, weight_feedback=False)
+            module, setup = prepare(run, settings=ideal)
             t_setup = time.perf_counter() - t0
             model = _model(setup)
             simulated = (setup.controller.reference.t.size - 1) * setup.plant.timestep
@@ -137,7 +144,7 @@ def main():
             rows.append(
                 (
                     name,
-                    "cpgtool end to end (read, prepare, simulate, evaluate)",
+                    "cpgtool end to end, the realistic loop (read, prepare, simulate, evaluate)",
                     simulated,
                     whole,
                     simulated / whole,

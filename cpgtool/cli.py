@@ -84,9 +84,12 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
 
         console = Console(stderr=True, highlight=False)
 
-    def progress(message: str) -> None:
+    def check() -> None:
         if interrupted is not None and interrupted.is_set():
             raise KeyboardInterrupt
+
+    def progress(message: str) -> None:
+        check()
         if quiet:
             return
         if console is None:  # a log or a pipe: plain lines
@@ -99,6 +102,7 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
             )
             console.print(message, style=style, markup=False)
 
+    progress.check = check  # type: ignore[attr-defined]  # polled by solvers between reports
     compile_progress.set(progress)  # run() runs each command in a copied context
     return progress
 
@@ -246,6 +250,46 @@ def closed_loop_cmd(
         _say(ctx, f"wrote {p}")
     typer.echo(result.verdict)
     raise typer.Exit(EXIT_OK if result.holds else EXIT_CHECK_FAILED)
+
+
+@app.command("robustness")
+def robustness_cmd(
+    ctx: typer.Context,
+    run: Annotated[Path, typer.Argument(help="a run folder written by cpgtool simulate")],
+    out: Annotated[Path | None, typer.Option(help="where to write (default: the run)")] = None,
+    ladder: Annotated[bool, typer.Option(help="walkers: the push ladder per gait")] = True,
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option(help="a Dask scheduler's address, instead of local workers")
+    ] = None,
+):
+    """The closed loop of a run under the documented perturbations (delay, masses per link
+    group, joint noise, friction, payload, pushes at mid single support): robustness.csv,
+    robustness_pushes.csv (the largest push survived per gait and direction),
+    robustness.json and fig_robustness. Resumes an interrupted run of the same cases.
+
+    Exit status 0 when every case holds, 1 when one does not.
+    Example: cpgtool robustness results/biped_walk --workers 2"""
+    from cpgtool.reports.robustness_report import robustness_report
+    from cpgtool.runs.sweep_plan import check_scheduler, check_workers
+
+    workers = check_workers(workers)
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    (cases, pushes), paths = robustness_report(
+        run, out, ladder=ladder, workers=workers, scheduler=scheduler, progress=_progress(ctx)
+    )
+    for p in paths:
+        _say(ctx, f"wrote {p}")
+    held = int(cases["holds"].sum())
+    line = f"robustness: {held} of {len(cases)} cases hold"
+    if pushes is not None:
+        line += "; largest push survived: " + ", ".join(
+            f"{r.gait} at {r.push_time_s:g} s {r.direction} {r.largest_survived_N_s:g} N s"
+            for r in pushes.itertuples()
+        )
+    typer.echo(line)
+    raise typer.Exit(EXIT_OK if held == len(cases) else EXIT_CHECK_FAILED)
 
 
 export_app = typer.Typer(
@@ -404,6 +448,7 @@ EXTRA_OF = {
     "demo": "sim",
     "export": "sim",
     "closed-loop": "plant",
+    "robustness": "plant",
     "sweep": "sweep",
     "reproduce": "all",
 }

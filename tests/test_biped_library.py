@@ -64,7 +64,10 @@ def pinocchio_view(q, qd, qdd, stance, x0):
 
 
 def test_library_holds_table_iv_and_the_paper_bounds(lib):
-    assert lib.names == [*TABLE_IV, "stand"]
+    order = ["walk_L50_T2", "walk_L50_T1", "walk_L80_T1.7", "walk_L50_T2", "walk_L20_T4"]
+    changes = zip(order, [*order[1:], "walk_L10_T4"], strict=True)  # Table IV's changes
+    transitions = [f"{a}_to_{b}{copy}" for a, b in changes for copy in ("", "_mirrored")]
+    assert lib.names == [*TABLE_IV, "stand", *transitions]
     lim = biped_limits()
     np.testing.assert_allclose(lib.lower, lim.lower)
     np.testing.assert_allclose(lib.upper, lim.upper)
@@ -189,8 +192,17 @@ def test_stand_is_feet_together_with_the_zmp_over_the_feet(lib):
 
 @pytest.mark.slow
 def test_rebuild_reproduces_the_committed_library(tmp_path, lib):
-    built = build_library_file(RECIPE, tmp_path / "biped.h5", progress=lambda m: None)
-    assert built.names == lib.names
-    for m in lib:
+    """The committed recipe rebuilt: every gait, the posture and (to keep CI short: the other
+    four take 100 s more, and each is checked against the spec's formulas in
+    test_gait_transitions) the last of its transitions, both copies, equal the committed
+    library's to 1e-8."""
+    text = RECIPE.read_text()
+    head, transitions = text.split("\n[[transition]]", 1)
+    recipe = tmp_path / "biped.toml"
+    recipe.write_text(head + "\n[[transition]]" + transitions.split("\n[[transition]]")[-1])
+    built = build_library_file(recipe, tmp_path / "biped.h5", progress=lambda m: None)
+    last = "walk_L20_T4_to_walk_L10_T4"
+    assert built.names == [*lib.names[:6], last, f"{last}_mirrored"]
+    for m in built:
         for key in ("a0", "a", "b"):
-            np.testing.assert_allclose(getattr(built[m.name], key), getattr(m, key), atol=1e-8)
+            np.testing.assert_allclose(getattr(m, key), getattr(lib[m.name], key), atol=1e-8)

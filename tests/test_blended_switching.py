@@ -20,6 +20,7 @@ from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.oscillator import Blend, harmonics_bucket, oscillator_model
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.integrator import Integrator
+from cpgtool.engine.switches import STEP_IN, STEP_OUT
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.validate import validate
@@ -103,7 +104,8 @@ def test_shipped_smooth_runs_have_no_acceleration_step(name):
     one millisecond is a small fraction of the instantaneous run's step there; the peak
     |yddot| of the whole run is at most 2x the peak |f''| of the motions it plays."""
     sched, integ, segs = _run(EXPERIMENTS / f"{name}.toml")
-    assert all(s.blend > 0 for s in segs)
+    # blended, or through a transition designed to match both motions to yddot
+    assert all(s.blend > 0 or s.switch in (STEP_IN, STEP_OUT) for s in segs)
     events = sorted({s.start for s in segs} | {s.blend_end for s in segs})
     paper = Schedule.load(EXPERIMENTS / f"{name}_instant.toml")
     instant = integ.run(paper.segments, paper.x0, paper.times)
@@ -383,8 +385,8 @@ def test_phase_alignment_enters_at_the_lowest_lyapunov_value():
         assert aligned.V[k] <= V.min() + 1e-12
 
 
-def test_the_biped_walks_table_iv_smoothly_without_sliding_a_foot():
-    """The shipped smooth biped run (every change of gait through standing): the zero moment
+def test_the_biped_walks_table_iv_through_standing_without_sliding_a_foot():
+    """The shipped run that changes gait through standing: the zero moment
     point inside the support polygon at every sample, both ways (eq. 21 and full inertia); in
     every transition (the start from rest, each stop where the gait passes closest to
     `stand`, each start from standing) no sole deeper than 2 mm, no standing foot sliding
@@ -393,7 +395,7 @@ def test_the_biped_walks_table_iv_smoothly_without_sliding_a_foot():
     from cpgtool.runs.simulation import simulate
     from cpgtool.runs.walking_view import walking_view
 
-    sched = Schedule.load(EXPERIMENTS / "biped_walk.toml")
+    sched = Schedule.load(EXPERIMENTS / "biped_walk_through_standing.toml")
     result = simulate(sched)
     table = zmp_table(result, walking_view(result))
     steady = table["steady_peak_torque_Nm"].max()

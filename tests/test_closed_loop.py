@@ -32,7 +32,7 @@ FEET = {"foot1": (GEOMETRY.heel, GEOMETRY.toe), "foot2": (GEOMETRY.heel, GEOMETR
 BIPED_PLANT = """
 [plant]
 kp = [2500, 2500, 1500, 2500, 2500, 1500]
-kd = [150, 150, 20, 150, 150, 20]
+kd = [100, 100, 10, 100, 100, 10]
 """
 
 

@@ -135,7 +135,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
 def _case(command: str, inputs: dict, out: Path) -> list:
     """The command line of a row, with the inputs and ``out`` in place of its names."""
     run = inputs["RUN"]
-    if command in ("report", "closed-loop"):  # into a copy: a run folder is their target
+    if command in ("report", "closed-loop", "robustness"):  # into a copy of the run
         import shutil
 
         shutil.copytree(run, out)
@@ -174,7 +174,8 @@ def test_each_command_writes_and_prints_what_the_docs_say(command, inputs):
     args = _case(command, inputs, out)
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*")} if out.exists() else {}
     result = invoke(*args)
-    assert result.exit_code == 0, result.stderr[-2000:]
+    # robustness says 1 when a perturbation case does not hold: the files are its result
+    assert result.exit_code in ((0, 1) if command == "robustness" else (0,)), result.stderr[-2000:]
     expected = [out] if single else [out / f for f in files]
     if single:
         assert out.is_file() and sorted(out.parent.iterdir()) == [out]

@@ -139,7 +139,8 @@ DRIVER = r"""
 #include <stdlib.h>
 #include "cpg.h"
 /* driver SCRIPT: 1 = a blended and an instantaneous switch, 2 = from just inside a bound,
- * 3 = an aligned instantaneous switch, 4 = the joint table */
+ * 3 = an aligned instantaneous switch, 4 = the joint table, 5 = phase feedback: a reset
+ * at 2 s, a shift at 4 s and a resync at 6 s */
 int main(int argc, char **argv)
 {
     cpg_t c;
@@ -155,7 +156,7 @@ int main(int argc, char **argv)
                    cpg_joints[j].upper, cpg_joints[j].velocity);
         return 0;
     }
-    if (script == 1 || script == 3) {
+    if (script == 1 || script == 3 || script == 5) {
         cpg_init(&c, 0, 0.0, 0.0);
         n = 14000;
     } else {
@@ -167,6 +168,12 @@ int main(int argc, char **argv)
         if (script == 1 && k == 2000) cpg_switch(&c, 1, 0.0, 5.0);
         if (script == 1 && k == 9000) cpg_switch(&c, 2, 0.0, 0.0);
         if (script == 3 && k == 3000) cpg_switch_as(&c, CPG_SWITCH_ALIGNED, 1, 0.0, 0.0);
+        if (script == 5 && k == 2000) cpg_phase_reset(&c, 1.25, 0.5, 0.0, NULL);
+        if (script == 5 && k == 4000) cpg_shift_phase(&c, -0.3);
+        if (script == 5 && k == 6000) {
+            for (j = 0; j < CPG_JOINTS; ++j) { y0[j] = 0.9 * y[j]; v0[j] = 0.5 * yd[j]; }
+            cpg_resync(&c, y0, v0);
+        }
         if (cpg_step(&c, dt, y, yd, ydd) != CPG_OK) return 1;
         for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", y[j]);
         for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", yd[j]);
@@ -245,6 +252,33 @@ def test_exported_c_switches_and_guards_like_the_online_generator(c_build):
     assert np.all(rows[:, :7] < lib.limits.upper) and np.all(rows[:, :7] > lib.limits.lower)
 
 
+def test_exported_c_hears_the_robot_like_the_online_generator(c_build):
+    """Phase feedback and resync in C (cpg_phase_reset, cpg_shift_phase, cpg_resync) follow
+    OnlineCPG's phase_reset, shift_phase and resync to 1e-9 rad, and every output stays
+    inside the bounds and speed limits across them."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.online import OnlineCPG
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(LIBS / "iiwa.h5")
+    cpg = OnlineCPG(lib.limits, Gains(15.0, 10.0, 25.0, 10.0, n=7), lib[lib.names[0]])
+    rows, _ = _c_rows(c_build, "driver", 5)
+    ref = []
+    for k in range(14000):
+        if k == 2000:
+            cpg.phase_reset(1.25, gain=0.5)
+        if k == 4000:
+            cpg.shift_phase(-0.3)
+        if k == 6000:
+            y, yd = ref[-1][:7], ref[-1][7:14]
+            cpg.resync(0.9 * y, 0.5 * yd)
+        ref.append(np.concatenate(cpg.step(0.001, acceleration=True)))
+    ref = np.array(ref)
+    assert np.abs(rows - ref).max() < 1e-9
+    assert np.all(rows[:, :7] < lib.limits.upper) and np.all(rows[:, :7] > lib.limits.lower)
+    assert np.all(np.abs(rows[:, 7:14]) < lib.limits.velocity)
+
+
 def test_exported_c_aligns_a_switch_like_the_online_generator(c_build):
     """``cpg_switch_as(CPG_SWITCH_ALIGNED, ...)``: the phase of least Lyapunov value, chosen
     in C as OnlineCPG chooses it (align with blend 0); the two follow each other to 1e-9
@@ -265,6 +299,104 @@ def test_exported_c_aligns_a_switch_like_the_online_generator(c_build):
     )
     assert np.abs(rows - aligned).max() < 1e-9
     assert np.abs(rows - plain).max() > 1e-3
+
+
+TRANSITION_DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "cpg.h"
+/* walk_L50_T2 on its orbit (y, ydot given: argv); at 3 s a change to walk_L50_T1 through
+ * the nearer copy of the transition, entered where the phase reaches its entry point and
+ * left at its window's end (OnlineCPG.change_through) */
+int main(int argc, char **argv)
+{
+    cpg_t c;
+    double y[CPG_JOINTS], yd[CPG_JOINTS], ydd[CPG_JOINTS], wait, other, entry = 0.0;
+    const double dt = 0.001;
+    const int a = cpg_motion_index("walk_L50_T2"), b = cpg_motion_index("walk_L50_T1");
+    int tr = -1, stage = 0, j;
+    long k;
+    if (argc < 1 + 2 * CPG_JOINTS) return 2;
+    for (j = 0; j < CPG_JOINTS; ++j) { y[j] = atof(argv[1 + j]); yd[j] = atof(argv[7 + j]); }
+    if (cpg_init_state(&c, a, 0.0, y, yd, 0.0) != CPG_OK) return 3;
+    for (k = 0; k < 9000; ++k) {
+        if (k == 3000) {
+            tr = cpg_motion_index("walk_L50_T2_to_walk_L50_T1");
+            wait = cpg_phase_to_entry(&c, tr);
+            other = cpg_phase_to_entry(&c, cpg_motion_index("walk_L50_T2_to_walk_L50_T1_mirrored"));
+            if (other < wait) tr = cpg_motion_index("walk_L50_T2_to_walk_L50_T1_mirrored");
+            entry = c.z[CPG_NX - 1] + (other < wait ? other : wait);
+            stage = 1;
+        }
+        if (stage == 1 && c.z[CPG_NX - 1] >= entry - 0.5 * dt) {
+            if (cpg_switch_as(&c, CPG_SWITCH_STEP_IN, tr, 0.0, 0.0) != CPG_OK) return 4;
+            stage = 2;
+        } else if (stage == 2 && c.z[CPG_NX - 1] >= cpg_transition_window_of(tr) - 0.5 * dt) {
+            if (cpg_switch_as(&c, CPG_SWITCH_STEP_OUT, b, 0.0, 0.0) != CPG_OK) return 5;
+            stage = 3;
+        }
+        if (cpg_step(&c, dt, y, yd, ydd) != CPG_OK) return 1;
+        for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", y[j]);
+        for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g,", yd[j]);
+        for (j = 0; j < CPG_JOINTS; ++j) printf("%.17g%s", ydd[j], j + 1 < CPG_JOINTS ? "," : "\n");
+    }
+    /* a step-out from a motion that is not a transition is refused, nothing changed */
+    if (cpg_switch_as(&c, CPG_SWITCH_STEP_OUT, a, 0.0, 0.0) != CPG_BAD_ARGUMENT) return 6;
+    fprintf(stderr, "%d %d\n", stage, c.motion == b);
+    return 0;
+}
+"""
+
+
+def test_exported_c_changes_gait_through_a_transition_like_the_online_generator(tmp_path):
+    """The biped library exported with its transitions: the C walk (cpg_phase_to_entry,
+    CPG_SWITCH_STEP_IN, CPG_SWITCH_STEP_OUT) follows OnlineCPG.change_through (the same
+    switches at the same steps: y and ydot to 1e-5), and a step-out from a motion that is not
+    a transition is refused."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.online import OnlineCPG
+    from cpgtool.library.store import MotionLibrary
+
+    gains = Gains(40.0, 30.0, 60.0, 10.0, n=6)
+    cli = invoke(
+        "--quiet",
+        "export",
+        "c",
+        LIBS / "biped.h5",
+        "--out",
+        tmp_path / "c",
+        "--schedule",
+        LIBS.parent / "experiments" / "biped_walk.toml",
+    )
+    assert cli.exit_code == 0, cli.stderr
+    lib = MotionLibrary.load(LIBS / "biped.h5")
+    y0, v0, _ = (v[0] for v in lib["walk_L50_T2"].evaluate([0.0]))
+    rows, stats = _c_rows(
+        c_build_helpers.build(tmp_path / "c", {"driver": TRANSITION_DRIVER}),
+        "driver",
+        *(repr(float(v)) for v in np.r_[y0, v0]),
+    )
+    assert stats.split() == ["3", "1"]
+    cpg = OnlineCPG(lib.limits, gains, lib["walk_L50_T2"], y0=y0, ydot0=v0)
+    ref = []
+    for k in range(9000):
+        if k == 3000:
+            copies = [
+                m
+                for m in lib
+                if m.transition is not None
+                and (m.transition.source, m.transition.target) == ("walk_L50_T2", "walk_L50_T1")
+            ]
+            cpg.change_through(copies, lib["walk_L50_T1"])
+        ref.append(np.concatenate(cpg.step(0.001, acceleration=True)))
+    assert cpg.motion.name == "walk_L50_T1"
+    ref = np.array(ref)
+    # y and ydot to 1e-5; yddot to 0.1 % of its peak: the biped's guard refuses one RK4 step
+    # in ten (RODAS3 substeps), and near the guard's threshold C and Python can decide a step
+    # differently (measured: ydot 2e-6 and yddot 0.01 rad/s^2 apart after such a step, back
+    # to 1e-9 within a second; the iiwa's runs never meet the threshold and agree to 1e-9)
+    assert np.abs(rows[:, :12] - ref[:, :12]).max() < 1e-5
+    assert np.abs(rows[:, 12:] - ref[:, 12:]).max() < 1e-3 * np.abs(ref[:, 12:]).max()
 
 
 def test_export_c_refuses_bad_input_in_one_line(tmp_path):

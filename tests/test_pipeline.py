@@ -98,8 +98,12 @@ def test_biped_zmp_report_covers_every_segment(results, run):
         "stand",
     ]
     motions = list(table["motion"])
-    if run == "biped_walk":  # every change of gait goes through standing
-        assert motions[::2] == gaits[:-1] and set(motions[1::2]) == {"stand"}
+    if run == "biped_walk":  # every change of gait through a transition step
+        assert motions[::2] == gaits[:-1] and motions[-1] == "stand"
+        assert all(
+            m.startswith(f"{a}_to_{b}")
+            for m, a, b in zip(motions[1:-1:2], gaits[:5], gaits[1:6], strict=True)
+        )
     else:
         assert motions == gaits
     # once a gait is tracked (a second after each switch, and after its blend) the zero

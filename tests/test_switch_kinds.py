@@ -207,7 +207,7 @@ def test_the_exported_c_plays_the_new_kind(offline, tmp_path):
     from cpgtool.export.c_export import export_c
 
     export_c(LIB, tmp_path / "c", gains=GAINS, switches=[PhaseReset(0.0)], progress=lambda _: None)
-    assert "#define CPG_SWITCH_PHASE_RESET 3" in (tmp_path / "c" / "cpg.h").read_text()
+    assert "#define CPG_SWITCH_PHASE_RESET 5" in (tmp_path / "c" / "cpg.h").read_text()
     rows, _ = c_build.rows(c_build.build(tmp_path / "c", {"driver": C_DRIVER}), "driver")
     rk4 = offline[("rk4", True)]
     steps = np.round(T[1:] / 1e-3).astype(int) - 1  # row s is the output at (s + 1) ms

@@ -54,7 +54,9 @@ def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
         )
     frame = str(lib.metadata.get("frame", model.frames[-1].name))
     clock = ControllerClock.of(result, settings.timestep)
-    g = ServoGains.from_settings(settings, model, clock.reference.q[0], np.arange(model.nv))
+    g = ServoGains.from_settings(
+        settings, model, clock.reference.q[0], np.arange(model.nv), clock.reference.q
+    )
     plant = fixed_base_plant(
         urdf_path(lib.robot),
         g.kp,
@@ -63,8 +65,16 @@ def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
         timestep=settings.timestep,
         joints=tuple(names),
         held=lib.metadata.get("held_joints"),
+        servo=settings.servo,
+        unmodelled=settings.unmodelled(),
     )
-    controller = ComputedTorque(plant, model, clock.reference)
+    controller = ComputedTorque(
+        plant,
+        model,
+        clock.reference,
+        tool=frame if settings.load_estimation else None,
+        delay_steps=settings.delay_steps,
+    )
     _require_executable(controller, plant, clock.reference.t)
     return ArmSetup(result, settings, clock, model, plant, controller, frame)
 

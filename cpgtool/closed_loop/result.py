@@ -95,11 +95,16 @@ class ControllerClock:
             .resampled(dt)[0]
             .q[:, 0]
         )
+        # a switch may map the phase (a transition's window, a blend's entry): over a grid
+        # interval that a switch ends, the phase is the left sample's, carried on at its rate
+        # (interpolating across the jump would sweep through phases of neither motion)
+        nxt = np.minimum(k + 1, tr.t.size - 1)
+        across = tr.segment[k] != tr.segment[nxt]
+        phase[across] = tr.phi[k[across]] + tr.phidot[k[across]] * (ref.t - tr.t[k])[across]
         sigma = tr.blend_progress
         if sigma is None:
             sigma1 = np.full(ref.t.size, np.nan)
         else:
-            nxt = np.minimum(k + 1, tr.t.size - 1)
             frac = (ref.t - tr.t[k]) / (tr.t[nxt] - tr.t[k] + (nxt == k))
             inside = np.isfinite(sigma[k]) & np.isfinite(sigma[nxt])
             sigma1 = np.where(inside, sigma[k] + (sigma[nxt] - sigma[k]) * frac, sigma[k])

@@ -29,6 +29,7 @@ from cpgtool.closed_loop import walker as closed_loop_walker
 from cpgtool.closed_loop.result import ClosedLoopResult
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.rollout import run_plant
+from cpgtool.plant.settings import PlantSettings
 from cpgtool.runs.simulation import load_result
 
 #: the closed loop of a library, keyed by the builder its metadata records (any other: an arm
@@ -36,10 +37,11 @@ from cpgtool.runs.simulation import load_result
 KINDS = {"arm": closed_loop_arm, "biped": closed_loop_walker, "joints": closed_loop_arm}
 
 
-def prepare(run_dir: str | Path, engine: str | None = None):
-    """(module, setup): the run read back and its plant, controller and reference built."""
+def prepare(run_dir: str | Path, engine: str | None = None, settings: PlantSettings | None = None):
+    """(module, setup): the run read back and its plant, controller and reference built,
+    under the schedule's ``[plant]`` settings or ``settings``."""
     result = load_result(run_dir)
-    settings = result.schedule.plant
+    settings = settings or result.schedule.plant
     if engine is not None and engine != settings.engine:
         raise CpgtoolError(f"unknown plant {engine!r} (known: mujoco)", field="--plant")
     module = KINDS[result.schedule.library.kind]
@@ -85,7 +87,15 @@ def closed_loop(
             )
 
     t0 = time.perf_counter()
-    rollout = run_plant(setup.controller, n, setup.new_checks(), tick, start=first)
+    rollout = run_plant(
+        setup.controller,
+        n,
+        setup.new_checks(),
+        tick,
+        start=first,
+        sensors=settings.sensors(),
+        pushes=settings.push,
+    )
     wall = time.perf_counter() - t0
     if rollout.interrupted:
         raise KeyboardInterrupt

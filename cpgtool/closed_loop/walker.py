@@ -29,7 +29,7 @@ from cpgtool.closed_loop.result import (
 from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_walker_plant
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
-from cpgtool.plant.servo_gains import ServoGains
+from cpgtool.plant.servo_gains import ServoGains, delay_stable_scale, least_inertia
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.plant.walker_control import TorsoGains, WalkerController, load_shares
 from cpgtool.robots.biped_model import biped_model
@@ -44,6 +44,8 @@ CONTACT_FORCE = 5.0
 SOLE_POINTS = ("heel1", "toe1", "heel2", "toe2")
 
 KIND = "walker"
+#: m: how far inside the sole the stance ankles' torque limit keeps the centre of pressure
+ANKLE_MARGIN = 0.01
 
 
 @dataclass
@@ -148,7 +150,8 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         toe = model.frames[model.getFrameId(f"toe{i}")].placement.translation[0]
         feet[foot] = (float(-heel), float(toe))
     n_root = len(planar_root(model))
-    g = ServoGains.from_settings(settings, model, qp[0], np.arange(n_root, model.nv))
+    dofs = np.arange(n_root, model.nv)
+    g = ServoGains.from_settings(settings, model, qp[0], dofs)
     plant = planar_walker_plant(
         urdf_path(result.schedule.library.robot),
         g.kp,
@@ -159,9 +162,24 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         contact=ContactSettings(
             friction=settings.friction, time_constant=settings.contact_time_constant
         ),
+        servo=settings.servo,
+        unmodelled=settings.unmodelled(),
     )
+    swing = None
+    if plant.explicit:
+        swing = delay_stable_scale(
+            g.kp, g.kd, least_inertia(model, qp, dofs), settings.timestep, settings.delay_steps
+        )
     controller = WalkerController(
-        plant, model, reference, shares, TorsoGains(settings.torso_kp, settings.torso_kd)
+        plant,
+        model,
+        reference,
+        shares,
+        TorsoGains(settings.torso_kp, settings.torso_kd),
+        swing_scale=swing,
+        weight_feedback=settings.weight_feedback,
+        soles=tuple(feet.values()),
+        ankle_margin=ANKLE_MARGIN if settings.ankle_limit else None,
     )
     kin = CasadiKinematics(model)
     q = ca.SX.sym("q", model.nq)

@@ -43,6 +43,55 @@ def fourier_series_sx(phi, a0, a, b, w):
     return f
 
 
+@dataclass(frozen=True)
+class TransitionWindow:
+    """What makes a motion a transition between two others (its ``transition`` metadata):
+    it is entered from ``source`` where that motion is at ``source_phase`` (modulo its
+    period), played over its window [0, ``window``) of phase, and left into ``target`` at
+    that motion's ``target_phase``; the motion, its first two derivatives and the two
+    motions agree at both ends. For gaits, ``steps`` start at ``step_starts`` (phase), last
+    ``step_times``, stand on foot ``stances`` and begin with ``double_support`` of
+    themselves on both feet."""
+
+    source: str
+    target: str
+    source_phase: float
+    window: float
+    target_phase: float
+    step_starts: tuple[float, ...] = ()
+    step_times: tuple[float, ...] = ()
+    stances: tuple[int, ...] = ()
+    double_support: float = 0.0
+
+    @classmethod
+    def of(cls, metadata: Mapping[str, Any]) -> TransitionWindow | None:
+        tr = metadata.get("transition")
+        if not isinstance(tr, Mapping):
+            return None
+        return cls(
+            str(tr["from"]),
+            str(tr["to"]),
+            float(tr["source_phase"]),
+            float(tr["window"]),
+            float(tr["target_phase"]),
+            tuple(float(v) for v in tr.get("step_starts", ())),
+            tuple(float(v) for v in tr.get("step_times", ())),
+            tuple(int(v) for v in tr.get("stances", ())),
+            float(tr.get("double_support", 0.0)),
+        )
+
+    def entry_phase(self, phi: float, source_period: float) -> float:
+        """The window's phase when the source, at phase phi, is entered from: phi less the
+        source's nearest planned entry point (so a source slightly off its plan enters the
+        window as far from its start as it is from that point)."""
+        s0 = self.source_phase
+        return float(phi - (s0 + source_period * np.round((phi - s0) / source_period)))
+
+    def exit_phase(self, phi: float) -> float:
+        """The target's phase when it is entered from the window at phase phi."""
+        return float(self.target_phase + (phi - self.window))
+
+
 @dataclass(frozen=True, eq=False)
 class Motion:
     """One motion of a library. ``kind`` is ``"fourier"`` (periodic) or ``"constant"`` (a posture).
@@ -134,6 +183,11 @@ class Motion:
     @property
     def is_constant(self) -> bool:
         return self.kind == CONSTANT
+
+    @property
+    def transition(self) -> TransitionWindow | None:
+        """Where this motion connects two others (None: it is not a transition)."""
+        return TransitionWindow.of(self.metadata)
 
     def period(self, period: float | None = None) -> float | None:
         """The period a run plays (the nominal one unless given); None for a posture."""

@@ -172,7 +172,16 @@ class ReferenceTimeline:
         return f, df
 
     def with_periods_scaled(self, factor: float) -> ReferenceTimeline:
-        """The same switches with every periodic motion played ``factor`` times slower."""
+        """The same switches with every periodic motion played ``factor`` times slower. A
+        timeline that changes motion through transitions is refused for any factor but 1: a
+        transition is designed for its motions' nominal periods and placed at their planned
+        entry points."""
+        if factor != 1.0 and any(s.motion.transition is not None for s in self.segments):
+            raise CpgtoolError(
+                f"the schedule changes motion through transitions, designed for the motions' "
+                f"nominal periods: it plays only at period scale 1, not {factor:g}",
+                field="period_scale",
+            )
         return ReferenceTimeline(
             [
                 dataclasses.replace(

@@ -6,6 +6,8 @@
         y, ydot, yddot = cpg.step(0.001, acceleration=True)   # joint references
         if new_motion_requested:
             cpg.switch(other_motion, period=7.0, blend=2.0)   # C2: yddot stays continuous
+        if new_gait_requested:     # through a designed transition, at the next step boundary
+            cpg.change_through(library["walk_A_to_walk_B"], library["walk_B"])
         if tracking_lost:
             cpg.resync(q_measured, qdot_measured)
 
@@ -28,6 +30,7 @@ it is checked in ``switch``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -42,7 +45,13 @@ from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, v
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
-from cpgtool.engine.switches import Switch, switch_of
+from cpgtool.engine.switches import (
+    STEP_IN,
+    STEP_OUT,
+    Switch,
+    lowest_lyapunov_phase,
+    switch_of,
+)
 
 _INF = math.inf
 
@@ -77,6 +86,9 @@ class OnlineCPG:
         self.t = 0.0
         self.segment: Segment | None = None
         self._timeline: list[Segment] = []
+        #: a change through a transition under way: (stage, transition, target, its period,
+        #: the phase at which the next stage's switch falls)
+        self._pending: tuple | None = None
         self.switch(motion, period)
 
     def _build(self):
@@ -143,21 +155,27 @@ class OnlineCPG:
         if not (0.0 <= blend < _INF):
             raise CpgtoolError(f"blend must be >= 0 s and finite, got {blend!r}", field="blend")
         self._check_motion(motion, period)
+        self._pending = None  # a pending transition's switches are made by this method too
         if motion.n_harmonics > self._harmonics:
             state = self.state
             self._harmonics = harmonics_bucket(motion.n_harmonics)
             self._build()
             self._stepper.set_state(state)
+            if self.segment is not None:  # the tracked motion, packed for the new model
+                self._params = self.parameters(self.segment, 0)
+                self._stepper.set_parameters(self._params)
         if self._blend_end is not None:
             # a switch inside a blend starts from the blend's target motion, not from the
             # blended target it had reached: that switch is C1 (like blend 0), not C2
             self._finish_blend()
         first = self.segment is None  # the first motion: nothing to blend from
         segment = Segment(self.t, motion, period, 0.0 if first else float(blend), align, kind)
-        #: what is tracked now and before: the two segments a switch looks at
-        self._timeline = [segment] if first else [self._timeline[-1], segment]
-        i = len(self._timeline) - 1
-        entry = switch_of(segment, i).enter(self, self._timeline, i, self._stepper.x)
+        # what is tracked now and before: the two segments a switch looks at (kept only
+        # once the entry is made: a kind that refuses leaves the stepper as it was)
+        timeline = [segment] if first else [self._timeline[-1], segment]
+        i = len(timeline) - 1
+        entry = switch_of(segment, i).enter(self, timeline, i, self._stepper.x)
+        self._timeline = timeline
         if entry.blended:
             self._blend_stepper.set_parameters(entry.parameters)
             self._blend_stepper.set_state(entry.state)
@@ -170,6 +188,61 @@ class OnlineCPG:
         #: what is tracked now: a segment from the time of this switch
         self.segment = segment
         self.motion, self.period = motion, motion.period(period)
+
+    def change_through(
+        self, transitions: Motion | Sequence[Motion], target: Motion, period: float | None = None
+    ) -> float:
+        """Change to ``target`` through a transition (a motion designed to connect the
+        current motion to ``target``, with a :class:`cpgtool.core.motion.TransitionWindow`:
+        a gait-to-gait step); of several (a transition's copies from either foot) the one
+        whose entry point comes first. The switch into it falls at that entry point of the
+        current motion, found from the phase as the run goes (so it is exact off the plan
+        too), and the switch into ``target`` at the end of its window; both are instantaneous
+        and continuous to yddot (:class:`cpgtool.engine.switches.StepInSwitch`,
+        :class:`~cpgtool.engine.switches.StepOutSwitch`). Returns the phase (s) left until the
+        transition begins. The motions are checked here (milliseconds, once: pass the copies
+        and the target to :meth:`precheck` at start-up to keep them out of the control loop),
+        so the steps that play it only compare phases; a ``switch`` before it begins cancels
+        it."""
+        if self._blend_end is not None or self.period is None:
+            raise CpgtoolError(
+                "a transition starts from a periodic motion, not inside a blend",
+                field="transition",
+            )
+        best = None
+        for transition in [transitions] if isinstance(transitions, Motion) else transitions:
+            window = transition.transition
+            if window is None:
+                raise CpgtoolError(f"{transition.name} is not a transition", field="transition")
+            if window.source != self.motion.name or window.target != target.name:
+                raise CpgtoolError(
+                    f"{transition.name} changes from {window.source} to {window.target}, not "
+                    f"from {self.motion.name} to {target.name}",
+                    field="transition",
+                )
+            s0, P = window.source_phase, self.period
+            entry = s0 + P * math.ceil((self.phi - s0) / P - 1e-9)
+            if best is None or entry < best[1]:
+                best = (transition, entry)
+        if best is None:
+            raise CpgtoolError("no transition given", field="transition")
+        self._check_motion(best[0], None)
+        self._check_motion(target, period)
+        self._pending = ("in", best[0], target, period, best[1])
+        return best[1] - self.phi
+
+    def _play_transition(self, dt: float) -> None:
+        """The pending transition's next switch, where the phase has reached it (within half
+        a step)."""
+        assert self._pending is not None
+        stage, transition, target, period, at = self._pending
+        if self.phi < at - 0.5 * dt:
+            return
+        if stage == "in":
+            self.switch(transition, kind=STEP_IN)
+            self._pending = ("out", transition, target, period, transition.transition.window)
+        else:
+            self.switch(target, period, kind=STEP_OUT)
 
     # -- the SwitchContext of cpgtool.engine.switches (checks cached for real time) ---------
     @property
@@ -202,6 +275,8 @@ class OnlineCPG:
             raise CpgtoolError(
                 f"the step must be a positive, finite number of seconds, got {dt!r}", field="dt"
             )
+        if self._pending is not None:
+            self._play_transition(dt)
         if self._blend_end is None:
             y, ydot = self._advance(dt)
             stepper = self._stepper
@@ -236,15 +311,55 @@ class OnlineCPG:
             return s2dot.copy()
         return self.limits.velocity * (1.0 - np.tanh(s2) ** 2) * s2dot
 
-    def resync(self, y, ydot) -> None:
+    def resync(self, y, ydot, *, phase: bool = False) -> None:
         """Set the state from measured joint positions and velocities (strictly inside the
-        bounds and the speed limits), keeping the phase and any running blend's progress."""
+        bounds and the speed limits), keeping any running blend's progress. The phase is
+        kept, or with ``phase`` (outside a blend, on a periodic motion) set to where the
+        motion is closest to the measured state, by the oscillator's own Lyapunov function
+        (the phase an aligned switch picks): after a disturbance the reference resumes the
+        gait from where the robot is instead of dragging it back to the plan."""
         stepper = self._blend_stepper if self._blend_end is not None else self._stepper
         x = stepper.x.copy()
         n = self.limits.n
         robot = state_from_robot(y, ydot, self.limits, 0.0)
         x[: 2 * n] = robot[: 2 * n]
+        if phase and self._blend_end is None and self.period is not None:
+            x[2 * n] = lowest_lyapunov_phase(self._engine, self._params, x, self.period)
         stepper.set_state(x)
+
+    def shift_phase(self, delta: float) -> None:
+        """Phase feedback: move the oscillator's phase by ``delta`` seconds. y and ydot are
+        functions of (s1, s2) alone, so they stay continuous and strictly inside the bounds
+        and speed limits whatever the feedback does; the target moves along its motion and
+        the oscillator converges to it (yddot steps, as at an instantaneous switch: spread a
+        large correction over several steps)."""
+        if not math.isfinite(delta):
+            raise CpgtoolError(f"a phase shift must be finite, got {delta!r}", field="delta")
+        stepper = self._blend_stepper if self._blend_end is not None else self._stepper
+        x = stepper.x.copy()
+        x[2 * self.limits.n] += delta
+        stepper.set_state(x)
+
+    def phase_reset(
+        self, event_phase: float, *, gain: float = 1.0, period: float | None = None
+    ) -> float:
+        """Phase resetting at a sensed event (a foot's touchdown, a contact): the motion
+        plans that event at the phases ``event_phase + m period`` (m whole; ``period`` by
+        default the played one); the phase moves ``gain`` (in (0, 1]) of the way to the
+        nearest of them. Returns the shift (s)."""
+        period = self.period if period is None else float(period)
+        if not (0.0 < gain <= 1.0):
+            raise CpgtoolError(f"the gain must be in (0, 1], got {gain!r}", field="gain")
+        if not (period is not None and 0.0 < period < _INF) or not math.isfinite(event_phase):
+            raise CpgtoolError(
+                "a phase reset needs a finite event phase and a positive period (a posture "
+                "has none)",
+                field="period",
+            )
+        gap = event_phase - self.phi
+        gap -= period * round(gap / period)
+        self.shift_phase(gain * gap)
+        return gain * gap
 
     @property
     def stats(self) -> dict[str, int]:

@@ -17,7 +17,10 @@ The kinds (chosen by :func:`switch_of` unless a segment names its own):
   motion from the state (``align`` with blend time 0);
 - :class:`BlendedSwitch`: the target moves in over the segment's blend time on the blended
   model (state (s1, s2, phi, sigma)), built by :func:`build_blend` and checked over its
-  whole window first.
+  whole window first;
+- :class:`StepInSwitch` and :class:`StepOutSwitch`: into and out of a transition (a motion
+  designed to connect two others over a window, e.g. a gait-to-gait step), instantaneous,
+  the phase mapped so the target stays continuous to its second derivative.
 
 What a switch needs from its integrator is a :class:`SwitchContext`: the plain compiled
 model, the limits and gains, and how it packs and checks parameters (the online stepper
@@ -166,9 +169,49 @@ class BlendedSwitch(Switch):
         )
 
 
+class StepInSwitch(Switch):
+    """Into a transition (a motion with a :class:`cpgtool.core.motion.TransitionWindow`) from
+    its source, at the source's planned entry point: instantaneous, the phase mapped to the
+    window's (:meth:`TransitionWindow.entry_phase`). The transition agrees with the source
+    in q, qd and qdd there, so the target is continuous to its second derivative and so are
+    y, ydot and yddot."""
+
+    name = "step_in"
+
+    def enter(self, ctx, timeline, i, x) -> Entry:
+        seg, prev = timeline[i], timeline[i - 1]
+        window = seg.motion.transition
+        period = prev.played_period
+        if window is None or period is None:
+            raise CpgtoolError(
+                f"{seg.motion.name} is not a transition from a periodic motion",
+                field=f"segment[{i}].motion",
+            )
+        phase = window.entry_phase(float(x[-1]), period)
+        return Entry(ctx.parameters(seg, i), np.r_[x[:-1], phase])
+
+
+class StepOutSwitch(Switch):
+    """Out of a transition's window into its target, at the target's planned phase
+    (:meth:`TransitionWindow.exit_phase`): instantaneous and, as at the entry, continuous to
+    yddot."""
+
+    name = "step_out"
+
+    def enter(self, ctx, timeline, i, x) -> Entry:
+        window = timeline[i - 1].motion.transition
+        if window is None:
+            raise CpgtoolError(
+                f"{timeline[i - 1].motion.name} is not a transition",
+                field=f"segment[{i - 1}].motion",
+            )
+        return Entry(ctx.parameters(timeline[i], i), np.r_[x[:-1], window.exit_phase(x[-1])])
+
+
 INSTANT, ALIGNED, BLENDED = Switch(), AlignedSwitch(), BlendedSwitch()
+STEP_IN, STEP_OUT = StepInSwitch(), StepOutSwitch()
 #: the kinds every export carries, in the order of their ``CPG_SWITCH_*`` numbers
-BUILT_IN = (INSTANT, ALIGNED, BLENDED)
+BUILT_IN = (INSTANT, ALIGNED, BLENDED, STEP_IN, STEP_OUT)
 
 
 def switch_of(segment: Segment, index: int) -> Switch:

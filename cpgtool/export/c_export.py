@@ -163,6 +163,7 @@ def export_c(
             _array("cpg_a", np.concatenate([a.ravel(order="F") for _, a, _ in padded])),
             _array("cpg_b", np.concatenate([b.ravel(order="F") for _, _, b in padded])),
             _array("cpg_periods", [float(m.period(None) or 0.0) for m in chosen]),
+            *_transition_arrays(chosen),
             _array("cpg_center", limits.center),
             _array("cpg_half_range", limits.half_range),
             _array("cpg_velocity", limits.velocity),
@@ -232,6 +233,17 @@ def export_c(
         for name, text in files.items():
             write_text(stage / name, text)
     return [out / name for name in files]
+
+
+def _transition_arrays(chosen: list[Motion]) -> list[str]:
+    """Per motion where a transition is entered and left (its source phase, window and
+    target phase; a window of 0 for a motion that is not a transition), for the C entries
+    of the step-in and step-out switches."""
+    windows = [m.transition for m in chosen]
+    return [
+        _array(f"cpg_transition_{key}", [getattr(w, key) if w else 0.0 for w in windows])
+        for key in ("source_phase", "window", "target_phase")
+    ]
 
 
 def _switch_kinds(extra: Sequence[Switch]) -> list[tuple[Switch, str]]:

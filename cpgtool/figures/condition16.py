@@ -53,5 +53,5 @@ def condition16_figure(library: MotionLibrary, stem, periods: dict[str, set] | N
         ax.set_visible(False)
     axes.ravel()[0].legend(fontsize=6, loc="lower left", ncol=2)
     fig.suptitle(f"Condition (16): acceptable region and the motions of {library.name}")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / fig.get_figheight()))  # room for the title
     return save_figure(fig, stem)

@@ -24,16 +24,22 @@ def switching_figure(
     walking: bool = False,
 ) -> list[Path]:
     """Around the switch into ``segment`` of both runs (the same schedule with blend 0 and
-    with blends): max_j |yddot_j|, max_j |jerk_j| (finite differences of the output grid),
-    and with ``walking`` the zero moment point's margin (eq. 21) and max_j |torque_j|."""
+    with blends, or through a transition step: its window is marked): max_j |yddot_j|,
+    max_j |jerk_j| (finite differences of the output grid), and with ``walking`` the zero
+    moment point's margin (eq. 21) and max_j |torque_j|."""
     seg = smooth.trajectory.segments[segment]
-    t0, t1 = seg.start - 1.0, seg.blend_end + 2.0
+    window = seg.motion.transition
+    end = seg.start + window.window if window is not None else seg.blend_end
+    t0, t1 = seg.start - 1.0, end + 2.0
+    smooth_label = (
+        f"transition step {window.window:g} s" if window is not None else f"blend {seg.blend:g} s"
+    )
     rows = 4 if walking else 2
     fig, axes = new_figure(rows, 1, figsize=(8, 2.1 * rows + 0.6), sharex=True)
     views: dict[str, WalkingView] = {}
     for label, result, style in (
         ("instantaneous", instant, dict(color="tab:red", lw=0.9)),
-        (f"blend {seg.blend:g} s", smooth, dict(color="k", lw=1.1)),
+        (smooth_label, smooth, dict(color="k", lw=1.1)),
     ):
         k = _window(result, t0, t1)
         t = result.t[k]
@@ -54,10 +60,17 @@ def switching_figure(
         axes[3].set_ylabel("max |torque| (N m)")
     for ax in axes:
         ax.axvline(seg.start, color="tab:blue", lw=0.6)
-        if seg.blend > 0:
-            ax.axvline(seg.blend_end, color="tab:blue", lw=0.6, ls="--")
+        if end > seg.start:
+            ax.axvline(end, color="tab:blue", lw=0.6, ls="--")
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle(f"switch into {seg.motion.name} at {seg.start:g} s: instantaneous and blended")
+    if window is not None:
+        title = (
+            f"change from {window.source} to {window.target} at {seg.start:g} s: "
+            "instantaneous and through a transition step"
+        )
+    else:
+        title = f"switch into {seg.motion.name} at {seg.start:g} s: instantaneous and blended"
+    fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, stem)

@@ -13,6 +13,12 @@ from cpgtool.library.biped_gait_check import acceptance_failures, verify_gait
 from cpgtool.library.biped_gait_nlp import design_gait
 from cpgtool.library.biped_gaits import GaitDesign
 from cpgtool.library.biped_standing import standing_posture
+from cpgtool.library.biped_transition_check import transition_failures, verify_transition
+from cpgtool.library.biped_transition_nlp import (
+    TransitionDesign,
+    design_transition,
+    mirrored_motion,
+)
 from cpgtool.library.solver_budget import SolverBudget
 from cpgtool.library.store import MotionLibrary
 from cpgtool.robots.biped_model import (
@@ -71,7 +77,7 @@ def _design(entry, defaults: dict) -> GaitDesign:
 
 
 def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary:
-    recipe.reject_unknown({"library", "design", "gait", "stand"})
+    recipe.reject_unknown({"library", "design", "gait", "stand", "transition"})
     lib = recipe.subtable("library")
     lib.reject_unknown(
         {
@@ -114,12 +120,14 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
     near = stand.string("near")
     if near not in {design.name for design in designs}:
         raise stand.error(f"no gait named {near!r}", "near")
+    transitions = _transitions_of(recipe, designs, seen | {name_key(name)})
+    total = len(entries) + 1 + len(transitions)
     motions: list[Motion] = []
     gaits = {}
     summary = []
     for k, (entry, design) in enumerate(zip(entries, designs, strict=True), 1):
         progress(
-            f"[{k}/{len(entries) + 1}] solving {design.name} (L = {design.step_length} m, "
+            f"[{k}/{total}] solving {design.name} (L = {design.step_length} m, "
             f"T = {design.step_time} s, IPOPT)"
         )
         sol = design_gait(design, progress, budget.ipopt_options())
@@ -163,8 +171,7 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
             )
         )
     progress(
-        f"[{len(entries) + 1}/{len(entries) + 1}] solving {name} (posture near the mean "
-        f"of {near}, IPOPT)"
+        f"[{len(entries) + 1}/{total}] solving {name} (posture near the mean of {near}, IPOPT)"
     )
     q, info = standing_posture(gaits[near].a0, solver_options=budget.ipopt_options())
     budget.check(info["solver_status"], f"posture {name}", recipe.file)
@@ -192,6 +199,18 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
             },
         )
     )
+    for k, (entry, tdesign) in enumerate(transitions, len(entries) + 2):
+        progress(
+            f"[{k}/{total}] solving {tdesign.name} ({tdesign.steps} step"
+            f"{'s' if tdesign.steps > 1 else ''} from {tdesign.source.name} to "
+            f"{tdesign.target.name}, IPOPT)"
+        )
+        # (a transition that misses its acceptance is refused there, unless allow_failures)
+        motions.extend(
+            _transition_motions(
+                entry, tdesign, gaits, budget, allow_failures, recipe.file, progress
+            )
+        )
     library = MotionLibrary(
         library_name,
         lib.string("robot"),
@@ -215,3 +234,108 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
             field=f"gait.{n}",
         )
     return library
+
+
+#: how many steps a transition may take
+MAX_TRANSITION_STEPS = 4
+
+
+def _transitions_of(recipe, designs: list[GaitDesign], taken: set[str]) -> list:
+    """``[[transition]]``: (table, design) per transition, checked before the first solve:
+    ``from`` and ``to`` name two different gaits of the recipe, ``steps`` in [1, 4], and the
+    names the transition's two motions get (``name``, default ``FROM_to_TO``, and
+    ``NAME_mirrored``) are new."""
+    by_name = {d.name: d for d in designs}
+    out = []
+    for entry in recipe.tables("transition") if recipe.has("transition") else []:
+        entry.reject_unknown({"name", "from", "to", "steps", "description"})
+        source, target = entry.string("from"), entry.string("to")
+        for key, gait in (("from", source), ("to", target)):
+            if gait not in by_name:
+                raise entry.error(f"no gait named {gait!r}", key)
+        if source == target:
+            raise entry.error("a transition connects two different gaits", "to")
+        name = entry.name("name") if entry.has("name") else f"{source}_to_{target}"
+        for motion_name in (name, f"{name}_mirrored"):
+            if name_key(motion_name) in taken:
+                raise entry.error(f"a second motion named {motion_name!r}", "name")
+            taken.add(name_key(motion_name))
+        steps = entry.integer("steps", 1, minimum=1, maximum=MAX_TRANSITION_STEPS)
+        out.append((entry, TransitionDesign(name, by_name[source], by_name[target], steps)))
+    return out
+
+
+def _transition_motions(
+    entry, design: TransitionDesign, gaits: dict, budget, allow_failures, file, progress
+) -> list[Motion]:
+    """The transition solved and checked, as two motions: from the start of the source's
+    step 1 (foot 1 standing) and its mirror image from the start of its step 2. Their
+    metadata say where each is entered and left (the source's phase, the window, the
+    target's phase) and which foot stands in each step."""
+    source, target = gaits[design.source.name], gaits[design.target.name]
+    sol = design_transition(design, source, target, progress, budget.ipopt_options())
+    if not allow_failures:
+        budget.check(sol.status, f"transition {design.name}", file)
+    report = verify_transition(sol.motion, design, source, target)
+    failures = transition_failures(report)
+    if not sol.success:
+        failures = [f"IPOPT: {sol.status}", *failures]
+    progress(
+        f"  {design.name}: {sol.status}, {sol.iterations} iterations; ZMP margin "
+        f"{report['zmp_min_margin_m'] * 100:.2f} cm (rear foot's frame "
+        f"{report['zmp_double_support_other_frame_min_margin_m'] * 100:.2f} cm), clearance "
+        f"{report['swing_foot_mid_swing_clearance_m'] * 100:.2f} cm, torque "
+        f"{report['torque_peak_ratio']:.2f}x and |qdd| {report['acceleration_peak_ratio']:.2f}x "
+        "the gaits' peaks" + (f"; FAILS: {'; '.join(failures)}" if failures else "")
+    )
+    if failures and not allow_failures:
+        raise CpgtoolError(
+            f"transition {design.name} misses its acceptance criteria: {'; '.join(failures)} "
+            f"(try more steps, or an intermediate gait between {design.source.name} and "
+            f"{design.target.name})",
+            file=file,
+            field=f"transition.{design.name}",
+        )
+    T_a = design.source.step_time
+    starts = np.r_[0.0, np.cumsum(design.step_times)[:-1]]
+    common = {
+        "method": "IPOPT over Fourier coefficients of a non-periodic window, lifted with the "
+        "samples (the gait NLP), q, qd and qdd equal to both gaits' at the window's ends; "
+        "each step under the gait constraints seen from its stance foot "
+        "(docs/biped_gaits.md, Transitions)",
+        "transition": {
+            "from": design.source.name,
+            "to": design.target.name,
+            "steps": design.steps,
+            "window": design.duration,
+            "target_phase": design.target_phase,
+            "step_starts": starts.tolist(),
+            "step_times": design.step_times.tolist(),
+            "step_lengths": design.step_lengths.tolist(),
+            "double_support": design.source.double_support,
+        },
+        "solver_status": sol.status,
+        "iterations": sol.iterations,
+        "achieved": report,
+        "acceptance_failures": failures,
+        "description": entry.string("description", ""),
+    }
+    out = []
+    for mirrored, source_phase in ((False, 0.0), (True, T_a)):
+        stances = [1 + (j + mirrored) % 2 for j in range(design.steps)]
+        target_phase = (design.target_phase + mirrored * design.target.step_time) % (
+            design.target.stride
+        )
+        meta = dict(common)
+        meta["transition"] = {
+            **common["transition"],
+            "source_phase": source_phase,
+            "target_phase": target_phase,
+            "stances": stances,
+        }
+        if mirrored:
+            out.append(mirrored_motion(sol.motion, f"{design.name}_mirrored", meta))
+        else:
+            m = sol.motion
+            out.append(Motion(design.name, m.kind, m.a0, m.a, m.b, m.nominal_period, meta))
+    return out

@@ -70,11 +70,14 @@ def _output_slices() -> dict[str, slice]:
 
 OUTPUT = _output_slices()
 N_OUTPUTS = sum(n for _, n in SAMPLE_OUTPUTS)
+#: a sample's parameters: the zero moment point's band (lo, hi) and the rear foot's distance
+N_PARAMETERS = 3
 
 
 def sample_function(design: GaitDesign) -> ca.Function:
-    """Per sample (q, qd, qdd) of step 1 and the zero moment point's band [lo, hi] there ->
-    the constrained quantities (``SAMPLE_OUTPUTS``) and the cost term.
+    """Per sample (q, qd, qdd) of step 1 and its parameters (the zero moment point's band
+    [lo, hi] there and the distance L behind the stance foot where the rear foot stands in
+    double support) -> the constrained quantities (``SAMPLE_OUTPUTS``) and the cost term.
 
     ``zmp_band``: (zmp - lo) and (hi - zmp) for eq. (21) and for the full-inertia zero
     moment point, each multiplied by den / (M g) (den the vertical ground force, M g the
@@ -85,9 +88,9 @@ def sample_function(design: GaitDesign) -> ca.Function:
     the same in both feet's frames; the coordinates, their speeds and the margins of
     condition (16)."""
     bm = biped_model()
-    L = design.step_length
     q, qd, qdd = (ca.SX.sym(n, 6) for n in ("q", "qd", "qdd"))
-    band = ca.SX.sym("band", 2)
+    band = ca.SX.sym("band", N_PARAMETERS)
+    L = band[2]
     fr = bm.frame_expression(q, 1, 0.0)
     heel2, toe2 = fr[:, 2], fr[:, 3]
     foot = bm.foot_motion_expression(q, qd, qdd, 1, 0.0)
@@ -110,7 +113,7 @@ def sample_function(design: GaitDesign) -> ca.Function:
         zmp_rows,
         heel2[1],
         toe2[1],
-        foot[:, 0] + ca.DM([L, 0, 0]),
+        foot[:, 0] + ca.vertcat(L, 0, 0),
         foot[:, 1],
         foot[:, 2],
         q,
@@ -139,13 +142,14 @@ def swing_clearance(design: GaitDesign, s: np.ndarray) -> np.ndarray:
 
 
 def zmp_band(design: GaitDesign, t: np.ndarray) -> np.ndarray:
-    """(2, N): where the zero moment point must be at step times t, the support polygon
-    shrunk by the margin: from the rear heel (double support) or the stance heel to the
-    stance toe. At the end of double support it must already be on the front foot."""
+    """(3, N): the sample parameters at step times t: where the zero moment point must be,
+    the support polygon shrunk by the margin (from the rear heel in double support, or the
+    stance heel, to the stance toe; at the end of double support already on the front foot),
+    and the step length behind the stance foot where the rear foot stands."""
     g = GEOMETRY
     L, T, d = design.step_length, design.step_time, design.double_support
     rear = np.where(t < d * T - 1e-12, -L - g.heel, -g.heel) + design.zmp_margin
-    return np.stack([rear, np.full(t.size, g.toe - design.zmp_margin)])
+    return np.stack([rear, np.full(t.size, g.toe - design.zmp_margin), np.full(t.size, L)])
 
 
 def sample_bounds(design: GaitDesign, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -212,21 +216,29 @@ def _symmetry_offset(ncoef: int) -> ca.DM:
     return ca.DM(np.r_[MIRROR_C, np.zeros(6 * (ncoef - 1))])
 
 
-def _lifted_derivatives(
-    design: GaitDesign, band: np.ndarray, n_coef: int, A: ca.DM, sym: ca.DM, keep: np.ndarray
+def lifted_derivatives(
+    fn: ca.Function,
+    band: np.ndarray,
+    n_coef: int,
+    lift: tuple[ca.DM, np.ndarray],
+    equalities: tuple[ca.DM, np.ndarray],
+    keep: np.ndarray,
 ) -> tuple[ca.Function, ca.Function]:
-    """The constraint Jacobian and the Lagrangian's Hessian of the lifted NLP (see
-    :func:`design_gait`), assembled from per-sample SX blocks (CasADi AD of the sample
-    function): the Jacobian is [[S, 0], [-A, I], [0, P blockdiag(J_k)]] with P the kept rows,
-    the Hessian blockdiag(0, H_1 .. H_N) with H_k the 18 x 18 Hessian of
-    sigma cost_k / N + lam_k^T out_k."""
+    """The constraint function with its Jacobian, and the Lagrangian's Hessian, of a lifted
+    NLP over Fourier coefficients c and samples z_k (see :func:`design_gait`), assembled from
+    per-sample SX blocks (CasADi AD of the sample function ``fn``). The constraints are, in
+    order: the linear equalities E c = e (``equalities``), the lifting z_k = A_k c + a_k
+    (``lift``: A stacked, a stacked) and the kept rows of the sample outputs. The Jacobian is
+    [[E, 0], [-A, I], [0, P blockdiag(J_k)]] with P the kept rows, the Hessian
+    blockdiag(0, H_1 .. H_N) with H_k the 18 x 18 Hessian of sigma cost_k / N + lam_k^T out_k."""
+    A, a = lift
+    E, e = equalities
     N = band.shape[1]
-    fn = sample_function(design)
     m = fn.size1_out(0)
     z = ca.SX.sym("z", 18)
     lam = ca.SX.sym("lam", m)
     sigma = ca.SX.sym("sigma")
-    b = ca.SX.sym("band", 2)
+    b = ca.SX.sym("band", band.shape[0])
     out, cost = fn(z[:6], z[6:12], z[12:], b)
     jac_block = ca.Function("gait_jacobian_block", [z, b], [out, ca.jacobian(out, z)]).map(
         N, "serial"
@@ -238,7 +250,7 @@ def _lifted_derivatives(
     ).map(N, "serial")
     kept = np.flatnonzero(keep)
     P = ca.DM(ca.Sparsity.triplet(kept.size, m * N, list(range(kept.size)), kept.tolist()), 1.0)
-    n_eq = sym.shape[0] + 18 * N
+    n_eq = E.shape[0] + 18 * N
     x = ca.MX.sym("x", n_coef + 18 * N)
     p = ca.MX.sym("p", 0)
     c, zs = x[:n_coef], x[n_coef:]
@@ -246,11 +258,11 @@ def _lifted_derivatives(
     outs, Js = jac_block(Z, ca.DM(band))
     J_out = P @ ca.diagcat(*(Js[:, 18 * k : 18 * (k + 1)] for k in range(N)))
     J = ca.vertcat(
-        ca.horzcat(sym, ca.DM(sym.shape[0], 18 * N)),
+        ca.horzcat(E, ca.DM(E.shape[0], 18 * N)),
         ca.horzcat(-A, ca.DM.eye(18 * N)),
         ca.horzcat(ca.DM(kept.size, n_coef), J_out),
     )
-    g = ca.vertcat(sym @ c - _symmetry_offset(n_coef // 6), zs - A @ c, P @ ca.vec(outs))
+    g = ca.vertcat(E @ c - ca.DM(e), zs - A @ c - ca.DM(a), P @ ca.vec(outs))
     jac_g = ca.Function("jac_g", [x, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", n_eq + kept.size)
@@ -263,41 +275,33 @@ def _lifted_derivatives(
     return jac_g, hess
 
 
-def design_gait(
-    design: GaitDesign,
-    progress: Callable[[str], None] | None = None,
-    solver_options: dict | None = None,
-) -> GaitSolution:
-    """Solve the gait NLP of the module docstring with IPOPT (exact Hessian).
-
-    The problem is lifted: besides the Fourier coefficients c, the samples z_k = (q, qd, qdd)
-    at the constrained times are variables, tied to c by the linear equalities z_k = A_k c
-    (A_k = kron(Fourier rows at t_k, I_6)). Every nonlinear constraint and cost term then
-    depends on one z_k only, so the Jacobian and Hessian are sparse (18-wide blocks, see
-    :func:`_lifted_derivatives`) and the KKT system stays sparse for MUMPS, where the
-    coefficients alone would make every row dense. Constraint rows with no finite bound are
-    left out. IPOPT's iterations are reported to ``progress``; a KeyboardInterrupt it raises
-    stops the solve."""
-    H = design.harmonics
-    w = 2 * np.pi / design.stride
-    ncoef = 2 * H + 1
-    n_coef = 6 * ncoef
-    t = sample_times(design)
-    N = t.size
-    F = np.stack(fourier_rows(t, H, w), axis=1)  # (N, 3, ncoef)
-    x = ca.MX.sym("x", n_coef + 18 * N)  # vec(C) column-major, vec(Z)
-    Z = ca.reshape(x[n_coef:], 18, N)
-    band = zmp_band(design, t)
-    _, cost = sample_function(design).map(N, "serial")(Z[:6, :], Z[6:12, :], Z[12:, :], ca.DM(band))
-    lo, hi = sample_bounds(design, t)
-    lo, hi = lo.T.ravel(order="F"), hi.T.ravel(order="F")
+def solve_lifted(
+    fn: ca.Function,
+    band: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray],
+    lift: tuple[ca.DM, np.ndarray],
+    equalities: tuple[ca.DM, np.ndarray],
+    c0: np.ndarray,
+    name: str,
+    progress: Callable[[str], None] | None,
+    solver_options: dict | None,
+) -> tuple[np.ndarray, dict]:
+    """Solve a lifted NLP (:func:`lifted_derivatives`) with IPOPT (exact Hessian) from the
+    coefficients ``c0``; bounds (N, outputs) on the sample outputs, rows with no finite bound
+    left out. The coefficients found and IPOPT's statistics; a KeyboardInterrupt raised in
+    ``progress`` stops the solve and is raised again."""
+    A, a = lift
+    E, _ = equalities
+    n_coef = c0.size
+    N = band.shape[1]
+    lo, hi = bounds[0].T.ravel(order="F"), bounds[1].T.ravel(order="F")
     keep = np.isfinite(lo) | np.isfinite(hi)
-    # z_k = A_k c: (q, qd, qdd)_k = C @ F[k, level] for level 0, 1, 2
-    A = ca.sparsify(ca.DM(np.concatenate([np.kron(F[k], np.eye(6)) for k in range(N)])))
-    sym = _symmetry_matrix(H)
-    jac_g, hess = _lifted_derivatives(design, band, n_coef, A, sym, keep)
+    x = ca.MX.sym("x", n_coef + 18 * N)
+    Z = ca.reshape(x[n_coef:], 18, N)
+    _, cost = fn.map(N, "serial")(Z[:6, :], Z[6:12, :], Z[12:, :], ca.DM(band))
+    jac_g, hess = lifted_derivatives(fn, band, n_coef, lift, equalities, keep)
     g = jac_g(x, ca.MX(0, 1))[0]
-    n_eq = sym.shape[0] + 18 * N
+    n_eq = E.shape[0] + 18 * N
     lbg = np.concatenate([np.zeros(n_eq), lo[keep]])
     ubg = np.concatenate([np.zeros(n_eq), hi[keep]])
     nlp = {"x": x, "f": ca.sum2(cost) / N, "g": g}
@@ -313,15 +317,62 @@ def design_gait(
         "hess_lag": hess,
     }
     opts.update(solver_options or {})
-    opts, callback = with_progress(opts, nlp, progress, "gait_progress")
-    solver = ca.nlpsol("gait", "ipopt", nlp, opts)  # type: ignore[arg-type]
-    C0 = seed_coefficients(design)
-    c0 = C0.ravel(order="F")
-    res = solver(x0=np.concatenate([c0, np.asarray(A @ c0).ravel()]), lbg=lbg, ubg=ubg)
+    opts, callback = with_progress(opts, nlp, progress, f"{name}_progress")
+    solver = ca.nlpsol(name, "ipopt", nlp, opts)  # type: ignore[arg-type]
+    res = solver(x0=np.concatenate([c0, np.asarray(A @ c0).ravel() + a]), lbg=lbg, ubg=ubg)
     if callback is not None:
         callback.reraise()
-    st = solver.stats()
-    Copt = np.asarray(res["x"][:n_coef]).reshape(6, ncoef, order="F")
+    return np.asarray(res["x"][:n_coef]).ravel(), solver.stats()
+
+
+def lifting(F: np.ndarray, mirrored: np.ndarray | None = None) -> tuple[ca.DM, np.ndarray]:
+    """z_k = A_k c + a_k for Fourier rows F (N, 3, ncoef) at the samples: (q, qd, qdd)_k =
+    C F_k; where ``mirrored`` is set, the sample is S(q) and its rates (the posture seen from
+    the other foot, so the step is constrained as step 1 with that foot standing)."""
+    N = F.shape[0]
+    mirrored = np.zeros(N, dtype=bool) if mirrored is None else mirrored
+    eye, P = np.eye(6), MIRROR_P.T
+    A = ca.sparsify(
+        ca.DM(np.concatenate([np.kron(F[k], P if mirrored[k] else eye) for k in range(N)]))
+    )
+    a = np.zeros((N, 18))
+    a[mirrored, :6] = MIRROR_C
+    return A, a.ravel()
+
+
+def design_gait(
+    design: GaitDesign,
+    progress: Callable[[str], None] | None = None,
+    solver_options: dict | None = None,
+) -> GaitSolution:
+    """Solve the gait NLP of the module docstring with IPOPT (exact Hessian).
+
+    The problem is lifted: besides the Fourier coefficients c, the samples z_k = (q, qd, qdd)
+    at the constrained times are variables, tied to c by the linear equalities z_k = A_k c
+    (A_k = kron(Fourier rows at t_k, I_6)). Every nonlinear constraint and cost term then
+    depends on one z_k only, so the Jacobian and Hessian are sparse (18-wide blocks, see
+    :func:`lifted_derivatives`) and the KKT system stays sparse for MUMPS, where the
+    coefficients alone would make every row dense. Constraint rows with no finite bound are
+    left out. IPOPT's iterations are reported to ``progress``; a KeyboardInterrupt it raises
+    stops the solve."""
+    H = design.harmonics
+    w = 2 * np.pi / design.stride
+    ncoef = 2 * H + 1
+    t = sample_times(design)
+    F = np.stack(fourier_rows(t, H, w), axis=1)  # (N, 3, ncoef)
+    C0 = seed_coefficients(design)
+    c, st = solve_lifted(
+        sample_function(design),
+        zmp_band(design, t),
+        sample_bounds(design, t),
+        lifting(F),
+        (_symmetry_matrix(H), np.asarray(_symmetry_offset(ncoef)).ravel()),
+        C0.ravel(order="F"),
+        "gait",
+        progress,
+        solver_options,
+    )
+    Copt = c.reshape(6, ncoef, order="F")
     meta = {"solver_status": st["return_status"], "iterations": st["iter_count"]}
     seed = coefficients_to_motion(C0, design, {})
     return GaitSolution(

@@ -1,5 +1,10 @@
 """Live progress of an IPOPT solve (casadi.nlpsol ``iteration_callback``): the iteration count
-and objective every few iterations, and a Ctrl-C that stops the solve at the next iteration."""
+and objective every few iterations, and a Ctrl-C that stops the solve at the next iteration.
+
+A Ctrl-C that arrives while CasADi evaluates the problem is swallowed there (CasADi turns it
+into a failed evaluation, which IPOPT answers by shortening its step and going on), so the
+callback polls the progress callable's ``check`` (where it has one: the command line's
+records the Ctrl-C) after every iteration, not only at the iterations it reports."""
 
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ class IpoptProgress(ca.Callback):
         ca.Callback.__init__(self)
         self._sizes = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": np_, "f": 1}
         self._progress, self._every = progress, every
+        self._check = getattr(progress, "check", None)
         self.iterations = 0
         self.interrupted = False
         self.construct(name, {})
@@ -47,14 +53,16 @@ class IpoptProgress(ca.Callback):
 
     def eval(self, arg):
         self.iterations += 1
-        if self.iterations % self._every == 0:
-            try:
+        try:
+            if self.iterations % self._every == 0:
                 self._progress(
                     f"    IPOPT iteration {self.iterations}: objective {float(arg[1]):.6g}"
                 )
-            except KeyboardInterrupt:
-                self.interrupted = True
-                return [1]  # non-zero: IPOPT stops (User_Requested_Stop)
+            elif self._check is not None:
+                self._check()
+        except KeyboardInterrupt:
+            self.interrupted = True
+            return [1]  # non-zero: IPOPT stops (User_Requested_Stop)
         return [0]
 
     def reraise(self) -> None:

@@ -1,13 +1,27 @@
 """Joint-space computed torque for a fixed-base arm: the inverse dynamics of the reference
 (pinocchio's RNEA) and the URDF's joint damping and friction as feedforward, plus PD on the
-joint error, within the effort limits."""
+joint error, within the effort limits; with a ``tool`` frame, the load the arm carries is
+estimated online and fed forward too.
+
+**Load estimation.** The torque the arm really took over a step, less what the model says
+that step needed, r = u_applied - RNEA(q, qd, qdd) - losses(qd) (qdd from two consecutive
+measured rates; the plant integrates qd_next = qd + dt qdd, so r is 0 on the model), is
+fitted by recursive least squares (forgetting over LOAD_MEMORY s) to two loads the model
+misses: a point mass m at the tool frame (its torque m J^T (a_tool - g), J the tool's
+translation Jacobian, a_tool its acceleration) and a scale s of every link's inertia (s
+RNEA(q, qd, qdd)). Both are linear in the estimate, and the estimate enters only the
+feedforward, m J^T (a_ref - g) + s RNEA(q_ref, qd_ref, qdd_ref) along the reference: no
+measured acceleration is fed back, so the loop stays the PD's. It works on delayed samples:
+the command it pairs with is the one applied ``delay`` steps ago."""
 
 from __future__ import annotations
 
-import mujoco
+from collections import deque
+
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
 
@@ -21,6 +35,12 @@ def inverse_dynamics(
     for k in range(q.shape[0]):
         out[k] = pin.rnea(model, data, q[k], qd[k], qdd[k])
     return out
+
+
+#: s: how long the load estimate remembers (the forgetting factor of its least squares)
+LOAD_MEMORY = 2.0
+#: the initial covariance of the load estimate (kg^2 and scale^2)
+LOAD_PRIOR = 100.0
 
 
 #: rad/s: the speed over which the feedforward's Coulomb friction turns from one sign to the
@@ -39,16 +59,84 @@ class ComputedTorque:
     """tau = RNEA(q_ref, qd_ref, qdd_ref) + losses(qd_ref) + kp (q_ref - q) + kd (qd_ref - qd),
     clipped to the effort limits by the plant's actuators."""
 
-    def __init__(self, plant: Plant, model: pin.Model, reference: JointReference):
+    def __init__(
+        self,
+        plant: Plant,
+        model: pin.Model,
+        reference: JointReference,
+        *,
+        tool: str | None = None,
+        delay_steps: int = 0,
+    ):
         self.plant = plant
         self.reference = reference
-        self.feedforward = inverse_dynamics(
-            model, reference.q, reference.qd, reference.qdd
-        ) + joint_loss_torques(model, reference.qd)
-        self._ctrl = plant.servo_command(reference.q, reference.qd, self.feedforward)
+        rnea = inverse_dynamics(model, reference.q, reference.qd, reference.qdd)
+        self.feedforward = rnea + joint_loss_torques(model, reference.qd)
+        self._model, self._data = model, model.createData()
+        self._tool = model.getFrameId(tool) if tool and plant.explicit else None
+        self._delay = delay_steps
+        self._dt = plant.timestep
+        if self._tool is not None:
+            # the feedforward of each load per unit estimate, along the reference
+            self._per_load = np.stack(
+                [
+                    [
+                        self._tool_torque(q, v, a)
+                        for q, v, a in zip(reference.q, reference.qd, reference.qdd, strict=True)
+                    ],
+                    rnea,
+                ],
+                axis=-1,
+            )  # (N, nv, 2)
+        self.initial_state(0)
+
+    def _tool_torque(self, q, qd, qdd) -> np.ndarray:
+        """J^T (a_tool - g) for a unit point mass at the tool frame."""
+        m, d = self._model, self._data
+        pin.forwardKinematics(m, d, q, qd, qdd)
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        a = pin.getFrameClassicalAcceleration(m, d, self._tool, frame).linear
+        J = pin.getFrameJacobian(m, d, self._tool, frame)[:3]
+        return J.T @ (a - m.gravity.linear)
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        self.load = np.zeros(2)  # (kg at the tool, inertia scale - 1): none until measured
+        self._info = np.eye(2) / LOAD_PRIOR  # the estimate's information matrix, P^-1
+        self._applied: deque[np.ndarray] = deque(maxlen=self._delay + 1)
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
         return self.plant.full_state(self.reference.q[k], self.reference.qd[k])
 
-    def apply(self, k: int, data: mujoco.MjData) -> None:
-        data.ctrl[:] = self._ctrl[k]
+    def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
+        p, ref = self.plant, self.reference
+        q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
+        tau = self.feedforward[k]
+        if self._tool is not None:
+            self._estimate(q, qd)
+            tau = tau + self._per_load[k] @ self.load
+        p.drive(ctrl, ref.q[k], ref.qd[k], tau, q, qd)
+        if self._tool is not None:
+            self._applied.append(np.clip(ctrl, -p.effort_limit, p.effort_limit))
+
+    def _estimate(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """One recursive least-squares update from the step between the last two measured
+        samples (each joint's residual an equation)."""
+        if self._previous is not None and len(self._applied) == self._delay + 1:
+            q0, qd0 = self._previous
+            dt = self._dt
+            qdd = (qd - qd0) / dt
+            m, d = self._model, self._data
+            model_tau = pin.rnea(m, d, q0, qd0, qdd) + joint_loss_torques(m, qd0)
+            residual = self._applied[0] - model_tau
+            X = np.empty((model_tau.size, 2))
+            X[:, 0], X[:, 1] = self._tool_torque(q0, qd0, qdd), model_tau
+            # information form (two unknowns): R <- forget R + X^T X,
+            # load <- load + R^-1 X^T (residual - X load)
+            R = (1.0 - dt / LOAD_MEMORY) * self._info + X.T @ X
+            g = X.T @ (residual - X @ self.load)
+            det = R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0]
+            self.load[0] += (R[1, 1] * g[0] - R[0, 1] * g[1]) / det
+            self.load[1] += (R[0, 0] * g[1] - R[1, 0] * g[0]) / det
+            self._info = R
+        self._previous = (q.copy(), qd.copy())

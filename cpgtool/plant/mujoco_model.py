@@ -9,11 +9,23 @@ Two shapes of plant:
   three root joints are moved onto the first body with mass, in the same order, which is the
   same kinematics; each foot gets a box from heel to toe whose underside is the sole.
 
-Every actuated joint gets one ``general`` actuator that is a PD servo plus a feedforward:
-``force = kp (ctrl - q) - kd qdot``, clipped to the URDF's effort limit. The controller sets
-``ctrl = q_ref + (tau_ff + kd qdot_ref) / kp`` so that the force is
-``tau_ff + kp (q_ref - q) + kd (qdot_ref - qdot)``; the damping term is integrated implicitly
-(``implicitfast``), which keeps stiff joint damping stable at a 1 ms step on light links.
+Every actuated joint gets one actuator, clipped to the URDF's effort limit, in one of two
+servo modes (``Plant.servo``):
+
+* ``explicit`` (the default of a closed loop): a torque source. The controller computes
+  ``tau_ff + kp (q_ref - q_m) + kd (qdot_ref - qdot_m)`` from its *measured* signals (delayed,
+  noisy: :mod:`cpgtool.plant.measurement`), as a drive does, and MuJoCo applies it over the
+  step.
+* ``implicit`` (the ideal loop): a ``general`` actuator that is a PD servo plus a
+  feedforward, ``force = kp (ctrl - q) - kd qdot`` on the true state. The controller sets
+  ``ctrl = q_ref + (tau_ff + kd qdot_ref) / kp`` so that the force is
+  ``tau_ff + kp (q_ref - q) + kd (qdot_ref - qdot)``; the damping term is integrated
+  implicitly (``implicitfast``), which no real drive does, and which keeps any damping
+  stable.
+
+What the controller's model does not know can be put into the plant (:class:`Unmodelled`):
+every link's mass and rotational inertia scaled (uniform density), per link or all
+together, and a payload at an arm's tool frame.
 
 A link whose URDF inertia MuJoCo refuses (a principal moment not positive, or breaking the
 triangle inequality A + B >= C, as some vendors' small links do) is repaired
@@ -34,6 +46,7 @@ import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.native_output import native_output_caught
+from cpgtool.plant.settings import Unmodelled
 from cpgtool.robots.kinematics import planar_root
 from cpgtool.robots.shipped import urdf_model
 
@@ -47,6 +60,45 @@ class ContactSettings:
     damping_ratio: float = 1.0
     foot_thickness: float = 0.02  # m, box above the sole
     foot_width: float = 0.10  # m, across the sagittal plane
+
+
+#: The plant as the controller's model has it.
+AS_MODELLED = Unmodelled()
+
+
+def scaled_masses(spec: mujoco.MjSpec, unmodelled: Unmodelled, urdf) -> list[str]:
+    """Scale the links' masses and rotational inertias in place; one note per change. A link
+    named in ``link_mass_scale`` that the URDF does not have is refused."""
+    bodies = {b.name: b for b in spec.bodies if b.name != "world"}
+    scales = dict(unmodelled.link_mass_scale)
+    for name in scales:
+        if name not in bodies:
+            raise CpgtoolError(
+                f"no link {name!r} in the robot (links: {', '.join(sorted(bodies))})",
+                file=str(urdf),
+                field=f"mass_scale.{name}",
+            )
+    if not scales and unmodelled.mass_scale != 1.0:
+        scales = {name: unmodelled.mass_scale for name, b in bodies.items() if b.mass > 0}
+    notes = []
+    for name, factor in scales.items():
+        body = bodies[name]
+        if factor == 1.0 or body.mass <= 0:
+            continue
+        body.mass = body.mass * factor
+        full = np.asarray(body.fullinertia, dtype=float)
+        if np.all(np.isfinite(full)) and np.any(full != 0):
+            body.fullinertia = full * factor
+        else:
+            body.inertia = np.asarray(body.inertia, dtype=float) * factor
+    if unmodelled.link_mass_scale:
+        notes.append(
+            "unmodelled: link masses and inertias times "
+            + ", ".join(f"{n} {f:g}" for n, f in scales.items())
+        )
+    elif unmodelled.mass_scale != 1.0:
+        notes.append(f"unmodelled: every link's mass and inertia times {unmodelled.mass_scale:g}")
+    return notes
 
 
 @dataclass
@@ -63,29 +115,45 @@ class Plant:
     root: tuple[str, ...] = ()  # planar root joints (x, z, pitch) if any
     held: dict[int, float] = field(default_factory=dict)  # qpos address -> held value
     notes: tuple[str, ...] = ()  # what the plant changed or modelled of the URDF
+    kp: np.ndarray = field(default_factory=lambda: np.zeros(0))  # N m / rad per actuator
+    kd: np.ndarray = field(default_factory=lambda: np.zeros(0))  # N m s / rad
+    servo: str = "implicit"  # see the module docstring
+    push_body: int = -1  # where pushes act: the walker's torso, the arm's tool link
 
     @property
     def timestep(self) -> float:
         return float(self.model.opt.timestep)
 
     @property
-    def kp(self) -> np.ndarray:
-        """Per actuator, the servo's stiffness (N m / rad)."""
-        return self.model.actuator_gainprm[:, 0]
-
-    @property
-    def kd(self) -> np.ndarray:
-        """Per actuator, the servo's damping (N m s / rad)."""
-        return -self.model.actuator_biasprm[:, 2]
+    def explicit(self) -> bool:
+        return self.servo == "explicit"
 
     def servo_command(self, q_ref, qd_ref, tau) -> np.ndarray:
-        """The actuator command that makes the servo apply tau + kp (q_ref - q) +
+        """The implicit servo's command that makes it apply tau + kp (q_ref - q) +
         kd (qd_ref - qd) (see the module docstring); arrays (..., actuators)."""
         return q_ref + (tau + self.kd * qd_ref) / self.kp
+
+    def drive(self, ctrl, q_ref, qd_ref, tau, q_seen, qd_seen, kp=None, kd=None) -> None:
+        """Write into ``ctrl`` the command for the servo force tau + kp (q_ref - q) +
+        kd (qd_ref - qd). Explicit: from the measured (q_seen, qd_seen) and the gains given
+        (default the plant's); implicit: MuJoCo closes the PD on the true state with the
+        plant's own gains, so the seen state and the gains are not used."""
+        if self.explicit:
+            ctrl[:] = self.servo_torque(q_ref, qd_ref, tau, q_seen, qd_seen, kp, kd)
+        else:
+            ctrl[:] = q_ref + (tau + self.kd * qd_ref) / self.kp
+
+    def servo_torque(self, q_ref, qd_ref, tau, q_seen, qd_seen, kp=None, kd=None) -> np.ndarray:
+        """The explicit servo's torque tau + kp (q_ref - q_seen) + kd (qd_ref - qd_seen)."""
+        kp = self.kp if kp is None else kp
+        kd = self.kd if kd is None else kd
+        return tau + kp * (q_ref - q_seen) + kd * (qd_ref - qd_seen)
 
     def servo_force(self, ctrl, q, qd) -> np.ndarray:
         """The force the servo asks for at command ctrl and actuated state (q, qd), before
         the effort limits."""
+        if self.explicit:
+            return np.asarray(ctrl, dtype=float).copy()
         return self.kp * (ctrl - q) - self.kd * qd
 
     def full_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -190,20 +258,28 @@ def _add_sites(spec: mujoco.MjSpec, model: pin.Model, frames: tuple[str, ...]) -
 
 
 def _add_actuators(
-    spec: mujoco.MjSpec, joints: tuple[str, ...], model: pin.Model, kp: np.ndarray, kd: np.ndarray
+    spec: mujoco.MjSpec,
+    joints: tuple[str, ...],
+    model: pin.Model,
+    kp: np.ndarray,
+    kd: np.ndarray,
+    servo: str,
 ) -> np.ndarray:
+    if servo not in ("explicit", "implicit"):
+        raise ValueError(f"unknown servo {servo!r}")
     limits = []
     for j, name in enumerate(joints):
         effort = float(model.effortLimit[model.joints[model.getJointId(name)].idx_v])
         limits.append(effort)
+        pd = servo == "implicit"
         spec.add_actuator(
             name=name,
             target=name,
             trntype=mujoco.mjtTrn.mjTRN_JOINT,
             gaintype=mujoco.mjtGain.mjGAIN_FIXED,
-            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
-            gainprm=[kp[j]] + [0] * 9,
-            biasprm=[0, -kp[j], -kd[j]] + [0] * 7,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE if pd else mujoco.mjtBias.mjBIAS_NONE,
+            gainprm=[kp[j] if pd else 1.0] + [0] * 9,
+            biasprm=([0, -kp[j], -kd[j]] if pd else [0, 0, 0]) + [0] * 7,
             forcelimited=True,
             forcerange=[-effort, effort],
             ctrllimited=False,
@@ -211,7 +287,26 @@ def _add_actuators(
     return np.array(limits)
 
 
-def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None, notes=()) -> Plant:
+def _add_payload(spec: mujoco.MjSpec, model: pin.Model, frame: str, mass: float) -> list[str]:
+    """A point mass (a 2 cm sphere's inertia) welded at the pinocchio frame."""
+    if mass <= 0:
+        return []
+    f = model.frames[model.getFrameId(frame)]
+    link = _child_link(model, model.names[f.parentJoint])
+    inertia = 0.4 * mass * 0.02**2
+    spec.body(link).add_body(
+        name="payload",
+        pos=np.array(f.placement.translation),
+        mass=mass,
+        inertia=[inertia] * 3,
+        explicitinertial=True,
+    )
+    return [f"unmodelled: a {mass:g} kg payload at {frame}"]
+
+
+def _compiled(
+    spec, urdf, joints, limits, sites, gains, feet=None, root=(), held=None, notes=(), push=None
+) -> Plant:
     with native_output_caught() as caught:
         try:
             m = spec.compile()
@@ -232,6 +327,7 @@ def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None, 
         n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_sole") for n in (feet or {})
     }
     held_adr = {int(m.jnt_qposadr[joint_id(n)]): v for n, v in (held or {}).items()}
+    kp, kd, servo = gains
     return Plant(
         m,
         tuple(joints),
@@ -243,6 +339,10 @@ def _compiled(spec, urdf, joints, limits, sites, feet=None, root=(), held=None, 
         tuple(root),
         held_adr,
         tuple(notes),
+        np.array(kp, dtype=float),
+        np.array(kd, dtype=float),
+        servo,
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, push) if push else -1,
     )
 
 
@@ -255,11 +355,14 @@ def fixed_base_plant(
     timestep: float = 0.001,
     joints: tuple[str, ...] | None = None,
     held: dict[str, float] | None = None,
+    servo: str = "implicit",
+    unmodelled: Unmodelled = AS_MODELLED,
 ) -> Plant:
     """The URDF's robot on a fixed base, gravity on, no contacts (its visual and collision
     geometry is dropped, so meshes are never loaded). ``joints`` are actuated (default:
     all); every other joint is held at ``held`` (0 where not given) by a joint equality
-    constraint, as the library's reduced model holds it."""
+    constraint, as the library's reduced model holds it. The first of ``frames`` is the tool
+    frame (a payload goes there)."""
     model = urdf_model(urdf)
     joints = tuple(model.names[1:]) if joints is None else tuple(joints)
     spec = _spec(Path(urdf), timestep)
@@ -267,16 +370,26 @@ def fixed_base_plant(
         spec.delete(g)
     for mesh in list(spec.meshes):
         spec.delete(mesh)
-    notes = repaired_inertias(spec) + joint_losses(spec, joints, np.broadcast_to(kp, len(joints)))
+    kp, kd = np.broadcast_to(kp, len(joints)), np.broadcast_to(kd, len(joints))
+    notes = repaired_inertias(spec) + joint_losses(spec, joints, kp)
+    notes += scaled_masses(spec, unmodelled, urdf)
+    tool = None
+    if frames:
+        tool = _child_link(
+            model, model.names[model.frames[model.getFrameId(frames[0])].parentJoint]
+        )
+        notes += _add_payload(spec, model, frames[0], unmodelled.payload)
+    elif unmodelled.payload > 0:
+        raise CpgtoolError("a payload needs a tool frame", field="payload")
     others = [n for n in model.names[1:] if n not in joints]
     held = {n: float((held or {}).get(n, 0.0)) for n in others}
     for name, value in held.items():
         spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=name, data=[value] + [0.0] * 11)
     _add_sites(spec, model, frames)
-    limits = _add_actuators(
-        spec, joints, model, np.broadcast_to(kp, len(joints)), np.broadcast_to(kd, len(joints))
+    limits = _add_actuators(spec, joints, model, kp, kd, servo)
+    return _compiled(
+        spec, urdf, joints, limits, frames, (kp, kd, servo), held=held, notes=notes, push=tool
     )
-    return _compiled(spec, urdf, joints, limits, frames, held=held, notes=notes)
 
 
 def planar_walker_plant(
@@ -288,6 +401,8 @@ def planar_walker_plant(
     frames: tuple[str, ...] = (),
     timestep: float = 0.001,
     contact: ContactSettings = ContactSettings(),
+    servo: str = "implicit",
+    unmodelled: Unmodelled = AS_MODELLED,
 ) -> Plant:
     """A walker with a planar root (slide x, slide z, hinge) on a floor at z = 0.
 
@@ -328,11 +443,27 @@ def planar_walker_plant(
     for g in spec.geoms:
         g.solref = [contact.time_constant, contact.damping_ratio]
     joints = tuple(n for n in model.names[1:] if n not in root)
+    if unmodelled.payload > 0:
+        raise CpgtoolError(
+            "a payload is for arms (a walker's extra load: mass_scale of its torso)",
+            field="payload",
+        )
+    notes = scaled_masses(spec, unmodelled, urdf)
     _add_sites(spec, model, frames)
-    limits = _add_actuators(
-        spec, joints, model, np.broadcast_to(kp, len(joints)), np.broadcast_to(kd, len(joints))
+    kp, kd = np.broadcast_to(kp, len(joints)), np.broadcast_to(kd, len(joints))
+    limits = _add_actuators(spec, joints, model, kp, kd, servo)
+    return _compiled(
+        spec,
+        urdf,
+        joints,
+        limits,
+        frames,
+        (kp, kd, servo),
+        feet,
+        root,
+        notes=notes,
+        push=body.name,
     )
-    return _compiled(spec, urdf, joints, limits, frames, feet, root)
 
 
 def _child_link(model: pin.Model, joint: str) -> str:

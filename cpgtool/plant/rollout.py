@@ -2,8 +2,11 @@
 reason when it fails: a non-finite or diverging state, or what a walker's fall criteria see.
 
 A controller gives, for each control step k, the actuator commands (see
-:mod:`cpgtool.plant.mujoco_model` for their meaning); it may read the measured state. The
-rollout records, per step and for the state at the start of that step: qpos, qvel, the
+:mod:`cpgtool.plant.mujoco_model` for their meaning) from what it measures
+(:mod:`cpgtool.plant.measurement`: the state and the feet's ground forces, delayed and
+noisy as the run's sensors are). Pushes (:class:`~cpgtool.plant.settings.Push`) act on the
+plant's push body as a constant force along world x over their duration. The rollout
+records, per step and for the state at the start of that step: qpos, qvel, the
 actuator forces MuJoCo applied (after the effort limits) and the forces the controller asked
 for (before them), and for every contact with the floor its point, normal force, force along
 x and which foot it belongs to.
@@ -18,7 +21,12 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
+from cpgtool.plant.measurement import Measured, SensorModel, Sensors
 from cpgtool.plant.mujoco_model import Plant
+from cpgtool.plant.settings import Push
+
+#: The true state, at once.
+IDEAL_SENSORS = SensorModel()
 
 
 class Controller(Protocol):
@@ -27,9 +35,9 @@ class Controller(Protocol):
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(qpos, qvel) to start from at step k: the reference's."""
 
-    def apply(self, k: int, data: mujoco.MjData) -> None:
-        """Write the actuator commands for step k into ``data.ctrl``, given the measured
-        state in ``data``."""
+    def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
+        """Write the actuator commands for step k into ``ctrl``, given what the controller
+        measures at step k."""
 
 
 class FailureCheck(Protocol):
@@ -69,9 +77,12 @@ def run_plant(
     checks: tuple[FailureCheck, ...] = (),
     progress: Callable[[int, int], None] | None = None,
     start: int = 0,
+    sensors: SensorModel = IDEAL_SENSORS,
+    pushes: tuple[Push, ...] = (),
 ) -> Rollout:
     """Step ``controller.plant`` n_steps times (one control step each) from the controller's
-    step ``start``, where the plant starts on the reference."""
+    step ``start``, where the plant starts on the reference, measured by ``sensors`` and
+    pushed by ``pushes`` (their times on the controller's clock)."""
     plant = controller.plant
     m = plant.model
     d = mujoco.MjData(m)
@@ -83,8 +94,16 @@ def run_plant(
     F, U = np.empty((n_steps, m.nu)), np.empty((n_steps, m.nu))
     feet = np.array([m.geom_bodyid[g] for g in plant.feet.values()], dtype=int)
     root = m.body_rootid[feet] if feet.size else feet
-    W = np.empty((n_steps, feet.size, 6))
-    P = np.empty((n_steps, feet.size, 3))
+    FT = np.empty((n_steps, feet.size, 3))
+    now = np.zeros((feet.size, 3))
+    if feet.size:
+        mujoco.mj_rnePostConstraint(m, d)
+        foot_forces(d.cfrc_ext[feet], d.subtree_com[root], now)
+    sense = Sensors(sensors, plant.qpos_index, plant.dof_index)
+    sense.start(d.qpos, d.qvel, now)
+    push_force = _push_forces(pushes, dt, start, n_steps)
+    if push_force is not None and plant.push_body < 0:
+        raise ValueError("this plant has no body to push")
     # MuJoCo resets a simulation whose state or command is not finite, and says so here
     warnings = [
         (d.warning[int(w)], what)
@@ -101,13 +120,15 @@ def run_plant(
     try:
         for k in range(n_steps):
             Q[k], V[k] = d.qpos, d.qvel
-            controller.apply(start + k, d)
+            controller.apply(start + k, sense.read(d.qpos, d.qvel, now), d.ctrl)
             U[k] = d.ctrl
+            if push_force is not None:
+                d.xfrc_applied[plant.push_body, 0] = push_force[k]
             step(m, d)
             F[k] = d.actuator_force
             if feet.size:
                 post(m, d)
-                W[k], P[k] = d.cfrc_ext[feet], d.subtree_com[root]
+                now = foot_forces(d.cfrc_ext[feet], d.subtree_com[root], FT[k])
             done = k + 1
             bad = [what for w, what in warnings if w.number]
             if bad:
@@ -125,7 +146,7 @@ def run_plant(
                 progress(k, n_steps)
     except KeyboardInterrupt:
         interrupted = True
-    Q, V, F, U, W, P = Q[:done], V[:done], F[:done], U[:done], W[:done], P[:done]
+    Q, V, F, U, FT = Q[:done], V[:done], F[:done], U[:done], FT[:done]
     if not (np.isfinite(Q).all() and np.isfinite(V).all()):
         failure = failure or "the simulation diverged (non-finite state)"
     demand = plant.servo_force(U, Q[:, plant.qpos_index], V[:, plant.dof_index])
@@ -135,7 +156,7 @@ def run_plant(
         V,
         F,
         demand,
-        foot_wrenches(W, P),
+        FT,
         failure,
         when,
         interrupted,
@@ -143,11 +164,32 @@ def run_plant(
     )
 
 
-def foot_wrenches(W: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """(N, feet, 3): each foot's ground force along x and z and its centre of pressure x on
-    the floor (z = 0), from MuJoCo's external wrench on the foot body (torque, force about
-    the subtree centre of mass c): x = c_x - (tau_y + c_z f_x) / f_z; NaN without force."""
-    fx, fz = W[..., 3], W[..., 5]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cop = np.where(fz > 1e-9, P[..., 0] - (W[..., 1] + P[..., 2] * fx) / fz, np.nan)
-    return np.stack([fx, fz, cop], axis=-1)
+def _push_forces(
+    pushes: tuple[Push, ...], dt: float, start: int, n_steps: int
+) -> np.ndarray | None:
+    """(n_steps,) the force along x during each step, or None without pushes. A push covers
+    the whole steps from round(time / dt) for round(duration / dt) steps (at least one),
+    with its force set so the impulse is exact."""
+    if not pushes:
+        return None
+    force = np.zeros(n_steps)
+    for p in pushes:
+        first = int(round(p.time / dt))
+        steps = max(1, int(round(p.duration / dt)))
+        a, b = max(first - start, 0), min(first + steps - start, n_steps)
+        if a < b:
+            force[a:b] += p.impulse / (steps * dt)
+    return force
+
+
+def foot_forces(W: np.ndarray, P: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Into ``out`` (feet, 3) and returned: each foot's ground force along x and z and its
+    centre of pressure x on the floor (z = 0), from MuJoCo's external wrench W (feet, 6) on
+    the foot body (torque, force about the subtree centre of mass P (feet, 3)):
+    x = c_x - (tau_y + c_z f_x) / f_z; NaN without force. Scalar arithmetic: it runs every
+    step."""
+    for i in range(out.shape[0]):
+        fx, fz = W[i, 3], W[i, 5]
+        out[i, 0], out[i, 1] = fx, fz
+        out[i, 2] = P[i, 0] - (W[i, 1] + P[i, 2] * fx) / fz if fz > 1e-9 else np.nan
+    return out

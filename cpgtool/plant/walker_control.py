@@ -15,6 +15,17 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
 * **Torso.** The torso's pitch error (measured minus reference, and its rate) times
   (``torso_kp``, ``torso_kd``) is added to each hip in proportion to its leg's share: a hip
   torque turns the torso the other way, so the loaded legs hold it upright.
+* **Stance and swing gains** (explicit servo). A leg's joints use the schedule's gains in
+  proportion to its foot's share and their swing gains for the rest: the same gains scaled
+  down where needed so that the joint's servo, on the least inertia it has along the run,
+  stays stable with a gain margin of 2 at the loop's delay
+  (:func:`cpgtool.plant.servo_gains.delay_stable_scale`). A light foot swinging in the air
+  cannot take the stiffness that holds the robot up on it.
+* **Weight feedback.** The feedforward times the measured weight over the reference's
+  (:meth:`WalkerController._load_adapted`): exact for a robot uniformly off its model's mass.
+* **Ankles held to their soles** (explicit servo). A loaded foot's ankle torque is clipped to
+  the ground moment its measured normal force can carry with the centre of pressure
+  ``ankle_margin`` inside the sole (:meth:`WalkerController._hold_ankles`).
 """
 
 from __future__ import annotations
@@ -26,6 +37,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
 from cpgtool.robots.kinematics import CasadiKinematics
@@ -91,34 +103,61 @@ class WalkerController:
         shares: np.ndarray,
         torso: TorsoGains = TorsoGains(),
         foot_half_length: float = 0.15,
+        swing_scale: np.ndarray | None = None,
+        weight_feedback: bool = False,
+        soles: tuple[tuple[float, float], ...] | None = None,
+        ankle_margin: float | None = None,
     ):
         self.plant = plant
         self.reference = reference
         self.shares = np.stack([shares, 1 - shares], axis=1)
         m = plant.model
-        self.feedforward = self._feedforward(model, reference, foot_half_length)
-        self._ctrl = plant.servo_command(
-            reference.q[:, plant.qpos_index], reference.qd[:, plant.dof_index], self.feedforward
-        )
+        self.feedforward, self.wrench, rnea = self._feedforward(model, reference, foot_half_length)
+        # the stance ankles' torques held to what their feet can carry (explicit servo)
+        legs = _legs(model, plant)
+        self._ankles = [leg[0] for leg in legs]
+        self._ankle_limit = None
+        if plant.explicit and soles is not None and ankle_margin is not None:
+            dofs = [model.joints[model.getJointId(plant.actuated[a])].idx_v for a in self._ankles]
+            signs = _moment_signs(model, plant, reference.q[0], self._ankles)
+            self._ankle_limit = (rnea[:, dofs], np.array(signs), np.array(soles), ankle_margin)
+        self._weight_feedback = weight_feedback
+        self._total_load = self.wrench[:, :, 1].sum(axis=1)
+        self.load_ratio = 1.0
+        self._load_gain = plant.timestep / LOAD_TIME_CONSTANT
+        self._q_ref = reference.q[:, plant.qpos_index]
+        self._qd_ref = reference.qd[:, plant.dof_index]
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
         self._pitch_ref = reference.q[:, self._pitch_q]
         self._pitch_rate_ref = reference.qd[:, self._pitch_v]
-        h1, h2 = _hips_of_feet(model, plant)
+        h1, h2 = (leg[-1] for leg in legs)
         self._hips = (h1, h2)
-        # per sample, how much of the torso torque each hip's command carries
-        self._torso_share = self.shares / plant.kp[[h1, h2]]
         self._torso = torso
+        # per sample and actuated joint, the share of its leg's foot: stance gains in
+        # proportion, swing gains (the plant's times swing_scale) for the rest
+        leg = np.full(len(plant.actuated), -1)  # per actuated joint, the foot of its leg
+        for i, joints in enumerate(legs):
+            leg[joints] = i
+        if np.any(leg < 0):
+            raise ValueError("every actuated joint of a walker must move one leg")
+        self._gains = None
+        if plant.explicit and swing_scale is not None and np.any(swing_scale < 1):
+            load = self.shares[:, leg]
+            scale = load + (1 - load) * np.asarray(swing_scale)[None, :]
+            self._gains = (plant.kp * scale, plant.kd * scale)
 
-    def _feedforward(self, model, ref, half_length) -> np.ndarray:
+    def _feedforward(self, model, ref, half_length) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The joints' feedforward (N, joints), the feet's ground wrenches (N, feet, 3) and
+        the generalised forces of RNEA (N, nv)."""
         N = ref.t.size
         data = model.createData()
         tau = np.empty((N, model.nv))
         for k in range(N):
             tau[k] = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
         split = self._split_function(model, half_length).map(N)
-        joints, _ = split(ref.q.T, tau.T, self.shares.T)
-        return np.asarray(joints).T
+        joints, wrench = split(ref.q.T, tau.T, self.shares.T)
+        return np.asarray(joints).T, np.asarray(wrench).T.reshape(N, -1, 3), tau
 
     def _split_function(self, model, half_length) -> ca.Function:
         """(q, tau, shares) -> (joint torques, the feet's wrenches): the generalised forces
@@ -140,27 +179,96 @@ class WalkerController:
         return ca.Function("ground_wrench_split", [q, tau, share], [rest[n_root:], wrench])
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        self.load_ratio = 1.0  # a new rollout: the weight is the model's until measured
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
-    def apply(self, k: int, data: mujoco.MjData) -> None:
-        u = self._torso.kp * (data.qpos[self._pitch_q] - self._pitch_ref[k]) + self._torso.kd * (
-            data.qvel[self._pitch_v] - self._pitch_rate_ref[k]
+    def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
+        u = self._torso.kp * (seen.qpos[self._pitch_q] - self._pitch_ref[k]) + self._torso.kd * (
+            seen.qvel[self._pitch_v] - self._pitch_rate_ref[k]
         )
-        ctrl = data.ctrl
-        ctrl[:] = self._ctrl[k]
+        tau = self.feedforward[k].copy()
         h1, h2 = self._hips
-        a1, a2 = self._torso_share[k]
-        ctrl[h1] += a1 * u
-        ctrl[h2] += a2 * u
+        a1, a2 = self.shares[k]
+        tau[h1] += a1 * u
+        tau[h2] += a2 * u
+        if self._weight_feedback:
+            self._load_adapted(k, seen, tau)
+        p = self.plant
+        kp, kd = (None, None) if self._gains is None else (self._gains[0][k], self._gains[1][k])
+        q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
+        if self._ankle_limit is None:
+            p.drive(ctrl, self._q_ref[k], self._qd_ref[k], tau, q, qd, kp, kd)
+            return
+        total = p.servo_torque(self._q_ref[k], self._qd_ref[k], tau, q, qd, kp, kd)
+        self._hold_ankles(k, seen, total)
+        ctrl[:] = total
+
+    def _hold_ankles(self, k: int, seen: Measured, total: np.ndarray) -> None:
+        """Clip each loaded foot's ankle torque to the ground moment its measured normal
+        force can carry with the centre of pressure ``ankle_margin`` inside the sole: the
+        moment the ankle torque asks of the ground is (RNEA_ankle - tau_ankle) / s, s the
+        split's sign, and a vertical force F_z at d ahead of the ankle (on the sole's plane)
+        has the moment -d F_z."""
+        assert self._ankle_limit is not None
+        rnea, signs, soles, margin = self._ankle_limit
+        for i, a in enumerate(self._ankles):
+            fz = seen.feet[i, 1]
+            if not fz > ANKLE_LOAD or self.shares[k, i] < 0.05:
+                continue
+            heel, toe = soles[i]
+            moment = (rnea[k, i] - total[a]) / signs[i]
+            held = min(max(moment, -(toe - margin) * fz), (heel - margin) * fz)
+            total[a] = rnea[k, i] - signs[i] * held
+
+    def _load_adapted(self, k: int, seen: Measured, tau: np.ndarray) -> None:
+        """The feedforward scaled by the robot's measured weight: the feet's measured normal
+        forces against the reference's, filtered over LOAD_TIME_CONSTANT. Inverse dynamics
+        is linear in the masses, so this is exact for a robot uniformly heavier or lighter
+        than its model, and it moves each stance foot's moment with its load, so the centre
+        of pressure stays where the reference puts it."""
+        total_ref = self._total_load[k]
+        if total_ref > MIN_LOAD:
+            measured = float(seen.feet[:, 1].sum())  # normal forces: never NaN
+            ratio = min(max(measured / total_ref, 1 / MAX_LOAD_RATIO), MAX_LOAD_RATIO)
+            self.load_ratio += self._load_gain * (ratio - self.load_ratio)
+        tau *= self.load_ratio
 
 
-def _hips_of_feet(model: pin.Model, plant: Plant) -> list[int]:
-    """Per foot, the actuator index of the joint that carries its leg from the root body."""
+#: N: a foot measured to carry more than this has its ankle torque held to its sole
+ANKLE_LOAD = 50.0
+#: s: the filter on the measured weight that scales the feedforward
+LOAD_TIME_CONSTANT = 0.5
+#: N: below this total reference normal force the weight is not measured
+MIN_LOAD = 20.0
+#: the most the measured weight may scale the feedforward by (and 1 / this the least)
+MAX_LOAD_RATIO = 2.0
+
+
+def _legs(model: pin.Model, plant: Plant) -> list[list[int]]:
+    """Per foot (``plant.feet`` order), the actuator indices of its leg's actuated joints
+    from the foot up to the root body: the ankle first, the hip last."""
     root_joint = model.getJointId(plant.root[-1])
-    out = []
+    legs = []
     for foot in plant.feet:
-        j = model.frames[model.getFrameId(foot)].parentJoint
-        while model.parents[j] != root_joint:
+        chain, j = [], model.frames[model.getFrameId(foot)].parentJoint
+        while j != root_joint and j > 0:
+            if model.names[j] in plant.actuated:
+                chain.append(plant.actuated.index(model.names[j]))
             j = model.parents[j]
-        out.append(plant.actuated.index(model.names[j]))
+        legs.append(chain)
+    return legs
+
+
+def _moment_signs(model: pin.Model, plant: Plant, q: np.ndarray, ankles: list[int]) -> list[float]:
+    """Per foot, the foot's angular-y Jacobian entry at its ankle (LOCAL_WORLD_ALIGNED, +1 or
+    -1): the ground moment M_y enters the ankle's torque times it in the split."""
+    data = model.createData()
+    pin.computeJointJacobians(model, data, np.asarray(q, float))
+    pin.updateFramePlacements(model, data)
+    out = []
+    for foot, a in zip(plant.feet, ankles, strict=True):
+        J = pin.getFrameJacobian(
+            model, data, model.getFrameId(foot), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        out.append(float(J[4, model.joints[model.getJointId(plant.actuated[a])].idx_v]))
     return out

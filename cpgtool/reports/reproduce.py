@@ -85,7 +85,7 @@ def reproduce(
         progress(f"[{name}] reporting")
         paths += report(run_dir, run_dir, progress)
     for smooth, segment in SWITCHING_FIGURES:
-        progress(f"[{smooth}] switching figure: instantaneous and blended")
+        progress(f"[{smooth}] switching figure: instantaneous and smooth")
         a, b = load_result(out / f"{smooth}_instant"), load_result(out / smooth)
         walking = b.schedule.library.kind == "biped"
         paths += switching_figure(a, b, segment, out / smooth / "fig_switching", walking)
@@ -136,10 +136,10 @@ def closed_loop_row(name: str, result, run_dir: Path) -> dict:
     return row
 
 
-#: (smooth run, segment of it): the switch shown instantaneous and blended side by side (the
-#: run and its ``_instant`` twin), the one with the largest acceleration step (into
-#: walk_L50_T2 at 37 s for the biped: from standing in the smooth run).
-SWITCHING_FIGURES = (("iiwa_rehab", 3), ("biped_walk", 6))
+#: (smooth run, segment of it): the switch shown instantaneous and smooth side by side (the
+#: run and its ``_instant`` twin), the one with the largest acceleration step (for the biped
+#: the change into walk_L50_T2 at 37 s: a transition step in the smooth run).
+SWITCHING_FIGURES = (("iiwa_rehab", 3), ("biped_walk", 5))
 
 
 def _writable(folder: Path, name: str) -> Path:

@@ -46,6 +46,7 @@ from cpgtool.core.oscillator import Blend
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.library.store import MotionLibrary
 from cpgtool.plant.settings import PlantSettings
+from cpgtool.runs.planned_transitions import place_transitions
 
 #: Documented ranges of a schedule's numbers (docs/schedule_format.md), checked before any work.
 MAX_DURATION = 1e6  # s
@@ -186,8 +187,26 @@ class Schedule:
         n = library.limits.n
         duration = f.number("duration", positive=True, maximum=MAX_DURATION)
         gains = _gains_of(f, n, path)
-        segments = _segments_of(f, library, duration, path)
+        segments, wanted = _segments_of(f, library, duration, path)
         x0, initial = _initial_state_of(f, library, path)
+        if any(wanted):
+            lim = library.limits
+            segments = place_transitions(
+                segments,
+                wanted,
+                list(library),
+                float(x0[-1]),
+                lim.output(x0[: lim.n], x0[lim.n : 2 * lim.n])[0],  # as the first switch sees it
+                lim,
+                path,
+            )
+            if segments[-1].start >= duration:
+                raise CpgtoolError(
+                    f"the last transition ends at {segments[-1].start:g} s, after the end "
+                    f"({duration:g} s)",
+                    file=str(path),
+                    field="duration",
+                )
         sample_rate = f.number("sample_rate", 100.0, positive=True, maximum=MAX_SAMPLE_RATE)
         if duration * sample_rate > MAX_SAMPLES:
             raise f.error(
@@ -260,18 +279,22 @@ def _gains_of(f: Fields, n: int, path: Path) -> Gains:
     return gains
 
 
-def _segments_of(f: Fields, library: MotionLibrary, duration: float, path: Path) -> list[Segment]:
+def _segments_of(
+    f: Fields, library: MotionLibrary, duration: float, path: Path
+) -> tuple[list[Segment], list[bool]]:
     """``[switching]`` and the ``[[segment]]`` tables: motions of the library, starts that
-    increase from 0 and end before ``duration``, blends that end before the next switch."""
-    blend, align = 0.0, False
+    increase from 0 and end before ``duration``, blends that end before the next switch; and
+    which segments change through a transition (placed by :func:`place_transitions`)."""
+    blend, align, transition = 0.0, False, False
     if f.has("switching"):
         sw = f.subtable("switching")
-        sw.reject_unknown({"blend", "align"})
+        sw.reject_unknown({"blend", "align", "transition"})
         blend = sw.number("blend", 0.0, minimum=0.0, maximum=MAX_BLEND)
         align = sw.boolean("align", False)
-    segments = []
+        transition = sw.boolean("transition", False)
+    segments, wanted = [], []
     for seg in f.tables("segment"):
-        seg.reject_unknown({"start", "motion", "period", "blend", "align"})
+        seg.reject_unknown({"start", "motion", "period", "blend", "align", "transition"})
         name = seg.string("motion")
         if name not in library:
             raise seg.error(
@@ -290,6 +313,7 @@ def _segments_of(f: Fields, library: MotionLibrary, duration: float, path: Path)
                 seg.boolean("align", align),
             )
         )
+        wanted.append(seg.boolean("transition", transition))
     for i, (a, b) in enumerate(zip(segments, segments[1:], strict=False)):
         if not b.start > a.start:
             raise CpgtoolError(
@@ -313,7 +337,7 @@ def _segments_of(f: Fields, library: MotionLibrary, duration: float, path: Path)
             file=str(path),
             field=f"segment[{len(segments) - 1}].start",
         )
-    return segments
+    return segments, wanted
 
 
 def _initial_state_of(

@@ -36,6 +36,13 @@ def run_specs(schedule_path: str, settings: SweepSettings, specs: list[dict]) ->
 
 def execute(plan: SweepPlan, batches, scheduler, workers):
     args = [(str(plan.schedule_path), plan.settings, b) for b in batches]
+    yield from execute_calls(run_specs, args, scheduler, workers)
+
+
+def execute_calls(function, args: list[tuple], scheduler, workers):
+    """Yield ``function(*a)`` for each ``a`` of ``args`` as they finish: here, in ``workers``
+    local processes, or on the Dask cluster at ``scheduler``. Ctrl-C stops every worker at
+    once."""
     if not args:
         return
     if scheduler:
@@ -54,17 +61,17 @@ def execute(plan: SweepPlan, batches, scheduler, workers):
                 f"cannot reach the Dask scheduler ({err})", field="--scheduler"
             ) from None
         with client:
-            futures = [client.submit(run_specs, *a, pure=False) for a in args]
+            futures = [client.submit(function, *a, pure=False) for a in args]
             for fut in dask_completed(futures):
                 yield fut.result()
         return
     if workers == 1 or len(args) == 1:
         for a in args:
-            yield run_specs(*a)
+            yield function(*a)
         return
     pool = ProcessPoolExecutor(max_workers=min(workers, len(args)), initializer=_end_with_parent)
     try:
-        for fut in as_completed([pool.submit(run_specs, *a) for a in args]):
+        for fut in as_completed([pool.submit(function, *a) for a in args]):
             yield fut.result()
     except BaseException:
         # Ctrl-C or a failed batch: stop every worker now, not after the running batches

@@ -255,8 +255,8 @@ def plan_sweep(
         variant = variant_for(gains)
         if variant not in relaxed_by_variant:
             relaxed_by_variant[variant] = uses_relaxed_psi(variant)
-        for i, seg in enumerate(scaled_timeline(sched, spec["period_scale"]).segments):
-            try:
+        try:  # the periods the cell plays: a timeline that refuses the scale, or a motion
+            for i, seg in enumerate(scaled_timeline(sched, spec["period_scale"]).segments):
                 require_playable(
                     seg.motion,
                     lim,
@@ -264,12 +264,12 @@ def plan_sweep(
                     relaxed=relaxed_by_variant[variant],
                     field=f"segment[{i}]",
                 )
-            except CpgtoolError as err:
-                raise CpgtoolError(
-                    f"{err.message} (grid point {point})",
-                    file=str(grid_path),
-                    field="parameters.period_scale",
-                ) from None
+        except CpgtoolError as err:
+            raise CpgtoolError(
+                f"{err.message} (grid point {point})",
+                file=str(grid_path),
+                field="parameters.period_scale",
+            ) from None
         states = (
             [None]
             if s.initial_states == 0

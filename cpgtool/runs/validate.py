@@ -12,6 +12,7 @@ import pandas as pd
 from cpgtool.core.blend_check import check_blend, shortest_blend
 from cpgtool.core.conditions import check_motion
 from cpgtool.core.limits import JointLimits
+from cpgtool.library.biped_transition_check import stored_transition_report, transition_failures
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
 
@@ -23,6 +24,7 @@ class ValidationReport:
     relaxed: bool  # the schedule uses eq. (17)
     blends: pd.DataFrame = field(default_factory=pd.DataFrame)  # one row per blended switch
     limits: JointLimits | None = None  # the library's: the units each joint is shown in
+    transitions: pd.DataFrame = field(default_factory=pd.DataFrame)  # one per transition
 
     @property
     def ok(self) -> bool:
@@ -30,6 +32,7 @@ class ValidationReport:
             self.motions["ok"].all()
             and (self.gains.empty or self.gains["ok"].all())
             and (self.blends.empty or self.blends["ok"].all())
+            and (self.transitions.empty or self.transitions["ok"].all())
         )
 
     def failures(self) -> list[str]:
@@ -42,6 +45,12 @@ class ValidationReport:
         out += [
             f"segment[{r.segment}] blend {r.blend:g} s ({r.source} -> {r.target}): {r.verdict}"
             for r in self.blends.itertuples()
+            if not r.ok
+        ]
+        out += [
+            f"segment[{r.segment}] transition {r.transition} ({r.source} -> {r.target}): "
+            f"{r.verdict}"
+            for r in self.transitions.itertuples()
             if not r.ok
         ]
         return out
@@ -115,6 +124,27 @@ class ValidationReport:
                 ).to_string(index=False)
                 + "\nshortest: the shortest blend whose target keeps the speed limit and "
                 "condition (16) (a walker's balance is the report's ZMP check)"
+            )
+        if not self.transitions.empty:
+            tr = self.transitions
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "segment": tr["segment"],
+                        "from": tr["source"],
+                        "to": tr["target"],
+                        "at (s)": tr["start"].map(lambda v: f"{v:g}"),
+                        "window (s)": tr["window"].map(lambda v: f"{v:g}"),
+                        "ZMP margin (cm)": (100 * tr["zmp_margin"]).map(lambda v: f"{v:.2f}"),
+                        "clearance (cm)": (100 * tr["clearance"]).map(lambda v: f"{v:.2f}"),
+                        "torque / gaits'": tr["torque_ratio"].map(lambda v: f"{v:.2f}"),
+                        "|qdd| / gaits'": tr["acceleration_ratio"].map(lambda v: f"{v:.2f}"),
+                        "verdict": tr["verdict"],
+                    }
+                ).to_string(index=False)
+                + "\nZMP margin: the least of both zero moment points inside the support "
+                "polygon (in double support also in the rear foot's frame), on 2000 samples "
+                "a step"
             )
         fails = self.failures()
         parts.append(
@@ -205,9 +235,59 @@ def validate(
         if schedule is not None
         else (pd.DataFrame())
     )
-    return ValidationReport(
-        pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends, library.limits
+    transitions = (
+        pd.DataFrame(_transition_rows(schedule, progress))
+        if schedule is not None
+        else pd.DataFrame()
     )
+    return ValidationReport(
+        pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends, library.limits, transitions
+    )
+
+
+def _transition_rows(
+    schedule: Schedule, progress: Callable[[str], None] | None = None
+) -> list[dict]:
+    """Every change of gait through a transition, checked again on a fine grid for balance
+    (both zero moment points, in double support in both feet's frames), feet sliding or
+    sinking, swing clearance, torques and accelerations against the gaits
+    (:func:`cpgtool.library.biped_transition_check.stored_transition_report`)."""
+    motions = {m.name: m for m in schedule.library}
+    reports: dict[str, dict[str, float]] = {}  # a transition played twice is checked once
+    rows = []
+    for i, seg in enumerate(schedule.segments):
+        window = seg.motion.transition
+        if window is None or not window.stances:
+            continue
+        if seg.motion.name not in reports:
+            if progress:
+                progress(f"checking the transition of segment {i} ({seg.motion.name})")
+            reports[seg.motion.name] = stored_transition_report(motions, seg.motion)
+        report = reports[seg.motion.name]
+        failures = transition_failures(report)
+        rows.append(
+            {
+                "segment": i,
+                "transition": seg.motion.name,
+                "source": window.source,
+                "target": window.target,
+                "start": seg.start,
+                "window": window.window,
+                "zmp_margin": min(
+                    report["zmp_min_margin_m"],
+                    report["zmp_double_support_other_frame_min_margin_m"],
+                ),
+                "clearance": report["swing_foot_mid_swing_clearance_m"],
+                "torque_ratio": report["torque_peak_ratio"],
+                "acceleration_ratio": report["acceleration_peak_ratio"],
+                "ok": not failures,
+                "verdict": "ok"
+                if not failures
+                else "; ".join(failures) + " (rebuild it with more steps, or through an "
+                "intermediate gait)",
+            }
+        )
+    return rows
 
 
 def _blend_rows(

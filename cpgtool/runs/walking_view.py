@@ -93,9 +93,18 @@ class WalkingView:
 
 
 def gait_phase(motion, period, phi):
-    """(stance foot, in double support) per phase for a gait; None for a posture."""
+    """(stance foot, in double support) per phase for a gait or a transition between gaits
+    (its steps, from its window's metadata); None for a posture."""
     if motion.is_constant:
         return None
+    window = motion.transition
+    if window is not None and window.stances:
+        phi = np.asarray(phi, dtype=float)
+        starts = np.asarray(window.step_starts)
+        j = np.clip(np.searchsorted(starts, phi, side="right") - 1, 0, starts.size - 1)
+        stance = np.asarray(window.stances)[j]
+        ds = phi - starts[j] <= window.double_support * np.asarray(window.step_times)[j]
+        return stance, ds
     P = motion.period(period)
     d = float(motion.metadata.get("design", {}).get("double_support", 0.0))
     local = np.mod(phi, P)

@@ -202,20 +202,42 @@ static const cpg_entry_fn cpg_entries[CPG_SWITCH_KINDS] = {@{switch_table}};
 
 int cpg_switch_as(cpg_t *c, int kind, int motion, double period, double blend)
 {
-    double played;
+    double played, kept[CPG_NP];
     int status;
     if (!c || kind < 0 || kind >= CPG_SWITCH_KINDS || motion < 0 || motion >= CPG_MOTIONS
         || !(blend >= 0.0) || !isfinite(blend) || !isfinite(period))
         return CPG_BAD_ARGUMENT;
     played = cpg_played_period(motion, period);
     if (c->in_blend) cpg_finish_blend(c);
+    memcpy(kept, c->p, sizeof kept);
     cpg_pack(c->p, CPG_P_A0, CPG_P_A, CPG_P_B, motion);
     c->p[CPG_P_W] = cpg_omega(played);
     status = cpg_entries[kind](c, motion, played, blend);
+    if (status != CPG_OK) {  /* an entry refuses before it changes the state */
+        memcpy(c->p, kept, sizeof kept);
+        return status;
+    }
     cpg_rhs(cpg_plain_rhs, c->z, c->p, c->z + CPG_NX);
     c->motion = motion;
     c->period = played;
     return status;
+}
+
+double cpg_phase_to_entry(const cpg_t *c, int transition)
+{
+    double s0, P, phi;
+    if (!c || transition < 0 || transition >= CPG_MOTIONS
+        || !(cpg_transition_window[transition] > 0.0) || c->in_blend || !(c->period > 0.0))
+        return -1.0;
+    s0 = cpg_transition_source_phase[transition];
+    P = c->period;
+    phi = c->z[CPG_NX - 1];
+    return s0 + P * ceil((phi - s0) / P - 1e-9) - phi;
+}
+
+double cpg_transition_window_of(int transition)
+{
+    return transition >= 0 && transition < CPG_MOTIONS ? cpg_transition_window[transition] : 0.0;
 }
 
 int cpg_switch(cpg_t *c, int motion, double period, double blend)
@@ -259,5 +281,62 @@ int cpg_step(cpg_t *c, double dt, double *y, double *ydot, double *yddot)
     if (status != CPG_OK) return status;
     c->t += dt;
     if (yddot) cpg_acceleration(zk, nx, yddot);
+    return CPG_OK;
+}
+
+/* The state of the running model: the blend's while one runs. */
+static double *cpg_live(cpg_t *c, int *nx, const double **p, cpg_fn *rhs)
+{
+    *nx = c->in_blend ? CPG_NXB : CPG_NX;
+    *p = c->in_blend ? c->pb : c->p;
+    *rhs = c->in_blend ? cpg_blend_rhs : cpg_plain_rhs;
+    return c->in_blend ? c->zb : c->z;
+}
+
+int cpg_shift_phase(cpg_t *c, double delta)
+{
+    int nx;
+    const double *p;
+    cpg_fn rhs;
+    double *z;
+    if (!c || !isfinite(delta)) return CPG_BAD_ARGUMENT;
+    z = cpg_live(c, &nx, &p, &rhs);
+    z[2 * CPG_JOINTS] += delta;
+    cpg_rhs(rhs, z, p, z + nx);
+    return CPG_OK;
+}
+
+int cpg_phase_reset(cpg_t *c, double event_phase, double gain, double period, double *shift)
+{
+    int nx;
+    const double *p;
+    cpg_fn rhs;
+    double gap;
+    if (!c || !isfinite(event_phase) || !(gain > 0.0 && gain <= 1.0)) return CPG_BAD_ARGUMENT;
+    if (!(period > 0.0)) period = c->period;
+    if (!(period > 0.0) || !isfinite(period)) return CPG_BAD_ARGUMENT;
+    gap = event_phase - cpg_live(c, &nx, &p, &rhs)[2 * CPG_JOINTS];
+    gap -= period * nearbyint(gap / period);
+    if (shift) *shift = gain * gap;
+    return cpg_shift_phase(c, gain * gap);
+}
+
+int cpg_resync(cpg_t *c, const double *y, const double *ydot)
+{
+    int nx, j;
+    const double *p;
+    cpg_fn rhs;
+    double *z;
+    if (!c || !y || !ydot) return CPG_BAD_ARGUMENT;
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        const double r = (y[j] - cpg_center[j]) / cpg_half_range[j];
+        if (!(fabs(r) < 1.0) || !(fabs(ydot[j] / cpg_velocity[j]) < 1.0)) return CPG_OUTSIDE;
+    }
+    z = cpg_live(c, &nx, &p, &rhs);
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        z[j] = atanh((y[j] - cpg_center[j]) / cpg_half_range[j]);
+        z[CPG_JOINTS + j] = atanh(ydot[j] / cpg_velocity[j]);
+    }
+    cpg_rhs(rhs, z, p, z + nx);
     return CPG_OK;
 }

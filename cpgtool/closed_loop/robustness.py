@@ -1,0 +1,274 @@
+"""``cpgtool robustness RUN``: the closed loop of a written run under a documented set of
+perturbations, one closed-loop run per case, in parallel (local processes or a Dask
+cluster) and resumable (each finished case is appended to a journal in the output folder,
+keyed by a hash of the run's inputs and the case).
+
+A case is a name and the ``[plant]`` settings it changes (:func:`default_cases`): the loop's
+delay, the plant's masses (all links, or a link group), joint noise, the floor's friction,
+an arm's payload and, for walkers, pushes on the torso at mid single support of each gait
+(:func:`push_times`). The push ladder finds the largest push survived per gait and
+direction: each impulse of ``PUSH_LADDER`` on its own, over the gait's segment (the robot
+starts on the reference 1 s before the segment), survived when the robot does not fall
+(``ladder_cases(setup, through_next=True)`` runs on through the next segment too).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from cpgtool.closed_loop.run import closed_loop, prepare
+from cpgtool.library.store import canonical_json
+from cpgtool.plant.settings import PlantSettings, Push
+from cpgtool.runs.simulation import load_result
+from cpgtool.runs.sweep_executors import execute_calls
+
+#: N s: the impulses of the push ladder (each direction)
+PUSH_LADDER = (10.0, 20.0, 30.0, 40.0, 60.0)
+#: N s: the pushes of the fixed cases (each gait, each direction, over the whole run)
+CASE_PUSH = 20.0
+JOURNAL = "robustness.partial.jsonl"
+#: link groups of the mass cases, by the links' names in the URDF
+LINK_GROUPS = {"torso": ("torso",), "legs": ("thigh", "shank", "foot")}
+
+
+def push_times(setup) -> list[tuple[int, str, float]]:
+    """Per walking segment of a walker's run: (segment, gait, time) of the middle of its
+    second whole single-support interval after its blend (its first where it has only
+    one)."""
+    view, segs = setup.view, setup.result.trajectory.segments
+    duration = setup.result.schedule.duration
+    single = ~view.double_support & (np.abs(np.gradient(view.stance_x)) < 1e-9)
+    edges = np.flatnonzero(np.diff(np.r_[0, single.astype(int), 0]))
+    intervals = [(view.t[a], view.t[b - 1]) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    out = []
+    for i, seg in enumerate(segs):
+        if seg.motion.is_constant:
+            continue
+        end = segs[i + 1].start if i + 1 < len(segs) else duration
+        inside = [(a, b) for a, b in intervals if a >= seg.start + seg.blend and b < end]
+        if inside:
+            a, b = inside[min(1, len(inside) - 1)]
+            out.append((i, seg.motion.name, round(0.5 * (a + b), 3)))
+    return out
+
+
+def default_cases(setup, kind: str, links: tuple[str, ...]) -> list[dict]:
+    """The documented cases (``docs/closed_loop.md``): a name and the settings they change."""
+    cases: list[dict] = [{"case": "nominal", "changes": {}}]
+    for delay in (0.002, 0.005):
+        cases.append({"case": f"delay {1e3 * delay:g} ms", "changes": {"delay": delay}})
+    for scale in (0.9, 1.1):
+        cases.append({"case": f"masses x{scale:g}", "changes": {"mass_scale": scale}})
+    for group, stems in LINK_GROUPS.items():
+        named = [n for n in links if any(n.startswith(s) for s in stems)]
+        if not named:
+            continue
+        for scale in (0.9, 1.1):
+            cases.append(
+                {
+                    "case": f"{group} mass x{scale:g}",
+                    "changes": {"link_mass_scale": [[n, scale] for n in named]},
+                }
+            )
+    for noise in (0.002, 0.005):
+        cases.append({"case": f"joint noise {noise:g} rad", "changes": {"joint_noise": noise}})
+    if kind == "walker":
+        cases.append({"case": "friction 0.4", "changes": {"friction": 0.4}})
+        pushes = push_times(setup)
+        for _, gait, t in pushes:
+            for sign, word in ((1, "forward"), (-1, "backward")):
+                cases.append(
+                    {
+                        "case": f"push {CASE_PUSH:g} N s {word}, {gait} at {t:g} s",
+                        "changes": {"push": [[t, sign * CASE_PUSH, 0.1]]},
+                    }
+                )
+        cases.append(
+            {
+                "case": "combined: delay 2 ms, masses x1.1, noise 0.002 rad, a 20 N s push",
+                "changes": {
+                    "delay": 0.002,
+                    "mass_scale": 1.1,
+                    "joint_noise": 0.002,
+                    "push": [[pushes[0][2], CASE_PUSH, 0.1]] if pushes else [],
+                },
+            }
+        )
+    else:
+        cases.append({"case": "payload 2 kg", "changes": {"payload": 2.0}})
+    return cases
+
+
+def ladder_cases(setup, through_next: bool = False) -> list[dict]:
+    """The push ladder of a walker: every impulse of PUSH_LADDER, each direction, at each
+    gait's push time, over that gait's segment (and the next with ``through_next``: a fall
+    can come after the gait has ended, in the stop that follows it)."""
+    segs = setup.result.trajectory.segments
+    duration = setup.result.schedule.duration
+    out = []
+    last = 2 if through_next else 1
+    for i, gait, t in push_times(setup):
+        end = segs[i + last].start if i + last < len(segs) else duration
+        for sign in (1, -1):
+            for impulse in PUSH_LADDER:
+                out.append(
+                    {
+                        "case": f"ladder {gait} at {t:g} s {sign * impulse:+g} N s",
+                        "gait": gait,
+                        "push_time_s": t,
+                        "impulse": sign * impulse,
+                        "window": [max(0.0, segs[i].start - 1.0), end],
+                        "changes": {"push": [[t, sign * impulse, 0.1]]},
+                    }
+                )
+    return out
+
+
+def settings_of(base: PlantSettings, changes: dict) -> PlantSettings:
+    """``base`` with a case's changes (JSON-shaped: pushes as [time, impulse, duration])."""
+    kw = dict(changes)
+    if "push" in kw:
+        kw["push"] = tuple(Push(*p) for p in kw["push"])
+    if "link_mass_scale" in kw:
+        kw["link_mass_scale"] = tuple((str(n), float(f)) for n, f in kw["link_mass_scale"])
+    return dataclasses.replace(base, **kw)
+
+
+def run_case(run_dir: str, case: dict) -> dict:
+    """One case's row: its closed loop under the changed settings (in a worker)."""
+    base = load_result(run_dir).schedule.plant
+    settings = settings_of(base, case["changes"])
+    prepared = prepare(run_dir, settings=settings)
+    window = tuple(case["window"]) if "window" in case else None
+    res = closed_loop(run_dir, window=window, prepared=prepared)
+    h = res.headline
+    row = {
+        "key": case["key"],
+        "case": case["case"],
+        "changes": json.dumps(case["changes"], sort_keys=True),
+        "holds": bool(res.holds),
+        "fell": res.rollout.failure is not None,
+        "failure": res.rollout.failure or "",
+        "failure_time_s": res.rollout.failure_time if res.rollout.failure else float("nan"),
+    }
+    for k in (
+        "cop_inside_fraction",
+        "distance_error",
+        "max_slip_per_step_mm",
+        "max_flange_error_mm",
+    ):
+        if k in h:
+            row[k] = float(h[k])
+    for k in ("gait", "push_time_s", "impulse"):
+        if k in case:
+            row[k] = case[k]
+    return row
+
+
+def case_key(inputs: dict, case: dict) -> str:
+    body = canonical_json(
+        {"inputs": inputs, "case": {k: case[k] for k in sorted(case) if k != "key"}}
+    )
+    return hashlib.sha256(body.encode()).hexdigest()[:20]
+
+
+def robustness(
+    run_dir: str | Path,
+    journal_dir: Path,
+    *,
+    ladder: bool = True,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: Callable[[str], None] | None = None,
+    prepared=None,
+) -> tuple[pd.DataFrame, pd.DataFrame | None]:
+    """(cases, largest pushes): every case of :func:`default_cases` (and, for walkers with
+    ``ladder``, the push ladder) run, resuming the finished rows of ``journal_dir``."""
+    run_dir = str(run_dir)
+    module, setup = prepared or prepare(run_dir)
+    kind = module.KIND
+    links = tuple(
+        n for n in (setup.plant.model.body(i).name for i in range(setup.plant.model.nbody))
+    )
+    cases = default_cases(setup, kind, links)
+    steps = ladder_cases(setup) if ladder and kind == "walker" else []
+    inputs = {**setup.result.schedule.input_hashes(), "plant": setup.settings.to_dict()}
+    todo_all = cases + steps
+    for c in todo_all:
+        c["key"] = case_key(inputs, c)
+    journal = journal_dir / JOURNAL
+    done = _journal_rows(journal, {c["key"] for c in todo_all})
+    todo = [c for c in todo_all if c["key"] not in done]
+    if progress:
+        progress(
+            f"robustness: {len(todo_all)} cases ({len(steps)} of the push ladder), "
+            f"{len(todo_all) - len(todo)} already done"
+        )
+    if todo:
+        journal_dir.mkdir(parents=True, exist_ok=True)
+        with open(journal, "a", encoding="utf-8") as log:
+            for row in execute_calls(run_case, [(run_dir, c) for c in todo], scheduler, workers):
+                done[row["key"]] = row
+                log.write(json.dumps(row, sort_keys=True) + "\n")
+                log.flush()
+                if progress:
+                    verdict = (
+                        "holds"
+                        if row["holds"]
+                        else (
+                            f"falls at {row['failure_time_s']:.2f} s"
+                            if row["fell"]
+                            else "falls short"
+                        )
+                    )
+                    progress(f"  {len(done)}/{len(todo_all)} {row['case']}: {verdict}")
+    table = pd.DataFrame([done[c["key"]] for c in cases]).drop(columns="key")
+    pushes = largest_pushes(pd.DataFrame([done[c["key"]] for c in steps])) if steps else None
+    return table, pushes
+
+
+def largest_pushes(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per gait and direction, the largest impulse of the ladder survived with every smaller
+    one survived too (no fall), and the smallest that made the robot fall."""
+    out = []
+    keys = ["gait", "push_time_s", rows["impulse"] > 0]
+    for (gait, when, forward), g in rows.groupby(keys, sort=False):
+        g = g.assign(size=g["impulse"].abs()).sort_values("size")
+        survived, first_fall = 0.0, float("nan")
+        for _, r in g.iterrows():
+            if r["fell"]:
+                first_fall = float(r["size"])
+                break
+            survived = float(r["size"])
+        out.append(
+            {
+                "gait": gait,
+                "push_time_s": when,
+                "direction": "forward" if forward else "backward",
+                "largest_survived_N_s": survived,
+                "smallest_fall_N_s": first_fall,
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def _journal_rows(journal: Path, keys: set[str]) -> dict[str, dict]:
+    """The whole rows of an earlier run's journal that belong to these cases."""
+    done: dict[str, dict] = {}
+    if not journal.is_file():
+        return done
+    for line in journal.read_text(encoding="utf-8", errors="replace").splitlines():
+        try:
+            row = json.loads(line)
+        except (json.JSONDecodeError, RecursionError):
+            continue
+        if isinstance(row, dict) and row.get("key") in keys and isinstance(row.get("holds"), bool):
+            done[row["key"]] = row
+    return done

@@ -1,0 +1,233 @@
+"""The realistic closed loop (issue 24): explicit servo torques from measured signals that
+are late and noisy, an unmodelled plant, pushes, and the robustness cases."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from test_closed_loop import _biped, _run
+
+from cpgtool.closed_loop import robustness as rb
+from cpgtool.closed_loop.run import closed_loop, prepare
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.fields import Fields
+from cpgtool.plant.measurement import SensorModel, Sensors
+from cpgtool.plant.rollout import _push_forces
+from cpgtool.plant.servo_gains import (
+    GAIN_MARGIN,
+    coupled_pd_radius,
+    delay_stable_scale,
+    delayed_pd_radius,
+)
+from cpgtool.plant.settings import PlantSettings, Push
+from cpgtool.robots.biped_model import biped_model
+
+
+def _settings(text: str) -> PlantSettings:
+    import tomllib
+
+    return PlantSettings.from_fields(Fields(tomllib.loads(text), "s.toml", "plant"), 6)
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ('servo = "implicit"\ndelay = 0.001', "plant.delay"),
+        ('servo = "implicit"\njoint_noise = 0.001', "plant.joint_noise"),
+        ('servo = "ideal"', "plant.servo"),
+        ("delay = 0.0015", "plant.delay"),
+        ("delay = 0.5", "plant.delay"),
+        ("joint_noise = -1.0", "plant.joint_noise"),
+        ("mass_scale = 0.01", "plant.mass_scale"),
+        ("mass_scale = {torso = 20.0}", "plant.mass_scale.torso"),
+        ("[[push]]\ntime = 1.0\nimpulse = 5.0\nwhere = 1", "plant.push[0].where"),
+        ("[[push]]\nimpulse = 5.0", "plant.push[0].time"),
+    ],
+)
+def test_bad_loop_settings_are_one_located_error(text, field):
+    with pytest.raises(CpgtoolError) as err:
+        _settings(text)
+    assert err.value.field == field
+
+
+def test_loop_settings_default_to_the_realistic_loop_and_read_back():
+    d = _settings("")
+    assert (d.servo, d.delay_steps, d.joint_noise) == ("explicit", 1, 0.0)
+    s = _settings(
+        "delay = 0.002\nmass_scale = {torso = 1.1}\n[[push]]\ntime = 2.0\nimpulse = -20.0\n"
+    )
+    assert s.delay_steps == 2 and s.link_scales() == {"torso": 1.1}
+    assert s.push == (Push(2.0, -20.0, 0.1),)
+    assert s.to_dict()["push"] == [{"time": 2.0, "impulse": -20.0, "duration": 0.1}]
+
+
+def test_the_sensors_read_the_sample_delay_steps_old_with_seeded_noise():
+    q_index, v_index = np.array([0, 1]), np.array([0, 1])
+    feet = np.zeros((0, 3))
+    late = Sensors(SensorModel(delay_steps=3), q_index, v_index)
+    late.start(np.zeros(2), np.zeros(2), feet)
+    seen = [late.read(np.full(2, k), np.full(2, -k), feet).qpos[0] for k in range(1, 9)]
+    assert seen == [0, 0, 0, 1, 2, 3, 4, 5]
+    noisy = [Sensors(SensorModel(0, 0.005, 0.0, seed=7), q_index, v_index) for _ in range(2)]
+    draws = []
+    for s in noisy:
+        s.start(np.zeros(2), np.zeros(2), feet)
+        draws.append(np.array([s.read(np.ones(2), np.zeros(2), feet).qpos for _ in range(20000)]))
+    assert np.array_equal(draws[0], draws[1])  # reproducible
+    assert np.std(draws[0] - 1.0) == pytest.approx(0.005, rel=0.03)
+    assert abs(np.mean(draws[0] - 1.0)) < 1e-4
+
+
+def test_a_push_delivers_its_impulse_over_whole_steps():
+    force = _push_forces((Push(0.5, 12.0, 0.1), Push(0.55, -2.0, 0.02)), 0.001, 0, 1000)
+    assert force.sum() * 0.001 == pytest.approx(10.0, abs=1e-12)
+    assert np.flatnonzero(force)[[0, -1]].tolist() == [500, 599]
+    # a window starting inside the push keeps the rest of it
+    assert _push_forces((Push(0.5, 12.0, 0.1),), 0.001, 550, 1000).sum() * 0.001 == pytest.approx(
+        6.0
+    )
+
+
+def _simulated_growth(kp, kd, M, dt, delay, steps=600) -> float:
+    """The sampled loop M qdd = u stepped directly (exact zero-order hold, diagonal gains,
+    torques from the state ``delay`` steps old): the per-step growth of its error over the
+    last half."""
+    M = np.atleast_2d(M)
+    n = M.shape[0]
+    Mi = np.linalg.inv(M)
+    rng = np.random.default_rng(1)
+    q, v = [rng.normal(size=n) * 0.05] * (delay + 1), [np.zeros(n)] * (delay + 1)
+    for _ in range(steps):
+        a = Mi @ (-kp * q[-1 - delay] - kd * v[-1 - delay])
+        q.append(q[-1] + v[-1] * dt + 0.5 * a * dt * dt)
+        v.append(v[-1] + a * dt)
+    e = np.array([np.abs(x).max() for x in q])
+    half = steps // 2
+    return float((e[-50:].max() / e[half - 50 : half].max()) ** (1 / (len(e) - half)))
+
+
+@pytest.mark.parametrize("delay", [0, 1, 3])
+def test_the_delay_stability_limit_agrees_with_the_loop_stepped_directly(delay):
+    """The spectral radius is the error's growth per step of the loop stepped directly, and
+    the gains of :func:`delay_stable_scale` times the margin sit on the stability edge."""
+    inertia, dt = 0.012, 1e-3
+    kp, kd = np.array([1500.0]), np.array([20.0])  # a foot's ankle under stance gains
+    c = delay_stable_scale(kp, kd, np.array([inertia]), dt, delay)[0]
+    for scale in (0.8, 1.2):
+        p, d = GAIN_MARGIN * c * scale * kp, GAIN_MARGIN * c * scale * kd
+        radius = delayed_pd_radius(p[0], d[0], inertia, dt, delay)
+        assert (radius < 1) == (scale < 1) or c == 1.0
+        assert _simulated_growth(p, d, inertia, dt, delay) == pytest.approx(radius, abs=2e-3)
+
+
+@pytest.mark.parametrize("scale", [0.5, 1.0, 2.0])
+def test_the_coupled_loop_agrees_with_the_joints_stepped_together(scale):
+    """Two coupled joints (an off-diagonal mass matrix, as a leg's or an arm's): the coupled
+    radius is the growth of the loop stepped directly, and not the single joints' radius."""
+    M = np.array([[0.5, 0.35], [0.35, 0.3]])
+    kp, kd = scale * np.array([2500.0, 2500.0]), scale * np.array([150.0, 100.0])
+    radius = coupled_pd_radius(kp, kd, M, 1e-3, 1)
+    assert _simulated_growth(kp, kd, M, 1e-3, 1) == pytest.approx(radius, abs=3e-3)
+    singles = max(delayed_pd_radius(kp[j], kd[j], M[j, j], 1e-3, 1) for j in (0, 1))
+    assert abs(radius - singles) > 1e-3
+
+
+@pytest.fixture(scope="module")
+def standing(tmp_path_factory):
+    return _run(
+        tmp_path_factory.mktemp("realistic"),
+        "stand",
+        _biped(8.0, '[initial]\nmotion = "stand"\n[[segment]]\nstart = 0.0\nmotion = "stand"'),
+    )
+
+
+def test_the_plant_is_heavier_than_the_model_and_the_walker_measures_by_how_much(standing):
+    """All masses x1.2 in MuJoCo only: the controller's measured weight converges to 1.2 of
+    its model's (0.5 % ), and the robot stands with 2 ms of delay."""
+    base = prepare(standing)[1].settings
+    settings = dataclasses.replace(base, mass_scale=1.2, delay=0.002)
+    module, setup = prepare(standing, settings=settings)
+    total = setup.plant.model.body_mass.sum()
+    assert total == pytest.approx(1.2 * biped_model().mass, rel=1e-9)
+    res = closed_loop(standing, prepared=(module, setup))
+    assert res.holds
+    assert setup.controller.load_ratio == pytest.approx(1.2, rel=5e-3)
+
+
+def test_a_forward_push_moves_the_standing_robot_forward_and_it_stands(standing):
+    base = prepare(standing)[1].settings
+    pushed = dataclasses.replace(base, push=(Push(2.0, 15.0, 0.1),))
+    res = closed_loop(standing, prepared=prepare(standing, settings=pushed))
+    x = res.table["base_x_m"].to_numpy() - res.table["ref_base_x_m"].to_numpy()
+    t = res.table["t"].to_numpy() if "t" in res.table else res.rollout.t
+    assert res.holds and x[(t > 2.0) & (t < 2.5)].max() > 1e-3  # forward
+    assert abs(x[-1]) < 0.01  # it stays where the push left it, within a centimetre
+
+
+def test_an_unknown_link_in_mass_scale_is_refused_with_its_field(standing):
+    base = prepare(standing)[1].settings
+    bad = dataclasses.replace(base, link_mass_scale=(("tail", 1.1),))
+    with pytest.raises(CpgtoolError) as err:
+        prepare(standing, settings=bad)
+    assert err.value.field == "plant.mass_scale.tail"
+
+
+def test_robustness_runs_every_case_once_and_resumes(standing, tmp_path, monkeypatch):
+    cases, pushes = rb.robustness(standing, tmp_path, ladder=False, workers=2)
+    names = list(cases["case"])
+    assert pushes is None and names[0] == "nominal"
+    assert {"delay 2 ms", "masses x1.1", "torso mass x0.9", "legs mass x1.1"} <= set(names)
+    assert cases.set_index("case").loc["nominal", "holds"]
+    assert cases.set_index("case").loc["masses x1.1", "holds"]
+
+    def never(*_):
+        raise AssertionError("a finished case ran again")
+
+    monkeypatch.setattr(rb, "run_case", never)
+    again, _ = rb.robustness(standing, tmp_path, ladder=False, workers=1)
+    assert list(again["case"]) == names and list(again["holds"]) == list(cases["holds"])
+    assert np.array_equal(again["cop_inside_fraction"], cases["cop_inside_fraction"])
+
+
+@pytest.fixture(scope="module")
+def arm_circle(tmp_path_factory):
+    from schedules import schedule_text
+    from test_closed_loop import LIBS
+
+    return _run(
+        tmp_path_factory.mktemp("arm_load"),
+        "arm",
+        schedule_text(
+            LIBS / "iiwa.h5", 12.0, "vertical_circle_center", [(0.0, "horizontal_circle", 10.0)]
+        ),
+    )
+
+
+def test_the_arm_estimates_the_payload_it_carries_and_tracks_with_it(arm_circle):
+    """A 2 kg payload at the iiwa's flange that the controller's model does not have, one
+    sample of delay: the load estimate converges to 2 kg (3 %) and the flange stays within
+    1 mm of the reference; without the estimate it is tens of millimetres off."""
+    base = prepare(arm_circle)[1].settings
+    loaded = dataclasses.replace(base, payload=2.0)
+    module, setup = prepare(arm_circle, settings=loaded)
+    assert any("2 kg payload" in n for n in setup.plant.notes)
+    res = closed_loop(arm_circle, prepared=(module, setup))
+    assert res.holds, res.verdict
+    assert setup.controller.load[0] == pytest.approx(2.0, rel=0.03)
+    assert abs(setup.controller.load[1]) < 0.02  # no inertia scale where there is none
+    blind = dataclasses.replace(loaded, load_estimation=False)
+    res = closed_loop(arm_circle, prepared=prepare(arm_circle, settings=blind))
+    assert res.headline["max_flange_error_mm"] > 10.0
+
+
+def test_robustness_of_a_folder_that_is_not_a_run_writes_nothing(tmp_path):
+    from cli_runner import invoke
+
+    folder = tmp_path / "not_a_run"
+    folder.mkdir()
+    result = invoke("robustness", folder)
+    assert result.exit_code == 2, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert list(folder.iterdir()) == []
