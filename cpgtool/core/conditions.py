@@ -17,6 +17,12 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
+from cpgtool.core.oscillator import (
+    ACCELERATION_ROUNDING,
+    ACCELERATION_SHARE,
+    ENVELOPE_SHARE,
+    envelope_at,
+)
 
 DEFAULT_SAMPLES = 4096
 
@@ -146,10 +152,101 @@ def minimum_period(motion: Motion, limits: JointLimits, samples: int = DEFAULT_S
     return float(motion.nominal_period * np.max(peak / limits.velocity))
 
 
+@dataclass(frozen=True)
+class AccelerationCheck:
+    """How much of the bounded-acceleration variant's room a motion uses, per joint: the
+    share of the braking envelope its speed takes, max |(f' - m(f)) / r(f)| (at most
+    ENVELOPE_SHARE), and of a_max its acceleration takes, max |f''| / a_max (at most
+    ACCELERATION_SHARE (1 - ACCELERATION_ROUNDING)); ``margin`` is the smaller room left,
+    positive where the variant tracks the motion exactly."""
+
+    motion: str
+    period: float | None
+    joints: tuple[str, ...]
+    envelope_share: np.ndarray
+    acceleration_share: np.ndarray
+    peak_acceleration: np.ndarray
+    acceleration_phase: np.ndarray
+    a_max: np.ndarray
+
+    @property
+    def margin(self) -> np.ndarray:
+        top = ACCELERATION_SHARE * (1 - ACCELERATION_ROUNDING)
+        return np.minimum(ENVELOPE_SHARE - self.envelope_share, top - self.acceleration_share)
+
+    @property
+    def fits(self) -> bool:
+        return bool(np.all(self.margin > 0))
+
+
+def check_acceleration(
+    motion: Motion,
+    limits: JointLimits,
+    period: float | None,
+    a_max,
+    samples: int = DEFAULT_SAMPLES,
+) -> AccelerationCheck:
+    """The acceleration margin of a motion played with ``period`` under ``a_max``."""
+    a_max = np.broadcast_to(np.asarray(a_max, dtype=float), (limits.n,))
+    T = motion.period(period)
+    phi = motion.phase_grid(samples, T)
+    f, df, ddf = motion.evaluate(phi, T)
+    middle, half = envelope_at(f, limits.lower, limits.upper, limits.velocity, a_max)
+    share = np.abs(ddf) / a_max
+    k = np.argmax(share, axis=0)
+    return AccelerationCheck(
+        motion.name,
+        T,
+        tuple(limits.names),
+        np.abs((df - middle) / half).max(axis=0),
+        share.max(axis=0),
+        np.abs(ddf).max(axis=0),
+        phi[k],
+        a_max,
+    )
+
+
+def acceleration_minimum_period(
+    motion: Motion, limits: JointLimits, a_max, samples: int = DEFAULT_SAMPLES
+) -> float | None:
+    """The shortest period at which the motion fits :func:`check_acceleration` (to 0.1 %),
+    or None when none does (it rests too near a bound: its envelope there is lopsided
+    beyond ENVELOPE_SHARE even at rest). The margin grows with the period: f' falls as
+    1 / T and f'' as 1 / T^2."""
+    if motion.is_constant or motion.nominal_period is None:
+        return 0.0 if check_acceleration(motion, limits, None, a_max, samples).fits else None
+    T0: float = motion.nominal_period
+
+    def fits(T: float) -> bool:
+        return check_acceleration(motion, limits, T, a_max, samples).fits
+
+    hi = T0
+    for _ in range(60):
+        if fits(hi):
+            break
+        hi *= 2
+    else:
+        return None
+    lo = hi / 2
+    while fits(lo) and lo > 1e-9 * T0:
+        hi, lo = lo, lo / 2
+    while hi - lo > 1e-3 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    return float(hi)
+
+
 def require_playable(
-    motion: Motion, limits: JointLimits, period: float | None, relaxed: bool, field: str
+    motion: Motion,
+    limits: JointLimits,
+    period: float | None,
+    relaxed: bool,
+    field: str,
+    a_max=None,
 ) -> MotionCheck:
-    """Raise a clear error when the oscillator cannot track this motion at this period."""
+    """Raise a clear error when the oscillator cannot track this motion at this period;
+    with ``a_max`` (the bounded-acceleration variant), also when its acceleration or its
+    speed does not fit :func:`check_acceleration`, naming the shortest period that works."""
     report = check_motion(motion, limits, period)
     problem = report.first_violation()
     if problem:
@@ -164,4 +261,22 @@ def require_playable(
             f" psi of eq. (11) is undefined there; set cpg.p to use eq. (17)",
             field=field,
         )
+    if a_max is not None:
+        room = check_acceleration(motion, limits, period, a_max)
+        if not room.fits:
+            k = int(np.argmin(room.margin))
+            shortest = acceleration_minimum_period(motion, limits, a_max)
+            works = (
+                "no period works: it rests too near a bound for the braking envelope"
+                if shortest is None
+                else f"the shortest period that fits is {shortest:.4g} s"
+            )
+            raise CpgtoolError(
+                f"motion {motion.name!r} at period {report.period} does not fit the "
+                f"acceleration limit at joint {limits.names[k]}: |f''| reaches "
+                f"{room.peak_acceleration[k]:.4g} of a_max {room.a_max[k]:.4g}"
+                f" (at phase {room.acceleration_phase[k]:.3g} s), its speed "
+                f"{room.envelope_share[k]:.3g} of the braking envelope; {works}",
+                field=field,
+            )
     return report

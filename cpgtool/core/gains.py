@@ -21,6 +21,8 @@ P_MAX = 1e3
 @dataclass(frozen=True)
 class Gains:
     """Diagonal gains of eq. (8). ``p`` selects psi: None for eq. (11), a number for eq. (17).
+    ``a_max`` (rad/s^2 or m/s^2 per joint), when set, selects the bounded-acceleration
+    variant (docs/oscillator.md, "Bounded acceleration"): |yddot| < a_max at every instant.
 
     A3.2 asks B, K, D > 0 and K D / B - B > 0 per joint (K D > B^2); gamma >= 0.
     The unbounded oscillator (eq. 1) uses B, K and gamma only.
@@ -31,10 +33,12 @@ class Gains:
     D: np.ndarray
     gamma: float
     p: float | None = None
+    a_max: np.ndarray | None = None
 
-    def __init__(self, B, K, D, gamma, p=None, *, n: int | None = None):
+    def __init__(self, B, K, D, gamma, p=None, *, a_max=None, n: int | None = None):
         if n is None:
-            n = max(np.atleast_1d(np.asarray(v, dtype=float)).size for v in (B, K, D))
+            given = (B, K, D) if a_max is None else (B, K, D, a_max)
+            n = max(np.atleast_1d(np.asarray(v, dtype=float)).size for v in given)
         b = _vector(B, n, "cpg.B")
         k = _vector(K, n, "cpg.K")
         d = _vector(D, n, "cpg.D")
@@ -48,10 +52,24 @@ class Gains:
         for name, v in (("B", b), ("K", k), ("D", d)):
             v.setflags(write=False)
             object.__setattr__(self, name, v)
+        if a_max is not None:
+            if p is not None:
+                raise CpgtoolError(
+                    "a_max selects the bounded-acceleration variant, which has its own psi: "
+                    "leave p out",
+                    field="cpg.a_max",
+                )
+            a_max = _vector(a_max, n, "cpg.a_max")
+            if np.any(a_max <= 0):
+                raise CpgtoolError(f"must be positive, got {a_max.min():g}", field="cpg.a_max")
+            a_max.setflags(write=False)
         object.__setattr__(self, "gamma", g)
         object.__setattr__(self, "p", p)
+        object.__setattr__(self, "a_max", a_max)
 
-    FIELDS = ("B", "K", "D", "gamma", "p")
+    FIELDS = ("B", "K", "D", "gamma", "p", "a_max")
+    #: fields a stored form may leave out (files written before they existed)
+    OPTIONAL = ("a_max",)
 
     def to_dict(self) -> dict:
         """The gains as JSON-ready data: B, K and D a number where every joint has the same
@@ -60,13 +78,16 @@ class Gains:
         def compact(v: np.ndarray):
             return float(v[0]) if np.all(v == v[0]) else [float(x) for x in v]
 
-        return {
+        out = {
             "B": compact(self.B),
             "K": compact(self.K),
             "D": compact(self.D),
             "gamma": self.gamma,
             "p": self.p,
         }
+        if self.a_max is not None:  # left out otherwise: eq. 11 and 17 outputs unchanged
+            out["a_max"] = compact(self.a_max)
+        return out
 
     @classmethod
     def from_dict(
@@ -77,12 +98,20 @@ class Gains:
         if not isinstance(data, dict):
             raise CpgtoolError("must be a table of B, K, D, gamma, p", file=file, field=field)
         unknown = sorted(set(data) - set(cls.FIELDS))
-        missing = [k for k in cls.FIELDS if k not in data]
+        missing = [k for k in cls.FIELDS if k not in data and k not in cls.OPTIONAL]
         if unknown or missing:
             what = f"unknown {unknown}" if unknown else f"missing {missing}"
             raise CpgtoolError(f"{what} (expected {list(cls.FIELDS)})", file=file, field=field)
         try:
-            return cls(data["B"], data["K"], data["D"], data["gamma"], data["p"], n=n)
+            return cls(
+                data["B"],
+                data["K"],
+                data["D"],
+                data["gamma"],
+                data["p"],
+                a_max=data.get("a_max"),
+                n=n,
+            )
         except CpgtoolError as err:
             raise CpgtoolError(
                 err.message, file=file, field=f"{field}.{(err.field or '').split('.')[-1]}"
@@ -102,7 +131,7 @@ class Gains:
             raise CpgtoolError(
                 f"gains are given for {self.n} joints, the motion has {n}", field="cpg"
             )
-        return Gains(self.B, self.K, self.D, self.gamma, self.p, n=n)
+        return Gains(self.B, self.K, self.D, self.gamma, self.p, a_max=self.a_max, n=n)
 
     def a32_margin(self) -> np.ndarray:
         """K D / B - B per joint: positive where A3.2 holds."""

@@ -4,6 +4,12 @@ s1 = atanh((y0 - y_avg) / dy), s2 = atanh(ydot0 / dv). A position on or outside 
 speed at or over its limit, has no preimage: it is refused, or, when the caller passes
 ``clip_margin``, moved strictly inside by that fraction of the half-range (of dy for positions,
 of dv for speeds) with a warning that states the change.
+
+With ``a_max`` (the bounded-acceleration variant) s2 = atanh((ydot0 - m) / r), m and r the
+centre and half-width of the braking envelope at y0 (:func:`cpgtool.core.oscillator.
+envelope_at`): a speed towards a bound faster than a deceleration a_max / 2 can stop
+before it has no preimage either (no bounded acceleration keeps the bound from there), and
+is refused or clipped into the envelope the same way.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.limits import JointLimits
-from cpgtool.core.oscillator import STATE_LIMIT
+from cpgtool.core.oscillator import STATE_LIMIT, envelope_at
 
 
 def state_from_robot(
@@ -25,6 +31,7 @@ def state_from_robot(
     *,
     clip_margin: float | None = None,
     bounded: bool = True,
+    a_max=None,
     field: str = "initial",
 ) -> np.ndarray:
     """x0 = (s1, s2, phi) for the robot state (y0, ydot0); see the module docstring."""
@@ -37,33 +44,43 @@ def state_from_robot(
         return np.concatenate([y, v, [float(phi0)]])
     if clip_margin is not None and not (0 < clip_margin < 1):
         raise CpgtoolError(f"clip margin must be in (0, 1), got {clip_margin}", field=field)
-    r = (y - limits.center) / limits.half_range
-    rv = v / limits.velocity
-    for name, ratio, arr, scale, unit in (
-        ("y", r, y, limits.half_range, "rad"),
-        ("ydot", rv, v, limits.velocity, "rad/s"),
-    ):
-        bad = np.abs(ratio) >= 1 if clip_margin is None else np.abs(ratio) > 1 - clip_margin
-        if not np.any(bad):
-            continue
-        j = int(np.argmax(bad))
-        what = "position" if name == "y" else "speed"
-        if clip_margin is None:
-            raise CpgtoolError(
-                f"initial {what} of joint {limits.names[j]} = {arr[j]:.6g} {unit} is on or "
-                f"outside its bound; move it inside or allow clipping",
-                field=f"{field}.{name}",
-            )
-        limit = 1 - clip_margin
-        ratio[bad] = np.clip(ratio[bad], -limit, limit)
-        warnings.warn(
-            f"initial {what} of {int(bad.sum())} joint(s) clipped to {clip_margin:g} of the "
-            f"half-range inside the bound (joint {limits.names[j]}: {arr[j]:.6g} -> "
-            f"{(limits.center[j] if name == 'y' else 0) + ratio[j] * scale[j]:.6g} {unit})",
-            RuntimeWarning,
-            stacklevel=2,
-        )
+    r = _inside("position", y, limits.center, limits.half_range, limits, clip_margin, field)
+    y_in = limits.center + r * limits.half_range
+    if a_max is None:
+        middle, half = np.zeros(n), limits.velocity
+    else:
+        middle, half = envelope_at(y_in, limits.lower, limits.upper, limits.velocity, a_max)
+    rv = _inside("speed", v, middle, half, limits, clip_margin, field)
     return np.concatenate([np.arctanh(r), np.arctanh(rv), [float(phi0)]])
+
+
+def _inside(what, value, middle, half, limits, clip_margin, field) -> np.ndarray:
+    """(value - middle) / half, refused on or outside +-1, or clipped (with a warning)."""
+    ratio = (value - middle) / half
+    bad = np.abs(ratio) >= 1 if clip_margin is None else np.abs(ratio) > 1 - clip_margin
+    if not np.any(bad):
+        return ratio
+    j = int(np.argmax(bad))
+    name, unit = ("y", "rad") if what == "position" else ("ydot", "rad/s")
+    envelope = what == "speed" and not np.all(middle == 0)
+    where = "its braking envelope" if envelope else "its bound"
+    inside = "the braking envelope" if envelope else "the bound"
+    if clip_margin is None:
+        raise CpgtoolError(
+            f"initial {what} of joint {limits.names[j]} = {value[j]:.6g} {unit} is on or "
+            f"outside {where}; move it inside or allow clipping",
+            field=f"{field}.{name}",
+        )
+    limit = 1 - clip_margin
+    ratio[bad] = np.clip(ratio[bad], -limit, limit)
+    warnings.warn(
+        f"initial {what} of {int(bad.sum())} joint(s) clipped to {clip_margin:g} of the "
+        f"half-range inside {inside} (joint {limits.names[j]}: {value[j]:.6g} -> "
+        f"{middle[j] + ratio[j] * half[j]:.6g} {unit})",
+        RuntimeWarning,
+        stacklevel=3,
+    )
+    return ratio
 
 
 def checked_state(state, n: int, *, field: str = "initial") -> np.ndarray:

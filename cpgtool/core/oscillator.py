@@ -8,6 +8,9 @@ never the compiled code. psi_phi and psi_s1 come from automatic differentiation 
 Variants:
 - ``"eq11"``: bounded-output oscillator (eq. 8) with psi of eq. (11);
 - ``"eq17"``: the same with the relaxed psi of eq. (17, 18), exponent ``p`` (a parameter);
+- ``"accel"``: the bounded-acceleration oscillator (docs/oscillator.md, "Bounded
+  acceleration"): the output's speed lives in a braking envelope and its acceleration is
+  assigned and saturated, so |yddot| < a_max (a parameter) besides the bounds of eq. 8;
 - ``"unbounded"``: the programmable oscillator of eq. (1).
 
 State x = (s1, s2, phi) in R^(2n+1); for ``"unbounded"`` s1 = s and s2 = sdot.
@@ -36,7 +39,7 @@ from cpgtool.core.motion import Motion, fourier_series_sx
 #: dynamics can push further (a speed pinned at its limit drives s2 on).
 STATE_LIMIT = 40.0
 
-VARIANTS = ("eq11", "eq17", "unbounded")
+VARIANTS = ("eq11", "eq17", "accel", "unbounded")
 
 #: Names of the rows returned by :attr:`OscillatorModel.outputs`, in order.
 OUTPUT_NAMES = (
@@ -57,14 +60,20 @@ OUTPUT_NAMES = (
 
 
 def uses_relaxed_psi(variant: str) -> bool:
-    """Whether ``variant`` tracks with the relaxed psi of eq. (17) (condition 16 not needed)."""
-    return variant == "eq17"
+    """Whether ``variant`` has a psi defined on the whole state space without condition (16):
+    eq. (17)'s, and the bounded-acceleration variant's (its psi is saturated inside the
+    speed envelope; it asks the acceleration margin instead, see
+    :func:`cpgtool.core.conditions.require_playable`)."""
+    return variant in ("eq17", "accel")
 
 
 def variant_for(gains: Gains, *, bounded: bool = True) -> str:
-    """The model variant the gains ask for: eq. 17 when p is set."""
+    """The model variant the gains ask for: eq. 17 when p is set, the bounded-acceleration
+    variant when a_max is."""
     if not bounded:
         return "unbounded"
+    if gains.a_max is not None:
+        return "accel"
     return "eq11" if gains.p is None else "eq17"
 
 
@@ -75,6 +84,8 @@ class ParameterLayout:
     n: int
     harmonics: int
     blended: bool = False
+    #: the bounded-acceleration variant's layout: one more slot, a_max per joint
+    accel: bool = False
 
     @property
     def slices(self) -> dict[str, slice]:
@@ -98,6 +109,8 @@ class ParameterLayout:
             ("inner_upper", n),
             ("inner_velocity", n),
         ]
+        if self.accel:
+            sizes += [("a_max", n)]
         if self.blended:
             # a blend from the motion above (a0, a, b, played at w_from, evaluated at w) to
             # (a0_to, a_to, b_to) over 1 / inv_tau seconds; see OscillatorModel
@@ -148,13 +161,19 @@ class ParameterLayout:
         inner_lower, inner_upper, inner_velocity = limits.inner_bounds()
         v[s["inner_lower"]], v[s["inner_upper"]] = inner_lower, inner_upper
         v[s["inner_velocity"]] = inner_velocity
+        if self.accel:
+            if gains.a_max is None:
+                raise CpgtoolError(
+                    "the bounded-acceleration model needs a_max in the gains", field="cpg.a_max"
+                )
+            v[s["a_max"]] = gains.a_max
         return v
 
     def pack_blend(self, blend: Blend, limits: JointLimits, gains: Gains) -> np.ndarray:
         """The parameters of a blended model (``blended`` layout) for one :class:`Blend`."""
         if not self.blended:
             raise ValueError("pack_blend needs the blended layout")
-        plain = ParameterLayout(self.n, self.harmonics)
+        plain = ParameterLayout(self.n, self.harmonics, accel=self.accel)
         v = np.empty(self.size)
         v[: plain.size] = plain.pack(
             blend.source.rotated(-blend.shift), blend.source_period, limits, gains
@@ -311,6 +330,61 @@ def relaxed_psi(u, p):
     return ca.if_else(near, ca.atanh(sat_p(u, p)), far)
 
 
+#: The bounded-acceleration variant (docs/oscillator.md, "Bounded acceleration"). Within
+#: about BRAKING_LAYER dy of a bound the speed allowed towards it falls linearly with the
+#: distance, so no bound is reached in finite time; farther out it is the braking curve
+#: sqrt(2 a_b d) of the deceleration a_b = BRAKING_SHARE a_max; and it never exceeds dv.
+BRAKING_LAYER = 1e-3
+BRAKING_SHARE = 0.5
+#: Shares of the speed envelope and of a_max inside which the variant's psi and its
+#: acceleration are left unsaturated: a motion within them is tracked exactly (the analogue
+#: of condition (16), :func:`cpgtool.core.conditions.check_acceleration`).
+ENVELOPE_SHARE = 0.99
+ACCELERATION_SHARE = 0.9
+#: |yddot| is kept under a_max (1 - ACCELERATION_ROUNDING), so rounding cannot reach it.
+ACCELERATION_ROUNDING = 1e-9
+
+
+def soft_clip(x, k, *, where=None, tanh=None):
+    """x for |x| <= k, else sign(x) (k + (1 - k) tanh((|x| - k) / (1 - k))): C1, odd,
+    the identity inside [-k, k] and strictly inside (-1, 1) everywhere. Written once for
+    CasADi and NumPy (``where``/``tanh`` default to CasADi's)."""
+    where = ca.if_else if where is None else where
+    tanh = ca.tanh if tanh is None else tanh
+    a = abs(x)
+    outer = k + (1 - k) * tanh((a - k) / (1 - k))
+    return where(a <= k, x, outer * (2 * (x >= 0) - 1))
+
+
+def braking_speed(d, dy, dv, a_max, *, sqrt=None):
+    """The speed V(d) allowed towards a bound at distance d (>= 0): dv sat_8(V_b / dv) with
+    V_b = lam d / sqrt(1 + lam^2 d / (2 a_b)), a_b = BRAKING_SHARE a_max and
+    lam = sqrt(a_b / (BRAKING_LAYER dy)); sat_8(w) = w / (1 + w^8)^(1/8). V(0) = 0,
+    V <= min(lam d, sqrt(2 a_b d), dv), and V V' < a_b: moving at V towards the bound,
+    slowing along the envelope needs less than a_b. Written once for CasADi and NumPy."""
+    sqrt = ca.sqrt if sqrt is None else sqrt
+    a_b = BRAKING_SHARE * a_max
+    lam = sqrt(a_b / (BRAKING_LAYER * dy))
+    w = lam * d / sqrt(1 + lam**2 * d / (2 * a_b)) / dv
+    return dv * w / sqrt(sqrt(sqrt(1 + w**8)))
+
+
+def speed_envelope(upper_distance, lower_distance, dy, dv, a_max, *, sqrt=None):
+    """The centre m and half-width r of the speeds allowed at a position: ydot in
+    (-V(lower_distance), V(upper_distance)); r > 0 everywhere (the two distances add up
+    to 2 dy)."""
+    up = braking_speed(upper_distance, dy, dv, a_max, sqrt=sqrt)
+    down = braking_speed(lower_distance, dy, dv, a_max, sqrt=sqrt)
+    return 0.5 * (up - down), 0.5 * (up + down)
+
+
+def envelope_at(y, limits_lower, limits_upper, dv, a_max):
+    """:func:`speed_envelope` (m, r) at positions y, in NumPy (initial states, resync and
+    the playability checks)."""
+    dy = 0.5 * (np.asarray(limits_upper) - np.asarray(limits_lower))
+    return speed_envelope(limits_upper - y, y - limits_lower, dy, dv, a_max, sqrt=np.sqrt)
+
+
 class OscillatorModel:
     """Symbolic right-hand side and outputs of one oscillator variant for (n joints, H harmonics).
 
@@ -326,7 +400,9 @@ class OscillatorModel:
             raise ValueError(f"unknown variant {variant!r}; one of {VARIANTS}")
         self.n, self.harmonics, self.variant = int(n_joints), int(n_harmonics), variant
         self.blended = bool(blended)
-        self.layout = ParameterLayout(self.n, self.harmonics, self.blended)
+        self.layout = ParameterLayout(
+            self.n, self.harmonics, self.blended, accel=variant == "accel"
+        )
         n = self.n
         x = ca.SX.sym("x", 2 * n + 1 + self.blended)
         p = ca.SX.sym("p", self.layout.size)
@@ -391,7 +467,20 @@ class OscillatorModel:
             t2 = ca.tanh(s2)
             J_s1 = dy * sech2(s1)  # dy (1 - tanh(s1)^2), no cancellation
             u = (J_s1 / J_gp) * (fp / dv)  # tanh(g_v) = f' / dv
-            if variant == "eq11":
+            if variant == "accel":
+                # docs/oscillator.md, "Bounded acceleration": ydot = m + r tanh(s2) inside
+                # the braking envelope (-V(d_lower), V(d_upper)) of the position
+                a_max = par["a_max"]
+                _, _, d = output_map(s1, s2, par)
+                far = 2 * dy - d
+                middle, half = speed_envelope(
+                    ca.if_else(s1 >= 0, d, far), ca.if_else(s1 >= 0, far, d), dy, dv, a_max
+                )
+                speed = middle + half * t2
+                tanh_psi = soft_clip(((J_s1 / J_gp) * fp - middle) / half, ENVELOPE_SHARE)
+                tanh_psi = ca.fmin(ca.fmax(tanh_psi, -U_MAX), U_MAX)
+                psi = ca.atanh(tanh_psi)
+            elif variant == "eq11":
                 # eq. (11) is defined for |u| < 1, which condition (16) gives on the whole
                 # state space; the clamp only continues psi where rounding puts |u| on 1.
                 tanh_psi = ca.fmin(ca.fmax(u, -U_MAX), U_MAX)
@@ -399,7 +488,9 @@ class OscillatorModel:
             else:
                 tanh_psi = sat_p(u, par["p"])
                 psi = relaxed_psi(u, par["p"])
-            s1dot = dv * t2 / J_s1  # (8a)
+            if variant != "accel":
+                speed, half = dv * t2, dv
+            s1dot = speed / J_s1  # (8a)
             psi_phi = rate(psi)  # the feed-forward: nominal rate
             psi_s1 = ca.diag(ca.jacobian(psi, s1))
             e1, e2 = s1 - g_p, s2 - psi
@@ -408,14 +499,30 @@ class OscillatorModel:
                 + ca.jtimes(psi, s1, s1dot)
                 - B * e1
                 - K * e2
-                - (D / B) * dv * (t2 - tanh_psi) / J_s1
+                - (D / B) * half * (t2 - tanh_psi) / J_s1
             )  # (8b)
+            if variant == "accel":
+                # the acceleration this s2dot gives, saturated under a_max; s2dot is then
+                # the one that gives the saturated acceleration
+                s2_gain = half * sech2(s2)
+                drift = ca.jtimes(speed, s1, s1dot)
+                wanted = drift + s2_gain * s2dot
+                top = a_max * (1 - ACCELERATION_ROUNDING)
+                inside = ca.fabs(wanted) <= ACCELERATION_SHARE * top
+                yddot = ca.if_else(
+                    inside, wanted, top * soft_clip(wanted / top, ACCELERATION_SHARE)
+                )
+                s2dot = ca.if_else(inside, s2dot, (yddot - drift) / s2_gain)
             g_p_dot = fp_phase / J_gp
             psi_phase = psi_phi if not self.blended else phase_rate(psi)
             W = ca.dot(D * e1 + B * e2, g_p_dot) + ca.dot(B * e1 + K * e2, psi_phase)
             V = 0.5 * (ca.dot(D * e1, e1) + 2 * ca.dot(B * e1, e2) + ca.dot(K * e2, e2))
             y, ydot, bound_distance = output_map(s1, s2, par)
-            yddot = dv * (1 - t2**2) * s2dot
+            if variant == "accel":
+                v = par["inner_velocity"]
+                ydot = ca.fmin(ca.fmax(speed, -v), v)
+            else:
+                yddot = dv * (1 - t2**2) * s2dot
         phidot = tempo * (1 + gamma * W) if self.blended else 1 + gamma * W  # (8c)
         rows = [s1dot, s2dot, phidot] + ([par["inv_tau"]] if self.blended else [])
         # cse: AD of the Fourier series and of psi repeats subexpressions (about 20 % of the

@@ -74,9 +74,12 @@ def braked_in_bound_layer(model: OscillatorModel, x, p):
     BOUND_LAYER on the same side (y within 2 dy exp(-2 BOUND_LAYER) = 1.9e-13 dy of its bound
     all the way) gets there within about J_s1(BOUND_LAYER) / dv (1 / |tanh s2| + B / D) =
     3.7e-13 dy / dv (1 / |tanh s2| + B / D) seconds, and is set there: s1 <- s1*, s2 <- 0.
-    (RK4 needs no brake: from such a state its step is refused by its error estimate.)"""
+    (RK4 needs no brake: from such a state its step is refused by its error estimate.)
+    The bounded-acceleration variant has no such layer (its speed towards a bound is at most
+    lam d, so s1 moves towards it at most lam / 2) and is never braked: a brake would step
+    its acceleration."""
     n = model.n
-    if not model.bounded or n == 0:
+    if not model.bounded or n == 0 or model.variant == "accel":
         return x
     s1, s2 = x[:n], x[n : 2 * n]
     sl = model.layout.slices

@@ -91,6 +91,11 @@ class GuardedStepper:
         self._x[:] = x
         self._first_stage()
 
+    @property
+    def parameters(self) -> np.ndarray:
+        """The parameter vector the steps use (a view)."""
+        return self._rhs.inputs[1]
+
     def set_parameters(self, p) -> None:
         for fn in (self._rk4, self._ros, self._rhs):
             fn.inputs[1][:] = p

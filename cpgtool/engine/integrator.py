@@ -220,6 +220,7 @@ class Integrator:
                 segment.period,
                 relaxed=uses_relaxed_psi(self.variant),
                 field=f"segment[{index}]",
+                a_max=self.gains.a_max,
             )
         return self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
 

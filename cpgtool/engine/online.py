@@ -81,7 +81,9 @@ class OnlineCPG:
         if state is None:
             y0 = motion.evaluate([phi0], period)[0][0] if y0 is None else y0
             ydot0 = np.zeros(limits.n) if ydot0 is None else ydot0
-            state = state_from_robot(y0, ydot0, limits, phi0, clip_margin=clip_margin)
+            state = state_from_robot(
+                y0, ydot0, limits, phi0, clip_margin=clip_margin, a_max=self.gains.a_max
+            )
         self._stepper.set_state(checked_state(state, limits.n, field="state"))
         self.t = 0.0
         self.segment: Segment | None = None
@@ -119,7 +121,14 @@ class OnlineCPG:
     def _check_motion(self, motion: Motion, period) -> None:
         key = ("motion", *self._key(motion, period))
         if key not in self._checked:
-            require_playable(motion, self.limits, period, relaxed=self._relaxed(), field="motion")
+            require_playable(
+                motion,
+                self.limits,
+                period,
+                relaxed=self._relaxed(),
+                field="motion",
+                a_max=self.gains.a_max,
+            )
             self._checked.add(key)
 
     def _check_blend(self, blend: Blend) -> None:
@@ -303,8 +312,12 @@ class OnlineCPG:
         return y.copy(), ydot.copy(), self._acceleration(stepper)
 
     def _acceleration(self, stepper: GuardedStepper) -> np.ndarray:
-        """yddot = dv sech^2(s2) s2dot from the stepper's kept rhs(x) (no extra evaluation)."""
+        """yddot = dv sech^2(s2) s2dot from the stepper's kept rhs(x) (no extra evaluation);
+        the bounded-acceleration variant's is one of its outputs (the saturated one)."""
         n = self.limits.n
+        if self.variant == "accel":
+            out = stepper.engine.outputs(stepper.x[None, :], stepper.parameters)[0]
+            return out[2 * n : 3 * n].copy()
         s2 = stepper.x[n : 2 * n]
         s2dot = stepper.z[stepper.x.size + n : stepper.x.size + 2 * n]
         if not stepper.engine.model.bounded:
@@ -321,7 +334,7 @@ class OnlineCPG:
         stepper = self._blend_stepper if self._blend_end is not None else self._stepper
         x = stepper.x.copy()
         n = self.limits.n
-        robot = state_from_robot(y, ydot, self.limits, 0.0)
+        robot = state_from_robot(y, ydot, self.limits, 0.0, a_max=self.gains.a_max)
         x[: 2 * n] = robot[: 2 * n]
         if phase and self._blend_end is None and self.period is not None:
             x[2 * n] = lowest_lyapunov_phase(self._engine, self._params, x, self.period)

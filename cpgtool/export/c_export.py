@@ -126,6 +126,7 @@ def export_c(
                 None if m.is_constant else m.nominal_period,
                 relaxed=relaxed,
                 field=f"motion {m.name!r}",
+                a_max=gains.a_max,
             )
         except CpgtoolError as err:
             raise err.located(file=None if library_path is None else str(library_path)) from None

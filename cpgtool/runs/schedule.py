@@ -188,7 +188,7 @@ class Schedule:
         duration = f.number("duration", positive=True, maximum=MAX_DURATION)
         gains = _gains_of(f, n, path)
         segments, wanted = _segments_of(f, library, duration, path)
-        x0, initial = _initial_state_of(f, library, path)
+        x0, initial = _initial_state_of(f, library, path, gains.a_max)
         if any(wanted):
             lim = library.limits
             segments = place_transitions(
@@ -260,9 +260,10 @@ def _library_of(f: Fields, path: Path) -> tuple[MotionLibrary, Path]:
 
 
 def _gains_of(f: Fields, n: int, path: Path) -> Gains:
-    """``[cpg]``: B, K, D (one for all joints or one per joint), gamma and p, A3.2 checked."""
+    """``[cpg]``: B, K, D (one for all joints or one per joint), gamma and p, A3.2 checked;
+    a_max (rad/s^2, one or per joint) selects the bounded-acceleration variant."""
     cpg = f.subtable("cpg")
-    cpg.reject_unknown({"B", "K", "D", "gamma", "p"})
+    cpg.reject_unknown({"B", "K", "D", "gamma", "p", "a_max"})
     try:
         gains = Gains(
             cpg.vector("B", n, allow_scalar=True),
@@ -270,6 +271,7 @@ def _gains_of(f: Fields, n: int, path: Path) -> Gains:
             cpg.vector("D", n, allow_scalar=True),
             cpg.number("gamma", minimum=0.0),
             cpg.number("p", None, positive=True) if cpg.has("p") else None,
+            a_max=cpg.vector("a_max", n, allow_scalar=True) if cpg.has("a_max") else None,
         )
         gains.check()
     except CpgtoolError as err:
@@ -341,7 +343,7 @@ def _segments_of(
 
 
 def _initial_state_of(
-    f: Fields, library: MotionLibrary, path: Path
+    f: Fields, library: MotionLibrary, path: Path, a_max=None
 ) -> tuple[np.ndarray, dict[str, object]]:
     """``[initial]``: a motion at a phase, or a state (y, ydot); the oscillator state x0 and
     what the schedule said (for the provenance)."""
@@ -368,7 +370,7 @@ def _initial_state_of(
         else:
             y0, v0 = init.vector("y", n), init.vector("ydot", n, np.zeros(n).tolist())
             initial = {"y": y0.tolist(), "ydot": v0.tolist()}
-        x0 = state_from_robot(y0, v0, library.limits, phi0, clip_margin=clip)
+        x0 = state_from_robot(y0, v0, library.limits, phi0, clip_margin=clip, a_max=a_max)
     except CpgtoolError as err:
         if err.file:
             raise

@@ -224,7 +224,12 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None) 
     try:  # every segment and every blend it can check ahead, before any work (or compiling)
         for i, seg in enumerate(schedule.segments):
             require_playable(
-                seg.motion, lib.limits, seg.period, relaxed=relaxed, field=f"segment[{i}]"
+                seg.motion,
+                lib.limits,
+                seg.period,
+                relaxed=relaxed,
+                field=f"segment[{i}]",
+                a_max=schedule.gains.a_max,
             )
         for i, blend in schedule.blends():
             if not schedule.segments[i].align:

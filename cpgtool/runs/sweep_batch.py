@@ -122,7 +122,12 @@ def run_schedule_batch(sched: Schedule, settings, specs: list[dict]) -> list[dic
         else None
     )
     cols = Columns(sched, specs, gains, settings.batch)
-    x0 = [state_from_robot(r["y0"], r["ydot0"], lim) if "y0" in r else sched.x0 for r in specs]
+    x0 = [
+        state_from_robot(r["y0"], r["ydot0"], lim, a_max=sched.gains.a_max)
+        if "y0" in r
+        else sched.x0
+        for r in specs
+    ]
     X0 = np.array(x0 + [x0[-1]] * (settings.batch - len(specs)))
     t = sched.times
     seg_of = timeline.index_at(t)

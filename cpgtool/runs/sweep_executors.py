@@ -105,7 +105,11 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
     lib = sched.library
     lim = lib.limits
     g = spec_gains(spec, lim.n)
-    x0 = state_from_robot(spec["y0"], spec["ydot0"], lim) if "y0" in spec else sched.x0
+    x0 = (
+        state_from_robot(spec["y0"], spec["ydot0"], lim, a_max=sched.gains.a_max)
+        if "y0" in spec
+        else sched.x0
+    )
     integ = Integrator(lim, g, lib.max_harmonics)
     tr = integ.run(
         scaled_timeline(sched, spec["period_scale"]),

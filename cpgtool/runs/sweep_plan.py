@@ -263,6 +263,7 @@ def plan_sweep(
                     seg.period,
                     relaxed=relaxed_by_variant[variant],
                     field=f"segment[{i}]",
+                    a_max=gains.for_joints(lim.n).a_max,
                 )
         except CpgtoolError as err:
             raise CpgtoolError(
