@@ -421,3 +421,42 @@ def test_exported_c_carries_the_joints_names_bounds_and_speed_limits(c_build):
     table = np.array([[float(v) for v in r[1:]] for r in rows])
     lim = lib.limits
     np.testing.assert_array_equal(table, np.c_[lim.lower, lim.upper, lim.velocity])
+
+
+def test_exported_c_bounded_acceleration_model_matches_the_online_generator(tmp_path):
+    """The bounded-acceleration model (a_max = 1 rad/s^2) in C: a blended and an
+    instantaneous switch, phase feedback and a resync follow OnlineCPG to 1e-9 (y, ydot and
+    the model's own yddot), and |yddot| stays under a_max at every step."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.online import OnlineCPG
+    from cpgtool.export.c_export import export_c
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(LIBS / "iiwa.h5")
+    gains = Gains(15.0, 10.0, 25.0, 10.0, a_max=1.0, n=7)
+    out = tmp_path / "cpg"
+    export_c(lib, out, gains=gains, progress=lambda _: None)
+    assert "#define CPG_ACCEL 1" in (out / "cpg.h").read_text()
+    build = c_build_helpers.build(out, {"driver": DRIVER})
+    m = [lib[name] for name in lib.names]
+    rows, _ = _c_rows(build, "driver", 1)
+    ref = _python_rows(
+        OnlineCPG(lib.limits, gains, m[0]),
+        14000,
+        switches={2000: (m[1], None, 5.0), 9000: (m[2], None, 0.0)},
+    )
+    assert np.abs(rows - ref).max() < 1e-9
+    assert np.abs(rows[:, 14:]).max() < 1.0
+    cpg = OnlineCPG(lib.limits, gains, m[0])
+    rows, _ = _c_rows(build, "driver", 5)
+    ref = []
+    for k in range(14000):
+        if k == 2000:
+            cpg.phase_reset(1.25, gain=0.5)
+        if k == 4000:
+            cpg.shift_phase(-0.3)
+        if k == 6000:
+            cpg.resync(0.9 * ref[-1][:7], 0.5 * ref[-1][7:14])
+        ref.append(np.concatenate(cpg.step(0.001, acceleration=True)))
+    assert np.abs(rows - np.array(ref)).max() < 1e-9
+    assert np.abs(rows[:, 14:]).max() < 1.0

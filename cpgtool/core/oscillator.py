@@ -553,6 +553,23 @@ class OscillatorModel:
             ["x", "p"],
             ["psi", "psi_phi", "psi_s1"],
         )
+        # the frame of the speed at a position y: ydot = middle + half tanh(s2) (eq. 8:
+        # 0 and dv; the bounded-acceleration variant: its braking envelope), for maps
+        # from robot states (the exported C's initial state and resync)
+        y_at = ca.SX.sym("y", n)
+        if variant == "accel":
+            frame = speed_envelope(
+                par["upper"] - y_at, y_at - par["lower"], par["half_range"], par["velocity"], a_max
+            )
+        else:
+            frame = (ca.DM.zeros(n), par["velocity"])
+        self.speed_frame = ca.Function(
+            "speed_frame",
+            [y_at, p],
+            [ca.densify(v) for v in frame],
+            ["y", "p"],
+            ["middle", "half"],
+        )
         # f, its nominal rate and second rate: of (phi, p), or of (x, p) for a blend
         self.desired = ca.Function(
             "desired",

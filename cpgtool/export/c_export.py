@@ -70,6 +70,16 @@ def _generated_model(model_plain, model_blend) -> tuple[str, dict[str, ca.Functi
         funcs[f"{tag}_out"] = ca.Function(
             f"cpg_{tag}_out", [model.x, model.p], [out[:n], out[n : 2 * n]]
         )
+        if model.variant == "accel":  # its yddot is an output, not dv sech^2(s2) s2dot
+            funcs[f"{tag}_acc"] = ca.Function(
+                f"cpg_{tag}_acc", [model.x, model.p], [out[2 * n : 3 * n]]
+            )
+    y_at = ca.SX.sym("y", model_plain.n)  # for the initial state and resync
+    funcs["speed_frame"] = ca.Function(
+        "cpg_speed_frame",
+        [y_at, model_plain.p],
+        model_plain.speed_frame(y_at, model_plain.p),
+    )
     v = model_plain.output_slices()["V"]
     funcs["plain_lyapunov"] = ca.Function(
         "cpg_plain_lyapunov",
@@ -273,6 +283,7 @@ def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path, 
         robot=c_comment_text(library.robot),
         digest=digest,
         variant=variant,
+        accel=int(variant == "accel"),
         n=n,
         harmonics=H,
         motions=len(chosen),
@@ -290,7 +301,12 @@ def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path, 
             f"{k} = {[float(v) for v in np.atleast_1d(getattr(gains, k))]}" for k in ("B", "K", "D")
         )
         + f", gamma = {float(gains.gamma)}"
-        + ("" if gains.p is None else f", p = {float(gains.p)}"),
+        + ("" if gains.p is None else f", p = {float(gains.p)}")
+        + (
+            ""
+            if gains.a_max is None
+            else f", a_max = {[float(v) for v in np.atleast_1d(gains.a_max)]}"
+        ),
     )
 
 

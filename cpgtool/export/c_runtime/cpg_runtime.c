@@ -123,22 +123,41 @@ static void cpg_finish_blend(cpg_t *c)
     c->in_blend = 0;
 }
 
+/* (s1, s2) of a robot state (y, ydot) into z: s1 = atanh((y - centre) / dy), s2 =
+ * atanh((ydot - middle) / half) in the speed frame at y (0 and dv; the bounded-acceleration
+ * model's braking envelope); CPG_OUTSIDE (z untouched) where there is no preimage. */
+static int cpg_robot_state(const double *y, const double *ydot, const double *p, double *z)
+{
+    double middle[CPG_JOINTS], half[CPG_JOINTS], r[CPG_JOINTS], rv[CPG_JOINTS];
+    const double *arg[2];
+    double *res[2];
+    int j;
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        r[j] = (y[j] - cpg_center[j]) / cpg_half_range[j];
+        if (!(fabs(r[j]) < 1.0) || !isfinite(ydot[j])) return CPG_OUTSIDE;
+    }
+    arg[0] = y; arg[1] = p; res[0] = middle; res[1] = half;
+    cpg_call(cpg_speed_frame, arg, res);
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        rv[j] = (ydot[j] - middle[j]) / half[j];
+        if (!(fabs(rv[j]) < 1.0)) return CPG_OUTSIDE;
+    }
+    for (j = 0; j < CPG_JOINTS; ++j) {
+        z[j] = atanh(r[j]);
+        z[CPG_JOINTS + j] = atanh(rv[j]);
+    }
+    return CPG_OK;
+}
+
 static int cpg_start(cpg_t *c, int motion, double period, const double *y,
                      const double *ydot, double phi)
 {
-    int j;
     memset(c, 0, sizeof(*c));
     c->h = c->hb = INFINITY;
-    for (j = 0; j < CPG_JOINTS; ++j) {
-        double r = (y[j] - cpg_center[j]) / cpg_half_range[j];
-        double rv = ydot[j] / cpg_velocity[j];
-        if (!(fabs(r) < 1.0) || !(fabs(rv) < 1.0)) return CPG_OUTSIDE;
-        c->z[j] = atanh(r);
-        c->z[CPG_JOINTS + j] = atanh(rv);
-    }
-    c->z[2 * CPG_JOINTS] = phi;
     memcpy(c->p, cpg_p_template, sizeof(cpg_p_template));
     memcpy(c->pb, cpg_pb_template, sizeof(cpg_pb_template));
+    if (cpg_robot_state(y, ydot, c->p, c->z) != CPG_OK) return CPG_OUTSIDE;
+    c->z[2 * CPG_JOINTS] = phi;
     c->motion = motion;
     return cpg_switch(c, motion, period, 0.0);
 }
@@ -246,21 +265,33 @@ int cpg_switch(cpg_t *c, int motion, double period, double blend)
                          period, blend);
 }
 
-static void cpg_acceleration(const double *z, int nx, double *yddot)
+/* yddot of the live state z (its rate kept beside it): dv sech^2(s2) s2dot, or the
+ * bounded-acceleration model's own (saturated) output. */
+static void cpg_acceleration(const double *z, int nx, const double *p, double *yddot)
 {
+#if CPG_ACCEL
+    const double *arg[2];
+    double *res[1];
+    (void)cpg_velocity;  /* the model holds the limits in p */
+    arg[0] = z; arg[1] = p; res[0] = yddot;
+    cpg_call(nx == CPG_NX ? cpg_plain_acc : cpg_blend_acc, arg, res);
+#else
     int j;
+    (void)p;
     for (j = 0; j < CPG_JOINTS; ++j) {
         const double th = tanh(z[CPG_JOINTS + j]);
         yddot[j] = cpg_velocity[j] * (1.0 - th * th) * z[nx + CPG_JOINTS + j];
     }
+#endif
 }
 
 int cpg_step(cpg_t *c, double dt, double *y, double *ydot, double *yddot)
 {
-    const double *zk;
+    const double *zk, *pk;
     int nx = CPG_NX, status = CPG_OK;
     if (!c || !(dt > 0.0) || !isfinite(dt)) return CPG_BAD_ARGUMENT;
     zk = c->z;
+    pk = c->p;
     if (!c->in_blend) {
         status = cpg_advance(c, 0, dt, y, ydot);
     } else {
@@ -268,6 +299,7 @@ int cpg_step(cpg_t *c, double dt, double *y, double *ydot, double *yddot)
         if (dt < left * (1.0 - 1e-12)) {
             status = cpg_advance(c, 1, dt, y, ydot);
             zk = c->zb;
+            pk = c->pb;
             nx = CPG_NXB;
         } else {
             const double rest = dt - (left > 0.0 ? left : 0.0);
@@ -280,7 +312,7 @@ int cpg_step(cpg_t *c, double dt, double *y, double *ydot, double *yddot)
     }
     if (status != CPG_OK) return status;
     c->t += dt;
-    if (yddot) cpg_acceleration(zk, nx, yddot);
+    if (yddot) cpg_acceleration(zk, nx, pk, yddot);
     return CPG_OK;
 }
 
@@ -323,20 +355,13 @@ int cpg_phase_reset(cpg_t *c, double event_phase, double gain, double period, do
 
 int cpg_resync(cpg_t *c, const double *y, const double *ydot)
 {
-    int nx, j;
+    int nx;
     const double *p;
     cpg_fn rhs;
     double *z;
     if (!c || !y || !ydot) return CPG_BAD_ARGUMENT;
-    for (j = 0; j < CPG_JOINTS; ++j) {
-        const double r = (y[j] - cpg_center[j]) / cpg_half_range[j];
-        if (!(fabs(r) < 1.0) || !(fabs(ydot[j] / cpg_velocity[j]) < 1.0)) return CPG_OUTSIDE;
-    }
     z = cpg_live(c, &nx, &p, &rhs);
-    for (j = 0; j < CPG_JOINTS; ++j) {
-        z[j] = atanh((y[j] - cpg_center[j]) / cpg_half_range[j]);
-        z[CPG_JOINTS + j] = atanh(ydot[j] / cpg_velocity[j]);
-    }
+    if (cpg_robot_state(y, ydot, c->p, z) != CPG_OK) return CPG_OUTSIDE;
     cpg_rhs(rhs, z, p, z + nx);
     return CPG_OK;
 }
