@@ -4,7 +4,8 @@ Exports the iiwa library (7 joints, 8 harmonics), compiles cpg.c with -O2 and a 
 driver, and measures one ``cpg_step`` at dt = 1 ms: on a circle, inside a 5 s blend, and
 from 1e-9 rad inside a bound (where the guard refuses RK4 and takes RODAS3 substeps). The
 baseline, in the same run: ``OnlineCPG.step`` from Python on the same library (the generated
-C behind ctypes). Medians of 5 repeats.
+C behind ctypes). Medians of 5 repeats. Both models: eq. 11 and the bounded-acceleration
+variant (a_max = 1 rad/s^2 on every joint, docs/oscillator.md "Bounded acceleration").
 """
 
 from __future__ import annotations
@@ -67,57 +68,63 @@ int main(int argc, char **argv)
 def main():
     cc = shutil.which("cc")
     lib = MotionLibrary.load(LIBRARY)
-    gains = Gains(15.0, 10.0, 25.0, 10.0, n=7)
     m = [lib[name] for name in lib.names]
     y_edge = m[0].evaluate([0.0])[0][0]
     y_edge[1] = lib.limits.upper[1] - 1e-9
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
-        export_c(lib, out, progress=lambda s: None)
-        (out / "bench.c").write_text(DRIVER)
-        t0 = time.perf_counter()
-        subprocess.run(
-            [cc, "-std=c99", "-O2", "bench.c", "cpg.c", "-lm", "-o", "bench"], cwd=out, check=True
-        )
-        compile_s = time.perf_counter() - t0
-        for mode, label, n, extra in (
-            (0, "circle", 2_000_000, []),
-            (1, "inside a blend", 1_000_000, []),
-            (2, "1e-9 rad inside a bound (2 s)", 2000, [repr(float(v)) for v in y_edge]),
-        ):
-            c_ns = np.median(
-                [
-                    float(
-                        subprocess.run(
-                            [str(out / "bench"), str(mode), str(n), *extra],
-                            capture_output=True,
-                            text=True,
-                            check=True,
-                        ).stdout.split()[0]
-                    )
-                    for _ in range(5)
-                ]
+    rows, compile_s = [], {}
+    for model, gains in (
+        ("eq. 11", Gains(15.0, 10.0, 25.0, 10.0, n=7)),
+        ("bounded acceleration", Gains(15.0, 10.0, 25.0, 10.0, a_max=1.0, n=7)),
+    ):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp)
+            export_c(lib, out, gains=gains, progress=lambda s: None)
+            (out / "bench.c").write_text(DRIVER)
+            t0 = time.perf_counter()
+            subprocess.run(
+                [cc, "-std=c99", "-O2", "bench.c", "cpg.c", "-lm", "-o", "bench"],
+                cwd=out,
+                check=True,
             )
-            py = []
-            for _ in range(5):
-                cpg = OnlineCPG(lib.limits, gains, m[0], y0=y_edge if mode == 2 else None)
-                if mode == 1:
-                    cpg.switch(m[1], blend=1e6)
-                steps = 2000 if mode == 2 else 20000
-                t0 = time.perf_counter()
-                for _ in range(steps):
-                    cpg.step(0.001, acceleration=True)
-                py.append(1e9 * (time.perf_counter() - t0) / steps)
-            rows.append((label, c_ns, float(np.median(py))))
+            compile_s[model] = time.perf_counter() - t0
+            for mode, label, n, extra in (
+                (0, "circle", 2_000_000, []),
+                (1, "inside a blend", 1_000_000, []),
+                (2, "1e-9 rad inside a bound (2 s)", 2000, [repr(float(v)) for v in y_edge]),
+            ):
+                c_ns = np.median(
+                    [
+                        float(
+                            subprocess.run(
+                                [str(out / "bench"), str(mode), str(n), *extra],
+                                capture_output=True,
+                                text=True,
+                                check=True,
+                            ).stdout.split()[0]
+                        )
+                        for _ in range(5)
+                    ]
+                )
+                py = []
+                for _ in range(5):
+                    cpg = OnlineCPG(lib.limits, gains, m[0], y0=y_edge if mode == 2 else None)
+                    if mode == 1:
+                        cpg.switch(m[1], blend=1e6)
+                    steps = 2000 if mode == 2 else 20000
+                    t0 = time.perf_counter()
+                    for _ in range(steps):
+                        cpg.step(0.001, acceleration=True)
+                    py.append(1e9 * (time.perf_counter() - t0) / steps)
+                rows.append((model, label, c_ns, float(np.median(py))))
     print(
         f"exported C, iiwa library (7 joints, 8 harmonics), dt = 1 ms, "
-        f"{platform.processor() or platform.machine()}; cpg.c compiled in {compile_s:.1f} s"
+        f"{platform.processor() or platform.machine()}; cpg.c compiled in "
+        + ", ".join(f"{s:.1f} s ({k})" for k, s in compile_s.items())
     )
-    print("| step | C cpg_step (ns) | Python OnlineCPG.step (ns) | ratio |")
-    print("|---|---|---|---|")
-    for label, c_ns, py_ns in rows:
-        print(f"| {label} | {c_ns:.0f} | {py_ns:.0f} | {py_ns / c_ns:.1f}x |")
+    print("| model | step | C cpg_step (ns) | Python OnlineCPG.step (ns) | ratio |")
+    print("|---|---|---|---|---|")
+    for model, label, c_ns, py_ns in rows:
+        print(f"| {model} | {label} | {c_ns:.0f} | {py_ns:.0f} | {py_ns / c_ns:.1f}x |")
 
 
 if __name__ == "__main__":

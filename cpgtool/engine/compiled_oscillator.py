@@ -245,9 +245,24 @@ class CompiledOscillator:
             f"{tag}_out", [model.x, model.p], [model.outputs(model.x, model.p)], ["x", "p"], ["out"]
         )
         chunk = outputs.map(f"{tag}_outmap", "serial", OUTPUT_CHUNK, [1], [])
+        functions = [dae, step, ros, rhs, chunk]
+        # the bounded-acceleration variant's yddot is an output of its own (not dv sech^2(s2)
+        # s2dot of the kept rate): one evaluation for OnlineCPG.step(acceleration=True)
+        self._acc_fn: ca.Function | None = None
+        if model.variant == "accel":
+            rows = model.output_slices()["yddot"]
+            out = model.outputs(model.x, model.p)
+            self._acc_fn = ca.Function(
+                f"{tag}_acc",
+                [model.x, model.p],
+                [out[rows.start : rows.stop]],
+                ["x", "p"],
+                ["yddot"],
+            )
+            functions.append(self._acc_fn)
         self.library = compile_functions(
             tag,
-            [dae, step, ros, rhs, chunk],
+            functions,
             jacobians=(dae.name(),),
             rarely_run=(ros.name(),),  # the guard's fallback substep
         )
@@ -306,6 +321,11 @@ class CompiledOscillator:
             self._chunk()
             res[i : i + k] = out.reshape(OUTPUT_CHUNK, m)[:k]
         return res
+
+    def acceleration_function(self) -> CFunction | VMFunction | None:
+        """A fresh callable (x, p) -> yddot for the bounded-acceleration variant, else None
+        (eq. 8's yddot is dv sech^2(s2) s2dot of the rate a stepper keeps)."""
+        return None if self._acc_fn is None else self._callable(self._acc_fn)
 
     def _callable(self, fn: ca.Function) -> CFunction | VMFunction:
         return CFunction(self.library, fn) if self.library is not None else VMFunction(fn)

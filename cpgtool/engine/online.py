@@ -98,6 +98,10 @@ class OnlineCPG:
         self._stepper = GuardedStepper(self._engine, max_substeps=ONLINE_MAX_SUBSTEPS)
         blended = compiled_oscillator(self.limits.n, self._harmonics, self.variant, True)
         self._blend_stepper = GuardedStepper(blended, max_substeps=ONLINE_MAX_SUBSTEPS)
+        self._acceleration_of = {
+            id(self._stepper): self._engine.acceleration_function(),
+            id(self._blend_stepper): blended.acceleration_function(),
+        }
         self._advance = self._stepper.advance
         self._blend_end = None  # time the running blend ends, None outside one
         self._checked: set = set()
@@ -315,9 +319,12 @@ class OnlineCPG:
         """yddot = dv sech^2(s2) s2dot from the stepper's kept rhs(x) (no extra evaluation);
         the bounded-acceleration variant's is one of its outputs (the saturated one)."""
         n = self.limits.n
-        if self.variant == "accel":
-            out = stepper.engine.outputs(stepper.x[None, :], stepper.parameters)[0]
-            return out[2 * n : 3 * n].copy()
+        acc = self._acceleration_of[id(stepper)]
+        if acc is not None:
+            acc.inputs[0][:] = stepper.x
+            acc.inputs[1][:] = stepper.parameters
+            acc()
+            return acc.outputs[0].copy()
         s2 = stepper.x[n : 2 * n]
         s2dot = stepper.z[stepper.x.size + n : stepper.x.size + 2 * n]
         if not stepper.engine.model.bounded:
