@@ -4,6 +4,8 @@ with the position and speed bounds kept and convergence to a motion that fits th
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -197,3 +199,63 @@ def test_online_steps_return_the_bounded_acceleration_and_agree_with_offline():
     _, ydot_prev = cpg.step(dt)
     _, ydot_next, acc = cpg.step(dt, acceleration=True)
     assert np.abs((ydot_next - ydot_prev) / dt - acc).max() < 1e-2
+
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def test_the_shipped_accel_run_keeps_its_limit_and_reaches_each_circle_within_twice_eq11():
+    """experiments/iiwa_rehab_accel.toml (iiwa_rehab_instant with a_max = 1 rad/s^2): every
+    sample under the limit, inside the bounds and speed limits, and on each new motion's
+    orbit (1e-3 rad on every joint) within twice the eq. 11 run's time."""
+    from cpgtool.runs.schedule import Schedule
+    from cpgtool.runs.simulation import simulate
+
+    accel = simulate(Schedule.load(EXPERIMENTS / "iiwa_rehab_accel.toml"))
+    plain = simulate(Schedule.load(EXPERIMENTS / "iiwa_rehab_instant.toml"))
+    assert accel.trajectory.variant == "accel"
+    assert np.abs(accel.trajectory.yddot).max() < 1.0 < np.abs(plain.trajectory.yddot).max()
+    assert np.all(accel.trajectory.bound_distance > 0)
+    s, p = accel.summary(), plain.summary()
+    assert (s["peak_speed_ratio"] < 1).all() and (s["peak_acceleration_ratio"] < 1).all()
+    assert p["peak_acceleration_ratio"].isna().all()
+    assert (s["time_to_orbit_s"] <= 2 * p["time_to_orbit_s"]).all()
+
+
+def test_validate_reports_the_acceleration_margin_and_the_shortest_period_that_fits(tmp_path):
+    from cpgtool.runs.schedule import Schedule
+    from cpgtool.runs.validate import validate
+
+    text = (EXPERIMENTS / "iiwa_rehab_accel.toml").read_text()
+    library = EXPERIMENTS.parent / "libraries" / "iiwa.h5"
+    text = text.replace('"../libraries/iiwa.h5"', f'"{library}"')
+    ok = validate(
+        Schedule.load(EXPERIMENTS / "iiwa_rehab_accel.toml").library,
+        Schedule.load(EXPERIMENTS / "iiwa_rehab_accel.toml"),
+    )
+    assert ok.ok and (ok.motions["acceleration_share"] < 0.9).all()
+    tight = tmp_path / "tight.toml"
+    tight.write_text(text.replace("a_max = 1.0", "a_max = 0.1"))
+    sched = Schedule.load(tight)
+    report = validate(sched.library, sched)
+    assert not report.ok
+    fails = report.failures()
+    assert any("shortest period that fits is" in f for f in fails)
+    # the period named fits, and the motion at it is accepted
+    bad = report.motions[~report.motions["ok"]].iloc[0]
+    shortest = acceleration_minimum_period(sched.library[bad.motion], sched.library.limits, 0.1)
+    assert check_acceleration(sched.library[bad.motion], sched.library.limits, shortest, 0.1).fits
+    assert f"{shortest:.4g} s" in " ".join(fails)
+
+
+def test_the_accel_run_holds_in_the_closed_loop(tmp_path):
+    """The same run drives the iiwa in MuJoCo (the default realistic loop: 1 ms delay,
+    explicit servo): flange within 1 mm of the reference, no torque saturation."""
+    from cpgtool.closed_loop.run import closed_loop
+    from cpgtool.runs.simulate_file import simulate_file
+
+    simulate_file(EXPERIMENTS / "iiwa_rehab_accel.toml", tmp_path / "run")
+    res = closed_loop(tmp_path / "run")
+    assert res.holds and res.rollout.completed
+    assert res.headline["max_flange_error_mm"] < 1.0
+    assert res.headline["saturated_samples"] == 0

@@ -274,9 +274,10 @@ def require_playable(
             raise CpgtoolError(
                 f"motion {motion.name!r} at period {report.period} does not fit the "
                 f"acceleration limit at joint {limits.names[k]}: |f''| reaches "
-                f"{room.peak_acceleration[k]:.4g} of a_max {room.a_max[k]:.4g}"
-                f" (at phase {room.acceleration_phase[k]:.3g} s), its speed "
-                f"{room.envelope_share[k]:.3g} of the braking envelope; {works}",
+                f"{room.peak_acceleration[k]:.4g} (at phase {room.acceleration_phase[k]:.3g} "
+                f"s), {room.acceleration_share[k]:.3g} of a_max = {room.a_max[k]:.4g} (at most "
+                f"{ACCELERATION_SHARE:g} fits), its speed {room.envelope_share[k]:.3g} of the "
+                f"braking envelope (at most {ENVELOPE_SHARE:g}); {works}",
                 field=field,
             )
     return report

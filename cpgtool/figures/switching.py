@@ -51,6 +51,11 @@ def switching_figure(
             view = views[label] = walking_view(result)
             axes[2].plot(t, np.clip(view.margin[k], -0.5, 0.5) * 100, **style)
             axes[3].plot(t, np.abs(view.torques(k)).max(axis=1), **style)
+    limits = [
+        r.schedule.gains.a_max for r in (instant, smooth) if r.schedule.gains.a_max is not None
+    ]
+    if limits:  # the bounded-acceleration model: its limit (the smallest joint's)
+        axes[0].axhline(float(np.min(limits[0])), color="tab:green", lw=0.8, ls="--", label="a_max")
     axes[0].set_ylabel("max |yddot| (rad/s^2)")
     axes[1].set_ylabel("max |jerk| (rad/s^3)")
     axes[1].set_yscale("symlog", linthresh=1.0)

@@ -80,6 +80,8 @@ class SimulationResult:
             bd = tr.bound_distance[idx]
             k, j = np.unravel_index(np.argmin(bd), bd.shape)
             ratio = np.abs(tr.ydot[idx]) / lim.velocity
+            peak_acc = np.abs(tr.yddot[idx]).max(axis=0)
+            a_max = sched.gains.for_joints(lim.n).a_max
             conv = time_to_converge(tr.t[idx], err[idx], tol, seg.start)
             # on the new motion's orbit: converged, and the blend (if any) over
             orbit_err = np.where(tr.t[idx] < seg.blend_end, np.inf, err[idx])
@@ -98,6 +100,11 @@ class SimulationResult:
                     "peak_speed_ratio": float(ratio.max()),
                     "peak_speed_over_limit_rad_s": float(
                         (np.abs(tr.ydot[idx]) - lim.velocity).max()
+                    ),
+                    "peak_acceleration_rad_s2": float(peak_acc.max()),
+                    # the bounded-acceleration model's limit (NaN without one)
+                    "peak_acceleration_ratio": (
+                        np.nan if a_max is None else float((peak_acc / a_max).max())
                     ),
                     "converge_time_s": conv,
                     "convergence_tolerance_rad": tol,

@@ -10,8 +10,9 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.core.blend_check import check_blend, shortest_blend
-from cpgtool.core.conditions import check_motion
+from cpgtool.core.conditions import acceleration_minimum_period, check_acceleration, check_motion
 from cpgtool.core.limits import JointLimits
+from cpgtool.core.oscillator import uses_relaxed_psi, variant_for
 from cpgtool.library.biped_transition_check import stored_transition_report, transition_failures
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
@@ -85,6 +86,14 @@ class ValidationReport:
                 f"limit ({rate})": shown(m["speed_limit"], ".0f"),
                 "(16) margin": m["condition16_margin"].map(lambda v: f"{v:.4f}"),
                 "at phase (s)": m["condition16_phase"].map(lambda v: f"{v:.3f}"),
+                **(
+                    {
+                        "|f''| / a_max": m["acceleration_share"].map(lambda v: f"{v:.3f}"),
+                        "envelope use": m["envelope_share"].map(lambda v: f"{v:.3f}"),
+                    }
+                    if m["acceleration_share"].notna().any()
+                    else {}
+                ),
                 "verdict": m["verdict"],
             }
         )
@@ -171,8 +180,10 @@ def validate(
     periods: dict[str, set] = {m.name: {m.nominal_period} for m in library}
     relaxed = False
     gains_rows = []
+    a_max = None
     if schedule is not None:
-        relaxed = schedule.gains.p is not None
+        relaxed = uses_relaxed_psi(variant_for(schedule.gains))
+        a_max = schedule.gains.for_joints(library.limits.n).a_max
         for seg in schedule.segments:
             periods[seg.motion.name].add(seg.played_period)
         g = schedule.gains.for_joints(library.limits.n)
@@ -194,6 +205,7 @@ def validate(
     for m in library:
         for period in sorted(periods[m.name], key=lambda v: -1 if v is None else v):
             rep = check_motion(m, library.limits, period)
+            room = None if a_max is None else check_acceleration(m, library.limits, period, a_max)
             for j, jc in enumerate(rep.joints):
                 problems = []
                 if jc.lower_margin <= 0 or jc.upper_margin <= 0:
@@ -205,6 +217,18 @@ def validate(
                     problems.append(
                         f"stored preview differs from its coefficients by "
                         f"{preview:.2g}: damaged file"
+                    )
+                if room is not None and room.margin[j] <= 0:
+                    shortest = acceleration_minimum_period(m, library.limits, a_max)
+                    problems.append(
+                        f"over the acceleration limit (|f''| {room.acceleration_share[j]:.3g} "
+                        f"of a_max, speed {room.envelope_share[j]:.3g} of the braking "
+                        "envelope): "
+                        + (
+                            "no period fits"
+                            if shortest is None
+                            else f"the shortest period that fits is {shortest:.4g} s"
+                        )
                     )
                 c16 = jc.condition16
                 if not c16 and not relaxed:
@@ -226,6 +250,10 @@ def validate(
                         "condition16_margin": jc.condition16_margin,
                         "condition16_phase": jc.condition16_phase,
                         "preview_error": preview,
+                        "acceleration_share": (
+                            np.nan if room is None else room.acceleration_share[j]
+                        ),
+                        "envelope_share": np.nan if room is None else room.envelope_share[j],
                         "ok": not problems,
                         "verdict": verdict,
                     }
