@@ -11,6 +11,11 @@ accepted runs, inputs refused with a one-line error, and failures (NaN/inf, a sa
 outside a bound or at the speed limit, a located solver error, an uncaught exception).
 
     python benchmarks/float_guarantee.py [CASES] [--workers W] [--first SEED] [--ledger F]
+                                         [--accel]
+
+``--accel`` draws the same distribution for the bounded-acceleration model (issue 27: a_max
+log-uniform in [1e-3, 1e4] rad/s^2, starts inside the braking envelope, see
+``tests/hostile_cases.py``) and counts |yddot| >= a_max as ``over_acceleration``.
 
 Ctrl-C stops cleanly and prints the table of the cases finished so far. With ``--ledger`` every
 finished chunk of 50 seeds is appended to a JSON-lines file; a later run with the same ledger
@@ -67,13 +72,14 @@ def code_fingerprint() -> str:
 class Ledger:
     """Finished chunks, one JSON line each, after a header line with the code fingerprint."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, accel: bool = False):
         self.path, self.fingerprint = path, code_fingerprint()
         self.chunks: dict[tuple[int, int], list] = {}
         header = {
             "ledger": "float_guarantee",
             "fingerprint": self.fingerprint,
             "online_every": ONLINE_EVERY,
+            **({"variant": "accel"} if accel else {}),
         }
         if not path.exists() or path.stat().st_size == 0:
             write_text(path, json.dumps(header) + "\n")
@@ -106,11 +112,11 @@ class Ledger:
             os.fsync(f.fileno())
 
 
-def run_chunk(seeds: list[int]) -> list[tuple[int, str, str, str, float]]:
+def run_chunk(seeds: list[int], accel: bool = False) -> list[tuple[int, str, str, str, float]]:
     warnings.simplefilter("ignore")
     rows = []
     for seed in seeds:
-        case = draw_case(seed)
+        case = draw_case(seed, accel)
         t0 = time.perf_counter()
         outcome, detail = run_offline(case)
         rows.append((seed, case.method, outcome, detail[:200], time.perf_counter() - t0))
@@ -119,10 +125,10 @@ def run_chunk(seeds: list[int]) -> list[tuple[int, str, str, str, float]]:
         rows.append((seed, "batched", outcome, detail[:200], time.perf_counter() - t0))
         if seed % ONLINE_EVERY == 0:
             t0 = time.perf_counter()
-            outcome, detail = run_online(seed)
+            outcome, detail = run_online(seed, accel=accel)
             rows.append((seed, "online", outcome, detail[:200], time.perf_counter() - t0))
             t0 = time.perf_counter()
-            outcome, detail = run_online(seed, playable=True, blends=True)
+            outcome, detail = run_online(seed, playable=True, blends=True, accel=accel)
             rows.append((seed, "online*", outcome, detail[:200], time.perf_counter() - t0))
     return rows
 
@@ -155,6 +161,7 @@ def main():
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--ledger", type=Path, help="JSON-lines file of finished chunks (resume)")
+    ap.add_argument("--accel", action="store_true", help="the bounded-acceleration model")
     args = ap.parse_args()
     if args.cases < 1 or args.first < 0 or args.workers < 1:
         raise SystemExit("cases and workers must be >= 1, --first >= 0")
@@ -162,7 +169,7 @@ def main():
     stop_seed = args.first + args.cases
     edges = [args.first, *range((args.first // CHUNK + 1) * CHUNK, stop_seed, CHUNK), stop_seed]
     chunks = [list(range(a, b)) for a, b in itertools.pairwise(edges)]
-    ledger = Ledger(args.ledger) if args.ledger else None
+    ledger = Ledger(args.ledger, args.accel) if args.ledger else None
     counts = collections.defaultdict(collections.Counter)
     times = collections.Counter()
     examples, failed = collections.defaultdict(list), collections.defaultdict(list)
@@ -194,7 +201,7 @@ def main():
     try:
         with Progress() as progress:
             task = progress.add_task("hostile cases", total=args.cases, completed=done)
-            futures = {pool.submit(run_chunk, chunks[i]): i for i in todo}
+            futures = {pool.submit(run_chunk, chunks[i], args.accel): i for i in todo}
             for fut in as_completed(futures):
                 i = futures[fut]
                 rows = fut.result()

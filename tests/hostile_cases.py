@@ -9,6 +9,11 @@ log-uniform in [0.5, 20]); Fourier motions of 0-4 harmonics (0: a posture) reach
 within 1e-12 to 1e-9 rad of a bound and 20 % with the speed within 1e-12 to 1e-9 rad/s of its
 limit; 15 % of offline runs on RK4.
 
+With ``accel`` (the bounded-acceleration model, issue 27) the gains carry a_max log-uniform in
+[1e-3, 1e4] rad/s^2 per joint (no p), starts have their speed inside the braking envelope
+(20 % within 1e-12 to 1e-9 of its edge, relative), and every output sample's |yddot| must be
+under a_max (else ``over_acceleration``).
+
 Used by ``tests/test_float_guarantee.py`` (a derandomized CI count) and by
 ``benchmarks/float_guarantee.py`` (100,000 cases).
 """
@@ -21,7 +26,7 @@ import numpy as np
 
 from cpgtool import CpgtoolError, Gains, JointLimits, Motion, Segment
 
-OUTCOMES = ("ok", "refused", "solver_error", "nonfinite", "on_bound", "crash")
+OUTCOMES = ("ok", "refused", "solver_error", "nonfinite", "on_bound", "over_acceleration", "crash")
 
 
 def _log_uniform(rng, lo, hi, size=None):
@@ -35,12 +40,15 @@ def draw_limits(rng) -> JointLimits:
     return JointLimits(lower, lower + width, _log_uniform(rng, 1e-2, 10.0, n))
 
 
-def draw_gains(rng, n: int) -> Gains:
+def draw_gains(rng, n: int, accel: bool = False) -> Gains:
     B = _log_uniform(rng, 0.1, 100.0, n)
     K = _log_uniform(rng, 0.1, 100.0, n)
     D = float(_log_uniform(rng, 0.05, 11.0)) * B**2 / K
     p = float(_log_uniform(rng, 0.5, 20.0)) if rng.random() < 0.3 else None
-    return Gains(B, K, D, float(rng.uniform(0.0, 100.0)), p)
+    gamma = float(rng.uniform(0.0, 100.0))
+    if accel:
+        return Gains(B, K, D, gamma, a_max=_log_uniform(rng, 1e-3, 1e4, n))
+    return Gains(B, K, D, gamma, p)
 
 
 def draw_motion(rng, lim: JointLimits, name: str) -> tuple[Motion, float | None]:
@@ -67,13 +75,21 @@ def draw_motion(rng, lim: JointLimits, name: str) -> tuple[Motion, float | None]
     return Motion.fourier(name, T, a0, a * amp[:, None], b * amp[:, None]), T
 
 
-def draw_robot_state(rng, lim: JointLimits) -> tuple[np.ndarray, np.ndarray]:
+def draw_robot_state(rng, lim: JointLimits, a_max=None) -> tuple[np.ndarray, np.ndarray]:
     n = lim.n
     y0 = lim.center + lim.half_range * rng.uniform(-0.999, 0.999, n)
     if rng.random() < 0.3:
         side = rng.choice([-1.0, 1.0], n)
         gap = _log_uniform(rng, 1e-12, 1e-9, n)
         y0 = np.where(side > 0, lim.upper - gap, lim.lower + gap)
+    if a_max is not None:  # the speed inside the braking envelope at y0
+        from cpgtool.core.oscillator import envelope_at
+
+        middle, half = envelope_at(y0, lim.lower, lim.upper, lim.velocity, a_max)
+        ratio = rng.uniform(-0.99, 0.99, n)
+        if rng.random() < 0.2:
+            ratio = rng.choice([-1.0, 1.0], n) * (1 - _log_uniform(rng, 1e-12, 1e-9, n))
+        return y0, middle + ratio * half
     v0 = lim.velocity * rng.uniform(-0.99, 0.99, n)
     if rng.random() < 0.2:
         v0 = rng.choice([-1.0, 1.0], n) * (lim.velocity - _log_uniform(rng, 1e-12, 1e-9, n))
@@ -94,10 +110,10 @@ class Case:
     dt: float
 
 
-def draw_case(seed: int) -> Case:
+def draw_case(seed: int, accel: bool = False) -> Case:
     rng = np.random.default_rng(seed)
     lim = draw_limits(rng)
-    gains = draw_gains(rng, lim.n)
+    gains = draw_gains(rng, lim.n, accel)
     n_seg = int(rng.integers(1, 4))
     duration = float(_log_uniform(rng, 1.0, 60.0))
     starts = np.sort(rng.uniform(0.0, duration, n_seg))
@@ -106,22 +122,27 @@ def draw_case(seed: int) -> Case:
     for i, s in enumerate(starts):
         m, T = draw_motion(rng, lim, f"m{i}")
         segments.append(Segment(float(s), m, T))
-    y0, v0 = draw_robot_state(rng, lim)
+    y0, v0 = draw_robot_state(rng, lim, gains.a_max)
     method = "rk4" if rng.random() < 0.15 else "cvodes"
     t = np.linspace(0.0, duration, int(rng.integers(50, 400)))
     dt = float(_log_uniform(rng, 1e-4, 1e-2))
     return Case(seed, lim, gains, segments, y0, v0, float(rng.uniform(0, 10)), t, method, dt)
 
 
-def outputs_inside(lim: JointLimits, y, ydot, distance=None) -> str:
-    """'ok', 'nonfinite' or 'on_bound' for output samples (N, n)."""
+def outputs_inside(lim: JointLimits, y, ydot, distance=None, yddot=None, a_max=None) -> str:
+    """'ok', 'nonfinite', 'on_bound' or (with ``a_max``) 'over_acceleration' for output
+    samples (N, n)."""
     y, ydot = np.atleast_2d(y), np.atleast_2d(ydot)
     if not (np.all(np.isfinite(y)) and np.all(np.isfinite(ydot))):
+        return "nonfinite"
+    if a_max is not None and not np.all(np.isfinite(yddot)):
         return "nonfinite"
     if distance is not None and not (np.all(np.isfinite(distance)) and np.all(distance > 0)):
         return "on_bound"
     if np.any(y <= lim.lower) or np.any(y >= lim.upper) or np.any(np.abs(ydot) >= lim.velocity):
         return "on_bound"
+    if a_max is not None and np.any(np.abs(np.atleast_2d(yddot)) >= a_max):
+        return "over_acceleration"
     return "ok"
 
 
@@ -130,7 +151,8 @@ def run_offline(case: Case, method: str | None = None) -> tuple[str, str]:
     from cpgtool import integrate, state_from_robot
 
     try:
-        x0 = state_from_robot(case.y0, case.ydot0, case.limits, case.phi0)
+        a_max = case.gains.for_joints(case.limits.n).a_max
+        x0 = state_from_robot(case.y0, case.ydot0, case.limits, case.phi0, a_max=a_max)
         tr = integrate(
             case.segments,
             case.limits,
@@ -146,7 +168,7 @@ def run_offline(case: Case, method: str | None = None) -> tuple[str, str]:
         return kind, msg
     except Exception as err:  # noqa: BLE001 - what the test counts
         return "crash", f"{type(err).__name__}: {err}"
-    return outputs_inside(case.limits, tr.y, tr.ydot, tr.bound_distance), ""
+    return outputs_inside(case.limits, tr.y, tr.ydot, tr.bound_distance, tr.yddot, a_max), ""
 
 
 def classified_run(run) -> tuple[str, str]:
@@ -161,7 +183,12 @@ def classified_run(run) -> tuple[str, str]:
 
 
 def run_online(
-    seed: int, steps: int = 20_000, *, playable: bool = False, blends: bool = False
+    seed: int,
+    steps: int = 20_000,
+    *,
+    playable: bool = False,
+    blends: bool = False,
+    accel: bool = False,
 ) -> tuple[str, str]:
     """OnlineCPG from a hostile start, random dt in [1e-4, 1e-2], a random switch every
     500-5000 steps (a switch the generator refuses is skipped); every output checked.
@@ -175,9 +202,9 @@ def run_online(
     rng = np.random.default_rng(10_000_000 + seed)
     for _attempt in range(50 if playable else 1):
         lim = draw_limits(rng)
-        gains = draw_gains(rng, lim.n)
+        gains = draw_gains(rng, lim.n, accel)
         motions = [draw_motion(rng, lim, f"m{i}") for i in range(3)]
-        y0, v0 = draw_robot_state(rng, lim)
+        y0, v0 = draw_robot_state(rng, lim, gains.a_max)
         dt = float(_log_uniform(rng, 1e-4, 1e-2))
         try:
             m, T = motions[0]
@@ -201,8 +228,12 @@ def run_online(
                 except CpgtoolError:
                     pass
                 next_switch += int(rng.integers(500, 5000))
-            y, ydot = cpg.step(dt)
-            verdict = outputs_inside(lim, y, ydot)
+            if accel:
+                y, ydot, yddot = cpg.step(dt, acceleration=True)
+                verdict = outputs_inside(lim, y, ydot, None, yddot, cpg.gains.a_max)
+            else:
+                y, ydot = cpg.step(dt)
+                verdict = outputs_inside(lim, y, ydot)
             if verdict != "ok":
                 return verdict, f"step {k}"
         return "ok", ""
@@ -215,7 +246,7 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
     hostile starts, RK4 at the case's dt (rounded to divide the output interval)."""
     from cpgtool import state_from_robot
     from cpgtool.core.conditions import require_playable
-    from cpgtool.core.oscillator import harmonics_bucket, variant_for
+    from cpgtool.core.oscillator import harmonics_bucket, uses_relaxed_psi, variant_for
     from cpgtool.engine.batch import BatchIntegrator
 
     rng = np.random.default_rng(20_000_000 + case.seed)
@@ -224,14 +255,19 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
         gains = case.gains.for_joints(lim.n).check()
         variant = variant_for(gains)
         harmonics = harmonics_bucket(max(s.motion.n_harmonics for s in case.segments))
-        starts = [(case.y0, case.ydot0)] + [draw_robot_state(rng, lim) for _ in range(columns - 1)]
-        X = np.array([state_from_robot(y, v, lim, case.phi0) for y, v in starts])
+        a_max = gains.a_max
+        starts = [(case.y0, case.ydot0)] + [
+            draw_robot_state(rng, lim, a_max) for _ in range(columns - 1)
+        ]
+        X = np.array([state_from_robot(y, v, lim, case.phi0, a_max=a_max) for y, v in starts])
         interval = float(case.t[1] - case.t[0])
         steps = max(1, int(np.ceil(interval / case.dt)))
         integ = BatchIntegrator(lim.n, harmonics, variant, columns, steps)
         params = []
         for i, s in enumerate(case.segments):
-            require_playable(s.motion, lim, s.period, variant == "eq17", f"segment[{i}]")
+            require_playable(
+                s.motion, lim, s.period, uses_relaxed_psi(variant), f"segment[{i}]", a_max
+            )
             params.append(integ.model.layout.pack(s.motion, s.period, lim, gains))
     except CpgtoolError as err:
         return "refused", str(err)
@@ -248,7 +284,12 @@ def run_batched(case: Case, columns: int = 4) -> tuple[str, str]:
                 current = i
             out = integ.advance(interval / steps)
             verdict = outputs_inside(
-                lim, out[:, sl["y"]], out[:, sl["ydot"]], out[:, sl["bound_distance"]]
+                lim,
+                out[:, sl["y"]],
+                out[:, sl["ydot"]],
+                out[:, sl["bound_distance"]],
+                out[:, sl["yddot"]],
+                a_max,
             )
             if verdict != "ok":
                 return verdict, f"sample {k}"

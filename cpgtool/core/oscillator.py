@@ -345,14 +345,17 @@ ACCELERATION_SHARE = 0.9
 ACCELERATION_ROUNDING = 1e-9
 
 
-def soft_clip(x, k, *, where=None, tanh=None):
-    """x for |x| <= k, else sign(x) (k + (1 - k) tanh((|x| - k) / (1 - k))): C1, odd,
-    the identity inside [-k, k] and strictly inside (-1, 1) everywhere. Written once for
-    CasADi and NumPy (``where``/``tanh`` default to CasADi's)."""
+def soft_clip(x, k, *, where=None):
+    """x for |x| <= k, else sign(x) (k + (1 - k) w / (1 + w)), w = (|x| - k) / (1 - k): C1,
+    odd, the identity inside [-k, k] and strictly inside (-1, 1) everywhere. The tail is
+    rational, not a tanh: its slope falls like 1 / w^2, so atanh of it grows only like
+    log(w) / 2 and its rate stays moderate far out (a tanh tail made atanh linear in w, with
+    slope 1 / (1 - k): psi's phase rate, and with gamma the phase, became stiff). Written once
+    for CasADi and NumPy (``where`` defaults to CasADi's if_else)."""
     where = ca.if_else if where is None else where
-    tanh = ca.tanh if tanh is None else tanh
     a = abs(x)
-    outer = k + (1 - k) * tanh((a - k) / (1 - k))
+    w = (a - k) / (1 - k)
+    outer = k + (1 - k) * w / (1 + w)
     return where(a <= k, x, outer * (2 * (x >= 0) - 1))
 
 
