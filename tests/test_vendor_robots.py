@@ -534,3 +534,54 @@ def test_the_servo_is_stiff_enough_that_friction_cannot_hold_a_joint_off(tmp_pat
     assert raised.kd[0] == pytest.approx(2 * np.sqrt(raised.kp[0] * inertia))  # zeta kept
     capped = ServoGains.from_bandwidth(model, np.zeros(1), np.arange(1), 5.0, 1.0, 0.01)
     assert np.sqrt(capped.kp[0] / inertia) == pytest.approx(0.5 / 0.01)
+
+
+@pytest.mark.skipif(not _robots().is_dir(), reason="example-robot-data is not installed")
+def test_acceleration_limits_from_the_limits_file_reach_the_library_and_the_cpg(tmp_path):
+    """has_acceleration_limits / max_acceleration in ros2_control's joint_limits.yaml become
+    the library's /joints/acceleration_limit; a schedule's a_max = "library" plays under
+    them (the bounded-acceleration model): every sample's |yddot| under its joint's limit."""
+    from cpgtool.library.store import MotionLibrary
+    from cpgtool.runs.schedule import Schedule
+    from cpgtool.runs.simulation import simulate
+
+    recipe = vendor_arms.recipe(tmp_path, "ur5", vendor_arms.ARMS["ur5"][3][0])
+    limits = tmp_path / "joint_limits.yaml"
+    text = UR_LIMITS.replace("    has_acceleration_limits: false\n", "")
+    text = text.replace(
+        "    has_effort_limits: true\n",
+        "    has_acceleration_limits: true\n    max_acceleration: !degrees 60.0\n"
+        "    has_effort_limits: true\n",
+    )
+    limits.write_text(text)
+    cli = invoke(
+        "--quiet", "build-library", recipe, "--out", tmp_path / "ur5.h5", "--limits", limits
+    )
+    assert cli.exit_code == 0, cli.stderr
+    lib = MotionLibrary.load(tmp_path / "ur5.h5")
+    np.testing.assert_allclose(lib.limits.acceleration, math.radians(60.0))
+    schedule = tmp_path / "accel.toml"
+    schedule.write_text(
+        f'library = "{tmp_path / "ur5.h5"}"\nduration = 30.0\nsample_rate = 200.0\n'
+        '[cpg]\nB = 15.0\nK = 10.0\nD = 25.0\ngamma = 10.0\na_max = "library"\n'
+        f'[initial]\nmotion = "{lib.names[-1]}"\n'
+        f'[[segment]]\nstart = 0.0\nmotion = "{lib.names[0]}"\n'
+        f'[[segment]]\nstart = 15.0\nmotion = "{lib.names[1]}"\n'
+    )
+    run = simulate(Schedule.load(schedule))
+    assert run.trajectory.variant == "accel"
+    assert np.all(np.abs(run.trajectory.yddot) < lib.limits.acceleration)
+    # a library without them: one line naming the schedule and the field
+    schedule.write_text(
+        schedule.read_text().replace(
+            str(tmp_path / "ur5.h5"),
+            str(Path(__file__).resolve().parents[1] / "libraries" / "iiwa.h5"),
+        )
+    )
+    with pytest.raises(CpgtoolError, match="no acceleration limits") as err:
+        Schedule.load(schedule)
+    assert err.value.field == "cpg.a_max" and err.value.file == str(schedule)
+    # the flag without its value: the limits file's field
+    limits.write_text(text.replace("    max_acceleration: !degrees 60.0\n", "", 1))
+    cli = invoke("build-library", recipe, "--out", tmp_path / "x.h5", "--limits", limits)
+    assert cli.exit_code == 2 and "joint_limits.shoulder_pan_joint.max_acceleration" in cli.stderr

@@ -38,13 +38,16 @@ def from_shown(values, prismatic) -> np.ndarray:
 @dataclass(frozen=True)
 class JointLimits:
     """Bounds y_min < y < y_max and |ydot| < ydot_max per joint, in SI units: rad and rad/s
-    for a revolute joint, m and m/s for a prismatic one (``kinds``)."""
+    for a revolute joint, m and m/s for a prismatic one (``kinds``); optionally the robot's
+    acceleration limits (rad/s^2 or m/s^2: ``acceleration``, from a recipe or a
+    joint_limits.yaml), which a schedule's ``a_max = "library"`` plays under."""
 
     lower: np.ndarray
     upper: np.ndarray
     velocity: np.ndarray
     names: tuple[str, ...]
     kinds: tuple[str, ...]
+    acceleration: np.ndarray | None
 
     def __init__(
         self,
@@ -53,6 +56,7 @@ class JointLimits:
         velocity,
         names: Sequence[str] | None = None,
         kinds: Sequence[str] | None = None,
+        acceleration=None,
     ):
         lo = _vector(lower, None, "lower")
         n = lo.size
@@ -78,6 +82,15 @@ class JointLimits:
             raise CpgtoolError(
                 f"expected {n} joint kinds of {', '.join(JOINT_KINDS)}", field="joint_kinds"
             )
+        acc = None
+        if acceleration is not None:
+            acc = _vector(acceleration, n, "acceleration_limit")
+            if np.any(acc <= 0):
+                raise CpgtoolError(
+                    "acceleration limits must be positive", field="acceleration_limit"
+                )
+            acc.setflags(write=False)
+        object.__setattr__(self, "acceleration", acc)
         for k, v in (("lower", lo), ("upper", up), ("velocity", vel)):
             v.setflags(write=False)
             object.__setattr__(self, k, v)

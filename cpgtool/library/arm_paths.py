@@ -289,9 +289,10 @@ def _limits(joints, model, names, base: Path, urdf_joints):
         return from_shown(joints.vector(key, n, allow_scalar=True), prismatic)
 
     lower, upper, velocity = model_limits(model)
+    acceleration = np.full(n, np.nan)  # none unless a limits file or the recipe gives them
     source = None
     if joints.has("limits_file"):
-        lower, upper, velocity, source = _ros2_limits(
+        lower, upper, velocity, acceleration, source = _ros2_limits(
             joints, base, names, lower, upper, velocity, urdf_joints
         )
     if joints.has("position_limit_deg"):
@@ -308,6 +309,10 @@ def _limits(joints, model, names, base: Path, urdf_joints):
         upper = si("upper_deg")
     if joints.has("velocity_limit_deg"):
         velocity = si("velocity_limit_deg")
+    if joints.has("acceleration_limit_deg"):
+        acceleration = si("acceleration_limit_deg")
+        if not np.all(acceleration > 0):
+            raise joints.error("acceleration limits must be positive", "acceleration_limit_deg")
     for j, name in enumerate(names):
         unit = "m" if prismatic[j] else "rad"
         if not (np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
@@ -322,11 +327,23 @@ def _limits(joints, model, names, base: Path, urdf_joints):
                 "positive and finite (set velocity_limit_deg)",
                 "velocity_limit_deg",
             )
-    return JointLimits(lower, upper, velocity, names, kinds), source
+    given = np.isfinite(acceleration)
+    if given.any() and not given.all():
+        j = int(np.argmin(given))
+        raise joints.error(
+            f"joint {names[j]} has no acceleration limit where others have one (the limits "
+            "file gives it for some joints only): set acceleration_limit_deg",
+            "acceleration_limit_deg",
+        )
+    return (
+        JointLimits(lower, upper, velocity, names, kinds, acceleration if given.all() else None),
+        source,
+    )
 
 
 #: The keys of a joint in ros2_control's joint_limits.yaml (joint_limits/joint_limits_rosparam.hpp):
-#: cpgtool reads the position and velocity limits; the others are accepted and not used.
+#: cpgtool reads the position, velocity and acceleration limits; the others are accepted and
+#: not used.
 ROS2_LIMIT_KEYS = {
     "has_position_limits",
     "min_position",
@@ -368,6 +385,7 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
     if not isinstance(table, dict):
         raise CpgtoolError("expected a joint_limits table", file=str(path), field="joint_limits")
     lower, upper, velocity = lower.copy(), upper.copy(), velocity.copy()
+    acceleration = np.full(len(names), np.nan)
     stray = [k for k in table if k not in urdf_joints]
     if stray:
         raise CpgtoolError(
@@ -387,7 +405,7 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
                 file=str(path),
                 field=f"joint_limits.{name}.{stray_keys[0]}",
             )
-        for flag in ("has_position_limits", "has_velocity_limits"):
+        for flag in ("has_position_limits", "has_velocity_limits", "has_acceleration_limits"):
             if flag in entry and not isinstance(entry[flag], bool):
                 raise CpgtoolError(
                     f"expected true or false, got {entry[flag]!r}",
@@ -399,6 +417,8 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
                 lower[j], upper[j] = float(entry["min_position"]), float(entry["max_position"])
             if entry.get("has_velocity_limits"):
                 velocity[j] = float(entry["max_velocity"])
+            if entry.get("has_acceleration_limits"):
+                acceleration[j] = float(entry["max_acceleration"])
         except KeyError as err:
             raise CpgtoolError(
                 "missing", file=str(path), field=f"joint_limits.{name}.{err.args[0]}"
@@ -422,10 +442,19 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
                 file=str(path),
                 field=f"joint_limits.{name}.max_velocity",
             )
+        if entry.get("has_acceleration_limits") and not (
+            np.isfinite(acceleration[j]) and acceleration[j] > 0
+        ):
+            raise CpgtoolError(
+                f"{acceleration[j]:.6g} is not a positive finite acceleration",
+                file=str(path),
+                field=f"joint_limits.{name}.max_acceleration",
+            )
     return (
         lower,
         upper,
         velocity,
+        acceleration,
         {"path": str(resolved(path)), "sha256": hashlib.sha256(raw).hexdigest()},
     )
 
@@ -496,6 +525,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
             "lower_deg",
             "upper_deg",
             "velocity_limit_deg",
+            "acceleration_limit_deg",
             "limits_file",
             "check_effort",
         }

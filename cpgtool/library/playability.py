@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.core.conditions import minimum_period
+from cpgtool.core.conditions import acceleration_minimum_period, minimum_period
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 
@@ -119,6 +119,21 @@ def refusal(
             'cpg_model = "eq17" and play it with a schedule\'s cpg.p',
             "nominal_period",
         )
+    if T is not None and limits.acceleration is not None:
+        shortest = acceleration_minimum_period(motion, limits, limits.acceleration)
+        if shortest is None or shortest > T:
+            return (
+                f"at its nominal period {T:g} s it does not fit the robot's acceleration "
+                "limits (acceleration_limit_deg or the limits file's max_acceleration) with "
+                "the bounded-acceleration model's margins; "
+                + (
+                    "no period helps: it rests too near a bound (move the path inwards)"
+                    if shortest is None
+                    else f"it fits at periods of at least {_rounded_up(shortest)} s "
+                    "(set nominal_period)"
+                ),
+                "nominal_period",
+            )
     if play.peak_torque is not None and effort is not None:
         over = play.peak_torque / effort
         j = int(np.argmax(over))

@@ -8,6 +8,7 @@ Schema, format version 1 (documented in ``docs/library_format.md``)::
     /joints/names           joint names (strings), library order
     /joints/lower, upper    position bounds, rad            attrs: units
     /joints/velocity_limit  speed limits, rad/s             attrs: units
+    /joints/acceleration_limit  (optional) rad/s^2          attrs: units
     /joints/kinds           "revolute" or "prismatic" per joint, only where one is
                             prismatic (its bounds in m, its speed limit in m/s)
     /motions/<name>         attrs: kind ("fourier" | "constant"), nominal_period (s, NaN for
@@ -232,6 +233,9 @@ class MotionLibrary:
         dset(joints, "upper", self.upper, units=rad)
         speed = "rad/s (m/s where /joints/kinds is prismatic)" if mixed else "rad/s"
         dset(joints, "velocity_limit", self.velocity_limit, units=speed)
+        if self.limits.acceleration is not None:  # left out otherwise: older files unchanged
+            acc = "rad/s^2 (m/s^2 where /joints/kinds is prismatic)" if mixed else "rad/s^2"
+            dset(joints, "acceleration_limit", self.limits.acceleration, units=acc)
         if mixed:
             kinds = joints.create_dataset(
                 "kinds",
@@ -364,6 +368,9 @@ class MotionLibrary:
             )
         lower, upper = array(j, "lower", "/joints", 1), array(j, "upper", "/joints", 1)
         velocity = array(j, "velocity_limit", "/joints", 1)
+        acceleration = (
+            array(j, "acceleration_limit", "/joints", 1) if "acceleration_limit" in j else None
+        )
         kinds = None
         if "kinds" in j:
             kinds = [k.decode() if isinstance(k, bytes) else str(k) for k in j["kinds"][()]]
@@ -372,7 +379,7 @@ class MotionLibrary:
                     "does not match its stored SHA-256: the file is damaged", field="/joints/kinds"
                 )
         try:
-            limits = JointLimits(lower, upper, velocity, names, kinds)
+            limits = JointLimits(lower, upper, velocity, names, kinds, acceleration)
         except CpgtoolError as err:
             raise CpgtoolError(err.message, field=f"/joints/{err.field}") from None
         if "motions" not in h5:
@@ -441,7 +448,10 @@ LIBRARY_SCHEMA = {
         },
         {"joints", "motions"},
     ),
-    "/joints": (set(), {"names", "lower", "upper", "velocity_limit", "kinds"}),
+    "/joints": (
+        set(),
+        {"names", "lower", "upper", "velocity_limit", "acceleration_limit", "kinds"},
+    ),
     "/joints/*": (_DATA_ATTRS, None),
     "/motions": (set(), {"*"}),
     "/motions/*": (

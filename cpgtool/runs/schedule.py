@@ -186,7 +186,7 @@ class Schedule:
             library, lib_path = _library_of(f, path)
         n = library.limits.n
         duration = f.number("duration", positive=True, maximum=MAX_DURATION)
-        gains = _gains_of(f, n, path)
+        gains = _gains_of(f, n, path, library.limits.acceleration)
         segments, wanted = _segments_of(f, library, duration, path)
         x0, initial = _initial_state_of(f, library, path, gains.a_max)
         if any(wanted):
@@ -259,11 +259,23 @@ def _library_of(f: Fields, path: Path) -> tuple[MotionLibrary, Path]:
         ) from None
 
 
-def _gains_of(f: Fields, n: int, path: Path) -> Gains:
+def _gains_of(f: Fields, n: int, path: Path, library_acceleration=None) -> Gains:
     """``[cpg]``: B, K, D (one for all joints or one per joint), gamma and p, A3.2 checked;
-    a_max (rad/s^2, one or per joint) selects the bounded-acceleration variant."""
+    a_max (rad/s^2, one or per joint, or "library": the library's acceleration limits)
+    selects the bounded-acceleration variant."""
     cpg = f.subtable("cpg")
     cpg.reject_unknown({"B", "K", "D", "gamma", "p", "a_max"})
+    a_max = None
+    if cpg.has("a_max") and isinstance(cpg.table["a_max"], str):
+        if cpg.string("a_max") != "library":
+            raise cpg.error('expected a number, one per joint, or "library"', "a_max")
+        if library_acceleration is None:
+            raise cpg.error(
+                "the library has no acceleration limits (build it from a recipe with "
+                "acceleration_limit_deg, or a limits file with max_acceleration)",
+                "a_max",
+            )
+        a_max = library_acceleration
     try:
         gains = Gains(
             cpg.vector("B", n, allow_scalar=True),
@@ -271,7 +283,11 @@ def _gains_of(f: Fields, n: int, path: Path) -> Gains:
             cpg.vector("D", n, allow_scalar=True),
             cpg.number("gamma", minimum=0.0),
             cpg.number("p", None, positive=True) if cpg.has("p") else None,
-            a_max=cpg.vector("a_max", n, allow_scalar=True) if cpg.has("a_max") else None,
+            a_max=(
+                a_max
+                if a_max is not None or not cpg.has("a_max")
+                else cpg.vector("a_max", n, allow_scalar=True)
+            ),
         )
         gains.check()
     except CpgtoolError as err:
