@@ -259,3 +259,41 @@ def test_the_accel_run_holds_in_the_closed_loop(tmp_path):
     assert res.holds and res.rollout.completed
     assert res.headline["max_flange_error_mm"] < 1.0
     assert res.headline["saturated_samples"] == 0
+
+
+def test_a_blend_is_held_to_the_acceleration_margins_with_the_shortest_blend_that_fits():
+    """The blended target's f'' (the model's AD) agrees with a finite difference of its f'
+    (blend_check's own NumPy formula) along the blend's flow; a blend too short for a_max is
+    refused naming the shortest that fits, and that one passes."""
+    from cpgtool.core.blend_check import (
+        blend_profile_at,
+        blended_acceleration,
+        blended_target,
+        check_blend,
+        require_blend_playable,
+    )
+    from cpgtool.core.oscillator import Blend
+
+    lim = JointLimits([-1.0, -1.0], [1.0, 1.0], [1.0, 1.0])
+    circle = Motion.fourier("circle", 10.0, [0.1, 0.0], [[0.5], [0.0]], [[0.0], [0.5]])
+    eight = Motion.fourier(
+        "eight", 12.0, [0.0, 0.2], [[0.4, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 0.3]]
+    )
+    a_max = np.array([0.6, 0.6])
+    blend = Blend(circle, 10.0, eight, 12.0, 4.0)  # keeps the speed limit, not a_max
+    sigma, theta, h = np.array([0.3, 0.6]), np.array([0.4, 2.0, 5.0]), 1e-6
+    share, _ = blended_acceleration(blend, lim, a_max, sigma, theta)
+    _, _, omega = blend_profile_at(sigma, blend)
+    f0 = blended_target(blend, sigma, theta)[1]
+    later = [
+        blended_target(blend, np.array([s + h / blend.duration]), theta + w * h)[1]
+        for s, w in zip(sigma, omega, strict=True)
+    ]
+    fd = (np.vstack(later) - f0) / h
+    np.testing.assert_allclose(share * a_max, np.abs(fd), rtol=1e-4, atol=1e-6)
+    with pytest.raises(CpgtoolError, match="the shortest blend that works is") as err:
+        require_blend_playable(blend, lim, True, field="segment[1].blend", a_max=a_max)
+    assert "of a_max" in err.value.message and err.value.field == "segment[1].blend"
+    shortest = float(err.value.message.split("works is ")[1].split(" s")[0])
+    assert check_blend(Blend(circle, 10.0, eight, 12.0, shortest * 1.01), lim, a_max).ok(True)
+    assert not check_blend(Blend(circle, 10.0, eight, 12.0, shortest * 0.9), lim, a_max).ok(True)

@@ -23,9 +23,19 @@ import numpy as np
 
 from cpgtool.core.conditions import condition16_margin
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.gains import Gains
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
-from cpgtool.core.oscillator import Blend, blend_profile
+from cpgtool.core.oscillator import (
+    ACCELERATION_ROUNDING,
+    ACCELERATION_SHARE,
+    ENVELOPE_SHARE,
+    Blend,
+    blend_profile,
+    envelope_at,
+    harmonics_bucket,
+    oscillator_model,
+)
 
 SIGMA_SAMPLES = 65
 ANGLE_SAMPLES = 256
@@ -81,31 +91,82 @@ def blended_target(
 
 @dataclass(frozen=True)
 class BlendCheck:
-    """The worst speed margin (rad/s) and condition (16) margin of a blend, and where."""
+    """The worst speed margin (rad/s) and condition (16) margin of a blend, and where; under
+    an acceleration limit also the largest share of a_max the blended target's f'' takes and
+    of the braking envelope its speed takes (the bounded-acceleration model's margins,
+    :func:`cpgtool.core.conditions.check_acceleration`; NaN without a limit)."""
 
     speed_margin: float
     condition16_margin: float
     sigma: float  # blend progress of the worst condition (16) margin
     joint: str
+    acceleration_share: float = float("nan")
+    envelope_share: float = float("nan")
+
+    @property
+    def acceleration_fits(self) -> bool:
+        if np.isnan(self.acceleration_share):
+            return True
+        top = ACCELERATION_SHARE * (1 - ACCELERATION_ROUNDING)
+        return self.acceleration_share < top and self.envelope_share < ENVELOPE_SHARE
 
     def ok(self, relaxed: bool) -> bool:
-        return self.speed_margin > 0 and (relaxed or self.condition16_margin >= 0)
+        return (
+            self.speed_margin > 0
+            and (relaxed or self.condition16_margin >= 0)
+            and self.acceleration_fits
+        )
 
 
-def check_blend(blend: Blend, limits: JointLimits) -> BlendCheck:
+def blended_acceleration(
+    blend: Blend, limits: JointLimits, a_max, sigma: np.ndarray, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The shares of a_max |f''| and of the braking envelope |f' - m(f)| / r(f) take, of the
+    blended target (arrays as :func:`blended_target`'s), f'' the blended model's own second
+    nominal rate (automatic differentiation of the bounded-acceleration model's target: the
+    weight's and the tempo's derivatives included, no formula written again here)."""
+    n = limits.n
+    a_max = np.broadcast_to(np.asarray(a_max, dtype=float), (n,))
+    h = harmonics_bucket(max(blend.source.n_harmonics, blend.target.n_harmonics))
+    model = oscillator_model(n, h, "accel", True)
+    # the target does not depend on the gains: any that pack will do
+    p = model.layout.pack_blend(blend, limits, Gains(1.0, 1.0, 1.0, 0.0, a_max=a_max, n=n))
+    X = np.zeros((model.state_size, sigma.size * theta.size))
+    X[2 * n] = np.tile(theta, sigma.size) / blend.reference_frequency
+    X[2 * n + 1] = np.repeat(sigma, theta.size)
+    f, fp, fpp = (np.asarray(v).T for v in model.desired(X, p))
+    middle, half = envelope_at(f, limits.lower, limits.upper, limits.velocity, a_max)
+    return np.abs(fpp) / a_max, np.abs((fp - middle) / half)
+
+
+def check_blend(blend: Blend, limits: JointLimits, a_max=None) -> BlendCheck:
     sigma = np.linspace(0.0, 1.0, SIGMA_SAMPLES)
     theta = np.arange(ANGLE_SAMPLES) * 2 * np.pi / ANGLE_SAMPLES
     f, df = blended_target(blend, sigma, theta)
     m = condition16_margin(f, df, limits)
     k, j = np.unravel_index(int(np.argmin(m)), m.shape)
     speed = limits.velocity - np.abs(df)
+    shares = (
+        (np.nan, np.nan)
+        if a_max is None
+        else tuple(float(v.max()) for v in blended_acceleration(blend, limits, a_max, sigma, theta))
+    )
     return BlendCheck(
-        float(speed.min()), float(m[k, j]), float(sigma[k // ANGLE_SAMPLES]), limits.names[j]
+        float(speed.min()),
+        float(m[k, j]),
+        float(sigma[k // ANGLE_SAMPLES]),
+        limits.names[j],
+        *shares,
     )
 
 
 def shortest_blend(
-    blend: Blend, limits: JointLimits, relaxed: bool, longest: float = 600.0, floor: float = 0.01
+    blend: Blend,
+    limits: JointLimits,
+    relaxed: bool,
+    longest: float = 600.0,
+    floor: float = 0.01,
+    a_max=None,
 ) -> float | None:
     """The shortest blend time (to 1 %) that passes :func:`check_blend`: searched upwards
     from ``blend.duration`` to ``longest`` where the blend fails (None if none passes), and
@@ -113,7 +174,7 @@ def shortest_blend(
     answer when a 1/1.25 shorter one fails)."""
 
     def passes(tau: float) -> bool:
-        return check_blend(_with_duration(blend, tau), limits).ok(relaxed)
+        return check_blend(_with_duration(blend, tau), limits, a_max).ok(relaxed)
 
     tau = blend.duration
     if passes(tau):
@@ -215,20 +276,28 @@ def stopping_blend(
 
 
 def require_blend_playable(
-    blend: Blend, limits: JointLimits, relaxed: bool, field: str
+    blend: Blend, limits: JointLimits, relaxed: bool, field: str, a_max=None
 ) -> BlendCheck:
     """Raise a one-line error naming the segment (``field``) and the shortest blend that
-    works where the blended target breaks the speed limit, or condition (16) with eq. (11)."""
-    report = check_blend(blend, limits)
+    works where the blended target breaks the speed limit, or condition (16) with eq. (11),
+    or (with ``a_max``) the bounded-acceleration model's margins."""
+    report = check_blend(blend, limits, a_max)
     if report.ok(relaxed):
         return report
-    what = (
-        f"its target's speed exceeds the limit by {-report.speed_margin:.3g} rad/s"
-        if report.speed_margin <= 0
-        else f"it breaks condition (16) at joint {report.joint} (margin "
-        f"{report.condition16_margin:.3g} at blend progress {report.sigma:.2f})"
-    )
-    shortest = shortest_blend(blend, limits, relaxed)
+    if report.speed_margin <= 0:
+        what = f"its target's speed exceeds the limit by {-report.speed_margin:.3g} rad/s"
+    elif not report.acceleration_fits:
+        what = (
+            f"its target's |f''| reaches {report.acceleration_share:.3g} of a_max (at most "
+            f"{ACCELERATION_SHARE:g} fits), its speed {report.envelope_share:.3g} of the "
+            f"braking envelope (at most {ENVELOPE_SHARE:g})"
+        )
+    else:
+        what = (
+            f"it breaks condition (16) at joint {report.joint} (margin "
+            f"{report.condition16_margin:.3g} at blend progress {report.sigma:.2f})"
+        )
+    shortest = shortest_blend(blend, limits, relaxed, a_max=a_max)
     hint = (
         f"the shortest blend that works is {shortest:.3g} s"
         if shortest is not None

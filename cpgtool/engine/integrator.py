@@ -233,6 +233,7 @@ class Integrator:
             self.limits,
             uses_relaxed_psi(self.variant) or not self.model.bounded,
             field=field,
+            a_max=self.gains.a_max,
         )
 
     def run(

@@ -145,7 +145,9 @@ class OnlineCPG:
             blend.shape_start,
         )
         if key not in self._checked:
-            require_blend_playable(blend, self.limits, self._relaxed(), field="blend")
+            require_blend_playable(
+                blend, self.limits, self._relaxed(), field="blend", a_max=self.gains.a_max
+            )
             self._checked.add(key)
 
     def switch(

@@ -240,7 +240,13 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None) 
             )
         for i, blend in schedule.blends():
             if not schedule.segments[i].align:
-                require_blend_playable(blend, lib.limits, relaxed, field=f"segment[{i}].blend")
+                require_blend_playable(
+                    blend,
+                    lib.limits,
+                    relaxed,
+                    field=f"segment[{i}].blend",
+                    a_max=schedule.gains.for_joints(lib.limits.n).a_max,
+                )
     except CpgtoolError as err:
         raise err.located(file=file) from None
     integ = Integrator(lib.limits, schedule.gains, lib.max_harmonics)

@@ -125,6 +125,14 @@ class ValidationReport:
                             lambda v: f"{v:.2f}"
                         ),
                         "(16) margin": b["condition16_margin"].map(lambda v: f"{v:.4f}"),
+                        **(
+                            {
+                                "|f''| / a_max": b["acceleration_share"].map(lambda v: f"{v:.3f}"),
+                                "envelope use": b["envelope_share"].map(lambda v: f"{v:.3f}"),
+                            }
+                            if b["acceleration_share"].notna().any()
+                            else {}
+                        ),
                         "shortest (s)": b["shortest"].map(
                             lambda v: "none" if np.isnan(v) else f"{v:.3g}"
                         ),
@@ -132,7 +140,8 @@ class ValidationReport:
                     }
                 ).to_string(index=False)
                 + "\nshortest: the shortest blend whose target keeps the speed limit and "
-                "condition (16) (a walker's balance is the report's ZMP check)"
+                "condition (16) (and, under a_max, the acceleration margins; a walker's "
+                "balance is the report's ZMP check)"
             )
         if not self.transitions.empty:
             tr = self.transitions
@@ -324,6 +333,7 @@ def _blend_rows(
     """The blended target of every blended switch over its whole window (entry shift 0; an
     aligned switch's shift is chosen from the state and checked again when integrating)."""
     lim = schedule.library.limits
+    a_max = schedule.gains.for_joints(lim.n).a_max
     rows = []
     for i, blend in schedule.blends():
         seg, source = schedule.segments[i], blend.source
@@ -332,13 +342,18 @@ def _blend_rows(
                 f"checking the blend into segment {i} ({source.name} -> "
                 f"{seg.motion.name}) and its shortest"
             )
-        rep = check_blend(blend, lim)
+        rep = check_blend(blend, lim, a_max)
         ok = rep.ok(relaxed)
-        shortest = shortest_blend(blend, lim, relaxed)
+        shortest = shortest_blend(blend, lim, relaxed, a_max=a_max)
         if ok:
             verdict = "ok" + (" (aligned: checked again when integrating)" if seg.align else "")
         elif rep.speed_margin <= 0:
             verdict = "over the speed limit"
+        elif not rep.acceleration_fits:
+            verdict = (
+                f"over the acceleration limit (|f''| {rep.acceleration_share:.3g} of a_max, "
+                f"speed {rep.envelope_share:.3g} of the braking envelope)"
+            )
         else:
             verdict = f"breaks (16) at joint {rep.joint}"
         if not ok:
@@ -355,6 +370,8 @@ def _blend_rows(
                 "blend": seg.blend,
                 "speed_margin": rep.speed_margin,
                 "condition16_margin": rep.condition16_margin,
+                "acceleration_share": rep.acceleration_share,
+                "envelope_share": rep.envelope_share,
                 "shortest": np.nan if shortest is None else shortest,
                 "ok": ok,
                 "verdict": verdict,
