@@ -205,6 +205,36 @@ def _python_rows(cpg, steps, dt=0.001, switches=None):
     return np.array(rows)
 
 
+def _switching_reference(lib, gains):
+    """OnlineCPG through the driver's script 1: a 5 s blended switch at step 2000 and an
+    instantaneous one at 9000 (rows of y, ydot, yddot)."""
+    from cpgtool.engine.online import OnlineCPG
+
+    m = [lib[name] for name in lib.names]
+    return _python_rows(
+        OnlineCPG(lib.limits, gains, m[0]),
+        14000,
+        switches={2000: (m[1], None, 5.0), 9000: (m[2], None, 0.0)},
+    )
+
+
+def _feedback_reference(lib, gains):
+    """OnlineCPG through the driver's script 5: a phase reset, a phase shift and a resync."""
+    from cpgtool.engine.online import OnlineCPG
+
+    cpg = OnlineCPG(lib.limits, gains, lib[lib.names[0]])
+    ref = []
+    for k in range(14000):
+        if k == 2000:
+            cpg.phase_reset(1.25, gain=0.5)
+        if k == 4000:
+            cpg.shift_phase(-0.3)
+        if k == 6000:
+            cpg.resync(0.9 * ref[-1][:7], 0.5 * ref[-1][7:14])
+        ref.append(np.concatenate(cpg.step(0.001, acceleration=True)))
+    return np.array(ref)
+
+
 def test_exported_c_builds_warning_free_and_matches_the_online_generator(c_build):
     """``example SECONDS DT`` (the README's build: C99, -Wall -Wextra -Werror) against
     OnlineCPG from rest at the first motion's phase-0 position, default gains: 1e-9 rad."""
@@ -235,12 +265,7 @@ def test_exported_c_switches_and_guards_like_the_online_generator(c_build):
     gains = Gains(15.0, 10.0, 25.0, 10.0, n=7)
     m = [lib[name] for name in lib.names]
     rows, _ = _c_rows(c_build, "driver", 1)
-    ref = _python_rows(
-        OnlineCPG(lib.limits, gains, m[0]),
-        14000,
-        switches={2000: (m[1], None, 5.0), 9000: (m[2], None, 0.0)},
-    )
-    assert np.abs(rows - ref).max() < 1e-9
+    assert np.abs(rows - _switching_reference(lib, gains)).max() < 1e-9
     y0 = m[0].evaluate([0.0])[0][0]
     y0[1] = lib.limits.upper[1] - 1e-9
     rows, stats = _c_rows(c_build, "driver", 2, *y0)
@@ -257,23 +282,11 @@ def test_exported_c_hears_the_robot_like_the_online_generator(c_build):
     OnlineCPG's phase_reset, shift_phase and resync to 1e-9 rad, and every output stays
     inside the bounds and speed limits across them."""
     from cpgtool.core.gains import Gains
-    from cpgtool.engine.online import OnlineCPG
     from cpgtool.library.store import MotionLibrary
 
     lib = MotionLibrary.load(LIBS / "iiwa.h5")
-    cpg = OnlineCPG(lib.limits, Gains(15.0, 10.0, 25.0, 10.0, n=7), lib[lib.names[0]])
     rows, _ = _c_rows(c_build, "driver", 5)
-    ref = []
-    for k in range(14000):
-        if k == 2000:
-            cpg.phase_reset(1.25, gain=0.5)
-        if k == 4000:
-            cpg.shift_phase(-0.3)
-        if k == 6000:
-            y, yd = ref[-1][:7], ref[-1][7:14]
-            cpg.resync(0.9 * y, 0.5 * yd)
-        ref.append(np.concatenate(cpg.step(0.001, acceleration=True)))
-    ref = np.array(ref)
+    ref = _feedback_reference(lib, Gains(15.0, 10.0, 25.0, 10.0, n=7))
     assert np.abs(rows - ref).max() < 1e-9
     assert np.all(rows[:, :7] < lib.limits.upper) and np.all(rows[:, :7] > lib.limits.lower)
     assert np.all(np.abs(rows[:, 7:14]) < lib.limits.velocity)
@@ -428,7 +441,6 @@ def test_exported_c_bounded_acceleration_model_matches_the_online_generator(tmp_
     instantaneous switch, phase feedback and a resync follow OnlineCPG to 1e-9 (y, ydot and
     the model's own yddot), and |yddot| stays under a_max at every step."""
     from cpgtool.core.gains import Gains
-    from cpgtool.engine.online import OnlineCPG
     from cpgtool.export.c_export import export_c
     from cpgtool.library.store import MotionLibrary
 
@@ -438,25 +450,7 @@ def test_exported_c_bounded_acceleration_model_matches_the_online_generator(tmp_
     export_c(lib, out, gains=gains, progress=lambda _: None)
     assert "#define CPG_ACCEL 1" in (out / "cpg.h").read_text()
     build = c_build_helpers.build(out, {"driver": DRIVER})
-    m = [lib[name] for name in lib.names]
-    rows, _ = _c_rows(build, "driver", 1)
-    ref = _python_rows(
-        OnlineCPG(lib.limits, gains, m[0]),
-        14000,
-        switches={2000: (m[1], None, 5.0), 9000: (m[2], None, 0.0)},
-    )
-    assert np.abs(rows - ref).max() < 1e-9
-    assert np.abs(rows[:, 14:]).max() < 1.0
-    cpg = OnlineCPG(lib.limits, gains, m[0])
-    rows, _ = _c_rows(build, "driver", 5)
-    ref = []
-    for k in range(14000):
-        if k == 2000:
-            cpg.phase_reset(1.25, gain=0.5)
-        if k == 4000:
-            cpg.shift_phase(-0.3)
-        if k == 6000:
-            cpg.resync(0.9 * ref[-1][:7], 0.5 * ref[-1][7:14])
-        ref.append(np.concatenate(cpg.step(0.001, acceleration=True)))
-    assert np.abs(rows - np.array(ref)).max() < 1e-9
-    assert np.abs(rows[:, 14:]).max() < 1.0
+    for script, reference in ((1, _switching_reference), (5, _feedback_reference)):
+        rows, _ = _c_rows(build, "driver", script)
+        assert np.abs(rows - reference(lib, gains)).max() < 1e-9
+        assert np.abs(rows[:, 14:]).max() < 1.0

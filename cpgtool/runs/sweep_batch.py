@@ -25,7 +25,7 @@ def scaled_timeline(sched: Schedule, scale: float) -> ReferenceTimeline:
 
 
 def spec_gains(spec: dict, n: int | None) -> Gains:
-    return Gains.from_dict({k: spec[k] for k in Gains.FIELDS}, n)
+    return Gains.from_dict({k: spec[k] for k in Gains.FIELDS if k in spec}, n)
 
 
 def gain_cells(spec: dict) -> dict:
