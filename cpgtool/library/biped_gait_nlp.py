@@ -43,7 +43,7 @@ from cpgtool.library.biped_gaits import (
     coefficients_to_motion,
     fourier_rows,
 )
-from cpgtool.library.solver_progress import with_progress
+from cpgtool.library.solver_progress import interrupts_at_iterations, with_progress
 from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, LOWER, SPEED_LIMIT, UPPER, biped_model
 
 #: The outputs of :func:`sample_function`, in order (each one row unless a count is given).
@@ -319,7 +319,8 @@ def solve_lifted(
     opts.update(solver_options or {})
     opts, callback = with_progress(opts, nlp, progress, f"{name}_progress")
     solver = ca.nlpsol(name, "ipopt", nlp, opts)  # type: ignore[arg-type]
-    res = solver(x0=np.concatenate([c0, np.asarray(A @ c0).ravel() + a]), lbg=lbg, ubg=ubg)
+    with interrupts_at_iterations(callback):
+        res = solver(x0=np.concatenate([c0, np.asarray(A @ c0).ravel() + a]), lbg=lbg, ubg=ubg)
     if callback is not None:
         callback.reraise()
     return np.asarray(res["x"][:n_coef]).ravel(), solver.stats()

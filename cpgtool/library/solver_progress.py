@@ -4,11 +4,16 @@ and objective every few iterations, and a Ctrl-C that stops the solve at the nex
 A Ctrl-C that arrives while CasADi evaluates the problem is swallowed there (CasADi turns it
 into a failed evaluation, which IPOPT answers by shortening its step and going on), so the
 callback polls the progress callable's ``check`` (where it has one: the command line's
-records the Ctrl-C) after every iteration, not only at the iterations it reports."""
+records the Ctrl-C) after every iteration, not only at the iterations it reports. While
+IPOPT runs, :func:`interrupts_at_iterations` keeps a Ctrl-C from being raised at all inside
+CasADi: it is recorded, and the next iteration's callback stops the solve."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+import signal
+import threading
+from collections.abc import Callable, Iterator
 
 import casadi as ca
 
@@ -33,6 +38,7 @@ class IpoptProgress(ca.Callback):
         self._check = getattr(progress, "check", None)
         self.iterations = 0
         self.interrupted = False
+        self.pending = threading.Event()  # a Ctrl-C recorded by interrupts_at_iterations
         self.construct(name, {})
 
     def get_n_in(self):
@@ -54,6 +60,8 @@ class IpoptProgress(ca.Callback):
     def eval(self, arg):
         self.iterations += 1
         try:
+            if self.pending.is_set():
+                raise KeyboardInterrupt
             if self.iterations % self._every == 0:
                 self._progress(
                     f"    IPOPT iteration {self.iterations}: objective {float(arg[1]):.6g}"
@@ -68,6 +76,38 @@ class IpoptProgress(ca.Callback):
     def reraise(self) -> None:
         if self.interrupted:
             raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def interrupts_at_iterations(callback: IpoptProgress | None) -> Iterator[None]:
+    """Within the block (an IPOPT solve), a Ctrl-C only sets ``callback.pending``: raised
+    inside a CasADi evaluation it would be swallowed there (a failed evaluation IPOPT answers
+    by shortening its step and going on), so it would stop the solve one iteration late; the
+    callback stops it at the end of the iteration under way instead. Afterwards the previous
+    handler is back and, if a Ctrl-C came, is called with it (the command line records it and
+    raises KeyboardInterrupt). Off the main thread, or without a callback: unchanged."""
+    previous = signal.getsignal(signal.SIGINT)
+    if (
+        callback is None
+        or threading.current_thread() is not threading.main_thread()
+        or not callable(previous)  # ignored, the default, or set outside Python
+    ):
+        yield
+        return
+    came: list = []
+
+    def record(signum, frame):
+        came.append((signum, frame))
+        callback.pending.set()
+
+    signal.signal(signal.SIGINT, record)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if came:
+        previous(*came[0])  # the command line's handler: records it, raises
+        raise KeyboardInterrupt
 
 
 def with_progress(
