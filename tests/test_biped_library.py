@@ -204,5 +204,12 @@ def test_rebuild_reproduces_the_committed_library(tmp_path, lib):
     last = "walk_L20_T4_to_walk_L10_T4"
     assert built.names == [*lib.names[:6], last, f"{last}_mirrored"]
     for m in built:
+        # the gaits are pinned by their NLP to 1e-11 on any machine; a transition's window is
+        # not periodic, and its NLP leaves coefficients flat to IPOPT's tolerance: rebuilt
+        # on another CPU (other BLAS kernels) its coefficients moved by 3.2e-8 and q(t) by
+        # 4.5e-8 rad, so it is held to 1e-6 (its constraints are checked on their own)
+        tol = 1e-6 if "transition" in m.metadata else 1e-8
         for key in ("a0", "a", "b"):
-            np.testing.assert_allclose(getattr(m, key), getattr(lib[m.name], key), atol=1e-8)
+            np.testing.assert_allclose(
+                getattr(m, key), getattr(lib[m.name], key), rtol=0, atol=tol, err_msg=m.name
+            )
