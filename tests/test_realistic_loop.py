@@ -222,6 +222,45 @@ def test_the_arm_estimates_the_payload_it_carries_and_tracks_with_it(arm_circle)
     assert res.headline["max_flange_error_mm"] > 10.0
 
 
+def test_the_payload_sits_at_the_tool_frame_and_the_gains_follow_its_inertia(arm_circle):
+    """The plant's unmodelled payload is where the settings say: the welded link's mass and
+    centre of mass in MuJoCo are pinocchio's link plus 2 kg at the flange (to 1e-9 m). And
+    the controller's gain factor at the estimated load is each joint's diagonal inertia
+    with the payload over without it, from pinocchio's mass matrix of the model with the
+    2 kg added to the flange's body (an independent computation)."""
+    import mujoco
+    import pinocchio as pin
+
+    base = prepare(arm_circle)[1].settings
+    _, setup = prepare(arm_circle, settings=dataclasses.replace(base, payload=2.0))
+    model, frame_id = setup.model, setup.model.getFrameId(setup.frame)
+    frame = model.frames[frame_id]
+    q = setup.controller.reference.q[3000]
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    link = data.oMi[frame.parentJoint]
+    own = model.inertias[frame.parentJoint]
+    flange = data.oMf[frame_id].translation
+    expected = (own.mass * link.act(own.lever) + 2.0 * flange) / (own.mass + 2.0)
+    plant = setup.plant
+    qpos, qvel = plant.full_state(q, np.zeros_like(q))
+    md = mujoco.MjData(plant.model)
+    md.qpos[:] = qpos
+    mujoco.mj_forward(plant.model, md)
+    body = plant.push_body  # the tool's link, the payload welded (fused) to it
+    assert plant.model.body_mass[body] == pytest.approx(own.mass + 2.0, abs=1e-12)
+    np.testing.assert_allclose(md.xipos[body], expected, atol=1e-9)
+
+    loaded = pin.Model(model)
+    point = pin.Inertia(2.0, frame.placement.translation, np.zeros((3, 3)))
+    loaded.appendBodyToJoint(frame.parentJoint, point, pin.SE3.Identity())
+    ctrl = setup.controller
+    ctrl.load[:] = (2.0, 0.0)
+    M = pin.crba(model, model.createData(), q)
+    M_loaded = pin.crba(loaded, loaded.createData(), q)
+    np.testing.assert_allclose(ctrl.gain_factor(3000), np.diag(M_loaded) / np.diag(M), rtol=1e-9)
+
+
 def test_robustness_of_a_folder_that_is_not_a_run_writes_nothing(tmp_path):
     from cli_runner import invoke
 

@@ -12,7 +12,17 @@ translation Jacobian, a_tool its acceleration) and a scale s of every link's ine
 RNEA(q, qd, qdd)). Both are linear in the estimate, and the estimate enters only the
 feedforward, m J^T (a_ref - g) + s RNEA(q_ref, qd_ref, qdd_ref) along the reference: no
 measured acceleration is fed back, so the loop stays the PD's. It works on delayed samples:
-the command it pairs with is the one applied ``delay`` steps ago."""
+the command it pairs with is the one applied ``delay`` steps ago.
+
+**Gains that follow the load.** The PD gains are designed for the model's inertia (the
+bandwidth rule, the delay's stability limit); a load the model misses raises the inertia
+each joint meets, which lowers the loop's bandwidth and damping by its square root: a 2 kg
+payload at the iiwa's flange makes the wrist's inertia about four times the model's, and
+its loop a lightly damped 2.4 Hz mode that rings for a second after every jolt. So each
+joint's kp and kd are scaled by its inertia with the estimate over the model's, (1 + s) +
+m (J^T J)_jj / M_jj along the reference (J the tool's translation Jacobian, M the mass
+matrix): the loop keeps the bandwidth and damping, and the delay margin, it was designed
+with."""
 
 from __future__ import annotations
 
@@ -41,6 +51,9 @@ def inverse_dynamics(
 LOAD_MEMORY = 2.0
 #: the initial covariance of the load estimate (kg^2 and scale^2)
 LOAD_PRIOR = 100.0
+#: the range of the gains' load factor (a wild estimate cannot switch the servo off or
+#: raise its gains beyond what any plausible load needs)
+GAIN_FACTOR_RANGE = (0.5, 10.0)
 
 
 #: rad/s: the speed over which the feedforward's Coulomb friction turns from one sign to the
@@ -88,7 +101,26 @@ class ComputedTorque:
                 ],
                 axis=-1,
             )  # (N, nv, 2)
+            # a unit point mass's share of each joint's inertia, along the reference
+            self._unit_mass_inertia = np.array([self._unit_mass_share(q) for q in reference.q])
         self.initial_state(0)
+
+    def _unit_mass_share(self, q) -> np.ndarray:
+        """(J^T J)_jj / M_jj at q: what a unit point mass at the tool frame adds to each
+        joint's diagonal inertia, over the model's."""
+        m, d = self._model, self._data
+        M = pin.crba(m, d, q)
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        J = pin.getFrameJacobian(m, d, self._tool, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+        return np.einsum("ij,ij->j", J, J) / np.diag(M)
+
+    def gain_factor(self, k: int) -> np.ndarray:
+        """Per joint, the inertia with the load estimate over the model's at sample k, in
+        GAIN_FACTOR_RANGE: (1 + s) + m (J^T J)_jj / M_jj."""
+        mass, scale = max(self.load[0], 0.0), self.load[1]
+        factor = 1.0 + scale + mass * self._unit_mass_inertia[k]
+        return np.clip(factor, *GAIN_FACTOR_RANGE)
 
     def _tool_torque(self, q, qd, qdd) -> np.ndarray:
         """J^T (a_tool - g) for a unit point mass at the tool frame."""
@@ -112,10 +144,13 @@ class ComputedTorque:
         p, ref = self.plant, self.reference
         q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
         tau = self.feedforward[k]
+        kp = kd = None  # the plant's
         if self._tool is not None:
             self._estimate(q, qd)
             tau = tau + self._per_load[k] @ self.load
-        p.drive(ctrl, ref.q[k], ref.qd[k], tau, q, qd)
+            factor = self.gain_factor(k)
+            kp, kd = p.kp * factor, p.kd * factor
+        p.drive(ctrl, ref.q[k], ref.qd[k], tau, q, qd, kp, kd)
         if self._tool is not None:
             self._applied.append(np.clip(ctrl, -p.effort_limit, p.effort_limit))
 

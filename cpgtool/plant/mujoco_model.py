@@ -288,7 +288,10 @@ def _add_actuators(
 
 
 def _add_payload(spec: mujoco.MjSpec, model: pin.Model, frame: str, mass: float) -> list[str]:
-    """A point mass (a 2 cm sphere's inertia) welded at the pinocchio frame."""
+    """A point mass (a 2 cm sphere's inertia) welded at the pinocchio frame. Its inertial
+    frame is given (at the body's origin): left unset, MuJoCo's compiler puts it at the
+    body's ``pos`` again, relative to the body, so the mass sat at twice the offset (4.6 cm
+    beyond the iiwa's flange)."""
     if mass <= 0:
         return []
     f = model.frames[model.getFrameId(frame)]
@@ -298,6 +301,8 @@ def _add_payload(spec: mujoco.MjSpec, model: pin.Model, frame: str, mass: float)
         name="payload",
         pos=np.array(f.placement.translation),
         mass=mass,
+        ipos=np.zeros(3),
+        iquat=np.array([1.0, 0.0, 0.0, 0.0]),
         inertia=[inertia] * 3,
         explicitinertial=True,
     )
