@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 from test_closed_loop import _biped, _run
+from test_closed_loop import walk_run as walk_run  # noqa: F401 (a fixture)
 
 from cpgtool.closed_loop import robustness as rb
 from cpgtool.closed_loop.run import closed_loop, prepare
@@ -154,6 +155,32 @@ def test_the_plant_is_heavier_than_the_model_and_the_walker_measures_by_how_much
     res = closed_loop(standing, prepared=(module, setup))
     assert res.holds
     assert setup.controller.load_ratio == pytest.approx(1.2, rel=5e-3)
+
+
+def test_the_walker_tells_a_heavier_torso_from_heavier_legs(walk_run):  # noqa: F811
+    """The body's and the limbs' mass scales estimated from the feet's measured forces:
+    on the model (1, 1) to 1e-3; with the torso x1.15 in MuJoCo only, (1.15, 1) to 1 %,
+    and with the legs x0.85, (1, 0.85), where one weight ratio could not tell which part
+    is off. The two parts' inverse dynamics add up to the model's."""
+    import pinocchio as pin
+
+    from cpgtool.plant.walker_control import body_and_limbs
+
+    base = prepare(walk_run)[1].settings
+    model = biped_model().model
+    q, v, a = (np.random.default_rng(3).standard_normal(model.nv) for _ in range(3))
+    parts = [pin.rnea(m, m.createData(), q, v, a) for m in body_and_limbs(model, "root_pitch")]
+    np.testing.assert_allclose(sum(parts), pin.rnea(model, model.createData(), q, v, a), atol=1e-9)
+    legs = tuple((n, 0.85) for n in ("thigh1", "shank1", "foot1", "thigh2", "shank2", "foot2"))
+    for changes, expected, tol in (
+        ({}, (1.0, 1.0), 1e-3),
+        ({"link_mass_scale": (("torso", 1.15),)}, (1.15, 1.0), 0.01),
+        ({"link_mass_scale": legs}, (1.0, 0.85), 0.01),
+    ):
+        module, setup = prepare(walk_run, settings=dataclasses.replace(base, **changes))
+        res = closed_loop(walk_run, prepared=(module, setup))
+        assert res.holds, (changes, res.verdict)
+        np.testing.assert_allclose(setup.controller.masses.scale, expected, rtol=tol)
 
 
 def test_a_forward_push_moves_the_standing_robot_forward_and_it_stands(standing):

@@ -21,8 +21,15 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   stays stable with a gain margin of 2 at the loop's delay
   (:func:`cpgtool.plant.servo_gains.delay_stable_scale`). A light foot swinging in the air
   cannot take the stiffness that holds the robot up on it.
-* **Weight feedback.** The feedforward times the measured weight over the reference's
-  (:meth:`WalkerController._load_adapted`): exact for a robot uniformly off its model's mass.
+* **Mass feedback** (``weight_feedback``). Inverse dynamics is linear in the bodies'
+  masses and inertias, so the feedforward is the sum of the body (the root's link) and the
+  limbs' parts, each computed with the other's inertias zeroed; their scales (s_b, s_l) are
+  estimated online (:class:`MassEstimate`) from the feet's measured ground forces: what the
+  forces give the root, sum_i J_i(x_cop)^T f_i, against the root rows of the two parts'
+  inverse dynamics along the reference. Least squares forgetting over MASS_MEMORY s, with a
+  weak prior on s_b - s_l: where the gait cannot tell the two apart (standing still) the
+  estimate is a uniform scale, the measured weight. A robot uniformly off its model's mass
+  and one whose body alone is (a heavier torso, lighter legs) both get their feedforward.
 * **Ankles held to their soles** (explicit servo). A loaded foot's ankle torque is clipped to
   the ground moment its measured normal force can carry with the centre of pressure
   ``ankle_margin`` inside the sole (:meth:`WalkerController._hold_ankles`).
@@ -112,7 +119,17 @@ class WalkerController:
         self.reference = reference
         self.shares = np.stack([shares, 1 - shares], axis=1)
         m = plant.model
-        self.feedforward, self.wrench, rnea = self._feedforward(model, reference, foot_half_length)
+        # the feedforward in two parts, the body's and the limbs' (linear in the inertias)
+        parts = [
+            self._feedforward(part, reference, foot_half_length)
+            for part in body_and_limbs(model, plant.root[-1])
+        ]
+        self.parts = np.stack([ff for ff, _, _ in parts], axis=-1)  # (N, joints, 2)
+        self.feedforward = self.parts.sum(axis=-1)
+        self.wrench = sum(w for _, w, _ in parts)
+        # each part's weight (its mean share of the normal forces) for load_ratio
+        self._weights = np.array([w[:, :, 1].sum(axis=1).mean() for _, w, _ in parts])
+        rnea_parts = np.stack([r for _, _, r in parts], axis=-1)  # (N, nv, 2)
         # the stance ankles' torques held to what their feet can carry (explicit servo)
         legs = _legs(model, plant)
         self._ankles = [leg[0] for leg in legs]
@@ -120,11 +137,16 @@ class WalkerController:
         if plant.explicit and soles is not None and ankle_margin is not None:
             dofs = [model.joints[model.getJointId(plant.actuated[a])].idx_v for a in self._ankles]
             signs = _moment_signs(model, plant, reference.q[0], self._ankles)
-            self._ankle_limit = (rnea[:, dofs], np.array(signs), np.array(soles), ankle_margin)
+            self._ankle_limit = (
+                rnea_parts[:, dofs],
+                np.array(signs),
+                np.array(soles),
+                ankle_margin,
+            )
         self._weight_feedback = weight_feedback
-        self._total_load = self.wrench[:, :, 1].sum(axis=1)
-        self.load_ratio = 1.0
-        self._load_gain = plant.timestep / LOAD_TIME_CONSTANT
+        self.masses = MassEstimate(
+            body_and_limbs(model, plant.root[-1]), plant.feet, plant, plant.timestep
+        )
         self._q_ref = reference.q[:, plant.qpos_index]
         self._qd_ref = reference.qd[:, plant.dof_index]
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
@@ -178,21 +200,28 @@ class WalkerController:
             rest = rest - J.T @ wrench[3 * i : 3 * i + 3]
         return ca.Function("ground_wrench_split", [q, tau, share], [rest[n_root:], wrench])
 
+    @property
+    def load_ratio(self) -> float:
+        """The estimated weight over the model's."""
+        return self.masses.weight_ratio(self._weights)
+
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        self.load_ratio = 1.0  # a new rollout: the weight is the model's until measured
+        self.masses.reset()  # a new rollout: the masses are the model's until measured
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
     def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
         u = self._torso.kp * (seen.qpos[self._pitch_q] - self._pitch_ref[k]) + self._torso.kd * (
             seen.qvel[self._pitch_v] - self._pitch_rate_ref[k]
         )
-        tau = self.feedforward[k].copy()
+        if self._weight_feedback:
+            self.masses.update(seen)
+            tau = self.parts[k] @ self.masses.scale
+        else:
+            tau = self.feedforward[k].copy()
         h1, h2 = self._hips
         a1, a2 = self.shares[k]
         tau[h1] += a1 * u
         tau[h2] += a2 * u
-        if self._weight_feedback:
-            self._load_adapted(k, seen, tau)
         p = self.plant
         kp, kd = (None, None) if self._gains is None else (self._gains[0][k], self._gains[1][k])
         q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
@@ -210,38 +239,106 @@ class WalkerController:
         split's sign, and a vertical force F_z at d ahead of the ankle (on the sole's plane)
         has the moment -d F_z."""
         assert self._ankle_limit is not None
-        rnea, signs, soles, margin = self._ankle_limit
+        parts, signs, soles, margin = self._ankle_limit
+        rnea = parts[k] @ (self.masses.scale if self._weight_feedback else np.ones(2))
         for i, a in enumerate(self._ankles):
             fz = seen.feet[i, 1]
             if not fz > ANKLE_LOAD or self.shares[k, i] < 0.05:
                 continue
             heel, toe = soles[i]
-            moment = (rnea[k, i] - total[a]) / signs[i]
+            moment = (rnea[i] - total[a]) / signs[i]
             held = min(max(moment, -(toe - margin) * fz), (heel - margin) * fz)
-            total[a] = rnea[k, i] - signs[i] * held
-
-    def _load_adapted(self, k: int, seen: Measured, tau: np.ndarray) -> None:
-        """The feedforward scaled by the robot's measured weight: the feet's measured normal
-        forces against the reference's, filtered over LOAD_TIME_CONSTANT. Inverse dynamics
-        is linear in the masses, so this is exact for a robot uniformly heavier or lighter
-        than its model, and it moves each stance foot's moment with its load, so the centre
-        of pressure stays where the reference puts it."""
-        total_ref = self._total_load[k]
-        if total_ref > MIN_LOAD:
-            measured = float(seen.feet[:, 1].sum())  # normal forces: never NaN
-            ratio = min(max(measured / total_ref, 1 / MAX_LOAD_RATIO), MAX_LOAD_RATIO)
-            self.load_ratio += self._load_gain * (ratio - self.load_ratio)
-        tau *= self.load_ratio
+            total[a] = rnea[i] - signs[i] * held
 
 
 #: N: a foot measured to carry more than this has its ankle torque held to its sole
 ANKLE_LOAD = 50.0
-#: s: the filter on the measured weight that scales the feedforward
-LOAD_TIME_CONSTANT = 0.5
-#: N: below this total reference normal force the weight is not measured
-MIN_LOAD = 20.0
-#: the most the measured weight may scale the feedforward by (and 1 / this the least)
-MAX_LOAD_RATIO = 2.0
+#: s: how long the mass estimate remembers (the forgetting of its least squares)
+MASS_MEMORY = 2.0
+#: m: the moment row of the root's equations is divided by this (a foot's length), so a
+#: newton and a newton-metre weigh alike
+MOMENT_ARM = 0.3
+#: the prior on s_b - s_l, as so many samples of the weight's own information
+MASS_PRIOR_SAMPLES = 0.5
+#: the range of each estimated scale
+MASS_SCALE_RANGE = (0.5, 2.0)
+
+
+def body_and_limbs(model: pin.Model, root_joint: str) -> list[pin.Model]:
+    """Two copies of the model: the body alone (the inertia of the root's last joint, the
+    limbs' zeroed), and the limbs alone. Their inverse dynamics add up to the model's."""
+    root = model.getJointId(root_joint)
+    body, limbs = pin.Model(model), pin.Model(model)
+    for j in range(1, model.njoints):
+        (limbs if j == root else body).inertias[j] = pin.Inertia.Zero()
+    return [body, limbs]
+
+
+class MassEstimate:
+    """The scales (s_b, s_l) of the body's and the limbs' masses, from the feet's measured
+    ground forces (see the module docstring). Each step it takes the measured state two
+    samples apart (the rates' difference is the acceleration), the root rows of the two
+    parts' inverse dynamics there, and what the feet's forces of that step give the root;
+    the forces read at step k are those of the step before the state read then."""
+
+    def __init__(self, parts: list[pin.Model], feet, plant: Plant, dt: float):
+        self._parts = [(m, m.createData()) for m in parts]
+        self._model, self._data = parts[0], parts[0].createData()
+        self._feet = [parts[0].getFrameId(f) for f in feet]
+        self._q, self._v = plant.qpos_index, plant.dof_index
+        self._n_root = len(plant.root)
+        self._dt = dt
+        self._forget = 1.0 - dt / MASS_MEMORY
+        self._weight = np.ones(self._n_root)
+        self._weight[-1] = 1.0 / MOMENT_ARM  # the pitch row is a moment
+        g = float(np.linalg.norm(parts[0].gravity.linear))
+        weight = g * sum(sum(i.mass for i in m.inertias) for m in parts)
+        diff = np.array([[1.0, -1.0], [-1.0, 1.0]])
+        self._prior = MASS_PRIOR_SAMPLES * weight**2 * (diff + 1e-6 * np.eye(2))
+        self.reset()
+
+    def reset(self) -> None:
+        self.scale = np.ones(2)
+        self._info = self._prior.copy()
+        self._vector = self._prior @ self.scale
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+
+    def weight_ratio(self, weights: np.ndarray) -> float:
+        return float(self.scale @ weights / weights.sum())
+
+    def _root_force(self, q: np.ndarray, feet: np.ndarray) -> np.ndarray:
+        """The root's generalised forces from the feet's ground forces (f_x, f_z) at their
+        centres of pressure x on the floor: J^T of that floor point, from the foot frame's
+        Jacobian (LOCAL_WORLD_ALIGNED rows v_x, v_z, w_y) moved by w_y x (p - o)."""
+        m, d = self._model, self._data
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        out = np.zeros(self._n_root)
+        for i, f in enumerate(self._feet):
+            fx, fz, x = feet[i]
+            if not fz > 0:
+                continue
+            J = pin.getFrameJacobian(m, d, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            ox, oz = d.oMf[f].translation[[0, 2]]
+            r = self._n_root
+            out += (J[0, :r] - oz * J[4, :r]) * fx + (J[2, :r] - (x - ox) * J[4, :r]) * fz
+        return out
+
+    def update(self, seen: Measured) -> None:
+        q, v = seen.qpos, seen.qvel
+        previous, self._previous = self._previous, (q.copy(), v.copy())
+        if previous is None:
+            return
+        q0, v0 = previous
+        a = (v - v0) / self._dt
+        X = np.stack([pin.rnea(m, d, q0, v0, a)[: self._n_root] for m, d in self._parts], axis=-1)
+        # the forces read with this state are those of the step that started at q0
+        y = self._root_force(q0, seen.feet) * self._weight
+        X = X * self._weight[:, None]
+        keep = 1.0 - self._forget
+        self._info = self._forget * self._info + X.T @ X + keep * self._prior
+        self._vector = self._forget * self._vector + X.T @ y + keep * self._prior @ np.ones(2)
+        self.scale = np.clip(np.linalg.solve(self._info, self._vector), *MASS_SCALE_RANGE)
 
 
 def _legs(model: pin.Model, plant: Plant) -> list[list[int]]:
