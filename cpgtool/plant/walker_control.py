@@ -26,7 +26,9 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   limbs' parts, each computed with the other's inertias zeroed; their scales (s_b, s_l) are
   estimated online (:class:`MassEstimate`) from the feet's measured ground forces: what the
   forces give the root, sum_i J_i(x_cop)^T f_i, against the root rows of the two parts'
-  inverse dynamics along the reference. Least squares forgetting over MASS_MEMORY s, with a
+  inverse dynamics at the measured state (the acceleration from two consecutive measured
+  rates: the ground forces are the real robot's momentum, not the plan's). Least squares
+  forgetting over MASS_MEMORY s, with a
   weak prior on s_b - s_l: where the gait cannot tell the two apart (standing still) the
   estimate is a uniform scale, the measured weight. A robot uniformly off its model's mass
   and one whose body alone is (a heavier torso, lighter legs) both get their feedforward.
