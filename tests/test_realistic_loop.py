@@ -145,7 +145,7 @@ def standing(tmp_path_factory):
 
 
 def test_the_plant_is_heavier_than_the_model_and_the_walker_measures_by_how_much(standing):
-    """All masses x1.2 in MuJoCo only: the controller's measured weight converges to 1.2 of
+    """All masses x1.2 in MuJoCo only: the controller's estimated weight converges to 1.2 of
     its model's (0.5 % ), and the robot stands with 2 ms of delay."""
     base = prepare(standing)[1].settings
     settings = dataclasses.replace(base, mass_scale=1.2, delay=0.002)
@@ -154,7 +154,7 @@ def test_the_plant_is_heavier_than_the_model_and_the_walker_measures_by_how_much
     assert total == pytest.approx(1.2 * biped_model().mass, rel=1e-9)
     res = closed_loop(standing, prepared=(module, setup))
     assert res.holds
-    assert setup.controller.load_ratio == pytest.approx(1.2, rel=5e-3)
+    assert setup.controller.weight_ratio == pytest.approx(1.2, rel=5e-3)
 
 
 def test_the_walker_tells_a_heavier_torso_from_heavier_legs(walk_run):  # noqa: F811

@@ -129,8 +129,12 @@ class WalkerController:
         self.parts = np.stack([ff for ff, _, _ in parts], axis=-1)  # (N, joints, 2)
         self.feedforward = self.parts.sum(axis=-1)
         self.wrench = sum(w for _, w, _ in parts)
-        # each part's weight (its mean share of the normal forces) for load_ratio
-        self._weights = np.array([w[:, :, 1].sum(axis=1).mean() for _, w, _ in parts])
+        # each part's normal force along the reference (N, 2): the load the feet should
+        # measure at the estimated masses
+        self._part_loads = np.stack([w[:, :, 1].sum(axis=1) for _, w, _ in parts], axis=-1)
+        self._weights = self._part_loads.mean(axis=0)
+        self.load_ratio = 1.0
+        self._load_gain = plant.timestep / LOAD_TIME_CONSTANT
         rnea_parts = np.stack([r for _, _, r in parts], axis=-1)  # (N, nv, 2)
         # the stance ankles' torques held to what their feet can carry (explicit servo)
         legs = _legs(model, plant)
@@ -203,12 +207,13 @@ class WalkerController:
         return ca.Function("ground_wrench_split", [q, tau, share], [rest[n_root:], wrench])
 
     @property
-    def load_ratio(self) -> float:
+    def weight_ratio(self) -> float:
         """The estimated weight over the model's."""
         return self.masses.weight_ratio(self._weights)
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         self.masses.reset()  # a new rollout: the masses are the model's until measured
+        self.load_ratio = 1.0
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
     def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
@@ -217,7 +222,7 @@ class WalkerController:
         )
         if self._weight_feedback:
             self.masses.update(seen)
-            tau = self.parts[k] @ self.masses.scale
+            tau = self._load_adapted(k, seen, self.parts[k] @ self.masses.scale)
         else:
             tau = self.feedforward[k].copy()
         h1, h2 = self._hips
@@ -252,9 +257,29 @@ class WalkerController:
             held = min(max(moment, -(toe - margin) * fz), (heel - margin) * fz)
             total[a] = rnea[i] - signs[i] * held
 
+    def _load_adapted(self, k: int, seen: Measured, tau: np.ndarray) -> np.ndarray:
+        """tau times the feet's measured normal force over the one the reference gives at
+        the estimated masses, filtered over LOAD_TIME_CONSTANT: where the robot presses on
+        the floor harder or softer than planned (its vertical motion off the plan's), each
+        stance ankle's moment moves with its load, so the centre of pressure stays where the
+        reference puts it. (It alone, with the masses the model's, was the weight feedback
+        of earlier versions: exact only for a uniform mass error.)"""
+        expected = float(self._part_loads[k] @ self.masses.scale)
+        if expected > MIN_LOAD:
+            measured = float(seen.feet[:, 1].sum())  # normal forces: never NaN
+            ratio = min(max(measured / expected, 1 / MAX_LOAD_RATIO), MAX_LOAD_RATIO)
+            self.load_ratio += self._load_gain * (ratio - self.load_ratio)
+        return tau * self.load_ratio
+
 
 #: N: a foot measured to carry more than this has its ankle torque held to its sole
 ANKLE_LOAD = 50.0
+#: s: the filter on the measured load that scales the feedforward
+LOAD_TIME_CONSTANT = 0.5
+#: N: below this total reference normal force the load is not compared
+MIN_LOAD = 20.0
+#: the most the measured load may scale the feedforward by (and 1 / this the least)
+MAX_LOAD_RATIO = 2.0
 #: s: how long the mass estimate remembers (the forgetting of its least squares)
 MASS_MEMORY = 2.0
 #: m: the moment row of the root's equations is divided by this (a foot's length), so a
@@ -340,7 +365,13 @@ class MassEstimate:
         keep = 1.0 - self._forget
         self._info = self._forget * self._info + X.T @ X + keep * self._prior
         self._vector = self._forget * self._vector + X.T @ y + keep * self._prior @ np.ones(2)
-        self.scale = np.clip(np.linalg.solve(self._info, self._vector), *MASS_SCALE_RANGE)
+        (a, b), (c, d) = self._info
+        u, v = self._vector
+        det = a * d - b * c  # > 0: the prior keeps the information positive definite
+        lo, hi = MASS_SCALE_RANGE
+        self.scale = np.array(
+            [min(max((d * u - b * v) / det, lo), hi), min(max((a * v - c * u) / det, lo), hi)]
+        )
 
 
 def _legs(model: pin.Model, plant: Plant) -> list[list[int]]:
