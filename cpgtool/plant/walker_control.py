@@ -32,6 +32,9 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   weak prior on s_b - s_l: where the gait cannot tell the two apart (standing still) the
   estimate is a uniform scale, the measured weight. A robot uniformly off its model's mass
   and one whose body alone is (a heavier torso, lighter legs) both get their feedforward.
+  That feedforward is then scaled by the measured normal force over the one expected at the
+  estimated masses (:meth:`WalkerController._load_adapted`), which keeps each stance foot's
+  centre of pressure where the plan puts it.
 * **Ankles held to their soles** (explicit servo). A loaded foot's ankle torque is clipped to
   the ground moment its measured normal force can carry with the centre of pressure
   ``ankle_margin`` inside the sole (:meth:`WalkerController._hold_ankles`).
