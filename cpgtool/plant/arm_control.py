@@ -17,7 +17,7 @@ the command it pairs with is the one applied ``delay`` steps ago.
 **Gains that follow the load.** The PD gains are designed for the model's inertia (the
 bandwidth rule, the delay's stability limit); a load the model misses raises the inertia
 each joint meets, which lowers the loop's bandwidth and damping by its square root: a 2 kg
-payload at the iiwa's flange makes the wrist's inertia about four times the model's, and
+payload at the iiwa's flange makes A6's inertia 4.1 times the model's (A5's 2.4), and
 its loop a lightly damped 2.4 Hz mode that rings for a second after every jolt. So each
 joint's kp and kd are scaled by its inertia with the estimate over the model's, (1 + s) +
 m (J^T J)_jj / M_jj along the reference (J the tool's translation Jacobian, M the mass
