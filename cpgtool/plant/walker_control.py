@@ -315,7 +315,6 @@ class MassEstimate:
         self._parts = [(m, m.createData()) for m in parts]
         self._model, self._data = parts[0], parts[0].createData()
         self._feet = [parts[0].getFrameId(f) for f in feet]
-        self._q, self._v = plant.qpos_index, plant.dof_index
         self._n_root = len(plant.root)
         self._dt = dt
         self._forget = 1.0 - dt / MASS_MEMORY
@@ -346,7 +345,7 @@ class MassEstimate:
         out = np.zeros(self._n_root)
         for i, f in enumerate(self._feet):
             fx, fz, x = feet[i]
-            if not fz > 0:
+            if not (fz > 1e-9 and np.isfinite(x)):  # no force, no centre of pressure
                 continue
             J = pin.getFrameJacobian(m, d, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
             ox, oz = d.oMf[f].translation[[0, 2]]
@@ -368,13 +367,13 @@ class MassEstimate:
         keep = 1.0 - self._forget
         self._info = self._forget * self._info + X.T @ X + keep * self._prior
         self._vector = self._forget * self._vector + X.T @ y + keep * self._prior @ np.ones(2)
-        (a, b), (c, d) = self._info
-        u, v = self._vector
-        det = a * d - b * c  # > 0: the prior keeps the information positive definite
-        lo, hi = MASS_SCALE_RANGE
-        self.scale = np.array(
-            [min(max((d * u - b * v) / det, lo), hi), min(max((a * v - c * u) / det, lo), hi)]
-        )
+        (r00, r01), (r10, r11) = self._info
+        b0, b1 = self._vector
+        det = r00 * r11 - r01 * r10  # > 0: the prior keeps the information positive definite
+        estimate = ((r11 * b0 - r01 * b1) / det, (r00 * b1 - r10 * b0) / det)
+        if all(np.isfinite(estimate)):
+            lo, hi = MASS_SCALE_RANGE
+            self.scale = np.array([min(max(e, lo), hi) for e in estimate])
 
 
 def _legs(model: pin.Model, plant: Plant) -> list[list[int]]:
