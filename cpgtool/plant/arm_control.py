@@ -90,30 +90,18 @@ class ComputedTorque:
         self._delay = delay_steps
         self._dt = plant.timestep
         if self._tool is not None:
-            # the feedforward of each load per unit estimate, along the reference
-            self._per_load = np.stack(
-                [
-                    [
-                        self._tool_torque(q, v, a)
-                        for q, v, a in zip(reference.q, reference.qd, reference.qdd, strict=True)
-                    ],
-                    rnea,
-                ],
-                axis=-1,
-            )  # (N, nv, 2)
-            # a unit point mass's share of each joint's inertia, along the reference
-            self._unit_mass_inertia = np.array([self._unit_mass_share(q) for q in reference.q])
+            # along the reference, per unit estimate: each load's feedforward, and a unit
+            # point mass's share of each joint's inertia (the gains' load factor)
+            per_mass, share = [], []
+            g = model.gravity.linear
+            for q, v, a in zip(reference.q, reference.qd, reference.qdd, strict=True):
+                J, acc = self._tool_kinematics(q, v, a)
+                per_mass.append(J.T @ (acc - g))
+                share.append(np.einsum("ij,ij->j", J, J) / np.diag(pin.crba(model, self._data, q)))
+            self._per_load = np.stack([np.array(per_mass), rnea], axis=-1)  # (N, nv, 2)
+            #: (J^T J)_jj / M_jj: what a unit mass at the tool adds to each joint's inertia
+            self._unit_mass_inertia = np.array(share)
         self.initial_state(0)
-
-    def _unit_mass_share(self, q) -> np.ndarray:
-        """(J^T J)_jj / M_jj at q: what a unit point mass at the tool frame adds to each
-        joint's diagonal inertia, over the model's."""
-        m, d = self._model, self._data
-        M = pin.crba(m, d, q)
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        J = pin.getFrameJacobian(m, d, self._tool, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
-        return np.einsum("ij,ij->j", J, J) / np.diag(M)
 
     def gain_factor(self, k: int) -> np.ndarray:
         """Per joint, the inertia with the load estimate over the model's at sample k, in
@@ -122,16 +110,20 @@ class ComputedTorque:
         factor = 1.0 + scale + mass * self._unit_mass_inertia[k]
         return np.clip(factor, *GAIN_FACTOR_RANGE)
 
-    def _tool_torque(self, q, qd, qdd) -> np.ndarray:
-        """J^T (a_tool - g) for a unit point mass at the tool frame."""
+    def _tool_kinematics(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
+        """The tool frame's translation Jacobian J (3, nv) and acceleration (world axes)."""
         m, d = self._model, self._data
         pin.forwardKinematics(m, d, q, qd, qdd)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
         frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         a = pin.getFrameClassicalAcceleration(m, d, self._tool, frame).linear
-        J = pin.getFrameJacobian(m, d, self._tool, frame)[:3]
-        return J.T @ (a - m.gravity.linear)
+        return pin.getFrameJacobian(m, d, self._tool, frame)[:3], a
+
+    def _tool_torque(self, q, qd, qdd) -> np.ndarray:
+        """J^T (a_tool - g) for a unit point mass at the tool frame."""
+        J, a = self._tool_kinematics(q, qd, qdd)
+        return J.T @ (a - self._model.gravity.linear)
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         self.load = np.zeros(2)  # (kg at the tool, inertia scale - 1): none until measured

@@ -28,10 +28,10 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   forces give the root, sum_i J_i(x_cop)^T f_i, against the root rows of the two parts'
   inverse dynamics at the measured state (the acceleration from two consecutive measured
   rates: the ground forces are the real robot's momentum, not the plan's). Least squares
-  forgetting over MASS_MEMORY s, with a
-  weak prior on s_b - s_l: where the gait cannot tell the two apart (standing still) the
-  estimate is a uniform scale, the measured weight. A robot uniformly off its model's mass
-  and one whose body alone is (a heavier torso, lighter legs) both get their feedforward.
+  forgetting over MASS_MEMORY s, with a weak prior on s_b - s_l: where the gait cannot tell
+  the two apart (standing still) the estimate is a uniform scale, the measured weight. A
+  robot uniformly off its model's mass and one whose body alone is (a heavier torso,
+  lighter legs) both get their feedforward.
   That feedforward is then scaled by the measured normal force over the one expected at the
   estimated masses (:meth:`WalkerController._load_adapted`), which keeps each stance foot's
   centre of pressure where the plan puts it.
@@ -125,10 +125,8 @@ class WalkerController:
         self.shares = np.stack([shares, 1 - shares], axis=1)
         m = plant.model
         # the feedforward in two parts, the body's and the limbs' (linear in the inertias)
-        parts = [
-            self._feedforward(part, reference, foot_half_length)
-            for part in body_and_limbs(model, plant.root[-1])
-        ]
+        part_models = body_and_limbs(model, plant.root[-1])
+        parts = [self._feedforward(part, reference, foot_half_length) for part in part_models]
         self.parts = np.stack([ff for ff, _, _ in parts], axis=-1)  # (N, joints, 2)
         self.feedforward = self.parts.sum(axis=-1)
         self.wrench = sum(w for _, w, _ in parts)
@@ -153,9 +151,7 @@ class WalkerController:
                 ankle_margin,
             )
         self._weight_feedback = weight_feedback
-        self.masses = MassEstimate(
-            body_and_limbs(model, plant.root[-1]), plant.feet, plant, plant.timestep
-        )
+        self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         self._q_ref = reference.q[:, plant.qpos_index]
         self._qd_ref = reference.qd[:, plant.dof_index]
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
@@ -250,7 +246,7 @@ class WalkerController:
         has the moment -d F_z."""
         assert self._ankle_limit is not None
         parts, signs, soles, margin = self._ankle_limit
-        rnea = parts[k] @ (self.masses.scale if self._weight_feedback else np.ones(2))
+        rnea = parts[k] @ self.masses.scale  # (1, 1) without mass feedback
         for i, a in enumerate(self._ankles):
             fz = seen.feet[i, 1]
             if not fz > ANKLE_LOAD or self.shares[k, i] < 0.05:
@@ -311,11 +307,11 @@ class MassEstimate:
     parts' inverse dynamics there, and what the feet's forces of that step give the root;
     the forces read at step k are those of the step before the state read then."""
 
-    def __init__(self, parts: list[pin.Model], feet, plant: Plant, dt: float):
+    def __init__(self, parts: list[pin.Model], feet, n_root: int, dt: float):
         self._parts = [(m, m.createData()) for m in parts]
         self._model, self._data = parts[0], parts[0].createData()
         self._feet = [parts[0].getFrameId(f) for f in feet]
-        self._n_root = len(plant.root)
+        self._n_root = n_root
         self._dt = dt
         self._forget = 1.0 - dt / MASS_MEMORY
         self._weight = np.ones(self._n_root)
