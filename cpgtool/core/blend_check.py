@@ -44,15 +44,15 @@ ANGLE_SAMPLES = 256
 @functools.lru_cache(maxsize=1)
 def _profile() -> ca.Function:
     """:func:`cpgtool.core.oscillator.blend_profile` (the model's own expressions) as a
-    Function (sigma, w_from, w_to, shape_start, shape_end) -> (weight, dweight/dsigma, omega),
-    the derivative by AD; a row of sigmas evaluates them all."""
-    sigma, w_from, w_to, start, end = (
-        ca.SX.sym(n) for n in ("sigma", "w_from", "w_to", "start", "end")
+    Function (sigma, w_from, w_to, shape_start, shape_end, tempo_with_shape) -> (weight,
+    dweight/dsigma, omega), the derivative by AD; a row of sigmas evaluates them all."""
+    sigma, w_from, w_to, start, end, together = (
+        ca.SX.sym(n) for n in ("sigma", "w_from", "w_to", "start", "end", "together")
     )
-    weight, omega = blend_profile(sigma, w_from, w_to, start, end)
+    weight, omega = blend_profile(sigma, w_from, w_to, start, end, together)
     return ca.Function(
         "blend_profile",
-        [sigma, w_from, w_to, start, end],
+        [sigma, w_from, w_to, start, end, together],
         [weight, ca.jacobian(weight, sigma), omega],
     )
 
@@ -64,6 +64,7 @@ def blend_profile_at(sigma: np.ndarray, blend: Blend):
         blend.source.angular_frequency(blend.source_period),
         blend.target.angular_frequency(blend.target_period),
         *blend.shape_window,
+        float(blend.tempo_with_shape),
     )
     return tuple(np.asarray(v).ravel() for v in out)
 

@@ -123,6 +123,7 @@ class ParameterLayout:
                 ("inv_tau", 1),
                 ("shape_start", 1),
                 ("shape_end", 1),
+                ("tempo_with_shape", 1),
             ]
         out, i = {}, 0
         for name, size in sizes:
@@ -192,6 +193,7 @@ class ParameterLayout:
         v[s["w_to"]] = blend.target.angular_frequency(blend.target_period)
         v[s["inv_tau"]] = 1.0 / blend.duration
         v[s["shape_start"]], v[s["shape_end"]] = blend.shape_window
+        v[s["tempo_with_shape"]] = float(blend.tempo_with_shape)
         return v
 
 
@@ -203,7 +205,7 @@ def smoothstep(u):
     return u**3 * (10 + u * (-15 + 6 * u))
 
 
-def blend_profile(sigma, w_from, w_to, shape_start, shape_end):
+def blend_profile(sigma, w_from, w_to, shape_start, shape_end, tempo_with_shape=0.0):
     """The shape weight and the played angular frequency at blend progress sigma.
 
     The shape moves from source to target over [shape_start, shape_end] at the slower of the
@@ -213,7 +215,12 @@ def blend_profile(sigma, w_from, w_to, shape_start, shape_end):
     a :func:`smoothstep`, so both profiles are C2. No motion is ever played faster than its
     own tempo while it has weight, so, up to the blend's own term w' (f_to - f_from) / tau
     (small for a long blend), the blended target keeps the speed limit and condition (16)
-    whenever both motions do (the region of (16) is convex in (f, f'))."""
+    whenever both motions do (the region of (16) is convex in (f, f')).
+
+    With ``tempo_with_shape`` = 1 the tempo instead moves with the shape, w_from + (w_to -
+    w_from) weight, so the blended shape is played at the blended tempo (a gait family's
+    swing blends: a gait's shape played at another gait's tempo is what leaves the feet);
+    the speed limit and condition (16) then rest on the blend check alone."""
     slowest = ca.fmin(w_from, w_to)
     weight = smoothstep((sigma - shape_start) / (shape_end - shape_start))
     omega = (
@@ -221,7 +228,8 @@ def blend_profile(sigma, w_from, w_to, shape_start, shape_end):
         + (slowest - w_from) * smoothstep(sigma / ca.fmax(shape_start, 1e-300))
         + (w_to - slowest) * smoothstep((sigma - shape_end) / ca.fmax(1 - shape_end, 1e-300))
     )
-    return weight, omega
+    together = w_from + (w_to - w_from) * weight
+    return weight, omega + tempo_with_shape * (together - omega)
 
 
 @dataclass(frozen=True)
@@ -239,6 +247,9 @@ class Blend:
     #: where the shape starts (progress), overriding the halves: a stop (see
     #: :func:`cpgtool.core.blend_check.stopping_blend`) slows the source for that long
     shape_start: float | None = None
+    #: the tempo moves with the shape over the whole blend (:func:`blend_profile`), instead
+    #: of before or after it at the slower of the two tempos
+    tempo_with_shape: bool = False
 
     @property
     def shape_window(self) -> tuple[float, float]:
@@ -247,6 +258,8 @@ class Blend:
         the first half when the target is faster (the second half speeds it up)."""
         if self.shape_start is not None:
             return self.shape_start, 1.0
+        if self.tempo_with_shape:
+            return 0.0, 1.0
         wa = self.source.angular_frequency(self.source_period)
         wb = self.target.angular_frequency(self.target_period)
         if np.isclose(wa, wb, rtol=1e-12, atol=0.0):
@@ -430,7 +443,12 @@ class OscillatorModel:
             # blended too, so neither the target's phase nor its tempo jumps
             sigma = x[2 * n + 1]
             weight, omega = blend_profile(
-                sigma, par["w_from"], par["w_to"], par["shape_start"], par["shape_end"]
+                sigma,
+                par["w_from"],
+                par["w_to"],
+                par["shape_start"],
+                par["shape_end"],
+                par["tempo_with_shape"],
             )
             f = (1 - weight) * f + weight * series("_to")
             tempo = omega / par["w"]

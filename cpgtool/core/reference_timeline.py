@@ -42,6 +42,8 @@ class Segment:
     #: the kind of switch into this segment (a :class:`cpgtool.engine.switches.Switch`);
     #: None: chosen from ``blend`` and ``align`` (:func:`cpgtool.engine.switches.switch_of`)
     switch: object | None = None
+    #: in a blend, the tempo moves with the shape (:class:`cpgtool.core.oscillator.Blend`)
+    tempo_with_shape: bool = False
 
     @property
     def played_period(self) -> float | None:

@@ -8,6 +8,8 @@
             cpg.switch(other_motion, period=7.0, blend=2.0)   # C2: yddot stays continuous
         if new_gait_requested:     # through a designed transition, at the next step boundary
             cpg.change_through(library["walk_A_to_walk_B"], library["walk_B"])
+        if new_step_requested:     # any member of a gait family, reached step by step
+            cpg.command_gait(family, step_length=0.6, step_time=1.5)
         if tracking_lost:
             cpg.resync(q_measured, qdot_measured)
 
@@ -38,6 +40,7 @@ from cpgtool.core.blend_check import require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
+from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.initial_state import checked_state, state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
@@ -91,6 +94,10 @@ class OnlineCPG:
         #: a change through a transition under way: (stage, transition, target, its period,
         #: the phase at which the next stage's switch falls)
         self._pending: tuple | None = None
+        #: a commanded gait of a family: (family, (L, T)), and the phase of the next lift-off
+        #: (None inside a swing blend: found when it ends)
+        self._command: tuple | None = None
+        self._lift_off: float | None = None
         self.switch(motion, period)
 
     def _build(self):
@@ -143,6 +150,7 @@ class OnlineCPG:
             blend.duration,
             blend.shift,
             blend.shape_start,
+            blend.tempo_with_shape,
         )
         if key not in self._checked:
             require_blend_playable(
@@ -158,6 +166,7 @@ class OnlineCPG:
         blend: float = 0.0,
         align: bool = False,
         kind: Switch | None = None,
+        tempo_with_shape: bool = False,
     ) -> None:
         """Track ``motion`` played with ``period`` from the next step on: at once (``blend``
         0, the paper's switch) or blended in over ``blend`` seconds. With ``align`` a
@@ -171,6 +180,7 @@ class OnlineCPG:
             raise CpgtoolError(f"blend must be >= 0 s and finite, got {blend!r}", field="blend")
         self._check_motion(motion, period)
         self._pending = None  # a pending transition's switches are made by this method too
+        self._command = None  # and so are a commanded gait's
         if motion.n_harmonics > self._harmonics:
             state = self.state
             self._harmonics = harmonics_bucket(motion.n_harmonics)
@@ -184,7 +194,9 @@ class OnlineCPG:
             # blended target it had reached: that switch is C1 (like blend 0), not C2
             self._finish_blend()
         first = self.segment is None  # the first motion: nothing to blend from
-        segment = Segment(self.t, motion, period, 0.0 if first else float(blend), align, kind)
+        segment = Segment(
+            self.t, motion, period, 0.0 if first else float(blend), align, kind, tempo_with_shape
+        )
         # what is tracked now and before: the two segments a switch looks at (kept only
         # once the entry is made: a kind that refuses leaves the stepper as it was)
         timeline = [segment] if first else [self._timeline[-1], segment]
@@ -246,6 +258,61 @@ class OnlineCPG:
         self._pending = ("in", best[0], target, period, best[1])
         return best[1] - self.phi
 
+    def command_gait(self, family: GaitFamily, step_length: float, step_time: float) -> int:
+        """Walk towards the member (L, T) of ``family`` (:class:`cpgtool.core.gait_family.
+        GaitFamily`) from the gait being played: at each lift-off a swing blend moves the
+        gait at most the family's ``max_change`` towards the command and ends exactly at the
+        touchdown, so the stance foot changes only at step boundaries and y, ydot, yddot stay
+        continuous. A new command replaces the previous one (from the gait reached so far);
+        ``switch`` or ``change_through`` cancels it. A command outside the family's range is
+        refused in one line. Returns the number of steps it takes. Nothing here builds a model
+        or solves an NLP: a member is an interpolation of stored coefficients (microseconds);
+        the switch checks the member and the blend (milliseconds, in :meth:`step`)."""
+        family.require_inside(float(step_length), float(step_time), field="command")
+        current = self._gait_point()
+        self._command = (family, (float(step_length), float(step_time)))
+        self._pending = None
+        self._lift_off = None if self._blend_end is not None else self._next_lift_off(family)
+        return family.steps_to(current, self._command[1])
+
+    def _gait_point(self) -> tuple[float, float]:
+        """(L, T) of the gait played now: its design's step length, half the played stride."""
+        design = self.motion.metadata.get("design", {})
+        if self.period is None or self.motion.transition is not None or "step_length" not in design:
+            raise CpgtoolError(
+                f"{self.motion.name} is not a gait with a step length: a commanded gait starts "
+                "from walking",
+                field="command",
+            )
+        return float(design["step_length"]), 0.5 * self.period
+
+    def _next_lift_off(self, family: GaitFamily) -> float:
+        """The phase (s) of the next lift-off of the gait played now, at or after phi."""
+        w = 2 * math.pi / (self.period or _INF)
+        phi = self.phi
+        best = _INF
+        for angle in family.lift_off_angles(self.motion):
+            k = math.ceil((w * phi - angle) / (2 * math.pi) - 1e-9)
+            best = min(best, (angle + 2 * math.pi * k) / w)
+        return best
+
+    def _play_command(self, dt: float) -> None:
+        """The commanded gait's next swing blend, where the phase has reached a lift-off."""
+        assert self._command is not None
+        family, command = self._command
+        if self._lift_off is None:
+            self._lift_off = self._next_lift_off(family)
+        if self.phi < self._lift_off - 0.5 * dt:
+            return
+        current = self._gait_point()
+        point = family.next_toward(current, command)
+        target = family.gait(*point)
+        blend = family.swing_blend(self.motion, self.period, target)
+        keep = self._command
+        self.switch(target, blend=blend.duration, tempo_with_shape=True)
+        self._command = None if point == command else keep
+        self._lift_off = None
+
     def _play_transition(self, dt: float) -> None:
         """The pending transition's next switch, where the phase has reached it (within half
         a step)."""
@@ -292,6 +359,8 @@ class OnlineCPG:
             )
         if self._pending is not None:
             self._play_transition(dt)
+        if self._command is not None and self._blend_end is None:
+            self._play_command(dt)
         if self._blend_end is None:
             y, ydot = self._advance(dt)
             stepper = self._stepper

@@ -268,6 +268,7 @@ def build_blend(
     align: bool,
     x: np.ndarray,
     field: str,
+    tempo_with_shape: bool = False,
 ) -> Blend:
     """The blend from ``source`` (tracked in state x) into ``target`` over ``duration`` s, not
     yet checked. Without ``align`` the target enters at the cycle fraction the source is at.
@@ -292,7 +293,9 @@ def build_blend(
                 engine, p, x, played
             )
         shift = float(np.mod(angle - phase_angle, 2 * np.pi))
-    return Blend(source, source_period, target, target_period, duration, shift)
+    return Blend(
+        source, source_period, target, target_period, duration, shift, None, tempo_with_shape
+    )
 
 
 def blend_into(
@@ -321,5 +324,6 @@ def blend_into(
         seg.align,
         x,
         field,
+        seg.tempo_with_shape,
     )
     return blend, ctx.check_blend(blend, field)

@@ -208,6 +208,7 @@ def export_c(
             "inv_tau",
             "shape_start",
             "shape_end",
+            "tempo_with_shape",
         )
     )
     w_size = max(1, *(f.sz_w() for f in funcs.values()))

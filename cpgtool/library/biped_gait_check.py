@@ -45,12 +45,15 @@ def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -
     return out
 
 
-def verify_gait(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict[str, float]:
+def verify_gait(
+    motion: Motion, design: GaitDesign, samples: int = 2000, kinematics: dict | None = None
+) -> dict[str, float]:
     """The acceptance margins of a stored gait on ``samples`` points per stride: distances in
-    m, angles in deg, rates in m/s (rad/s) and m/s^2 (rad/s^2)."""
+    m, angles in deg, rates in m/s (rad/s) and m/s^2 (rad/s^2); ``kinematics``: its
+    :func:`stride_kinematics` on those samples, when already computed."""
     g = GEOMETRY
     T, L, d = design.step_time, design.step_length, design.double_support
-    k = stride_kinematics(motion, design, samples)
+    k = stride_kinematics(motion, design, samples) if kinematics is None else kinematics
     t, fr = k["t"], k["frames"]
     local = np.mod(t, T)
     second = k["second_step"]

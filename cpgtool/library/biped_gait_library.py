@@ -10,6 +10,7 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.motion import Motion
 from cpgtool.core.names import name_key
 from cpgtool.library.biped_gait_check import acceptance_failures, verify_gait
+from cpgtool.library.biped_gait_family import FamilyDesign, build_family
 from cpgtool.library.biped_gait_nlp import design_gait
 from cpgtool.library.biped_gaits import GaitDesign
 from cpgtool.library.biped_standing import standing_posture
@@ -77,7 +78,7 @@ def _design(entry, defaults: dict) -> GaitDesign:
 
 
 def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary:
-    recipe.reject_unknown({"library", "design", "gait", "stand", "transition"})
+    recipe.reject_unknown({"library", "design", "gait", "stand", "transition", "family"})
     lib = recipe.subtable("library")
     lib.reject_unknown(
         {
@@ -121,7 +122,8 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
     if near not in {design.name for design in designs}:
         raise stand.error(f"no gait named {near!r}", "near")
     transitions = _transitions_of(recipe, designs, seen | {name_key(name)})
-    total = len(entries) + 1 + len(transitions)
+    family = _family_of(recipe, defaults, seen | {name_key(name)})
+    total = len(entries) + 1 + len(transitions) + (family is not None)
     motions: list[Motion] = []
     gaits = {}
     summary = []
@@ -211,6 +213,23 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
                 entry, tdesign, gaits, budget, allow_failures, recipe.file, progress
             )
         )
+    families = {}
+    if family is not None:
+        progress(
+            f"[{total}/{total}] solving gait family {family.name} "
+            f"({len(family.step_lengths)} x {len(family.step_times)} nodes up to "
+            f"{family.max_speed:g} m/s, IPOPT by continuation)"
+        )
+        nodes, record = build_family(family, budget.ipopt_options(), progress)
+        if not record["check"]["members"]:
+            raise CpgtoolError(
+                f"gait family {family.name}: no cell of nodes passes its check (a denser grid "
+                "of nodes, or a smaller range)",
+                file=recipe.file,
+                field="family",
+            )
+        motions.extend(nodes)
+        families[family.name] = record
     library = MotionLibrary(
         library_name,
         lib.string("robot"),
@@ -222,6 +241,7 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
             "builder": "biped_gaits",
             "coordinates": "q = [theta1..theta5, theta0], see scenarios.md section B",
             "geometry": dataclasses.asdict(GEOMETRY),
+            **({"families": families} if families else {}),
         },
     )
     failed = [(n, f) for n, _, f in summary if f]
@@ -234,6 +254,45 @@ def build_biped_gait_library(recipe, text: str, progress=print) -> MotionLibrary
             field=f"gait.{n}",
         )
     return library
+
+
+def _family_of(recipe, defaults: dict, taken: set[str]) -> FamilyDesign | None:
+    """``[family]``: the grid of nodes and the family's limits, checked before any solve."""
+    if not recipe.has("family"):
+        return None
+    entry = recipe.subtable("family")
+    entry.reject_unknown(
+        {"name", "step_lengths", "step_times", "max_speed", "max_change", "workers", "description"}
+        | set(DESIGN_FIELDS)
+    )
+    name = entry.name("name")
+    grids = {}
+    for key, low, high in (("step_lengths", 0.02, 1.5), ("step_times", 0.3, 20.0)):
+        v = entry.vector(key)
+        if v.size < 2 or v.size > 64:
+            raise entry.error(f"expected 2 to 64 values, got {v.size}", key)
+        if np.any(v < low) or np.any(v > high):
+            raise entry.error(f"values must be in [{low:g}, {high:g}]", key)
+        if np.unique(v).size != v.size:
+            raise entry.error("values must be distinct", key)
+        grids[key] = tuple(sorted(float(x) for x in v))
+    change = entry.subtable("max_change")
+    change.reject_unknown({"step_length", "step_frequency"})
+    design = FamilyDesign(
+        name,
+        grids["step_lengths"],
+        grids["step_times"],
+        entry.number("max_speed", positive=True, maximum=10.0),
+        change.number("step_length", positive=True, maximum=1.5),
+        change.number("step_frequency", positive=True, maximum=10.0),
+        _design_values(entry, defaults),
+        entry.integer("workers", 2, minimum=1, maximum=64),
+    )
+    for L in design.step_lengths:
+        for f in design.frequencies:
+            if name_key(design.node_name(L, f)) in taken:
+                raise entry.error(f"a second motion named {design.node_name(L, f)!r}", "name")
+    return design
 
 
 #: how many steps a transition may take

@@ -345,6 +345,7 @@ def design_gait(
     design: GaitDesign,
     progress: Callable[[str], None] | None = None,
     solver_options: dict | None = None,
+    start: np.ndarray | None = None,
 ) -> GaitSolution:
     """Solve the gait NLP of the module docstring with IPOPT (exact Hessian).
 
@@ -355,13 +356,14 @@ def design_gait(
     :func:`lifted_derivatives`) and the KKT system stays sparse for MUMPS, where the
     coefficients alone would make every row dense. Constraint rows with no finite bound are
     left out. IPOPT's iterations are reported to ``progress``; a KeyboardInterrupt it raises
-    stops the solve."""
+    stops the solve. ``start`` (6 x (2H + 1) coefficients, a neighbouring gait's) replaces
+    the seed as IPOPT's starting point: a family of gaits solved by continuation."""
     H = design.harmonics
     w = 2 * np.pi / design.stride
     ncoef = 2 * H + 1
     t = sample_times(design)
     F = np.stack(fourier_rows(t, H, w), axis=1)  # (N, 3, ncoef)
-    C0 = seed_coefficients(design)
+    C0 = seed_coefficients(design) if start is None else np.asarray(start, dtype=float)
     c, st = solve_lifted(
         sample_function(design),
         zmp_band(design, t),

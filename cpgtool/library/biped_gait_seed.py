@@ -6,24 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from cpgtool.core.gait_family import two_link
 from cpgtool.core.motion import Motion
 from cpgtool.library.biped_gaits import GaitDesign, mirror
 from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, LOWER, UPPER
 
 
 # -- the paper's construction, used as the seed -------------------------------------------------
-def _two_link(base, target, l_a, l_b, forward_sign):
-    d = target - base
-    D = np.linalg.norm(d, axis=1)
-    D = np.minimum(D, 0.999 * (l_a + l_b))
-    alpha = np.arccos(np.clip((l_a**2 + D**2 - l_b**2) / (2 * l_a * D), -1, 1))
-    a1 = np.arctan2(d[:, 1], d[:, 0]) + forward_sign * alpha
-    mid = base + l_a * np.stack([np.cos(a1), np.sin(a1)], axis=1)
-    e = target - mid
-    a2 = np.arctan2(e[:, 1], e[:, 0])
-    return a1, a2
-
-
 def seed_hip_height(design: GaitDesign) -> float:
     """The hip height of the seed: the recipe's, or 0.80 m lowered until the stance leg reaches
     half a step ahead and behind with 4 % of its length to spare."""
@@ -57,8 +46,8 @@ def seed_samples(design: GaitDesign, n_stride: int = 256) -> np.ndarray:
     foot_z = 0.06 * (0.5 - 0.5 * np.cos(2 * np.pi * s_sw))
     ankle1 = np.zeros((n, 2))
     ankle2 = np.stack([foot_x, foot_z], axis=1)
-    aS1, aT1 = _two_link(ankle1, hip, g.shank, g.thigh, -1.0)
-    aT2, aS2 = _two_link(hip, ankle2, g.thigh, g.shank, +1.0)
+    aS1, aT1 = two_link(ankle1, hip, g.shank, g.thigh, -1.0)
+    aT2, aS2 = two_link(hip, ankle2, g.thigh, g.shank, +1.0)
     aF2 = np.zeros(n)
     q = np.stack(
         [

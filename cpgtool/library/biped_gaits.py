@@ -14,27 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cpgtool.core.gait_family import mirror
 from cpgtool.core.motion import Motion
 from cpgtool.robots.biped_model import GEOMETRY
 
 DEG = np.pi / 180
 KNEE_FLEXION_NLP = (5.5 * DEG, 99.5 * DEG)  # imposed on the samples, inside KNEE_FLEXION
-
-
-def mirror(q: np.ndarray) -> np.ndarray:
-    """S(q): the posture with the roles of the legs exchanged (works on (..., 6) arrays)."""
-    q = np.asarray(q, dtype=float)
-    return np.stack(
-        [
-            q[..., 4],
-            2 * np.pi - q[..., 3],
-            2 * np.pi - q[..., 2],
-            2 * np.pi - q[..., 1],
-            q[..., 0],
-            q[..., 5],
-        ],
-        axis=-1,
-    )
 
 
 MIRROR_P = mirror(np.eye(6)) - mirror(np.zeros((1, 6)))  # S(q) = q @ MIRROR_P + MIRROR_C

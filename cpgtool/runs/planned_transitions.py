@@ -29,6 +29,7 @@ import numpy as np
 
 from cpgtool.core.blend_check import blend_profile_at, closest_angle
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
@@ -69,15 +70,23 @@ def place_transitions(
     posture: np.ndarray,
     limits: JointLimits,
     path: Path,
+    commands: Sequence[tuple[GaitFamily, tuple[float, float]] | None] | None = None,
 ) -> list[Segment]:
     """The schedule's segments with each one marked in ``wanted`` replaced by the switch
     into the library's transition at the first planned entry point at or after its start
     and the switch into its own motion at the end of the window (see the module
-    docstring); ``phi0`` and ``posture`` are the initial phase and posture."""
+    docstring); ``phi0`` and ``posture`` are the initial phase and posture. A segment with
+    a ``commands`` entry (a gait family and the (L, T) asked for) becomes the swing blends
+    that reach that member from the previous gait."""
     out: list[Segment] = []
     plan: tuple[float, float] | None = (0.0, phi0)  # (t, phase): phase(t') = phase + t' - t
     where = str(path)
     for i, seg in enumerate(segments):
+        command = commands[i] if commands is not None else None
+        if command is not None:
+            steps, plan = _through_family(i, seg, out, segments, plan, command, where)
+            out.extend(steps)
+            continue
         if wanted[i]:
             out.extend(_through_transition(i, seg, out, segments, plan, motions, where))
             last = out[-1]
@@ -189,3 +198,85 @@ def _through_transition(
         dataclasses.replace(seg, start=start, motion=motion, period=None, switch=STEP_IN),
         dataclasses.replace(seg, start=end, switch=STEP_OUT),
     ]
+
+
+def _through_family(
+    i: int,
+    seg: Segment,
+    placed: list[Segment],
+    segments: list[Segment],
+    plan: tuple[float, float] | None,
+    command: tuple[GaitFamily, tuple[float, float]],
+    where: str,
+) -> tuple[list[Segment], tuple[float, float]]:
+    """A commanded member of a gait family, reached from the previous gait by swing blends
+    (:meth:`GaitFamily.next_toward`), each from a lift-off to the touchdown, placed on the
+    planned orbit; and the plan at the end of the last."""
+    field = f"segment[{i}].motion"
+    family, target = command
+    prev = placed[-1] if placed else None
+    design = {} if prev is None else prev.motion.metadata.get("design", {})
+    if prev is None or prev.motion.is_constant or prev.motion.transition is not None:
+        raise CpgtoolError(
+            "a commanded gait is reached from walking: the previous segment must be a gait",
+            file=where,
+            field=field,
+        )
+    if "step_length" not in design:
+        raise CpgtoolError(
+            f"{prev.motion.name} has no step length in its design: a commanded gait is "
+            "reached from a gait",
+            file=where,
+            field=field,
+        )
+    if plan is None:
+        raise CpgtoolError(
+            f"where {prev.motion.name} is at {seg.start:g} s is chosen only when the run gets "
+            "there (its entry is aligned from the state): enter it without align",
+            file=where,
+            field=field,
+        )
+    if prev.blend_end > seg.start:
+        raise CpgtoolError(
+            f"{prev.motion.name} is still blending in at {seg.start:g} s", file=where, field=field
+        )
+    motion, period = prev.motion, prev.period
+    P = motion.period(period)
+    assert P is not None
+    current = (float(design["step_length"]), 0.5 * P)
+    t, phase = seg.start, plan[1] + seg.start - plan[0]
+    out: list[Segment] = []
+    while current != target:
+        P = motion.period(period)
+        assert P is not None
+        w = 2 * np.pi / P
+        lift = min(
+            (a + 2 * np.pi * np.ceil((w * phase - a) / (2 * np.pi) - 1e-9)) / w
+            for a in family.lift_off_angles(motion)
+        )
+        point = family.next_toward(current, target)
+        member = family.gait(*point)
+        blend = family.swing_blend(motion, period, member)
+        start = t + (lift - phase)
+        out.append(
+            dataclasses.replace(
+                seg,
+                start=start,
+                motion=member,
+                period=None,
+                blend=blend.duration,
+                tempo_with_shape=True,
+            )
+        )
+        t = start + blend.duration
+        phase = blend.entry_phase(lift) + phase_advance(blend)
+        motion, period, current = member, None, point
+    nxt = segments[i + 1].start if i + 1 < len(segments) else None
+    if nxt is not None and t >= nxt:
+        raise CpgtoolError(
+            f"reaching L = {target[0]:g} m, T = {target[1]:g} s from {prev.motion.name} takes "
+            f"{len(out)} steps (until {t:g} s), past the next switch at {nxt:g} s",
+            file=where,
+            field=field,
+        )
+    return out, (t, phase)

@@ -39,6 +39,7 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.fields import Fields
 from cpgtool.core.gains import Gains
+from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.input_files import file_sha256, read_toml, resolved
 from cpgtool.core.motion import Motion
@@ -162,7 +163,10 @@ class Schedule:
                 source, period = Motion.constant("initial posture", posture), None
             else:
                 source, period = self.segments[i - 1].motion, self.segments[i - 1].period
-            out.append((i, Blend(source, period, seg.motion, seg.period, seg.blend)))
+            blend = Blend(
+                source, period, seg.motion, seg.period, seg.blend, 0.0, None, seg.tempo_with_shape
+            )
+            out.append((i, blend))
         return out
 
     def input_hashes(self) -> dict[str, str]:
@@ -187,9 +191,9 @@ class Schedule:
         n = library.limits.n
         duration = f.number("duration", positive=True, maximum=MAX_DURATION)
         gains = _gains_of(f, n, path, library.limits.acceleration)
-        segments, wanted = _segments_of(f, library, duration, path)
+        segments, wanted, commands = _segments_of(f, library, duration, path)
         x0, initial = _initial_state_of(f, library, path, gains.a_max)
-        if any(wanted):
+        if any(wanted) or any(c is not None for c in commands):
             lim = library.limits
             segments = place_transitions(
                 segments,
@@ -199,10 +203,11 @@ class Schedule:
                 lim.output(x0[: lim.n], x0[lim.n : 2 * lim.n])[0],  # as the first switch sees it
                 lim,
                 path,
+                commands,
             )
-            if segments[-1].start >= duration:
+            if segments[-1].blend_end >= duration:
                 raise CpgtoolError(
-                    f"the last transition ends at {segments[-1].start:g} s, after the end "
+                    f"the last change of gait ends at {segments[-1].blend_end:g} s, after the end "
                     f"({duration:g} s)",
                     file=str(path),
                     field="duration",
@@ -299,10 +304,11 @@ def _gains_of(f: Fields, n: int, path: Path, library_acceleration=None) -> Gains
 
 def _segments_of(
     f: Fields, library: MotionLibrary, duration: float, path: Path
-) -> tuple[list[Segment], list[bool]]:
+) -> tuple[list[Segment], list[bool], list]:
     """``[switching]`` and the ``[[segment]]`` tables: motions of the library, starts that
     increase from 0 and end before ``duration``, blends that end before the next switch; and
-    which segments change through a transition (placed by :func:`place_transitions`)."""
+    which segments change through a transition, and the commanded gaits of a family
+    (``motion = {step_length, step_time}``), both placed by :func:`place_transitions`."""
     blend, align, transition = 0.0, False, False
     if f.has("switching"):
         sw = f.subtable("switching")
@@ -310,9 +316,16 @@ def _segments_of(
         blend = sw.number("blend", 0.0, minimum=0.0, maximum=MAX_BLEND)
         align = sw.boolean("align", False)
         transition = sw.boolean("transition", False)
-    segments, wanted = [], []
+    segments: list[Segment] = []
+    wanted: list[bool] = []
+    commands: list = []
     for seg in f.tables("segment"):
         seg.reject_unknown({"start", "motion", "period", "blend", "align", "transition"})
+        if isinstance(seg.raw("motion"), dict):
+            segments.append(_commanded_gait(seg, library, path, commands))
+            wanted.append(False)
+            continue
+        commands.append(None)
         name = seg.string("motion")
         if name not in library:
             raise seg.error(
@@ -355,7 +368,31 @@ def _segments_of(
             file=str(path),
             field=f"segment[{len(segments) - 1}].start",
         )
-    return segments, wanted
+    return segments, wanted, commands
+
+
+def _commanded_gait(seg: Fields, library: MotionLibrary, path: Path, commands: list) -> Segment:
+    """``motion = {step_length = L, step_time = T}`` (and optionally ``family``): the member of
+    the library's gait family at (L, T), reached from the previous gait by swing blends."""
+    table = seg.subtable("motion")
+    table.reject_unknown({"step_length", "step_time", "family"})
+    for key in ("period", "blend", "align", "transition"):
+        if seg.has(key):
+            raise seg.error(
+                f"a commanded gait is reached by the family's swing blends: it takes no {key}",
+                key,
+            )
+    L = table.number("step_length", positive=True)
+    T = table.number("step_time", positive=True)
+    try:
+        family = GaitFamily.from_library(
+            library, table.string("family") if table.has("family") else None
+        )
+        family.require_inside(L, T)
+    except CpgtoolError as err:
+        raise seg.error(err.message, "motion") from None
+    commands.append((family, (L, T)))
+    return Segment(seg.number("start", minimum=0.0), family.gait(L, T))
 
 
 def _initial_state_of(

@@ -15,6 +15,7 @@ static int cpg_enter_blended(cpg_t *c, int motion, double played, double blend)
     c->pb[CPG_PB_W_FROM] = w_src;
     c->pb[CPG_PB_W_TO] = w_tgt;
     c->pb[CPG_PB_INV_TAU] = 1.0 / blend;
+    c->pb[CPG_PB_TEMPO_WITH_SHAPE] = 0.0;  /* the tempo before or after the shape */
     if (fabs(w_src - w_tgt) <= 1e-12 * fabs(w_tgt)) {
         c->pb[CPG_PB_SHAPE_START] = 0.0; c->pb[CPG_PB_SHAPE_END] = 1.0;
     } else if (w_src > w_tgt) {
