@@ -33,6 +33,7 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from cpgtool.engine.compiled import compile_functions
 from cpgtool.library.biped_gait_seed import seed_coefficients, seed_hip_height
 from cpgtool.library.biped_gaits import (
     KNEE_FLEXION_NLP,
@@ -216,6 +217,26 @@ def _symmetry_offset(ncoef: int) -> ca.DM:
     return ca.DM(np.r_[MIRROR_C, np.zeros(6 * (ncoef - 1))])
 
 
+def compiled_blocks(*functions: ca.Function) -> tuple[ca.Function, ...]:
+    """The per-sample blocks as compiled C (the first with its Jacobian, so that CasADi can
+    differentiate the constraints through it) (CasADi ``external`` Functions from the compile
+    cache, :mod:`cpgtool.engine.compiled`), else as they are (CasADi's virtual machine, the
+    same numbers): IPOPT evaluates them at every iteration for every sample, and compiled
+    they cost 6 and 16 ms a sweep of 60 samples against 22 and 54 ms. They are compiled
+    without optimisation (7 s the first time, then cached; -O1 would be 5x faster to
+    evaluate and 9x slower to compile); the same design's blocks are the same code, so a
+    family of gaits compiles them once."""
+    path = compile_functions(
+        "gait_nlp_blocks",
+        list(functions),
+        jacobians=(functions[0].name(),),
+        rarely_run=tuple(f.name() for f in functions),
+    )
+    if path is None:
+        return functions
+    return tuple(ca.external(f.name(), str(path)) for f in functions)
+
+
 def lifted_derivatives(
     fn: ca.Function,
     band: np.ndarray,
@@ -223,8 +244,8 @@ def lifted_derivatives(
     lift: tuple[ca.DM, np.ndarray],
     equalities: tuple[ca.DM, np.ndarray],
     keep: np.ndarray,
-) -> tuple[ca.Function, ca.Function]:
-    """The constraint function with its Jacobian, and the Lagrangian's Hessian, of a lifted
+) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The constraint function, the same with its Jacobian, and the Lagrangian's Hessian, of a lifted
     NLP over Fourier coefficients c and samples z_k (see :func:`design_gait`), assembled from
     per-sample SX blocks (CasADi AD of the sample function ``fn``). The constraints are, in
     order: the linear equalities E c = e (``equalities``), the lifting z_k = A_k c + a_k
@@ -239,15 +260,19 @@ def lifted_derivatives(
     lam = ca.SX.sym("lam", m)
     sigma = ca.SX.sym("sigma")
     b = ca.SX.sym("band", band.shape[0])
+    samples = ca.SX.sym("samples")
     out, cost = fn(z[:6], z[6:12], z[12:], b)
-    jac_block = ca.Function("gait_jacobian_block", [z, b], [out, ca.jacobian(out, z)]).map(
-        N, "serial"
+    out_fn, jac_fn, hess_fn = compiled_blocks(
+        ca.Function("gait_output_block", [z, b], [out]),
+        ca.Function("gait_jacobian_block", [z, b], [out, ca.jacobian(out, z)]),
+        ca.Function(
+            "gait_hessian_block",
+            [z, b, lam, sigma, samples],
+            [ca.triu(ca.hessian(sigma * cost / samples + ca.dot(lam, out), z)[0])],
+        ),
     )
-    hess_block = ca.Function(
-        "gait_hessian_block",
-        [z, b, lam, sigma],
-        [ca.triu(ca.hessian(sigma * cost / N + ca.dot(lam, out), z)[0])],
-    ).map(N, "serial")
+    jac_block = jac_fn.map(N, "serial")
+    hess_block = hess_fn.map(N, "serial")
     kept = np.flatnonzero(keep)
     P = ca.DM(ca.Sparsity.triplet(kept.size, m * N, list(range(kept.size)), kept.tolist()), 1.0)
     n_eq = E.shape[0] + 18 * N
@@ -255,7 +280,8 @@ def lifted_derivatives(
     p = ca.MX.sym("p", 0)
     c, zs = x[:n_coef], x[n_coef:]
     Z = ca.reshape(zs, 18, N)
-    outs, Js = jac_block(Z, ca.DM(band))
+    _, Js = jac_block(Z, ca.DM(band))
+    outs = out_fn.map(N, "serial")(Z, ca.DM(band))
     J_out = P @ ca.diagcat(*(Js[:, 18 * k : 18 * (k + 1)] for k in range(N)))
     J = ca.vertcat(
         ca.horzcat(E, ca.DM(E.shape[0], 18 * N)),
@@ -264,15 +290,16 @@ def lifted_derivatives(
     )
     g = ca.vertcat(E @ c - ca.DM(e), zs - A @ c - ca.DM(a), P @ ca.vec(outs))
     jac_g = ca.Function("jac_g", [x, p], [g, J], ["x", "p"], ["g", "jac_g_x"])
+    constraints = ca.Function("g", [x, p], [g])
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", n_eq + kept.size)
     Lam = ca.reshape(P.T @ lam_g[n_eq:], m, N)
-    Hs = hess_block(Z, ca.DM(band), Lam, lam_f)
+    Hs = hess_block(Z, ca.DM(band), Lam, lam_f, N)
     Hess = ca.diagcat(ca.DM(n_coef, n_coef), *(Hs[:, 18 * k : 18 * (k + 1)] for k in range(N)))
     hess = ca.Function(
         "hess_lag", [x, p, lam_f, lam_g], [Hess], ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]
     )
-    return jac_g, hess
+    return constraints, jac_g, hess
 
 
 def solve_lifted(
@@ -299,8 +326,8 @@ def solve_lifted(
     x = ca.MX.sym("x", n_coef + 18 * N)
     Z = ca.reshape(x[n_coef:], 18, N)
     _, cost = fn.map(N, "serial")(Z[:6, :], Z[6:12, :], Z[12:, :], ca.DM(band))
-    jac_g, hess = lifted_derivatives(fn, band, n_coef, lift, equalities, keep)
-    g = jac_g(x, ca.MX(0, 1))[0]
+    constraints, jac_g, hess = lifted_derivatives(fn, band, n_coef, lift, equalities, keep)
+    g = constraints(x, ca.MX(0, 1))
     n_eq = E.shape[0] + 18 * N
     lbg = np.concatenate([np.zeros(n_eq), lo[keep]])
     ubg = np.concatenate([np.zeros(n_eq), hi[keep]])
@@ -315,6 +342,10 @@ def solve_lifted(
         "ipopt.mu_strategy": "adaptive",
         "jac_g": jac_g,
         "hess_lag": hess,
+        # nothing needs the multipliers of the (empty) parameters or of the bounds, whose
+        # reverse derivatives would go through the compiled blocks (which have none)
+        "calc_lam_p": False,
+        "calc_lam_x": False,
     }
     opts.update(solver_options or {})
     opts, callback = with_progress(opts, nlp, progress, f"{name}_progress")
