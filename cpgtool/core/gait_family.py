@@ -33,13 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from cpgtool.core.blend_check import blend_profile_at
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
 
-#: profile samples for the mean tempo of a swing blend (its duration)
-_PROFILE_SAMPLES = 2001
 #: samples of step 1 a member is interpolated on (the stride: twice as many, fitted by a DFT)
 STEP_SAMPLES = 128
 
@@ -278,20 +275,48 @@ class GaitFamily:
     def swing_blend(self, source: Motion, source_period: float | None, target: Motion) -> Blend:
         """The blend from the gait ``source`` to the member ``target`` that starts at a lift-off
         of ``source`` and ends exactly at the touchdown (shift 0: the target's stride angle is
-        the source's): it lasts the swing's angle pi (1 - d) over the blend's mean tempo."""
+        the source's), the tempo moving with the shape: it lasts the swing's angle
+        pi (1 - d) over the blend's mean tempo, (w_source + w_target) / 2 (the smoothstep's
+        mean is 1/2)."""
         d = float(source.metadata.get("design", {}).get("double_support", self.double_support))
-        probe = Blend(source, source_period, target, None, 1.0, tempo_with_shape=True)
-        sigma = np.linspace(0.0, 1.0, _PROFILE_SAMPLES)
-        omega = blend_profile_at(sigma, probe)[2]
-        mean = float(np.sum(omega[1:] + omega[:-1]) * 0.5 / (sigma.size - 1))
+        mean = 0.5 * (source.angular_frequency(source_period) + target.angular_frequency(None))
         return Blend(
             source, source_period, target, None, math.pi * (1.0 - d) / mean, tempo_with_shape=True
         )
 
-    def lift_off_angles(self, source: Motion) -> tuple[float, float]:
-        """The stride angles (rad) at which the swing of step 1 and of step 2 begins."""
-        d = float(source.metadata.get("design", {}).get("double_support", self.double_support))
-        return math.pi * d, math.pi * (1.0 + d)
+    def swing_blends(
+        self, source: Motion, source_period: float | None, command: tuple[float, float]
+    ) -> list[Blend]:
+        """The swing blends, one a step, that take the gait ``source`` (played with
+        ``source_period``) to the member ``command`` = (L, T), each to the member
+        :meth:`next_toward` gives; empty when ``source`` is that member already."""
+        self.require_inside(*command, field="command")
+        design = source.metadata.get("design", {})
+        period = source.period(source_period)
+        if period is None or source.transition is not None or "step_length" not in design:
+            raise CpgtoolError(
+                f"{source.name} is not a gait with a step length: a commanded gait is reached "
+                "from walking",
+                field="command",
+            )
+        current = (float(design["step_length"]), 0.5 * period)
+        out: list[Blend] = []
+        while current != command:
+            point = self.next_toward(current, command)
+            out.append(self.swing_blend(source, source_period, self.gait(*point)))
+            source, source_period, current = out[-1].target, None, point
+        return out
+
+    def next_lift_off(self, gait: Motion, period: float | None, phi: float) -> float:
+        """The phase (s) of the first lift-off of ``gait`` (played with ``period``) at or
+        after phi: where the swing of step 1 or step 2 begins, at the stride angles pi d and
+        pi (1 + d)."""
+        d = float(gait.metadata.get("design", {}).get("double_support", self.double_support))
+        w = gait.angular_frequency(period)
+        return min(
+            (a + 2 * math.pi * math.ceil((w * phi - a) / (2 * math.pi) - 1e-9)) / w
+            for a in (math.pi * d, math.pi * (1.0 + d))
+        )
 
     # -- the library's record ---------------------------------------------------------------
     @classmethod

@@ -112,11 +112,13 @@ class OnlineCPG:
         self._advance = self._stepper.advance
         self._blend_end = None  # time the running blend ends, None outside one
         self._checked: set = set()
+        self._held: dict[int, Motion] = {}
 
     def _relaxed(self) -> bool:
         return uses_relaxed_psi(self.variant)
 
     def _key(self, motion: Motion, period) -> tuple:
+        self._held[id(motion)] = motion  # a checked motion's id is never reused
         return (id(motion), motion.period(period))
 
     def precheck(self, switches, blend: float = 0.0) -> None:
@@ -266,51 +268,34 @@ class OnlineCPG:
         continuous. A new command replaces the previous one (from the gait reached so far);
         ``switch`` or ``change_through`` cancels it. A command outside the family's range is
         refused in one line. Returns the number of steps it takes. Nothing here builds a model
-        or solves an NLP: a member is an interpolation of stored coefficients (microseconds);
-        the switch checks the member and the blend (milliseconds, in :meth:`step`)."""
-        family.require_inside(float(step_length), float(step_time), field="command")
-        current = self._gait_point()
-        self._command = (family, (float(step_length), float(step_time)))
+        or solves an NLP: a member is an interpolation of stored coefficients (0.4 ms). The
+        members and the blends are made and checked here (about 40 ms a step), so the steps
+        that play them only compare phases and enter a checked blend."""
+        command = (float(step_length), float(step_time))
+        blends = family.swing_blends(self.motion, self.period, command)
+        for blend in blends:
+            self._check_motion(blend.target, None)
+            self._check_blend(blend)
+        self._command = (family, blends) if blends else None
         self._pending = None
-        self._lift_off = None if self._blend_end is not None else self._next_lift_off(family)
-        return family.steps_to(current, self._command[1])
-
-    def _gait_point(self) -> tuple[float, float]:
-        """(L, T) of the gait played now: its design's step length, half the played stride."""
-        design = self.motion.metadata.get("design", {})
-        if self.period is None or self.motion.transition is not None or "step_length" not in design:
-            raise CpgtoolError(
-                f"{self.motion.name} is not a gait with a step length: a commanded gait starts "
-                "from walking",
-                field="command",
-            )
-        return float(design["step_length"]), 0.5 * self.period
-
-    def _next_lift_off(self, family: GaitFamily) -> float:
-        """The phase (s) of the next lift-off of the gait played now, at or after phi."""
-        w = 2 * math.pi / (self.period or _INF)
-        phi = self.phi
-        best = _INF
-        for angle in family.lift_off_angles(self.motion):
-            k = math.ceil((w * phi - angle) / (2 * math.pi) - 1e-9)
-            best = min(best, (angle + 2 * math.pi * k) / w)
-        return best
+        self._lift_off = (
+            None
+            if self._blend_end is not None
+            else family.next_lift_off(self.motion, self.period, self.phi)
+        )
+        return len(blends)
 
     def _play_command(self, dt: float) -> None:
         """The commanded gait's next swing blend, where the phase has reached a lift-off."""
         assert self._command is not None
-        family, command = self._command
+        family, blends = self._command
         if self._lift_off is None:
-            self._lift_off = self._next_lift_off(family)
+            self._lift_off = family.next_lift_off(self.motion, self.period, self.phi)
         if self.phi < self._lift_off - 0.5 * dt:
             return
-        current = self._gait_point()
-        point = family.next_toward(current, command)
-        target = family.gait(*point)
-        blend = family.swing_blend(self.motion, self.period, target)
-        keep = self._command
-        self.switch(target, blend=blend.duration, tempo_with_shape=True)
-        self._command = None if point == command else keep
+        blend = blends[0]
+        self.switch(blend.target, blend=blend.duration, tempo_with_shape=True)
+        self._command = (family, blends[1:]) if len(blends) > 1 else None
         self._lift_off = None
 
     def _play_transition(self, dt: float) -> None:

@@ -17,9 +17,14 @@ bounds, speeds and condition (16). The thresholds are the transitions' (1.5 cm, 
 
 from __future__ import annotations
 
+import concurrent.futures
+import ctypes
 import dataclasses
+import multiprocessing
 import time
+from pathlib import Path
 
+import casadi
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
@@ -169,11 +174,7 @@ def solve_nodes(design: FamilyDesign, options: dict, progress, workers: int = 1)
         return [(j + offset, *r) for j, *r in results]
 
     if workers > 1:
-        import concurrent.futures
-        import multiprocessing
-
-        ctx = multiprocessing.get_context("fork")
-        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        with _process_pool(workers) as pool:
             futures = {
                 pool.submit(solve_row, rest, i, _start(nodes, i, starts), options): i for i in rows
             }
@@ -290,12 +291,25 @@ def _map(workers: int, fn, items: list) -> list:
     """fn over items, on ``workers`` forked processes (in order)."""
     if workers <= 1 or len(items) < 2:
         return [fn(x) for x in items]
-    import concurrent.futures
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("fork")
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+    with _process_pool(workers) as pool:
         return list(pool.map(fn, items, chunksize=max(1, len(items) // (4 * workers))))
+
+
+def _process_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    """Forked worker processes (they inherit the compiled NLP blocks), each with CasADi's
+    OpenBLAS on one thread: two workers on two cores would otherwise run four threads that
+    spin against each other (a node's solve: 5-6 s instead of 4 s)."""
+    return concurrent.futures.ProcessPoolExecutor(
+        workers, mp_context=multiprocessing.get_context("fork"), initializer=_one_blas_thread
+    )
+
+
+def _one_blas_thread() -> None:
+    library = Path(casadi.__file__).parent / "libcasadi-tp-openblas.so"
+    try:
+        ctypes.CDLL(str(library)).openblas_set_num_threads(1)
+    except (OSError, AttributeError):
+        pass  # another BLAS: its own threads
 
 
 def family_record(design: FamilyDesign, family: GaitFamily, check: dict) -> dict:

@@ -245,8 +245,8 @@ def lifted_derivatives(
     equalities: tuple[ca.DM, np.ndarray],
     keep: np.ndarray,
 ) -> tuple[ca.Function, ca.Function, ca.Function]:
-    """The constraint function, the same with its Jacobian, and the Lagrangian's Hessian, of a lifted
-    NLP over Fourier coefficients c and samples z_k (see :func:`design_gait`), assembled from
+    """The constraint function, the same with its Jacobian, and the Lagrangian's Hessian, of a
+    lifted NLP over Fourier coefficients c and samples z_k (see :func:`design_gait`), assembled from
     per-sample SX blocks (CasADi AD of the sample function ``fn``). The constraints are, in
     order: the linear equalities E c = e (``equalities``), the lifting z_k = A_k c + a_k
     (``lift``: A stacked, a stacked) and the kept rows of the sample outputs. The Jacobian is

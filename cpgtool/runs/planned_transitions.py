@@ -215,17 +215,9 @@ def _through_family(
     field = f"segment[{i}].motion"
     family, target = command
     prev = placed[-1] if placed else None
-    design = {} if prev is None else prev.motion.metadata.get("design", {})
-    if prev is None or prev.motion.is_constant or prev.motion.transition is not None:
+    if prev is None or prev.motion.is_constant:
         raise CpgtoolError(
             "a commanded gait is reached from walking: the previous segment must be a gait",
-            file=where,
-            field=field,
-        )
-    if "step_length" not in design:
-        raise CpgtoolError(
-            f"{prev.motion.name} has no step length in its design: a commanded gait is "
-            "reached from a gait",
             file=where,
             field=field,
         )
@@ -240,29 +232,20 @@ def _through_family(
         raise CpgtoolError(
             f"{prev.motion.name} is still blending in at {seg.start:g} s", file=where, field=field
         )
-    motion, period = prev.motion, prev.period
-    P = motion.period(period)
-    assert P is not None
-    current = (float(design["step_length"]), 0.5 * P)
+    try:
+        blends = family.swing_blends(prev.motion, prev.period, target)
+    except CpgtoolError as err:
+        raise CpgtoolError(err.message, file=where, field=field) from None
     t, phase = seg.start, plan[1] + seg.start - plan[0]
     out: list[Segment] = []
-    while current != target:
-        P = motion.period(period)
-        assert P is not None
-        w = 2 * np.pi / P
-        lift = min(
-            (a + 2 * np.pi * np.ceil((w * phase - a) / (2 * np.pi) - 1e-9)) / w
-            for a in family.lift_off_angles(motion)
-        )
-        point = family.next_toward(current, target)
-        member = family.gait(*point)
-        blend = family.swing_blend(motion, period, member)
+    for blend in blends:
+        lift = family.next_lift_off(blend.source, blend.source_period, phase)
         start = t + (lift - phase)
         out.append(
             dataclasses.replace(
                 seg,
                 start=start,
-                motion=member,
+                motion=blend.target,
                 period=None,
                 blend=blend.duration,
                 tempo_with_shape=True,
@@ -270,7 +253,6 @@ def _through_family(
         )
         t = start + blend.duration
         phase = blend.entry_phase(lift) + phase_advance(blend)
-        motion, period, current = member, None, point
     nxt = segments[i + 1].start if i + 1 < len(segments) else None
     if nxt is not None and t >= nxt:
         raise CpgtoolError(
