@@ -75,12 +75,17 @@ def blended_target(
     """f and its nominal rate f' (arrays (len(sigma) * len(theta), n), sigma-major) of the
     blended target at blend progress ``sigma`` and cycle angle ``theta`` (rad, of the
     target)."""
-    TH = np.tile(theta, sigma.size)
     two_pi = 2 * np.pi
-    fa, dfa, _ = blend.source.evaluate(
-        TH - blend.shift, None if blend.source.is_constant else two_pi
+    # both series on the angles once, the same rows for every sigma
+    fa, dfa, fb, dfb = (
+        np.tile(v, (sigma.size, 1))
+        for v in (
+            *blend.source.evaluate(
+                theta - blend.shift, None if blend.source.is_constant else two_pi
+            )[:2],
+            *blend.target.evaluate(theta, None if blend.target.is_constant else two_pi)[:2],
+        )
     )
-    fb, dfb, _ = blend.target.evaluate(TH, None if blend.target.is_constant else two_pi)
     w, dw, omega = (np.repeat(v, theta.size) for v in blend_profile_at(sigma, blend))
     omega = omega[:, None]
     f = (1 - w)[:, None] * fa + w[:, None] * fb
