@@ -93,7 +93,7 @@ def main(n: int = 200, seed: int = 0) -> None:
     for name, v in (
         ("step, one gait, no command (baseline)", base),
         ("step while commanded (no switch)", walk.step_seconds),
-        ("step that makes a swing blend (member, checks, entry)", walk.switch_seconds),
+        ("step that enters a swing blend (checked in command_gait)", walk.switch_seconds),
         ("command_gait", walk.command_seconds),
     ):
         v = np.asarray(v) * 1e6

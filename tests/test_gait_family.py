@@ -89,11 +89,14 @@ def test_random_members_keep_their_balance_along_a_stride(family, library):
 
 
 def test_next_toward_moves_at_most_the_largest_change_a_step(family):
-    current, command = (0.1, 4.0), (0.8, 1.0)
+    current, command = (0.8, 4.0), (0.4, 1.0)
     steps = family.steps_to(current, command)
     for _ in range(steps):
         nxt = family.next_toward(current, command)
-        assert abs(nxt[0] - current[0]) <= family.max_step_length_change + 1e-12
+        length = min(
+            family.max_step_length_change, family.step_length_change_per_s2 * current[1] ** 2
+        )
+        assert abs(nxt[0] - current[0]) <= length + 1e-12
         assert abs(1 / nxt[1] - 1 / current[1]) <= family.max_step_frequency_change + 1e-12
         current = nxt
     assert current == command
@@ -149,7 +152,7 @@ def _commanded_schedule(tmp_path, body_changes: dict[str, str], name: str = "s.t
     return path
 
 
-def test_a_commanded_gait_in_a_schedule_is_reached_by_swing_blends_in_balance(tmp_path):
+def test_a_commanded_gait_in_a_schedule_is_reached_by_swing_blends_in_balance(tmp_path, family):
     """Offline (RK4 at 1 kHz): walk_L50_T2, then L = 0.6 m, T = 1.5 s from 12 s. The segment
     becomes swing blends, each starting in single support at a lift-off and ending at the
     touchdown (the stance foot the same at both ends), at most max_change a step; balance by
@@ -173,8 +176,7 @@ def test_a_commanded_gait_in_a_schedule_is_reached_by_swing_blends_in_balance(tm
     members = segs[1:]
     assert [s.motion.metadata["family"]["step_length"] for s in members][-1] == 0.6
     assert members[-1].motion.metadata["family"]["step_time"] == 1.5
-    # 0.5 -> 0.6 m is one step of 0.1 m; 1 / 2 -> 1 / 1.5 1/s four of 0.05 1/s
-    assert len(members) == 4
+    assert len(members) == family.steps_to((0.5, 2.0), (0.6, 1.5)) > 1
     result = simulate(schedule)
     view = walking_view(result)
     tr = result.trajectory
@@ -276,7 +278,7 @@ def test_a_small_family_rebuilds_with_its_record_and_members_in_balance(tmp_path
             {"step_lengths = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]": "step_lengths = [0.4]"},
             "family.step_lengths",
         ),
-        ({"step_frequency = 0.05": "step_period = 0.05"}, "family.max_change.step_period"),
+        ({"step_frequency = 0.03": "step_period = 0.03"}, "family.max_change.step_period"),
         ({"max_speed = 0.5": "max_speed = -1.0"}, "family.max_speed"),
         ({"samples = 48": "samples = 4"}, "family.samples"),
     ],
@@ -290,3 +292,28 @@ def test_a_bad_family_table_is_refused_before_any_solve(tmp_path, changes, field
     assert code == 2 and len(lines) == 1 and field in lines[0], lines
     assert "solving" not in out
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_a_change_of_whole_steps_takes_exactly_that_many_blends(family):
+    """At T = 3 s the step length may change 0.1 m a step (0.015 T^2 = 0.135 m, capped):
+    0.75 -> 0.15 m is six steps: six blends, the last onto the command exactly (a rounding
+    must not add a seventh of nothing)."""
+    source = family.gait(0.75, 3.0)
+    blends = family.swing_blends(source, None, (0.15, 3.0))
+    assert len(blends) == 6 == family.steps_to((0.75, 3.0), (0.15, 3.0))
+    last = blends[-1].target.metadata["family"]
+    assert (last["step_length"], last["step_time"]) == (0.15, 3.0)
+
+
+def test_a_path_that_would_leave_the_range_goes_round_it(family):
+    """From short fast steps to long slow ones the straight line in (L, 1/T) crosses walking
+    speeds the family does not reach; the path changes the tempo first and stays inside."""
+    current, command = (0.2, 1.0), (0.8, 2.0)
+    points = family.path(current, command)
+    assert points[-1] == command
+    assert all(family.walks(*p) for p in points)
+    straight, here = [], current
+    while here != command:
+        here = family.next_toward(here, command)
+        straight.append(here)
+    assert not all(family.walks(*p) for p in straight)

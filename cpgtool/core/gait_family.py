@@ -141,6 +141,9 @@ class GaitFamily:
     record: Mapping[str, Any] | None = None
     #: cells (i, j) left out of the range: a point of the builder's check in them failed
     excluded: frozenset = frozenset()
+    #: the step length may change at most this times T^2 a step too (m/s^2; T the step time
+    #: the step starts from): a blend over a short swing changes the shape fast
+    step_length_change_per_s2: float = math.inf
     _joints: np.ndarray = field(init=False, repr=False, compare=False)
     _task: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -252,10 +255,11 @@ class GaitFamily:
         self, current: tuple[float, float], command: tuple[float, float]
     ) -> tuple[float, float]:
         """The member one swing blend takes from ``current`` towards ``command`` ((L, T)
-        pairs): L and the step frequency 1 / T each move at most their ``max_change`` (scaled
-        together, so the path is a straight line in (L, 1 / T))."""
+        pairs): L and the step frequency 1 / T each move at most their ``max_change``, L
+        also at most ``step_length_change_per_s2`` T^2 (scaled together, so the path is a
+        straight line in (L, 1 / T))."""
         scale = self._scale(current, command)
-        if scale <= 1.0:
+        if scale <= 1.0 + 1e-9:  # (a rounding above 1 would make a last step of nothing)
             return float(command[0]), float(command[1])
         (l0, t0), (l1, t1) = current, command
         f = 1.0 / t0 + (1.0 / t1 - 1.0 / t0) / scale
@@ -263,14 +267,12 @@ class GaitFamily:
 
     def _scale(self, current: tuple[float, float], command: tuple[float, float]) -> float:
         (l0, t0), (l1, t1) = current, command
-        return max(
-            abs(l1 - l0) / self.max_step_length_change,
-            abs(1.0 / t1 - 1.0 / t0) / self.max_step_frequency_change,
-        )
+        length = min(self.max_step_length_change, self.step_length_change_per_s2 * t0**2)
+        return max(abs(l1 - l0) / length, abs(1.0 / t1 - 1.0 / t0) / self.max_step_frequency_change)
 
     def steps_to(self, current: tuple[float, float], command: tuple[float, float]) -> int:
         """How many swing blends reach ``command`` from ``current``."""
-        return math.ceil(self._scale(current, command) - 1e-12)
+        return len(self.path(current, command))
 
     def swing_blend(self, source: Motion, source_period: float | None, target: Motion) -> Blend:
         """The blend from the gait ``source`` to the member ``target`` that starts at a lift-off
@@ -301,11 +303,33 @@ class GaitFamily:
             )
         current = (float(design["step_length"]), 0.5 * period)
         out: list[Blend] = []
-        while current != command:
-            point = self.next_toward(current, command)
+        for point in self.path(current, command):
             out.append(self.swing_blend(source, source_period, self.gait(*point)))
-            source, source_period, current = out[-1].target, None, point
+            source, source_period = out[-1].target, None
         return out
+
+    def path(self, current: tuple[float, float], command: tuple[float, float]) -> list:
+        """The members (L, T), one a step, from ``current`` to ``command`` inside the range:
+        the straight line in (L, 1 / T) if every step of it is a member, else the tempo
+        first and then the step length, or the other way round (the range is not convex:
+        it ends at a walking speed and may leave out a cell). Refused in one line when none
+        of the three stays inside."""
+        (l0, t0), (l1, t1) = current, command
+        legs = ([command], [(l0, t1), command], [(l1, t0), command])
+        for corners in legs:
+            points, here = [], current
+            for corner in corners:
+                while here != corner:
+                    here = self.next_toward(here, corner)
+                    points.append(here)
+            if all(self.walks(*p) for p in points):
+                return points
+        raise CpgtoolError(
+            f"gait family {self.name!r}: no way of whole steps from L = {l0:.4g} m, T = "
+            f"{t0:.4g} s to L = {l1:.4g} m, T = {t1:.4g} s stays inside its range (command "
+            "a gait between them first)",
+            field="command",
+        )
 
     def next_lift_off(self, gait: Motion, period: float | None, phi: float) -> float:
         """The phase (s) of the first lift-off of ``gait`` (played with ``period``) at or
@@ -369,6 +393,7 @@ class GaitFamily:
                 names,
                 rec,
                 frozenset((int(i), int(j)) for i, j in rec.get("excluded_cells", [])),
+                float(change.get("step_length_per_step_time_squared", math.inf)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise CpgtoolError(

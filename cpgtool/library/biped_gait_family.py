@@ -58,6 +58,7 @@ class FamilyDesign:
     max_speed: float
     max_step_length_change: float
     max_step_frequency_change: float
+    step_length_change_per_s2: float
     gait: dict  # GaitDesign fields shared by every node
     workers: int = 2
 
@@ -219,6 +220,7 @@ def family_of(design: FamilyDesign, nodes: dict[tuple[int, int], Motion]) -> Gai
         design.max_speed,
         PlanarLegs(GEOMETRY.shank, GEOMETRY.thigh),
         names,
+        step_length_change_per_s2=design.step_length_change_per_s2,
     )
 
 
@@ -325,6 +327,7 @@ def family_record(design: FamilyDesign, family: GaitFamily, check: dict) -> dict
         "max_change": {
             "step_length": design.max_step_length_change,
             "step_frequency": design.max_step_frequency_change,
+            "step_length_per_step_time_squared": design.step_length_change_per_s2,
         },
         "method": "nodes: the gait NLP by continuation (each from its slower neighbour); "
         "members: the nodes' hip, swing ankle, swing sole and torso over step 1 interpolated "

@@ -277,7 +277,7 @@ def _family_of(recipe, defaults: dict, taken: set[str]) -> FamilyDesign | None:
             raise entry.error("values must be distinct", key)
         grids[key] = tuple(sorted(float(x) for x in v))
     change = entry.subtable("max_change")
-    change.reject_unknown({"step_length", "step_frequency"})
+    change.reject_unknown({"step_length", "step_frequency", "step_length_per_step_time_squared"})
     design = FamilyDesign(
         name,
         grids["step_lengths"],
@@ -285,6 +285,7 @@ def _family_of(recipe, defaults: dict, taken: set[str]) -> FamilyDesign | None:
         entry.number("max_speed", positive=True, maximum=10.0),
         change.number("step_length", positive=True, maximum=1.5),
         change.number("step_frequency", positive=True, maximum=10.0),
+        change.number("step_length_per_step_time_squared", 1e3, positive=True, maximum=1e3),
         _design_values(entry, defaults),
         entry.integer("workers", 2, minimum=1, maximum=64),
     )

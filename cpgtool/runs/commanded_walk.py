@@ -38,7 +38,7 @@ class CommandedWalk:
     segments: list[Segment]
     commands: list[tuple[float, float, float]]  # (time, L, T)
     step_seconds: np.ndarray  # per step without a switch
-    switch_seconds: np.ndarray  # per step that made a switch (member, checks, entry)
+    switch_seconds: np.ndarray  # per step that entered a swing blend
     command_seconds: np.ndarray  # per command_gait call
     reached: list[tuple[float, float]] = field(default_factory=list)  # (L, T) per switch
 
