@@ -164,9 +164,9 @@ def test_a_commanded_gait_in_a_schedule_is_reached_by_swing_blends_in_balance(tm
     path = _commanded_schedule(
         tmp_path,
         {
-            "duration = 90.0": "duration = 30.0",
+            "duration = 165.0": "duration = 30.0",
             "sample_rate = 200.0": 'sample_rate = 1000.0\nmethod = "rk4"',
-            "[[segment]]\nstart = 24.0": "[[skip]]\nstart = 24.0",
+            "[[segment]]\nstart = 36.0": "[[skip]]\nstart = 36.0",
         },
     )
     text = path.read_text()
@@ -209,7 +209,7 @@ def test_validate_refuses_a_commanded_gait_outside_the_range_in_one_line(tmp_pat
             "segment[1].motion",
             "speed",
         ),
-        "past": ({"start = 24.0": "start = 14.0"}, "segment[1].motion", "past the next switch"),
+        "past": ({"start = 36.0": "start = 14.0"}, "segment[1].motion", "past the next switch"),
         "blend": ({asked: asked + "\nblend = 2.0"}, "segment[1].blend", "swing blends"),
     }
     for name, (changes, field, words) in cases.items():
