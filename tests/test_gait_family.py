@@ -249,8 +249,8 @@ def test_a_small_family_rebuilds_with_its_record_and_members_in_balance(tmp_path
     from cpgtool.runs.walking_view import view_of
 
     recipe = _small_recipe(tmp_path, SMALL)
-    out = build_library_file(recipe, tmp_path / "family.h5", progress=lambda m: None)
-    lib = MotionLibrary.load(out)
+    build_library_file(recipe, tmp_path / "family.h5", progress=lambda m: None)
+    lib = MotionLibrary.load(tmp_path / "family.h5")
     family = GaitFamily.from_library(lib)
     record = lib.metadata["families"]["walk"]
     assert record["left_out"] == [] and record["check"]["points"] == 9

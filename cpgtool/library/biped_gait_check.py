@@ -158,11 +158,12 @@ ACCEPTANCE = {
 }
 
 
-def acceptance_failures(report: dict[str, float]) -> list[str]:
-    """The acceptance criteria of a gait that its verification report does not meet."""
+def acceptance_failures(report: dict[str, float], criteria: dict | None = None) -> list[str]:
+    """The acceptance criteria of a gait (``criteria``: another table of the same form) that
+    its verification report does not meet."""
     ops = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal, ">": np.greater}
     return [
         f"{key} = {report[key]:.4g} (needs {op} {limit:g})"
-        for key, (op, limit) in ACCEPTANCE.items()
+        for key, (op, limit) in (ACCEPTANCE if criteria is None else criteria).items()
         if not ops[op](report[key], limit)
     ]

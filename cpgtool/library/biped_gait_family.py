@@ -30,7 +30,7 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gait_family import GaitFamily, PlanarLegs
 from cpgtool.core.motion import Motion
-from cpgtool.library.biped_gait_check import stride_kinematics, verify_gait
+from cpgtool.library.biped_gait_check import acceptance_failures, stride_kinematics, verify_gait
 from cpgtool.library.biped_gait_nlp import design_gait
 from cpgtool.library.biped_gaits import GaitDesign
 from cpgtool.robots.biped_model import GEOMETRY
@@ -94,12 +94,7 @@ def member_report(motion: Motion, design: GaitDesign, samples: int = 2000) -> di
 
 
 def member_failures(report: dict[str, float]) -> list[str]:
-    ops = {"<=": np.less_equal, "<": np.less, ">=": np.greater_equal, ">": np.greater}
-    return [
-        f"{key} = {report[key]:.4g} (needs {op} {limit:g})"
-        for key, (op, limit) in FAMILY_ACCEPTANCE.items()
-        if not ops[op](report[key], limit)
-    ]
+    return acceptance_failures(report, FAMILY_ACCEPTANCE)
 
 
 def solve_row(design: FamilyDesign, i: int, start, options: dict) -> list[tuple]:

@@ -156,18 +156,9 @@ def _through_transition(
                 file=where,
                 field=field,
             )
-    if plan is None:
-        raise CpgtoolError(
-            f"where {a.name} is at {seg.start:g} s is chosen only when the run gets there "
-            "(its entry is aligned from the state): enter it without align, from a posture, "
-            "or by a transition",
-            file=where,
-            field=field,
-        )
-    if prev.blend_end > seg.start:
-        raise CpgtoolError(
-            f"{a.name} is still blending in at {seg.start:g} s", file=where, field=field
-        )
+    plan = _planned(
+        prev, seg, plan, where, field, "enter it without align, from a posture, or by a transition"
+    )
     P = a.period(prev.period)
     assert P is not None  # a periodic motion
     phase = plan[1] + seg.start - plan[0]
@@ -200,6 +191,25 @@ def _through_transition(
     ]
 
 
+def _planned(
+    prev: Segment, seg: Segment, plan: tuple[float, float] | None, where: str, field: str, hint: str
+) -> tuple[float, float]:
+    """The plan, where a change planned at ``seg``'s start from ``prev`` can use it: refused
+    when ``prev``'s entry phase is chosen only at run time, or ``prev`` is still blending in."""
+    if plan is None:
+        raise CpgtoolError(
+            f"where {prev.motion.name} is at {seg.start:g} s is chosen only when the run gets "
+            f"there (its entry is aligned from the state): {hint}",
+            file=where,
+            field=field,
+        )
+    if prev.blend_end > seg.start:
+        raise CpgtoolError(
+            f"{prev.motion.name} is still blending in at {seg.start:g} s", file=where, field=field
+        )
+    return plan
+
+
 def _through_family(
     i: int,
     seg: Segment,
@@ -221,17 +231,7 @@ def _through_family(
             file=where,
             field=field,
         )
-    if plan is None:
-        raise CpgtoolError(
-            f"where {prev.motion.name} is at {seg.start:g} s is chosen only when the run gets "
-            "there (its entry is aligned from the state): enter it without align",
-            file=where,
-            field=field,
-        )
-    if prev.blend_end > seg.start:
-        raise CpgtoolError(
-            f"{prev.motion.name} is still blending in at {seg.start:g} s", file=where, field=field
-        )
+    plan = _planned(prev, seg, plan, where, field, "enter it without align")
     try:
         blends = family.swing_blends(prev.motion, prev.period, target)
     except CpgtoolError as err:
