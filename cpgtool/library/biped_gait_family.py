@@ -17,11 +17,13 @@ bounds, speeds and condition (16). The thresholds are the transitions' (1.5 cm, 
 
 from __future__ import annotations
 
-import concurrent.futures
+import contextlib
 import ctypes
 import dataclasses
 import multiprocessing
+import multiprocessing.pool
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import casadi
@@ -170,12 +172,10 @@ def solve_nodes(design: FamilyDesign, options: dict, progress, workers: int = 1)
         return [(j + offset, *r) for j, *r in results]
 
     if workers > 1:
+        jobs = [(rest, i, _start(nodes, i, starts), options) for i in rows]
         with _process_pool(workers) as pool:
-            futures = {
-                pool.submit(solve_row, rest, i, _start(nodes, i, starts), options): i for i in rows
-            }
-            for future in concurrent.futures.as_completed(futures):
-                take(futures[future], shifted(future.result()))
+            for i, results in pool.imap_unordered(_solve_row_job, jobs):
+                take(i, shifted(results))
     else:
         for i in rows:
             take(i, shifted(solve_row(rest, i, _start(nodes, i, starts), options)))
@@ -289,16 +289,30 @@ def _map(workers: int, fn, items: list) -> list:
     if workers <= 1 or len(items) < 2:
         return [fn(x) for x in items]
     with _process_pool(workers) as pool:
-        return list(pool.map(fn, items, chunksize=max(1, len(items) // (4 * workers))))
+        return list(pool.imap(fn, items, chunksize=max(1, len(items) // (4 * workers))))
 
 
-def _process_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+def _solve_row_job(args) -> tuple[int, list[tuple]]:
+    design, i, start, options = args
+    return i, solve_row(design, i, start, options)
+
+
+@contextlib.contextmanager
+def _process_pool(workers: int) -> Iterator[multiprocessing.pool.Pool]:
     """Forked worker processes (they inherit the compiled NLP blocks), each with CasADi's
-    OpenBLAS on one thread: two workers on two cores would otherwise run four threads that
-    spin against each other (a node's solve: 5-6 s instead of 4 s)."""
-    return concurrent.futures.ProcessPoolExecutor(
-        workers, mp_context=multiprocessing.get_context("fork"), initializer=_one_blas_thread
-    )
+    OpenBLAS on one thread (two workers on two cores would otherwise run four threads that
+    spin against each other). Leaving the block by an exception (a Ctrl-C) terminates the
+    workers at once instead of waiting for the rows under way."""
+    pool = multiprocessing.get_context("fork").Pool(workers, initializer=_one_blas_thread)
+    try:
+        yield pool
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
 
 
 def _one_blas_thread() -> None:
