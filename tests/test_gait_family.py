@@ -317,3 +317,14 @@ def test_a_path_that_would_leave_the_range_goes_round_it(family):
         here = family.next_toward(here, command)
         straight.append(here)
     assert not all(family.walks(*p) for p in straight)
+
+
+def test_validate_checks_the_commanded_members_of_a_schedule():
+    """The members a schedule's commands make are not library motions: validate checks them
+    at their periods like the library's (it once looked them up in the library and failed)."""
+    from cli_runner import invoke
+
+    code, out, err = invoke("validate", FAMILY_LIBRARY, "--schedule", COMMANDED)
+    assert code == 0, err
+    assert "walk_L0.6_T1.5" in out and "walk_L0.15_T3.5" in out
+    assert "all checks hold" in out

@@ -187,6 +187,8 @@ def validate(
     every blended switch of the schedule with the shortest blend that works (``progress``
     hears of each: the search takes seconds)."""
     periods: dict[str, set] = {m.name: {m.nominal_period} for m in library}
+    # the schedule's motions that are not the library's (a gait family's commanded members)
+    motions = list(library)
     relaxed = False
     gains_rows = []
     a_max = None
@@ -194,6 +196,9 @@ def validate(
         relaxed = uses_relaxed_psi(variant_for(schedule.gains))
         a_max = schedule.gains.for_joints(library.limits.n).a_max
         for seg in schedule.segments:
+            if seg.motion.name not in periods:
+                motions.append(seg.motion)
+                periods[seg.motion.name] = {seg.motion.nominal_period}
             periods[seg.motion.name].add(seg.played_period)
         g = schedule.gains.for_joints(library.limits.n)
         margin = g.a32_margin()
@@ -211,7 +216,7 @@ def validate(
                 }
             )
     rows = []
-    for m in library:
+    for m in motions:
         for period in sorted(periods[m.name], key=lambda v: -1 if v is None else v):
             rep = check_motion(m, library.limits, period)
             room = None if a_max is None else check_acceleration(m, library.limits, period, a_max)
