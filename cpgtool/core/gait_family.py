@@ -113,6 +113,12 @@ def _corners(wi: float, wj: float):
     return out
 
 
+def stride_coefficients(motion: Motion) -> np.ndarray:
+    """A gait's Fourier coefficients as one table (n_joints, 2H + 1): [a0, a_1..a_H,
+    b_1..b_H] per joint, the layout the family stores, interpolates and fits."""
+    return np.hstack([motion.a0[:, None], motion.a, motion.b])
+
+
 def _fit_stride(q: np.ndarray, H: int) -> np.ndarray:
     """Fourier coefficients [a0, a_1..a_H, b_1..b_H] per joint of uniform stride samples."""
     N = q.shape[0]
@@ -191,11 +197,7 @@ class GaitFamily:
         wj, j = _cell(self.step_frequencies, 1.0 / step_time)
         if (i, j) in self.excluded:
             return False
-        return all(
-            self.built(i + a, j + b)
-            for a, b in ((0, 0), (1, 0), (0, 1), (1, 1))
-            if (wi if a else 1 - wi) > 0 and (wj if b else 1 - wj) > 0
-        )
+        return all(self.built(i + a, j + b) for (a, b), _ in _corners(wi, wj))
 
     @property
     def step_length_range(self) -> tuple[float, float]:
@@ -366,19 +368,9 @@ class GaitFamily:
         rec = families[name]
         try:
             names = tuple(tuple(None if n is None else str(n) for n in row) for row in rec["nodes"])
-            built = [library[n] for row in names for n in row if n is not None]
-            shape = np.hstack([built[0].a0[:, None], built[0].a, built[0].b]).shape
-            coefficients = np.array(
-                [
-                    [
-                        np.zeros(shape)
-                        if n is None
-                        else np.hstack([library[n].a0[:, None], library[n].a, library[n].b])
-                        for n in row
-                    ]
-                    for row in names
-                ]
-            )
+            built = {n: stride_coefficients(library[n]) for row in names for n in row if n}
+            zero = np.zeros_like(next(iter(built.values())))
+            coefficients = np.array([[built[n] if n else zero for n in row] for row in names])
             change = rec["max_change"]
             family = cls(
                 name,
@@ -414,14 +406,6 @@ class GaitFamily:
             or np.any(np.diff(f) <= 0)
             or C.shape[:2] != (L.size, f.size)
             or not np.all(np.isfinite(C))
-            or (
-                self.node_names
-                and any(
-                    (n is None) == self.built(i, j)
-                    for i, row in enumerate(self.node_names)
-                    for j, n in enumerate(row)
-                )
-            )
             or self.max_step_length_change <= 0
             or self.max_step_frequency_change <= 0
         ):

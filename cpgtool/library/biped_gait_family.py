@@ -30,7 +30,7 @@ import casadi
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.gait_family import GaitFamily, PlanarLegs
+from cpgtool.core.gait_family import GaitFamily, PlanarLegs, stride_coefficients
 from cpgtool.core.motion import Motion
 from cpgtool.library.biped_gait_check import acceptance_failures, stride_kinematics, verify_gait
 from cpgtool.library.biped_gait_nlp import design_gait
@@ -131,7 +131,7 @@ def solve_row(design: FamilyDesign, i: int, start, options: dict) -> list[tuple]
                 "stance_rule": "step 1 (phase in [0, T)): foot 1 stance at x = 0; step 2: foot 2",
             }
             motion = Motion(name, m.kind, m.a0, m.a, m.b, m.nominal_period, meta)
-            start = np.hstack([m.a0[:, None], m.a, m.b])
+            start = stride_coefficients(m)
         out.append((j, motion, sol.status, sol.iterations, seconds, failures))
     return out
 
@@ -163,7 +163,7 @@ def solve_nodes(design: FamilyDesign, options: dict, progress, workers: int = 1)
         take(i, first)
         motion = first[0][1] if first else None
         if motion is not None:
-            previous = np.hstack([motion.a0[:, None], motion.a, motion.b])
+            previous = stride_coefficients(motion)
         starts[i] = previous
     rest = dataclasses.replace(design, step_times=tuple(sorted(design.step_times))[::-1][1:])
     offset = 1  # the slowest tempo is column 0 of the full grid
@@ -184,7 +184,7 @@ def solve_nodes(design: FamilyDesign, options: dict, progress, workers: int = 1)
 
 def _start(nodes: dict, i: int, starts: dict):
     m = nodes.get((i, 0))
-    return starts[i] if m is None else np.hstack([m.a0[:, None], m.a, m.b])
+    return starts[i] if m is None else stride_coefficients(m)
 
 
 def family_of(design: FamilyDesign, nodes: dict[tuple[int, int], Motion]) -> GaitFamily:
@@ -194,10 +194,7 @@ def family_of(design: FamilyDesign, nodes: dict[tuple[int, int], Motion]) -> Gai
     shape = next(iter(nodes.values())).a.shape
     zero = np.zeros((shape[0], 2 * shape[1] + 1))
     C = [
-        [
-            np.hstack([m.a0[:, None], m.a, m.b]) if (m := nodes.get((i, j))) else zero
-            for j in range(f.size)
-        ]
+        [stride_coefficients(m) if (m := nodes.get((i, j))) else zero for j in range(f.size)]
         for i in range(L.size)
     ]
     names = tuple(

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpgtool.core.gait_family import two_link
+from cpgtool.core.gait_family import stride_coefficients, two_link
 from cpgtool.core.motion import Motion
 from cpgtool.library.biped_gaits import GaitDesign, mirror
 from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, LOWER, UPPER
@@ -68,4 +68,4 @@ def seed_samples(design: GaitDesign, n_stride: int = 256) -> np.ndarray:
 def seed_coefficients(design: GaitDesign) -> np.ndarray:
     q = seed_samples(design)
     m = Motion.fit(design.name, q, design.stride, design.harmonics)
-    return np.hstack([m.a0[:, None], m.a, m.b])
+    return stride_coefficients(m)
