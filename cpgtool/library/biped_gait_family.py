@@ -23,7 +23,7 @@ import dataclasses
 import multiprocessing
 import multiprocessing.pool
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import casadi
@@ -99,14 +99,18 @@ def member_failures(report: dict[str, float]) -> list[str]:
     return acceptance_failures(report, FAMILY_ACCEPTANCE)
 
 
-def solve_row(design: FamilyDesign, i: int, start, options: dict) -> list[tuple]:
-    """Row i of the nodes (one step length) by continuation from the slowest tempo up:
-    (j, motion or None, status, iterations, seconds, failures) per node not too fast; a node
-    the NLP does not make, or that misses :data:`FAMILY_ACCEPTANCE`, is left out (None) and
-    the next starts from the last one made."""
+def solve_row(
+    design: FamilyDesign, i: int, start, options: dict, columns: Sequence[int]
+) -> list[tuple]:
+    """The nodes of row i (one step length) in ``columns`` (tempo indices, slowest first) by
+    continuation: (j, motion or None, status, iterations, seconds, failures) per node not
+    too fast; a node the NLP does not make, or that misses :data:`FAMILY_ACCEPTANCE`, is
+    left out (None) and the next starts from the last one made."""
     Li = design.step_lengths[i]
+    frequencies = design.frequencies
     out = []
-    for j, fj in enumerate(design.frequencies):
+    for j in columns:
+        fj = frequencies[j]
         if not design.built(Li, fj):
             continue
         name = design.node_name(Li, fj)
@@ -155,36 +159,26 @@ def solve_nodes(design: FamilyDesign, options: dict, progress, workers: int = 1)
                 nodes[(i, j)] = motion
 
     rows = range(len(design.step_lengths))
+    # each row starts from its slowest node, or where that was not made, from the last
+    # slowest node made below it
     starts: dict[int, np.ndarray | None] = {}
     previous = None
-    slow = dataclasses.replace(design, step_times=(max(design.step_times),))
     for i in rows:
-        first = solve_row(slow, i, previous, options)
+        first = solve_row(design, i, previous, options, [0])
         take(i, first)
-        motion = first[0][1] if first else None
-        if motion is not None:
-            previous = stride_coefficients(motion)
+        if first and first[0][1] is not None:
+            previous = stride_coefficients(first[0][1])
         starts[i] = previous
-    rest = dataclasses.replace(design, step_times=tuple(sorted(design.step_times))[::-1][1:])
-    offset = 1  # the slowest tempo is column 0 of the full grid
-
-    def shifted(results):
-        return [(j + offset, *r) for j, *r in results]
-
+    columns = range(1, len(design.step_times))
+    jobs = [(design, i, starts[i], options, columns) for i in rows]
     if workers > 1:
-        jobs = [(rest, i, _start(nodes, i, starts), options) for i in rows]
         with _process_pool(workers) as pool:
             for i, results in pool.imap_unordered(_solve_row_job, jobs):
-                take(i, shifted(results))
+                take(i, results)
     else:
-        for i in rows:
-            take(i, shifted(solve_row(rest, i, _start(nodes, i, starts), options)))
+        for job in jobs:
+            take(job[1], solve_row(*job))
     return {"nodes": nodes, "failed": failed}
-
-
-def _start(nodes: dict, i: int, starts: dict):
-    m = nodes.get((i, 0))
-    return starts[i] if m is None else stride_coefficients(m)
 
 
 def family_of(design: FamilyDesign, nodes: dict[tuple[int, int], Motion]) -> GaitFamily:
@@ -290,8 +284,7 @@ def _map(workers: int, fn, items: list) -> list:
 
 
 def _solve_row_job(args) -> tuple[int, list[tuple]]:
-    design, i, start, options = args
-    return i, solve_row(design, i, start, options)
+    return args[1], solve_row(*args)
 
 
 @contextlib.contextmanager
