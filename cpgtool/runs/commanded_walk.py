@@ -20,7 +20,7 @@ from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.online import OnlineCPG
-from cpgtool.robots.biped_model import GEOMETRY, biped_model
+from cpgtool.robots.biped_model import biped_model
 from cpgtool.runs.walking_view import view_of
 
 
@@ -72,7 +72,7 @@ def walk_commands(
     """Walk the member ``start`` from its phase 0 on its orbit, then each command in turn for
     its hold time, at the step ``dt``; every call timed."""
     motion = family.gait(*start)
-    q0, qd0, _ = (v[0] for v in motion.evaluate([0.0]))
+    q0, qd0, qdd0 = (v[0] for v in motion.evaluate([0.0]))
     cpg = OnlineCPG(limits, gains, motion, y0=q0, ydot0=qd0)
     # the stepper runs on the oscillator state, so start exactly on the orbit
     n = int(round(sum(c[2] for c in commands) / dt))
@@ -82,7 +82,7 @@ def walk_commands(
     seg = np.empty(n + 1, dtype=int)
     assert cpg.segment is not None
     segments: list[Segment] = [cpg.segment]
-    t[0], y[0], yd[0], ydd[0], phi[0], seg[0] = 0.0, q0, qd0, 0.0, cpg.phi, 0
+    t[0], y[0], yd[0], ydd[0], phi[0], seg[0] = 0.0, q0, qd0, qdd0, cpg.phi, 0
     step_s, switch_s, command_s, reached = [], [], [], []
     ends = np.cumsum([round(c[2] / dt) for c in commands])
     k, c = 0, 0
@@ -109,7 +109,6 @@ def walk_commands(
         t[k] = cpg.t
         y[k], yd[k], ydd[k] = out
         phi[k], seg[k] = cpg.phi, len(segments) - 1
-    ydd[0] = ydd[1]
     return CommandedWalk(
         t,
         y,
@@ -133,7 +132,6 @@ def balance_figures(walk: CommandedWalk, chunk: int = 200_000) -> dict[str, floa
     mid-swing clearance."""
     view = view_of(walk.t, walk.y, walk.ydot, walk.yddot, walk.phi, walk.segment, walk.segments)
     bm = biped_model()
-    g = GEOMETRY
     ds = view.double_support
     other = np.full(walk.t.size, np.inf)
     other_full = np.full(walk.t.size, np.inf)
@@ -166,5 +164,4 @@ def balance_figures(walk: CommandedWalk, chunk: int = 200_000) -> dict[str, floa
         "sole_depth_max_m": float(max(0.0, -view.lowest_sole_point().min())),
         "mid_swing_clearance_min_m": clear,
         "distance_m": float(view.stance_x[-1] - view.stance_x[0]),
-        "heel_margin_note_m": float(g.heel),
     }
