@@ -105,7 +105,14 @@ class TorsoGains:
 class WalkerController:
     """See the module docstring. ``reference`` is in the plant's coordinates (root, then the
     actuated joints); ``shares`` is (N,) foot 1's load share, for feet in ``plant.feet``
-    order."""
+    order.
+
+    The controller reads, per step k, row k of its tables (the reference, the shares, the
+    feedforward's two parts, the loads the feet should carry, the stance ankles' inverse
+    dynamics and the gains). Without a ``source`` every row is made here from the whole
+    reference; with one (the CPG in the loop, :mod:`cpgtool.closed_loop.online_walker`) the
+    source writes row k of ``reference`` and ``shares`` from what the robot measures when
+    step k comes, then calls :meth:`fill` for that row."""
 
     def __init__(
         self,
@@ -119,72 +126,84 @@ class WalkerController:
         weight_feedback: bool = False,
         soles: tuple[tuple[float, float], ...] | None = None,
         ankle_margin: float | None = None,
+        source=None,
     ):
         self.plant = plant
         self.reference = reference
         self.shares = np.stack([shares, 1 - shares], axis=1)
         m = plant.model
+        N, n_joints = reference.t.size, len(plant.actuated)
         # the feedforward in two parts, the body's and the limbs' (linear in the inertias)
         part_models = body_and_limbs(model, plant.root[-1])
-        parts = [self._feedforward(part, reference, foot_half_length) for part in part_models]
-        self.parts = np.stack([ff for ff, _, _ in parts], axis=-1)  # (N, joints, 2)
-        self.feedforward = self.parts.sum(axis=-1)
-        self.wrench = sum(w for _, w, _ in parts)
+        self._parts_of = [
+            (part, part.createData(), self._split_function(part, foot_half_length))
+            for part in part_models
+        ]
+        self.parts = np.zeros((N, n_joints, 2))
         # each part's normal force along the reference (N, 2): the load the feet should
         # measure at the estimated masses
-        self._part_loads = np.stack([w[:, :, 1].sum(axis=1) for _, w, _ in parts], axis=-1)
-        self._weights = self._part_loads.mean(axis=0)
+        self._part_loads = np.zeros((N, 2))
+        g = float(np.linalg.norm(model.gravity.linear))
+        self._weights = np.array([g * sum(i.mass for i in p.inertias) for p in part_models])
         self.load_ratio = 1.0
         self._load_gain = plant.timestep / LOAD_TIME_CONSTANT
-        rnea_parts = np.stack([r for _, _, r in parts], axis=-1)  # (N, nv, 2)
         # the stance ankles' torques held to what their feet can carry (explicit servo)
         legs = _legs(model, plant)
         self._ankles = [leg[0] for leg in legs]
+        self._ankle_dofs = [
+            model.joints[model.getJointId(plant.actuated[a])].idx_v for a in self._ankles
+        ]
+        self._rnea_ankles = np.zeros((N, len(self._ankles), 2))
         self._ankle_limit = None
         if plant.explicit and soles is not None and ankle_margin is not None:
-            dofs = [model.joints[model.getJointId(plant.actuated[a])].idx_v for a in self._ankles]
             signs = _moment_signs(model, plant, reference.q[0], self._ankles)
-            self._ankle_limit = (
-                rnea_parts[:, dofs],
-                np.array(signs),
-                np.array(soles),
-                ankle_margin,
-            )
+            self._ankle_limit = (np.array(signs), np.array(soles), ankle_margin)
         self._weight_feedback = weight_feedback
         self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
-        self._q_ref = reference.q[:, plant.qpos_index]
-        self._qd_ref = reference.qd[:, plant.dof_index]
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
-        self._pitch_ref = reference.q[:, self._pitch_q]
-        self._pitch_rate_ref = reference.qd[:, self._pitch_v]
         h1, h2 = (leg[-1] for leg in legs)
         self._hips = (h1, h2)
         self._torso = torso
-        # per sample and actuated joint, the share of its leg's foot: stance gains in
-        # proportion, swing gains (the plant's times swing_scale) for the rest
-        leg = np.full(len(plant.actuated), -1)  # per actuated joint, the foot of its leg
+        # per actuated joint, the foot of its leg: stance gains in proportion to its share,
+        # swing gains (the plant's times swing_scale) for the rest
+        leg = np.full(n_joints, -1)
         for i, joints in enumerate(legs):
             leg[joints] = i
         if np.any(leg < 0):
             raise ValueError("every actuated joint of a walker must move one leg")
+        self._leg = leg
+        self._swing = None
         self._gains = None
         if plant.explicit and swing_scale is not None and np.any(swing_scale < 1):
-            load = self.shares[:, leg]
-            scale = load + (1 - load) * np.asarray(swing_scale)[None, :]
-            self._gains = (plant.kp * scale, plant.kd * scale)
+            self._swing = np.asarray(swing_scale)
+            self._gains = (np.zeros((N, n_joints)), np.zeros((N, n_joints)))
+        self.source = source
+        if source is None:
+            self.fill(slice(None))
 
-    def _feedforward(self, model, ref, half_length) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The joints' feedforward (N, joints), the feet's ground wrenches (N, feet, 3) and
-        the generalised forces of RNEA (N, nv)."""
-        N = ref.t.size
-        data = model.createData()
-        tau = np.empty((N, model.nv))
-        for k in range(N):
-            tau[k] = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
-        split = self._split_function(model, half_length).map(N)
-        joints, wrench = split(ref.q.T, tau.T, self.shares.T)
-        return np.asarray(joints).T, np.asarray(wrench).T.reshape(N, -1, 3), tau
+    @property
+    def feedforward(self) -> np.ndarray:
+        """(N, joints): the feedforward at the model's masses."""
+        return self.parts.sum(axis=-1)
+
+    def fill(self, rows) -> None:
+        """Make the tables' ``rows`` (a slice or an index array) from the same rows of the
+        reference and the shares."""
+        ref = self.reference
+        q, qd, qdd = ref.q[rows], ref.qd[rows], ref.qdd[rows]
+        shares = self.shares[rows]
+        for p, (part, data, split) in enumerate(self._parts_of):
+            ff, wrench, tau = _split_feedforward(part, data, split, q, qd, qdd, shares)
+            self.parts[rows, :, p] = ff
+            self._part_loads[rows, p] = wrench[:, :, 1].sum(axis=1)
+            self._rnea_ankles[rows, :, p] = tau[:, self._ankle_dofs]
+        if self._gains is not None:
+            assert self._swing is not None
+            load = shares[:, self._leg]
+            scale = load + (1 - load) * self._swing[None, :]
+            self._gains[0][rows] = self.plant.kp * scale
+            self._gains[1][rows] = self.plant.kd * scale
 
     def _split_function(self, model, half_length) -> ca.Function:
         """(q, tau, shares) -> (joint torques, the feet's wrenches): the generalised forces
@@ -213,28 +232,33 @@ class WalkerController:
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         self.masses.reset()  # a new rollout: the masses are the model's until measured
         self.load_ratio = 1.0
+        if self.source is not None:
+            self.source.start(k)  # the reference up to step k, as planned
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
     def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
-        u = self._torso.kp * (seen.qpos[self._pitch_q] - self._pitch_ref[k]) + self._torso.kd * (
-            seen.qvel[self._pitch_v] - self._pitch_rate_ref[k]
+        if self.source is not None:
+            self.source.advance(k, seen)  # row k from what the robot measures
+        ref, p = self.reference, self.plant
+        u = self._torso.kp * (seen.qpos[self._pitch_q] - ref.q[k, self._pitch_q]) + (
+            self._torso.kd * (seen.qvel[self._pitch_v] - ref.qd[k, self._pitch_v])
         )
         if self._weight_feedback:
             self.masses.update(seen)
             tau = self._load_adapted(k, seen, self.parts[k] @ self.masses.scale)
         else:
-            tau = self.feedforward[k].copy()
+            tau = self.parts[k].sum(axis=-1)
         h1, h2 = self._hips
         a1, a2 = self.shares[k]
         tau[h1] += a1 * u
         tau[h2] += a2 * u
-        p = self.plant
         kp, kd = (None, None) if self._gains is None else (self._gains[0][k], self._gains[1][k])
         q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
+        q_ref, qd_ref = ref.q[k, p.qpos_index], ref.qd[k, p.dof_index]
         if self._ankle_limit is None:
-            p.drive(ctrl, self._q_ref[k], self._qd_ref[k], tau, q, qd, kp, kd)
+            p.drive(ctrl, q_ref, qd_ref, tau, q, qd, kp, kd)
             return
-        total = p.servo_torque(self._q_ref[k], self._qd_ref[k], tau, q, qd, kp, kd)
+        total = p.servo_torque(q_ref, qd_ref, tau, q, qd, kp, kd)
         self._hold_ankles(k, seen, total)
         ctrl[:] = total
 
@@ -245,8 +269,8 @@ class WalkerController:
         split's sign, and a vertical force F_z at d ahead of the ankle (on the sole's plane)
         has the moment -d F_z."""
         assert self._ankle_limit is not None
-        parts, signs, soles, margin = self._ankle_limit
-        rnea = parts[k] @ self.masses.scale  # (1, 1) without mass feedback
+        signs, soles, margin = self._ankle_limit
+        rnea = self._rnea_ankles[k] @ self.masses.scale  # (1, 1) without mass feedback
         for i, a in enumerate(self._ankles):
             fz = seen.feet[i, 1]
             if not fz > ANKLE_LOAD or self.shares[k, i] < 0.05:
@@ -269,6 +293,18 @@ class WalkerController:
             ratio = min(max(measured / expected, 1 / MAX_LOAD_RATIO), MAX_LOAD_RATIO)
             self.load_ratio += self._load_gain * (ratio - self.load_ratio)
         return tau * self.load_ratio
+
+
+def _split_feedforward(model, data, split, q, qd, qdd, shares):
+    """The joints' feedforward (N, joints), the feet's ground wrenches (N, feet, 3) and the
+    generalised forces of RNEA (N, nv) of one part along samples of the reference."""
+    N = q.shape[0]
+    tau = np.empty((N, model.nv))
+    for k in range(N):
+        tau[k] = pin.rnea(model, data, q[k], qd[k], qdd[k])
+    fn = split if N == 1 else split.map(N)
+    joints, wrench = fn(q.T, tau.T, shares.T)
+    return np.asarray(joints).T.reshape(N, -1), np.asarray(wrench).T.reshape(N, -1, 3), tau
 
 
 #: N: a foot measured to carry more than this has its ankle torque held to its sole
