@@ -99,6 +99,10 @@ class ControllerClock:
         # interval that a switch ends, the phase is the left sample's, carried on at its rate
         # (interpolating across the jump would sweep through phases of neither motion)
         nxt = np.minimum(k + 1, tr.t.size - 1)
+        # the interpolant may overshoot its samples (by 1e-11 s where the tempo starts from
+        # rest: phi = -1e-11 put the stance on the other foot for 3 ms): held between them
+        lo, hi = np.minimum(tr.phi[k], tr.phi[nxt]), np.maximum(tr.phi[k], tr.phi[nxt])
+        phase = np.clip(phase, lo, hi)
         across = tr.segment[k] != tr.segment[nxt]
         phase[across] = tr.phi[k[across]] + tr.phidot[k[across]] * (ref.t - tr.t[k])[across]
         sigma = tr.blend_progress

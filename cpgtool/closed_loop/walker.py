@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 import pandas as pd
 
+from cpgtool.closed_loop.online_walker import OnlineWalkerReference
 from cpgtool.closed_loop.result import (
     Actuation,
     ClosedLoopResult,
@@ -170,6 +171,28 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         swing = delay_stable_scale(
             g.kp, g.kd, least_inertia(model, qp, dofs), settings.timestep, settings.delay_steps
         )
+    source = None
+    if settings.cpg == "online":
+        # the CPG in the loop: the controller's tables are written step by step
+        source = OnlineWalkerReference(
+            result,
+            bm,
+            ref.t.size,
+            settings.timestep,
+            settings.load_share_ramp,
+            settings.phase_reset_gain,
+            bm.mass * float(np.linalg.norm(model.gravity.linear)),
+        )
+        source.start(0)
+        reference, shares = source.reference, source.shares
+        played = source.y
+        clock = ControllerClock(
+            JointReference(ref.t, played[:, 0], played[:, 1], played[:, 2]),
+            source.phi,
+            source.segment,
+            source.blend_progress,
+            clock.motion_names,
+        )
     controller = WalkerController(
         plant,
         model,
@@ -180,7 +203,10 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         weight_feedback=settings.weight_feedback,
         soles=tuple(feet.values()),
         ankle_margin=ANKLE_MARGIN if settings.ankle_limit else None,
+        source=source,
     )
+    if source is not None:
+        source.attach(controller)
     kin = CasadiKinematics(model)
     q = ca.SX.sym("q", model.nq)
     sole = ca.Function(

@@ -16,6 +16,10 @@ ENGINES = ("mujoco",)
 #: (delayed, noisy) signals, as a drive does; ``implicit``, MuJoCo's PD actuator on the true
 #: state with the damping integrated implicitly (the ideal loop: no delay, no noise).
 SERVOS = ("explicit", "implicit")
+#: Where a walker's reference comes from: ``planned``, the written run (the CPG output
+#: computed beforehand, on the controller's clock); ``online``, the oscillator stepped in
+#: the loop (:class:`cpgtool.engine.online.OnlineCPG`), hearing the robot's touchdowns.
+CPG_MODES = ("planned", "online")
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,8 @@ class PlantSettings:
     weight_feedback: bool = True  # walkers: the feedforward scaled by the measured weight
     ankle_limit: bool = True  # walkers, explicit servo: stance ankles held to their soles
     load_estimation: bool = True  # arms, explicit servo: payload and inertia scale online
+    cpg: str = "planned"  # walkers: the written run's reference, or the CPG in the loop
+    phase_reset_gain: float = 1.0  # walkers, cpg = "online": of the way to a touchdown's phase
     friction: float = 1.0
     contact_time_constant: float = 0.004  # s
     load_share_ramp: float = 0.25  # s
@@ -135,6 +141,7 @@ class PlantSettings:
             "cop_edge": (0.0, 0.1),
             "max_slip": (0.0, 1.0),
             "distance_tolerance": (0.0, 1.0),
+            "phase_reset_gain": (0.0, 1.0),
         }
         for key, (lo, hi) in ranges.items():
             num[key] = f.number(key, getattr(d, key), minimum=lo, maximum=hi)
@@ -160,6 +167,9 @@ class PlantSettings:
                         key,
                     )
         flags = {key: f.boolean(key, getattr(d, key)) for key in FLAGS}
+        cpg = f.string("cpg", d.cpg)
+        if cpg not in CPG_MODES:
+            raise f.error(f"expected one of {', '.join(CPG_MODES)}", "cpg")
         seed = f.integer("noise_seed", 0, minimum=0, maximum=2**32 - 1)
         num["payload"] = f.number("payload", 0.0, minimum=0.0, maximum=1000.0)
         scale = 1.0
@@ -183,6 +193,7 @@ class PlantSettings:
             kp=gains.get("kp"),
             kd=gains.get("kd"),
             servo=servo,
+            cpg=cpg,
             noise_seed=seed,
             mass_scale=scale,
             link_mass_scale=per_link,

@@ -49,6 +49,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
@@ -136,8 +137,8 @@ class WalkerController:
         # the feedforward in two parts, the body's and the limbs' (linear in the inertias)
         part_models = body_and_limbs(model, plant.root[-1])
         self._parts_of = [
-            (part, part.createData(), self._split_function(part, foot_half_length))
-            for part in part_models
+            (part, part.createData(), self._split_function(part, foot_half_length, p))
+            for p, part in enumerate(part_models)
         ]
         self.parts = np.zeros((N, n_joints, 2))
         # each part's normal force along the reference (N, 2): the load the feet should
@@ -179,13 +180,35 @@ class WalkerController:
             self._swing = np.asarray(swing_scale)
             self._gains = (np.zeros((N, n_joints)), np.zeros((N, n_joints)))
         self.source = source
+        self._row_splits: list = []
         if source is None:
             self.fill(slice(None))
+        else:  # one row a step: the splits compiled, called on fixed buffers
+            splits = [split for _, _, split in self._parts_of]
+            library = compile_functions("walker_ground_wrench_split", splits)
+            self._row_splits = [
+                CFunction(library, f) if library is not None else VMFunction(f) for f in splits
+            ]
 
     @property
     def feedforward(self) -> np.ndarray:
         """(N, joints): the feedforward at the model's masses."""
         return self.parts.sum(axis=-1)
+
+    def fill_row(self, k: int) -> None:
+        """:meth:`fill` for row k alone, on the compiled splits (a source's step)."""
+        ref = self.reference
+        q, qd, qdd = ref.q[k], ref.qd[k], ref.qdd[k]
+        for p, ((part, data, _), fn) in enumerate(
+            zip(self._parts_of, self._row_splits, strict=True)
+        ):
+            tau = pin.rnea(part, data, q, qd, qdd)
+            fn.inputs[0][:], fn.inputs[1][:], fn.inputs[2][:] = q, tau, self.shares[k]
+            fn()
+            self.parts[k, :, p] = fn.outputs[0]
+            self._part_loads[k, p] = fn.outputs[1][1::3].sum()
+            self._rnea_ankles[k, :, p] = tau[self._ankle_dofs]
+        self._set_gains(k)
 
     def fill(self, rows) -> None:
         """Make the tables' ``rows`` (a slice or an index array) from the same rows of the
@@ -198,14 +221,19 @@ class WalkerController:
             self.parts[rows, :, p] = ff
             self._part_loads[rows, p] = wrench[:, :, 1].sum(axis=1)
             self._rnea_ankles[rows, :, p] = tau[:, self._ankle_dofs]
+        self._set_gains(rows)
+
+    def _set_gains(self, rows) -> None:
+        """Each joint's gains at ``rows``: its leg's stance gains in proportion to the foot's
+        share, the swing gains for the rest."""
         if self._gains is not None:
             assert self._swing is not None
-            load = shares[:, self._leg]
-            scale = load + (1 - load) * self._swing[None, :]
+            load = self.shares[rows][..., self._leg]
+            scale = load + (1 - load) * self._swing
             self._gains[0][rows] = self.plant.kp * scale
             self._gains[1][rows] = self.plant.kd * scale
 
-    def _split_function(self, model, half_length) -> ca.Function:
+    def _split_function(self, model, half_length, index: int) -> ca.Function:
         """(q, tau, shares) -> (joint torques, the feet's wrenches): the generalised forces
         tau less the feet's planar ground wrenches (F_x, F_z, M_y at each foot frame) that
         leave the root with no force, least squares weighted by the shares."""
@@ -222,7 +250,7 @@ class WalkerController:
         rest = tau
         for i, J in enumerate(Js):
             rest = rest - J.T @ wrench[3 * i : 3 * i + 3]
-        return ca.Function("ground_wrench_split", [q, tau, share], [rest[n_root:], wrench])
+        return ca.Function(f"ground_wrench_split_{index}", [q, tau, share], [rest[n_root:], wrench])
 
     @property
     def weight_ratio(self) -> float:

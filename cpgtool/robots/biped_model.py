@@ -229,6 +229,10 @@ class BipedModel:
         optimisation than the ratio."""
         return self._zmp_terms[stance](q, qd, qdd, x0)
 
+    def pinocchio_state_expression(self, q, qd, qdd, stance: int, x0=0.0):
+        """(qp, vp, ap): :meth:`pinocchio_state` as CasADi expressions."""
+        return self._map[stance](q, qd, qdd, x0)
+
     def foot_motion_expression(self, q, qd, qdd, stance: int, x0=0.0):
         """(3, 3): the other foot's pose in the stance foot's frame, [ankle x, ankle z, sole
         angle (rad, 0 = flat)], in column 0, its velocity in column 1, its acceleration in
