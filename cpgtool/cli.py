@@ -234,6 +234,10 @@ def closed_loop_cmd(
     plant: Annotated[str, typer.Option(help="physics engine of the plant")] = "mujoco",
     out: Annotated[Path | None, typer.Option(help="where to write (default: the run)")] = None,
     switches: Annotated[bool, typer.Option(help="also each switch on its own")] = True,
+    cpg: Annotated[
+        str | None,
+        typer.Option(help="walkers: planned (the written run) or online (the CPG in the loop)"),
+    ] = None,
 ):
     """Drive the run's robot with its CPG output in a physics simulation (the robot's URDF in
     MuJoCo, the [plant] table of the schedule): closed_loop.csv, closed_loop_summary.csv,
@@ -244,7 +248,7 @@ def closed_loop_cmd(
     from cpgtool.reports.closed_loop_report import closed_loop_report
 
     result, paths = closed_loop_report(
-        run, out, engine=plant, switches=switches, progress=_progress(ctx)
+        run, out, engine=plant, switches=switches, cpg=cpg, progress=_progress(ctx)
     )
     for p in paths:
         _say(ctx, f"wrote {p}")
@@ -262,6 +266,10 @@ def robustness_cmd(
     scheduler: Annotated[
         str | None, typer.Option(help="a Dask scheduler's address, instead of local workers")
     ] = None,
+    cpg: Annotated[
+        str | None,
+        typer.Option(help="walkers: planned (the written run) or online (the CPG in the loop)"),
+    ] = None,
 ):
     """The closed loop of a run under the documented perturbations (delay, masses per link
     group, joint noise, friction, payload, pushes at mid single support): robustness.csv,
@@ -277,7 +285,13 @@ def robustness_cmd(
     if scheduler is not None:
         check_scheduler(scheduler)
     (cases, pushes), paths = robustness_report(
-        run, out, ladder=ladder, workers=workers, scheduler=scheduler, progress=_progress(ctx)
+        run,
+        out,
+        ladder=ladder,
+        workers=workers,
+        scheduler=scheduler,
+        cpg=cpg,
+        progress=_progress(ctx),
     )
     for p in paths:
         _say(ctx, f"wrote {p}")

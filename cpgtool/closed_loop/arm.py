@@ -45,6 +45,12 @@ class ArmSetup:
 
 def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
     lib = result.schedule.library
+    if settings.cpg != "planned":
+        raise CpgtoolError(
+            'the CPG in the loop (cpg = "online") is built for walkers: an arm plays the '
+            "written run",
+            field="cpg",
+        )
     model = lib.robot_model()  # reduced to the library's joints
     names = list(model.names[1:])
     if list(lib.joint_names) != names:

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 
 import casadi as ca
+import mujoco
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
@@ -52,6 +53,12 @@ from cpgtool.runs.walking_view import gait_phase
 TOUCHDOWN_FRACTION = 0.1
 #: a touchdown is heard only this fraction of a step time from a step boundary
 TOUCHDOWN_WINDOW = 0.25
+#: the touchdowns that teach the measured touchdown's lag before any reset, the memory of
+#: its running mean (touchdowns), and how far (s) from it a touchdown still teaches it
+LAG_TOUCHDOWNS, LAG_MEMORY, LAG_BAND = 2, 8, 0.03
+#: the phase correction's search: this fraction of a step either side of the phase, on a
+#: grid of this many samples a stride
+TORSO_WINDOW, TORSO_SAMPLES = 0.25, 2000
 #: 1/s: the least phase rate the time left in a double support is computed with
 MIN_PHASE_RATE = 0.05
 
@@ -176,6 +183,9 @@ class OnlineWalkerReference:
         ramp: float,
         gain: float,
         weight: float,
+        correction: float,
+        plant_model,
+        root_pitch: str,
     ):
         self.result = result
         self.bm = model
@@ -202,6 +212,11 @@ class OnlineWalkerReference:
         self.controller = None  # set by attach
         self._made = -1
         self._sample = sample_functions(model)
+        self.correction = correction
+        self._torso: dict = {}
+        m = plant_model
+        pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, root_pitch)
+        self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
 
     def attach(self, controller) -> None:
         self.controller = controller
@@ -219,6 +234,8 @@ class OnlineWalkerReference:
         self._was_down = np.ones(2, dtype=bool)
         self._last_stance = 1
         self.resets = []
+        self.lag, self._heard = 0.0, 0
+        self._last_boundary: int | None = None
         self._made = -1
         for j in range(k + 1):
             self._make(j)
@@ -228,7 +245,45 @@ class OnlineWalkerReference:
         if k <= self._made:
             return
         self._hear(seen)
+        self._correct_phase(seen)
         self._make(k)
+
+    def _correct_phase(self, seen: Measured) -> None:
+        """Phase correction from the torso: the phase phi_m of the gait whose torso angle and
+        rate (theta0, theta0dot) are nearest the measured ones (each over its spread along
+        the stride), searched within ``TORSO_WINDOW`` of a step around the oscillator's
+        phase; the phase moves by ``rate`` dt (phi_m - phi) each step."""
+        cpg = self._schedule.cpg
+        if self.correction <= 0 or cpg.in_blend or cpg.period is None:
+            return
+        if cpg.motion.transition is not None or cpg.motion.is_constant:
+            return
+        grid, theta, rate, spread = self._torso_table(cpg.motion, cpg.period)
+        P = cpg.period
+        step = grid[1] - grid[0]
+        phi = cpg.phi
+        half = int(TORSO_WINDOW * 0.5 * P / step)
+        centre = int(round(np.mod(phi, P) / step))
+        idx = np.arange(centre - half, centre + half + 1)
+        j = idx % grid.size
+        measured = seen.qpos[self._pitch_q] + 0.5 * math.pi, seen.qvel[self._pitch_v]
+        cost = ((theta[j] - measured[0]) / spread[0]) ** 2 + (
+            (rate[j] - measured[1]) / spread[1]
+        ) ** 2
+        best = idx[int(np.argmin(cost))] * step + (phi - np.mod(phi, P))
+        cpg.shift_phase(self.correction * self.dt * (best - phi))
+
+    def _torso_table(self, motion: Motion, period):
+        key = (motion.name, period)
+        if key not in self._torso:
+            P = motion.period(period)
+            assert P is not None
+            grid = np.linspace(0.0, P, TORSO_SAMPLES, endpoint=False)
+            y, yd, _ = motion.evaluate(grid, period)
+            theta, rate = y[:, -1], yd[:, -1]
+            spread = (max(float(np.std(theta)), 1e-3), max(float(np.std(rate)), 1e-3))
+            self._torso[key] = (grid, theta, rate, spread)
+        return self._torso[key]
 
     # -- the loop
 
@@ -243,18 +298,23 @@ class OnlineWalkerReference:
         if cpg.motion.transition is not None or cpg.motion.is_constant:
             return
         step = cpg.period / 2
-        u = float(np.mod(cpg.phi, step))
-        # the boundary nearest the phase and the foot that lands there: behind, the stance
-        # foot of this step; ahead, the other one
-        behind = u < step / 2
-        stance = int(gait_phase(cpg.motion, cpg.period, cpg.phi)[0])
-        foot = stance if behind else 3 - stance
-        if (foot - 1) not in landed:
+        boundary = round(cpg.phi / step)  # the nearest step boundary, and its lander
+        foot = int(gait_phase(cpg.motion, cpg.period, (boundary + 1e-6) * step)[0])
+        late = cpg.phi - boundary * step
+        if (foot - 1) not in landed or boundary == self._last_boundary:
             return
-        gap = -u if behind else step - u
-        if abs(gap) > TOUCHDOWN_WINDOW * step:
+        if abs(late) > TOUCHDOWN_WINDOW * step:
             return
-        shift = cpg.phase_reset(0.0, gain=self.gain, period=step)
+        self._last_boundary = boundary
+        # the touchdown is measured late (the loop's delay, the force's rise): the lag of
+        # undisturbed touchdowns is learned, and the reset aims at the boundary plus it
+        learning = self._heard < LAG_TOUCHDOWNS
+        if learning or abs(late - self.lag) < LAG_BAND:
+            self._heard += 1
+            self.lag += (late - self.lag) / min(self._heard, LAG_MEMORY)
+        if learning:
+            return
+        shift = cpg.phase_reset(self.lag, gain=self.gain, period=step)
         self.resets.append((cpg.t, shift))
 
     def _make(self, k: int) -> None:

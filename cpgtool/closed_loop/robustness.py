@@ -144,7 +144,7 @@ def settings_of(base: PlantSettings, changes: dict) -> PlantSettings:
 def run_case(run_dir: str, case: dict) -> dict:
     """One case's row: its closed loop under the changed settings (in a worker)."""
     base = load_result(run_dir).schedule.plant
-    settings = settings_of(base, case["changes"])
+    settings = settings_of(base, {**case.get("base", {}), **case["changes"]})
     prepared = prepare(run_dir, settings=settings)
     window = tuple(case["window"]) if "window" in case else None
     res = closed_loop(run_dir, window=window, prepared=prepared)
@@ -202,6 +202,8 @@ def robustness(
     inputs = {**setup.result.schedule.input_hashes(), "plant": setup.settings.to_dict()}
     todo_all = cases + steps
     for c in todo_all:
+        if setup.settings.cpg != "planned":  # the setting the run was prepared with
+            c["base"] = {"cpg": setup.settings.cpg}
         c["key"] = case_key(inputs, c)
     journal = journal_dir / JOURNAL
     done = _journal_rows(journal, {c["key"] for c in todo_all})

@@ -17,6 +17,7 @@ state) is a result with a time and a cause, never an exception.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -29,7 +30,7 @@ from cpgtool.closed_loop import walker as closed_loop_walker
 from cpgtool.closed_loop.result import ClosedLoopResult
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.rollout import run_plant
-from cpgtool.plant.settings import PlantSettings
+from cpgtool.plant.settings import CPG_MODES, PlantSettings
 from cpgtool.runs.simulation import load_result
 
 #: the closed loop of a library, keyed by the builder its metadata records (any other: an arm
@@ -37,11 +38,23 @@ from cpgtool.runs.simulation import load_result
 KINDS = {"arm": closed_loop_arm, "biped": closed_loop_walker, "joints": closed_loop_arm}
 
 
-def prepare(run_dir: str | Path, engine: str | None = None, settings: PlantSettings | None = None):
+def prepare(
+    run_dir: str | Path,
+    engine: str | None = None,
+    settings: PlantSettings | None = None,
+    cpg: str | None = None,
+):
     """(module, setup): the run read back and its plant, controller and reference built,
-    under the schedule's ``[plant]`` settings or ``settings``."""
+    under the schedule's ``[plant]`` settings or ``settings``; ``cpg`` (``planned`` or
+    ``online``) overrides their ``cpg``."""
     result = load_result(run_dir)
     settings = settings or result.schedule.plant
+    if cpg is not None:
+        if cpg not in CPG_MODES:
+            raise CpgtoolError(
+                f"expected one of {', '.join(CPG_MODES)}, got {cpg!r}", field="--cpg"
+            )
+        settings = dataclasses.replace(settings, cpg=cpg)
     if engine is not None and engine != settings.engine:
         raise CpgtoolError(f"unknown plant {engine!r} (known: mujoco)", field="--plant")
     module = KINDS[result.schedule.library.kind]

@@ -59,6 +59,9 @@ class WalkerSetup:
     plant: Plant
     controller: WalkerController
     sole_points: ca.Function  # URDF q -> (x, y, z) of heel1, toe1, heel2, toe2
+    #: the written run's reference (URDF coordinates): ``reference`` itself, or with the
+    #: CPG in the loop what it would have played unheard (the distance the verdict asks)
+    planned: JointReference
 
     def new_checks(self) -> tuple:
         return (
@@ -135,7 +138,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
     # the load shares' zero moment point: the run's, on its grid, linearly interpolated
     zmp = np.interp(ref.t, tr.t, walking_view(result).zmp_full)
     qp, vp, ap = bm.pinocchio_trajectory(ref.q, ref.qd, ref.qdd, view.stance, view.stance_x)
-    reference = JointReference(ref.t, qp, vp, ap)
+    reference = planned = JointReference(ref.t, qp, vp, ap)
     shares = load_shares(
         view.t,
         view.stance,
@@ -182,6 +185,9 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
             settings.load_share_ramp,
             settings.phase_reset_gain,
             bm.mass * float(np.linalg.norm(model.gravity.linear)),
+            settings.phase_correction,
+            plant.model,
+            plant.root[-1],
         )
         source.start(0)
         reference, shares = source.reference, source.shares
@@ -212,7 +218,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
     sole = ca.Function(
         "sole_points", [q], [ca.vertcat(*[kin.placement(q, name)[1] for name in SOLE_POINTS])]
     )
-    return WalkerSetup(result, settings, clock, view, reference, plant, controller, sole)
+    return WalkerSetup(result, settings, clock, view, reference, plant, controller, sole, planned)
 
 
 def centre_of_pressure(feet: np.ndarray) -> np.ndarray:
@@ -288,7 +294,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
 
     dist_sim = float(ro.qpos[-1, 0] - ro.qpos[0, 0]) if n else 0.0
     dist_ref = float(ref.q[rows[-1], 0] - ref.q[rows[0], 0]) if n else 0.0
-    full_ref = float(ref.q[planned[-1], 0] - ref.q[planned[0], 0])
+    full_ref = float(s.planned.q[planned[-1], 0] - s.planned.q[planned[0], 0])
     lines = []
     for row, r in windows_of(s.result, ro.t):
         row.update(act.window(r))

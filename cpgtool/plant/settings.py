@@ -77,6 +77,7 @@ class PlantSettings:
     load_estimation: bool = True  # arms, explicit servo: payload and inertia scale online
     cpg: str = "planned"  # walkers: the written run's reference, or the CPG in the loop
     phase_reset_gain: float = 1.0  # walkers, cpg = "online": of the way to a touchdown's phase
+    phase_correction: float = 2.0  # 1/s, walkers, cpg = "online": phase toward the torso's
     friction: float = 1.0
     contact_time_constant: float = 0.004  # s
     load_share_ramp: float = 0.25  # s
@@ -142,6 +143,7 @@ class PlantSettings:
             "max_slip": (0.0, 1.0),
             "distance_tolerance": (0.0, 1.0),
             "phase_reset_gain": (0.0, 1.0),
+            "phase_correction": (0.0, 100.0),
         }
         for key, (lo, hi) in ranges.items():
             num[key] = f.number(key, getattr(d, key), minimum=lo, maximum=hi)

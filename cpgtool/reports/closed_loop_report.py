@@ -19,15 +19,16 @@ def closed_loop_report(
     *,
     engine: str | None = None,
     switches: bool = True,
+    cpg: str | None = None,
     progress: Callable[[str], None] = print,
 ) -> tuple[ClosedLoopResult, list[Path]]:
     """Simulate the run in ``run_dir`` in closed loop and write, into ``out`` (default: the
     run folder), closed_loop.csv, closed_loop_summary.csv, closed_loop.json, the figures and,
     with ``switches``, closed_loop_switches.csv (each switch on its own, starting on the
-    reference 1 s before it)."""
+    reference 1 s before it). ``cpg`` overrides the schedule's ``[plant] cpg``."""
     run_dir = Path(run_dir)
     out = check_output_folder(out or run_dir)
-    prepared = prepare(run_dir, engine)
+    prepared = prepare(run_dir, engine, cpg=cpg)
     result = closed_loop(run_dir, progress=progress, prepared=prepared)
     table = switch_survival(run_dir, progress=progress, prepared=prepared) if switches else None
     progress("figures: closed loop")

@@ -27,6 +27,7 @@ def robustness_report(
     ladder: bool = True,
     workers: int = 1,
     scheduler: str | None = None,
+    cpg: str | None = None,
     progress: Callable[[str], None] = print,
 ) -> tuple[tuple[pd.DataFrame, pd.DataFrame | None], list[Path]]:
     """Run the cases (resuming those finished in ``out``'s journal) and write robustness.csv,
@@ -34,7 +35,7 @@ def robustness_report(
     ``out`` (default: the run folder)."""
     run_dir = Path(run_dir)
     out = check_output_folder(out or run_dir)
-    prepared = prepare(run_dir)  # a bad run is refused before anything is written
+    prepared = prepare(run_dir, cpg=cpg)  # a bad run is refused before anything is written
     setup = prepared[1]
     created = not os.path.lexists(out)
     claim_folder(out, "robustness")  # marked as cpgtool's: its journal may wait there
