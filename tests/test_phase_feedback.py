@@ -91,6 +91,27 @@ def test_after_a_shift_the_oscillator_returns_to_the_orbit(gamma):
         assert 0.1 < kept < 2.5
 
 
+def test_nearest_phase_finds_the_phase_of_a_measured_coordinate_within_its_window():
+    """The circle's second joint at its own position and rate of phase p is found at p (to
+    the 2000-a-cycle grid) from any oscillator phase within the window, in any cycle; outside
+    the window the answer stays inside it (to a grid step)."""
+    cpg = OnlineCPG(LIM, GAINS, CIRCLE, period=10.0)
+    for _ in range(2500):  # the oscillator's phase near 2.5 s, then a cycle later
+        cpg.step(1e-3)
+    for p in (2.0, 2.5, 3.1):
+        y, yd, _ = CIRCLE.evaluate([p], 10.0)
+        found = cpg.nearest_phase(1, float(y[0, 1]), float(yd[0, 1]), window=1.0)
+        assert found == pytest.approx(p, abs=10.0 / 2000)
+    y, yd, _ = CIRCLE.evaluate([6.0], 10.0)
+    found = cpg.nearest_phase(1, float(y[0, 1]), float(yd[0, 1]), window=1.0)
+    assert abs(found - cpg.phi) <= 1.0 + 10.0 / 2000
+    cpg.shift_phase(10.0)  # a cycle on: the same phase of the next cycle
+    y, yd, _ = CIRCLE.evaluate([2.5], 10.0)
+    assert cpg.nearest_phase(1, float(y[0, 1]), float(yd[0, 1]), 1.0) == pytest.approx(
+        12.5, abs=10.0 / 2000
+    )
+
+
 def test_resync_with_phase_starts_the_gait_where_the_robot_is():
     """A measured state on the orbit a third of a cycle ahead: resync(phase=True) picks that
     phase (the Lyapunov alignment, to 0.05 s), so the output continues from the robot with

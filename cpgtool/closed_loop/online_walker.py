@@ -56,9 +56,11 @@ TOUCHDOWN_WINDOW = 0.25
 #: the touchdowns that teach the measured touchdown's lag before any reset, the memory of
 #: its running mean (touchdowns), and how far (s) from it a touchdown still teaches it
 LAG_TOUCHDOWNS, LAG_MEMORY, LAG_BAND = 2, 8, 0.03
-#: the phase correction's search: this fraction of a step either side of the phase, on a
-#: grid of this many samples a stride
-TORSO_WINDOW, TORSO_SAMPLES = 0.25, 2000
+#: the phase correction's search: this fraction of a step either side of the phase
+TORSO_WINDOW = 0.25
+#: the torso's coordinate in the paper's (theta1..theta5, theta0), and theta0 - the URDF
+#: root's pitch (rad)
+TORSO, TORSO_OFFSET = 5, 0.5 * math.pi
 #: 1/s: the least phase rate the time left in a double support is computed with
 MIN_PHASE_RATE = 0.05
 
@@ -213,7 +215,6 @@ class OnlineWalkerReference:
         self._made = -1
         self._sample = sample_functions(model)
         self.correction = correction
-        self._torso: dict = {}
         m = plant_model
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, root_pitch)
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
@@ -249,41 +250,20 @@ class OnlineWalkerReference:
         self._make(k)
 
     def _correct_phase(self, seen: Measured) -> None:
-        """Phase correction from the torso: the phase phi_m of the gait whose torso angle and
-        rate (theta0, theta0dot) are nearest the measured ones (each over its spread along
-        the stride), searched within ``TORSO_WINDOW`` of a step around the oscillator's
-        phase; the phase moves by ``rate`` dt (phi_m - phi) each step."""
+        """Phase correction from the torso: the phase of the gait whose torso angle and rate
+        (theta0, theta0dot) are nearest the measured (:meth:`OnlineCPG.nearest_phase`,
+        within ``TORSO_WINDOW`` of a step of the oscillator's phase); the phase moves by
+        ``correction`` dt (that phase - phi) each step."""
         cpg = self._schedule.cpg
         if self.correction <= 0 or cpg.in_blend or cpg.period is None:
             return
         if cpg.motion.transition is not None or cpg.motion.is_constant:
             return
-        grid, theta, rate, spread = self._torso_table(cpg.motion, cpg.period)
-        P = cpg.period
-        step = grid[1] - grid[0]
-        phi = cpg.phi
-        half = int(TORSO_WINDOW * 0.5 * P / step)
-        centre = int(round(np.mod(phi, P) / step))
-        idx = np.arange(centre - half, centre + half + 1)
-        j = idx % grid.size
-        measured = seen.qpos[self._pitch_q] + 0.5 * math.pi, seen.qvel[self._pitch_v]
-        cost = ((theta[j] - measured[0]) / spread[0]) ** 2 + (
-            (rate[j] - measured[1]) / spread[1]
-        ) ** 2
-        best = idx[int(np.argmin(cost))] * step + (phi - np.mod(phi, P))
-        cpg.shift_phase(self.correction * self.dt * (best - phi))
-
-    def _torso_table(self, motion: Motion, period):
-        key = (motion.name, period)
-        if key not in self._torso:
-            P = motion.period(period)
-            assert P is not None
-            grid = np.linspace(0.0, P, TORSO_SAMPLES, endpoint=False)
-            y, yd, _ = motion.evaluate(grid, period)
-            theta, rate = y[:, -1], yd[:, -1]
-            spread = (max(float(np.std(theta)), 1e-3), max(float(np.std(rate)), 1e-3))
-            self._torso[key] = (grid, theta, rate, spread)
-        return self._torso[key]
+        theta0 = seen.qpos[self._pitch_q] + TORSO_OFFSET
+        best = cpg.nearest_phase(
+            TORSO, theta0, seen.qvel[self._pitch_v], TORSO_WINDOW * 0.5 * cpg.period
+        )
+        cpg.shift_phase(self.correction * self.dt * (best - cpg.phi))
 
     # -- the loop
 

@@ -57,6 +57,8 @@ from cpgtool.engine.switches import (
 )
 
 _INF = math.inf
+#: the grid of :meth:`OnlineCPG.nearest_phase`, samples a cycle
+NEAREST_PHASE_SAMPLES = 2000
 
 
 class OnlineCPG:
@@ -113,6 +115,7 @@ class OnlineCPG:
         self._blend_end = None  # time the running blend ends, None outside one
         self._checked: set = set()
         self._held: dict[int, Motion] = {}
+        self._cycles: dict = {}  # per (motion, period, joint): one cycle, for nearest_phase
 
     def _relaxed(self) -> bool:
         return uses_relaxed_psi(self.variant)
@@ -438,6 +441,33 @@ class OnlineCPG:
         gap -= period * round(gap / period)
         self.shift_phase(gain * gap)
         return gain * gap
+
+    def nearest_phase(self, joint: int, position: float, rate: float, window: float) -> float:
+        """Phase estimation from one measured coordinate: the phase within ``window`` s of
+        the oscillator's at which the played periodic motion's ``joint`` has the position and
+        rate nearest the measured (each difference over its spread along the cycle; on a grid
+        of NEAREST_PHASE_SAMPLES a cycle). For a phase correction, phi <- phi + kappa dt
+        (nearest - phi) each step (:meth:`shift_phase`)."""
+        P = self.period
+        if P is None or not (0.0 < P < _INF) or not (0.0 <= window < _INF):
+            raise CpgtoolError(
+                "phase estimation needs a periodic motion and a finite window", field="window"
+            )
+        key = (self.motion.name, P, joint)
+        if key not in self._cycles:
+            grid = np.linspace(0.0, P, NEAREST_PHASE_SAMPLES, endpoint=False)
+            y, yd, _ = self.motion.evaluate(grid, P)
+            spread = (max(float(np.std(y[:, joint])), 1e-9), max(float(np.std(yd[:, joint])), 1e-9))
+            self._cycles[key] = (y[:, joint], yd[:, joint], spread)
+        ys, rates, (sy, sr) = self._cycles[key]
+        h = P / ys.size
+        phi = self.phi
+        half = int(window / h)
+        centre = int(round(phi / h))
+        idx = np.arange(centre - half, centre + half + 1)
+        j = idx % ys.size
+        cost = ((ys[j] - position) / sy) ** 2 + ((rates[j] - rate) / sr) ** 2
+        return float(idx[int(np.argmin(cost))] * h)
 
     @property
     def stats(self) -> dict[str, int]:

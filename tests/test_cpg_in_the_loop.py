@@ -1,0 +1,147 @@
+"""The CPG in the walker's loop (issue 24, part 3: ``[plant] cpg = "online"``): the run's
+schedule played by OnlineCPG one control step at a time, hearing the robot's touchdowns
+(phase resetting) and its torso (phase correction)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_closed_loop import arm_run as arm_run  # noqa: F401 (a fixture)
+from test_closed_loop import walk_run as walk_run  # noqa: F401 (a fixture)
+
+from cpgtool.closed_loop.run import closed_loop, prepare
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.engine.switches import STEP_IN
+from cpgtool.plant.settings import Push
+from cpgtool.runs.simulate_file import simulate_file
+from cpgtool.runs.simulation import load_result
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def table_iv(tmp_path_factory):
+    """The shipped Table IV run (transitions while walking, a stop at the end)."""
+    out = tmp_path_factory.mktemp("table_iv") / "walk"
+    simulate_file(ROOT / "experiments" / "biped_walk.toml", out)
+    return out
+
+
+def _online(run, **changes):
+    settings = dataclasses.replace(load_result(run).schedule.plant, cpg="online", **changes)
+    return prepare(run, settings=settings)
+
+
+def _unheard(run):
+    return _online(run, phase_reset_gain=0.0, phase_correction=0.0)
+
+
+def test_unheard_the_cpg_in_the_loop_plays_the_planned_reference(table_iv):
+    """With no feedback, the oscillator stepped in the loop (RK4 at 1 kHz, the schedule's
+    switches made online, each transition found from the phase) gives the controller the
+    tables the planned run gives it (CVODES on the output grid, Hermite-resampled): the
+    reference to 1e-3 rad, the same stance foot and double support on all but a few
+    boundary samples, the same transition entries, load shares to 0.05."""
+    _, plan = prepare(table_iv)
+    _, online = _unheard(table_iv)
+    src = online.controller.source
+    N = plan.reference.t.size
+    src.start(N - 1)
+    assert np.abs(src.reference.q - plan.reference.q).max() < 1e-3
+    assert np.mean(src.stance != plan.view.stance) < 5e-4
+    assert np.mean(src.double_support != plan.view.double_support) < 5e-4
+    assert np.abs(online.controller.shares - plan.controller.shares).max() < 0.05
+    # every switch of the plan is made online, at the same time to a sample
+    segs = plan.result.trajectory.segments
+    starts = [np.flatnonzero(src.segment == i)[0] for i in range(len(segs))]
+    planned = [np.flatnonzero(plan.clock.segment == i)[0] for i in range(len(segs))]
+    assert len(set(src.segment)) == len(segs)
+    assert np.abs(np.array(starts) - np.array(planned)).max() <= 2
+    assert sum(s.switch is STEP_IN for s in segs) == 5
+
+
+def test_feedback_keeps_the_reference_inside_the_bounds_and_speed_limits(walk_run):
+    """A 20 N s push forward at mid single support: the touchdowns and the torso move the
+    oscillator's phase (resets of tens of ms, the correction every step), and every
+    reference sample stays strictly inside the joint bounds and under the speed limits
+    (the oscillator's theorem: the feedback moves only the target)."""
+    run = walk_run
+    lim = load_result(run).schedule.library.limits
+    prepared = _online(run, push=(Push(5.0, 20.0, 0.1),))
+    setup = prepared[1]
+    res = closed_loop(run, prepared=prepared)
+    src = setup.controller.source
+    made = res.rollout.rows
+    y, yd = src.y[made, 0], src.y[made, 1]
+    assert np.all((y > lim.lower) & (y < lim.upper))
+    assert np.all(np.abs(yd) < lim.velocity)
+    assert src.resets and max(abs(s) for _, s in src.resets) > 0.01
+    # the phase moved against the unheard oscillator's
+    _, unheard = _unheard(run)
+    unheard.controller.source.start(made[-1])
+    assert np.abs(src.phi[made] - unheard.controller.source.phi[made]).max() > 0.05
+
+
+def test_undisturbed_the_touchdowns_teach_their_lag_and_then_barely_reset(walk_run):
+    """Walking undisturbed, the measured touchdown comes a fixed lag after the planned step
+    boundary (the loop's delay and the force's rise); once learned, the resets aim at it and
+    stay within a few milliseconds."""
+    prepared = _online(walk_run, phase_correction=0.0)
+    setup = prepared[1]
+    res = closed_loop(walk_run, prepared=prepared)
+    src = setup.controller.source
+    assert res.holds
+    assert 0.005 < src.lag < 0.1
+    assert all(abs(s) < 0.005 for _, s in src.resets)
+
+
+def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_to(table_iv):
+    """walk_L20_T4 pushed 20 N s forward at mid single support (over its segment, the
+    robot starting on the reference 1 s before it): the planned reference falls; the CPG
+    hearing the torso walks on."""
+    result = load_result(table_iv)
+    segs = result.trajectory.segments
+    i = next(k for k, s in enumerate(segs) if s.motion.name == "walk_L20_T4")
+    push = (Push(58.449, 20.0, 0.1),)
+    window = (segs[i].start - 1.0, segs[i + 1].start)
+    base = result.schedule.plant
+    planned = closed_loop(
+        table_iv,
+        window=window,
+        prepared=prepare(table_iv, settings=dataclasses.replace(base, push=push)),
+    )
+    heard = closed_loop(table_iv, window=window, prepared=_online(table_iv, push=push))
+    assert planned.rollout.failure is not None and "fell" in planned.rollout.failure
+    assert heard.rollout.failure is None
+
+
+@pytest.mark.parametrize("text", ['cpg = "bogus"'])
+def test_a_bad_cpg_setting_is_one_located_error(text):
+    import tomllib
+
+    from cpgtool.core.fields import Fields
+    from cpgtool.plant.settings import PlantSettings
+
+    with pytest.raises(CpgtoolError) as err:
+        PlantSettings.from_fields(Fields(tomllib.loads(text), "s.toml", "plant"), 6)
+    assert err.value.field == "plant.cpg"
+    with pytest.raises(CpgtoolError) as err:
+        PlantSettings.from_fields(
+            Fields(tomllib.loads("phase_correction = -1.0"), "s.toml", "plant"), 6
+        )
+    assert err.value.field == "plant.phase_correction"
+
+
+def test_an_arm_refuses_the_cpg_in_the_loop(arm_run):
+    """The CPG in the loop is the walker's: an arm's closed loop with --cpg online is one
+    line naming the field, nothing run."""
+    from cli_runner import invoke
+
+    code, out, err = invoke("closed-loop", arm_run, "--cpg", "online", "--no-switches")
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "plant.cpg" in err and "walkers" in err
+    code, _, err = invoke("closed-loop", arm_run, "--cpg", "sideways", "--no-switches")
+    assert code == 2 and "--cpg" in err and "planned, online" in err
