@@ -156,7 +156,7 @@ int main(int argc, char **argv)
                    cpg_joints[j].upper, cpg_joints[j].velocity);
         return 0;
     }
-    if (script == 1 || script == 3 || script == 5) {
+    if (script == 1 || script == 3 || script == 5 || script == 6) {
         cpg_init(&c, 0, 0.0, 0.0);
         n = 14000;
     } else {
@@ -170,6 +170,12 @@ int main(int argc, char **argv)
         if (script == 3 && k == 3000) cpg_switch_as(&c, CPG_SWITCH_ALIGNED, 1, 0.0, 0.0);
         if (script == 5 && k == 2000) cpg_phase_reset(&c, 1.25, 0.5, 0.0, NULL);
         if (script == 5 && k == 4000) cpg_shift_phase(&c, -0.3);
+        if (script == 6 && k % 1000 == 999) {  /* a phase correction from joint 2 */
+            double found;
+            if (cpg_nearest_phase(&c, 2, 0.9 * y[2], 0.8 * yd[2], 1.5, &found) != CPG_OK) return 4;
+            fprintf(stderr, "%.17g\n", found);
+            cpg_shift_phase(&c, 0.5 * (found - c.z[2 * CPG_JOINTS]));
+        }
         if (script == 5 && k == 6000) {
             for (j = 0; j < CPG_JOINTS; ++j) { y0[j] = 0.9 * y[j]; v0[j] = 0.5 * yd[j]; }
             cpg_resync(&c, y0, v0);
@@ -288,6 +294,32 @@ def test_exported_c_hears_the_robot_like_the_online_generator(c_build):
     rows, _ = _c_rows(c_build, "driver", 5)
     ref = _feedback_reference(lib, Gains(15.0, 10.0, 25.0, 10.0, n=7))
     assert np.abs(rows - ref).max() < 1e-9
+    assert np.all(rows[:, :7] < lib.limits.upper) and np.all(rows[:, :7] > lib.limits.lower)
+    assert np.all(np.abs(rows[:, 7:14]) < lib.limits.velocity)
+
+
+def test_exported_c_estimates_the_phase_like_the_online_generator(c_build):
+    """``cpg_nearest_phase`` finds the phase OnlineCPG.nearest_phase finds (the same grid, to
+    1e-12 s) from a measured coordinate off the motion, and a phase correction driven by it
+    follows OnlineCPG to 1e-9 rad, inside the bounds and speed limits."""
+    from cpgtool.core.gains import Gains
+    from cpgtool.engine.online import OnlineCPG
+    from cpgtool.library.store import MotionLibrary
+
+    lib = MotionLibrary.load(LIBS / "iiwa.h5")
+    rows, err = _c_rows(c_build, "driver", 6)
+    found_c = np.array([float(v) for v in err.split("\n")[:-2]])
+    cpg = OnlineCPG(lib.limits, Gains(15.0, 10.0, 25.0, 10.0, n=7), lib[lib.names[0]])
+    ref, found = [], []
+    for k in range(14000):
+        if k % 1000 == 999:
+            y, yd = ref[-1][:7], ref[-1][7:14]
+            found.append(cpg.nearest_phase(2, 0.9 * y[2], 0.8 * yd[2], 1.5))
+            cpg.shift_phase(0.5 * (found[-1] - cpg.phi))
+        ref.append(np.concatenate(cpg.step(0.001, acceleration=True)))
+    assert found_c.size == 14 and np.abs(found_c - np.array(found)).max() < 1e-12
+    assert np.abs(np.array(found) - 0.001 * (np.arange(14) * 1000 + 999)).max() > 0.05
+    assert np.abs(rows - np.array(ref)).max() < 1e-9
     assert np.all(rows[:, :7] < lib.limits.upper) and np.all(rows[:, :7] > lib.limits.lower)
     assert np.all(np.abs(rows[:, 7:14]) < lib.limits.velocity)
 

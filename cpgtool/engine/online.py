@@ -445,9 +445,11 @@ class OnlineCPG:
     def nearest_phase(self, joint: int, position: float, rate: float, window: float) -> float:
         """Phase estimation from one measured coordinate: the phase within ``window`` s of
         the oscillator's at which the played periodic motion's ``joint`` has the position and
-        rate nearest the measured (each difference over its spread along the cycle; on a grid
-        of NEAREST_PHASE_SAMPLES a cycle). For a phase correction, phi <- phi + kappa dt
-        (nearest - phi) each step (:meth:`shift_phase`)."""
+        rate nearest the measured (each difference over its standard deviation along the
+        cycle, sqrt(sum_k (a_k^2 + b_k^2) / 2) and the same with k w a_k, k w b_k; on a grid of
+        NEAREST_PHASE_SAMPLES a cycle; the exported C's ``cpg_nearest_phase`` is the same).
+        For a phase correction, phi <- phi + kappa dt (nearest - phi) each step
+        (:meth:`shift_phase`)."""
         P = self.period
         if P is None or not (0.0 < P < _INF) or not (0.0 <= window < _INF):
             raise CpgtoolError(
@@ -455,9 +457,14 @@ class OnlineCPG:
             )
         key = (self.motion.name, P, joint)
         if key not in self._cycles:
-            grid = np.linspace(0.0, P, NEAREST_PHASE_SAMPLES, endpoint=False)
+            grid = np.arange(NEAREST_PHASE_SAMPLES) * (P / NEAREST_PHASE_SAMPLES)
             y, yd, _ = self.motion.evaluate(grid, P)
-            spread = (max(float(np.std(y[:, joint])), 1e-9), max(float(np.std(yd[:, joint])), 1e-9))
+            power = (self.motion.a[joint] ** 2 + self.motion.b[joint] ** 2) / 2
+            kw = np.arange(1, power.size + 1) * (2 * math.pi / P)
+            spread = (
+                max(math.sqrt(float(power.sum())), 1e-9),
+                max(math.sqrt(float((kw**2 * power).sum())), 1e-9),
+            )
             self._cycles[key] = (y[:, joint], yd[:, joint], spread)
         ys, rates, (sy, sr) = self._cycles[key]
         h = P / ys.size

@@ -46,6 +46,7 @@ from cpgtool.core.output_paths import check_output_folder, staged_folder
 from cpgtool.core.version import __version__
 from cpgtool.engine.compiled_oscillator import rk4_step_function, rosenbrock_step_function
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, SMALLEST_SUBSTEP
+from cpgtool.engine.online import NEAREST_PHASE_SAMPLES
 from cpgtool.engine.switches import ALIGNMENT_PHASES, BUILT_IN, Switch
 from cpgtool.library.store import MotionLibrary
 
@@ -285,6 +286,7 @@ def _header(library, chosen, n, H, nx, n_p, n_pb, variant, gains, library_path, 
         digest=digest,
         variant=variant,
         accel=int(variant == "accel"),
+        nearest_phase_samples=NEAREST_PHASE_SAMPLES,
         n=n,
         harmonics=H,
         motions=len(chosen),

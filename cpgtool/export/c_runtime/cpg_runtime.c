@@ -353,6 +353,50 @@ int cpg_phase_reset(cpg_t *c, double event_phase, double gain, double period, do
     return cpg_shift_phase(c, gain * gap);
 }
 
+int cpg_nearest_phase(cpg_t *c, int joint, double position, double rate, double window,
+                      double *phase)
+{
+    const long n = CPG_NEAREST_PHASE_SAMPLES;
+    const double *p;
+    cpg_fn rhs;
+    int nx, k;
+    long half, centre, i, best_i = 0;
+    double P, w, h, phi, sy = 0.0, sv = 0.0, best = INFINITY;
+    if (!c || !phase || joint < 0 || joint >= CPG_JOINTS || !isfinite(position) ||
+        !isfinite(rate) || !(window >= 0.0) || !isfinite(window))
+        return CPG_BAD_ARGUMENT;
+    P = c->period;
+    if (!(P > 0.0) || !isfinite(P)) return CPG_BAD_ARGUMENT;
+    w = cpg_omega(P);
+    for (k = 0; k < CPG_HARMONICS; ++k) {
+        const int at = c->motion * CPG_JOINTS * CPG_HARMONICS + k * CPG_JOINTS + joint;
+        const double power = 0.5 * (cpg_a[at] * cpg_a[at] + cpg_b[at] * cpg_b[at]);
+        const double kw = (k + 1) * w;
+        sy += power;
+        sv += kw * kw * power;
+    }
+    sy = sqrt(sy) > 1e-9 ? sqrt(sy) : 1e-9;
+    sv = sqrt(sv) > 1e-9 ? sqrt(sv) : 1e-9;
+    h = P / (double)n;
+    phi = cpg_live(c, &nx, &p, &rhs)[2 * CPG_JOINTS];
+    half = (long)(window / h);
+    centre = (long)nearbyint(phi / h);
+    for (i = centre - half; i <= centre + half; ++i) {
+        const double t = (double)(((i % n) + n) % n) * h;
+        double f = cpg_a0[c->motion * CPG_JOINTS + joint], fd = 0.0, cost;
+        for (k = 0; k < CPG_HARMONICS; ++k) {
+            const int at = c->motion * CPG_JOINTS * CPG_HARMONICS + k * CPG_JOINTS + joint;
+            const double kw = (k + 1) * w;
+            f += cpg_a[at] * cos(kw * t) + cpg_b[at] * sin(kw * t);
+            fd += kw * (cpg_b[at] * cos(kw * t) - cpg_a[at] * sin(kw * t));
+        }
+        cost = (f - position) / sy * ((f - position) / sy) + (fd - rate) / sv * ((fd - rate) / sv);
+        if (cost < best) { best = cost; best_i = i; }
+    }
+    *phase = (double)best_i * h;
+    return CPG_OK;
+}
+
 int cpg_resync(cpg_t *c, const double *y, const double *ydot)
 {
     int nx;
