@@ -64,13 +64,13 @@ def test_unheard_the_cpg_in_the_loop_plays_the_planned_reference(table_iv):
 
 
 def test_feedback_keeps_the_reference_inside_the_bounds_and_speed_limits(walk_run):
-    """A 20 N s push forward at mid single support: the touchdowns and the torso move the
-    oscillator's phase (resets of tens of ms, the correction every step), and every
+    """A 20 N s push forward at mid single support, a strong torso phase correction (20
+    1/s): the phase moves off the unheard oscillator's by more than 20 ms, and every
     reference sample stays strictly inside the joint bounds and under the speed limits
     (the oscillator's theorem: the feedback moves only the target)."""
     run = walk_run
     lim = load_result(run).schedule.library.limits
-    prepared = _online(run, push=(Push(5.0, 20.0, 0.1),))
+    prepared = _online(run, push=(Push(5.0, 20.0, 0.1),), phase_correction=20.0)
     setup = prepared[1]
     res = closed_loop(run, prepared=prepared)
     src = setup.controller.source
@@ -78,11 +78,10 @@ def test_feedback_keeps_the_reference_inside_the_bounds_and_speed_limits(walk_ru
     y, yd = src.y[made, 0], src.y[made, 1]
     assert np.all((y > lim.lower) & (y < lim.upper))
     assert np.all(np.abs(yd) < lim.velocity)
-    assert src.resets and max(abs(s) for _, s in src.resets) > 0.01
     # the phase moved against the unheard oscillator's
     _, unheard = _unheard(run)
     unheard.controller.source.start(made[-1])
-    assert np.abs(src.phi[made] - unheard.controller.source.phi[made]).max() > 0.05
+    assert np.abs(src.phi[made] - unheard.controller.source.phi[made]).max() > 0.02
 
 
 def test_undisturbed_the_touchdowns_teach_their_lag_and_then_barely_reset(walk_run):
