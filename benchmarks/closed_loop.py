@@ -93,13 +93,13 @@ def ours(setup) -> tuple[float, np.ndarray]:
     return time.perf_counter() - t0, ro.qpos[-1]
 
 
-def end_to_end(run: Path) -> float:
-    """What ``cpgtool closed-loop --no-switches`` computes, without writing: read the run,
-    build the reference, plant and controller, simulate, evaluate."""
+def end_to_end(run: Path, cpg: str | None = None) -> float:
+    """What ``cpgtool closed-loop --no-switches [--cpg CPG]`` computes, without writing: read
+    the run, build the reference, plant and controller, simulate, evaluate."""
     from cpgtool.closed_loop.run import closed_loop
 
     t0 = time.perf_counter()
-    closed_loop(run)
+    closed_loop(run, prepared=prepare(run, cpg=cpg))
     return time.perf_counter() - t0
 
 
@@ -152,6 +152,20 @@ def main():
                     0.0,
                 )
             )
+            if setup.plant.root:  # a walker: also with the CPG in the loop
+                online = min(end_to_end(run, "online") for _ in range(3))
+                rows.append(
+                    (
+                        name,
+                        "cpgtool end to end, the realistic loop with the CPG in the loop "
+                        "(--cpg online: the oscillator, the sample and the feedforward per step)",
+                        simulated,
+                        online,
+                        simulated / online,
+                        0.0,
+                        0.0,
+                    )
+                )
     print(
         f"closed loop at 1 kHz, {platform.processor() or platform.machine()}, "
         f"MuJoCo {mujoco.__version__}"
@@ -163,7 +177,7 @@ def main():
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r[0]} | {r[1]} | {r[2]:.0f} | {r[3]:.2f} | {r[4]:.0f}x | "
+            f"| {r[0]} | {r[1]} | {r[2]:.0f} | {r[3]:.2f} | {r[4]:.1f}x | "
             f"{r[5]:.1f} | " + (f"{r[6]:.1e} |" if r[6] else "|")
         )
 

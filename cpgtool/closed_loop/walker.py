@@ -323,6 +323,12 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
         "distance_error": rel,
         **act.headline(),
     }
+    src = s.controller.source
+    if src is not None:  # the CPG in the loop: what it heard
+        shifts = [abs(d) for _, d in src.resets]
+        headline["touchdown_resets"] = len(shifts)
+        headline["largest_touchdown_reset_s"] = max(shifts, default=0.0)
+        headline["touchdown_lag_s"] = float(src.lag)
     st = s.settings
     holds = (
         ro.completed
