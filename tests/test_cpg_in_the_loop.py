@@ -93,7 +93,7 @@ def test_undisturbed_the_touchdowns_teach_their_lag_and_then_barely_reset(walk_r
     res = closed_loop(walk_run, prepared=prepared)
     src = setup.controller.source
     assert res.holds
-    assert 0.005 < src.lag < 0.1
+    assert src.lags and all(0.005 < lag < 0.1 for lag, _ in src.lags.values())
     assert all(abs(s) < 0.005 for _, s in src.resets)
 
 

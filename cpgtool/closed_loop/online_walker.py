@@ -5,10 +5,12 @@ tick, hearing the robot.
 Each tick k the source
 
 1. reads the measured ground forces (delayed like every feedback path) and, at a foot's
-   touchdown, resets the oscillator's phase (:meth:`OnlineCPG.phase_reset`) ``gain`` of the
-   way to the step boundary the gait plans that touchdown at (phi = 0 modulo the step time;
-   only touchdowns within a quarter step of a boundary, by the foot that lands there, and
-   only on a gait outside a blend: a transition's steps and a stop are played as planned);
+   touchdown (loaded for TOUCHDOWN_HOLD s), resets the oscillator's phase
+   (:meth:`OnlineCPG.phase_reset`) ``gain`` of the way to the step boundary the gait plans
+   that touchdown at (phi = 0 modulo the step time) plus the lag such touchdowns are
+   measured with (learned per gait and foot); only touchdowns within a quarter step of a
+   boundary, by the foot that lands there, and only on a gait outside a blend: a
+   transition's steps and a stop are played as planned;
 2. makes the schedule's switches when the oscillator's clock reaches them: a blend or an
    instantaneous switch at its time, a change through a transition step asked for a quarter
    stride before its planned entry (``change_through`` then finds the entry from the
@@ -51,6 +53,8 @@ from cpgtool.runs.walking_view import gait_phase
 
 #: a foot whose measured normal force rises past this fraction of the robot's weight lands
 TOUCHDOWN_FRACTION = 0.1
+#: s: ... for this long (a scuff or a bounce is not a touchdown)
+TOUCHDOWN_HOLD = 0.02
 #: a touchdown is heard only this fraction of a step time from a step boundary
 TOUCHDOWN_WINDOW = 0.25
 #: the touchdowns that teach the measured touchdown's lag before any reset, the memory of
@@ -195,6 +199,7 @@ class OnlineWalkerReference:
         self.ramp = ramp
         self.gain = gain
         self.touchdown = TOUCHDOWN_FRACTION * weight
+        self._hold = max(1, int(round(TOUCHDOWN_HOLD / dt)))
         self.windows = {
             int(b["segment"]): b.get("shape_window", [0.5, 1.0]) for b in result.trajectory.blends
         }
@@ -232,15 +237,16 @@ class OnlineWalkerReference:
         self._seg_index = -1
         self._ds_since = math.inf
         self._landed = 0
-        self._was_down = np.ones(2, dtype=bool)
+        self._loaded = np.full(2, self._hold)  # steps each foot has been loaded for
         self._last_stance = 1
         self.resets = []
-        self.lag, self._heard = 0.0, 0
+        #: per (gait, landing foot): the learned touchdown lag (s) and touchdowns heard
+        self.lags: dict[tuple[str, int], list] = {}
         self._last_boundary: int | None = None
         self._made = -1
         for j in range(k + 1):
             self._make(j)
-        self._was_down[:] = True
+        self._loaded[:] = self._hold
 
     def advance(self, k: int, seen: Measured) -> None:
         if k <= self._made:
@@ -269,9 +275,9 @@ class OnlineWalkerReference:
 
     def _hear(self, seen: Measured) -> None:
         """Phase resetting at a measured touchdown (see the module docstring)."""
-        down = seen.feet[:, 1] > self.touchdown
-        landed = np.flatnonzero(down & ~self._was_down)
-        self._was_down = down
+        loaded = seen.feet[:, 1] > self.touchdown
+        self._loaded = np.where(loaded, self._loaded + 1, 0)
+        landed = np.flatnonzero(self._loaded == self._hold)  # loaded TOUCHDOWN_HOLD s now
         cpg = self._schedule.cpg
         if self.gain <= 0 or landed.size == 0 or cpg.in_blend or cpg.period is None:
             return
@@ -288,13 +294,15 @@ class OnlineWalkerReference:
         self._last_boundary = boundary
         # the touchdown is measured late (the loop's delay, the force's rise): the lag of
         # undisturbed touchdowns is learned, and the reset aims at the boundary plus it
-        learning = self._heard < LAG_TOUCHDOWNS
-        if learning or abs(late - self.lag) < LAG_BAND:
-            self._heard += 1
-            self.lag += (late - self.lag) / min(self._heard, LAG_MEMORY)
+        learned = self.lags.setdefault((cpg.motion.name, foot), [0.0, 0])
+        lag, heard = learned
+        learning = heard < LAG_TOUCHDOWNS
+        if learning or abs(late - lag) < LAG_BAND:
+            learned[1] = heard + 1
+            learned[0] = lag + (late - lag) / min(heard + 1, LAG_MEMORY)
         if learning:
             return
-        shift = cpg.phase_reset(self.lag, gain=self.gain, period=step)
+        shift = cpg.phase_reset(learned[0], gain=self.gain, period=step)
         self.resets.append((cpg.t, shift))
 
     def _make(self, k: int) -> None:

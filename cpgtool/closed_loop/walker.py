@@ -328,7 +328,10 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
         shifts = [abs(d) for _, d in src.resets]
         headline["touchdown_resets"] = len(shifts)
         headline["largest_touchdown_reset_s"] = max(shifts, default=0.0)
-        headline["touchdown_lag_s"] = float(src.lag)
+        headline["touchdown_lags_s"] = {
+            f"{name}, foot {foot}": round(float(lag), 6)
+            for (name, foot), (lag, _) in sorted(src.lags.items())
+        }
     st = s.settings
     holds = (
         ro.completed
