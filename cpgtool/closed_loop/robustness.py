@@ -7,9 +7,9 @@ A case is a name and the ``[plant]`` settings it changes (:func:`default_cases`)
 delay, the plant's masses (all links, or a link group), joint noise, the floor's friction,
 an arm's payload and, for walkers, pushes on the torso at mid single support of each gait
 (:func:`push_times`). The push ladder finds the largest push survived per gait and
-direction: each impulse of ``PUSH_LADDER`` on its own, over the gait's segment (the robot
-starts on the reference 1 s before the segment), survived when the robot does not fall
-(``ladder_cases(setup, through_next=True)`` runs on through the next segment too).
+direction: each impulse of ``PUSH_LADDER`` on its own, over the gait's segment and the next
+(the robot starts on the reference 1 s before the segment), survived when the robot does
+not fall.
 """
 
 from __future__ import annotations
@@ -198,7 +198,9 @@ def robustness(
         n for n in (setup.plant.model.body(i).name for i in range(setup.plant.model.nbody))
     )
     cases = default_cases(setup, kind, links)
-    steps = ladder_cases(setup) if ladder and kind == "walker" else []
+    # through the next segment: a push late in a short transition step falls in the gait
+    # after it (over the segment alone, 5 of 22 such falls of the 20 N s cases went unseen)
+    steps = ladder_cases(setup, through_next=True) if ladder and kind == "walker" else []
     inputs = {**setup.result.schedule.input_hashes(), "plant": setup.settings.to_dict()}
     todo_all = cases + steps
     for c in todo_all:
