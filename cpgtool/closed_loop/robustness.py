@@ -198,8 +198,8 @@ def robustness(
         n for n in (setup.plant.model.body(i).name for i in range(setup.plant.model.nbody))
     )
     cases = default_cases(setup, kind, links)
-    # through the next segment: a push late in a short transition step falls in the gait
-    # after it (over the segment alone, 5 of 22 such falls of the 20 N s cases went unseen)
+    # through the next segment: a push late in a short transition step can fall in the gait
+    # after it, which the segment alone does not see
     steps = ladder_cases(setup, through_next=True) if ladder and kind == "walker" else []
     inputs = {**setup.result.schedule.input_hashes(), "plant": setup.settings.to_dict()}
     todo_all = cases + steps
