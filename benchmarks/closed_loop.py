@@ -12,8 +12,9 @@ the same process:
   from ``mj_contactForce``.
 
 Both run the ideal loop (``servo = "implicit"``, no delay: the PD inside MuJoCo's actuators),
-start on the reference and must agree (their final states are compared). Then the default,
-realistic loop end to end (``cpgtool closed-loop --no-switches`` without writing: explicit
+start on the reference and must agree (their final states are compared, over the steps
+cpgtool's rollout ran: without the weight feedback, which the naive loop does not have, the
+ideal loop's biped falls at 27.3 s). Then the default, realistic loop end to end (``cpgtool closed-loop --no-switches`` without writing: explicit
 servo torques from 1 ms late measurements, the walker's weight feedback and ankle limits, the
 arm's online load estimate). Times are the best of three repeats, the setup (reference,
 feedforward) reported separately.
@@ -37,8 +38,9 @@ from cpgtool.runs.simulate_file import simulate_file
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
 
-def naive_rollout(setup, model) -> tuple[float, np.ndarray]:
-    """Per-step Python computed torque (and ground-wrench split for a walker)."""
+def naive_rollout(setup, model, steps: int) -> tuple[float, np.ndarray]:
+    """Per-step Python computed torque (and ground-wrench split for a walker), ``steps``
+    steps."""
     plant = setup.plant
     m = plant.model
     d = mujoco.MjData(m)
@@ -56,7 +58,7 @@ def naive_rollout(setup, model) -> tuple[float, np.ndarray]:
     force = np.zeros(6)
     total = np.zeros(3)
     t0 = time.perf_counter()
-    for k in range(ref.t.size):
+    for k in range(steps):
         tau = pin.rnea(model, data, ref.q[k], ref.qd[k], ref.qdd[k])
         if walker:
             pin.computeJointJacobians(model, data, ref.q[k])
@@ -85,12 +87,13 @@ def naive_rollout(setup, model) -> tuple[float, np.ndarray]:
     return time.perf_counter() - t0, d.qpos.copy()
 
 
-def ours(setup) -> tuple[float, np.ndarray]:
+def ours(setup) -> tuple[float, np.ndarray, int]:
     from cpgtool.plant.rollout import run_plant
 
     t0 = time.perf_counter()
     ro = run_plant(setup.controller, setup.controller.reference.t.size, setup.new_checks())
-    return time.perf_counter() - t0, ro.qpos[-1]
+    # the rollout records the state before each step: its last is after steps - 1 steps
+    return time.perf_counter() - t0, ro.qpos[-1], ro.t.size - 1
 
 
 def end_to_end(run: Path, cpg: str | None = None) -> float:
@@ -117,9 +120,13 @@ def main():
             model = _model(setup)
             simulated = (setup.controller.reference.t.size - 1) * setup.plant.timestep
             best = {}
+            # the ideal loop of the biped falls at 27.3 s (without the weight feedback, which
+            # the naive loop does not have): both are compared over the steps ours ran
+            steps = ours(setup)[2]
+            compared = steps * setup.plant.timestep
             for label, fn, args in (
-                ("cpgtool", ours, (setup,)),
-                ("naive", naive_rollout, (setup, model)),
+                ("cpgtool", lambda s: ours(s)[:2], (setup,)),
+                ("naive", naive_rollout, (setup, model, steps)),
             ):
                 times, final = [], None
                 for _ in range(3):
@@ -134,9 +141,9 @@ def main():
                     (
                         name,
                         label,
-                        simulated,
+                        compared,
                         wall,
-                        simulated / wall,
+                        compared / wall,
                         t_setup if label == "cpgtool" else 0.0,
                         gap,
                     )
