@@ -14,10 +14,11 @@ the same process:
 Both run the ideal loop (``servo = "implicit"``, no delay: the PD inside MuJoCo's actuators),
 start on the reference and must agree (their final states are compared, over the steps
 cpgtool's rollout ran: without the weight feedback, which the naive loop does not have, the
-ideal loop's biped falls at 27.3 s). Then the default, realistic loop end to end (``cpgtool closed-loop --no-switches`` without writing: explicit
-servo torques from 1 ms late measurements, the walker's weight feedback and ankle limits, the
-arm's online load estimate). Times are the best of three repeats, the setup (reference,
-feedforward) reported separately.
+ideal loop's biped falls at 27.3 s). Then the default, realistic loop end to end
+(``cpgtool closed-loop --no-switches`` without writing: explicit servo torques from 1 ms late
+measurements, the walker's weight feedback and ankle limits, the arm's online load
+estimate), and for the biped also with the CPG in the loop (``--cpg online``). Times are the
+best of three repeats, the setup (reference, feedforward) reported separately.
 """
 
 from __future__ import annotations
