@@ -11,6 +11,9 @@ Each tick k the source
    measured with (learned per gait and foot); only touchdowns within a quarter step of a
    boundary, by the foot that lands there, and only on a gait outside a blend: a
    transition's steps and a stop are played as planned;
+   then corrects the phase from the torso: phi += ``correction`` dt (phi_m - phi), phi_m
+   the gait phase whose torso angle and rate are nearest the measured
+   (:meth:`OnlineCPG.nearest_phase`, within a quarter step), on the same gaits;
 2. makes the schedule's switches when the oscillator's clock reaches them: a blend or an
    instantaneous switch at its time, a change through a transition step asked for a quarter
    stride before its planned entry (``change_through`` then finds the entry from the
@@ -22,12 +25,13 @@ Each tick k the source
    load share by the lever rule on its full-inertia zero moment point, ramped where a foot
    lands or lifts as :func:`cpgtool.plant.walker_control.load_shares` does along a whole
    reference (the end of a double support is the phase's);
-5. hands row k to the controller (:meth:`WalkerController.fill`).
+5. hands row k to the controller (:meth:`WalkerController.fill_row`).
 
 The oscillator's guarantees hold whatever the feedback does: y and ydot are functions of
-the state (s1, s2) alone, and a phase reset moves only the target (docs/oscillator.md,
-"Feedback into the CPG"). With ``gain`` 0 the oscillator hears nothing and the reference is
-the planned run's, up to the online stepper's RK4 (a test).
+the state (s1, s2) alone, and a phase reset or correction moves only the target
+(docs/oscillator.md, "Feedback into the CPG"). With ``gain`` and ``correction`` 0 the
+oscillator hears nothing and the reference is the planned run's, up to the online stepper's
+RK4 (a test).
 """
 
 from __future__ import annotations
