@@ -45,15 +45,15 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.motion import Motion
 from cpgtool.core.reference_timeline import Segment
-from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
+from cpgtool.engine.compiled import CFunction, VMFunction, compiled_callables
 from cpgtool.engine.online import OnlineCPG
 from cpgtool.engine.switches import STEP_IN, STEP_OUT
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.reference import JointReference
-from cpgtool.plant.walker_control import LEVER_GAP, smoothstep
+from cpgtool.plant.walker_control import lever_share, ramped_share, smoothstep
 from cpgtool.robots.biped_model import BipedModel
 from cpgtool.runs.simulation import SimulationResult
-from cpgtool.runs.walking_view import gait_phase
+from cpgtool.runs.walking_view import double_support_left, gait_phase
 
 #: a foot whose measured normal force rises past this fraction of the robot's weight lands
 TOUCHDOWN_FRACTION = 0.1
@@ -71,24 +71,6 @@ TORSO_WINDOW = 0.25
 TORSO, TORSO_OFFSET = 5, 0.5 * math.pi
 #: 1/s: the least phase rate the time left in a double support is computed with
 MIN_PHASE_RATE = 0.05
-
-
-def double_support_left(motion: Motion, period, phi: float) -> tuple[float, float]:
-    """(phase s left in the double support at phi, the double support's length), for a gait
-    or a transition (the stance rule's double support: the first fraction d of each step);
-    (inf, inf) for a posture."""
-    window = motion.transition
-    if window is not None and window.stances:
-        starts = np.asarray(window.step_starts)
-        j = int(np.clip(np.searchsorted(starts, phi, side="right") - 1, 0, starts.size - 1))
-        length = window.double_support * float(window.step_times[j])
-        return length - (phi - float(starts[j])), length
-    if motion.is_constant:
-        return math.inf, math.inf
-    P = motion.period(period)
-    assert P is not None
-    d = float(motion.metadata.get("design", {}).get("double_support", 0.0))
-    return d * P / 2 - float(np.mod(np.mod(phi, P), P / 2)), d * P / 2
 
 
 class ScheduleOnline:
@@ -171,11 +153,7 @@ def sample_functions(bm: BipedModel) -> dict[int, CFunction | VMFunction]:
                 [qp, vp, ap, ca.vertcat((num - spin) / den, *ankles)],
             )
         )
-    library = compile_functions("online_walker_sample", fns)
-    return {
-        s: CFunction(library, f) if library is not None else VMFunction(f)
-        for s, f in zip((1, 2), fns, strict=True)
-    }
+    return dict(zip((1, 2), compiled_callables("online_walker_sample", fns), strict=True))
 
 
 class OnlineWalkerReference:
@@ -314,14 +292,13 @@ class OnlineWalkerReference:
         URDF reference and the load share."""
         sch = self._schedule
         cpg = sch.cpg
+        sch.before_step()
         if k == 0:
-            sch.before_step()
             n = cpg.limits.n
             x = cpg.state
             y, yd = cpg.limits.output(x[:n], x[n : 2 * n])
             out = (y, yd, np.asarray(self.result.trajectory.yddot[0]))
         else:
-            sch.before_step()
             out = cpg.step(self.dt, acceleration=True)
         if cpg.segment is not self._segment_obj:
             self._segment_obj = cpg.segment
@@ -396,15 +373,14 @@ class OnlineWalkerReference:
         elif np.isfinite(self._ds_since):
             self._ds_since += self.dt
         zmp, a1, a2 = (float(v) for v in zmp_ankles)
-        gap, mid = a2 - a1, 0.5 * (a1 + a2)
-        s1 = min(max(0.5 + (mid - zmp) * gap / (gap**2 + LEVER_GAP**2), 0.0), 1.0)
+        s1 = float(lever_share(zmp, a1, a2))
         since = self._ds_since
         total = since + left if np.isfinite(since) else length
         T = min(self.ramp, 0.5 * total) if np.isfinite(total) else self.ramp
         if np.isfinite(since) and self._landed:
             cap = float(smoothstep(np.array(since / T))) if T > 0 else 1.0
-            s1 = min(s1, cap) if self._landed == 1 else max(s1, 1 - cap)
-        if np.isfinite(left):
+            s1 = float(ramped_share(s1, cap, self._landed))
+        if np.isfinite(left):  # the other foot lifts when it ends
             cap = float(smoothstep(np.array(left / T))) if T > 0 else 1.0
-            s1 = min(s1, cap) if stance == 2 else max(s1, 1 - cap)  # the other foot lifts
+            s1 = float(ramped_share(s1, cap, 3 - stance))
         return s1

@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from cpgtool.core.oscillator import oscillator_model
-from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
+from cpgtool.engine.compiled import compiled_callables
 from cpgtool.engine.compiled_oscillator import compiled_oscillator, rk4_step_function
 from cpgtool.engine.guarded_stepper import GuardedStepper
 
@@ -48,12 +48,8 @@ def batch_functions(
     mapped = single.map(tag, "serial", columns, [2], [])
     rhs = ca.Function(f"{tag}_rhs1", [model.x, model.p], [model.xdot])
     rhs_mapped = rhs.map(f"{tag}_rhs", "serial", columns, [], [])
-    library = compile_functions(tag, [mapped, rhs_mapped])
-
-    def make(fn):
-        return CFunction(library, fn) if library is not None else VMFunction(fn)
-
-    return make(mapped), make(rhs_mapped), model
+    fn, rhs_fn = compiled_callables(tag, [mapped, rhs_mapped])
+    return fn, rhs_fn, model
 
 
 class BatchIntegrator:

@@ -217,6 +217,14 @@ def _build(cc: str, units: list[Path], out: Path, slow: set[Path]) -> str | None
     return None if link.returncode == 0 else link.stderr.strip()
 
 
+def compiled_callables(name: str, functions: list[ca.Function]) -> list[CFunction | VMFunction]:
+    """``functions`` compiled together (:func:`compile_functions`) and each wrapped for calls
+    on fixed buffers; on CasADi's virtual machine where no library can be built (the same
+    calling convention, the same numbers)."""
+    library = compile_functions(name, functions)
+    return [CFunction(library, f) if library is not None else VMFunction(f) for f in functions]
+
+
 class CFunction:
     """A generated CasADi function called through ctypes with fixed, preallocated buffers.
 

@@ -49,7 +49,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
+from cpgtool.engine.compiled import compiled_callables
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
@@ -65,6 +65,19 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
 LEVER_GAP = 0.05
 
 
+def lever_share(cop, ankle1, ankle2):
+    """Foot 1's share by the lever rule on the point ``cop`` between the ankles: (ankle2 -
+    cop) / gap, regularised so that feet side by side share equally, in [0, 1]."""
+    gap, mid = ankle2 - ankle1, 0.5 * (ankle1 + ankle2)
+    return np.clip(0.5 + (mid - cop) * gap / (gap**2 + LEVER_GAP**2), 0.0, 1.0)
+
+
+def ramped_share(share, cap, foot: int):
+    """Foot 1's ``share`` with foot ``foot``'s load held under ``cap`` (a landing foot's
+    ramp up, a lifting foot's ramp down)."""
+    return np.minimum(share, cap) if foot == 1 else np.maximum(share, 1 - cap)
+
+
 def load_shares(
     t: np.ndarray,
     stance: np.ndarray,
@@ -76,9 +89,7 @@ def load_shares(
 ) -> np.ndarray:
     """(N,): foot 1's share of the weight (foot 2 carries the rest); see module docstring."""
     share = np.where(stance == 1, 1.0, 0.0)
-    gap, mid = ankle2 - ankle1, 0.5 * (ankle1 + ankle2)
-    # (ankle2 - cop) / gap, regularised so that feet side by side share equally
-    lever = np.clip(0.5 + (mid - cop) * gap / (gap**2 + LEVER_GAP**2), 0.0, 1.0)
+    lever = lever_share(cop, ankle1, ankle2)
     edges = np.flatnonzero(np.diff(np.r_[0, double_support.astype(int), 0]))
     N = t.size
     for a, b in zip(edges[::2], edges[1::2], strict=True):
@@ -88,11 +99,11 @@ def load_shares(
         if a > 0:  # a foot landed at a: the one not standing before
             landed = 3 - stance[a - 1]
             cap = smoothstep((t[rows] - t[a]) / T) if T > 0 else np.ones(rows.size)
-            s1 = np.minimum(s1, cap) if landed == 1 else np.maximum(s1, 1 - cap)
+            s1 = ramped_share(s1, cap, landed)
         if b < N:  # a foot lifts after b - 1: the one not standing then
             lifted = 3 - stance[b]
             cap = smoothstep((t[b - 1] - t[rows]) / T) if T > 0 else np.ones(rows.size)
-            s1 = np.minimum(s1, cap) if lifted == 1 else np.maximum(s1, 1 - cap)
+            s1 = ramped_share(s1, cap, lifted)
         share[rows] = s1
     return share
 
@@ -113,7 +124,7 @@ class WalkerController:
     dynamics and the gains). Without a ``source`` every row is made here from the whole
     reference; with one (the CPG in the loop, :mod:`cpgtool.closed_loop.online_walker`) the
     source writes row k of ``reference`` and ``shares`` from what the robot measures when
-    step k comes, then calls :meth:`fill` for that row."""
+    step k comes, then calls :meth:`fill_row`."""
 
     def __init__(
         self,
@@ -185,10 +196,7 @@ class WalkerController:
             self.fill(slice(None))
         else:  # one row a step: the splits compiled, called on fixed buffers
             splits = [split for _, _, split in self._parts_of]
-            library = compile_functions("walker_ground_wrench_split", splits)
-            self._row_splits = [
-                CFunction(library, f) if library is not None else VMFunction(f) for f in splits
-            ]
+            self._row_splits = compiled_callables("walker_ground_wrench_split", splits)
 
     @property
     def feedforward(self) -> np.ndarray:
@@ -330,9 +338,8 @@ def _split_feedforward(model, data, split, q, qd, qdd, shares):
     tau = np.empty((N, model.nv))
     for k in range(N):
         tau[k] = pin.rnea(model, data, q[k], qd[k], qdd[k])
-    fn = split if N == 1 else split.map(N)
-    joints, wrench = fn(q.T, tau.T, shares.T)
-    return np.asarray(joints).T.reshape(N, -1), np.asarray(wrench).T.reshape(N, -1, 3), tau
+    joints, wrench = split.map(N)(q.T, tau.T, shares.T)
+    return np.asarray(joints).T, np.asarray(wrench).T.reshape(N, -1, 3), tau
 
 
 #: N: a foot measured to carry more than this has its ankle torque held to its sole

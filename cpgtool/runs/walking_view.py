@@ -13,6 +13,7 @@ in single support; from the rear heel to the front toe in double support.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,17 +101,38 @@ def gait_phase(motion, period, phi):
     window = motion.transition
     if window is not None and window.stances:
         phi = np.asarray(phi, dtype=float)
-        starts = np.asarray(window.step_starts)
-        j = np.clip(np.searchsorted(starts, phi, side="right") - 1, 0, starts.size - 1)
-        stance = np.asarray(window.stances)[j]
-        ds = phi - starts[j] <= window.double_support * np.asarray(window.step_times)[j]
-        return stance, ds
+        j, into, length = _transition_step(window, phi)
+        return np.asarray(window.stances)[j], into <= length
+    P, into, length = _gait_step(motion, period, phi)
+    stance = np.where(np.mod(phi, P) < P / 2, 1, 2)
+    return stance, into <= length
+
+
+def double_support_left(motion, period, phi: float) -> tuple[float, float]:
+    """(phase s left in the double support at phi, the double support's length) by the rule
+    of :func:`gait_phase`, for a gait or a transition; (inf, inf) for a posture."""
+    window = motion.transition
+    if window is not None and window.stances:
+        _, into, length = _transition_step(window, phi)
+        return float(length - into), float(length)
+    if motion.is_constant:
+        return math.inf, math.inf
+    _, into, length = _gait_step(motion, period, phi)
+    return float(length - into), float(length)
+
+
+def _transition_step(window, phi):
+    """(the step of a transition's window at phi, the phase into it, its double support)."""
+    starts = np.asarray(window.step_starts)
+    j = np.clip(np.searchsorted(starts, phi, side="right") - 1, 0, starts.size - 1)
+    return j, phi - starts[j], window.double_support * np.asarray(window.step_times)[j]
+
+
+def _gait_step(motion, period, phi):
+    """(the stride period, the phase into the step at phi, the step's double support)."""
     P = motion.period(period)
     d = float(motion.metadata.get("design", {}).get("double_support", 0.0))
-    local = np.mod(phi, P)
-    stance = np.where(local < P / 2, 1, 2)
-    ds = np.mod(local, P / 2) <= d * P / 2
-    return stance, ds
+    return P, np.mod(np.mod(phi, P), P / 2), d * P / 2
 
 
 def walking_view(result: SimulationResult) -> WalkingView:
