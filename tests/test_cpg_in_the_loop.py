@@ -99,20 +99,23 @@ def test_undisturbed_the_touchdowns_teach_their_lag_and_then_barely_reset(walk_r
 
 def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_to(table_iv):
     """walk_L20_T4 pushed 20 N s forward at mid single support (over its segment, the
-    robot starting on the reference 1 s before it): the planned reference falls; the CPG
-    hearing the torso walks on."""
+    robot starting on the reference 1 s before it), without the capture point feedback of
+    the ankles (which catches it either way): the planned reference falls; the CPG hearing
+    the torso walks on."""
     result = load_result(table_iv)
     segs = result.trajectory.segments
     i = next(k for k, s in enumerate(segs) if s.motion.name == "walk_L20_T4")
     push = (Push(58.449, 20.0, 0.1),)
     window = (segs[i].start - 1.0, segs[i + 1].start)
-    base = result.schedule.plant
+    base = dataclasses.replace(result.schedule.plant, cop_feedback=0.0)
     planned = closed_loop(
         table_iv,
         window=window,
         prepared=prepare(table_iv, settings=dataclasses.replace(base, push=push)),
     )
-    heard = closed_loop(table_iv, window=window, prepared=_online(table_iv, push=push))
+    heard = closed_loop(
+        table_iv, window=window, prepared=_online(table_iv, push=push, cop_feedback=0.0)
+    )
     assert planned.rollout.failure is not None and "fell" in planned.rollout.failure
     assert heard.rollout.failure is None
 

@@ -57,9 +57,10 @@ def test_closed_loop_of_the_paper_runs(results):
     instant = table.loc["biped_walk_instant"]
     assert not instant["holds"] and instant["failure_time_s"] < 2.0
     switches = pd.read_csv(results[0] / "biped_walk_instant" / "closed_loop_switches.csv")
-    # every switch into a gait but the first (into walk_L50_T1, which keeps the robot up with
-    # its centre of pressure inside on 89 % of samples) throws the robot
-    assert not switches["survived"].iloc[1:-1].any()
+    # the switches into walk_L50_T1, walk_L80_T1.7, walk_L50_T2 and walk_L20_T4 throw the
+    # robot (the one into the slowest gait, walk_L10_T4, is caught by the capture point
+    # feedback of the ankles)
+    assert not switches["survived"].iloc[:4].any()
     for name in ("fig_closed_loop_balance.png", "fig_closed_loop_snapshots.png"):
         assert (results[0] / "biped_walk" / name).is_file()
 

@@ -32,8 +32,7 @@ from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.servo_gains import ServoGains, delay_stable_scale, least_inertia
 from cpgtool.plant.settings import PlantSettings
-from cpgtool.plant.foot_placement import FootPlacement
-from cpgtool.plant.walker_control import TorsoGains, WalkerController, leg_dofs, load_shares
+from cpgtool.plant.walker_control import TorsoGains, WalkerController, load_shares
 from cpgtool.robots.biped_model import biped_model
 from cpgtool.robots.kinematics import CasadiKinematics, planar_root
 from cpgtool.robots.shipped import urdf_path
@@ -201,22 +200,6 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
             source.blend_progress,
             clock.motion_names,
         )
-    placement = None
-    if settings.foot_placement > 0:
-        stance, ds = (
-            (source.stance, source.double_support)
-            if source is not None
-            else (view.stance, view.double_support)
-        )
-        placement = FootPlacement(
-            model,
-            plant.feet,
-            leg_dofs(model, plant),
-            stance,
-            ds,
-            settings.timestep,
-            settings.foot_placement,
-        )
     controller = WalkerController(
         plant,
         model,
@@ -228,7 +211,6 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         soles=tuple(feet.values()),
         ankle_margin=ANKLE_MARGIN if settings.ankle_limit else None,
         source=source,
-        placement=placement,
         cop_feedback=settings.cop_feedback,
     )
     if source is not None:

@@ -42,20 +42,10 @@ class CapturePoint:
         return float(com[0] - ankle[0] + d.vcom[0][0] / omega), omega
 
     def error(
-        self,
-        shares: np.ndarray,
-        q_ref: np.ndarray,
-        v_ref: np.ndarray,
-        q: np.ndarray,
-        v: np.ndarray,
-        offsets: np.ndarray | None = None,
+        self, shares: np.ndarray, q_ref: np.ndarray, v_ref: np.ndarray, q: np.ndarray, v: np.ndarray
     ) -> float:
         """The measured capture point (q, v) less the reference's (q_ref, v_ref), m, relative
-        to the loaded ankles; ``offsets``: where the feet are put off the reference's relative
-        to the hip (:mod:`cpgtool.plant.foot_placement`), which moves the reference's point
-        the other way."""
+        to the loaded ankles."""
         reference, _ = self.relative(shares, q_ref, v_ref)
-        if offsets is not None:
-            reference -= float(np.dot(shares, offsets))
         measured, self.omega = self.relative(shares, q, v)
         return measured - reference

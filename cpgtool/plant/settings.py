@@ -78,7 +78,6 @@ class PlantSettings:
     cpg: str = "planned"  # walkers: the written run's reference, or the CPG in the loop
     phase_reset_gain: float = 1.0  # walkers, cpg = "online": of the way to a touchdown's phase
     phase_correction: float = 2.0  # 1/s, walkers, cpg = "online": phase toward the torso's
-    foot_placement: float = 0.0  # walkers: the swing foot moved by this x the capture point's error
     cop_feedback: float = 2.0  # walkers: the stance CoP moved by this x the capture point error
     step_timing: float = 0.0  # 1/m, walkers, cpg = "online": phase rate added per capture error
     friction: float = 1.0
@@ -147,7 +146,6 @@ class PlantSettings:
             "distance_tolerance": (0.0, 1.0),
             "phase_reset_gain": (0.0, 1.0),
             "phase_correction": (0.0, 100.0),
-            "foot_placement": (0.0, 3.0),
             "cop_feedback": (0.0, 10.0),
             "step_timing": (0.0, 100.0),
         }

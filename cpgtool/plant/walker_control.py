@@ -38,6 +38,12 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
 * **Ankles held to their soles** (explicit servo). A loaded foot's ankle torque is clipped to
   the ground moment its measured normal force can carry with the centre of pressure
   ``ankle_margin`` inside the sole (:meth:`WalkerController._hold_ankles`).
+* **Capture point feedback** (``cop_feedback``). The measured instantaneous capture point
+  against the reference's, relative to the loaded ankles
+  (:class:`cpgtool.plant.capture_point.CapturePoint`), filtered over CAPTURE_FILTER, moves
+  each loaded foot's centre of pressure by ``cop_feedback`` times its error
+  (:meth:`WalkerController._move_cop`), before the ankles are held to their soles: the
+  ankle strategy, acting from the first measured step after a push.
 """
 
 from __future__ import annotations
@@ -51,7 +57,6 @@ import pinocchio as pin
 
 from cpgtool.engine.compiled import compiled_callables
 from cpgtool.plant.capture_point import CapturePoint
-from cpgtool.plant.foot_placement import FootPlacement
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
@@ -141,11 +146,9 @@ class WalkerController:
         soles: tuple[tuple[float, float], ...] | None = None,
         ankle_margin: float | None = None,
         source=None,
-        placement: FootPlacement | None = None,
         cop_feedback: float = 0.0,
     ):
         self.plant = plant
-        self.placement = placement
         self.reference = reference
         self.shares = np.stack([shares, 1 - shares], axis=1)
         m = plant.model
@@ -176,10 +179,9 @@ class WalkerController:
         if plant.explicit and soles is not None and ankle_margin is not None:
             self._ankle_limit = (self._moment_sign, np.array(soles), ankle_margin)
         self.cop_feedback = cop_feedback
-        self._capture = (
-            CapturePoint(model, plant.feet) if cop_feedback > 0 or placement is not None else None
-        )
+        self._capture = CapturePoint(model, plant.feet) if cop_feedback > 0 else None
         self.capture_error = 0.0
+        self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
         self._weight_feedback = weight_feedback
         self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
@@ -251,24 +253,6 @@ class WalkerController:
             self._gains[0][rows] = self.plant.kp * scale
             self._gains[1][rows] = self.plant.kd * scale
 
-    def _leg_gains(self, k: int, seen: Measured) -> tuple[np.ndarray, np.ndarray]:
-        """Row k's gains, a leg's raised to its stance gains in proportion to the weight its
-        foot is measured to carry where that is more than its share (a foot down early)."""
-        kp, kd = self._gains[0][k], self._gains[1][k]
-        if not CONTACT_GAINS:
-            return kp, kd
-        fz = np.maximum(seen.feet[:, 1], 0.0)
-        total = fz.sum()
-        if total < MIN_LOAD:
-            return kp, kd
-        measured = fz / total
-        shares = self.shares[k]
-        if np.all(measured <= shares + 1e-9):
-            return kp, kd
-        load = np.maximum(shares, measured)[self._leg]
-        scale = load + (1 - load) * self._swing
-        return self.plant.kp * scale, self.plant.kd * scale
-
     def _split_function(self, model, half_length, index: int) -> ca.Function:
         """(q, tau, shares) -> (joint torques, the feet's wrenches): the generalised forces
         tau less the feet's planar ground wrenches (F_x, F_z, M_y at each foot frame) that
@@ -296,10 +280,9 @@ class WalkerController:
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         self.masses.reset()  # a new rollout: the masses are the model's until measured
         self.load_ratio = 1.0
+        self.capture_error = 0.0
         if self.source is not None:
             self.source.start(k)  # the reference up to step k, as planned
-        if self.placement is not None:
-            self.placement.reset(k)
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
 
     def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
@@ -318,17 +301,13 @@ class WalkerController:
         a1, a2 = self.shares[k]
         tau[h1] += a1 * u
         tau[h2] += a2 * u
-        kp, kd = (None, None) if self._gains is None else self._leg_gains(k, seen)
+        kp, kd = (None, None) if self._gains is None else (self._gains[0][k], self._gains[1][k])
         q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
         q_ref, qd_ref = ref.q[k], ref.qd[k]
         if self._capture is not None:
-            offsets = None if self.placement is None else self.placement.offset
-            self.capture_error = self._capture.error(
-                self.shares[k], q_ref, qd_ref, seen.qpos, seen.qvel, offsets
-            )
+            error = self._capture.error(self.shares[k], q_ref, qd_ref, seen.qpos, seen.qvel)
+            self.capture_error += self._capture_gain * (error - self.capture_error)
             self._move_cop(k, seen, tau)
-        if self.placement is not None:
-            q_ref, qd_ref = self.placement.setpoint(k, q_ref, qd_ref, self.capture_error)
         q_ref, qd_ref = q_ref[p.qpos_index], qd_ref[p.dof_index]
         if self._ankle_limit is None:
             p.drive(ctrl, q_ref, qd_ref, tau, q, qd, kp, kd)
@@ -393,7 +372,8 @@ def _split_feedforward(model, data, split, q, qd, qdd, shares):
     return np.asarray(joints).T, np.asarray(wrench).T.reshape(N, -1, 3), tau
 
 
-CONTACT_GAINS = False
+#: s: the first-order filter on the measured capture point's error (encoder noise)
+CAPTURE_FILTER = 0.01
 #: m: the most the capture point feedback moves a foot's centre of pressure
 MAX_COP_SHIFT = 0.2
 #: N: a foot measured to carry more than this has its ankle torque held to its sole
@@ -510,14 +490,6 @@ def _legs(model: pin.Model, plant: Plant) -> list[list[int]]:
             j = model.parents[j]
         legs.append(chain)
     return legs
-
-
-def leg_dofs(model: pin.Model, plant: Plant) -> list[list[int]]:
-    """Per foot, the pinocchio velocity indices of its leg's actuated joints (ankle first)."""
-    return [
-        [model.joints[model.getJointId(plant.actuated[a])].idx_v for a in leg]
-        for leg in _legs(model, plant)
-    ]
 
 
 def _moment_signs(model: pin.Model, plant: Plant, q: np.ndarray, ankles: list[int]) -> list[float]:
