@@ -115,7 +115,9 @@ def main():
             simulate_file(EXPERIMENTS / f"{name}.toml", run)
             t0 = time.perf_counter()
             plant = prepare(run)[1].settings
-            ideal = dataclasses.replace(plant, servo="implicit", delay=0.0, weight_feedback=False)
+            ideal = dataclasses.replace(
+                plant, servo="implicit", delay=0.0, weight_feedback=False, cop_feedback=0.0
+            )
             module, setup = prepare(run, settings=ideal)
             t_setup = time.perf_counter() - t0
             model = _model(setup)

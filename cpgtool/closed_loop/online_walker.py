@@ -69,8 +69,6 @@ TORSO_WINDOW = 0.25
 #: the torso's coordinate in the paper's (theta1..theta5, theta0), and theta0 - the URDF
 #: root's pitch (rad)
 TORSO, TORSO_OFFSET = 5, 0.5 * math.pi
-#: m: the capture point error step timing lets pass, and the most it adds to the phase rate
-STEP_TIMING_DEADBAND, MAX_HASTE = 0.03, 3.0
 #: 1/s: the least phase rate the time left in a double support is computed with
 MIN_PHASE_RATE = 0.05
 
@@ -176,9 +174,7 @@ class OnlineWalkerReference:
         correction: float,
         plant_model,
         root_pitch: str,
-        step_timing: float = 0.0,
     ):
-        self.step_timing = step_timing
         self.result = result
         self.bm = model
         self.dt = dt
@@ -239,26 +235,7 @@ class OnlineWalkerReference:
             return
         self._hear(seen)
         self._correct_phase(seen)
-        self._hasten_step(k)
         self._make(k)
-
-    def _hasten_step(self, k: int) -> None:
-        """Step timing from the capture point: in a gait's or a transition's single support, while the
-        controller's measured capture point is more than STEP_TIMING_DEADBAND m off the
-        reference's (:attr:`WalkerController.capture_error`), the phase runs faster by
-        ``step_timing`` times the excess (1/m; at most MAX_HASTE), so the swinging foot
-        lands sooner where the stance foot alone cannot stop the push."""
-        c = self.controller
-        if self.step_timing <= 0 or c is None or k == 0 or self.double_support[k - 1]:
-            return
-        cpg = self._schedule.cpg
-        if cpg.in_blend or cpg.period is None:
-            return
-        if cpg.motion.is_constant:
-            return
-        excess = abs(c.capture_error) - STEP_TIMING_DEADBAND
-        if excess > 0:
-            cpg.shift_phase(min(self.step_timing * excess, MAX_HASTE) * self.dt)
 
     def _correct_phase(self, seen: Measured) -> None:
         """Phase correction from the torso: the phase of the gait whose torso angle and rate

@@ -188,7 +188,6 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
             settings.phase_correction,
             plant.model,
             plant.root[-1],
-            settings.step_timing,
         )
         source.start(0)
         reference, shares = source.reference, source.shares
