@@ -179,7 +179,7 @@ class WalkerController:
         if plant.explicit and soles is not None and ankle_margin is not None:
             self._ankle_limit = (self._moment_sign, np.array(soles), ankle_margin)
         self.cop_feedback = cop_feedback
-        self._capture = CapturePoint(model, plant.feet) if cop_feedback > 0 else None
+        self._capture = CapturePoint(model, tuple(plant.feet)) if cop_feedback > 0 else None
         self.capture_error = 0.0
         self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
         self._weight_feedback = weight_feedback
