@@ -64,13 +64,14 @@ def test_unheard_the_cpg_in_the_loop_plays_the_planned_reference(table_iv):
 
 
 def test_feedback_keeps_the_reference_inside_the_bounds_and_speed_limits(walk_run):
-    """A 20 N s push forward at mid single support, a strong torso phase correction (20
+    """A 20 N s push forward at mid single support, the ankles without their capture point
+    feedback (so that the push throws the torso), a strong torso phase correction (20
     1/s): the phase moves off the unheard oscillator's by more than 20 ms, and every
     reference sample stays strictly inside the joint bounds and under the speed limits
     (the oscillator's theorem: the feedback moves only the target)."""
     run = walk_run
     lim = load_result(run).schedule.library.limits
-    prepared = _online(run, push=(Push(5.0, 20.0, 0.1),), phase_correction=20.0)
+    prepared = _online(run, push=(Push(5.0, 20.0, 0.1),), phase_correction=20.0, cop_feedback=0.0)
     setup = prepared[1]
     res = closed_loop(run, prepared=prepared)
     src = setup.controller.source
