@@ -16,8 +16,8 @@ start on the reference and must agree (their final states are compared, over the
 cpgtool's rollout ran: without the weight feedback, which the naive loop does not have, the
 ideal loop's biped falls at 27.3 s). Then the default, realistic loop end to end
 (``cpgtool closed-loop --no-switches`` without writing: explicit servo torques from 1 ms late
-measurements, the walker's weight feedback and ankle limits, the arm's online load
-estimate), and for the biped also with the CPG in the loop (``--cpg online``). Times are the
+measurements, the walker's weight feedback, ankle limits and capture point feedback, the
+arm's online load estimate), and for the biped also with the CPG in the loop (``--cpg online``). Times are the
 best of three repeats, the setup (reference, feedforward) reported separately.
 """
 
