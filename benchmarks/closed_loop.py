@@ -17,8 +17,9 @@ cpgtool's rollout ran: without the weight feedback, which the naive loop does no
 ideal loop's biped falls at 27.3 s). Then the default, realistic loop end to end
 (``cpgtool closed-loop --no-switches`` without writing: explicit servo torques from 1 ms late
 measurements, the walker's weight feedback, ankle limits and capture point feedback, the
-arm's online load estimate), and for the biped also with the CPG in the loop (``--cpg online``). Times are the
-best of three repeats, the setup (reference, feedforward) reported separately.
+arm's online load estimate), and for the biped also with the CPG in the loop (``--cpg
+online``). Times are the best of three repeats, the setup (reference, feedforward) reported
+separately.
 """
 
 from __future__ import annotations
