@@ -27,7 +27,6 @@ class CapturePoint:
         self.model, self.data = model, model.createData()
         self._feet = [model.getFrameId(f) for f in feet]
         self._g = float(np.linalg.norm(model.gravity.linear))
-        self.omega = math.sqrt(self._g)  # 1/s, of the last measured point
 
     def relative(self, shares: np.ndarray, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
         """(xi, omega): the capture point's x relative to the share-weighted ankles, at the
@@ -47,5 +46,5 @@ class CapturePoint:
         """The measured capture point (q, v) less the reference's (q_ref, v_ref), m, relative
         to the loaded ankles."""
         reference, _ = self.relative(shares, q_ref, v_ref)
-        measured, self.omega = self.relative(shares, q, v)
+        measured, _ = self.relative(shares, q, v)
         return measured - reference
