@@ -320,13 +320,17 @@ class WalkerController:
         """Capture point feedback through the ankles: each loaded foot's centre of
         pressure moved by ``cop_feedback`` times the capture point's error (held to
         MAX_COP_SHIFT), the ankle torque sign * shift * F_z (see :meth:`_hold_ankles`)."""
-        if self.cop_feedback <= 0:
-            return
         shift = min(max(self.cop_feedback * self.capture_error, -MAX_COP_SHIFT), MAX_COP_SHIFT)
+        for i, a, fz in self._loaded_ankles(k, seen):
+            tau[a] += self._moment_sign[i] * shift * fz
+
+    def _loaded_ankles(self, k: int, seen: Measured):
+        """(foot, its ankle's actuator, measured normal force) of each foot measured to carry
+        more than ANKLE_LOAD whose share at row k is at least MIN_ANKLE_SHARE."""
         for i, a in enumerate(self._ankles):
             fz = seen.feet[i, 1]
-            if fz > ANKLE_LOAD and self.shares[k, i] >= 0.05:
-                tau[a] += self._moment_sign[i] * shift * fz
+            if fz > ANKLE_LOAD and self.shares[k, i] >= MIN_ANKLE_SHARE:
+                yield i, a, fz
 
     def _hold_ankles(self, k: int, seen: Measured, total: np.ndarray) -> None:
         """Clip each loaded foot's ankle torque to the ground moment its measured normal
@@ -337,10 +341,7 @@ class WalkerController:
         assert self._ankle_limit is not None
         signs, soles, margin = self._ankle_limit
         rnea = self._rnea_ankles[k] @ self.masses.scale  # (1, 1) without mass feedback
-        for i, a in enumerate(self._ankles):
-            fz = seen.feet[i, 1]
-            if not fz > ANKLE_LOAD or self.shares[k, i] < 0.05:
-                continue
+        for i, a, fz in self._loaded_ankles(k, seen):
             heel, toe = soles[i]
             moment = (rnea[i] - total[a]) / signs[i]
             held = min(max(moment, -(toe - margin) * fz), (heel - margin) * fz)
@@ -378,6 +379,8 @@ CAPTURE_FILTER = 0.01
 MAX_COP_SHIFT = 0.2
 #: N: a foot measured to carry more than this has its ankle torque held to its sole
 ANKLE_LOAD = 50.0
+#: ... and whose load share is at least this
+MIN_ANKLE_SHARE = 0.05
 #: s: the filter on the measured load that scales the feedforward
 LOAD_TIME_CONSTANT = 0.5
 #: N: below this total reference normal force the load is not compared
