@@ -14,6 +14,7 @@ from test_cpg_in_the_loop import table_iv as table_iv  # noqa: F401 (a fixture)
 from cpgtool.closed_loop.run import closed_loop, prepare
 from cpgtool.plant.capture_point import CapturePoint
 from cpgtool.plant.settings import Push
+from cpgtool.plant.swing_foot import SwingFootHold
 from cpgtool.robots.biped_model import biped_model
 from cpgtool.runs.simulation import load_result
 
@@ -66,3 +67,59 @@ def test_capture_point_feedback_catches_a_push_the_loop_without_it_falls_to(tabl
         assert without.rollout.failure_time < 7.549 + 2.5
         assert with_it.rollout.failure is None
         assert with_it.headline["cop_inside_fraction"] > 0.97
+
+
+def _height_and_pitch(model, data, q, frame):
+    pin.framesForwardKinematics(model, data, q)
+    placement = data.oMf[frame]
+    return np.array([placement.translation[2], pin.log3(placement.rotation)[1]])
+
+
+def test_the_swing_foot_hold_puts_the_swinging_foot_back_where_the_reference_has_it(table_iv):  # noqa: F811
+    """A body tilted by 0.05 rad and lowered by 1 cm under the reference's joint angles: with
+    the leg joints the hold sets, the swinging foot's height and pitch in the world are the
+    reference's again (within 1e-4; before: 8-14 mm and 0.05 rad off); the stance leg is
+    left alone, and on the reference itself the setpoint is the reference."""
+    _, setup = prepare(table_iv)
+    model = biped_model().model
+    data = model.createData()
+    legs = [np.array([3, 4, 5]), np.array([6, 7, 8])]  # hip, knee, ankle of each leg
+    hold = SwingFootHold(model, ("foot1", "foot2"), legs, 1.0, 0.05)
+    ref, shares = setup.controller.reference, setup.controller.shares
+    for t in (27.90, 28.15, 51.30):  # mid swings of walk_L80_T1.7 and walk_L20_T4
+        k = int(round(t / setup.plant.timestep))
+        q, s = ref.q[k], shares[k]
+        swing = int(np.argmin(s))
+        assert s[swing] == 0.0
+        assert np.array_equal(hold.setpoint(s, q, q), q)
+        tilted = q.copy()
+        tilted[1] -= 0.01
+        tilted[2] += 0.05
+        setpoint = hold.setpoint(s, q, tilted)
+        frame = model.getFrameId(f"foot{swing + 1}")
+        goal = _height_and_pitch(model, data, q, frame)
+        before = _height_and_pitch(model, data, tilted, frame)
+        moved = tilted.copy()
+        moved[legs[swing]] = setpoint[legs[swing]]
+        after = _height_and_pitch(model, data, moved, frame)
+        assert np.all(np.abs(before - goal) > [0.005, 0.04])
+        assert np.all(np.abs(after - goal) < 1e-4)
+        assert np.array_equal(setpoint[legs[1 - swing]], q[legs[1 - swing]])
+
+
+def test_the_swing_foot_hold_keeps_a_pushed_fast_gait_from_striking_early(table_iv):  # noqa: F811
+    """walk_L80_T1.7 pushed 20 N s forward at mid single support (27.904 s): without the
+    hold the swinging foot, 3-4 cm above the floor, strikes it 0.5 s early and the robot
+    falls backwards; with it (the default) the robot walks on."""
+    base = load_result(table_iv).schedule.plant
+    assert base.swing_feedback == 1.0
+    for gain in (0.0, base.swing_feedback):
+        settings = dataclasses.replace(base, push=(Push(27.904, 20.0),), swing_feedback=gain)
+        res = closed_loop(
+            table_iv, window=(26.904, 30.5), prepared=prepare(table_iv, settings=settings)
+        )
+        if gain == 0.0:
+            assert res.rollout.failure is not None and "fell" in res.rollout.failure
+        else:
+            assert res.rollout.failure is None
+            assert res.headline["cop_inside_fraction"] > 0.95

@@ -211,6 +211,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         ankle_margin=ANKLE_MARGIN if settings.ankle_limit else None,
         source=source,
         cop_feedback=settings.cop_feedback,
+        swing_feedback=settings.swing_feedback,
     )
     if source is not None:
         source.attach(controller)

@@ -79,6 +79,7 @@ class PlantSettings:
     phase_reset_gain: float = 1.0  # walkers, cpg = "online": of the way to a touchdown's phase
     phase_correction: float = 2.0  # 1/s, walkers, cpg = "online": phase toward the torso's
     cop_feedback: float = 2.0  # walkers: the stance CoP moved by this x the capture point error
+    swing_feedback: float = 1.0  # walkers: the swinging foot's height and pitch held in the world
     friction: float = 1.0
     contact_time_constant: float = 0.004  # s
     load_share_ramp: float = 0.25  # s
@@ -146,6 +147,7 @@ class PlantSettings:
             "phase_reset_gain": (0.0, 1.0),
             "phase_correction": (0.0, 100.0),
             "cop_feedback": (0.0, 10.0),
+            "swing_feedback": (0.0, 2.0),
         }
         for key, (lo, hi) in ranges.items():
             num[key] = f.number(key, getattr(d, key), minimum=lo, maximum=hi)

@@ -44,6 +44,10 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   each loaded foot's centre of pressure by ``cop_feedback`` times its error
   (:meth:`WalkerController._move_cop`), before the ankles are held to their soles: the
   ankle strategy, acting from the first measured step after a push.
+* **The swinging foot held in the world** (``swing_feedback``). The swinging leg's setpoint
+  corrected so that its foot keeps the reference's height above the floor and pitch when
+  the body is tilted or lowered (:class:`cpgtool.plant.swing_foot.SwingFootHold`): no early
+  strike of a low swing after a push.
 """
 
 from __future__ import annotations
@@ -60,6 +64,7 @@ from cpgtool.plant.capture_point import CapturePoint
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
+from cpgtool.plant.swing_foot import SwingFootHold
 from cpgtool.robots.kinematics import CasadiKinematics
 
 
@@ -147,6 +152,7 @@ class WalkerController:
         ankle_margin: float | None = None,
         source=None,
         cop_feedback: float = 0.0,
+        swing_feedback: float = 0.0,
     ):
         self.plant = plant
         self.reference = reference
@@ -182,6 +188,14 @@ class WalkerController:
         self._capture = CapturePoint(model, tuple(plant.feet)) if cop_feedback > 0 else None
         self.capture_error = 0.0
         self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
+        self._swing_hold = None
+        if swing_feedback > 0:
+            dofs = [
+                np.array([model.joints[model.getJointId(plant.actuated[a])].idx_v for a in leg])
+                for leg in legs
+            ]
+            feet = tuple(plant.feet)
+            self._swing_hold = SwingFootHold(model, feet, dofs, swing_feedback, MIN_ANKLE_SHARE)
         self._weight_feedback = weight_feedback
         self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
@@ -308,6 +322,8 @@ class WalkerController:
             error = self._capture.error(self.shares[k], q_ref, qd_ref, seen.qpos, seen.qvel)
             self.capture_error += self._capture_gain * (error - self.capture_error)
             self._move_cop(k, seen, tau)
+        if self._swing_hold is not None:
+            q_ref = self._swing_hold.setpoint(self.shares[k], q_ref, seen.qpos)
         q_ref, qd_ref = q_ref[p.qpos_index], qd_ref[p.dof_index]
         if self._ankle_limit is None:
             p.drive(ctrl, q_ref, qd_ref, tau, q, qd, kp, kd)
