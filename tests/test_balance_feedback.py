@@ -48,22 +48,25 @@ def test_the_capture_point_is_the_pendulum_s_and_nothing_on_the_reference(table_
 
 def test_capture_point_feedback_catches_a_push_the_loop_without_it_falls_to(table_iv):  # noqa: F811
     """walk_L50_T2 pushed 20 N s forward and backward at mid single support (7.549 s), the
-    robot starting on the reference 1 s before: without the feedback it falls within 2.5 s;
+    robot starting on the reference 1 s before: without the feedback it fails within 2.5 s;
     with it (the default) it walks on, its centre of pressure inside the soles on at least
     97 % of the 4.5 s window (the push itself tips the stance foot onto its edge for a
-    while)."""
+    while). The swing foot hold is off in both (with it, one of the two pushes is caught
+    without the capture point too)."""
     base = load_result(table_iv).schedule.plant
     assert base.cop_feedback == 2.0
     for impulse in (20.0, -20.0):
         outcomes = {}
         for gain in (0.0, base.cop_feedback):
-            settings = dataclasses.replace(base, push=(Push(7.549, impulse),), cop_feedback=gain)
+            settings = dataclasses.replace(
+                base, push=(Push(7.549, impulse),), cop_feedback=gain, swing_feedback=0.0
+            )
             res = closed_loop(
                 table_iv, window=(6.549, 11.0), prepared=prepare(table_iv, settings=settings)
             )
             outcomes[gain] = res
         without, with_it = outcomes[0.0], outcomes[base.cop_feedback]
-        assert without.rollout.failure is not None and "fell" in without.rollout.failure
+        assert without.rollout.failure is not None  # a fall, or both feet off the floor
         assert without.rollout.failure_time < 7.549 + 2.5
         assert with_it.rollout.failure is None
         assert with_it.headline["cop_inside_fraction"] > 0.97
@@ -84,18 +87,18 @@ def test_the_swing_foot_hold_puts_the_swinging_foot_back_where_the_reference_has
     model = biped_model().model
     data = model.createData()
     legs = [np.array([3, 4, 5]), np.array([6, 7, 8])]  # hip, knee, ankle of each leg
-    hold = SwingFootHold(model, ("foot1", "foot2"), legs, 1.0, 0.05)
+    hold = SwingFootHold(model, ("foot1", "foot2"), legs, 1.0)
     ref, shares = setup.controller.reference, setup.controller.shares
     for t in (27.90, 28.15, 51.30):  # mid swings of walk_L80_T1.7 and walk_L20_T4
         k = int(round(t / setup.plant.timestep))
         q, s = ref.q[k], shares[k]
         swing = int(np.argmin(s))
         assert s[swing] == 0.0
-        assert np.array_equal(hold.setpoint(s, q, q), q)
+        assert np.array_equal(hold.setpoint(q, q), q)
         tilted = q.copy()
         tilted[1] -= 0.01
         tilted[2] += 0.05
-        setpoint = hold.setpoint(s, q, tilted)
+        setpoint = hold.setpoint(q, tilted)
         frame = model.getFrameId(f"foot{swing + 1}")
         goal = _height_and_pitch(model, data, q, frame)
         before = _height_and_pitch(model, data, tilted, frame)

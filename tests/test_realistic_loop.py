@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from test_closed_loop import _biped, _run
 from test_closed_loop import walk_run as walk_run  # noqa: F401 (a fixture)
@@ -21,6 +22,8 @@ from cpgtool.plant.servo_gains import (
     coupled_pd_radius,
     delay_stable_scale,
     delayed_pd_radius,
+    least_inertia,
+    swing_stable_scale,
 )
 from cpgtool.plant.settings import PlantSettings, Push
 from cpgtool.robots.biped_model import biped_model
@@ -133,6 +136,42 @@ def test_the_coupled_loop_agrees_with_the_joints_stepped_together(scale):
     assert _simulated_growth(kp, kd, M, 1e-3, 1) == pytest.approx(radius, abs=3e-3)
     singles = max(delayed_pd_radius(kp[j], kd[j], M[j, j], 1e-3, 1) for j in (0, 1))
     assert abs(radius - singles) > 1e-3
+
+
+@pytest.mark.parametrize("delay", [1, 5])
+def test_the_swing_gains_keep_each_leg_stable_with_its_joints_together(delay):
+    """The biped's swing gains at 1 and 5 ms of delay: each leg's joints together, on the
+    inertia they meet with every other dof free, are stable with the gains doubled and on
+    the edge (unstable with them 2.2 times); the single-joint rule alone is not enough (its
+    doubled gains make the coupled leg unstable somewhere along the postures)."""
+    model = biped_model().model
+    dt, n_root = 1e-3, 3
+    legs = [np.array([0, 1, 2]), np.array([3, 4, 5])]
+    kp = np.array([1750.0, 1750.0, 1050.0] * 2)  # the biped's stance gains
+    kd = np.array([100.0, 100.0, 10.0] * 2)
+    rng = np.random.default_rng(3)
+    q0 = pin.neutral(model)
+    postures = np.array([q0 + np.r_[0, 0, 0, rng.uniform(-0.6, 0.6, 6)] for _ in range(12)])
+    scale = swing_stable_scale(kp, kd, model, postures, legs, n_root, dt, delay)
+    single = delay_stable_scale(
+        kp, kd, least_inertia(model, postures, np.arange(n_root, model.nv)), dt, delay
+    )
+    assert np.all(scale <= single + 1e-12)
+    for leg in legs:
+        idx = n_root + leg
+        blocks = []
+        for q in postures:
+            Minv = pin.computeMinverse(model, model.createData(), q)  # ABA's, not CRBA's
+            blocks.append(np.linalg.inv(Minv[np.ix_(idx, idx)]))
+
+        def worst(p, d, blocks=blocks):
+            return max(coupled_pd_radius(p, d, M, dt, delay) for M in blocks)
+
+        p, d = (kp * scale)[leg], (kd * scale)[leg]
+        assert worst(GAIN_MARGIN * p, GAIN_MARGIN * d) < 1
+        assert worst(2.2 * p, 2.2 * d) > 1
+        p1, d1 = (kp * single)[leg], (kd * single)[leg]
+        assert worst(GAIN_MARGIN * p1, GAIN_MARGIN * d1) > 1
 
 
 @pytest.fixture(scope="module")

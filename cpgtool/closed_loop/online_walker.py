@@ -50,7 +50,8 @@ from cpgtool.engine.online import OnlineCPG
 from cpgtool.engine.switches import STEP_IN, STEP_OUT
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.reference import JointReference
-from cpgtool.plant.walker_control import lever_share, ramped_share, smoothstep
+from cpgtool.plant.smoothstep import smoothstep
+from cpgtool.plant.walker_control import lever_share, ramped_share
 from cpgtool.robots.biped_model import BipedModel
 from cpgtool.runs.simulation import SimulationResult
 from cpgtool.runs.walking_view import double_support_left, gait_phase

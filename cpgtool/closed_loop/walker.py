@@ -30,9 +30,9 @@ from cpgtool.closed_loop.result import (
 from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_walker_plant
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
-from cpgtool.plant.servo_gains import ServoGains, delay_stable_scale, least_inertia
+from cpgtool.plant.servo_gains import ServoGains, swing_stable_scale
 from cpgtool.plant.settings import PlantSettings
-from cpgtool.plant.walker_control import TorsoGains, WalkerController, load_shares
+from cpgtool.plant.walker_control import TorsoGains, WalkerController, leg_joints, load_shares
 from cpgtool.robots.biped_model import biped_model
 from cpgtool.robots.kinematics import CasadiKinematics, planar_root
 from cpgtool.robots.shipped import urdf_path
@@ -171,8 +171,9 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
     )
     swing = None
     if plant.explicit:
-        swing = delay_stable_scale(
-            g.kp, g.kd, least_inertia(model, qp, dofs), settings.timestep, settings.delay_steps
+        legs = [np.asarray(leg) for leg in leg_joints(model, plant)]
+        swing = swing_stable_scale(
+            g.kp, g.kd, model, qp, legs, n_root, settings.timestep, settings.delay_steps
         )
     source = None
     if settings.cpg == "online":

@@ -71,6 +71,41 @@ def delay_stable_scale(
     )
 
 
+def swing_stable_scale(
+    kp: np.ndarray,
+    kd: np.ndarray,
+    model: pin.Model,
+    postures: np.ndarray,
+    legs: list[np.ndarray],
+    n_root: int,
+    dt: float,
+    delay: int,
+) -> np.ndarray:
+    """A walker's swing gains: per actuated joint, :func:`delay_stable_scale` on its least
+    effective inertia along ``postures``, then per leg (``legs``: actuated joint indices,
+    the pinocchio dofs are these plus ``n_root``) one more factor, the largest in (0, 1] that
+    keeps the leg's joints together stable with their gains doubled on the inertia the leg
+    meets with every other dof free, ((M^-1)[leg, leg])^-1, at every posture (at most 64):
+    the single-joint rule alone missed the leg's coupling (5 ms of delay made a swinging
+    ankle ring at 20 Hz under it)."""
+    dofs = np.arange(n_root, model.nv)
+    scale = delay_stable_scale(kp, kd, least_inertia(model, postures, dofs), dt, delay)
+    data = model.createData()
+    rows = [postures[int(i)] for i in np.linspace(0, len(postures) - 1, min(64, len(postures)))]
+    inverses = [np.linalg.inv(_mass_matrix(model, data, q)) for q in rows]
+    for leg in legs:
+        idx = n_root + np.asarray(leg)
+        blocks = [np.linalg.inv(Mi[np.ix_(idx, idx)]) for Mi in inverses]
+        p, d = (kp * scale)[leg], (kd * scale)[leg]
+
+        def stable(c: float, p=p, d=d, blocks=blocks) -> bool:
+            g = GAIN_MARGIN * c
+            return all(coupled_pd_radius(g * p, g * d, M, dt, delay) < 1 for M in blocks)
+
+        scale[leg] *= _largest_stable(stable)
+    return scale
+
+
 def _mass_matrix(model: pin.Model, data: pin.Data, q) -> np.ndarray:
     """M(q), both triangles (pinocchio's CRBA fills the upper one)."""
     M = pin.crba(model, data, np.asarray(q, dtype=float))

@@ -18,8 +18,8 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
 * **Stance and swing gains** (explicit servo). A leg's joints use the schedule's gains in
   proportion to its foot's share and their swing gains for the rest: the same gains scaled
   down where needed so that the joint's servo, on the least inertia it has along the run,
-  stays stable with a gain margin of 2 at the loop's delay
-  (:func:`cpgtool.plant.servo_gains.delay_stable_scale`). A light foot swinging in the air
+  stays stable with a gain margin of 2 at the loop's delay, and the leg's joints together
+  too (:func:`cpgtool.plant.servo_gains.swing_stable_scale`). A light foot swinging in the air
   cannot take the stiffness that holds the robot up on it.
 * **Mass feedback** (``weight_feedback``). Inverse dynamics is linear in the bodies'
   masses and inertias, so the feedforward is the sum of the body (the root's link) and the
@@ -64,14 +64,9 @@ from cpgtool.plant.capture_point import CapturePoint
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
+from cpgtool.plant.smoothstep import smoothstep
 from cpgtool.plant.swing_foot import SwingFootHold
 from cpgtool.robots.kinematics import CasadiKinematics
-
-
-def smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * x * (10 + x * (-15 + 6 * x))
-
 
 #: m: below this distance between the ankles the lever rule fades to an equal split
 LEVER_GAP = 0.05
@@ -174,7 +169,7 @@ class WalkerController:
         self.load_ratio = 1.0
         self._load_gain = plant.timestep / LOAD_TIME_CONSTANT
         # the stance ankles' torques held to what their feet can carry (explicit servo)
-        legs = _legs(model, plant)
+        legs = leg_joints(model, plant)
         self._ankles = [leg[0] for leg in legs]
         self._ankle_dofs = [
             model.joints[model.getJointId(plant.actuated[a])].idx_v for a in self._ankles
@@ -195,7 +190,7 @@ class WalkerController:
                 for leg in legs
             ]
             feet = tuple(plant.feet)
-            self._swing_hold = SwingFootHold(model, feet, dofs, swing_feedback, MIN_ANKLE_SHARE)
+            self._swing_hold = SwingFootHold(model, feet, dofs, swing_feedback)
         self._weight_feedback = weight_feedback
         self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
@@ -323,7 +318,7 @@ class WalkerController:
             self.capture_error += self._capture_gain * (error - self.capture_error)
             self._move_cop(k, seen, tau)
         if self._swing_hold is not None:
-            q_ref = self._swing_hold.setpoint(self.shares[k], q_ref, seen.qpos)
+            q_ref = self._swing_hold.setpoint(q_ref, seen.qpos)
         q_ref, qd_ref = q_ref[p.qpos_index], qd_ref[p.dof_index]
         if self._ankle_limit is None:
             p.drive(ctrl, q_ref, qd_ref, tau, q, qd, kp, kd)
@@ -496,7 +491,7 @@ class MassEstimate:
             self.scale = np.array([min(max(e, lo), hi) for e in estimate])
 
 
-def _legs(model: pin.Model, plant: Plant) -> list[list[int]]:
+def leg_joints(model: pin.Model, plant: Plant) -> list[list[int]]:
     """Per foot (``plant.feet`` order), the actuator indices of its leg's actuated joints
     from the foot up to the root body: the ankle first, the hip last."""
     root_joint = model.getJointId(plant.root[-1])
