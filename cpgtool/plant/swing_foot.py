@@ -25,15 +25,18 @@ leg's own angles, the hold doubled the swinging ankle's stiffness and 5 ms of de
 it oscillate at 20 Hz). The rate setpoint stays the reference's (a differenced correction
 would differentiate the measurement's noise). The corrected setpoint is held inside the
 model's joint limits; the reference itself (the CPG's output, its bounds and speed limits)
-is not changed.
+is not changed. The whole setpoint is one CasADi function of (q_ref, q) on the model's
+symbolic kinematics, compiled (a planar walker: the foot's pitch is its rotation about y).
 """
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.plant.smoothstep import smoothstep
+from cpgtool.engine.compiled import compiled_callables
+from cpgtool.robots.kinematics import CasadiKinematics
 
 #: m per rad: the weight of the foot's pitch against its height
 PITCH_WEIGHT = 0.3
@@ -43,8 +46,6 @@ DAMPING = 0.03
 FADE_HEIGHT = 0.01
 #: Newton steps per control step
 ITERATIONS = 2
-#: the task rows of a frame Jacobian (linear z, angular y)
-_ROWS = np.array([2, 4])
 
 
 class SwingFootHold:
@@ -56,39 +57,51 @@ class SwingFootHold:
     ):
         if model.nq != model.nv:
             raise ValueError("the swing foot hold needs one configuration value per joint")
-        self.model, self.data = model, model.createData()
-        self._feet = [model.getFrameId(f) for f in feet]
-        self._legs = legs
         self.gain = gain
-        self._weights = np.array([1.0, PITCH_WEIGHT])
-        self._lower, self._upper = model.lowerPositionLimit, model.upperPositionLimit
+        (self._fn,) = compiled_callables(
+            "walker_swing_foot_hold", [_setpoint_function(model, feet, legs, gain)]
+        )
 
     def setpoint(self, q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:
         """The setpoint (pinocchio q) for the reference q_ref and the measured q."""
-        m, d = self.model, self.data
-        pin.framesForwardKinematics(m, d, q_ref)
-        goals = [_height_and_pitch(d.oMf[f]) for f in self._feet]
-        out = q_ref
-        for leg, frame, goal in zip(self._legs, self._feet, goals, strict=True):
-            weight = self.gain * float(smoothstep(np.array(goal[0] / FADE_HEIGHT)))
-            if weight < 1e-9:  # on the floor (a stance foot's height is 0 up to rounding)
-                continue
-            moved = q.copy()
-            moved[leg] = q_ref[leg]
-            for _ in range(ITERATIONS):
-                pin.computeJointJacobians(m, d, moved)
-                pin.updateFramePlacements(m, d)
-                residual = self._weights * (goal - _height_and_pitch(d.oMf[frame]))
-                J = pin.getFrameJacobian(m, d, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-                A = self._weights[:, None] * J[np.ix_(_ROWS, leg)]
-                moved[leg] += A.T @ np.linalg.solve(A @ A.T + DAMPING**2 * np.eye(2), residual)
-            out = out.copy() if out is q_ref else out
-            out[leg] = np.clip(
-                q_ref[leg] + weight * (moved[leg] - q_ref[leg]), self._lower[leg], self._upper[leg]
-            )
-        return out
+        fn = self._fn
+        fn.inputs[0][:], fn.inputs[1][:] = q_ref, q
+        fn()
+        return fn.outputs[0].copy()
 
 
-def _height_and_pitch(placement: pin.SE3) -> np.ndarray:
+def _height_and_pitch(kin: CasadiKinematics, q, foot: str):
     """(z, pitch) of a frame in the world: its height and its rotation about y."""
-    return np.array([placement.translation[2], pin.log3(placement.rotation)[1]])
+    R, p = kin.placement(q, foot)
+    return ca.vertcat(p[2], ca.atan2(R[0, 2], R[0, 0]))
+
+
+def _smoothstep(x):
+    x = ca.fmin(ca.fmax(x, 0), 1)
+    return x**3 * (10 + x * (-15 + 6 * x))
+
+
+def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function:
+    """(q_ref, q) -> the setpoint, as in the module docstring."""
+    kin = CasadiKinematics(model)
+    q_ref = ca.SX.sym("q_ref", model.nq)
+    q = ca.SX.sym("q", model.nq)
+    W = ca.DM([1.0, PITCH_WEIGHT])
+    out = ca.SX(q_ref)
+    for foot, leg in zip(feet, legs, strict=True):
+        leg = [int(i) for i in leg]
+        goal = _height_and_pitch(kin, q_ref, foot)
+        moved = ca.SX(q)
+        moved[leg] = q_ref[leg]
+        for _ in range(ITERATIONS):
+            residual = W * (goal - _height_and_pitch(kin, moved, foot))
+            J = kin.jacobian(moved, foot)
+            A = ca.diag(W) @ J[[2, 4], leg]
+            step = A.T @ ca.solve(A @ A.T + DAMPING**2 * ca.DM.eye(2), residual)
+            moved[leg] = moved[leg] + step
+        weight = gain * _smoothstep(goal[0] / FADE_HEIGHT)
+        lower = ca.DM(model.lowerPositionLimit[leg])
+        upper = ca.DM(model.upperPositionLimit[leg])
+        corrected = q_ref[leg] + weight * (moved[leg] - q_ref[leg])
+        out[leg] = ca.fmin(ca.fmax(corrected, lower), upper)
+    return ca.Function("swing_foot_setpoint", [q_ref, q], [out])
