@@ -57,10 +57,10 @@ def test_closed_loop_of_the_paper_runs(results):
     instant = table.loc["biped_walk_instant"]
     assert not instant["holds"] and instant["failure_time_s"] < 2.0
     switches = pd.read_csv(results[0] / "biped_walk_instant" / "closed_loop_switches.csv")
-    # the switches into walk_L50_T1, walk_L80_T1.7, walk_L50_T2 and walk_L20_T4 throw the
-    # robot (the one into the slowest gait, walk_L10_T4, is caught by the capture point
-    # feedback of the ankles)
-    assert not switches["survived"].iloc[:4].any()
+    # the switches into walk_L50_T1, walk_L50_T2 and walk_L20_T4 throw the robot (the one
+    # into walk_L80_T1.7 is caught since the swinging foot is held in the world, the one
+    # into the slowest gait, walk_L10_T4, by the capture point feedback of the ankles)
+    assert not switches["survived"].iloc[[0, 2, 3]].any()
     for name in ("fig_closed_loop_balance.png", "fig_closed_loop_snapshots.png"):
         assert (results[0] / "biped_walk" / name).is_file()
 
