@@ -65,13 +65,20 @@ def test_unheard_the_cpg_in_the_loop_plays_the_planned_reference(table_iv):
 
 def test_feedback_keeps_the_reference_inside_the_bounds_and_speed_limits(walk_run):
     """A 20 N s push forward at mid single support, the ankles without their capture point
-    feedback (so that the push throws the torso), a strong torso phase correction (20
+    feedback and the swinging foot not held (so that the push throws the torso), a strong
+    torso phase correction (20
     1/s): the phase moves off the unheard oscillator's by more than 20 ms, and every
     reference sample stays strictly inside the joint bounds and under the speed limits
     (the oscillator's theorem: the feedback moves only the target)."""
     run = walk_run
     lim = load_result(run).schedule.library.limits
-    prepared = _online(run, push=(Push(5.0, 20.0, 0.1),), phase_correction=20.0, cop_feedback=0.0)
+    prepared = _online(
+        run,
+        push=(Push(5.0, 20.0, 0.1),),
+        phase_correction=20.0,
+        cop_feedback=0.0,
+        swing_feedback=0.0,
+    )
     setup = prepared[1]
     res = closed_loop(run, prepared=prepared)
     src = setup.controller.source
@@ -101,21 +108,23 @@ def test_undisturbed_the_touchdowns_teach_their_lag_and_then_barely_reset(walk_r
 def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_to(table_iv):
     """walk_L20_T4 pushed 20 N s forward at mid single support (over its segment, the
     robot starting on the reference 1 s before it), without the capture point feedback of
-    the ankles (which catches it either way): the planned reference falls; the CPG hearing
-    the torso walks on."""
+    the ankles and the swing foot hold (which catch it either way): the planned reference
+    falls; the CPG hearing the torso walks on."""
     result = load_result(table_iv)
     segs = result.trajectory.segments
     i = next(k for k, s in enumerate(segs) if s.motion.name == "walk_L20_T4")
     push = (Push(58.449, 20.0, 0.1),)
     window = (segs[i].start - 1.0, segs[i + 1].start)
-    base = dataclasses.replace(result.schedule.plant, cop_feedback=0.0)
+    base = dataclasses.replace(result.schedule.plant, cop_feedback=0.0, swing_feedback=0.0)
     planned = closed_loop(
         table_iv,
         window=window,
         prepared=prepare(table_iv, settings=dataclasses.replace(base, push=push)),
     )
     heard = closed_loop(
-        table_iv, window=window, prepared=_online(table_iv, push=push, cop_feedback=0.0)
+        table_iv,
+        window=window,
+        prepared=_online(table_iv, push=push, cop_feedback=0.0, swing_feedback=0.0),
     )
     assert planned.rollout.failure is not None and "fell" in planned.rollout.failure
     assert heard.rollout.failure is None
