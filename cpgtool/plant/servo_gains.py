@@ -86,8 +86,8 @@ def swing_stable_scale(
     the pinocchio dofs are these plus ``n_root``) one more factor, the largest in (0, 1] that
     keeps the leg's joints together stable with their gains doubled on the inertia the leg
     meets with every other dof free, ((M^-1)[leg, leg])^-1, at every posture (at most 64):
-    the single-joint rule alone missed the leg's coupling (5 ms of delay made a swinging
-    ankle ring at 20 Hz under it)."""
+    the single-joint rule alone misses the leg's coupling (with it the biped failed at 5 ms
+    of delay, a foot driven 27 mm into the floor in walk_L80_T1.7)."""
     dofs = np.arange(n_root, model.nv)
     scale = delay_stable_scale(kp, kd, least_inertia(model, postures, dofs), dt, delay)
     data = model.createData()
