@@ -16,9 +16,9 @@ start on the reference and must agree (their final states are compared, over the
 cpgtool's rollout ran: without the weight feedback, which the naive loop does not have, the
 ideal loop's biped falls at 27.3 s). Then the default, realistic loop end to end
 (``cpgtool closed-loop --no-switches`` without writing: explicit servo torques from 1 ms late
-measurements, the walker's weight feedback, ankle limits and capture point feedback, the
-arm's online load estimate), and for the biped also with the CPG in the loop (``--cpg
-online``). Times are the best of three repeats, the setup (reference, feedforward) reported
+measurements, the walker's weight feedback, ankle limits, capture point feedback and swing
+foot hold, the arm's online load estimate), and for the biped also with the CPG in the loop
+(``--cpg online``). Times are the best of three repeats, the setup (reference, feedforward) reported
 separately.
 """
 
@@ -116,8 +116,13 @@ def main():
             simulate_file(EXPERIMENTS / f"{name}.toml", run)
             t0 = time.perf_counter()
             plant = prepare(run)[1].settings
-            ideal = dataclasses.replace(
-                plant, servo="implicit", delay=0.0, weight_feedback=False, cop_feedback=0.0
+            ideal = dataclasses.replace(  # the naive loop has none of the walker's feedbacks
+                plant,
+                servo="implicit",
+                delay=0.0,
+                weight_feedback=False,
+                cop_feedback=0.0,
+                swing_feedback=0.0,
             )
             module, setup = prepare(run, settings=ideal)
             t_setup = time.perf_counter() - t0
