@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.core.oscillator import smoothstep
 from cpgtool.engine.compiled import compiled_callables
 from cpgtool.robots.kinematics import CasadiKinematics
 
@@ -57,7 +58,6 @@ class SwingFootHold:
     ):
         if model.nq != model.nv:
             raise ValueError("the swing foot hold needs one configuration value per joint")
-        self.gain = gain
         (self._fn,) = compiled_callables(
             "walker_swing_foot_hold", [_setpoint_function(model, feet, legs, gain)]
         )
@@ -74,11 +74,6 @@ def _height_and_pitch(kin: CasadiKinematics, q, foot: str):
     """(z, pitch) of a frame in the world: its height and its rotation about y."""
     R, p = kin.placement(q, foot)
     return ca.vertcat(p[2], ca.atan2(R[0, 2], R[0, 0]))
-
-
-def _smoothstep(x):
-    x = ca.fmin(ca.fmax(x, 0), 1)
-    return x**3 * (10 + x * (-15 + 6 * x))
 
 
 def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function:
@@ -99,7 +94,7 @@ def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function
             A = ca.diag(W) @ J[[2, 4], leg]
             step = A.T @ ca.solve(A @ A.T + DAMPING**2 * ca.DM.eye(2), residual)
             moved[leg] = moved[leg] + step
-        weight = gain * _smoothstep(goal[0] / FADE_HEIGHT)
+        weight = gain * smoothstep(goal[0] / FADE_HEIGHT)
         lower = ca.DM(model.lowerPositionLimit[leg])
         upper = ca.DM(model.upperPositionLimit[leg])
         corrected = q_ref[leg] + weight * (moved[leg] - q_ref[leg])

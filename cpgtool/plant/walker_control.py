@@ -170,10 +170,13 @@ class WalkerController:
         self._load_gain = plant.timestep / LOAD_TIME_CONSTANT
         # the stance ankles' torques held to what their feet can carry (explicit servo)
         legs = leg_joints(model, plant)
-        self._ankles = [leg[0] for leg in legs]
-        self._ankle_dofs = [
-            model.joints[model.getJointId(plant.actuated[a])].idx_v for a in self._ankles
+        # per leg, its joints' pinocchio velocity indices (the ankle first)
+        leg_dofs = [
+            np.array([model.joints[model.getJointId(plant.actuated[a])].idx_v for a in leg])
+            for leg in legs
         ]
+        self._ankles = [leg[0] for leg in legs]
+        self._ankle_dofs = [int(dofs[0]) for dofs in leg_dofs]
         self._rnea_ankles = np.zeros((N, len(self._ankles), 2))
         self._ankle_limit = None
         self._moment_sign = np.array(_moment_signs(model, plant, reference.q[0], self._ankles))
@@ -185,12 +188,8 @@ class WalkerController:
         self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
         self._swing_hold = None
         if swing_feedback > 0:
-            dofs = [
-                np.array([model.joints[model.getJointId(plant.actuated[a])].idx_v for a in leg])
-                for leg in legs
-            ]
             feet = tuple(plant.feet)
-            self._swing_hold = SwingFootHold(model, feet, dofs, swing_feedback)
+            self._swing_hold = SwingFootHold(model, feet, leg_dofs, swing_feedback)
         self._weight_feedback = weight_feedback
         self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
