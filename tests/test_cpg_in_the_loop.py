@@ -36,7 +36,7 @@ def _online(run, **changes):
 
 
 def _unheard(run):
-    return _online(run, phase_reset_gain=0.0, phase_correction=0.0)
+    return _online(run, phase_reset_gain=0.0, phase_correction=0.0, tempo_feedback=0.0)
 
 
 def test_unheard_the_cpg_in_the_loop_plays_the_planned_reference(table_iv):
@@ -124,10 +124,41 @@ def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_t
     heard = closed_loop(
         table_iv,
         window=window,
-        prepared=_online(table_iv, push=push, cop_feedback=0.0, swing_feedback=0.0),
+        prepared=_online(
+            table_iv, push=push, cop_feedback=0.0, swing_feedback=0.0, tempo_feedback=0.0
+        ),
     )
     assert planned.rollout.failure is not None and "fell" in planned.rollout.failure
     assert heard.rollout.failure is None
+
+
+def test_tempo_adaptation_steps_sooner_and_catches_a_forward_push_into_a_slow_gait(table_iv):
+    """The transition step into walk_L20_T4 pushed 20 N s forward at mid single support,
+    the whole default loop (the robot starting on the reference 1 s before the push): the
+    reference's own centre of pressure reaches the stance toe at the end of this step, so
+    the ankles have no room left. The planned reference falls, and so does the CPG hearing
+    the touchdowns and the torso without its tempo; with the tempo adaptation the step ends
+    (its touchdown, the switch into walk_L20_T4) sooner than planned and the robot walks
+    on."""
+    result = load_result(table_iv)
+    segs = result.trajectory.segments
+    i = next(k for k, s in enumerate(segs) if s.motion.name == "walk_L50_T2_to_walk_L20_T4")
+    push = (Push(50.799, 20.0, 0.1),)
+    window = (49.799, segs[i + 2].start)
+    base = dataclasses.replace(result.schedule.plant, push=push)
+    planned = closed_loop(table_iv, window=window, prepared=prepare(table_iv, settings=base))
+    untimed = closed_loop(
+        table_iv, window=window, prepared=_online(table_iv, push=push, tempo_feedback=0.0)
+    )
+    prepared = _online(table_iv, push=push)
+    timed = closed_loop(table_iv, window=window, prepared=prepared)
+    assert planned.rollout.failure is not None and "fell" in planned.rollout.failure
+    assert untimed.rollout.failure is not None and "fell" in untimed.rollout.failure
+    assert timed.rollout.failure is None
+    src, dt = prepared[1].controller.source, result.schedule.plant.timestep
+    landed = np.flatnonzero(src.segment[timed.rollout.rows] == i + 1)[0]
+    sooner = segs[i + 1].start - timed.rollout.rows[landed] * dt
+    assert 0.1 < sooner < 1.0, sooner
 
 
 @pytest.mark.parametrize("text", ['cpg = "bogus"'])

@@ -9,11 +9,17 @@ Each tick k the source
    (:meth:`OnlineCPG.phase_reset`) ``gain`` of the way to the step boundary the gait plans
    that touchdown at (phi = 0 modulo the step time) plus the lag such touchdowns are
    measured with (learned per gait and foot); only touchdowns within a quarter step of a
-   boundary, by the foot that lands there, and only on a gait outside a blend: a
-   transition's steps and a stop are played as planned;
+   boundary, by the foot that lands there, outside a blend. A transition step's boundaries
+   are its window's steps' (its touchdown at the window's end is the target gait's first),
+   and it aims at the lag the landing foot's touchdowns were learned with in the gaits
+   (it is played once: nothing to learn from); a stop is played as planned;
    then corrects the phase from the torso: phi += ``correction`` dt (phi_m - phi), phi_m
    the gait phase whose torso angle and rate are nearest the measured
-   (:meth:`OnlineCPG.nearest_phase`, within a quarter step), on the same gaits;
+   (:meth:`OnlineCPG.nearest_phase`, within a quarter step), on gaits outside a blend;
+   then adapts the tempo to the capture point: phi += ``tempo`` e dt, e the controller's
+   capture point error (measured less reference, m) past 3 cm, the change of rate held to
+   [-0.5, 4]: a push forward brings the next touchdown sooner, on gaits and transition
+   steps;
 2. makes the schedule's switches when the oscillator's clock reaches them: a blend or an
    instantaneous switch at its time, a change through a transition step asked for a quarter
    stride before its planned entry (``change_through`` then finds the entry from the
@@ -28,8 +34,9 @@ Each tick k the source
 5. hands row k to the controller (:meth:`WalkerController.fill_row`).
 
 The oscillator's guarantees hold whatever the feedback does: y and ydot are functions of
-the state (s1, s2) alone, and a phase reset or correction moves only the target
-(docs/oscillator.md, "Feedback into the CPG"). With ``gain`` and ``correction`` 0 the
+the state (s1, s2) alone, and a phase reset, correction or tempo change moves only the
+target (docs/oscillator.md, "Feedback into the CPG"). With ``gain``, ``correction`` and
+``tempo`` 0 the
 oscillator hears nothing and the reference is the planned run's, up to the online stepper's
 RK4 (a test).
 """
@@ -70,6 +77,9 @@ TORSO_WINDOW = 0.25
 #: the torso's coordinate in the paper's (theta1..theta5, theta0), and theta0 - the URDF
 #: root's pitch (rad)
 TORSO, TORSO_OFFSET = 5, 0.5 * math.pi
+#: m: the capture point's error the tempo adaptation leaves alone (undisturbed walking
+#: stays within it), and the change of the phase's rate it may make, slower and faster
+TEMPO_DEADBAND, TEMPO_SLOWER, TEMPO_FASTER = 0.03, 0.5, 4.0
 #: 1/s: the least phase rate the time left in a double support is computed with
 MIN_PHASE_RATE = 0.05
 
@@ -173,6 +183,7 @@ class OnlineWalkerReference:
         gain: float,
         weight: float,
         correction: float,
+        tempo: float,
         plant_model,
         root_pitch: str,
     ):
@@ -203,6 +214,7 @@ class OnlineWalkerReference:
         self._made = -1
         self._sample = sample_functions(model)
         self.correction = correction
+        self.tempo = tempo
         m = plant_model
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, root_pitch)
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
@@ -225,7 +237,7 @@ class OnlineWalkerReference:
         self.resets = []
         #: per (gait, landing foot): the learned touchdown lag (s) and touchdowns heard
         self.lags: dict[tuple[str, int], list] = {}
-        self._last_boundary: int | None = None
+        self._last_boundary: tuple[str, int] | None = None
         self._made = -1
         for j in range(k + 1):
             self._make(j)
@@ -236,7 +248,26 @@ class OnlineWalkerReference:
             return
         self._hear(seen)
         self._correct_phase(seen)
+        self._adapt_tempo()
         self._make(k)
+
+    def _adapt_tempo(self) -> None:
+        """Tempo adaptation from the capture point: the phase's rate 1 + ``tempo`` e, e the
+        controller's (filtered, measured less reference) capture point error past
+        TEMPO_DEADBAND, the change held to [-TEMPO_SLOWER, TEMPO_FASTER]: pushed forward,
+        the step comes sooner (where the reference's own centre of pressure is at the toe
+        already, as at the end of a slow step, only a sooner step catches the body);
+        pushed back, later. On gaits and transition steps outside a blend."""
+        cpg = self._schedule.cpg
+        if self.tempo <= 0 or self.controller is None or cpg.in_blend or cpg.period is None:
+            return
+        if cpg.motion.is_constant:
+            return
+        e = float(self.controller.capture_error)
+        excess = math.copysign(max(abs(e) - TEMPO_DEADBAND, 0.0), e)
+        change = min(max(self.tempo * excess, -TEMPO_SLOWER), TEMPO_FASTER)
+        if change != 0.0:
+            cpg.shift_phase(change * self.dt)
 
     def _correct_phase(self, seen: Measured) -> None:
         """Phase correction from the torso: the phase of the gait whose torso angle and rate
@@ -264,17 +295,28 @@ class OnlineWalkerReference:
         cpg = self._schedule.cpg
         if self.gain <= 0 or landed.size == 0 or cpg.in_blend or cpg.period is None:
             return
-        if cpg.motion.transition is not None or cpg.motion.is_constant:
+        if cpg.motion.is_constant:
             return
-        step = cpg.period / 2
-        boundary = round(cpg.phi / step)  # the nearest step boundary, and its lander
-        foot = int(gait_phase(cpg.motion, cpg.period, (boundary + 1e-6) * step)[0])
-        late = cpg.phi - boundary * step
-        if (foot - 1) not in landed or boundary == self._last_boundary:
+        nearest = self._nearest_boundary(cpg)
+        if nearest is None:
+            return
+        key, at, foot, step = nearest
+        late = cpg.phi - at
+        if (foot - 1) not in landed or key == self._last_boundary:
             return
         if abs(late) > TOUCHDOWN_WINDOW * step:
             return
-        self._last_boundary = boundary
+        self._last_boundary = key
+        if cpg.motion.transition is not None:
+            # a transition is played once: it aims at the lag its lander's touchdowns were
+            # learned with in the gaits
+            lag = self._foot_lag(foot)
+            if lag is None:
+                return
+            shift = self.gain * (at + lag - cpg.phi)
+            cpg.shift_phase(shift)
+            self.resets.append((cpg.t, shift))
+            return
         # the touchdown is measured late (the loop's delay, the force's rise): the lag of
         # undisturbed touchdowns is learned, and the reset aims at the boundary plus it
         learned = self.lags.setdefault((cpg.motion.name, foot), [0.0, 0])
@@ -285,8 +327,33 @@ class OnlineWalkerReference:
             learned[0] = lag + (late - lag) / min(heard + 1, LAG_MEMORY)
         if learning:
             return
-        shift = cpg.phase_reset(learned[0], gain=self.gain, period=step)
+        shift = cpg.phase_reset(at + learned[0], gain=self.gain, period=step)
         self.resets.append((cpg.t, shift))
+
+    def _nearest_boundary(self, cpg: OnlineCPG):
+        """(a key, the phase, the foot that lands there, the step time) of the step boundary
+        nearest the oscillator's phase: a gait's, every half stride; a transition's, where
+        its window's steps after the first begin and where the window ends (its entry is the
+        source's boundary); None for a transition without steps."""
+        window = cpg.motion.transition
+        if window is None:
+            assert cpg.period is not None
+            step = cpg.period / 2
+            b = round(cpg.phi / step)
+            foot = int(gait_phase(cpg.motion, cpg.period, (b + 1e-6) * step)[0])
+            return (cpg.motion.name, b), b * step, foot, step
+        if not window.stances:
+            return None
+        ends = (*window.step_starts[1:], window.window)
+        j = int(np.argmin([abs(cpg.phi - e) for e in ends]))
+        after = window.stances[j + 1] if j + 1 < len(window.stances) else None
+        foot = int(after if after is not None else 3 - window.stances[j])
+        return (cpg.motion.name, j), ends[j], foot, window.step_times[j]
+
+    def _foot_lag(self, foot: int) -> float | None:
+        """The mean of the touchdown lags learned for ``foot`` in the gaits played so far."""
+        lags = [v[0] for (_, f), v in self.lags.items() if f == foot and v[1] >= LAG_TOUCHDOWNS]
+        return float(np.mean(lags)) if lags else None
 
     def _make(self, k: int) -> None:
         """Row k: the oscillator stepped to tick k (row 0: its start), the stance rule, the

@@ -187,6 +187,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
             settings.phase_reset_gain,
             bm.mass * float(np.linalg.norm(model.gravity.linear)),
             settings.phase_correction,
+            settings.tempo_feedback,
             plant.model,
             plant.root[-1],
         )
@@ -212,6 +213,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         ankle_margin=ANKLE_MARGIN if settings.ankle_limit else None,
         source=source,
         cop_feedback=settings.cop_feedback,
+        capture_point=source is not None and settings.tempo_feedback > 0,
         swing_feedback=settings.swing_feedback,
     )
     if source is not None:

@@ -78,6 +78,7 @@ class PlantSettings:
     cpg: str = "planned"  # walkers: the written run's reference, or the CPG in the loop
     phase_reset_gain: float = 1.0  # walkers, cpg = "online": of the way to a touchdown's phase
     phase_correction: float = 2.0  # 1/s, walkers, cpg = "online": phase toward the torso's
+    tempo_feedback: float = 40.0  # 1/m, walkers, cpg = "online": phase rate by capture error
     cop_feedback: float = 2.0  # walkers: the stance CoP moved by this x the capture point error
     swing_feedback: float = 1.0  # walkers: the swinging foot's height and pitch held in the world
     friction: float = 1.0
@@ -146,6 +147,7 @@ class PlantSettings:
             "distance_tolerance": (0.0, 1.0),
             "phase_reset_gain": (0.0, 1.0),
             "phase_correction": (0.0, 100.0),
+            "tempo_feedback": (0.0, 1000.0),
             "cop_feedback": (0.0, 10.0),
             "swing_feedback": (0.0, 2.0),
         }

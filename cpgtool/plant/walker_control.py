@@ -148,6 +148,7 @@ class WalkerController:
         source=None,
         cop_feedback: float = 0.0,
         swing_feedback: float = 0.0,
+        capture_point: bool = False,
     ):
         self.plant = plant
         self.reference = reference
@@ -183,7 +184,10 @@ class WalkerController:
         if plant.explicit and soles is not None and ankle_margin is not None:
             self._ankle_limit = (self._moment_sign, np.array(soles), ankle_margin)
         self.cop_feedback = cop_feedback
-        self._capture = CapturePoint(model, tuple(plant.feet)) if cop_feedback > 0 else None
+        # the capture point is measured for the ankles' feedback, or (``capture_point``)
+        # for the source's (the CPG in the loop's tempo)
+        measured = cop_feedback > 0 or capture_point
+        self._capture = CapturePoint(model, tuple(plant.feet)) if measured else None
         self.capture_error = 0.0
         self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
         self._swing_hold = None
@@ -315,7 +319,8 @@ class WalkerController:
         if self._capture is not None:
             error = self._capture.error(self.shares[k], q_ref, qd_ref, seen.qpos, seen.qvel)
             self.capture_error += self._capture_gain * (error - self.capture_error)
-            self._move_cop(k, seen, tau)
+            if self.cop_feedback > 0:
+                self._move_cop(k, seen, tau)
         if self._swing_hold is not None:
             q_ref = self._swing_hold.setpoint(q_ref, seen.qpos)
         q_ref, qd_ref = q_ref[p.qpos_index], qd_ref[p.dof_index]
