@@ -123,6 +123,7 @@ def main():
                 weight_feedback=False,
                 cop_feedback=0.0,
                 swing_feedback=0.0,
+                step_feedback=0.0,
             )
             module, setup = prepare(run, settings=ideal)
             t_setup = time.perf_counter() - t0

@@ -59,7 +59,11 @@ def test_capture_point_feedback_catches_a_push_the_loop_without_it_falls_to(tabl
         outcomes = {}
         for gain in (0.0, base.cop_feedback):
             settings = dataclasses.replace(
-                base, push=(Push(7.549, impulse),), cop_feedback=gain, swing_feedback=0.0
+                base,
+                push=(Push(7.549, impulse),),
+                cop_feedback=gain,
+                swing_feedback=0.0,
+                step_feedback=0.0,
             )
             res = closed_loop(
                 table_iv, window=(6.549, 11.0), prepared=prepare(table_iv, settings=settings)
@@ -110,6 +114,35 @@ def test_the_swing_foot_hold_puts_the_swinging_foot_back_where_the_reference_has
         assert np.array_equal(setpoint[legs[1 - swing]], q[legs[1 - swing]])
 
 
+def test_the_step_adjustment_moves_the_swinging_foot_along_the_floor_alone(table_iv):  # noqa: F811
+    """Asked to move the swinging foot 5 cm forward or back (the step adjustment), the hold's
+    setpoint does, to 2 % (one damped least-squares step; checked with pinocchio's
+    kinematics), and keeps the foot's height (0.5 mm) and pitch (0.005 rad) and the stance
+    leg; a foot asked nothing is where it was."""
+    _, setup = prepare(table_iv)
+    model = biped_model().model
+    data = model.createData()
+    legs = [np.array([3, 4, 5]), np.array([6, 7, 8])]
+    hold = SwingFootHold(model, ("foot1", "foot2"), legs, 1.0)
+    ref, shares = setup.controller.reference, setup.controller.shares
+    for t in (27.90, 28.15, 51.30, 62.45):
+        k = int(round(t / setup.plant.timestep))
+        q, s = ref.q[k], shares[k]
+        swing = int(np.argmin(s))
+        frame = model.getFrameId(f"foot{swing + 1}")
+        pin.framesForwardKinematics(model, data, q)
+        x0 = data.oMf[frame].translation[0]
+        for d in (0.05, -0.05):
+            shift = np.zeros(2)
+            shift[swing] = d
+            setpoint = hold.setpoint(q, q, shift)
+            pin.framesForwardKinematics(model, data, setpoint)
+            assert abs(data.oMf[frame].translation[0] - x0 - d) < 0.02 * abs(d)
+            zp = _height_and_pitch(model, data, setpoint, frame)
+            assert np.all(np.abs(zp - _height_and_pitch(model, data, q, frame)) < [5e-4, 5e-3])
+            assert np.array_equal(setpoint[legs[1 - swing]], q[legs[1 - swing]])
+
+
 def test_the_swing_foot_hold_keeps_a_pushed_fast_gait_from_striking_early(table_iv):  # noqa: F811
     """walk_L80_T1.7 pushed 20 N s forward at mid single support (27.904 s): without the
     hold the swinging foot, 3-4 cm above the floor, strikes it 0.5 s early and the robot
@@ -117,7 +150,9 @@ def test_the_swing_foot_hold_keeps_a_pushed_fast_gait_from_striking_early(table_
     base = load_result(table_iv).schedule.plant
     assert base.swing_feedback == 1.0
     for gain in (0.0, base.swing_feedback):
-        settings = dataclasses.replace(base, push=(Push(27.904, 20.0),), swing_feedback=gain)
+        settings = dataclasses.replace(
+            base, push=(Push(27.904, 20.0),), swing_feedback=gain, step_feedback=0.0
+        )
         res = closed_loop(
             table_iv, window=(26.904, 30.5), prepared=prepare(table_iv, settings=settings)
         )

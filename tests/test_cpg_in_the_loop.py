@@ -78,6 +78,7 @@ def test_feedback_keeps_the_reference_inside_the_bounds_and_speed_limits(walk_ru
         phase_correction=20.0,
         cop_feedback=0.0,
         swing_feedback=0.0,
+        step_feedback=0.0,
     )
     setup = prepared[1]
     res = closed_loop(run, prepared=prepared)
@@ -115,7 +116,9 @@ def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_t
     i = next(k for k, s in enumerate(segs) if s.motion.name == "walk_L20_T4")
     push = (Push(58.449, 20.0, 0.1),)
     window = (segs[i].start - 1.0, segs[i + 1].start)
-    base = dataclasses.replace(result.schedule.plant, cop_feedback=0.0, swing_feedback=0.0)
+    base = dataclasses.replace(
+        result.schedule.plant, cop_feedback=0.0, swing_feedback=0.0, step_feedback=0.0
+    )
     planned = closed_loop(
         table_iv,
         window=window,
@@ -125,7 +128,12 @@ def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_t
         table_iv,
         window=window,
         prepared=_online(
-            table_iv, push=push, cop_feedback=0.0, swing_feedback=0.0, tempo_feedback=0.0
+            table_iv,
+            push=push,
+            cop_feedback=0.0,
+            swing_feedback=0.0,
+            step_feedback=0.0,
+            tempo_feedback=0.0,
         ),
     )
     assert planned.rollout.failure is not None and "fell" in planned.rollout.failure
@@ -134,23 +142,25 @@ def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_t
 
 def test_tempo_adaptation_steps_sooner_and_catches_a_forward_push_into_a_slow_gait(table_iv):
     """The transition step into walk_L20_T4 pushed 20 N s forward at mid single support,
-    the whole default loop (the robot starting on the reference 1 s before the push): the
-    reference's own centre of pressure reaches the stance toe at the end of this step, so
-    the ankles have no room left. The planned reference falls, and so does the CPG hearing
-    the touchdowns and the torso without its tempo; with the tempo adaptation the step ends
-    (its touchdown, the switch into walk_L20_T4) sooner than planned and the robot walks
-    on."""
+    the default loop but the step adjustment (which catches this push on its own too), the
+    robot starting on the reference 1 s before the push: the reference's own centre of
+    pressure reaches the stance toe at the end of this step, so the ankles have no room
+    left. The planned reference falls, and so does the CPG hearing the touchdowns and the
+    torso without its tempo; with the tempo adaptation the step ends (its touchdown, the
+    switch into walk_L20_T4) sooner than planned and the robot walks on."""
     result = load_result(table_iv)
     segs = result.trajectory.segments
     i = next(k for k, s in enumerate(segs) if s.motion.name == "walk_L50_T2_to_walk_L20_T4")
     push = (Push(50.799, 20.0, 0.1),)
     window = (49.799, segs[i + 2].start)
-    base = dataclasses.replace(result.schedule.plant, push=push)
+    base = dataclasses.replace(result.schedule.plant, push=push, step_feedback=0.0)
     planned = closed_loop(table_iv, window=window, prepared=prepare(table_iv, settings=base))
     untimed = closed_loop(
-        table_iv, window=window, prepared=_online(table_iv, push=push, tempo_feedback=0.0)
+        table_iv,
+        window=window,
+        prepared=_online(table_iv, push=push, tempo_feedback=0.0, step_feedback=0.0),
     )
-    prepared = _online(table_iv, push=push)
+    prepared = _online(table_iv, push=push, step_feedback=0.0)
     timed = closed_loop(table_iv, window=window, prepared=prepared)
     assert planned.rollout.failure is not None and "fell" in planned.rollout.failure
     assert untimed.rollout.failure is not None and "fell" in untimed.rollout.failure
@@ -188,3 +198,27 @@ def test_an_arm_refuses_the_cpg_in_the_loop(arm_run):
     assert "plant.cpg" in err and "walkers" in err
     code, _, err = invoke("closed-loop", arm_run, "--cpg", "sideways", "--no-switches")
     assert code == 2 and "--cpg" in err and "planned, online" in err
+
+
+def test_a_sooner_and_longer_step_catches_a_forward_push_into_the_slowest_gait(table_iv):
+    """The transition step into walk_L10_T4 (0.1 m steps) pushed 20 N s forward at mid
+    single support, the CPG in the loop: the sooner step alone lands the front foot with the
+    capture point beyond its toe and the robot falls; with the step adjustment too (the
+    default) the foot lands further ahead and the robot walks on. The planned reference,
+    with no tempo to bring the step sooner, falls with the step adjustment too."""
+    result = load_result(table_iv)
+    segs = result.trajectory.segments
+    i = next(
+        k for k, s in enumerate(segs) if s.motion.name == "walk_L20_T4_to_walk_L10_T4_mirrored"
+    )
+    push = (Push(62.449, 20.0, 0.1),)
+    window = (61.449, segs[i + 2].start)
+    shorter = closed_loop(
+        table_iv, window=window, prepared=_online(table_iv, push=push, step_feedback=0.0)
+    )
+    longer = closed_loop(table_iv, window=window, prepared=_online(table_iv, push=push))
+    base = dataclasses.replace(result.schedule.plant, push=push)
+    planned = closed_loop(table_iv, window=window, prepared=prepare(table_iv, settings=base))
+    assert shorter.rollout.failure is not None and "fell" in shorter.rollout.failure
+    assert longer.rollout.failure is None
+    assert planned.rollout.failure is not None and "fell" in planned.rollout.failure

@@ -215,6 +215,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
         cop_feedback=settings.cop_feedback,
         capture_point=source is not None and settings.tempo_feedback > 0,
         swing_feedback=settings.swing_feedback,
+        step_feedback=settings.step_feedback,
     )
     if source is not None:
         source.attach(controller)

@@ -81,6 +81,7 @@ class PlantSettings:
     tempo_feedback: float = 40.0  # 1/m, walkers, cpg = "online": phase rate by capture error
     cop_feedback: float = 2.0  # walkers: the stance CoP moved by this x the capture point error
     swing_feedback: float = 1.0  # walkers: the swinging foot's height and pitch held in the world
+    step_feedback: float = 1.0  # walkers: the swinging foot moved by this x the capture error
     friction: float = 1.0
     contact_time_constant: float = 0.004  # s
     load_share_ramp: float = 0.25  # s
@@ -150,6 +151,7 @@ class PlantSettings:
             "tempo_feedback": (0.0, 1000.0),
             "cop_feedback": (0.0, 10.0),
             "swing_feedback": (0.0, 2.0),
+            "step_feedback": (0.0, 3.0),
         }
         for key, (lo, hi) in ranges.items():
             num[key] = f.number(key, getattr(d, key), minimum=lo, maximum=hi)

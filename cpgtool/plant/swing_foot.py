@@ -25,8 +25,15 @@ leg's own angles, the hold doubled the swinging ankle's stiffness and 5 ms of de
 it oscillate at 20 Hz). The rate setpoint stays the reference's (a differenced correction
 would differentiate the measurement's noise). The corrected setpoint is held inside the
 model's joint limits; the reference itself (the CPG's output, its bounds and speed limits)
-is not changed. The whole setpoint is one CasADi function of (q_ref, q) on the model's
+is not changed. The whole setpoint is one CasADi function of (q_ref, q, shift) on the model's
 symbolic kinematics, compiled (a planar walker: the foot's pitch is its rotation about y).
+
+Step adjustment: each foot can also be asked to land ``shift`` (m, world x) further along
+the floor (the controller's ``step_feedback`` times the capture point's error, see
+:meth:`cpgtool.plant.walker_control.WalkerController._step_shift`): from the corrected
+setpoint, two more damped least-squares steps on the foot's (x, z, pitch) rows move it by
+the shift and keep its height and pitch. With no shift the residual, and the step, are
+exactly zero.
 """
 
 from __future__ import annotations
@@ -62,18 +69,28 @@ class SwingFootHold:
             "walker_swing_foot_hold", [_setpoint_function(model, feet, legs, gain)]
         )
 
-    def setpoint(self, q_ref: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """The setpoint (pinocchio q) for the reference q_ref and the measured q."""
+    def setpoint(
+        self, q_ref: np.ndarray, q: np.ndarray, shift: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The setpoint (pinocchio q) for the reference q_ref and the measured q, each foot
+        moved ``shift`` (m, world x) further along the floor."""
         fn = self._fn
         fn.inputs[0][:], fn.inputs[1][:] = q_ref, q
+        fn.inputs[2][:] = 0.0 if shift is None else shift
         fn()
+        self.heights = fn.outputs[1]
         return fn.outputs[0].copy()
 
 
-def _height_and_pitch(kin: CasadiKinematics, q, foot: str):
-    """(z, pitch) of a frame in the world: its height and its rotation about y."""
+def _x_height_and_pitch(kin: CasadiKinematics, q, foot: str):
+    """(x, z, pitch) of a frame in the world: its place along the floor, its height and its
+    rotation about y."""
     R, p = kin.placement(q, foot)
-    return ca.vertcat(p[2], ca.atan2(R[0, 2], R[0, 0]))
+    return ca.vertcat(p[0], p[2], ca.atan2(R[0, 2], R[0, 0]))
+
+
+def _height_and_pitch(kin: CasadiKinematics, q, foot: str):
+    return _x_height_and_pitch(kin, q, foot)[1:]
 
 
 def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function:
@@ -81,9 +98,11 @@ def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function
     kin = CasadiKinematics(model)
     q_ref = ca.SX.sym("q_ref", model.nq)
     q = ca.SX.sym("q", model.nq)
+    shift = ca.SX.sym("shift", len(feet))
     W = ca.DM([1.0, PITCH_WEIGHT])
     out = ca.SX(q_ref)
-    for foot, leg in zip(feet, legs, strict=True):
+    heights = []
+    for i, (foot, leg) in enumerate(zip(feet, legs, strict=True)):
         leg = [int(i) for i in leg]
         goal = _height_and_pitch(kin, q_ref, foot)
         moved = ca.SX(q)
@@ -98,5 +117,17 @@ def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function
         lower = ca.DM(model.lowerPositionLimit[leg])
         upper = ca.DM(model.upperPositionLimit[leg])
         corrected = q_ref[leg] + weight * (moved[leg] - q_ref[leg])
+        # along the floor: the foot moved by shift, its height and pitch kept (Newton steps
+        # from there; with no shift the residual, and the step, are exactly zero)
+        at = ca.SX(q)
+        at[leg] = corrected
+        W3 = ca.DM([1.0, 1.0, PITCH_WEIGHT])
+        target = _x_height_and_pitch(kin, at, foot) + ca.vertcat(shift[i], 0.0, 0.0)
+        for _ in range(ITERATIONS):
+            residual = W3 * (target - _x_height_and_pitch(kin, at, foot))
+            A = ca.diag(W3) @ kin.jacobian(at, foot)[[0, 2, 4], leg]
+            at[leg] = at[leg] + A.T @ ca.solve(A @ A.T + DAMPING**2 * ca.DM.eye(3), residual)
+        corrected = at[leg]
         out[leg] = ca.fmin(ca.fmax(corrected, lower), upper)
-    return ca.Function("swing_foot_setpoint", [q_ref, q], [out])
+        heights.append(goal[0])
+    return ca.Function("swing_foot_setpoint", [q_ref, q, shift], [out, ca.vertcat(*heights)])

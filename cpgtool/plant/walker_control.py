@@ -48,6 +48,10 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   corrected so that its foot keeps the reference's height above the floor and pitch when
   the body is tilted or lowered (:class:`cpgtool.plant.swing_foot.SwingFootHold`): no early
   strike of a low swing after a push.
+* **Step adjustment** (``step_feedback``). A foot the reference has lifted lands
+  ``step_feedback`` times the capture point's error further along the floor (held to
+  MAX_STEP_SHIFT), through the same hold (:meth:`WalkerController._step_shift`): pushed
+  forward, a longer step.
 """
 
 from __future__ import annotations
@@ -149,6 +153,7 @@ class WalkerController:
         cop_feedback: float = 0.0,
         swing_feedback: float = 0.0,
         capture_point: bool = False,
+        step_feedback: float = 0.0,
     ):
         self.plant = plant
         self.reference = reference
@@ -186,12 +191,14 @@ class WalkerController:
         self.cop_feedback = cop_feedback
         # the capture point is measured for the ankles' feedback, or (``capture_point``)
         # for the source's (the CPG in the loop's tempo)
-        measured = cop_feedback > 0 or capture_point
+        measured = cop_feedback > 0 or capture_point or step_feedback > 0
         self._capture = CapturePoint(model, tuple(plant.feet)) if measured else None
         self.capture_error = 0.0
+        self._lifted = np.zeros(2, dtype=bool)
         self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
         self._swing_hold = None
-        if swing_feedback > 0:
+        self.step_feedback = step_feedback
+        if swing_feedback > 0 or step_feedback > 0:
             feet = tuple(plant.feet)
             self._swing_hold = SwingFootHold(model, feet, leg_dofs, swing_feedback)
         self._weight_feedback = weight_feedback
@@ -293,6 +300,7 @@ class WalkerController:
         self.masses.reset()  # a new rollout: the masses are the model's until measured
         self.load_ratio = 1.0
         self.capture_error = 0.0
+        self._lifted = np.zeros(2, dtype=bool)
         if self.source is not None:
             self.source.start(k)  # the reference up to step k, as planned
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
@@ -322,7 +330,8 @@ class WalkerController:
             if self.cop_feedback > 0:
                 self._move_cop(k, seen, tau)
         if self._swing_hold is not None:
-            q_ref = self._swing_hold.setpoint(q_ref, seen.qpos)
+            q_ref = self._swing_hold.setpoint(q_ref, seen.qpos, self._step_shift(k))
+            self._lifted |= self._swing_hold.heights > LIFTED_HEIGHT
         q_ref, qd_ref = q_ref[p.qpos_index], qd_ref[p.dof_index]
         if self._ankle_limit is None:
             p.drive(ctrl, q_ref, qd_ref, tau, q, qd, kp, kd)
@@ -330,6 +339,20 @@ class WalkerController:
         total = p.servo_torque(q_ref, qd_ref, tau, q, qd, kp, kd)
         self._hold_ankles(k, seen, total)
         ctrl[:] = total
+
+    def _step_shift(self, k: int) -> np.ndarray | None:
+        """Step adjustment: per foot, how far (m, world x) the swinging foot lands further
+        along the floor than the reference's, ``step_feedback`` times the capture point's
+        error (held to MAX_STEP_SHIFT), for a foot the reference has lifted (above
+        LIFTED_HEIGHT) and until it carries its whole share again, faded in proportion to
+        the share it carries (a landed foot takes its load, and its shift fades, over the
+        load share's ramp)."""
+        if self.step_feedback <= 0:
+            return None
+        share = self.shares[k]
+        self._lifted &= share < 1.0
+        shift = min(max(self.step_feedback * self.capture_error, -MAX_STEP_SHIFT), MAX_STEP_SHIFT)
+        return self._lifted * (1.0 - share) * shift
 
     def _move_cop(self, k: int, seen: Measured, tau: np.ndarray) -> None:
         """Capture point feedback through the ankles: each loaded foot's centre of
@@ -388,6 +411,10 @@ def _split_feedforward(model, data, split, q, qd, qdd, shares):
     return np.asarray(joints).T, np.asarray(wrench).T.reshape(N, -1, 3), tau
 
 
+#: m: the most the capture point's error moves a swinging foot along the floor
+MAX_STEP_SHIFT = 0.3
+#: m: a foot the reference lifts this high swings (its step may be adjusted)
+LIFTED_HEIGHT = 0.02
 #: s: the first-order filter on the measured capture point's error (encoder noise)
 CAPTURE_FILTER = 0.01
 #: m: the most the capture point feedback moves a foot's centre of pressure
