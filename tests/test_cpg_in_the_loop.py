@@ -202,10 +202,11 @@ def test_an_arm_refuses_the_cpg_in_the_loop(arm_run):
 
 def test_a_sooner_and_longer_step_catches_a_forward_push_into_the_slowest_gait(table_iv):
     """The transition step into walk_L10_T4 (0.1 m steps) pushed 20 N s forward at mid
-    single support, the CPG in the loop: the sooner step alone lands the front foot with the
-    capture point beyond its toe and the robot falls; with the step adjustment too (the
-    default) the foot lands further ahead and the robot walks on. The planned reference,
-    with no tempo to bring the step sooner, falls with the step adjustment too."""
+    single support, the CPG in the loop: the sooner step alone (the default) lands the front
+    foot with the capture point beyond its toe and the robot falls; with the step
+    adjustment too (``step_feedback = 1``) the foot lands further ahead and the robot walks
+    on. The planned reference, with no tempo to bring the step sooner, falls with the step
+    adjustment too."""
     result = load_result(table_iv)
     segs = result.trajectory.segments
     i = next(
@@ -213,11 +214,12 @@ def test_a_sooner_and_longer_step_catches_a_forward_push_into_the_slowest_gait(t
     )
     push = (Push(62.449, 20.0, 0.1),)
     window = (61.449, segs[i + 2].start)
-    shorter = closed_loop(
-        table_iv, window=window, prepared=_online(table_iv, push=push, step_feedback=0.0)
+    assert result.schedule.plant.step_feedback == 0.0
+    shorter = closed_loop(table_iv, window=window, prepared=_online(table_iv, push=push))
+    longer = closed_loop(
+        table_iv, window=window, prepared=_online(table_iv, push=push, step_feedback=1.0)
     )
-    longer = closed_loop(table_iv, window=window, prepared=_online(table_iv, push=push))
-    base = dataclasses.replace(result.schedule.plant, push=push)
+    base = dataclasses.replace(result.schedule.plant, push=push, step_feedback=1.0)
     planned = closed_loop(table_iv, window=window, prepared=prepare(table_iv, settings=base))
     assert shorter.rollout.failure is not None and "fell" in shorter.rollout.failure
     assert longer.rollout.failure is None

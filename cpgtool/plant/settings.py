@@ -81,7 +81,7 @@ class PlantSettings:
     tempo_feedback: float = 40.0  # 1/m, walkers, cpg = "online": phase rate by capture error
     cop_feedback: float = 2.0  # walkers: the stance CoP moved by this x the capture point error
     swing_feedback: float = 1.0  # walkers: the swinging foot's height and pitch held in the world
-    step_feedback: float = 1.0  # walkers: the swinging foot moved by this x the capture error
+    step_feedback: float = 0.0  # walkers: the swinging foot moved by this x the capture error
     friction: float = 1.0
     contact_time_constant: float = 0.004  # s
     load_share_ramp: float = 0.25  # s

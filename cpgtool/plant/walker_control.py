@@ -48,7 +48,8 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   corrected so that its foot keeps the reference's height above the floor and pitch when
   the body is tilted or lowered (:class:`cpgtool.plant.swing_foot.SwingFootHold`): no early
   strike of a low swing after a push.
-* **Step adjustment** (``step_feedback``). A foot the reference has lifted lands
+* **Step adjustment** (``step_feedback``, off by default: docs/closed_loop.md, item 10).
+  A foot the reference has lifted lands
   ``step_feedback`` times the capture point's error further along the floor (held to
   MAX_STEP_SHIFT), through the same hold (:meth:`WalkerController._step_shift`): pushed
   forward, a longer step.
