@@ -58,15 +58,21 @@ ITERATIONS = 2
 
 class SwingFootHold:
     """See the module docstring. ``feet``: the foot frames; ``legs``: per foot, the
-    pinocchio configuration (= velocity) indices of its leg's joints."""
+    pinocchio configuration (= velocity) indices of its leg's joints; ``steps``: with the
+    step adjustment's shift."""
 
     def __init__(
-        self, model: pin.Model, feet: tuple[str, ...], legs: list[np.ndarray], gain: float
+        self,
+        model: pin.Model,
+        feet: tuple[str, ...],
+        legs: list[np.ndarray],
+        gain: float,
+        steps: bool = True,
     ):
         if model.nq != model.nv:
             raise ValueError("the swing foot hold needs one configuration value per joint")
         (self._fn,) = compiled_callables(
-            "walker_swing_foot_hold", [_setpoint_function(model, feet, legs, gain)]
+            "walker_swing_foot_hold", [_setpoint_function(model, feet, legs, gain, steps)]
         )
 
     def setpoint(
@@ -93,8 +99,9 @@ def _height_and_pitch(kin: CasadiKinematics, q, foot: str):
     return _x_height_and_pitch(kin, q, foot)[1:]
 
 
-def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function:
-    """(q_ref, q) -> the setpoint, as in the module docstring."""
+def _setpoint_function(model: pin.Model, feet, legs, gain: float, steps: bool) -> ca.Function:
+    """(q_ref, q, shift) -> (the setpoint, the reference feet's heights), as in the module
+    docstring; without ``steps`` the shift is not used (and costs nothing)."""
     kin = CasadiKinematics(model)
     q_ref = ca.SX.sym("q_ref", model.nq)
     q = ca.SX.sym("q", model.nq)
@@ -123,7 +130,7 @@ def _setpoint_function(model: pin.Model, feet, legs, gain: float) -> ca.Function
         at[leg] = corrected
         W3 = ca.DM([1.0, 1.0, PITCH_WEIGHT])
         target = _x_height_and_pitch(kin, at, foot) + ca.vertcat(shift[i], 0.0, 0.0)
-        for _ in range(ITERATIONS):
+        for _ in range(ITERATIONS if steps else 0):
             residual = W3 * (target - _x_height_and_pitch(kin, at, foot))
             A = ca.diag(W3) @ kin.jacobian(at, foot)[[0, 2, 4], leg]
             at[leg] = at[leg] + A.T @ ca.solve(A @ A.T + DAMPING**2 * ca.DM.eye(3), residual)

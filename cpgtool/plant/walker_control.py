@@ -201,7 +201,9 @@ class WalkerController:
         self.step_feedback = step_feedback
         if swing_feedback > 0 or step_feedback > 0:
             feet = tuple(plant.feet)
-            self._swing_hold = SwingFootHold(model, feet, leg_dofs, swing_feedback)
+            self._swing_hold = SwingFootHold(
+                model, feet, leg_dofs, swing_feedback, steps=step_feedback > 0
+            )
         self._weight_feedback = weight_feedback
         self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
