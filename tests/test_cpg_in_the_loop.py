@@ -1,6 +1,6 @@
 """The CPG in the walker's loop (issue 24, part 3: ``[plant] cpg = "online"``): the run's
 schedule played by OnlineCPG one control step at a time, hearing the robot's touchdowns
-(phase resetting) and its torso (phase correction)."""
+(phase resetting), its torso (phase correction) and its capture point (tempo adaptation)."""
 
 from __future__ import annotations
 

@@ -71,6 +71,8 @@ class SwingFootHold:
     ):
         if model.nq != model.nv:
             raise ValueError("the swing foot hold needs one configuration value per joint")
+        #: the reference feet's heights at the last setpoint (m)
+        self.heights = np.zeros(len(feet))
         (self._fn,) = compiled_callables(
             "walker_swing_foot_hold", [_setpoint_function(model, feet, legs, gain, steps)]
         )
