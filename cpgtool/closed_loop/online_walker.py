@@ -36,9 +36,8 @@ Each tick k the source
 The oscillator's guarantees hold whatever the feedback does: y and ydot are functions of
 the state (s1, s2) alone, and a phase reset, correction or tempo change moves only the
 target (docs/oscillator.md, "Feedback into the CPG"). With ``gain``, ``correction`` and
-``tempo`` 0 the
-oscillator hears nothing and the reference is the planned run's, up to the online stepper's
-RK4 (a test).
+``tempo`` 0 the oscillator hears nothing and the reference is the planned run's, up to the
+online stepper's RK4 (a test).
 """
 
 from __future__ import annotations
@@ -82,6 +81,12 @@ TORSO, TORSO_OFFSET = 5, 0.5 * math.pi
 TEMPO_DEADBAND, TEMPO_SLOWER, TEMPO_FASTER = 0.03, 0.5, 4.0
 #: 1/s: the least phase rate the time left in a double support is computed with
 MIN_PHASE_RATE = 0.05
+
+
+def _plays_a_cycle(cpg: OnlineCPG) -> bool:
+    """The oscillator plays a gait or a transition step (a periodic motion, not a posture)
+    outside a blend: what the feedbacks act on."""
+    return not cpg.in_blend and cpg.period is not None and not cpg.motion.is_constant
 
 
 class ScheduleOnline:
@@ -259,9 +264,7 @@ class OnlineWalkerReference:
         already, as at the end of a slow step, only a sooner step catches the body);
         pushed back, later. On gaits and transition steps outside a blend."""
         cpg = self._schedule.cpg
-        if self.tempo <= 0 or self.controller is None or cpg.in_blend or cpg.period is None:
-            return
-        if cpg.motion.is_constant:
+        if self.tempo <= 0 or self.controller is None or not _plays_a_cycle(cpg):
             return
         e = float(self.controller.capture_error)
         excess = math.copysign(max(abs(e) - TEMPO_DEADBAND, 0.0), e)
@@ -275,10 +278,9 @@ class OnlineWalkerReference:
         within ``TORSO_WINDOW`` of a step of the oscillator's phase); the phase moves by
         ``correction`` dt (that phase - phi) each step."""
         cpg = self._schedule.cpg
-        if self.correction <= 0 or cpg.in_blend or cpg.period is None:
+        if self.correction <= 0 or not _plays_a_cycle(cpg) or cpg.motion.transition is not None:
             return
-        if cpg.motion.transition is not None or cpg.motion.is_constant:
-            return
+        assert cpg.period is not None
         theta0 = seen.qpos[self._pitch_q] + TORSO_OFFSET
         best = cpg.nearest_phase(
             TORSO, theta0, seen.qvel[self._pitch_v], TORSO_WINDOW * 0.5 * cpg.period
@@ -293,9 +295,7 @@ class OnlineWalkerReference:
         self._loaded = np.where(loaded, self._loaded + 1, 0)
         landed = np.flatnonzero(self._loaded == self._hold)  # loaded TOUCHDOWN_HOLD s now
         cpg = self._schedule.cpg
-        if self.gain <= 0 or landed.size == 0 or cpg.in_blend or cpg.period is None:
-            return
-        if cpg.motion.is_constant:
+        if self.gain <= 0 or landed.size == 0 or not _plays_a_cycle(cpg):
             return
         nearest = self._nearest_boundary(cpg)
         if nearest is None:

@@ -128,15 +128,17 @@ def _setpoint_function(model: pin.Model, feet, legs, gain: float, steps: bool) -
         corrected = q_ref[leg] + weight * (moved[leg] - q_ref[leg])
         # along the floor: the foot moved by shift, its height and pitch kept (Newton steps
         # from there; with no shift the residual, and the step, are exactly zero)
-        at = ca.SX(q)
-        at[leg] = corrected
-        W3 = ca.DM([1.0, 1.0, PITCH_WEIGHT])
-        target = _x_height_and_pitch(kin, at, foot) + ca.vertcat(shift[i], 0.0, 0.0)
-        for _ in range(ITERATIONS if steps else 0):
-            residual = W3 * (target - _x_height_and_pitch(kin, at, foot))
-            A = ca.diag(W3) @ kin.jacobian(at, foot)[[0, 2, 4], leg]
-            at[leg] = at[leg] + A.T @ ca.solve(A @ A.T + DAMPING**2 * ca.DM.eye(3), residual)
-        corrected = at[leg]
+        if steps:
+            at = ca.SX(q)
+            at[leg] = corrected
+            W3 = ca.DM([1.0, 1.0, PITCH_WEIGHT])
+            target = _x_height_and_pitch(kin, at, foot) + ca.vertcat(shift[i], 0.0, 0.0)
+            for _ in range(ITERATIONS):
+                residual = W3 * (target - _x_height_and_pitch(kin, at, foot))
+                A = ca.diag(W3) @ kin.jacobian(at, foot)[[0, 2, 4], leg]
+                step = A.T @ ca.solve(A @ A.T + DAMPING**2 * ca.DM.eye(3), residual)
+                at[leg] = at[leg] + step
+            corrected = at[leg]
         out[leg] = ca.fmin(ca.fmax(corrected, lower), upper)
         heights.append(goal[0])
     return ca.Function("swing_foot_setpoint", [q_ref, q, shift], [out, ca.vertcat(*heights)])

@@ -334,7 +334,8 @@ class WalkerController:
                 self._move_cop(k, seen, tau)
         if self._swing_hold is not None:
             q_ref = self._swing_hold.setpoint(q_ref, seen.qpos, self._step_shift(k))
-            self._lifted |= self._swing_hold.heights > LIFTED_HEIGHT
+            if self.step_feedback > 0:
+                self._lifted |= self._swing_hold.heights > LIFTED_HEIGHT
         q_ref, qd_ref = q_ref[p.qpos_index], qd_ref[p.dof_index]
         if self._ankle_limit is None:
             p.drive(ctrl, q_ref, qd_ref, tau, q, qd, kp, kd)
