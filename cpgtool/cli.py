@@ -21,7 +21,7 @@ from typing import Annotated
 import typer
 from typer.exceptions import TyperException
 
-from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.errors import CpgtoolError, one_line
 from cpgtool.core.version import __version__
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -424,10 +424,6 @@ def sweep(
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
-def _one_line(text: object) -> str:
-    return " ".join(str(text).split())
-
-
 #: options of ``cpgtool`` itself that may also be given after the command
 GLOBAL_FLAGS = ("--quiet", "-q", "--force")
 
@@ -490,7 +486,7 @@ def _run(argv: list[str]) -> int:
         message = err.format_message() if hasattr(err, "format_message") else str(err)
         subcommand = [] if argv[0].startswith("-") else argv[:1]
         command = " ".join(["cpgtool", *subcommand, "--help"])
-        typer.echo(f"error: {_one_line(message)} (see {command})", err=True)
+        typer.echo(f"error: {one_line(message)} (see {command})", err=True)
         return EXIT_BAD_INPUT
     except (KeyboardInterrupt, typer.Abort):
         status = EXIT_INTERRUPTED
@@ -525,7 +521,7 @@ def _internal_error(err: BaseException) -> int:
     if os.environ.get("CPGTOOL_DEBUG"):
         traceback.print_exc()
     typer.echo(
-        f"error: internal error ({type(err).__name__}: {_one_line(err)[:300]}); "
+        f"error: internal error ({type(err).__name__}: {one_line(err)[:300]}); "
         "please report it with the command (CPGTOOL_DEBUG=1 shows the traceback)",
         err=True,
     )

@@ -14,6 +14,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import stat
 import tomllib
 from pathlib import Path
@@ -175,6 +176,33 @@ def toml_nesting(text: str) -> int:
     return deepest
 
 
+def _toml_key_given_twice(message: str, text: str) -> tuple[str, int] | None:
+    """(the key, its line) where tomllib refused a key or table given twice (its message
+    names only the line), read off that line of ``text``; None for any other error."""
+    import re
+
+    found = re.search(
+        r"^(Cannot overwrite a value|Cannot declare .* twice|Duplicate).*line (\d+)", message
+    )
+    if not found:
+        return None
+    line = int(found.group(2))
+    lines = text.splitlines()
+    source = lines[line - 1].strip() if 0 < line <= len(lines) else ""
+    heading = re.compile(r"^\[\[?\s*([^\]]+?)\s*\]\]?")
+    header = heading.match(source)
+    key = header.group(1) if header else source.split("=", 1)[0].strip()
+    if not header:  # a key of the table whose header is the last one above it
+        above = (heading.match(t.strip()) for t in reversed(lines[: line - 1]))
+        table = next((h.group(1) for h in above if h), None)
+        key = f"{table}.{key}" if table else key
+    inline = re.search(r"key '([^']*)'", message)
+    if inline:
+        key = f"{key}.{inline.group(1)}"
+    key = re.sub(r"\s*\.\s*", ".", key).replace('"', "").replace("'", "")
+    return key or "?", line
+
+
 def read_toml(path: str | Path) -> tuple[dict, str]:
     """(parsed table, raw text) of a TOML file; unreadable or malformed files raise one line."""
     text = read_text(path, "toml")
@@ -183,6 +211,14 @@ def read_toml(path: str | Path) -> tuple[dict, str]:
     try:
         return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as err:
+        twice = _toml_key_given_twice(str(err), text)
+        if twice:
+            key, line = twice
+            raise CpgtoolError(
+                f"given twice (the second time at line {line}): a key is given once",
+                file=str(path),
+                field=key,
+            ) from None
         raise CpgtoolError(f"invalid TOML: {err}", file=str(path)) from None
     except RecursionError:
         raise CpgtoolError("invalid TOML: nested too deeply", file=str(path)) from None
@@ -246,6 +282,36 @@ def _yaml_bounds(text: str, path: Path) -> None:
                 stack[-1][1] += count - 1  # its own node was counted at its start
 
 
+def _mapping_once(path: Path):
+    """A YAML loader's ``construct_mapping`` that refuses a key given twice in one mapping
+    (PyYAML keeps the last silently), naming the key and both lines; keys brought in by a
+    merge (``<<``) may still be overridden, as YAML says."""
+
+    def construct_mapping(self, node, deep=False):
+        import yaml
+
+        seen: dict = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                first = seen.get(key)
+                seen.setdefault(key, line)
+            except TypeError:  # an unhashable key: the constructor refuses it
+                continue
+            if first is not None:
+                raise CpgtoolError(
+                    f"given twice in one mapping (lines {first} and {line}): a key is given once",
+                    file=str(path),
+                    field=str(key),
+                )
+        return yaml.SafeLoader.construct_mapping(self, node, deep=deep)
+
+    return construct_mapping
+
+
 def read_yaml(path: str | Path, constructors: dict | None = None) -> Any:
     """The parsed YAML of ``path`` (safe loader; ``constructors`` maps extra tags, e.g.
     ``!degrees``, to functions of the tagged scalar's text); bounded before it is built."""
@@ -260,7 +326,9 @@ def parse_yaml(text: str, path: str | Path, constructors: dict | None = None) ->
     path = Path(path)
     try:
         _yaml_bounds(text, path)
-        loader: Any = type("BoundedLoader", (_yaml_loader(),), {})
+        loader: Any = type(
+            "BoundedLoader", (_yaml_loader(),), {"construct_mapping": _mapping_once(path)}
+        )
         for tag, fn in (constructors or {}).items():
             loader.add_constructor(tag, lambda ld, node, fn=fn: fn(ld.construct_scalar(node)))
         return yaml.load(text, Loader=loader)  # noqa: S506 (a SafeLoader subclass)

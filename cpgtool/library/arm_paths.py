@@ -273,7 +273,7 @@ MAX_SAMPLES = 4096
 MAX_HARMONICS = 64
 
 
-def _limits(joints, model, names, base: Path, urdf_joints):
+def _limits(joints, model, names, base: Path, urdf_joints, urdf: Path):
     """(the CPG's bounds, where they came from): the URDF's (asymmetric, per joint), a
     ros2_control joint_limits.yaml (``limits_file``; its path and SHA-256 are the second
     item, else None), then the recipe's overrides, in that order. The ``_deg`` keys are in
@@ -291,6 +291,8 @@ def _limits(joints, model, names, base: Path, urdf_joints):
     lower, upper, velocity = model_limits(model)
     acceleration = np.full(n, np.nan)  # none unless a limits file or the recipe gives them
     source = None
+    # where each joint's bounds and speed limit come from, for the error that blames them
+    bounds_from, speed_from = [None] * n, [None] * n
     if joints.has("limits_file"):
         lower, upper, velocity, acceleration, source = _ros2_limits(
             joints, base, names, lower, upper, velocity, urdf_joints
@@ -303,12 +305,16 @@ def _limits(joints, model, names, base: Path, urdf_joints):
             )
         upper = si("position_limit_deg")
         lower = -upper
+        bounds_from = ["position_limit_deg"] * n
     if joints.has("lower_deg"):
         lower = si("lower_deg")
+        bounds_from = ["lower_deg"] * n
     if joints.has("upper_deg"):
         upper = si("upper_deg")
+        bounds_from = ["upper_deg"] * n
     if joints.has("velocity_limit_deg"):
         velocity = si("velocity_limit_deg")
+        speed_from = ["velocity_limit_deg"] * n
     if joints.has("acceleration_limit_deg"):
         acceleration = si("acceleration_limit_deg")
         if not np.all(acceleration > 0):
@@ -316,16 +322,24 @@ def _limits(joints, model, names, base: Path, urdf_joints):
     for j, name in enumerate(names):
         unit = "m" if prismatic[j] else "rad"
         if not (np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
-            raise joints.error(
-                f"joint {name}: the bounds [{lower[j]:.6g}, {upper[j]:.6g}] {unit} "
-                "are not a finite interval (set lower_deg and upper_deg)",
-                "upper_deg",
+            what = f"[{lower[j]:.6g}, {upper[j]:.6g}] {unit} is not a finite interval"
+            if bounds_from[j] is not None:
+                raise joints.error(f"joint {name}: {what}", bounds_from[j])
+            raise CpgtoolError(
+                f"its <limit> bounds {what} (fix the URDF, or set [joints] lower_deg and "
+                f"upper_deg in {Path(joints.file).name})",
+                file=str(urdf),
+                field=f"joint {name!r}",
             )
         if not (np.isfinite(velocity[j]) and velocity[j] > 0):
-            raise joints.error(
-                f"joint {name}: speed limit {velocity[j]:.6g} {unit}/s is not "
-                "positive and finite (set velocity_limit_deg)",
-                "velocity_limit_deg",
+            what = f"speed limit {velocity[j]:.6g} {unit}/s is not positive and finite"
+            if speed_from[j] is not None:
+                raise joints.error(f"joint {name}: {what}", speed_from[j])
+            raise CpgtoolError(
+                f"its <limit> {what} (fix the URDF, or set [joints] velocity_limit_deg in "
+                f"{Path(joints.file).name})",
+                file=str(urdf),
+                field=f"joint {name!r}",
             )
     given = np.isfinite(acceleration)
     if given.any() and not given.all():
@@ -405,28 +419,33 @@ def _ros2_limits(joints, base: Path, names, lower, upper, velocity, urdf_joints)
                 file=str(path),
                 field=f"joint_limits.{name}.{stray_keys[0]}",
             )
-        for flag in ("has_position_limits", "has_velocity_limits", "has_acceleration_limits"):
-            if flag in entry and not isinstance(entry[flag], bool):
-                raise CpgtoolError(
-                    f"expected true or false, got {entry[flag]!r}",
-                    file=str(path),
-                    field=f"joint_limits.{name}.{flag}",
-                )
-        try:
-            if entry.get("has_position_limits"):
-                lower[j], upper[j] = float(entry["min_position"]), float(entry["max_position"])
-            if entry.get("has_velocity_limits"):
-                velocity[j] = float(entry["max_velocity"])
-            if entry.get("has_acceleration_limits"):
-                acceleration[j] = float(entry["max_acceleration"])
-        except KeyError as err:
+        for key, value in entry.items():  # every key of its type, used by cpgtool or not
+            flag = key.startswith("has_") or key == "angle_wraparound"
+            if flag and not isinstance(value, bool):
+                problem = "expected true or false"
+            elif not flag and (isinstance(value, bool) or not isinstance(value, int | float)):
+                problem = "expected a number"
+            else:
+                continue
             raise CpgtoolError(
-                "missing", file=str(path), field=f"joint_limits.{name}.{err.args[0]}"
-            ) from None
-        except (TypeError, ValueError) as err:
-            raise CpgtoolError(
-                f"expected a number ({err})", file=str(path), field=f"joint_limits.{name}"
-            ) from None
+                f"{problem}, got {value!r}", file=str(path), field=f"joint_limits.{name}.{key}"
+            )
+
+        def number(key: str, entry=entry, name=name) -> float:
+            field = f"joint_limits.{name}.{key}"
+            if key not in entry:
+                raise CpgtoolError("missing", file=str(path), field=field)
+            value = entry[key]
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise CpgtoolError(f"expected a number, got {value!r}", file=str(path), field=field)
+            return float(value)
+
+        if entry.get("has_position_limits"):
+            lower[j], upper[j] = number("min_position"), number("max_position")
+        if entry.get("has_velocity_limits"):
+            velocity[j] = number("max_velocity")
+        if entry.get("has_acceleration_limits"):
+            acceleration[j] = number("max_acceleration")
         if entry.get("has_position_limits") and not (
             np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]
         ):
@@ -488,6 +507,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
         held_values,
         load_model,
         urdf_digest,
+        urdf_model,
         urdf_path,
     )
 
@@ -531,7 +551,7 @@ def build_arm_path_library(recipe, text: str, progress=print):
         }
     )
     check_effort = joints.boolean("check_effort", True)
-    full = load_model(robot)
+    full = urdf_model(urdf)  # its joints' names (load_model checks what the recipe drives)
     names = joints.names("names", [str(nm) for nm in full.names[1:]])
     if not names:
         raise joints.error("needs at least one joint (omit it for every URDF joint)", "names")
@@ -540,10 +560,12 @@ def build_arm_path_library(recipe, text: str, progress=print):
     try:
         held = held_values(urdf, held, names)  # mimic joints where their masters are
         model = load_model(robot, joints=names, held=held)
-    except CpgtoolError as err:
-        raise joints.error(err.message, "names") from None
+    except CpgtoolError as err:  # a key of [joints] (names or hold), or the URDF itself
+        raise err.located(file=joints.file, field=None if err.field else "joints") from None
     n = model.nq
-    limits, limits_source = _limits(joints, model, names, base, [str(nm) for nm in full.names[1:]])
+    limits, limits_source = _limits(
+        joints, model, names, base, [str(nm) for nm in full.names[1:]], urdf
+    )
     effort = effort_limits(model) if check_effort else None
     continuous = [j for j in continuous_joints(urdf) if j in names]
     if continuous:

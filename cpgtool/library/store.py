@@ -99,6 +99,21 @@ def _jsonable(v):
 BUILDER_KINDS = {"arm_paths": "arm", "arm_circles": "arm", "biped_gaits": "biped"}
 LIBRARY_KINDS = ("arm", "biped", "joints")
 
+#: The sizes a library may have (``docs/library_format.md#sizes``), checked when one is made
+#: and when one is read, before an array is: at least one and at most MAX_MOTIONS motions, at
+#: most MAX_JOINTS joints, MAX_HARMONICS harmonics per motion (4096-sample checks keep eight
+#: samples on the shortest wave; a recipe builds at most 256) and MAX_PREVIEW_SAMPLES preview
+#: samples (cpgtool writes PREVIEW_SAMPLES).
+MAX_MOTIONS, MAX_JOINTS, MAX_HARMONICS, MAX_PREVIEW_SAMPLES = 10_000, 256, 512, 100_000
+
+
+def _size_problem(what: str, count: int, most: int, least: int = 0) -> str | None:
+    if count < least:
+        return f"holds no {what}: a library holds at least one"
+    if count > most:
+        return f"{count} {what}, more than the {most} a library may hold"
+    return None
+
 
 class MotionLibrary:
     """A set of motions for one robot's joints, with their bounds and speed limits."""
@@ -117,6 +132,11 @@ class MotionLibrary:
         check_name(name, group=True, field="name")
         self.name, self.robot, self.limits = name, robot, limits
         items = list(motions.values()) if isinstance(motions, Mapping) else list(motions)
+        problem = _size_problem("motions", len(items), MAX_MOTIONS, least=1) or _size_problem(
+            "joints", limits.n, MAX_JOINTS
+        )
+        if problem:
+            raise CpgtoolError(problem, field="motions" if "motions" in problem else "joints")
         check_names([m.name for m in items], what="motion", group=True, field="motions")
         self._motions: dict[str, Motion] = {}
         for m in items:
@@ -125,6 +145,9 @@ class MotionLibrary:
                     f"motion has {m.n_joints} joints, the library {limits.n}",
                     field=f"motions/{m.name}",
                 )
+            problem = _size_problem("harmonics", m.n_harmonics, MAX_HARMONICS)
+            if problem:
+                raise CpgtoolError(problem, field=f"motions/{m.name}")
             self._motions[m.name] = m
         self.description, self.recipe = description, recipe
         self.metadata = dict(metadata or {})
@@ -351,6 +374,7 @@ class MotionLibrary:
         j = h5["joints"]
         if "names" not in j:
             raise CpgtoolError("missing dataset", field="/joints/names")
+        _check_size(j, "names", (("joints", MAX_JOINTS),), "/joints")
         names = [n.decode() if isinstance(n, bytes) else str(n) for n in j["names"][()]]
         if "sha256" in j["names"].attrs and str(
             _text(j["names"].attrs["sha256"])
@@ -384,11 +408,21 @@ class MotionLibrary:
             raise CpgtoolError(err.message, field=f"/joints/{err.field}") from None
         if "motions" not in h5:
             raise CpgtoolError("missing group", field="/motions")
+        problem = _size_problem("motions", len(h5["motions"]), MAX_MOTIONS, least=1)
+        if problem:
+            raise CpgtoolError(problem, field="/motions")
         motions = []
         preview_error: dict[str, float] = {}
         groups = sorted(h5["motions"].items(), key=lambda kv: int(kv[1].attrs.get("index", 0)))
         for name, g in groups:
             where = f"/motions/{name}"
+            for key in ("a", "b"):
+                _check_size(g, key, ((None, 0), ("harmonics", MAX_HARMONICS)), where)
+            if check_previews and "preview" in g:
+                for key in ("phase", "q", "dq", "ddq"):
+                    _check_size(
+                        g["preview"], key, (("samples", MAX_PREVIEW_SAMPLES),), f"{where}/preview"
+                    )
             kind = attr(g, "kind", where)
             period = float(attr(g, "nominal_period", where))
             meta = json.loads(attr(g, "provenance", where) or "{}")
@@ -467,6 +501,22 @@ LIBRARY_SCHEMA = {
 
 def _text(v):
     return v.decode() if isinstance(v, bytes) else v
+
+
+def _check_size(group, key: str, bounds: tuple[tuple[str | None, int], ...], where: str) -> None:
+    """Refuse, from its shape alone (nothing read), a dataset ``where/key`` with more entries
+    along an axis than ``bounds`` allows: (what the axis counts, its largest size) per axis,
+    None where the axis is left to the other checks. Anything but a dataset behind a hard
+    link is left to :func:`read_dataset` to refuse."""
+    import h5py
+
+    if not isinstance(group.get(key, getlink=True), h5py.HardLink):
+        return
+    shape = getattr(group[key], "shape", None) or ()
+    for size, (what, most) in zip(shape, bounds, strict=False):
+        problem = None if what is None else _size_problem(what, int(size), most)
+        if problem:
+            raise CpgtoolError(problem, field=f"{where}/{key}")
 
 
 def read_dataset(group, key: str, where: str) -> np.ndarray:

@@ -12,6 +12,13 @@ held continuous joint may be held at any angle.
 A ``<mimic>`` joint (a gripper's second finger) follows the joint it mimics; cpgtool holds
 mimic joints: one left out of ``hold`` is held where its master is held (multiplier x
 master + offset), and one whose master the CPG drives, or held elsewhere, is refused.
+
+What cpgtool refuses in a URDF, in one line naming the URDF and the joint or link, before any
+solve: a ``floating`` or ``planar`` joint (a joint-space generator drives and holds joints of
+one coordinate), a negative or non-finite mass on any link, and, on every link a driven
+joint moves, an inertia that no body has (a principal moment below zero:
+:func:`inertia_problem`). A link of mass 0 is a massless frame, as vendors write sensor and
+tool frames.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import math
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
@@ -77,6 +84,66 @@ class UrdfJoints:
     revolute_text: str | None
     continuous: tuple[str, ...]
     mimics: Mapping[str, tuple[str, float, float]]
+    #: joint name -> its URDF type
+    types: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    #: link name -> (mass, 3 x 3 rotational inertia), for links with an <inertial>
+    inertials: Mapping[str, tuple[float, np.ndarray]] = field(
+        default_factory=lambda: MappingProxyType({})
+    )
+
+
+#: Rounding allowed in an inertia's principal moments: this share of its largest moment, plus
+#: an absolute kg m^2 (vendors' CAD exports carry residues of 1e-20).
+INERTIA_RTOL, INERTIA_ATOL = 1e-6, 1e-12
+
+
+def inertia_problem(inertia: np.ndarray) -> str | None:
+    """Why a rotational inertia (3 x 3, kg m^2, at the centre of mass) is no body's, or None:
+    finite, and no principal moment below zero (to rounding). The triangle inequality (each
+    moment at most the sum of the other two) is left to the plant, which repairs the small
+    links vendors write breaking it (:func:`cpgtool.plant.mujoco_model.repaired_inertias`)."""
+    if not np.all(np.isfinite(inertia)):
+        return "is not finite"
+    moments = np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+    slack = INERTIA_RTOL * float(np.abs(moments).max()) + INERTIA_ATOL
+    if moments[0] < -slack:
+        return (
+            f"has a negative principal moment ({', '.join(f'{m:.3g}' for m in moments)} "
+            "kg m^2): no body has one"
+        )
+    return None
+
+
+def _inertial(link: ET.Element, file: str) -> tuple[float, np.ndarray] | None:
+    inertial = link.find("inertial")
+    if inertial is None:
+        return None
+    name = str(link.get("name"))
+    mass, inertia = inertial.find("mass"), inertial.find("inertia")
+    try:
+        m = float(mass.get("value", "nan")) if mass is not None else 0.0
+        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        v = dict.fromkeys(keys, 0.0)
+        if inertia is not None:
+            v = {k: float(inertia.get(k, "0")) for k in keys}
+    except ValueError:
+        raise CpgtoolError(
+            "<mass> and <inertia> values must be numbers", file=file, field=f"link {name!r}"
+        ) from None
+    matrix = np.array(
+        [
+            [v["ixx"], v["ixy"], v["ixz"]],
+            [v["ixy"], v["iyy"], v["iyz"]],
+            [v["ixz"], v["iyz"], v["izz"]],
+        ]
+    )
+    if not (math.isfinite(m) and m >= 0):
+        raise CpgtoolError(
+            f"mass {m:g} kg: a link's mass is positive (0 for a massless frame)",
+            file=file,
+            field=f"link {name!r}",
+        )
+    return m, matrix
 
 
 def parsed_joints(text: str, file: str = "") -> UrdfJoints:
@@ -86,9 +153,15 @@ def parsed_joints(text: str, file: str = "") -> UrdfJoints:
         root = ET.fromstring(text)
     except ET.ParseError:
         return UrdfJoints(None, (), MappingProxyType({}))
-    continuous, mimics = [], {}
+    continuous, mimics, types, inertials = [], {}, {}, {}
+    for link in root.iter("link"):
+        inertial = _inertial(link, file)
+        if inertial is not None:
+            inertials[str(link.get("name"))] = inertial
     for joint in root.iter("joint"):  # a transmission's <joint> has no type
         name = str(joint.get("name"))
+        if joint.get("type") is not None:
+            types[name] = str(joint.get("type"))
         mimic = joint.find("mimic")
         if joint.get("type") is not None and mimic is not None:
             try:
@@ -114,7 +187,13 @@ def parsed_joints(text: str, file: str = "") -> UrdfJoints:
             limit.set("upper", repr(CONTINUOUS_RANGE[1]))
         continuous.append(name)
     revolute = ET.tostring(root, encoding="unicode") if continuous else None
-    return UrdfJoints(revolute, tuple(continuous), MappingProxyType(mimics))
+    return UrdfJoints(
+        revolute,
+        tuple(continuous),
+        MappingProxyType(mimics),
+        MappingProxyType(types),
+        MappingProxyType(inertials),
+    )
 
 
 def urdf_joints(path: str | Path) -> UrdfJoints:
@@ -154,7 +233,34 @@ def urdf_model(path: str | Path) -> pin.Model:
         detail = caught.summary() or reason
         raise CpgtoolError(f"not a URDF pinocchio can read ({detail})", file=str(path))
     check_names([str(n) for n in model.names[1:]], what="joint", file=str(path), field="joint")
+    types = urdf_joints(path).types
+    for name, joint in zip(model.names[1:], model.joints[1:], strict=True):
+        if joint.nq != 1 or joint.nv != 1:
+            kind = types.get(str(name), joint.shortname())
+            raise CpgtoolError(
+                f"a {kind} joint ({joint.nq} coordinates): cpgtool drives and holds joints "
+                "of one coordinate (revolute, continuous, prismatic, fixed)",
+                file=str(path),
+                field=f"joint {str(name)!r}",
+            )
     return model
+
+
+def check_inertias(path: str | Path, model: pin.Model, driven: Sequence[str]) -> None:
+    """Every link a joint of ``driven`` moves (in the full ``model`` of the URDF ``path``)
+    has an inertia a body can have (:func:`inertia_problem`); else one line naming it."""
+    inertials = urdf_joints(path).inertials
+    driven_ids = {model.getJointId(name) for name in driven}
+    for frame in model.frames:
+        if frame.type != pin.FrameType.BODY or frame.name not in inertials:
+            continue
+        if not driven_ids.intersection(model.supports[frame.parentJoint]):
+            continue
+        problem = inertia_problem(inertials[frame.name][1])
+        if problem:
+            raise CpgtoolError(
+                f"its <inertia> {problem}", file=str(path), field=f"link {frame.name!r}"
+            )
 
 
 def load_model(
@@ -169,9 +275,10 @@ def load_model(
     m; 0 where not given)."""
     path = urdf_path(robot, base)
     model = urdf_model(path)
+    names = list(model.names[1:])
+    check_inertias(path, model, names if joints is None else [j for j in joints if j in names])
     if joints is None:
         return model
-    names = list(model.names[1:])
     unknown = [j for j in joints if j not in names]
     if unknown:
         raise CpgtoolError(
