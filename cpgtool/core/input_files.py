@@ -179,8 +179,6 @@ def toml_nesting(text: str) -> int:
 def _toml_key_given_twice(message: str, text: str) -> tuple[str, int] | None:
     """(the key, its line) where tomllib refused a key or table given twice (its message
     names only the line), read off that line of ``text``; None for any other error."""
-    import re
-
     found = re.search(
         r"^(Cannot overwrite a value|Cannot declare .* twice|Duplicate).*line (\d+)", message
     )
