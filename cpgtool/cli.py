@@ -471,10 +471,28 @@ def run(argv: Sequence[str] | None = None) -> int:
     return contextvars.copy_context().run(_run, argv)
 
 
+def empty_argument(argv: list[str]) -> CpgtoolError | None:
+    """The error for an empty argument (``--out ""``, ``--out=``, or a positional ``""``),
+    which a path option would otherwise read as the working folder."""
+    for i, arg in enumerate(argv):
+        option, equals, value = arg.partition("=")
+        if arg.startswith("--") and equals and not value:
+            return CpgtoolError("cannot be empty (give a path or a value)", field=option)
+        if arg == "":
+            before = argv[i - 1] if i else ""
+            if before.startswith("-") and "=" not in before:
+                return CpgtoolError("cannot be empty (give a path or a value)", field=before)
+            return CpgtoolError(f"argument {i + 1} is empty: give a path")
+    return None
+
+
 def _run(argv: list[str]) -> int:
     try:
         if not argv:
             argv = ["--help"]
+        empty = empty_argument(argv)
+        if empty is not None:
+            raise empty
         status = app(args=argv, prog_name="cpgtool", standalone_mode=False)
         status = EXIT_OK if status is None else int(status)
     except CpgtoolError as err:

@@ -64,7 +64,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
         settings, model, clock.reference.q[0], np.arange(model.nv), clock.reference.q
     )
     plant = fixed_base_plant(
-        urdf_path(lib.robot),
+        urdf_path(lib.urdf()),
         g.kp,
         g.kd,
         frames=(frame,),

@@ -157,7 +157,7 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
     dofs = np.arange(n_root, model.nv)
     g = ServoGains.from_settings(settings, model, qp[0], dofs)
     plant = planar_walker_plant(
-        urdf_path(result.schedule.library.robot),
+        urdf_path(result.schedule.library.urdf()),
         g.kp,
         g.kd,
         feet=feet,

@@ -107,22 +107,37 @@ def _check_parents(path: Path) -> None:
 
 
 #: Files that make a folder without the marker one an earlier cpgtool wrote (a run folder,
-#: a sweep): accepted as cpgtool's, with no recorded sets.
+#: a sweep): accepted as cpgtool's, with no recorded sets. Each is recognised by its own
+#: structure: provenance.json and closed_loop.json name cpgtool in their software versions;
+#: a sweep journal's first line is one of its rows (``cpgtool.runs.sweep_journal``).
 LEGACY_OUTPUTS = ("provenance.json", "runs.partial.jsonl", "closed_loop.json")
+#: keys every row of a sweep journal has
+JOURNAL_ROW_KEYS = ("run", "key", "finite")
+
+
+def _is_journal_row(line: bytes) -> bool:
+    try:
+        row = json.loads(line)
+    except (ValueError, RecursionError):
+        return False
+    return isinstance(row, dict) and all(k in row for k in JOURNAL_ROW_KEYS)
 
 
 def _legacy(folder: Path) -> bool:
     for name in LEGACY_OUTPUTS:
         try:
             st = os.lstat(folder / name)
-            if (
-                stat.S_ISREG(st.st_mode)
-                and st.st_size < 2**26
-                and b"cpgtool" in (folder / name).read_bytes()[: 1 << 20]
-            ):
-                return True
+            if not stat.S_ISREG(st.st_mode) or st.st_size >= 2**26:
+                continue
+            with open(folder / name, "rb") as fh:
+                head = fh.read(1 << 20)
         except OSError:
             continue
+        if name.endswith(".jsonl"):
+            if _is_journal_row(head.split(b"\n", 1)[0]):
+                return True
+        elif b"cpgtool" in head:
+            return True
     return False
 
 

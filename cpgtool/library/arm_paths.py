@@ -322,17 +322,17 @@ def _limits(joints, model, names, base: Path, urdf_joints, urdf: Path):
     for j, name in enumerate(names):
         unit = "m" if prismatic[j] else "rad"
         if not (np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
-            what = f"[{lower[j]:.6g}, {upper[j]:.6g}] {unit} is not a finite interval"
+            what = f"[{lower[j]:.6g}, {upper[j]:.6g}] {unit}, not a finite interval"
             if bounds_from[j] is not None:
                 raise joints.error(f"joint {name}: {what}", bounds_from[j])
             raise CpgtoolError(
-                f"its <limit> bounds {what} (fix the URDF, or set [joints] lower_deg and "
+                f"its <limit> gives {what} (fix the URDF, or set [joints] lower_deg and "
                 f"upper_deg in {Path(joints.file).name})",
                 file=str(urdf),
                 field=f"joint {name!r}",
             )
         if not (np.isfinite(velocity[j]) and velocity[j] > 0):
-            what = f"speed limit {velocity[j]:.6g} {unit}/s is not positive and finite"
+            what = f"speed limit {velocity[j]:.6g} {unit}/s, not positive and finite"
             if speed_from[j] is not None:
                 raise joints.error(f"joint {name}: {what}", speed_from[j])
             raise CpgtoolError(

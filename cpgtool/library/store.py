@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -43,7 +44,7 @@ from cpgtool.core.hdf5_integrity import (
     strings_digest,
     verify,
 )
-from cpgtool.core.input_files import check_input_file
+from cpgtool.core.input_files import check_input_file, resolved
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import CONSTANT, FOURIER, Motion
 from cpgtool.core.names import check_name, check_names
@@ -153,6 +154,8 @@ class MotionLibrary:
         self.metadata = dict(metadata or {})
         #: arm, biped or joints (:data:`BUILDER_KINDS`): the one key of every dispatch
         self.kind: str = BUILDER_KINDS.get(str(self.metadata.get("builder")), "joints")
+        #: the file it was read from (set by :meth:`load`)
+        self.path: Path | None = None
         #: per motion, the largest difference (rad, rad/s, rad/s^2) between the preview samples
         #: stored in the file and the coefficients evaluated again (filled by :meth:`load`)
         self.preview_error: dict[str, float] = {}
@@ -165,7 +168,21 @@ class MotionLibrary:
 
         joints = self.metadata.get("urdf_joints")
         return load_model(
-            self.robot, joints=joints, held=self.metadata.get("held_joints") if joints else None
+            self.urdf(), joints=joints, held=self.metadata.get("held_joints") if joints else None
+        )
+
+    def urdf(self) -> str:
+        """The library's robot: a shipped name, or the path of the URDF it was built from,
+        which must still be there (else one line naming the library and that path)."""
+        from cpgtool.robots.shipped import SHIPPED
+
+        if self.robot in SHIPPED or os.path.isfile(self.robot):
+            return self.robot
+        raise CpgtoolError(
+            f"the robot's URDF {self.robot} is gone (moved or deleted since the library was "
+            "built): put it back there, or build the library again",
+            file=None if self.path is None else str(self.path),
+            field="/@robot",
         )
 
     @property
@@ -316,7 +333,9 @@ class MotionLibrary:
         try:
             with h5:
                 check_structure(h5, LIBRARY_SCHEMA, sealed=sealed)
-                return cls._read(h5, check_previews)
+                lib = cls._read(h5, check_previews)
+                lib.path = resolved(path)
+                return lib
         except CpgtoolError as err:
             raise err.located(file=str(path)) from None
         except (

@@ -77,11 +77,12 @@ def report_comparison(run_dir: Path) -> Callable[[Path, Callable[[str], None]], 
     """Read the AOS and AS runs of a comparison folder; return the writer of Fig. 16 and its
     table into a folder."""
     from cpgtool.figures.comparison import as_aos_figure
-    from cpgtool.runs.comparison import Comparison, ComparisonSettings, torque_norm
+    from cpgtool.runs.comparison import Comparison, torque_norm
+    from cpgtool.runs.comparison_settings import ComparisonSettings
 
     runs = {name: load_result(run_dir / name) for name in ("AOS", "AS")}
     sched = runs["AOS"].schedule
-    settings = ComparisonSettings.from_table(sched.comparison or {}, sched.path)
+    settings = sched.comparison or ComparisonSettings()
     scale = float(runs["AS"].schedule.gains.B[0] / sched.gains.B[0])
     comp = Comparison(settings, runs, {n: torque_norm(r) for n, r in runs.items()}, scale)
 

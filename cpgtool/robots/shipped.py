@@ -291,7 +291,7 @@ def load_model(
         raise CpgtoolError(
             f"{stray[0]!r} is not a held joint of {path.name} (held joints are "
             "the URDF joints not in joints.names)",
-            field="joints.hold",
+            field=f"joints.hold.{stray[0]}",
         )
     held = held_values(path, held, joints)
     q = pin.neutral(model)

@@ -20,56 +20,10 @@ import pandas as pd
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
+from cpgtool.runs.comparison_settings import ComparisonSettings
 from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulation import SimulationResult, simulate
-
-
-@dataclass
-class ComparisonSettings:
-    window: float = 10.0
-    match_effort: bool = True
-    convergence_tolerance: float = 0.01
-    scale_range: tuple[float, float] = (0.1, 10.0)
-    effort_rtol: float = 1e-3
-
-    @classmethod
-    def from_table(cls, table: dict, file) -> ComparisonSettings:
-        from cpgtool.core.fields import Fields
-
-        f = Fields(table, file, "comparison")
-        f.reject_unknown({"window", "match_effort", "convergence_tolerance"})
-        match = f.raw("match_effort", True)
-        if not isinstance(match, bool):
-            raise f.error("expected true or false", "match_effort")
-        return cls(
-            window=f.number("window", 10.0, positive=True),
-            match_effort=match,
-            convergence_tolerance=f.number("convergence_tolerance", 0.01, positive=True),
-        )
-
-    @classmethod
-    def for_schedule(cls, schedule: Schedule) -> ComparisonSettings:
-        """The schedule's ``[comparison]`` table, checked against the schedule before any
-        run: a library of biped gaits (the effort is the biped's inverse dynamics) and a
-        window inside the run."""
-        file = None if schedule.path is None else str(schedule.path)
-        settings = cls.from_table(schedule.comparison or {}, file)
-        if schedule.library.kind != "biped":
-            raise CpgtoolError(
-                "the AS/AOS effort comparison needs a library of biped gaits "
-                f"(the schedule's library is {schedule.library.name!r})",
-                file=file,
-                field="comparison",
-            )
-        if settings.window > schedule.duration:
-            raise CpgtoolError(
-                f"must be at most the schedule's duration "
-                f"{schedule.duration:g} s, got {settings.window:g}",
-                file=file,
-                field="comparison.window",
-            )
-        return settings
 
 
 def torque_norm(result: SimulationResult) -> np.ndarray:

@@ -47,6 +47,7 @@ from cpgtool.core.oscillator import Blend
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.library.store import MotionLibrary
 from cpgtool.plant.settings import PlantSettings
+from cpgtool.runs.comparison_settings import ComparisonSettings
 from cpgtool.runs.planned_transitions import place_transitions
 
 #: Documented ranges of a schedule's numbers (docs/schedule_format.md), checked before any work.
@@ -105,7 +106,7 @@ class Schedule:
     library_path: Path | None = None
     initial: dict = field(default_factory=dict)
     text: str = ""
-    comparison: dict | None = None
+    comparison: ComparisonSettings | None = None
     plant: PlantSettings = field(default_factory=PlantSettings)
     time_budget: float = TIME_BUDGET
 
@@ -242,7 +243,16 @@ class Schedule:
             library_path=lib_path,
             initial=initial,
             text=text,
-            comparison=table.get("comparison"),
+            comparison=(
+                ComparisonSettings.from_fields(
+                    f.subtable("comparison"),
+                    duration=duration,
+                    library_kind=library.kind,
+                    library_name=library.name,
+                )
+                if f.has("comparison")
+                else None
+            ),
             time_budget=f.number(
                 "time_budget",
                 TIME_BUDGET,
@@ -403,7 +413,9 @@ def _initial_state_of(
     n = library.limits.n
     init = f.subtable("initial")
     init.reject_unknown({"motion", "phase", "y", "ydot", "phi"})
-    clip = f.number("clip_margin", None, positive=True) if f.has("clip_margin") else None
+    clip = f.number("clip_margin", None, positive=True)
+    if clip is not None and clip >= 1:  # a fraction of the half-range, in (0, 1)
+        raise f.error(f"must be below 1, got {clip:g}", "clip_margin")
     phi0 = init.number("phi", 0.0, minimum=-MAX_DURATION, maximum=MAX_DURATION)
     state_keys = [k for k in ("y", "ydot") if init.has(k)]
     if init.has("motion") and state_keys:

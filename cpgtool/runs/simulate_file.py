@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
-from cpgtool.runs.comparison import ComparisonSettings, run_comparison, write_comparison
+from cpgtool.runs.comparison import run_comparison, write_comparison
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulation import simulate
 
@@ -25,9 +25,7 @@ def simulate_file(
     :data:`~cpgtool.runs.schedule.CONFIRM_SECONDS` needs ``confirmed`` (``--yes``)."""
     out = check_output_folder(out, "simulate")
     schedule = Schedule.load(schedule_path)
-    settings = (
-        ComparisonSettings.for_schedule(schedule) if schedule.comparison is not None else None
-    )
+    settings = schedule.comparison
     schedule.check_cost(confirmed)
     if settings is not None:
         comp = run_comparison(schedule, settings, progress)

@@ -18,7 +18,7 @@ from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.hdf5_integrity import sealed_hdf5_bytes, verify
-from cpgtool.core.input_files import check_input_file, read_json
+from cpgtool.core.input_files import check_input_file, file_kind, read_json
 from cpgtool.core.oscillator import VARIANTS, uses_relaxed_psi, variant_for
 from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.core.tables import write_table
@@ -325,6 +325,16 @@ def load_result(run_dir: str | Path) -> SimulationResult:
     if not os.path.lexists(sched_path):
         raise CpgtoolError(
             f"the run's schedule {sched_path} is gone", file=str(prov_path), field="schedule"
+        )
+    try:
+        kind = file_kind(os.stat(sched_path).st_mode)
+    except OSError:
+        kind = "unreadable"
+    if kind != "a regular file":
+        raise CpgtoolError(
+            f"the run's schedule {sched_path} is {kind}, not a schedule file",
+            file=str(prov_path),
+            field="schedule",
         )
     schedule = Schedule.load(sched_path)
     _check_inputs_unchanged(prov, schedule, prov_path)

@@ -16,9 +16,11 @@ executors :mod:`cpgtool.runs.sweep_executors`'; this module runs a plan into its
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
+import stat
 from collections.abc import Callable
 from pathlib import Path
 
@@ -26,6 +28,8 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.core.atomic_files import atomic_path, storage_error
+from cpgtool.core.errors import CpgtoolError
+from cpgtool.core.input_files import file_kind
 from cpgtool.core.output_paths import MARKER, check_output_folder, claim_folder, output_lock
 from cpgtool.core.tables import write_table
 from cpgtool.runs.sweep_executors import batches_of, execute
@@ -50,6 +54,7 @@ def run_sweep(
     if scheduler is not None:
         check_scheduler(scheduler)
     out = check_output_folder(out)
+    _check_journal(out)
     plan = plan_sweep(schedule_path, grid_path, confirmed=confirmed, workers=workers)
     created = not os.path.lexists(out)
     with output_lock(out):
@@ -76,6 +81,18 @@ def _remove_if_nothing_done(out: Path) -> None:
         return
     if empty and names <= {MARKER, f".{MARKER}.part", journal.name}:
         shutil.rmtree(out, ignore_errors=True)
+
+
+def _check_journal(out: Path) -> None:
+    """What is at the journal's path in ``out`` is a regular file, or nothing."""
+    partial = out / JOURNAL
+    with contextlib.suppress(FileNotFoundError):
+        mode = os.lstat(partial).st_mode
+        if not stat.S_ISREG(mode):
+            raise CpgtoolError(
+                f"is {file_kind(mode)}, not a sweep journal: give another folder",
+                file=str(partial),
+            )
 
 
 def _run_plan(plan: SweepPlan, out: Path, scheduler, workers, progress) -> pd.DataFrame:
