@@ -338,6 +338,7 @@ def load_result(run_dir: str | Path) -> SimulationResult:
         )
     schedule = Schedule.load(sched_path)
     _check_inputs_unchanged(prov, schedule, prov_path)
+    schedule.library.urdf()  # every reader of a run (report, export, closed-loop) needs it
     gains = Gains.from_dict(prov.get("gains"), schedule.library.limits.n, file=str(prov_path))
     schedule = dataclasses.replace(schedule, gains=gains)
     verify(h5_path)
