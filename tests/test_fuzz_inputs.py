@@ -23,6 +23,7 @@ from cli_runner import invoke
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from cpgtool.core.errors import printable
 from cpgtool.core.hdf5_integrity import seal
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -141,6 +142,7 @@ def check_outcome(result, out: Path | None, files: list[Path]):
     if code == 2:
         errors = [line for line in stderr.splitlines() if line.startswith("error:")]
         assert len(errors) == 1, stderr
+        assert printable(errors[0]) == errors[0], errors[0]  # no raw control character
         assert any(errors[0].startswith(f"error: {f}") for f in files), (errors[0], files)
         if out is not None:
             assert not out.exists() or not any(out.iterdir()), sorted(out.iterdir())
@@ -252,8 +254,13 @@ def _h5_items(h5) -> list[str]:
 @st.composite
 def h5_mutation(draw, path: Path):
     """Damage an HDF5 file: bytes flipped, truncated, an item deleted, a dataset overwritten
-    with NaN, inf or huge values, an attribute replaced by a wrong type."""
-    kind = draw(st.sampled_from(["flip", "truncate", "delete", "overwrite", "attribute"]))
+    with NaN, inf or huge values, an attribute replaced by a wrong type; and (round 3) a group
+    emptied, a dataset replaced by a huge one, a group renamed with a control character."""
+    kind = draw(
+        st.sampled_from(
+            ["flip", "truncate", "delete", "overwrite", "attribute", "empty", "huge", "rename"]
+        )
+    )
     if kind in ("flip", "truncate"):
         data = bytearray(path.read_bytes())
         # positions as fractions of the length: file sizes vary with the paths inside
@@ -270,7 +277,22 @@ def h5_mutation(draw, path: Path):
         items = _h5_items(h5)
         name = draw(st.sampled_from(items))
         obj = h5[name]
-        if kind == "delete":
+        groups = [n for n in items if isinstance(h5[n], h5py.Group)]
+        datasets = [n for n in items if isinstance(h5[n], h5py.Dataset) and h5[n].ndim == 2]
+        if kind == "empty" and groups:
+            group = h5[draw(st.sampled_from(groups))]
+            for key in list(group):
+                del group[key]
+        elif kind == "huge" and datasets:
+            name = draw(st.sampled_from(datasets))
+            rows = h5[name].shape[0]
+            del h5[name]
+            h5[name] = np.zeros((rows, draw(st.sampled_from([600, 20_000, 200_000]))))
+        elif kind == "rename" and groups:
+            name = draw(st.sampled_from(groups))
+            mark = draw(st.sampled_from(["\n", "\t", "\x1b[2J", "\u202e", "\r"]))
+            h5.move(name, name + mark + "x")
+        elif kind == "delete":
             del h5[name]
         elif (
             kind == "overwrite"
@@ -547,3 +569,110 @@ def test_unsealed_library_damage_fuzz_count(tmp_path):
             )
             assert other.metadata == m.metadata
         assert lib.preview_error == reference.preview_error
+
+
+# -- round 3 (issue 40): YAML types and duplicates, output paths ----------------------------
+LIMITS_YAML = """joint_limits:
+  j1:
+    has_position_limits: true
+    min_position: -2.0
+    max_position: 2.0
+    has_velocity_limits: true
+    max_velocity: 1.5
+"""
+YAML_VALUES = [
+    "true",
+    "false",
+    "null",
+    "~",
+    '"1.0"',
+    "'x'",
+    "[1]",
+    "{a: 1}",
+    "yes",
+    ".nan",
+    "-.inf",
+    "0x10",
+    "1e3",
+    "!degrees 90",
+    "!degrees x",
+    "2001-01-01",
+]
+
+
+@st.composite
+def limits_mutations(draw) -> str:
+    """The limits file with 1-3 mutations: a value replaced by another YAML type, a key line
+    given twice (with another value), or a flag replaced."""
+    lines = LIMITS_YAML.splitlines()
+    for _ in range(draw(st.integers(1, 3))):
+        i = draw(st.integers(2, len(lines) - 1))
+        key = lines[i].split(":", 1)[0]
+        if draw(st.booleans()):
+            lines[i] = f"{key}: {draw(st.sampled_from(YAML_VALUES))}"
+        else:
+            lines.insert(i + 1, f"{key}: {draw(st.sampled_from(YAML_VALUES))}")
+    return "\n".join(lines) + "\n"
+
+
+@settings(FUZZ, max_examples=max(EXAMPLES // 2, 5))
+@given(data=st.data())
+def test_mutated_limits_files(tmp_path_factory, data):
+    """A limits file's values of every YAML type, and keys given twice: one line naming the
+    limits file (or a build whose values are all numbers where numbers belong)."""
+    from planar_arm import planar_urdf
+
+    work = tmp_path_factory.mktemp("y")
+    planar_urdf(work / "arm.urdf")
+    limits = work / "limits.yaml"
+    text = data.draw(limits_mutations())
+    limits.write_text(text)
+    (work / "recipe.toml").write_text(
+        '[library]\nname = "y"\nbuilder = "arm_paths"\nrobot = "arm.urdf"\n'
+        '[joints]\nlimits_file = "limits.yaml"\n'
+        '[ik]\nframe = "tip"\norientation = "free"\njoint_margin_deg = 5\nsamples = 16\n'
+        'harmonics = 3\n[[motion]]\nname = "p"\ntype = "posture"\nposition = [0.5, 0.2, 0.0]\n'
+    )
+    out = work / "out" / "lib.h5"
+    result = invoke("-q", "build-library", work / "recipe.toml", "--out", out)
+    check_outcome(result, out.parent, [limits, work / "recipe.toml"])
+    keys = [line.split(":", 1)[0].strip() for line in text.splitlines()[2:]]
+    if len(keys) != len(set(keys)):
+        assert result.exit_code == 2 and "given twice" in result.stderr, (text, result.stderr)
+
+
+OUT_PATHS = ["", ".", "./", "..", " ", "\t", "x\ny", "./.", "-", "--", "/", "~"]
+
+
+@FUZZ
+@given(out=st.sampled_from(OUT_PATHS), empty=st.booleans(), command=st.sampled_from(["s", "c"]))
+def test_output_paths_empty_dot_and_odd(base, tmp_path_factory, out, empty, command):
+    """``--out`` of every odd kind, from a working folder that is empty or holds a user's
+    file: refused in one line, or written where the policy allows (never into a folder of
+    the user's that cpgtool did not make)."""
+    work = fresh(base, tmp_path_factory.mktemp("p"))
+    cwd_folder = work / "cwd"
+    cwd_folder.mkdir()
+    if not empty:
+        (cwd_folder / "mine.txt").write_text("the user's")
+    args = (
+        ("simulate", "--schedule", work / "schedule.toml", "--out", out)
+        if command == "s"
+        else ("export", "c", work / "iiwa.h5", "--out", out)
+    )
+    before = os.getcwd()
+    try:
+        os.chdir(cwd_folder)
+        result = invoke("-q", *args)
+    finally:
+        os.chdir(before)
+    assert result.exit_code in (0, 2), result.stderr
+    assert "Traceback" not in result.stderr
+    if result.exit_code == 2:
+        assert len([line for line in result.stderr.splitlines() if line.strip()]) == 1
+    if not empty:
+        assert (cwd_folder / "mine.txt").read_text() == "the user's"
+        if out in (".", "./", "./.", ""):
+            assert result.exit_code == 2, result.stderr
+    if out == "":
+        assert result.exit_code == 2 and os.listdir(cwd_folder) == ([] if empty else ["mine.txt"])
