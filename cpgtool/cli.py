@@ -21,7 +21,7 @@ from typing import Annotated
 import typer
 from typer.exceptions import TyperException
 
-from cpgtool.core.errors import CpgtoolError, one_line
+from cpgtool.core.errors import CpgtoolError, one_line, printable
 from cpgtool.core.version import __version__
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
@@ -92,6 +92,7 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
         check()
         if quiet:
             return
+        message = "\n".join(printable(line) for line in str(message).split("\n"))
         if console is None:  # a log or a pipe: plain lines
             typer.echo(message, err=True)
         else:  # a terminal: steps bold, solver detail dim
@@ -108,8 +109,10 @@ def _progress(ctx: typer.Context) -> Callable[[str], None]:
 
 
 def _say(ctx: typer.Context, message: str) -> None:
+    """A line of standard output (``wrote PATH``, a verdict): its paths and names printed
+    escaped, as in errors, so a control character in a name cannot reach the terminal."""
     if not (ctx.obj or {}).get("quiet"):
-        typer.echo(message)
+        typer.echo("\n".join(printable(line) for line in message.split("\n")))
 
 
 @app.command()

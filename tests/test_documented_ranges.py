@@ -196,8 +196,12 @@ def test_every_schedule_command_refuses_every_documented_range(tmp_path, key, va
         ("simulate", "--schedule", schedule, "--out", out),
         ("sweep", "--schedule", schedule, "--grid", grid, "--out", out),
     ]
+    lines = set()
     for command in commands:
-        assert_refused(invoke("-q", *command), schedule, key, [out])
+        result = invoke("-q", *command)
+        assert_refused(result, schedule, key, [out])
+        lines.add(result.stderr.strip())
+    assert len(lines) == 1, lines  # one schema: the same refusal from each command
 
 
 def test_the_base_files_are_valid(tmp_path):

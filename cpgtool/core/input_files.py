@@ -225,8 +225,19 @@ def read_toml(path: str | Path) -> tuple[dict, str]:
 def read_json(path: str | Path) -> Any:
     """The parsed JSON of ``path``; unreadable or malformed files raise one line."""
     text = read_text(path, "json")
+
+    def once(pairs: list) -> dict:
+        seen: dict = {}
+        for key, value in pairs:
+            if key in seen:
+                raise CpgtoolError(
+                    "given twice in one object: a key is given once", file=str(path), field=key
+                )
+            seen[key] = value
+        return seen
+
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=once)
     except json.JSONDecodeError as err:
         raise CpgtoolError(f"invalid JSON: {err}", file=str(path)) from None
     except RecursionError:
