@@ -106,6 +106,8 @@ LIBRARY_KINDS = ("arm", "biped", "joints")
 #: samples on the shortest wave; a recipe builds at most 256) and MAX_PREVIEW_SAMPLES preview
 #: samples (cpgtool writes PREVIEW_SAMPLES).
 MAX_MOTIONS, MAX_JOINTS, MAX_HARMONICS, MAX_PREVIEW_SAMPLES = 10_000, 256, 512, 100_000
+#: The nominal periods a library file may hold (s): float64 evaluates every harmonic there.
+PERIOD_RANGE = (1e-6, 1e6)
 
 
 def _size_problem(what: str, count: int, most: int, least: int = 0) -> str | None:
@@ -368,6 +370,34 @@ class MotionLibrary:
             v = obj.attrs[key]
             return v.decode() if isinstance(v, bytes) else v
 
+        def text(obj, key, where) -> str:
+            v = attr(obj, key, where)
+            if not isinstance(v, str):
+                raise CpgtoolError(f"expected text, got {v!r:.60}", field=f"{where}@{key}")
+            return v
+
+        def number(obj, key, where) -> float:
+            v = attr(obj, key, where)
+            if isinstance(v, np.ndarray) and v.shape == ():
+                v = v.item()
+            if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.number):
+                raise CpgtoolError(f"expected a number, got {v!r:.60}", field=f"{where}@{key}")
+            return float(v)
+
+        def table(obj, key, where) -> dict:
+            raw = text(obj, key, where) if key in obj.attrs else ""
+            try:
+                v = json.loads(raw or "{}")
+            except (json.JSONDecodeError, RecursionError):
+                raise CpgtoolError("expected a JSON object", field=f"{where}@{key}") from None
+            if not isinstance(v, dict):
+                raise CpgtoolError("expected a JSON object", field=f"{where}@{key}")
+            return v
+
+        def index(item) -> float:
+            name, g = item
+            return number(g, "index", f"/motions/{name}") if "index" in g.attrs else 0.0
+
         def array(group, key, where, ndim):
             v = read_dataset(group, key, where)
             if v.ndim != ndim:
@@ -378,14 +408,15 @@ class MotionLibrary:
                 raise CpgtoolError("contains NaN or inf", field=f"{where}/{key}")
             return v
 
-        if attr(h5, "format", "/") != FORMAT:
+        if text(h5, "format", "/") != FORMAT:
             raise CpgtoolError(
                 f"not a cpgtool motion library (format {h5.attrs['format']!r})", field="/@format"
             )
-        version = int(attr(h5, "format_version", "/"))
+        version = number(h5, "format_version", "/")
         if version != FORMAT_VERSION:
             raise CpgtoolError(
-                f"format version {version} is not supported (this cpgtool reads {FORMAT_VERSION})",
+                f"format version {version:g} is not supported (this cpgtool reads "
+                f"{FORMAT_VERSION})",
                 field="/@format_version",
             )
         if "joints" not in h5:
@@ -394,6 +425,10 @@ class MotionLibrary:
         if "names" not in j:
             raise CpgtoolError("missing dataset", field="/joints/names")
         _check_size(j, "names", (("joints", MAX_JOINTS),), "/joints")
+        if getattr(j["names"], "shape", None) == (0,):
+            raise CpgtoolError(
+                "holds no joints: a library drives one at least", field="/joints/names"
+            )
         names = [n.decode() if isinstance(n, bytes) else str(n) for n in j["names"][()]]
         if "sha256" in j["names"].attrs and str(
             _text(j["names"].attrs["sha256"])
@@ -432,7 +467,7 @@ class MotionLibrary:
             raise CpgtoolError(problem, field="/motions")
         motions = []
         preview_error: dict[str, float] = {}
-        groups = sorted(h5["motions"].items(), key=lambda kv: int(kv[1].attrs.get("index", 0)))
+        groups = sorted(h5["motions"].items(), key=index)
         for name, g in groups:
             where = f"/motions/{name}"
             for key in ("a", "b"):
@@ -442,10 +477,15 @@ class MotionLibrary:
                     _check_size(
                         g["preview"], key, (("samples", MAX_PREVIEW_SAMPLES),), f"{where}/preview"
                     )
-            kind = attr(g, "kind", where)
-            period = float(attr(g, "nominal_period", where))
-            meta = json.loads(attr(g, "provenance", where) or "{}")
-            desc = attr(g, "description", where) if "description" in g.attrs else ""
+            kind = text(g, "kind", where)
+            period = number(g, "nominal_period", where)
+            if kind == FOURIER and not PERIOD_RANGE[0] <= period <= PERIOD_RANGE[1]:
+                raise CpgtoolError(
+                    f"must be in [{PERIOD_RANGE[0]:g}, {PERIOD_RANGE[1]:g}] s, got {period:g}",
+                    field=f"{where}@nominal_period",
+                )
+            meta = table(g, "provenance", where)
+            desc = text(g, "description", where) if "description" in g.attrs else ""
             if desc:
                 meta["description"] = desc
             a0 = array(g, "a0", where, 1)
@@ -466,11 +506,11 @@ class MotionLibrary:
             motions.append(m)
             if check_previews and "preview" in g:
                 preview_error[name] = _preview_error(m, g["preview"], f"{where}/preview")
-        meta = json.loads(attr(h5, "metadata", "/") or "{}")
-        meta["software"] = json.loads(attr(h5, "software", "/") or "{}")
+        meta = table(h5, "metadata", "/")
+        meta["software"] = table(h5, "software", "/")
         lib = cls(
-            str(attr(h5, "name", "/")),
-            str(attr(h5, "robot", "/")),
+            text(h5, "name", "/"),
+            text(h5, "robot", "/"),
             limits,
             motions,
             description=str(attr(h5, "description", "/")),
