@@ -73,9 +73,9 @@ def scaled_masses(spec: mujoco.MjSpec, unmodelled: Unmodelled, urdf) -> list[str
     scales = dict(unmodelled.link_mass_scale)
     for name in scales:
         if name not in bodies:
-            raise CpgtoolError(
-                f"no link {name!r} in the robot (links: {', '.join(sorted(bodies))})",
-                file=str(urdf),
+            raise CpgtoolError(  # a key of the schedule's [plant]: located there
+                f"no link {name!r} in the robot's URDF {Path(urdf).name} (links: "
+                f"{', '.join(sorted(bodies))})",
                 field=f"mass_scale.{name}",
             )
     if not scales and unmodelled.mass_scale != 1.0:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cpgtool.core.fields import Fields
+from cpgtool.core.names import name_problem
 from cpgtool.plant.measurement import SensorModel
 
 ENGINES = ("mujoco",)
@@ -186,6 +187,10 @@ class PlantSettings:
         per_link: tuple[tuple[str, float], ...] = ()
         if f.has("mass_scale") and isinstance(f.raw("mass_scale"), dict):
             links = f.subtable("mass_scale")
+            for name in links.table:  # link names follow the one rule for names
+                problem = name_problem(name)
+                if problem:
+                    raise links.error(problem, name)
             per_link = tuple(
                 (str(name), links.number(name, minimum=0.1, maximum=10.0))
                 for name in sorted(links.table)
