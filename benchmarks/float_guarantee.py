@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from hostile_cases import OUTCOMES, draw_case, run_batched, run_offline, run_online  # noqa: E402
 
-from cpgtool.core.atomic_files import write_text  # noqa: E402
+from cpgtool.files.atomic_files import write_text  # noqa: E402
 
 ONLINE_EVERY = 20
 CHUNK = 50

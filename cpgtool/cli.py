@@ -65,7 +65,7 @@ def root(
     Example: cpgtool simulate --schedule experiments/iiwa_rehab.toml --out results/iiwa"""
     ctx.obj = {"quiet": quiet, "interrupted": _INTERRUPTED.get(None)}
     if force:  # for this command only: run() runs it in a copied context
-        from cpgtool.core.output_paths import forced_outputs
+        from cpgtool.files.output_paths import forced_outputs
 
         ctx.with_resource(forced_outputs())
 
@@ -123,7 +123,7 @@ def demo(
     """Run the two-joint demonstration and write its figure (PNG and PDF).
 
     Example: cpgtool demo --out results/demo"""
-    from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
+    from cpgtool.files.output_paths import check_output_folder, moved, staged_folder
     from cpgtool.reports.demo import demo_figure, run_demo
 
     check_output_folder(out, "demo")
@@ -179,7 +179,7 @@ def validate(
 
     Exit status 0 when every check holds, 1 when one fails, 2 on unreadable input.
     Example: cpgtool validate libraries/iiwa.h5 --schedule experiments/iiwa_rehab.toml"""
-    from cpgtool.core.output_paths import check_output_file
+    from cpgtool.files.output_paths import check_output_file
     from cpgtool.library.store import MotionLibrary
     from cpgtool.runs.schedule import Schedule
     from cpgtool.runs.validate import validate as run_validation
@@ -191,7 +191,7 @@ def validate(
     report = run_validation(lib, sched, progress=_progress(ctx))
     typer.echo(report.text())
     if csv:
-        from cpgtool.core.tables import write_table
+        from cpgtool.files.tables import write_table
 
         _say(ctx, f"wrote {write_table(report.motions, csv)}")
     raise typer.Exit(EXIT_OK if report.ok else EXIT_CHECK_FAILED)
@@ -353,8 +353,8 @@ def export_c_cmd(
     example.c and README.md. Build: cc -std=c99 -Wall -Wextra -Werror -O2 example.c cpg.c -lm
 
     Example: cpgtool export c libraries/iiwa.h5 --out cpg_iiwa --motion horizontal_circle"""
-    from cpgtool.core.output_paths import check_output_folder
     from cpgtool.export.c_export import export_c
+    from cpgtool.files.output_paths import check_output_folder
     from cpgtool.library.store import MotionLibrary
     from cpgtool.runs.schedule import Schedule
 

@@ -175,7 +175,7 @@ def test_tempo_adaptation_steps_sooner_and_catches_a_forward_push_into_a_slow_ga
 def test_a_bad_cpg_setting_is_one_located_error(text):
     import tomllib
 
-    from cpgtool.core.fields import Fields
+    from cpgtool.files.fields import Fields
     from cpgtool.plant.settings import PlantSettings
 
     with pytest.raises(CpgtoolError) as err:

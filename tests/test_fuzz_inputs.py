@@ -24,7 +24,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cpgtool.core.errors import printable
-from cpgtool.core.hdf5_integrity import seal
+from cpgtool.files.hdf5_integrity import seal
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = int(os.environ.get("CPGTOOL_FUZZ_EXAMPLES", "40"))

@@ -23,8 +23,8 @@ import yaml
 from cli_runner import invoke
 
 from cpgtool import CpgtoolError, JointLimits, Motion
-from cpgtool.core.hdf5_integrity import seal
 from cpgtool.core.names import c_string_literal, name_problem
+from cpgtool.files.hdf5_integrity import seal
 from cpgtool.library.store import MotionLibrary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -323,7 +323,7 @@ def test_fifo_limits_file_and_recording_are_refused(tmp_path):
     ],
 )
 def test_nesting_size_and_alias_bombs_are_bounded_before_parsing(tmp_path, kind, text, what):
-    from cpgtool.core.input_files import read_toml, read_yaml
+    from cpgtool.files.input_files import read_toml, read_yaml
 
     path = tmp_path / f"bomb.{kind}"
     path.write_text(text)
@@ -335,7 +335,7 @@ def test_nesting_size_and_alias_bombs_are_bounded_before_parsing(tmp_path, kind,
 
 
 def test_vendor_degrees_tag_and_bad_flags_in_a_limits_file(tmp_path):
-    from cpgtool.core.input_files import read_yaml
+    from cpgtool.files.input_files import read_yaml
 
     path = tmp_path / "joint_limits.yaml"
     path.write_text(

@@ -19,7 +19,7 @@ from planar_arm import planar_urdf
 
 from cpgtool import CpgtoolError
 from cpgtool.core.errors import printable
-from cpgtool.core.hdf5_integrity import seal
+from cpgtool.files.hdf5_integrity import seal
 from cpgtool.library.store import MAX_HARMONICS, MotionLibrary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -362,7 +362,7 @@ def test_a_sweep_journal_without_its_marker_is_resumed(arm_run, tmp_path):
 
 
 def test_a_journal_line_of_another_file_does_not_make_a_folder_cpgtools(tmp_path):
-    from cpgtool.core.output_paths import check_output_folder
+    from cpgtool.files.output_paths import check_output_folder
 
     folder = tmp_path / "foreign"
     folder.mkdir()

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from cli_runner import invoke
 
-from cpgtool.core.output_paths import output_lock, staged_folder
+from cpgtool.files.output_paths import output_lock, staged_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,7 +46,7 @@ def test_stale_staging_folders_are_cleaned_and_a_second_writer_is_refused(tmp_pa
     with output_lock(target):
         assert not stale.exists() and not part.exists()
         script = (
-            "import sys; from cpgtool.core.output_paths import output_lock\n"
+            "import sys; from cpgtool.files.output_paths import output_lock\n"
             "from cpgtool import CpgtoolError\n"
             f"try:\n    output_lock({str(target)!r}).__enter__()\n"
             "except CpgtoolError as e:\n    print(e); sys.exit(7)\n"

@@ -12,9 +12,9 @@ import pinocchio as pin
 import pytest
 
 from cpgtool import CpgtoolError, check_motion
-from cpgtool.core.fields import Fields
-from cpgtool.core.hdf5_integrity import seal
-from cpgtool.core.input_files import read_toml
+from cpgtool.files.fields import Fields
+from cpgtool.files.hdf5_integrity import seal
+from cpgtool.files.input_files import read_toml
 from cpgtool.library.build import build_library_file
 from cpgtool.library.store import MotionLibrary
 from cpgtool.library.task_paths import path_from_entry

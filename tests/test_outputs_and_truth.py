@@ -19,7 +19,7 @@ import pytest
 from cli_runner import invoke
 
 from cpgtool.core.limits import JointLimits
-from cpgtool.core.output_paths import MARKER
+from cpgtool.files.output_paths import MARKER
 from cpgtool.library.store import MotionLibrary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -364,7 +364,7 @@ def _must_not_run(*_, **__):
 
 
 def test_a_sweep_folder_is_refused_before_a_run_replaces_it(schedule, tmp_path, monkeypatch):
-    from cpgtool.core.output_paths import claim_folder
+    from cpgtool.files.output_paths import claim_folder
 
     folder = claim_folder(tmp_path / "sweep", "sweep")
     (folder / "runs.csv").write_text("run\n0\n")
@@ -519,8 +519,8 @@ def test_a_killed_command_leaves_no_lock_and_nothing_of_its_output(schedule, tmp
 def test_outputs_get_the_users_umask(tmp_path, umask):
     """Folders and files appear as the user's umask makes them (the private modes of the
     staging folder and of temporary files do not survive their rename into place)."""
-    from cpgtool.core.atomic_files import write_text
-    from cpgtool.core.output_paths import claim_folder, staged_folder
+    from cpgtool.files.atomic_files import write_text
+    from cpgtool.files.output_paths import claim_folder, staged_folder
 
     old = os.umask(umask)
     try:

@@ -14,7 +14,7 @@ from test_closed_loop import walk_run as walk_run  # noqa: F401 (a fixture)
 from cpgtool.closed_loop import robustness as rb
 from cpgtool.closed_loop.run import closed_loop, prepare
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields
+from cpgtool.files.fields import Fields
 from cpgtool.plant.measurement import SensorModel, Sensors
 from cpgtool.plant.rollout import _push_forces
 from cpgtool.plant.servo_gains import (

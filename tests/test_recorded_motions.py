@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields
+from cpgtool.files.fields import Fields
 from cpgtool.library.recorded_motion import estimate_period, motion_from_recording
 
 

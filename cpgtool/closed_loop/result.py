@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpgtool.core.atomic_files import write_text
-from cpgtool.core.tables import write_table
+from cpgtool.files.atomic_files import write_text
+from cpgtool.files.tables import write_table
 from cpgtool.library.store import canonical_json, software_versions
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout

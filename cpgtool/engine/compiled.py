@@ -29,7 +29,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from cpgtool.core.atomic_files import atomic_path, write_text
+from cpgtool.files.atomic_files import atomic_path, write_text
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
 #: Where a compilation is announced (the command line's progress): a first use of a model

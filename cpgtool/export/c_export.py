@@ -29,7 +29,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from cpgtool.core.atomic_files import write_text
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
@@ -42,12 +41,13 @@ from cpgtool.core.oscillator import (
     uses_relaxed_psi,
     variant_for,
 )
-from cpgtool.core.output_paths import check_output_folder, staged_folder
 from cpgtool.core.version import __version__
 from cpgtool.engine.compiled_oscillator import rk4_step_function, rosenbrock_step_function
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, SMALLEST_SUBSTEP
 from cpgtool.engine.online import NEAREST_PHASE_SAMPLES
 from cpgtool.engine.switches import ALIGNMENT_PHASES, BUILT_IN, Switch
+from cpgtool.files.atomic_files import write_text
+from cpgtool.files.output_paths import check_output_folder, staged_folder
 from cpgtool.library.store import MotionLibrary
 
 #: The gains of the example when no schedule gives them (the iiwa's of Table II).

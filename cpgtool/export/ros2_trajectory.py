@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgtool.core.atomic_files import write_text
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.names import yaml_string
-from cpgtool.core.output_paths import check_output_file
+from cpgtool.files.atomic_files import write_text
+from cpgtool.files.output_paths import check_output_file
 from cpgtool.robots.biped_model import biped_model
 from cpgtool.robots.kinematics import planar_root
 from cpgtool.runs.simulation import SimulationResult, load_result

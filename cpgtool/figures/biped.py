@@ -235,7 +235,7 @@ def _min_after(margin: np.ndarray, t: np.ndarray, t0: float) -> float:
 
 
 def biped_figures(result: SimulationResult, out: Path, progress) -> list[Path]:
-    from cpgtool.core.tables import write_table
+    from cpgtool.files.tables import write_table
 
     view = walking_view(result)
     paths = []

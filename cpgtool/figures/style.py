@@ -9,7 +9,7 @@ import matplotlib as mpl
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from cpgtool.core.atomic_files import atomic_path
+from cpgtool.files.atomic_files import atomic_path
 
 RC = {
     "font.family": "DejaVu Sans",

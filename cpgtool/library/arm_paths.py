@@ -27,16 +27,16 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.input_files import (
+from cpgtool.core.motion import Motion
+from cpgtool.core.names import name_key
+from cpgtool.files.input_files import (
     check_input_file,
     decoded_text,
     parse_yaml,
     read_bytes,
     resolved,
 )
-from cpgtool.core.motion import Motion
-from cpgtool.core.names import name_key
-from cpgtool.core.native_output import native_output_caught
+from cpgtool.files.native_output import native_output_caught
 from cpgtool.library.solver_budget import SolverBudget
 from cpgtool.library.task_paths import PATHS, TaskPath, path_from_entry
 from cpgtool.robots.kinematics import CasadiKinematics

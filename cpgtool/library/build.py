@@ -7,9 +7,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields
-from cpgtool.core.input_files import read_toml
-from cpgtool.core.output_paths import check_output_file, output_lock
+from cpgtool.files.fields import Fields
+from cpgtool.files.input_files import read_toml
+from cpgtool.files.output_paths import check_output_file, output_lock
 from cpgtool.library.store import BUILDER_KINDS, MotionLibrary
 
 

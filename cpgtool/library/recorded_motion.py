@@ -18,9 +18,9 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields
-from cpgtool.core.input_files import read_bytes
 from cpgtool.core.motion import Motion
+from cpgtool.files.fields import Fields
+from cpgtool.files.input_files import read_bytes
 
 KEYS = {"name", "type", "description", "csv", "units", "period", "time_column", "fit_tolerance_deg"}
 

@@ -32,10 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.conditions import check_motion
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.hdf5_integrity import (
+from cpgtool.core.limits import JointLimits
+from cpgtool.core.motion import CONSTANT, FOURIER, Motion
+from cpgtool.core.names import check_name, check_names
+from cpgtool.files.atomic_files import atomic_path
+from cpgtool.files.hdf5_integrity import (
     check_structure,
     dataset_digest,
     parsed_in_a_child,
@@ -44,10 +47,7 @@ from cpgtool.core.hdf5_integrity import (
     strings_digest,
     verify,
 )
-from cpgtool.core.input_files import check_input_file, resolved
-from cpgtool.core.limits import JointLimits
-from cpgtool.core.motion import CONSTANT, FOURIER, Motion
-from cpgtool.core.names import check_name, check_names
+from cpgtool.files.input_files import check_input_file, resolved
 
 FORMAT = "cpgtool.motion_library"
 FORMAT_VERSION = 1

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from cpgtool.core.fields import Fields
+from cpgtool.files.fields import Fields
 
 #: keys every path entry may have besides its own
 COMMON_KEYS = {"name", "type", "description", "nominal_period"}

@@ -45,7 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.native_output import native_output_caught
+from cpgtool.files.native_output import native_output_caught
 from cpgtool.plant.settings import Unmodelled
 from cpgtool.robots.kinematics import planar_root
 from cpgtool.robots.shipped import urdf_model

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cpgtool.core.fields import Fields
 from cpgtool.core.names import name_problem
+from cpgtool.files.fields import Fields
 from cpgtool.plant.measurement import SensorModel
 
 ENGINES = ("mujoco",)

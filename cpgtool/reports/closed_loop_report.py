@@ -8,9 +8,9 @@ from pathlib import Path
 
 from cpgtool.closed_loop.result import ClosedLoopResult
 from cpgtool.closed_loop.run import closed_loop, prepare, switch_survival
-from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
-from cpgtool.core.tables import write_table
 from cpgtool.figures.closed_loop import closed_loop_figures
+from cpgtool.files.output_paths import check_output_folder, moved, staged_folder
+from cpgtool.files.tables import write_table
 
 
 def closed_loop_report(

@@ -5,11 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
-from cpgtool.core.tables import write_table
 from cpgtool.figures.arm import joints_figure, task_frame_figure
 from cpgtool.figures.biped import biped_figures
 from cpgtool.figures.condition16 import condition16_figure
+from cpgtool.files.output_paths import check_output_folder, moved, staged_folder
+from cpgtool.files.tables import write_table
 from cpgtool.runs.simulation import SimulationResult, load_result
 
 

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from cpgtool.core.atomic_files import write_text
-from cpgtool.core.output_paths import claim_folder
-from cpgtool.core.tables import write_table
 from cpgtool.figures.switching import switching_figure
+from cpgtool.files.atomic_files import write_text
+from cpgtool.files.output_paths import claim_folder
+from cpgtool.files.tables import write_table
 from cpgtool.reports.closed_loop_report import closed_loop_report
 from cpgtool.reports.report import report
 from cpgtool.runs.schedule import Schedule

@@ -13,10 +13,10 @@ import pandas as pd
 
 from cpgtool.closed_loop.robustness import JOURNAL, robustness
 from cpgtool.closed_loop.run import prepare
-from cpgtool.core.atomic_files import write_text
-from cpgtool.core.output_paths import check_output_folder, claim_folder, moved, staged_folder
-from cpgtool.core.tables import write_table
 from cpgtool.figures.robustness import robustness_figure
+from cpgtool.files.atomic_files import write_text
+from cpgtool.files.output_paths import check_output_folder, claim_folder, moved, staged_folder
+from cpgtool.files.tables import write_table
 from cpgtool.library.store import canonical_json, software_versions
 
 

@@ -37,15 +37,15 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.input_files import (
+from cpgtool.core.names import check_names
+from cpgtool.files.input_files import (
     check_input_file,
     decoded_text,
     file_sha256,
     read_bytes,
     resolved,
 )
-from cpgtool.core.names import check_names
-from cpgtool.core.native_output import native_output_caught
+from cpgtool.files.native_output import native_output_caught
 
 SHIPPED = ("iiwa14", "biped7")
 

@@ -126,7 +126,7 @@ def run_comparison(schedule: Schedule, settings: ComparisonSettings, progress=No
 
 
 def write_comparison(comp: Comparison, out: Path) -> list[Path]:
-    from cpgtool.core.tables import write_table
+    from cpgtool.files.tables import write_table
 
     paths = []
     for name, r in comp.runs.items():

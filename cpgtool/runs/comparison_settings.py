@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cpgtool.core.fields import Fields
+from cpgtool.files.fields import Fields
 
 #: The keys of ``[comparison]`` and their ranges (docs/schedule_format.md).
 KEYS = {"window", "match_effort", "convergence_tolerance"}

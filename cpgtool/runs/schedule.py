@@ -37,14 +37,14 @@ from pathlib import Path
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields
 from cpgtool.core.gains import Gains
 from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.initial_state import state_from_robot
-from cpgtool.core.input_files import file_sha256, read_toml, resolved
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
 from cpgtool.core.reference_timeline import Segment
+from cpgtool.files.fields import Fields
+from cpgtool.files.input_files import file_sha256, read_toml, resolved
 from cpgtool.library.store import MotionLibrary
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.runs.comparison_settings import ComparisonSettings

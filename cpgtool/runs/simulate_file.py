@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from cpgtool.core.output_paths import check_output_folder, moved, staged_folder
+from cpgtool.files.output_paths import check_output_folder, moved, staged_folder
 from cpgtool.runs.comparison import run_comparison, write_comparison
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulation import simulate
@@ -21,7 +21,7 @@ def simulate_file(
 ) -> list[Path]:
     """``cpgtool simulate``: one run, or the two runs of a ``[comparison]`` schedule, written
     together into ``out`` (staged, then moved into place: see
-    :func:`cpgtool.core.output_paths.staged_folder`). A run estimated longer than
+    :func:`cpgtool.files.output_paths.staged_folder`). A run estimated longer than
     :data:`~cpgtool.runs.schedule.CONFIRM_SECONDS` needs ``confirmed`` (``--yes``)."""
     out = check_output_folder(out, "simulate")
     schedule = Schedule.load(schedule_path)

@@ -12,17 +12,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpgtool.core.atomic_files import atomic_path, write_text
 from cpgtool.core.blend_check import require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
-from cpgtool.core.hdf5_integrity import sealed_hdf5_bytes, verify
-from cpgtool.core.input_files import check_input_file, file_kind, read_json
 from cpgtool.core.oscillator import VARIANTS, uses_relaxed_psi, variant_for
 from cpgtool.core.reference_timeline import ReferenceTimeline
-from cpgtool.core.tables import write_table
 from cpgtool.engine.integrator import Integrator, TimeBudget, Trajectory
+from cpgtool.files.atomic_files import atomic_path, write_text
+from cpgtool.files.hdf5_integrity import sealed_hdf5_bytes, verify
+from cpgtool.files.input_files import check_input_file, file_kind, read_json
+from cpgtool.files.tables import write_table
 from cpgtool.library.store import (
     canonical_json,
     dataset_digest,

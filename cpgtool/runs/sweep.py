@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpgtool.core.atomic_files import atomic_path, storage_error
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.input_files import file_kind
-from cpgtool.core.output_paths import MARKER, check_output_folder, claim_folder, output_lock
-from cpgtool.core.tables import write_table
+from cpgtool.files.atomic_files import atomic_path, storage_error
+from cpgtool.files.input_files import file_kind
+from cpgtool.files.output_paths import MARKER, check_output_folder, claim_folder, output_lock
+from cpgtool.files.tables import write_table
 from cpgtool.runs.sweep_executors import batches_of, execute
 from cpgtool.runs.sweep_journal import COLUMNS, JOURNAL, resumed_rows
 from cpgtool.runs.sweep_plan import SweepPlan, check_scheduler, check_workers, plan_sweep

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpgtool.core.atomic_files import atomic_path
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.input_files import check_input_file, read_text
+from cpgtool.files.atomic_files import atomic_path
+from cpgtool.files.input_files import check_input_file, read_text
 from cpgtool.runs.sweep_plan import SweepPlan
 
 #: the file a sweep appends each finished batch's rows to, until runs.parquet holds them all

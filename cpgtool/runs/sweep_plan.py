@@ -14,9 +14,9 @@ import numpy as np
 
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.fields import Fields
-from cpgtool.core.input_files import read_toml
 from cpgtool.core.oscillator import uses_relaxed_psi, variant_for
+from cpgtool.files.fields import Fields
+from cpgtool.files.input_files import read_toml
 from cpgtool.library.store import canonical_json
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.sweep_batch import scaled_timeline, spec_gains

@@ -31,9 +31,9 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from cpgtool.core.atomic_files import storage_error, user_mode
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.input_files import file_kind
+from cpgtool.files.atomic_files import storage_error, user_mode
+from cpgtool.files.input_files import file_kind
 
 #: The file that marks a folder as cpgtool's output, with what each command wrote into it.
 MARKER = ".cpgtool-output.json"

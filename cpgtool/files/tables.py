@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from cpgtool.core.atomic_files import atomic_path
+from cpgtool.files.atomic_files import atomic_path
 
 #: printf format of every float in every CSV cpgtool writes.
 FLOAT_FORMAT = "%.10g"
