@@ -292,7 +292,8 @@ def _limits(joints, model, names, base: Path, urdf_joints, urdf: Path):
     acceleration = np.full(n, np.nan)  # none unless a limits file or the recipe gives them
     source = None
     # where each joint's bounds and speed limit come from, for the error that blames them
-    bounds_from, speed_from = [None] * n, [None] * n
+    bounds_from: list[str | None] = [None] * n
+    speed_from: list[str | None] = [None] * n
     if joints.has("limits_file"):
         lower, upper, velocity, acceleration, source = _ros2_limits(
             joints, base, names, lower, upper, velocity, urdf_joints
