@@ -338,7 +338,7 @@ def test_a_sweep_of_blended_schedules_batched_agrees_with_the_single_engine(tmp_
             assert row["finite"] and ref["finite"]
             for key, tol in (
                 ("closest_bound_distance_rad", 1e-5),
-                ("peak_speed_over_limit_rad_s", 1e-5),
+                ("speed_margin_rad_s", 1e-5),
             ):
                 assert row[key] == pytest.approx(ref[key], abs=tol), (schedule.name, key)
             assert row["peak_acceleration_rad_s2"] == pytest.approx(

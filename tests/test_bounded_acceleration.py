@@ -218,7 +218,7 @@ def test_the_shipped_accel_run_keeps_its_limit_and_reaches_each_circle_within_tw
     assert np.all(accel.trajectory.bound_distance > 0)
     s, p = accel.summary(), plain.summary()
     assert (s["peak_speed_ratio"] < 1).all() and (s["peak_acceleration_ratio"] < 1).all()
-    assert p["peak_acceleration_ratio"].isna().all()
+    assert "peak_acceleration_ratio" not in p  # no acceleration limit, no column
     assert (s["time_to_orbit_s"] <= 2 * p["time_to_orbit_s"]).all()
 
 

@@ -50,16 +50,14 @@ def test_batched_rows_agree_with_the_single_run_engine(grid):
         assert row["closest_bound_distance_rad"] == pytest.approx(
             ref["closest_bound_distance_rad"], abs=1e-5
         )
-        assert row["peak_speed_over_limit_rad_s"] == pytest.approx(
-            ref["peak_speed_over_limit_rad_s"], abs=1e-5
-        )
+        assert row["speed_margin_rad_s"] == pytest.approx(ref["speed_margin_rad_s"], abs=1e-5)
         assert row["final_phi_minus_t"] == pytest.approx(ref["final_phi_minus_t"], abs=1e-4)
         for i in range(5):
             key = f"converge_time_s_{i}"
             assert row[key] == pytest.approx(ref[key], abs=0.02)  # two output samples
         # bounds hold from random states anywhere inside them
         assert row["closest_bound_distance_rad"] > 0
-        assert row["peak_speed_over_limit_rad_s"] < 0
+        assert row["speed_margin_rad_s"] > 0
 
 
 def test_results_do_not_depend_on_the_batch_they_ran_in(grid):

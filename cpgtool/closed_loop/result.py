@@ -17,7 +17,7 @@ from cpgtool.library.store import canonical_json, software_versions
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.settings import PlantSettings
-from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult
+from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult, recorded_inputs
 
 
 @dataclass
@@ -38,11 +38,14 @@ class ClosedLoopResult:
     timing: dict = field(default_factory=dict)  # wall time, real-time factor (not data)
     plant_notes: list = field(default_factory=list)  # what the plant repaired or modelled
 
-    def provenance(self) -> dict:
+    def provenance(self, folder: str | Path | None = None) -> dict:
+        """What the closed loop ran; with ``folder`` (where it is written) its inputs also by
+        their paths relative to it."""
         s = self.run.schedule
         return {
             "software": software_versions(),
             "inputs_sha256": s.input_hashes(),
+            **({} if folder is None else {"inputs": recorded_inputs(s, Path(folder))}),
             "schedule": str(s.path) if s.path else None,
             "plant": self.settings.to_dict(),
             "kind": self.kind,
@@ -70,7 +73,7 @@ class ClosedLoopResult:
         ]
         write_text(
             out / "closed_loop.json",
-            json.dumps(json.loads(canonical_json(self.provenance())), indent=2, sort_keys=True)
+            json.dumps(json.loads(canonical_json(self.provenance(out))), indent=2, sort_keys=True)
             + "\n",
         )
         return [*paths, out / "closed_loop.json"]

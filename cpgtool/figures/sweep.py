@@ -26,7 +26,7 @@ def sweep_figures(table, out):
     ax.legend(fontsize=7)
     counts = {
         "bound reached": int((table["closest_bound_distance_rad"] <= 0).sum()),
-        "speed over limit": int((table["peak_speed_over_limit_rad_s"] >= 0).sum()),
+        "speed over limit": int((table["speed_margin_rad_s"] <= 0).sum()),
         "non-finite": int((~table["finite"].astype(bool)).sum()),
         "not converged": int(table[conv_cols].isna().any(axis=1).sum()) if conv_cols else 0,
     }

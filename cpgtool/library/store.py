@@ -180,12 +180,32 @@ class MotionLibrary:
 
         if self.robot in SHIPPED or os.path.isfile(self.robot):
             return self.robot
+        moved = self._moved_urdf()
+        if moved is not None:
+            return moved
         raise CpgtoolError(
             f"the robot's URDF {self.robot} is gone (moved or deleted since the library was "
             "built): put it back there, or build the library again",
             file=None if self.path is None else str(self.path),
             field="/@robot",
         )
+
+    def _moved_urdf(self) -> str | None:
+        """The URDF where the library and its robot moved together: the path it had relative
+        to the library file when that was saved (``urdf_relative``), if the file there is the
+        one the library was built from (its SHA-256, where recorded)."""
+        from cpgtool.files.input_files import file_sha256
+
+        relative = self.metadata.get("urdf_relative")
+        if self.path is None or not isinstance(relative, str):
+            return None
+        candidate = self.path.parent / relative
+        if not candidate.is_file():
+            return None
+        digest = self.metadata.get("urdf_sha256")
+        if digest is not None and file_sha256(candidate, "urdf") != digest:
+            return None
+        return str(resolved(candidate))
 
     @property
     def names(self) -> list[str]:
@@ -231,8 +251,16 @@ class MotionLibrary:
 
     # -- files --------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write the library atomically (a temporary file renamed into place)."""
+        """Write the library atomically (a temporary file renamed into place). A robot given
+        by its URDF's path is recorded relative to the library file too (``urdf_relative``),
+        so that a folder holding both can be moved."""
         path = Path(path)
+        from cpgtool.robots.shipped import SHIPPED
+
+        if self.robot not in SHIPPED and os.path.isabs(self.robot):
+            self.metadata["urdf_relative"] = os.path.relpath(
+                self.robot, os.path.dirname(os.path.abspath(path))
+            )
         data = sealed_hdf5_bytes(self._write, libver=("earliest", "v110"), track_order=True)
         with atomic_path(path) as tmp:
             tmp.write_bytes(data)

@@ -21,7 +21,7 @@ from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.engine.integrator import Integrator, TimeBudget, Trajectory
 from cpgtool.files.atomic_files import atomic_path, write_text
 from cpgtool.files.hdf5_integrity import sealed_hdf5_bytes, verify
-from cpgtool.files.input_files import check_input_file, file_kind, read_json
+from cpgtool.files.input_files import check_input_file, file_kind, file_sha256, read_json, resolved
 from cpgtool.files.tables import write_table
 from cpgtool.library.store import (
     canonical_json,
@@ -98,13 +98,14 @@ class SimulationResult:
                     "closest_bound_joint": lim.names[j],
                     "closest_bound_time": float(tr.t[idx[k]]),
                     "peak_speed_ratio": float(ratio.max()),
-                    "peak_speed_over_limit_rad_s": float(
-                        (np.abs(tr.ydot[idx]) - lim.velocity).max()
-                    ),
+                    # the speed limit less the peak |ydot| (positive: under the limit)
+                    "speed_margin_rad_s": float((lim.velocity - np.abs(tr.ydot[idx])).min()),
                     "peak_acceleration_rad_s2": float(peak_acc.max()),
-                    # the bounded-acceleration model's limit (NaN without one)
-                    "peak_acceleration_ratio": (
-                        np.nan if a_max is None else float((peak_acc / a_max).max())
+                    # the bounded-acceleration model's limit, only where there is one
+                    **(
+                        {}
+                        if a_max is None
+                        else {"peak_acceleration_ratio": float((peak_acc / a_max).max())}
                     ),
                     "converge_time_s": conv,
                     "convergence_tolerance_rad": tol,
@@ -132,11 +133,14 @@ class SimulationResult:
             cols[f"{name}_dot"] = self.ydot[:, j]
         return pd.DataFrame(cols)
 
-    def provenance(self) -> dict:
+    def provenance(self, folder: str | Path | None = None) -> dict:
+        """What the run was made from; with ``folder`` (where it is written) its inputs also
+        by their paths relative to it (``inputs``), so a moved folder finds them."""
         s = self.schedule
         return {
             "software": software_versions(),
             "inputs_sha256": s.input_hashes(),
+            **({} if folder is None else {"inputs": recorded_inputs(s, Path(folder))}),
             "schedule": str(s.path) if s.path else None,
             "library": str(s.library_path) if s.library_path else None,
             "method": s.method,
@@ -149,7 +153,9 @@ class SimulationResult:
         }
 
     def write(self, out: str | Path) -> list[Path]:
-        """trajectory.csv, summary.csv, run.h5 and provenance.json in ``out`` (atomically)."""
+        """trajectory.csv, summary.csv, run.h5 and provenance.json in ``out`` (atomically);
+        the inputs' paths are recorded relative to ``out`` too (a staging folder beside the
+        target has the target's relative paths)."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         paths = [
@@ -163,7 +169,7 @@ class SimulationResult:
         self._write_h5(paths[2])
         write_text(
             paths[3],
-            json.dumps(json.loads(canonical_json(self.provenance())), indent=2, sort_keys=True)
+            json.dumps(json.loads(canonical_json(self.provenance(out))), indent=2, sort_keys=True)
             + "\n",
         )
         return paths
@@ -276,12 +282,55 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None) 
     return SimulationResult(schedule, traj, desired, desired_dot)
 
 
+#: the inputs a run records by role (``provenance.json``'s ``inputs``)
+INPUT_ROLES = ("schedule", "library")
+
+
+def recorded_inputs(schedule: Schedule, folder: Path) -> dict[str, dict[str, str]]:
+    """Per input of the run (its schedule and library): the absolute path, the path relative
+    to the run ``folder``, and the SHA-256."""
+    out = {}
+    for role, path in (("schedule", schedule.path), ("library", schedule.library_path)):
+        if path is None:
+            continue
+        kind = "toml" if role == "schedule" else "hdf5"
+        out[role] = {
+            "path": str(path),
+            "relative": os.path.relpath(path, os.path.abspath(folder)),
+            "sha256": file_sha256(path, kind),
+        }
+    return out
+
+
+def _schedule_of_run(prov: dict, run_dir: Path, prov_path: Path) -> Path:
+    """The schedule a run was made from: at the absolute path its provenance records, or,
+    where that is gone, at the relative one from the run folder (a folder moved together with
+    its inputs)."""
+    recorded = Path(prov["schedule"])
+    inputs = prov.get("inputs")
+    if not os.path.lexists(recorded) and isinstance(inputs, dict):
+        entry = inputs.get("schedule")
+        relative = entry.get("relative") if isinstance(entry, dict) else None
+        if isinstance(relative, str) and os.path.lexists(run_dir / relative):
+            return Path(resolved(run_dir / relative))
+    return recorded
+
+
 def _check_inputs_unchanged(prov: dict, schedule: Schedule, prov_path: Path) -> None:
     """The schedule and library a run was made from are the ones on disk now (their
     SHA-256 as the provenance records them); else one line naming the changed file."""
     recorded = prov.get("inputs_sha256", {})
     if not isinstance(recorded, dict):
         raise CpgtoolError("expected a table", file=str(prov_path), field="inputs_sha256")
+    recorded = dict(recorded)
+    inputs = prov.get("inputs", {})
+    if not isinstance(inputs, dict):
+        raise CpgtoolError("expected a table", file=str(prov_path), field="inputs")
+    now = {"schedule": schedule.path, "library": schedule.library_path}
+    for role in INPUT_ROLES:  # by role: a moved input has another path, the same bytes
+        entry = inputs.get(role)
+        if isinstance(entry, dict) and isinstance(entry.get("sha256"), str) and now[role]:
+            recorded[str(now[role])] = entry["sha256"]
     for path, digest in schedule.input_hashes().items():
         if path in recorded and recorded[path] != digest:
             raise CpgtoolError(
@@ -321,7 +370,7 @@ def load_result(run_dir: str | Path) -> SimulationResult:
     stats = prov.get("solver_stats", {})
     if not isinstance(stats, dict):
         raise CpgtoolError("expected a table", file=str(prov_path), field="solver_stats")
-    sched_path = Path(sched_text)
+    sched_path = _schedule_of_run(prov, run_dir, prov_path)
     if not os.path.lexists(sched_path):
         raise CpgtoolError(
             f"the run's schedule {sched_path} is gone", file=str(prov_path), field="schedule"

@@ -173,7 +173,7 @@ def run_schedule_batch(sched: Schedule, settings, specs: list[dict]) -> list[dic
             "ydot0": json.dumps(r.get("ydot0")),
             "finite": bool(metrics.finite[c]),
             "closest_bound_distance_rad": float(metrics.bound[c]),
-            "peak_speed_over_limit_rad_s": float(metrics.speed_over[c]),
+            "speed_margin_rad_s": -float(metrics.speed_over[c]),
             "peak_acceleration_rad_s2": float(metrics.accel[c]),
             "final_phi_minus_t": float(phi_minus_t[c]),
             "method": "batched RK4",

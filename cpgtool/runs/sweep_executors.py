@@ -129,7 +129,7 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
         "y0": json.dumps(spec.get("y0")),
         "ydot0": json.dumps(spec.get("ydot0")),
         "closest_bound_distance_rad": float(tr.bound_distance.min()),
-        "peak_speed_over_limit_rad_s": float((np.abs(tr.ydot) - lim.velocity).max()),
+        "speed_margin_rad_s": float((lim.velocity - np.abs(tr.ydot)).min()),
         "peak_acceleration_rad_s2": float(np.abs(tr.yddot).max()),
         "final_phi_minus_t": float(tr.phi[-1] - tr.t[-1]),
         "method": "cvodes",

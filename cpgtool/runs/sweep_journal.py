@@ -30,7 +30,7 @@ COLUMNS = (
     "ydot0",
     "finite",
     "closest_bound_distance_rad",
-    "peak_speed_over_limit_rad_s",
+    "speed_margin_rad_s",
     "peak_acceleration_rad_s2",
     "final_phi_minus_t",
     "method",
@@ -108,7 +108,7 @@ def _whole_row(row, keys: set[str]) -> bool:
         return False
     numeric = (
         "closest_bound_distance_rad",
-        "peak_speed_over_limit_rad_s",
+        "speed_margin_rad_s",
         "peak_acceleration_rad_s2",
         "final_phi_minus_t",
     )
