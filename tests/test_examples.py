@@ -1,0 +1,44 @@
+"""Every script of ``examples/`` runs as a user runs it (a fresh interpreter, from the clone)
+and prints what it claims (issue 41)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+SCRIPTS = sorted(EXAMPLES.glob("[0-9][0-9]_*.py"))
+#: what each script prints, as a pattern its output must match
+CLAIMS = {
+    "01_online_cpg_loop.py": r"largest yddot change a tick at the switch: 0\.00\d+ rad/s\^2",
+    "02_switching_blends_alignment.py": r"blended\s+largest yddot step near the switch\s+0\.\d+",
+    "03_your_arm_from_urdf.py": r"after 20 s the arm is \d\.\d+e-(1\d|0[6-9]) rad",
+    "04_walking_on_command.py": r"playing walk_L0\.3_T2\.5 at the end",
+    "05_exported_c_in_a_loop.py": r"C and Python agree to \d\.\de-1[4-9] rad",
+    "06_sweep.py": r"20 runs; every one strictly inside the bounds: True",
+}
+
+
+def test_every_example_has_a_claim_and_a_row_in_the_examples_readme():
+    readme = (EXAMPLES / "README.md").read_text()
+    assert [p.name for p in SCRIPTS] == sorted(CLAIMS)
+    for script in SCRIPTS:
+        assert f"`{script.name}`" in readme
+        assert len(script.read_text().splitlines()) <= 90  # a few dozen lines
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+def test_example_runs_and_shows_what_it_says(script, tmp_path):
+    if script.name.startswith("05") and not (shutil.which("cc") or shutil.which("gcc")):
+        pytest.skip("no C compiler")
+    args = [sys.executable, str(script)]
+    if "[FOLDER]" in script.read_text():
+        args.append(str(tmp_path))
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert re.search(CLAIMS[script.name], proc.stdout), proc.stdout
