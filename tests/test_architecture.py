@@ -91,7 +91,7 @@ def test_the_readme_layout_table_names_every_module_and_only_modules():
     root = Path(__file__).resolve().parents[1]
     rows = [
         line
-        for line in (root / "README.md").read_text().splitlines()
+        for line in (root / "docs" / "layout.md").read_text().splitlines()
         if line.startswith("| `cpgtool/") and "/` |" in line.split("|")[1] + "|"
     ]
     assert len(rows) >= 10

@@ -77,7 +77,7 @@ def task_frame_figure(result: SimulationResult, stem, frame: str):
     centre = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
     half = 50 * np.ptp(everything, axis=0).max() + 2.0  # cm
     with_axes = len(segs)
-    fig = new_figure(1, 1, figsize=(4.0 * with_axes, 4.2))[0]
+    fig = new_figure(1, 1, figsize=(4.0 * with_axes, 4.8))[0]
     fig.clf()
     for i, seg in enumerate(segs):
         ax = fig.add_subplot(1, with_axes, i + 1, projection="3d")
@@ -101,6 +101,8 @@ def task_frame_figure(result: SimulationResult, stem, frame: str):
         ax.view_init(elev=25, azim=-60)
         if i == 0:
             ax.legend(fontsize=6, loc="upper left")
-    fig.suptitle("Fig. 8: flange path (pinocchio) along the CPG output")
-    fig.tight_layout()
+    fig.suptitle("Fig. 8: flange path (pinocchio) along the CPG output", y=0.98)
+    # 3D axes: tight_layout does not see their tick labels; room set by hand, measured on
+    # the layout check (every label inside the figure, the titles clear of each other)
+    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.1, top=0.8, wspace=0.3)
     return save_figure(fig, stem)

@@ -97,11 +97,14 @@ def stick_figures(result: SimulationResult, view: WalkingView, stem, snapshots: 
     times = np.linspace(t[0], t[-1], snapshots)
     cols = 8
     rows = int(np.ceil(snapshots / cols))
-    fig, axes = new_figure(rows, cols, figsize=(2.0 * cols, 2.6 * rows), squeeze=False)
+    fig, axes = new_figure(rows, cols, figsize=(2.0 * cols, 3.0 * rows), squeeze=False)
     fr = view.frames
     for ax, ts in zip(axes.ravel(), times, strict=False):
         k = int(np.argmin(np.abs(t - ts)))
         hip = fr["hip1"][k]
+        # wide enough for both feet and the support polygon of the longest steps
+        reach = [fr[f"{p}{leg}"][k][0] for p in ("toe", "heel") for leg in "12"]
+        half = max(0.8, *(abs(x - hip[0]) + 0.08 for x in [*reach, view.rear[k], view.front[k]]))
         head = hip + GEOMETRY.torso * np.array([np.cos(result.y[k, 5]), np.sin(result.y[k, 5])])
         for leg, color in (("1", "tab:red"), ("2", "tab:blue")):
             pts = np.array(
@@ -119,12 +122,12 @@ def stick_figures(result: SimulationResult, view: WalkingView, stem, snapshots: 
         ax.axhline(0, color="0.5", lw=0.8)
         ax.plot([view.rear[k], view.front[k]], [-0.03, -0.03], color="tab:green", lw=3)
         ax.plot(view.zmp[k], -0.03, "v", color="k" if view.margin[k] >= 0 else "tab:red", ms=5)
-        ax.set_xlim(hip[0] - 0.8, hip[0] + 0.8)
+        ax.set_xlim(hip[0] - half, hip[0] + half)
         ax.set_ylim(-0.1, 1.9)
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
-        scale_bar(ax, hip[0] - 0.75, 1.7)
+        scale_bar(ax, hip[0] - half + 0.05, 1.7)
         ax.set_title(f"t = {t[k]:.1f} s\n{result.trajectory.motion_names[k]}", fontsize=6)
     for ax in axes.ravel()[snapshots:]:
         ax.set_visible(False)
@@ -142,29 +145,31 @@ def zmp_figure(result: SimulationResult, view: WalkingView, stem):
     ax = axes[0]
     ax.plot(result.t, view.rear - x0, color="tab:green", lw=0.9, label="support polygon")
     ax.plot(result.t, view.front - x0, color="tab:green", lw=0.9)
+    low, high = -1.2, 0.4  # m: the axes, and what zmp_x is clipped to (its label says so)
     ax.plot(
         result.t,
-        np.clip(view.zmp - x0, -1.5, 0.6),
+        np.clip(view.zmp - x0, low, high),
         color="k",
         lw=0.8,
         label="zmp_x (eq. 21), clipped to the axes",
     )
-    ax.set_ylim(-1.2, 0.4)
+    ax.set_ylim(low, high)
     ax.set_ylabel("x - stance ankle x (m)")
     _switches(ax, result)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2, frameon=False)
     axes[1].plot(
         result.t,
         np.clip(view.margin, -0.2, 0.4) * 100,
         color="k",
         lw=0.8,
-        label="distance of the ZMP inside the polygon",
+        label="distance of the ZMP inside the polygon (clipped to -20, 40 cm)",
     )
-    axes[1].axhline(0, color="tab:red", lw=0.8, label="the polygon's edge")
+    axes[1].axhline(0, color="tab:red", lw=1.2, ls="--", zorder=3, label="the polygon's edge")
+    axes[1].set_ylim(-22, 42)
     axes[1].set_ylabel("margin (cm)")
     axes[1].set_xlabel("t (s)")
     _switches(axes[1], result)
-    axes[1].legend(fontsize=7, loc="lower left", ncol=3)
+    axes[1].legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2, frameon=False)
     fig.suptitle("Fig. 15: zero moment point and support polygon")
     fig.tight_layout()
     return save_figure(fig, stem)

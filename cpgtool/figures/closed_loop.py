@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.closed_loop.result import ClosedLoopResult
-from cpgtool.figures.style import new_figure, save_figure, scale_bar
+from cpgtool.figures.style import new_figure, save_figure, scale_bar, wrapped
 from cpgtool.robots.biped_model import GEOMETRY, biped_model
 
 #: at most this many points per line (the 1 kHz record is thinned evenly for drawing)
@@ -49,7 +49,9 @@ def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
     for ax in axes:
         _marks(ax, res)
     if not walker:
-        axes[0].plot(t[k], 1e3 * res.extras["flange"][k], color="k", label="flange error")
+        flange = 1e3 * res.extras["flange"][k]
+        shown = np.where(flange > 0, flange, np.nan)  # log axis: an exact 0 (the start) left out
+        axes[0].plot(t[k], shown, color="k", label="flange error")
         axes[0].axhline(
             1e3 * res.settings.max_flange_error,
             color="tab:red",
@@ -79,11 +81,11 @@ def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
     axes[-1].axhline(1.0, color="tab:red", lw=0.8, ls=":", label="torque limit")
     axes[-1].set_yscale("log")
     axes[-1].set_ylim(floor, 2.0)
-    axes[-1].set_ylabel("|torque| / limit (log)")
+    axes[-1].set_ylabel(f"|torque| / limit\n(log, floored at {floor:.0e})")
     for ax in axes:  # outside the axes: nothing drawn is hidden behind a legend
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle(res.verdict, fontsize=7)
+    fig.suptitle(wrapped(res.verdict, fig, 7), fontsize=7)
     fig.tight_layout()
     return save_figure(fig, stem)
 
@@ -129,7 +131,7 @@ def balance_figure(res: ClosedLoopResult, stem) -> list[Path]:
     for ax in axes:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
     axes[2].set_xlabel("t (s)")
-    fig.suptitle(res.verdict, fontsize=7)
+    fig.suptitle(wrapped(res.verdict, fig, 7), fontsize=7)
     fig.tight_layout()
     return save_figure(fig, stem)
 
@@ -155,7 +157,7 @@ def snapshots_figure(res: ClosedLoopResult, stem, snapshots: int = 16) -> list[P
     rows_ref = res.rollout.rows
     cols = 8
     nrows = int(np.ceil(snapshots / cols))
-    fig, axes = new_figure(nrows, cols, figsize=(2.0 * cols, 2.6 * nrows), squeeze=False)
+    fig, axes = new_figure(nrows, cols, figsize=(2.0 * cols, 3.0 * nrows), squeeze=False)
     picks = np.linspace(0, t.size - 1, snapshots if t.size else 0).round().astype(int)
     for ax, k in zip(axes.ravel(), picks, strict=False):
         for q, style in ((ref[rows_ref[k]], dict(color="0.6", lw=1.0, ls="--")), (q_sim[k], None)):
@@ -177,13 +179,21 @@ def snapshots_figure(res: ClosedLoopResult, stem, snapshots: int = 16) -> list[P
                 **(style or dict(color="k", lw=2.5)),
             )
         hip = q_sim[k, 0]
+        # wide enough for both robots' feet (the plant's and the reference's)
+        feet = [
+            _stick(q)[f"{p}{leg}"][0]
+            for q in (q_sim[k], ref[rows_ref[k]])
+            for p in ("toe", "heel")
+            for leg in "12"
+        ]
+        half = max(0.8, *(abs(x - hip) + 0.08 for x in feet))
         ax.axhline(0, color="0.5", lw=0.8)
-        ax.set_xlim(hip - 0.8, hip + 0.8)
+        ax.set_xlim(hip - half, hip + half)
         ax.set_ylim(-0.1, 1.9)
         ax.set_aspect("equal")
         ax.set_xticks([])
         ax.set_yticks([])
-        scale_bar(ax, hip - 0.75, 1.7)
+        scale_bar(ax, hip - half + 0.05, 1.7)
         ax.set_title(f"t = {t[k]:.1f} s\n{res.table['motion'].iloc[k]}", fontsize=6)
     for ax in axes.ravel()[len(picks) :]:
         ax.set_visible(False)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cpgtool.figures.layout_check import CAPPED
 from cpgtool.figures.style import new_figure, save_figure
 from cpgtool.runs.comparison import Comparison, e1_norm
 
@@ -33,9 +34,19 @@ def as_aos_figure(comp: Comparison, stem):
     axes[0].set_ylabel("|e1| = |s1 - g_p|")
     axes[1].set_xlabel("t (s)")
     axes[1].set_ylabel("|tau| (N m)")
-    axes[1].set_ylim(0, np.percentile(np.concatenate(list(comp.torque.values())), 99.5) * 1.2)
+    cap = float(np.percentile(np.concatenate(list(comp.torque.values())), 99.5) * 1.2)
+    axes[1].set_ylim(0, cap)
+    peaks = {name: float(np.max(tau)) for name, tau in comp.torque.items()}
+    if max(peaks.values()) > cap:  # the start's peaks would flatten the rest: say so
+        note = f"axis capped at {cap:.0f} N m; peaks " + ", ".join(
+            f"{name} {value:.0f}" for name, value in peaks.items()
+        )
+        axes[1].text(
+            0.99, 0.97, note, transform=axes[1].transAxes, ha="right", va="top", fontsize=7
+        )
+        setattr(axes[1], CAPPED, note)
     axes[0].legend(fontsize=7)
-    axes[1].legend(fontsize=7)
+    axes[1].legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2, frameon=False)
     fig.suptitle("Fig. 16: AS against AOS from standing to walk_L50_T2, alike RMS effort")
     fig.tight_layout()
     return save_figure(fig, stem)

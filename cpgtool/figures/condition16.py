@@ -51,7 +51,23 @@ def condition16_figure(library: MotionLibrary, stem, periods: dict[str, set] | N
         ax.set_ylabel("f' / dv")
     for ax in axes.ravel()[len(motions) :]:
         ax.set_visible(False)
-    axes.ravel()[0].legend(fontsize=6, loc="lower left", ncol=2)
-    fig.suptitle(f"Condition (16): acceptable region and the motions of {library.name}")
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / fig.get_figheight()))  # room for the title
+    # one legend for every panel (the joints' colours are the same in each), under the
+    # title and over no data
+    height = fig.get_figheight()
+    handles, labels = axes.ravel()[0].get_legend_handles_labels()
+    fig.legend(
+        handles,
+        labels,
+        fontsize=7,
+        loc="upper center",
+        ncol=min(len(labels), 8),
+        bbox_to_anchor=(0.5, 1 - 0.4 / height),
+        frameon=False,
+    )
+    fig.suptitle(
+        f"Condition (16): acceptable region and the motions of {library.name}",
+        y=1 - 0.08 / height,
+        va="top",
+    )
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.75 / height))  # room for the title and the legend
     return save_figure(fig, stem)

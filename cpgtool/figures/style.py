@@ -36,9 +36,27 @@ def new_figure(*args, **kwargs):
         return fig, fig.subplots(*args, **kwargs)
 
 
+#: set (as the test suite does) to refuse a figure with a layout defect
+#: (:func:`cpgtool.figures.layout_check.layout_problems`); ``report``: only print them
+FIGURE_CHECK = "CPGTOOL_FIGURE_CHECK"
+
+
 def save_figure(fig, stem: str | os.PathLike, formats=("png", "pdf")) -> list[Path]:
     """Write ``stem.png`` and ``stem.pdf`` atomically, byte-reproducibly; close the figure."""
     paths = []
+    check = os.environ.get(FIGURE_CHECK)
+    if check:
+        from cpgtool.figures.layout_check import layout_problems
+
+        with mpl.rc_context(RC):
+            problems = layout_problems(fig)
+        if problems and check == "report":
+            import sys
+
+            for problem in problems:
+                print(f"figure {Path(stem).name}: {problem}", file=sys.stderr)
+        elif problems:
+            raise AssertionError(f"figure {Path(stem).name}: " + "; ".join(problems))
     with mpl.rc_context(RC):
         for fmt in formats:
             target = Path(f"{stem}.{fmt}")
@@ -51,6 +69,16 @@ def save_figure(fig, stem: str | os.PathLike, formats=("png", "pdf")) -> list[Pa
                 fig.savefig(tmp, format=fmt, metadata=metadata)
             paths.append(target)
     return paths
+
+
+def wrapped(text: str, fig, fontsize: float = 10.0) -> str:
+    """``text`` broken into lines that fit the width of ``fig`` at ``fontsize`` (DejaVu
+    Sans averages 0.6 em a character; 90 % of the width is used), for a title that would
+    otherwise run past the figure's edges."""
+    import textwrap
+
+    chars = int(0.9 * fig.get_figwidth() * 72 / (0.6 * fontsize))
+    return "\n".join(textwrap.wrap(text, max(chars, 20))) if len(text) > chars else text
 
 
 def scale_bar(ax, x: float, y: float, length: float = 0.5, unit: str = "m") -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure, wrapped
 from cpgtool.runs.simulation import SimulationResult
 from cpgtool.runs.walking_view import WalkingView, walking_view
 
@@ -76,6 +76,6 @@ def switching_figure(
         )
     else:
         title = f"switch into {seg.motion.name} at {seg.start:g} s: instantaneous and blended"
-    fig.suptitle(title)
+    fig.suptitle(wrapped(title, fig, 12))
     fig.tight_layout()
     return save_figure(fig, stem)
