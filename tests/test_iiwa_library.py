@@ -163,7 +163,7 @@ def corrupt_copy(tmp_path, edit):
         ),
         (
             lambda h5: h5["motions/vertical_circle"].attrs.__setitem__("nominal_period", -1.0),
-            "/motions/vertical_circle",
+            "/motions/vertical_circle@nominal_period",
         ),
         (
             lambda h5: h5["motions/vertical_circle"].attrs.__delitem__("kind"),
