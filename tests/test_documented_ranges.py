@@ -275,3 +275,29 @@ def test_build_library_refuses_every_documented_recipe_range(tmp_path, key, valu
     out = tmp_path / "out.h5"
     result = invoke("-q", "build-library", recipe, "--out", out)
     assert_refused(result, recipe, key, [out])
+
+
+# -- the biped's recipe -------------------------------------------------------------------
+BIPED_RECIPE = ROOT / "libraries" / "biped.toml"
+BIPED_CASES = [
+    (key, value)
+    for key, *interval in range_rows(DOCS / "biped_gaits.md")
+    for value in outside(*interval)
+]
+
+
+def test_the_biped_table_is_read():
+    assert {"design.harmonics", "design.zmp_margin", "design.torso_weight"} <= {
+        key for key, _ in BIPED_CASES
+    }
+
+
+@pytest.mark.parametrize(("key", "value"), BIPED_CASES, ids=lambda v: str(v))
+def test_build_library_refuses_every_documented_biped_range(tmp_path, key, value):
+    if key in ("design.harmonics", "design.samples") and float(value).is_integer():
+        value = int(value)
+    recipe = tmp_path / "bad_biped.toml"
+    recipe.write_text(toml_text(with_value(tomllib.loads(BIPED_RECIPE.read_text()), key, value)))
+    out = tmp_path / "out.h5"
+    result = invoke("-q", "build-library", recipe, "--out", out)
+    assert_refused(result, recipe, key, [out])
