@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure, wrapped
 from cpgtool.runs.simulation import SimulationResult
 
 
@@ -101,8 +101,8 @@ def task_frame_figure(result: SimulationResult, stem, frame: str):
         ax.view_init(elev=25, azim=-60)
         if i == 0:
             ax.legend(fontsize=6, loc="upper left")
-    fig.suptitle("Fig. 8: flange path (pinocchio) along the CPG output", y=0.98)
+    fig.suptitle(wrapped("Fig. 8: flange path (pinocchio) along the CPG output", fig, 12), y=0.98)
     # 3D axes: tight_layout does not see their tick labels; room set by hand, measured on
     # the layout check (every label inside the figure, the titles clear of each other)
-    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.1, top=0.8, wspace=0.3)
+    fig.subplots_adjust(left=0.02, right=0.9, bottom=0.1, top=0.78, wspace=0.3)
     return save_figure(fig, stem)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cpgtool.figures.style import new_figure, save_figure, scale_bar
+from cpgtool.figures.style import new_figure, save_figure, scale_bar, wrapped
 from cpgtool.robots.biped_model import GEOMETRY
 from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult, transition_rows
 from cpgtool.runs.walking_view import WalkingView, walking_view
@@ -72,9 +72,23 @@ def phase_portraits_figure(result: SimulationResult, stem):
                 ax.set_title(
                     f"({chr(97 + i)}) {seg.motion.name}\nt = ({seg.start:g}, {end:g})", fontsize=7
                 )
-    axes[0, 1 if len(segs) > 1 else 0].legend(fontsize=6)
-    fig.suptitle("Fig. 12: phase portraits (CPG black, previous orbit dashed, new dotted)")
-    fig.tight_layout()
+    handles, labels = axes[0, 1 if len(segs) > 1 else 0].get_legend_handles_labels()
+    height = fig.get_figheight()
+    fig.legend(
+        handles,
+        labels,
+        fontsize=7,
+        loc="upper center",
+        ncol=2,
+        frameon=False,
+        bbox_to_anchor=(0.5, 1 - 0.35 / height),
+    )
+    fig.suptitle(
+        wrapped("Fig. 12: phase portraits (CPG black, previous orbit dashed, new dotted)", fig, 12),
+        y=1 - 0.05 / height,
+        va="top",
+    )
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / height))
     return save_figure(fig, stem)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpgtool.figures.style import new_figure, save_figure
+from cpgtool.figures.style import new_figure, save_figure, wrapped
 from cpgtool.library.store import MotionLibrary
 
 
@@ -65,7 +65,7 @@ def condition16_figure(library: MotionLibrary, stem, periods: dict[str, set] | N
         frameon=False,
     )
     fig.suptitle(
-        f"Condition (16): acceptable region and the motions of {library.name}",
+        wrapped(f"Condition (16): acceptable region and the motions of {library.name}", fig, 12),
         y=1 - 0.08 / height,
         va="top",
     )

@@ -35,7 +35,7 @@ def sweep_figures(table, out):
     axes[1].bar_label(bars, labels=[f"{v} of {len(table)}" for v in counts.values()], fontsize=7)
     axes[1].set_ylim(0, max(len(table), 1) * 1.12)
     axes[1].set_ylabel("runs")
-    axes[1].set_title("Violations (red, expected: none) and runs not converged")
+    axes[1].set_title("Violations (red, expected: none)\nand runs not converged")
     axes[1].tick_params(axis="x", labelsize=7)
     fig.tight_layout()
     return save_figure(fig, out / "sweep_summary")

@@ -62,7 +62,7 @@ def demo_figure(traj: Trajectory, stem: str | Path) -> list[Path]:
     ax[2].set_ylabel("V3")
     ax[3].set_ylabel("phi - t (s)")
     ax[3].set_xlabel("t (s)")
-    ax[0].legend(loc="upper right")
+    ax[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)  # over no data
     ax[0].set_title("Bounded-output CPG: 3 switches from a state next to a bound (dotted)")
     fig.tight_layout()
     return save_figure(fig, stem)
