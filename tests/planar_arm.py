@@ -42,3 +42,29 @@ def planar_urdf(
         + "\n</robot>\n"
     )
     return path
+
+
+def planar_recipe(urdf: str, joints: str = "", ik: str = "", radius: float = 0.1) -> str:
+    """An ``arm_paths`` recipe for the arm at ``urdf`` (a path from the recipe's folder): one
+    circle of ``radius`` m traced by the tip, position only; ``joints`` a ``[joints]`` table and
+    ``ik`` more ``[ik]`` keys, as TOML text."""
+    return f"""
+[library]
+name = "planar"
+builder = "arm_paths"
+robot = "{urdf}"
+{joints}
+[ik]
+frame = "tip"
+orientation = "free"
+joint_margin_deg = 5
+{ik}
+[[motion]]
+name = "circle"
+type = "circle"
+center = [0.5, 0.2, 0.0]
+normal = [0, 0, 1]
+start = [1, 0, 0]
+radius = {radius}
+nominal_period = 8.0
+"""

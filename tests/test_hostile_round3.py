@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 from cli_runner import invoke
-from planar_arm import planar_urdf
+from planar_arm import planar_recipe, planar_urdf
 
 from cpgtool import CpgtoolError
 from cpgtool.core.errors import printable
@@ -99,30 +99,9 @@ def test_every_error_is_one_line_with_names_and_paths_escaped():
 
 
 # -- URDFs --------------------------------------------------------------------------------
-RECIPE = """
-[library]
-name = "planar"
-builder = "arm_paths"
-robot = "{urdf}"
-{joints}
-[ik]
-frame = "tip"
-orientation = "free"
-joint_margin_deg = 5
-[[motion]]
-name = "circle"
-type = "circle"
-center = [0.5, 0.2, 0.0]
-normal = [0, 0, 1]
-start = [1, 0, 0]
-radius = 0.1
-nominal_period = 8.0
-"""
-
-
 def _recipe(tmp_path: Path, urdf: str, joints: str = "") -> Path:
     path = tmp_path / "recipe.toml"
-    path.write_text(RECIPE.format(urdf=urdf, joints=joints))
+    path.write_text(planar_recipe(urdf, joints))
     return path
 
 

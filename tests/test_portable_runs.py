@@ -10,28 +10,8 @@ import json
 import shutil
 
 from cli_runner import invoke
-from planar_arm import planar_urdf
+from planar_arm import planar_recipe, planar_urdf
 
-RECIPE = """
-[library]
-name = "planar"
-builder = "arm_paths"
-robot = "arm.urdf"
-[ik]
-frame = "tip"
-orientation = "free"
-joint_margin_deg = 5
-samples = 32
-harmonics = 4
-[[motion]]
-name = "circle"
-type = "circle"
-center = [0.5, 0.2, 0.0]
-normal = [0, 0, 1]
-start = [1, 0, 0]
-radius = 0.05
-nominal_period = 8.0
-"""
 SCHEDULE = """library = "../libraries/arm.h5"
 duration = 3.0
 [cpg]
@@ -52,7 +32,8 @@ def test_a_moved_project_folder_still_reports_exports_and_runs_closed_loop(tmp_p
     (project / "libraries").mkdir(parents=True)
     (project / "experiments").mkdir()
     planar_urdf(project / "libraries" / "arm.urdf")
-    (project / "libraries" / "arm.toml").write_text(RECIPE)
+    recipe = planar_recipe("arm.urdf", ik="samples = 32\nharmonics = 4", radius=0.05)
+    (project / "libraries" / "arm.toml").write_text(recipe)
     library = project / "libraries" / "arm.h5"
     assert (
         invoke("-q", "build-library", project / "libraries" / "arm.toml", "--out", library)[0] == 0

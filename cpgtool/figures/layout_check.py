@@ -23,7 +23,8 @@ CAPPED = "_cpgtool_capped_note"
 def _drawn_tick_labels(ax) -> tuple[list[Text], set[int]]:
     """The tick labels of ``ax`` it draws (ticks inside its view), and the ids of all its
     tick label objects (matplotlib keeps labels of ticks outside the view, undrawn)."""
-    drawn, every = [], set()
+    drawn: list[Text] = []
+    every: set[int] = set()
     axes_3d = ax.name == "3d"  # a 3D axis places its tick labels itself: left out
     for axis in (ax.xaxis, ax.yaxis, *((ax.zaxis,) if axes_3d else ())):
         for tick in axis.get_major_ticks() + axis.get_minor_ticks():

@@ -320,28 +320,26 @@ def _limits(joints, model, names, base: Path, urdf_joints, urdf: Path):
         acceleration = si("acceleration_limit_deg")
         if not np.all(acceleration > 0):
             raise joints.error("acceleration limits must be positive", "acceleration_limit_deg")
-    for j, name in enumerate(names):
+
+    def refuse(j: int, what: str, source: str | None, keys: str):
+        """The error for joint j's limit: on the recipe key it came from, else on the URDF."""
+        if source is not None:
+            return joints.error(f"joint {names[j]}: {what}", source)
+        return CpgtoolError(
+            f"its <limit> gives {what} (fix the URDF, or set [joints] {keys} in "
+            f"{Path(joints.file).name})",
+            file=str(urdf),
+            field=f"joint {names[j]!r}",
+        )
+
+    for j in range(n):
         unit = "m" if prismatic[j] else "rad"
         if not (np.isfinite(lower[j]) and np.isfinite(upper[j]) and lower[j] < upper[j]):
             what = f"[{lower[j]:.6g}, {upper[j]:.6g}] {unit}, not a finite interval"
-            if bounds_from[j] is not None:
-                raise joints.error(f"joint {name}: {what}", bounds_from[j])
-            raise CpgtoolError(
-                f"its <limit> gives {what} (fix the URDF, or set [joints] lower_deg and "
-                f"upper_deg in {Path(joints.file).name})",
-                file=str(urdf),
-                field=f"joint {name!r}",
-            )
+            raise refuse(j, what, bounds_from[j], "lower_deg and upper_deg")
         if not (np.isfinite(velocity[j]) and velocity[j] > 0):
             what = f"speed limit {velocity[j]:.6g} {unit}/s, not positive and finite"
-            if speed_from[j] is not None:
-                raise joints.error(f"joint {name}: {what}", speed_from[j])
-            raise CpgtoolError(
-                f"its <limit> {what} (fix the URDF, or set [joints] velocity_limit_deg in "
-                f"{Path(joints.file).name})",
-                file=str(urdf),
-                field=f"joint {name!r}",
-            )
+            raise refuse(j, what, speed_from[j], "velocity_limit_deg")
     given = np.isfinite(acceleration)
     if given.any() and not given.all():
         j = int(np.argmin(given))
