@@ -276,6 +276,7 @@ def _panda_urdf() -> Path | None:
     return root if root.is_file() else None
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_panda_urdf() is None, reason="example-robot-data is not installed")
 def test_panda_paths_with_asymmetric_limits_and_held_fingers(tmp_path):
     urdf = _panda_urdf()

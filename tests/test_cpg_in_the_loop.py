@@ -140,6 +140,7 @@ def test_the_torso_phase_correction_catches_a_push_the_planned_reference_falls_t
     assert heard.rollout.failure is None
 
 
+@pytest.mark.slow
 def test_tempo_adaptation_steps_sooner_and_catches_a_forward_push_into_a_slow_gait(table_iv):
     """The transition step into walk_L20_T4 pushed 20 N s forward at mid single support,
     the default loop but the step adjustment (which catches this push on its own too), the
@@ -200,6 +201,7 @@ def test_an_arm_refuses_the_cpg_in_the_loop(arm_run):
     assert code == 2 and "--cpg" in err and "planned, online" in err
 
 
+@pytest.mark.slow
 def test_a_sooner_and_longer_step_catches_a_forward_push_into_the_slowest_gait(table_iv):
     """The transition step into walk_L10_T4 (0.1 m steps) pushed 20 N s forward at mid
     single support, the CPG in the loop: the sooner step alone (the default) lands the front

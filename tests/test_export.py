@@ -393,6 +393,7 @@ int main(int argc, char **argv)
 """
 
 
+@pytest.mark.slow
 def test_exported_c_changes_gait_through_a_transition_like_the_online_generator(tmp_path):
     """The biped library exported with its transitions: the C walk (cpg_phase_to_entry,
     CPG_SWITCH_STEP_IN, CPG_SWITCH_STEP_OUT) follows OnlineCPG.change_through (the same
@@ -468,6 +469,7 @@ def test_exported_c_carries_the_joints_names_bounds_and_speed_limits(c_build):
     np.testing.assert_array_equal(table, np.c_[lim.lower, lim.upper, lim.velocity])
 
 
+@pytest.mark.slow
 def test_exported_c_bounded_acceleration_model_matches_the_online_generator(tmp_path):
     """The bounded-acceleration model (a_max = 1 rad/s^2) in C: a blended and an
     instantaneous switch, phase feedback and a resync follow OnlineCPG to 1e-9 (y, ydot and

@@ -34,6 +34,7 @@ GAINS = Gains(B=15, K=10, D=25, gamma=10)
 ACCEPTABLE = ("ok", "refused")
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 10**6))
 def test_hostile_cases_never_emit_nan_or_a_bound(seed):

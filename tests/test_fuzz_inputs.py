@@ -351,6 +351,7 @@ def provenance_mutation(draw, path: Path):
         path.write_text(json.dumps(prov))
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_mutated_run_folders(base, tmp_path_factory, data):

@@ -240,6 +240,7 @@ SMALL = {
 }
 
 
+@pytest.mark.slow
 def test_a_small_family_rebuilds_with_its_record_and_members_in_balance(tmp_path):
     """A 2 x 2 family (four nodes, two workers): every node made, the record complete, the
     check run on the 3 x 3 grid, and members between the check points balanced by the

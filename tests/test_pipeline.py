@@ -18,6 +18,8 @@ from cpgtool.runs.simulation import load_result
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"
+#: the module's fixture reproduces every experiment twice (3 minutes): `-m "not slow"` skips it
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

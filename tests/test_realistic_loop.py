@@ -240,6 +240,7 @@ def test_an_unknown_link_in_mass_scale_is_refused_with_its_field(standing):
     assert err.value.field == "plant.mass_scale.tail"
 
 
+@pytest.mark.slow
 def test_robustness_runs_every_case_once_and_resumes(standing, tmp_path, monkeypatch):
     cases, pushes = rb.robustness(standing, tmp_path, ladder=False, workers=2)
     names = list(cases["case"])

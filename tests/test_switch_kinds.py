@@ -199,6 +199,7 @@ int main(void)
 """
 
 
+@pytest.mark.slow
 def test_the_exported_c_plays_the_new_kind(offline, tmp_path):
     """The kind exported with the library (``export_c(..., switches=[kind])``): the C walk
     calls its entry through ``CPG_SWITCH_PHASE_RESET`` and follows the RK4 run to 1e-9."""
