@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -217,9 +218,11 @@ def robustness(
         )
     if todo:
         journal_dir.mkdir(parents=True, exist_ok=True)
+        started, finished = time.perf_counter(), 0
         with open(journal, "a", encoding="utf-8") as log:
             for row in execute_calls(run_case, [(run_dir, c) for c in todo], scheduler, workers):
                 done[row["key"]] = row
+                finished += 1
                 log.write(json.dumps(row, sort_keys=True) + "\n")
                 log.flush()
                 if progress:
@@ -232,10 +235,24 @@ def robustness(
                             else "falls short"
                         )
                     )
-                    progress(f"  {len(done)}/{len(todo_all)} {row['case']}: {verdict}")
+                    left = (time.perf_counter() - started) / finished * (len(todo) - finished)
+                    progress(
+                        f"  {len(done)}/{len(todo_all)} {row['case']}: {verdict} "
+                        f"(about {_duration(left)} left)"
+                    )
     table = pd.DataFrame([done[c["key"]] for c in cases]).drop(columns="key")
     pushes = largest_pushes(pd.DataFrame([done[c["key"]] for c in steps])) if steps else None
     return table, pushes
+
+
+def _duration(seconds: float) -> str:
+    """A time left in words: ``45 s``, ``3 min 20 s``, ``1 h 05 min``."""
+    seconds = max(0, int(round(seconds)))
+    if seconds < 60:
+        return f"{seconds} s"
+    if seconds < 3600:
+        return f"{seconds // 60} min {seconds % 60:02d} s"
+    return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
 
 
 def largest_pushes(rows: pd.DataFrame) -> pd.DataFrame:
