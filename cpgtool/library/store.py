@@ -175,10 +175,12 @@ class MotionLibrary:
 
     def urdf(self) -> str:
         """The library's robot: a shipped name, or the path of the URDF it was built from,
-        which must still be there (else one line naming the library and that path)."""
+        which must still be there (else one line naming the library and that path). A robot
+        that is neither (a library made in Python for joints alone) is returned as it is."""
         from cpgtool.robots.shipped import SHIPPED
 
-        if self.robot in SHIPPED or os.path.isfile(self.robot):
+        path_like = os.path.isabs(self.robot) or self.robot.lower().endswith(".urdf")
+        if self.robot in SHIPPED or not path_like or os.path.isfile(self.robot):
             return self.robot
         moved = self._moved_urdf()
         if moved is not None:

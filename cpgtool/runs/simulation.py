@@ -387,7 +387,8 @@ def load_result(run_dir: str | Path) -> SimulationResult:
         )
     schedule = Schedule.load(sched_path)
     _check_inputs_unchanged(prov, schedule, prov_path)
-    schedule.library.urdf()  # every reader of a run (report, export, closed-loop) needs it
+    if schedule.library.kind == "arm":  # every reader of an arm's run needs its URDF
+        schedule.library.urdf()
     gains = Gains.from_dict(prov.get("gains"), schedule.library.limits.n, file=str(prov_path))
     schedule = dataclasses.replace(schedule, gains=gains)
     verify(h5_path)
