@@ -394,6 +394,8 @@ class MotionLibrary:
 
     @classmethod
     def _read(cls, h5, check_previews: bool) -> MotionLibrary:
+        import h5py
+
         def attr(obj, key, where):
             if key not in obj.attrs:
                 raise CpgtoolError("missing attribute", field=f"{where}@{key}")
@@ -502,7 +504,8 @@ class MotionLibrary:
             where = f"/motions/{name}"
             for key in ("a", "b"):
                 _check_size(g, key, ((None, 0), ("harmonics", MAX_HARMONICS)), where)
-            if check_previews and "preview" in g:
+            preview_link = g.get("preview", getlink=True)
+            if check_previews and isinstance(preview_link, h5py.HardLink):
                 for key in ("phase", "q", "dq", "ddq"):
                     _check_size(
                         g["preview"], key, (("samples", MAX_PREVIEW_SAMPLES),), f"{where}/preview"
