@@ -348,3 +348,12 @@ def test_a_journal_line_of_another_file_does_not_make_a_folder_cpgtools(tmp_path
     (folder / "runs.partial.jsonl").write_text(textwrap.dedent('{"user": "cpgtool fan"}\n'))
     with pytest.raises(CpgtoolError, match="was not made by cpgtool"):
         check_output_folder(folder)
+
+
+def test_an_empty_grid_list_is_refused_not_read_as_absent(arm_run, tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID + "B = []\n")
+    out = tmp_path / "sweep"
+    result = invoke("sweep", "--schedule", arm_run / "run.toml", "--grid", grid, "--out", out)
+    assert "parameters.B: expected one or more values" in one_error_line(result, grid)
+    assert not out.exists()

@@ -73,7 +73,7 @@ def _values(f: Fields, key: str, mode: str, rng, n_points: int):
         return None
     v = f.vector(key, None)
     if v.size == 0:
-        return None
+        raise f.error("expected one or more values (leave the key out for the schedule's)", key)
     if mode == "random":
         if v.size == 1:
             return np.full(n_points, v[0])
