@@ -198,3 +198,40 @@ def test_schedule_api(tmp_path):
     res.write(tmp_path / "run")
     header = (tmp_path / "run" / "trajectory.csv").read_text().splitlines()[0].split(",")
     assert header[:5] == ["t", "phi", "motion", "A1", "A1_dot"]
+
+
+def test_the_documented_results_are_what_the_runs_give(results):
+    """The numbers of docs/results.md's Table II paragraphs and closed-loop table are the runs'
+    (issue 41: a number a run produces cannot drift from the docs): each fragment, formatted from
+    the reproduced files, is found in the page (whitespace as one space)."""
+    text = " ".join((ROOT / "docs" / "results.md").read_text().split())
+    out = results[0]
+    instant = pd.read_csv(out / "iiwa_rehab_instant" / "summary.csv")
+    smooth = pd.read_csv(out / "iiwa_rehab" / "summary.csv")
+    loop = pd.read_csv(out / "closed_loop_comparison.csv").set_index("run")
+    times = [f"{v:.1f}" for v in instant["converge_time_s"]]
+    jerk = instant["transition_peak_jerk_rad_s3"]
+    walk = loop.loc["biped_walk"]
+    fragments = [
+        f"closest approach {instant['closest_bound_distance_rad'].min():.2f} rad",
+        f"peak speed {100 * instant['peak_speed_ratio'].max():.0f} % of the limit",
+        f"{', '.join(times[:-1])} and {times[-1]} s to within 1e-3 rad",
+        f"up to {instant['transition_peak_yddot_rad_s2'].max():.1f} rad/s^2 in one sample",
+        f"peak |yddot| {smooth['peak_acceleration_rad_s2'].max():.2f} rad/s^2",
+        f"peak jerk in a transition {smooth['transition_peak_jerk_rad_s3'].max():.1f} rad/s^3 "
+        f"against {jerk.min():.0f}-{jerk.max():.0f} rad/s^3",
+        f"flange error <= {loop.loc['iiwa_rehab_instant', 'max_flange_error_mm']:.2f} mm",
+        f"flange error <= {loop.loc['iiwa_rehab', 'max_flange_error_mm']:.2f} mm",
+        f"peak {100 * loop.loc['iiwa_rehab_instant', 'peak_torque_ratio']:.0f} % of A2's limit "
+        f"({loop.loc['iiwa_rehab_instant', 'peak_torque_Nm']:.0f} N m)",
+        f"peak {100 * loop.loc['iiwa_rehab', 'peak_torque_ratio']:.0f} % of A2's limit "
+        f"({loop.loc['iiwa_rehab', 'peak_torque_Nm']:.0f} N m)",
+        f"joints within {walk['max_joint_error_rad']:.4f} rad | "
+        f"peak {walk['peak_torque_Nm']:.0f} N m",
+        f"on {100 * walk['cop_inside_fraction']:.2f} % of samples; "
+        f"slip <= {walk['max_slip_per_step_mm']:.2f} mm per step",
+        f"{walk['walked_m']:.3f} m of {walk['reference_walked_m']:.3f} m "
+        f"({100 * walk['distance_error']:.2f} %) | {walk['switches_survived']}",
+    ]
+    missing = [f for f in fragments if f not in text]
+    assert not missing, missing
