@@ -262,7 +262,42 @@ RECIPE_CASES = [
     for key, *interval in range_rows(DOCS / "recipe_format.md")
     for value in outside(*interval)
     if key != "motion.length"  # a line's key: the base motion is a circle
+    and not key.startswith("limits.")  # the limits file's, below
 ]
+LIMITS_CASES = [
+    (key.removeprefix("limits."), value)
+    for key, *interval in range_rows(DOCS / "recipe_format.md")
+    if key.startswith("limits.")
+    for value in outside(*interval)
+]
+LIMITS_FILE = """joint_limits:
+  j2:
+    has_position_limits: true
+    min_position: -2.0
+    max_position: 2.0
+    has_velocity_limits: true
+    max_velocity: 1.5
+    has_acceleration_limits: true
+    max_acceleration: 5.0
+"""
+
+
+@pytest.mark.parametrize(("key", "value"), LIMITS_CASES, ids=lambda v: str(v))
+def test_build_library_refuses_every_documented_limits_file_range(tmp_path, key, value):
+    planar_urdf(tmp_path / "planar3.urdf")
+    limits = tmp_path / "limits.yaml"
+    limits.write_text(LIMITS_FILE.replace(f"    {key}: ", f"    {key}: {value!r} #", 1))
+    recipe = tmp_path / "recipe.toml"
+    table = with_value(RECIPE, "joints.limits_file", "limits.yaml")
+    table["joints"]["acceleration_limit_deg"] = 300.0  # the joints the file leaves out
+    recipe.write_text(toml_text(table))
+    out = tmp_path / "out.h5"
+    result = invoke("-q", "build-library", recipe, "--out", out)
+    assert_refused(result, limits, f"joint_limits.j2.{key}", [out])
+
+
+def test_the_limits_file_table_is_read():
+    assert {"max_velocity", "max_acceleration"} <= {key for key, _ in LIMITS_CASES}
 
 
 @pytest.mark.parametrize(("key", "value"), RECIPE_CASES, ids=lambda v: str(v))
