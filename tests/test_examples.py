@@ -42,3 +42,40 @@ def test_example_runs_and_shows_what_it_says(script, tmp_path):
     proc = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert re.search(CLAIMS[script.name], proc.stdout), proc.stdout
+
+
+def test_the_readme_control_loop_runs():
+    """The README's Python example, with its robot bound: 3 s of ticks, a switch at 1 s; the
+    references stay inside the bounds and limits."""
+    import numpy as np
+
+    readme = (EXAMPLES.parent / "README.md").read_text()
+    code = re.search(r"```python\n(.*?)```", readme, re.S).group(1)
+
+    class Ticks:  # `while running:` for 3000 ticks
+        def __init__(self):
+            self.k = 0
+
+        def __bool__(self):
+            self.k += 1
+            return self.k <= 3000
+
+    running = Ticks()
+    sent = []
+
+    class Switch:  # `if switch_requested:` once, at 1 s
+        def __bool__(self):
+            return running.k == 1000
+
+    scope = {
+        "measured_joints": [0.9, 1.45],
+        "running": running,
+        "switch_requested": Switch(),
+        "send_to_drives": lambda y, ydot: sent.append(np.concatenate([y, ydot])),
+    }
+    exec(compile(code, "README.md", "exec"), scope)  # noqa: S102 (the README's own code)
+    refs = np.array(sent)
+    limits = scope["limits"]
+    assert len(refs) == 3000 and scope["cpg"].motion.name == "wave"
+    assert np.all((refs[:, :2] > limits.lower) & (refs[:, :2] < limits.upper))
+    assert np.all(np.abs(refs[:, 2:]) < limits.velocity)
