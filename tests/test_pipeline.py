@@ -233,5 +233,15 @@ def test_the_documented_results_are_what_the_runs_give(results):
         f"{walk['walked_m']:.3f} m of {walk['reference_walked_m']:.3f} m "
         f"({100 * walk['distance_error']:.2f} %) | {walk['switches_survived']}",
     ]
+    comparison = pd.read_csv(out / "biped_as_vs_aos" / "comparison.csv").set_index("mode")
+    aos, as_ = comparison.loc["AOS"], comparison.loc["AS"]
+    zmp = pd.read_csv(out / "biped_walk" / "zmp_margins.csv")
+    fragments += [
+        f"scale {as_['gain_scale']:.3f}, RMS {aos['rms_torque_norm_Nm']:.1f} against "
+        f"{as_['rms_torque_norm_Nm']:.1f} N m",
+        f"|e1| < 0.01 after {aos['convergence_time_s']:.2f} s against "
+        f"{as_['convergence_time_s']:.2f} s",
+        f">= {100 * zmp['min_margin_m'].min():.2f} cm inside the support polygon at every sample",
+    ]
     missing = [f for f in fragments if f not in text]
     assert not missing, missing
