@@ -20,6 +20,18 @@ LEGEND_COVER = 0.02
 CAPPED = "_cpgtool_capped_note"
 
 
+def _drawn_ticks(axis) -> list:
+    """The ticks an axis draws: matplotlib's own list where it offers it (a private method),
+    else the major and minor ticks whose location is inside the view."""
+    update = getattr(axis, "_update_ticks", None)
+    if update is not None:
+        return list(update())
+    low, high = sorted(axis.get_view_interval())
+    return [
+        t for t in axis.get_major_ticks() + axis.get_minor_ticks() if low <= t.get_loc() <= high
+    ]
+
+
 def _drawn_tick_labels(ax) -> tuple[list[Text], set[int]]:
     """The tick labels of ``ax`` it draws (ticks inside its view), and the ids of all its
     tick label objects (matplotlib keeps labels of ticks outside the view, undrawn)."""
@@ -31,7 +43,7 @@ def _drawn_tick_labels(ax) -> tuple[list[Text], set[int]]:
             every.update((id(tick.label1), id(tick.label2)))
         if axes_3d:
             continue
-        for tick in axis._update_ticks():  # the ticks the axis draws
+        for tick in _drawn_ticks(axis):
             drawn += [t for t in (tick.label1, tick.label2) if t.get_visible()]
         every.add(id(axis.get_offset_text()))
         if axis.get_offset_text().get_visible():
