@@ -42,10 +42,11 @@ class ClosedLoopResult:
         """What the closed loop ran; with ``folder`` (where it is written) its inputs also by
         their paths relative to it."""
         s = self.run.schedule
+        hashes = s.input_hashes()
         return {
             "software": software_versions(),
-            "inputs_sha256": s.input_hashes(),
-            **({} if folder is None else {"inputs": recorded_inputs(s, Path(folder))}),
+            "inputs_sha256": hashes,
+            **({} if folder is None else {"inputs": recorded_inputs(s, Path(folder), hashes)}),
             "schedule": str(s.path) if s.path else None,
             "plant": self.settings.to_dict(),
             "kind": self.kind,

@@ -306,16 +306,17 @@ def _mapping_once(path: Path):
             key = self.construct_object(key_node, deep=True)
             line = key_node.start_mark.line + 1
             try:
-                first = seen.get(key)
-                seen.setdefault(key, line)
+                given = key in seen
             except TypeError:  # an unhashable key: the constructor refuses it
                 continue
-            if first is not None:
+            if given:
                 raise CpgtoolError(
-                    f"given twice in one mapping (lines {first} and {line}): a key is given once",
+                    f"given twice in one mapping (lines {seen[key]} and {line}): a key is "
+                    "given once",
                     file=str(path),
                     field=str(key),
                 )
+            seen[key] = line
         return yaml.SafeLoader.construct_mapping(self, node, deep=deep)
 
     return construct_mapping

@@ -135,11 +135,12 @@ class MotionLibrary:
         check_name(name, group=True, field="name")
         self.name, self.robot, self.limits = name, robot, limits
         items = list(motions.values()) if isinstance(motions, Mapping) else list(motions)
-        problem = _size_problem("motions", len(items), MAX_MOTIONS, least=1) or _size_problem(
-            "joints", limits.n, MAX_JOINTS
-        )
-        if problem:
-            raise CpgtoolError(problem, field="motions" if "motions" in problem else "joints")
+        for field, problem in (
+            ("motions", _size_problem("motions", len(items), MAX_MOTIONS, least=1)),
+            ("joints", _size_problem("joints", limits.n, MAX_JOINTS)),
+        ):
+            if problem:
+                raise CpgtoolError(problem, field=field)
         check_names([m.name for m in items], what="motion", group=True, field="motions")
         self._motions: dict[str, Motion] = {}
         for m in items:

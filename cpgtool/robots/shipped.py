@@ -86,10 +86,9 @@ class UrdfJoints:
     mimics: Mapping[str, tuple[str, float, float]]
     #: joint name -> its URDF type
     types: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
-    #: link name -> (mass, 3 x 3 rotational inertia), for links with an <inertial>
-    inertials: Mapping[str, tuple[float, np.ndarray]] = field(
-        default_factory=lambda: MappingProxyType({})
-    )
+    #: link name -> its 3 x 3 rotational inertia, for links with an <inertial> (whose mass is
+    #: checked when the URDF is read)
+    inertials: Mapping[str, np.ndarray] = field(default_factory=lambda: MappingProxyType({}))
 
 
 #: Rounding allowed in an inertia's principal moments: this share of its largest moment, plus
@@ -114,7 +113,9 @@ def inertia_problem(inertia: np.ndarray) -> str | None:
     return None
 
 
-def _inertial(link: ET.Element, file: str) -> tuple[float, np.ndarray] | None:
+def _inertial(link: ET.Element, file: str) -> np.ndarray | None:
+    """The rotational inertia of a link's ``<inertial>`` (None without one), its mass refused
+    in one line where it is negative or not finite."""
     inertial = link.find("inertial")
     if inertial is None:
         return None
@@ -143,7 +144,7 @@ def _inertial(link: ET.Element, file: str) -> tuple[float, np.ndarray] | None:
             file=file,
             field=f"link {name!r}",
         )
-    return m, matrix
+    return matrix
 
 
 def parsed_joints(text: str, file: str = "") -> UrdfJoints:
@@ -256,7 +257,7 @@ def check_inertias(path: str | Path, model: pin.Model, driven: Sequence[str]) ->
             continue
         if not driven_ids.intersection(model.supports[frame.parentJoint]):
             continue
-        problem = inertia_problem(inertials[frame.name][1])
+        problem = inertia_problem(inertials[frame.name])
         if problem:
             raise CpgtoolError(
                 f"its <inertia> {problem}", file=str(path), field=f"link {frame.name!r}"
@@ -299,14 +300,8 @@ def load_model(
     for name in names:
         if name in joints:
             continue
-        jid = model.getJointId(name)
-        jm = model.joints[jid]
-        if jm.nq != 1:
-            raise CpgtoolError(
-                f"joint {name!r} has {jm.nq} coordinates; only one-dof joints can be held",
-                field="joints.hold",
-            )
-        q[jm.idx_q] = float(held.get(name, 0.0))
+        jid = model.getJointId(name)  # one coordinate: urdf_model refuses the others
+        q[model.joints[jid].idx_q] = float(held.get(name, 0.0))
         locked.append(jid)
     reduced = pin.buildReducedModel(model, locked, q)
     if list(reduced.names[1:]) != list(joints):  # the data's order is the labels'

@@ -21,7 +21,7 @@ from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.engine.integrator import Integrator, TimeBudget, Trajectory
 from cpgtool.files.atomic_files import atomic_path, write_text
 from cpgtool.files.hdf5_integrity import sealed_hdf5_bytes, verify
-from cpgtool.files.input_files import check_input_file, file_kind, file_sha256, read_json, resolved
+from cpgtool.files.input_files import check_input_file, read_json, resolved
 from cpgtool.files.tables import write_table
 from cpgtool.library.store import (
     canonical_json,
@@ -137,10 +137,11 @@ class SimulationResult:
         """What the run was made from; with ``folder`` (where it is written) its inputs also
         by their paths relative to it (``inputs``), so a moved folder finds them."""
         s = self.schedule
+        hashes = s.input_hashes()
         return {
             "software": software_versions(),
-            "inputs_sha256": s.input_hashes(),
-            **({} if folder is None else {"inputs": recorded_inputs(s, Path(folder))}),
+            "inputs_sha256": hashes,
+            **({} if folder is None else {"inputs": recorded_inputs(s, Path(folder), hashes)}),
             "schedule": str(s.path) if s.path else None,
             "library": str(s.library_path) if s.library_path else None,
             "method": s.method,
@@ -286,19 +287,20 @@ def simulate(schedule: Schedule, progress: Callable[[str], None] | None = None) 
 INPUT_ROLES = ("schedule", "library")
 
 
-def recorded_inputs(schedule: Schedule, folder: Path) -> dict[str, dict[str, str]]:
+def recorded_inputs(
+    schedule: Schedule, folder: Path, hashes: dict[str, str]
+) -> dict[str, dict[str, str]]:
     """Per input of the run (its schedule and library): the absolute path, the path relative
-    to the run ``folder``, and the SHA-256."""
+    to the run ``folder``, and the SHA-256 (from ``hashes``, the schedule's
+    :meth:`~cpgtool.runs.schedule.Schedule.input_hashes`)."""
     out = {}
     for role, path in (("schedule", schedule.path), ("library", schedule.library_path)):
-        if path is None:
-            continue
-        kind = "toml" if role == "schedule" else "hdf5"
-        out[role] = {
-            "path": str(path),
-            "relative": os.path.relpath(path, os.path.abspath(folder)),
-            "sha256": file_sha256(path, kind),
-        }
+        if path is not None:
+            out[role] = {
+                "path": str(path),
+                "relative": os.path.relpath(path, os.path.abspath(folder)),
+                "sha256": hashes[str(path)],
+            }
     return out
 
 
@@ -376,15 +378,11 @@ def load_result(run_dir: str | Path) -> SimulationResult:
             f"the run's schedule {sched_path} is gone", file=str(prov_path), field="schedule"
         )
     try:
-        kind = file_kind(os.stat(sched_path).st_mode)
-    except OSError:
-        kind = "unreadable"
-    if kind != "a regular file":
+        check_input_file(sched_path, "toml")
+    except CpgtoolError as err:  # named as the run's: its provenance points there
         raise CpgtoolError(
-            f"the run's schedule {sched_path} is {kind}, not a schedule file",
-            file=str(prov_path),
-            field="schedule",
-        )
+            f"the run's schedule {sched_path} {err.message}", file=str(prov_path), field="schedule"
+        ) from None
     schedule = Schedule.load(sched_path)
     _check_inputs_unchanged(prov, schedule, prov_path)
     if schedule.library.kind == "arm":  # every reader of an arm's run needs its URDF
