@@ -84,13 +84,6 @@ def _label(text: Text) -> str:
     return repr(s if len(s) <= 40 else s[:37] + "...")
 
 
-def _in_legend(text: Text, legends: list[Legend]) -> Legend | None:
-    for legend in legends:
-        if text in legend.get_texts() or text is legend.get_title():
-            return legend
-    return None
-
-
 def layout_problems(fig) -> list[str]:
     """Every defect :mod:`this module <cpgtool.figures.layout_check>` looks for, in words."""
     fig.canvas.draw()
@@ -101,6 +94,10 @@ def layout_problems(fig) -> list[str]:
     legends += list(fig.legends)
     texts = _visible_texts(fig)
     boxes = {id(t): t.get_window_extent(renderer) for t in texts}
+    # the legend each text belongs to, if any (a legend lays out its own entries)
+    legend_of = {
+        id(t): legend for legend in legends for t in (*legend.get_texts(), legend.get_title())
+    }
     panels = [a for a in fig.axes if a.get_visible() and a.axison]
     for text in texts:
         box = boxes[id(text)]
@@ -113,14 +110,12 @@ def layout_problems(fig) -> list[str]:
             problems.append(f"text {_label(text)} is cut at the figure's edge")
     for i, a in enumerate(texts):
         for b in texts[i + 1 :]:
-            if _in_legend(a, legends) is not None and _in_legend(a, legends) is _in_legend(
-                b, legends
-            ):
-                continue  # a legend lays out its own entries
+            if id(a) in legend_of and legend_of[id(a)] is legend_of.get(id(b)):
+                continue
             if _overlap(boxes[id(a)], boxes[id(b)]) > SLACK * SLACK * 4:
                 problems.append(f"texts {_label(a)} and {_label(b)} overlap")
     for text in texts:
-        if _in_legend(text, legends) is not None:
+        if id(text) in legend_of:
             continue
         for ax in panels:
             if ax is text.axes:
