@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from cpgtool.core.gains import Gains
-from cpgtool.core.gait_family import GaitFamily
 from cpgtool.engine.online import OnlineCPG
 from cpgtool.library.store import MotionLibrary
-from cpgtool.runs.commanded_walk import balance_figures, random_commands, walk_commands
+from cpgtool.walking.gait_family import GaitFamily
+from cpgtool.walking.walks.commanded_walk import balance_figures, random_commands, walk_commands
 
 LIBRARY = Path(__file__).resolve().parents[1] / "libraries" / "biped_family.h5"
 GAINS = Gains(B=40.0, K=30.0, D=60.0, gamma=10.0)  # experiments/biped_walk.toml's

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from cpgtool import Gains, OnlineCPG
-from cpgtool.core.gait_family import GaitFamily
 from cpgtool.library.store import MotionLibrary
+from cpgtool.walking.gait_family import GaitFamily
 
 library = MotionLibrary.load(Path(__file__).parents[1] / "libraries" / "biped_family.h5")
 family = GaitFamily.from_library(library)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpgtool.robots.biped_model import GEOMETRY, GRAVITY
+from cpgtool.walking.model import GEOMETRY, GRAVITY
 
 
 def _u(a):

@@ -71,18 +71,53 @@ def test_no_import_cycle_between_modules():
     assert not cycles, f"import cycles: {cycles[:5]}"
 
 
-def test_the_kind_of_a_library_is_resolved_once_and_every_dispatch_covers_every_kind():
-    from cpgtool.closed_loop.run import KINDS
-    from cpgtool.library.store import LIBRARY_KINDS, MotionLibrary
-    from cpgtool.reports.report import FIGURE_SETS
+def test_the_kind_of_a_library_is_resolved_once_and_every_hook_of_a_kind_resolves():
+    """The biped kind comes from the installed entry point; every hook it names imports and
+    is callable (or a module); the arm and plain joints have none, and the generic layers fall
+    back to their own (the arm's closed loop, the joints figure)."""
+    import types
+
+    from cpgtool.closed_loop import arm as closed_loop_arm
+    from cpgtool.closed_loop.run import closed_loop_module
+    from cpgtool.library.robot_kinds import kind_hook, kind_of_builder, robot_kinds
+    from cpgtool.library.store import MotionLibrary
+    from cpgtool.reports.report import figure_set, joint_figures
 
     root = Path(__file__).resolve().parents[1] / "libraries"
     iiwa, biped = (MotionLibrary.load(root / f"{n}.h5") for n in ("iiwa", "biped"))
     assert iiwa.metadata["builder"] == "arm_circles" and iiwa.kind == "arm"  # the alias
-    assert biped.kind == "biped"
+    assert biped.kind == "biped" == kind_of_builder("biped_gaits")
     assert MotionLibrary("hand", "r", iiwa.limits, list(iiwa)).kind == "joints"
-    for table in (FIGURE_SETS, KINDS):
-        assert set(table) == set(LIBRARY_KINDS)
+    kind = robot_kinds()["biped"]
+    for name in kind.hooks:
+        obj = kind.hook(name)
+        assert callable(obj) or isinstance(obj, types.ModuleType), name
+        assert obj.__module__.startswith("cpgtool.walking") if callable(obj) else True
+    assert closed_loop_module("biped").KIND == "walker"
+    for other in ("arm", "joints"):
+        assert closed_loop_module(other) is closed_loop_arm
+        assert kind_hook(other, "figures") is None
+    assert figure_set("joints") is joint_figures
+
+
+def test_the_generic_layers_never_name_walking():
+    """Below walking nothing imports it (import-linter) and nothing names it in a lazy import
+    either: the generic layers reach walking only through the robot kind's hooks."""
+    import re
+
+    root = Path(__file__).resolve().parents[1] / "cpgtool"
+    below = [
+        p
+        for p in root.rglob("*.py")
+        if p.relative_to(root).parts[0]
+        not in ("walking", "reports", "cli.py", "entry_point.py", "__main__.py")
+    ]
+    offenders = [
+        str(p.relative_to(root))
+        for p in below
+        if re.search(r"^\s*(from|import) cpgtool\.walking", p.read_text(), re.M)
+    ]
+    assert not offenders, offenders
 
 
 def test_the_readme_layout_table_names_every_module_and_only_modules():
@@ -96,7 +131,7 @@ def test_the_readme_layout_table_names_every_module_and_only_modules():
     ]
     assert len(rows) >= 10
     for row in rows:
-        folder = root / re.search(r"`(cpgtool/[a-z_]+)/`", row).group(1)
+        folder = root / re.search(r"`(cpgtool/[a-z_/]+?)/`", row).group(1)
         named = set(re.findall(r"`([a-z_0-9]+)`", row.split("|")[2]))
         present = {p.stem for p in folder.glob("*.py") if p.stem != "__init__"}
         assert named == present, (folder.name, sorted(named - present), sorted(present - named))

@@ -12,11 +12,11 @@ import pinocchio as pin
 from test_cpg_in_the_loop import table_iv as table_iv  # noqa: F401 (a fixture)
 
 from cpgtool.closed_loop.run import closed_loop, prepare
-from cpgtool.plant.capture_point import CapturePoint
 from cpgtool.plant.settings import Push
-from cpgtool.plant.swing_foot import SwingFootHold
-from cpgtool.robots.biped_model import biped_model
 from cpgtool.runs.simulation import load_result
+from cpgtool.walking.control.capture_point import CapturePoint
+from cpgtool.walking.control.swing_foot import SwingFootHold
+from cpgtool.walking.model import biped_model
 
 
 def test_the_capture_point_is_the_pendulum_s_and_nothing_on_the_reference(table_iv):  # noqa: F811

@@ -10,10 +10,10 @@ import pytest
 from biped_spec import spec_other_foot_motion, spec_points, spec_zmp
 
 from cpgtool import check_motion
-from cpgtool.library.biped_gaits import GaitDesign, support_polygon
 from cpgtool.library.build import build_library_file
 from cpgtool.library.store import MotionLibrary
-from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_limits, biped_model
+from cpgtool.walking.gaits import GaitDesign, support_polygon
+from cpgtool.walking.model import GEOMETRY, GRAVITY, biped_limits, biped_model
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "libraries" / "biped.h5"

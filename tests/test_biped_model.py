@@ -8,7 +8,7 @@ import pytest
 from biped_spec import spec_other_foot_motion, spec_zmp
 from biped_spec import spec_points as _spec_points
 
-from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, biped_model, points
+from cpgtool.walking.model import GEOMETRY, GRAVITY, biped_model, points
 
 STAND = np.radians([90, 160, 180, 200, 90, 90])
 

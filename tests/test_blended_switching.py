@@ -391,9 +391,9 @@ def test_the_biped_walks_table_iv_through_standing_without_sliding_a_foot():
     every transition (the start from rest, each stop where the gait passes closest to
     `stand`, each start from standing) no sole deeper than 2 mm, no standing foot sliding
     more than 2 mm, and the joint torques (RNEA) under 1.5 x the steady walking peak."""
-    from cpgtool.figures.biped import zmp_table
     from cpgtool.runs.simulation import simulate
-    from cpgtool.runs.walking_view import walking_view
+    from cpgtool.walking.figures.run_figures import zmp_table
+    from cpgtool.walking.walks.walking_view import walking_view
 
     sched = Schedule.load(EXPERIMENTS / "biped_walk_through_standing.toml")
     result = simulate(sched)

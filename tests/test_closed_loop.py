@@ -15,16 +15,16 @@ from cli_runner import invoke
 from schedules import BIPED_GAINS, schedule_text, simulated, write_schedule
 
 from cpgtool.closed_loop.run import closed_loop, prepare
-from cpgtool.closed_loop.walker import FallCheck, FloorCheck
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.plant.arm_control import ComputedTorque
 from cpgtool.plant.mujoco_model import fixed_base_plant, planar_walker_plant
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import run_plant
-from cpgtool.plant.walker_control import WalkerController
-from cpgtool.robots.biped_model import GEOMETRY, biped_model
 from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.schedule import Schedule
+from cpgtool.walking.closed_loop.walker import FallCheck, FloorCheck
+from cpgtool.walking.control.walker_control import WalkerController
+from cpgtool.walking.model import GEOMETRY, biped_model
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBS = ROOT / "libraries"

@@ -10,9 +10,9 @@ from cli_runner import invoke
 from schedules import schedule_text
 from test_closed_loop import LIBS, _biped, _run
 
-from cpgtool.robots.biped_model import biped_model
 from cpgtool.runs.simulation import load_result
-from cpgtool.runs.walking_view import walking_view
+from cpgtool.walking.model import biped_model
+from cpgtool.walking.walks.walking_view import walking_view
 
 
 def _read(path):

@@ -14,9 +14,9 @@ import pytest
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
-from cpgtool.core.gait_family import GaitFamily
 from cpgtool.library.store import MotionLibrary
-from cpgtool.runs.commanded_walk import balance_figures, random_commands, walk_commands
+from cpgtool.walking.gait_family import GaitFamily
+from cpgtool.walking.walks.commanded_walk import balance_figures, random_commands, walk_commands
 
 FAMILY_LIBRARY = Path(__file__).resolve().parents[1] / "libraries" / "biped_family.h5"
 GAINS = Gains(B=40.0, K=30.0, D=60.0, gamma=10.0)
@@ -67,7 +67,7 @@ def test_random_members_keep_their_balance_along_a_stride(family, library):
     strides on their orbit: both zero moment points inside the polygon by 1.5 cm, the
     standing foot still within 1 mm, no sole deeper than 0.5 mm."""
     from cpgtool.core.reference_timeline import Segment
-    from cpgtool.runs.walking_view import view_of
+    from cpgtool.walking.walks.walking_view import view_of
 
     rng = np.random.default_rng(7)
     checked = 0
@@ -159,7 +159,7 @@ def test_a_commanded_gait_in_a_schedule_is_reached_by_swing_blends_in_balance(tm
     the walking view at every sample from 12 s."""
     from cpgtool.runs.schedule import Schedule
     from cpgtool.runs.simulation import simulate
-    from cpgtool.runs.walking_view import walking_view
+    from cpgtool.walking.walks.walking_view import walking_view
 
     path = _commanded_schedule(
         tmp_path,
@@ -247,7 +247,7 @@ def test_a_small_family_rebuilds_with_its_record_and_members_in_balance(tmp_path
     walking view (not the builder's check)."""
     from cpgtool.core.reference_timeline import Segment
     from cpgtool.library.build import build_library_file
-    from cpgtool.runs.walking_view import view_of
+    from cpgtool.walking.walks.walking_view import view_of
 
     recipe = _small_recipe(tmp_path, SMALL)
     build_library_file(recipe, tmp_path / "family.h5", progress=lambda m: None)

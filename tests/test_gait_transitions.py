@@ -15,14 +15,14 @@ from cpgtool.core.motion import Motion
 from cpgtool.core.reference_timeline import ReferenceTimeline
 from cpgtool.engine.online import OnlineCPG
 from cpgtool.engine.switches import STEP_IN, STEP_OUT
-from cpgtool.library.biped_gaits import mirror
-from cpgtool.library.biped_transition_check import step_states
-from cpgtool.library.biped_transition_nlp import TransitionDesign
 from cpgtool.library.store import MotionLibrary
-from cpgtool.robots.biped_model import GEOMETRY, biped_model
 from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.simulation import simulate
-from cpgtool.runs.walking_view import walking_view
+from cpgtool.walking.design.transition_check import step_states
+from cpgtool.walking.design.transition_nlp import TransitionDesign
+from cpgtool.walking.gaits import mirror
+from cpgtool.walking.model import GEOMETRY, biped_model
+from cpgtool.walking.walks.walking_view import walking_view
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "libraries" / "biped.h5"
@@ -122,7 +122,7 @@ def test_a_transition_is_balanced_by_the_spec_formulas(lib, pair):
 
 
 def _gait_design(motion):
-    from cpgtool.library.biped_gaits import GaitDesign
+    from cpgtool.walking.gaits import GaitDesign
 
     return GaitDesign(**motion.metadata["design"])
 

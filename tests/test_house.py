@@ -248,7 +248,7 @@ def test_no_import_time_side_effects():
     directory."""
     script = (
         "import os, matplotlib; cwd = os.getcwd(); b = matplotlib.get_backend()\n"
-        "import cpgtool, cpgtool.cli, cpgtool.reports.report, cpgtool.figures.biped\n"
+        "import cpgtool, cpgtool.cli, cpgtool.reports.report, cpgtool.walking.figures.run_figures\n"
         "assert matplotlib.get_backend() == b and os.getcwd() == cwd\n"
         "import matplotlib.pyplot\n"
     )

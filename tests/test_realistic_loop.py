@@ -26,7 +26,7 @@ from cpgtool.plant.servo_gains import (
     swing_stable_scale,
 )
 from cpgtool.plant.settings import PlantSettings, Push
-from cpgtool.robots.biped_model import biped_model
+from cpgtool.walking.model import biped_model
 
 
 def _settings(text: str) -> PlantSettings:
@@ -203,7 +203,7 @@ def test_the_walker_tells_a_heavier_torso_from_heavier_legs(walk_run):  # noqa: 
     is off. The two parts' inverse dynamics add up to the model's."""
     import pinocchio as pin
 
-    from cpgtool.plant.walker_control import body_and_limbs
+    from cpgtool.walking.control.walker_control import body_and_limbs
 
     base = prepare(walk_run)[1].settings
     model = biped_model().model

@@ -4,12 +4,12 @@ cluster) and resumable (each finished case is appended to a journal in the outpu
 keyed by a hash of the run's inputs and the case).
 
 A case is a name and the ``[plant]`` settings it changes (:func:`default_cases`): the loop's
-delay, the plant's masses (all links, or a link group), joint noise, the floor's friction,
-an arm's payload and, for walkers, pushes on the torso at mid single support of each gait
-(:func:`push_times`). The push ladder finds the largest push survived per gait and
-direction: each impulse of ``PUSH_LADDER`` on its own, over the gait's segment and the next
-(the robot starts on the reference 1 s before the segment), survived when the robot does
-not fall.
+delay, the plant's masses (all links, or a link group), joint noise, an arm's payload, and
+the cases of the library's robot kind (its ``robustness_cases`` hook; for walkers the floor's
+friction and pushes on the torso at mid single support of each gait,
+:mod:`cpgtool.walking.robustness_cases`). A kind with a ``push_ladder`` hook also gets the
+ladder's cases, each run over its own window, and its ``ladder_summary`` (for walkers: the
+largest push survived per gait and direction).
 """
 
 from __future__ import annotations
@@ -21,46 +21,21 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from cpgtool.closed_loop.run import closed_loop, prepare
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.library.store import canonical_json
 from cpgtool.plant.settings import PlantSettings, Push
 from cpgtool.runs.simulation import load_result
 from cpgtool.runs.sweep_executors import execute_calls
 
-#: N s: the impulses of the push ladder (each direction)
-PUSH_LADDER = (10.0, 20.0, 30.0, 40.0, 60.0)
-#: N s: the pushes of the fixed cases (each gait, each direction, over the whole run)
-CASE_PUSH = 20.0
 JOURNAL = "robustness.partial.jsonl"
 #: link groups of the mass cases, by the links' names in the URDF
 LINK_GROUPS = {"torso": ("torso",), "legs": ("thigh", "shank", "foot")}
 
 
-def push_times(setup) -> list[tuple[int, str, float]]:
-    """Per walking segment of a walker's run: (segment, gait, time) of the middle of its
-    second whole single-support interval after its blend (its first where it has only
-    one)."""
-    view, segs = setup.view, setup.result.trajectory.segments
-    duration = setup.result.schedule.duration
-    single = ~view.double_support & (np.abs(np.gradient(view.stance_x)) < 1e-9)
-    edges = np.flatnonzero(np.diff(np.r_[0, single.astype(int), 0]))
-    intervals = [(view.t[a], view.t[b - 1]) for a, b in zip(edges[::2], edges[1::2], strict=True)]
-    out = []
-    for i, seg in enumerate(segs):
-        if seg.motion.is_constant:
-            continue
-        end = segs[i + 1].start if i + 1 < len(segs) else duration
-        inside = [(a, b) for a, b in intervals if a >= seg.start + seg.blend and b < end]
-        if inside:
-            a, b = inside[min(1, len(inside) - 1)]
-            out.append((i, seg.motion.name, round(0.5 * (a + b), 3)))
-    return out
-
-
-def default_cases(setup, kind: str, links: tuple[str, ...]) -> list[dict]:
+def default_cases(setup, links: tuple[str, ...]) -> list[dict]:
     """The documented cases (``docs/closed_loop.md``): a name and the settings they change."""
     cases: list[dict] = [{"case": "nominal", "changes": {}}]
     for delay in (0.002, 0.005):
@@ -80,56 +55,12 @@ def default_cases(setup, kind: str, links: tuple[str, ...]) -> list[dict]:
             )
     for noise in (0.002, 0.005):
         cases.append({"case": f"joint noise {noise:g} rad", "changes": {"joint_noise": noise}})
-    if kind == "walker":
-        cases.append({"case": "friction 0.4", "changes": {"friction": 0.4}})
-        pushes = push_times(setup)
-        for _, gait, t in pushes:
-            for sign, word in ((1, "forward"), (-1, "backward")):
-                cases.append(
-                    {
-                        "case": f"push {CASE_PUSH:g} N s {word}, {gait} at {t:g} s",
-                        "changes": {"push": [[t, sign * CASE_PUSH, 0.1]]},
-                    }
-                )
-        cases.append(
-            {
-                "case": "combined: delay 2 ms, masses x1.1, noise 0.002 rad, a 20 N s push",
-                "changes": {
-                    "delay": 0.002,
-                    "mass_scale": 1.1,
-                    "joint_noise": 0.002,
-                    "push": [[pushes[0][2], CASE_PUSH, 0.1]] if pushes else [],
-                },
-            }
-        )
-    else:
+    own = kind_hook(setup.result.schedule.library.kind, "robustness_cases")
+    if own is not None:  # the robot kind's cases (a walker: friction, pushes, combined)
+        cases += own(setup)
+    else:  # an arm
         cases.append({"case": "payload 2 kg", "changes": {"payload": 2.0}})
     return cases
-
-
-def ladder_cases(setup, through_next: bool = False) -> list[dict]:
-    """The push ladder of a walker: every impulse of PUSH_LADDER, each direction, at each
-    gait's push time, over that gait's segment (and the next with ``through_next``: a fall
-    can come after the gait has ended, in the stop that follows it)."""
-    segs = setup.result.trajectory.segments
-    duration = setup.result.schedule.duration
-    out = []
-    last = 2 if through_next else 1
-    for i, gait, t in push_times(setup):
-        end = segs[i + last].start if i + last < len(segs) else duration
-        for sign in (1, -1):
-            for impulse in PUSH_LADDER:
-                out.append(
-                    {
-                        "case": f"ladder {gait} at {t:g} s {sign * impulse:+g} N s",
-                        "gait": gait,
-                        "push_time_s": t,
-                        "impulse": sign * impulse,
-                        "window": [max(0.0, segs[i].start - 1.0), end],
-                        "changes": {"push": [[t, sign * impulse, 0.1]]},
-                    }
-                )
-    return out
 
 
 def settings_of(base: PlantSettings, changes: dict) -> PlantSettings:
@@ -194,14 +125,13 @@ def robustness(
     ``ladder``, the push ladder) run, resuming the finished rows of ``journal_dir``."""
     run_dir = str(run_dir)
     module, setup = prepared or prepare(run_dir)
-    kind = module.KIND
     links = tuple(
         n for n in (setup.plant.model.body(i).name for i in range(setup.plant.model.nbody))
     )
-    cases = default_cases(setup, kind, links)
-    # through the next segment: a push late in a short transition step can fall in the gait
-    # after it, which the segment alone does not see
-    steps = ladder_cases(setup, through_next=True) if ladder and kind == "walker" else []
+    cases = default_cases(setup, links)
+    kind = setup.result.schedule.library.kind
+    push_ladder, ladder_summary = kind_hook(kind, "push_ladder"), kind_hook(kind, "ladder_summary")
+    steps = push_ladder(setup) if ladder and push_ladder is not None else []
     inputs = {**setup.result.schedule.input_hashes(), "plant": setup.settings.to_dict()}
     todo_all = cases + steps
     for c in todo_all:
@@ -241,7 +171,7 @@ def robustness(
                         f"(about {_duration(left)} left)"
                     )
     table = pd.DataFrame([done[c["key"]] for c in cases]).drop(columns="key")
-    pushes = largest_pushes(pd.DataFrame([done[c["key"]] for c in steps])) if steps else None
+    pushes = ladder_summary(pd.DataFrame([done[c["key"]] for c in steps])) if steps else None
     return table, pushes
 
 
@@ -253,31 +183,6 @@ def _duration(seconds: float) -> str:
     if seconds < 3600:
         return f"{seconds // 60} min {seconds % 60:02d} s"
     return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
-
-
-def largest_pushes(rows: pd.DataFrame) -> pd.DataFrame:
-    """Per gait and direction, the largest impulse of the ladder survived with every smaller
-    one survived too (no fall), and the smallest that made the robot fall."""
-    out = []
-    keys = ["gait", "push_time_s", rows["impulse"] > 0]
-    for (gait, when, forward), g in rows.groupby(keys, sort=False):
-        g = g.assign(size=g["impulse"].abs()).sort_values("size")
-        survived, first_fall = 0.0, float("nan")
-        for _, r in g.iterrows():
-            if r["fell"]:
-                first_fall = float(r["size"])
-                break
-            survived = float(r["size"])
-        out.append(
-            {
-                "gait": gait,
-                "push_time_s": when,
-                "direction": "forward" if forward else "backward",
-                "largest_survived_N_s": survived,
-                "smallest_fall_N_s": first_fall,
-            }
-        )
-    return pd.DataFrame(out)
 
 
 def _journal_rows(journal: Path, keys: set[str]) -> dict[str, dict]:

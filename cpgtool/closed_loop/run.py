@@ -6,10 +6,11 @@ The run's output (y, ydot, yddot on its output grid) is resampled onto the contr
 
 * an arm whose library joints are its URDF joints: joint-space computed torque, judged on the
   flange error and torque saturation;
-* the planar biped, whose library coordinates are the paper's (``biped_gaits``): the walking
-  view gives stance, double support and the reference's base; the walker controller
-  (:mod:`cpgtool.plant.walker_control`) drives it, judged on falls, the centre of pressure
-  against the support polygon, foot slip and the distance walked.
+* a robot kind's own closed loop, its ``closed_loop`` hook (:mod:`cpgtool.library.
+  robot_kinds`): for the planar biped (``biped_gaits``) :mod:`cpgtool.walking.closed_loop.
+  walker`, where the walking view gives stance, double support and the reference's base and
+  the walker controller drives it, judged on falls, the centre of pressure against the
+  support polygon, foot slip and the distance walked.
 
 Everything a robot does wrong (falls, loses contact, sinks into the floor, a non-finite
 state) is a result with a time and a cause, never an exception.
@@ -26,16 +27,18 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.closed_loop import arm as closed_loop_arm
-from cpgtool.closed_loop import walker as closed_loop_walker
 from cpgtool.closed_loop.result import ClosedLoopResult
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.plant.rollout import run_plant
 from cpgtool.plant.settings import CPG_MODES, PlantSettings
 from cpgtool.runs.simulation import load_result
 
-#: the closed loop of a library, keyed by the builder its metadata records (any other: an arm
-#: whose library joints are its URDF joints)
-KINDS = {"arm": closed_loop_arm, "biped": closed_loop_walker, "joints": closed_loop_arm}
+
+def closed_loop_module(kind: str):
+    """The closed loop of a library of ``kind``: its robot kind's (``closed_loop`` hook), else
+    the arm's (a library whose joints are its URDF's joints)."""
+    return kind_hook(kind, "closed_loop") or closed_loop_arm
 
 
 def prepare(
@@ -57,7 +60,7 @@ def prepare(
         settings = dataclasses.replace(settings, cpg=cpg)
     if engine is not None and engine != settings.engine:
         raise CpgtoolError(f"unknown plant {engine!r} (known: mujoco)", field="--plant")
-    module = KINDS[result.schedule.library.kind]
+    module = closed_loop_module(result.schedule.library.kind)
     try:
         return module, module.setup(result, settings)
     except CpgtoolError as err:

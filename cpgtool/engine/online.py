@@ -40,7 +40,6 @@ from cpgtool.core.blend_check import require_blend_playable
 from cpgtool.core.conditions import require_playable
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
-from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.initial_state import checked_state, state_from_robot
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
@@ -48,6 +47,7 @@ from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, v
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.compiled_oscillator import compiled_oscillator
 from cpgtool.engine.guarded_stepper import ONLINE_MAX_SUBSTEPS, GuardedStepper
+from cpgtool.engine.phase_planner import PhasePlanner
 from cpgtool.engine.switches import (
     STEP_IN,
     STEP_OUT,
@@ -263,13 +263,14 @@ class OnlineCPG:
         self._pending = ("in", best[0], target, period, best[1])
         return best[1] - self.phi
 
-    def command_gait(self, family: GaitFamily, step_length: float, step_time: float) -> int:
-        """Walk towards the member (L, T) of ``family`` (:class:`cpgtool.core.gait_family.
-        GaitFamily`) from the gait being played: at each lift-off a swing blend moves the
-        gait at most the family's ``max_change`` towards the command and ends exactly at the
-        touchdown, so the stance foot changes only at step boundaries and y, ydot, yddot stay
-        continuous. A new command replaces the previous one (from the gait reached so far);
-        ``switch`` or ``change_through`` cancels it. A command outside the family's range is
+    def command_gait(self, family: PhasePlanner, step_length: float, step_time: float) -> int:
+        """Walk towards the member (L, T) of ``family`` (a :class:`~cpgtool.engine.
+        phase_planner.PhasePlanner`, such as :class:`cpgtool.walking.gait_family.GaitFamily`)
+        from the gait being played: at each lift-off a swing blend moves the gait at most the
+        family's ``max_change`` towards the command and ends exactly at the touchdown, so the
+        stance foot changes only at step boundaries and y, ydot, yddot stay continuous. A new
+        command replaces the previous one (from the gait reached so far); ``switch`` or
+        ``change_through`` cancels it. A command outside the family's range is
         refused in one line. Returns the number of steps it takes. Nothing here builds a model
         or solves an NLP: a member is an interpolation of stored coefficients (0.4 ms). The
         members and the blends are made and checked here (about 8 ms a step: measured 33 ms

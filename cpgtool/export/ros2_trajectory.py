@@ -4,10 +4,10 @@ ros2_control's joint_trajectory_controller needs to interpolate with quintic spl
 acceleration stays continuous between points).
 
 For an arm whose library joints are its URDF joints the run's y, ydot, yddot are written as
-they are. For the biped the paper's coordinates become the URDF's six actuated joints (hip,
-knee, ankle of each leg) through the walking view and the model's map, with rates and
-accelerations by automatic differentiation (the floating root is not a joint a controller
-commands).
+they are. A robot kind with coordinates of its own maps them with its ``urdf_joint_samples``
+hook: for the biped the paper's coordinates become the URDF's six actuated joints (hip,
+knee, ankle of each leg) through the walking view and the model's map
+(:func:`cpgtool.walking.hooks.urdf_joint_samples`).
 
 ``chunk`` splits the run into messages of that many seconds for streaming: each is stamped
 (``header.stamp``) with its start time from the run's start and its points' time_from_start
@@ -26,10 +26,8 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.names import yaml_string
 from cpgtool.files.atomic_files import write_text
 from cpgtool.files.output_paths import check_output_file
-from cpgtool.robots.biped_model import biped_model
-from cpgtool.robots.kinematics import planar_root
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.runs.simulation import SimulationResult, load_result
-from cpgtool.runs.walking_view import walking_view
 
 #: the longest chunk and the finest (s)
 CHUNK_RANGE = (1e-3, 1e6)
@@ -50,13 +48,9 @@ def urdf_joint_samples(result: SimulationResult) -> JointSamples:
     """The run's output in the robot's URDF joints (see the module docstring)."""
     lib = result.schedule.library
     tr = result.trajectory
-    if lib.kind == "biped":
-        bm = biped_model()
-        view = walking_view(result)
-        qp, vp, ap = bm.pinocchio_trajectory(tr.y, tr.ydot, tr.yddot, view.stance, view.stance_x)
-        n_root = len(planar_root(bm.model))
-        names = tuple(bm.model.names[1 + n_root :])
-        return JointSamples(names, tr.t, qp[:, n_root:], vp[:, n_root:], ap[:, n_root:])
+    in_urdf = kind_hook(lib.kind, "urdf_joint_samples")
+    if in_urdf is not None:  # coordinates of its own (the biped's: cpgtool.walking.hooks)
+        return in_urdf(result)
     model = lib.robot_model()
     names = tuple(model.names[1:])
     if tuple(lib.joint_names) != names:

@@ -1,23 +1,21 @@
-"""Figures of a closed-loop run: tracking error and torque against the limits for any robot;
-for a walker also the centre of pressure against the support polygon, hip height and torso
-pitch, and snapshots of the simulated robot beside its reference."""
+"""Figures of a closed-loop run: tracking error and torque against the limits for any robot,
+and those its robot kind adds (for a walker: :mod:`cpgtool.walking.figures.closed_loop_figures`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
 from cpgtool.closed_loop.result import ClosedLoopResult
-from cpgtool.figures.style import new_figure, save_figure, scale_bar, wrapped
-from cpgtool.robots.biped_model import GEOMETRY, biped_model
+from cpgtool.figures.style import new_figure, save_figure, wrapped
+from cpgtool.library.robot_kinds import kind_hook
 
 #: at most this many points per line (the 1 kHz record is thinned evenly for drawing)
 MAX_POINTS = 6000
 
 
-def _thin(n: int) -> np.ndarray:
+def thin_rows(n: int) -> np.ndarray:
     return np.arange(0, n, max(1, int(np.ceil(n / MAX_POINTS))))
 
 
@@ -28,7 +26,7 @@ def _ratio_floor(peaks: np.ndarray) -> float:
     return float(np.clip(0.3 * positive.min(), 1e-6, 1e-2)) if positive.size else 1e-3
 
 
-def _marks(ax, res: ClosedLoopResult) -> None:
+def switch_marks(ax, res: ClosedLoopResult) -> None:
     """Switch lines and the failure time, each labelled once (for the legend)."""
     t = res.rollout.t
     label: str | None = "switch"
@@ -43,12 +41,14 @@ def _marks(ax, res: ClosedLoopResult) -> None:
 def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
     """Tracking error and |torque| / limit per joint against time."""
     t = res.rollout.t
-    k = _thin(t.size)
-    walker = res.kind != "arm"
-    fig, axes = new_figure(3 if walker else 2, 1, figsize=(10, 7.0 if walker else 5.2), sharex=True)
+    k = thin_rows(t.size)
+    floating = "base_x_m" in res.table  # a floating base (a walker): its x against the reference
+    fig, axes = new_figure(
+        3 if floating else 2, 1, figsize=(10, 7.0 if floating else 5.2), sharex=True
+    )
     for ax in axes:
-        _marks(ax, res)
-    if not walker:
+        switch_marks(ax, res)
+    if not floating:
         flange = 1e3 * res.extras["flange"][k]
         shown = np.where(flange > 0, flange, np.nan)  # log axis: an exact 0 (the start) left out
         axes[0].plot(t[k], shown, color="k", label="flange error")
@@ -90,122 +90,10 @@ def tracking_figure(res: ClosedLoopResult, stem) -> list[Path]:
     return save_figure(fig, stem)
 
 
-def balance_figure(res: ClosedLoopResult, stem) -> list[Path]:
-    """The centre of pressure in the support polygon of the feet that are down (both drawn
-    relative to the hip), the hip height and the torso pitch against the reference's."""
-    tab, t = res.table, res.rollout.t
-    k = _thin(t.size)
-    hip = tab["base_x_m"].to_numpy()
-    fig, axes = new_figure(3, 1, figsize=(10, 7), sharex=True)
-    rear = tab["support_rear_m"].to_numpy() - hip
-    front = tab["support_front_m"].to_numpy() - hip
-    axes[0].fill_between(
-        t[k],
-        rear[k],
-        front[k],
-        color="tab:green",
-        alpha=0.3,
-        lw=0,
-        label="support polygon (feet down)",
-    )
-    axes[0].plot(
-        t[k], tab["cop_x_m"].to_numpy()[k] - hip[k], color="k", lw=0.7, label="centre of pressure"
-    )
-    axes[0].set_ylabel("x - hip x (m)")
-    for ax, col, label in (
-        (axes[1], "base_z_m", "hip height (m)"),
-        (axes[2], "base_pitch_rad", "torso pitch (rad)"),
-    ):
-        ax.plot(t[k], tab[col].to_numpy()[k], color="k", lw=0.9, label="MuJoCo")
-        ax.plot(
-            t[k],
-            tab[f"ref_{col}"].to_numpy()[k],
-            color="tab:orange",
-            lw=0.9,
-            ls="--",
-            label="reference",
-        )
-        ax.set_ylabel(label)
-    for ax in axes:
-        _marks(ax, res)
-    for ax in axes:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
-    axes[2].set_xlabel("t (s)")
-    fig.suptitle(wrapped(res.verdict, fig, 7), fontsize=7)
-    fig.tight_layout()
-    return save_figure(fig, stem)
-
-
-def _stick(q: np.ndarray) -> dict[str, np.ndarray]:
-    """(x, z) of the biped's joints and sole points at URDF configuration q."""
-    bm = biped_model()
-    model, data = bm.model, bm.model.createData()
-    pin.framesForwardKinematics(model, data, q)
-    out = {
-        n: data.oMf[model.getFrameId(n)].translation[[0, 2]].copy()
-        for n in ("hip1", "knee1", "ankle1", "heel1", "toe1", "knee2", "ankle2", "heel2", "toe2")
-    }
-    R = data.oMi[model.getJointId("root_pitch")].rotation
-    out["head"] = out["hip1"] + (R @ np.array([0, 0, GEOMETRY.torso]))[[0, 2]]
-    return out
-
-
-def snapshots_figure(res: ClosedLoopResult, stem, snapshots: int = 16) -> list[Path]:
-    """The simulated robot (solid) over its reference (dashed grey) at evenly spaced times."""
-    t, q_sim = res.rollout.t, res.rollout.qpos
-    ref = res.extras["reference"]
-    rows_ref = res.rollout.rows
-    cols = 8
-    nrows = int(np.ceil(snapshots / cols))
-    fig, axes = new_figure(nrows, cols, figsize=(2.0 * cols, 3.0 * nrows), squeeze=False)
-    picks = np.linspace(0, t.size - 1, snapshots if t.size else 0).round().astype(int)
-    for ax, k in zip(axes.ravel(), picks, strict=False):
-        for q, style in ((ref[rows_ref[k]], dict(color="0.6", lw=1.0, ls="--")), (q_sim[k], None)):
-            fr = _stick(q)
-            for leg, color in (("1", "tab:red"), ("2", "tab:blue")):
-                pts = np.array(
-                    [
-                        fr[f"toe{leg}"],
-                        fr[f"heel{leg}"],
-                        fr[f"ankle{leg}"],
-                        fr[f"knee{leg}"],
-                        fr["hip1"],
-                    ]
-                )
-                ax.plot(pts[:, 0], pts[:, 1], **(style or dict(color=color, lw=1.5)))
-            ax.plot(
-                [fr["hip1"][0], fr["head"][0]],
-                [fr["hip1"][1], fr["head"][1]],
-                **(style or dict(color="k", lw=2.5)),
-            )
-        hip = q_sim[k, 0]
-        # wide enough for both robots' feet (the plant's and the reference's)
-        feet = [
-            _stick(q)[f"{p}{leg}"][0]
-            for q in (q_sim[k], ref[rows_ref[k]])
-            for p in ("toe", "heel")
-            for leg in "12"
-        ]
-        half = max(0.8, *(abs(x - hip) + 0.08 for x in feet))
-        ax.axhline(0, color="0.5", lw=0.8)
-        ax.set_xlim(hip - half, hip + half)
-        ax.set_ylim(-0.1, 1.9)
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-        scale_bar(ax, hip - half + 0.05, 1.7)
-        ax.set_title(f"t = {t[k]:.1f} s\n{res.table['motion'].iloc[k]}", fontsize=6)
-    for ax in axes.ravel()[len(picks) :]:
-        ax.set_visible(False)
-    fig.suptitle("closed loop in MuJoCo (leg 1 red, leg 2 blue) over the reference (grey dashed)")
-    fig.tight_layout()
-    return save_figure(fig, stem)
-
-
 def closed_loop_figures(res: ClosedLoopResult, out: str | Path) -> list[Path]:
+    """The tracking figure, and the figures the library's robot kind adds (its
+    ``closed_loop_figures`` hook: for a walker balance and snapshots)."""
     out = Path(out)
     paths = tracking_figure(res, out / "fig_closed_loop_tracking")
-    if res.kind == "walker":
-        paths += balance_figure(res, out / "fig_closed_loop_balance")
-        paths += snapshots_figure(res, out / "fig_closed_loop_snapshots")
-    return paths
+    own = kind_hook(res.run.schedule.library.kind, "closed_loop_figures")
+    return paths + (own(res, out) if own is not None else [])

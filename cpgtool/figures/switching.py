@@ -1,15 +1,19 @@
-"""The same switch made instantaneously and blended, side by side: acceleration, jerk and, for a
-walking robot, the zero moment point's margin and the peak joint torque."""
+"""The same switch made instantaneously and blended, side by side: acceleration, jerk and the
+panels a robot kind adds (for a walking robot, the zero moment point's margin and the peak
+joint torque: its ``switching_panels`` hook)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from cpgtool.figures.style import new_figure, save_figure, wrapped
 from cpgtool.runs.simulation import SimulationResult
-from cpgtool.runs.walking_view import WalkingView, walking_view
+
+#: a robot kind's panels of a run: (y label, one value per output sample, a line at zero)
+Panels = Callable[[SimulationResult], list[tuple[str, np.ndarray, bool]]]
 
 
 def _window(result: SimulationResult, t0: float, t1: float) -> np.ndarray:
@@ -21,12 +25,12 @@ def switching_figure(
     smooth: SimulationResult,
     segment: int,
     stem: str | Path,
-    walking: bool = False,
+    panels: Panels | None = None,
 ) -> list[Path]:
     """Around the switch into ``segment`` of both runs (the same schedule with blend 0 and
     with blends, or through a transition step: its window is marked): max_j |yddot_j|,
-    max_j |jerk_j| (finite differences of the output grid), and with ``walking`` the zero
-    moment point's margin (eq. 21) and max_j |torque_j|."""
+    max_j |jerk_j| (finite differences of the output grid), and the ``panels`` of each run
+    (for the biped the zero moment point's margin, eq. 21, and max_j |torque_j|)."""
     seg = smooth.trajectory.segments[segment]
     window = seg.motion.transition
     end = seg.start + window.window if window is not None else seg.blend_end
@@ -34,23 +38,22 @@ def switching_figure(
     smooth_label = (
         f"transition step {window.window:g} s" if window is not None else f"blend {seg.blend:g} s"
     )
-    rows = 4 if walking else 2
-    fig, axes = new_figure(rows, 1, figsize=(8, 2.1 * rows + 0.6), sharex=True)
-    views: dict[str, WalkingView] = {}
-    for label, result, style in (
+    runs = (
         ("instantaneous", instant, dict(color="tab:red", lw=0.9)),
         (smooth_label, smooth, dict(color="k", lw=1.1)),
-    ):
+    )
+    extra = [panels(result) if panels else [] for _, result, _ in runs]
+    rows = 2 + len(extra[0])
+    fig, axes = new_figure(rows, 1, figsize=(8, 2.1 * rows + 0.6), sharex=True)
+    for (label, result, style), added in zip(runs, extra, strict=True):
         k = _window(result, t0, t1)
         t = result.t[k]
         acc = result.trajectory.yddot[k]
         axes[0].plot(t, np.abs(acc).max(axis=1), label=label, **style)
         jerk = np.abs(np.diff(acc, axis=0)) / np.diff(t)[:, None]
         axes[1].plot(t[1:], jerk.max(axis=1), **style)
-        if walking:
-            view = views[label] = walking_view(result)
-            axes[2].plot(t, np.clip(view.margin[k], -0.5, 0.5) * 100, **style)
-            axes[3].plot(t, np.abs(view.torques(k)).max(axis=1), **style)
+        for ax, (_, values, _) in zip(axes[2:], added, strict=True):
+            ax.plot(t, values[k], **style)
     limits = [
         r.schedule.gains.a_max for r in (instant, smooth) if r.schedule.gains.a_max is not None
     ]
@@ -59,10 +62,10 @@ def switching_figure(
     axes[0].set_ylabel("max |yddot| (rad/s^2)")
     axes[1].set_ylabel("max |jerk| (rad/s^3)")
     axes[1].set_yscale("symlog", linthresh=1.0)
-    if walking:
-        axes[2].axhline(0, color="tab:red", lw=0.6, ls=":")
-        axes[2].set_ylabel("ZMP margin (cm,\nclipped to +-50)")
-        axes[3].set_ylabel("max |torque| (N m)")
+    for ax, (ylabel, _, zero_line) in zip(axes[2:], extra[0], strict=True):
+        if zero_line:
+            ax.axhline(0, color="tab:red", lw=0.6, ls=":")
+        ax.set_ylabel(ylabel)
     for ax in axes:
         ax.axvline(seg.start, color="tab:blue", lw=0.6)
         if end > seg.start:

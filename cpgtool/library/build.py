@@ -10,15 +10,18 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.files.fields import Fields
 from cpgtool.files.input_files import read_toml
 from cpgtool.files.output_paths import check_output_file, output_lock
-from cpgtool.library.store import BUILDER_KINDS, MotionLibrary
+from cpgtool.library.robot_kinds import ARM_BUILDERS, builder_function, registered_builders
+from cpgtool.library.store import MotionLibrary
 
 
-def _builders() -> dict[str, Callable]:
-    """The builder of each kind of library (:data:`~cpgtool.library.store.BUILDER_KINDS`)."""
-    from cpgtool.library.arm_paths import build_arm_path_library
-    from cpgtool.library.biped_gait_library import build_biped_gait_library
+def _builder(builder: str) -> Callable:
+    """The function that builds ``builder``'s libraries: the arm's here, any other from the
+    robot kind that registers it (:mod:`cpgtool.library.robot_kinds`)."""
+    if builder in ARM_BUILDERS:
+        from cpgtool.library.arm_paths import build_arm_path_library
 
-    return {"arm": build_arm_path_library, "biped": build_biped_gait_library}
+        return build_arm_path_library
+    return builder_function(builder)
 
 
 def build_library(
@@ -32,19 +35,19 @@ def build_library(
     table, text = read_toml(recipe_path)
     recipe = Fields(table, recipe_path)
     builder = recipe.subtable("library").string("builder")
-    if builder not in BUILDER_KINDS:
+    known = (*ARM_BUILDERS, *registered_builders())
+    if builder not in known:
         raise recipe.error(
-            f"unknown builder {builder!r} (known: {', '.join(BUILDER_KINDS)})", "library.builder"
+            f"unknown builder {builder!r} (known: {', '.join(known)})", "library.builder"
         )
-    kind = BUILDER_KINDS[builder]
     if limits is not None:
-        if kind != "arm":
+        if builder not in ARM_BUILDERS:
             raise CpgtoolError(f"a {builder} recipe takes no joint limits file", field="--limits")
         joints = table.setdefault("joints", {})
         if not isinstance(joints, dict):
             raise recipe.error("expected a table", "joints")
         joints["limits_file"] = os.path.abspath(limits)
-    return _builders()[kind](recipe, text, progress)
+    return _builder(builder)(recipe, text, progress)
 
 
 def build_library_file(

@@ -48,6 +48,7 @@ from cpgtool.files.hdf5_integrity import (
     verify,
 )
 from cpgtool.files.input_files import check_input_file, resolved
+from cpgtool.library.robot_kinds import kind_of_builder
 
 FORMAT = "cpgtool.motion_library"
 FORMAT_VERSION = 1
@@ -93,12 +94,6 @@ def _jsonable(v):
         return v.item()
     raise TypeError(f"not JSON serialisable: {type(v).__name__}")
 
-
-#: The kind of library each builder makes (recipes' ``library.builder``; ``arm_circles`` is the
-#: older name of ``arm_paths``): what reports, closed loops and exports dispatch on. A library
-#: made another way (in Python, without a builder) is of kind ``"joints"``.
-BUILDER_KINDS = {"arm_paths": "arm", "arm_circles": "arm", "biped_gaits": "biped"}
-LIBRARY_KINDS = ("arm", "biped", "joints")
 
 #: The sizes a library may have (``docs/library_format.md#sizes``), checked when one is made
 #: and when one is read, before an array is: at least one and at most MAX_MOTIONS motions, at
@@ -155,8 +150,10 @@ class MotionLibrary:
             self._motions[m.name] = m
         self.description, self.recipe = description, recipe
         self.metadata = dict(metadata or {})
-        #: arm, biped or joints (:data:`BUILDER_KINDS`): the one key of every dispatch
-        self.kind: str = BUILDER_KINDS.get(str(self.metadata.get("builder")), "joints")
+        #: arm, a registered robot kind (biped) or joints, from the builder its metadata
+        #: records (:func:`cpgtool.library.robot_kinds.kind_of_builder`): the one key of every
+        #: dispatch
+        self.kind: str = kind_of_builder(str(self.metadata.get("builder")))
         #: the file it was read from (set by :meth:`load`)
         self.path: Path | None = None
         #: per motion, the largest difference (rad, rad/s, rad/s^2) between the preview samples

@@ -6,10 +6,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cpgtool.figures.arm import joints_figure, task_frame_figure
-from cpgtool.figures.biped import biped_figures
 from cpgtool.figures.condition16 import condition16_figure
 from cpgtool.files.output_paths import check_output_folder, moved, staged_folder
 from cpgtool.files.tables import write_table
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.runs.simulation import SimulationResult, load_result
 
 
@@ -32,8 +32,7 @@ def report_result(
     paths = [write_table(result.summary(), out / "summary.csv")]
     progress("figure: condition (16) region")
     paths += condition16_figure(lib, out / "fig03_condition16", scheduled_periods(result))
-    figure_set = FIGURE_SETS[lib.kind]
-    return paths + figure_set(result, out, progress)
+    return paths + figure_set(lib.kind)(result, out, progress)
 
 
 def joint_figures(result: SimulationResult, out: Path, progress) -> list[Path]:
@@ -50,8 +49,13 @@ def arm_task_figures(result: SimulationResult, out: Path, progress) -> list[Path
     return paths + task_frame_figure(result, out / "fig08_flange_path", frame)
 
 
-#: the figure set of each kind of library (MotionLibrary.kind)
-FIGURE_SETS = {"arm": arm_task_figures, "biped": biped_figures, "joints": joint_figures}
+def figure_set(kind: str) -> Callable[[SimulationResult, Path, Callable], list[Path]]:
+    """The figure set of a kind of library (:attr:`MotionLibrary.kind`): a robot kind's own
+    (its ``figures`` hook: the biped's Figs. 13-16), an arm's task figures, or the joints."""
+    own = kind_hook(kind, "figures")
+    if own is not None:
+        return own
+    return arm_task_figures if kind == "arm" else joint_figures
 
 
 def report(

@@ -23,6 +23,7 @@ from cpgtool.figures.switching import switching_figure
 from cpgtool.files.atomic_files import write_text
 from cpgtool.files.output_paths import claim_folder
 from cpgtool.files.tables import write_table
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.reports.closed_loop_report import closed_loop_report
 from cpgtool.reports.report import report
 from cpgtool.runs.schedule import Schedule
@@ -87,8 +88,8 @@ def reproduce(
     for smooth, segment in SWITCHING_FIGURES:
         progress(f"[{smooth}] switching figure: instantaneous and smooth")
         a, b = load_result(out / f"{smooth}_instant"), load_result(out / smooth)
-        walking = b.schedule.library.kind == "biped"
-        paths += switching_figure(a, b, segment, out / smooth / "fig_switching", walking)
+        panels = kind_hook(b.schedule.library.kind, "switching_panels")
+        paths += switching_figure(a, b, segment, out / smooth / "fig_switching", panels)
     if closed_loop:
         rows = []
         for name in CLOSED_LOOP_RUNS:

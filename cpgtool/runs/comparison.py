@@ -4,8 +4,9 @@
 A schedule with a ``[comparison]`` table runs twice: AOS with its ``[cpg]`` gains, and AS with
 gamma = 0 and B, K, D scaled by one factor c (which keeps K D / B^2, so A3.2, unchanged). With
 ``match_effort = true`` c is found by bisection so that the RMS joint-torque norm over the
-first ``window`` seconds (inverse dynamics of the biped along the CPG output, stance rule of
-:mod:`cpgtool.runs.walking_view`) equals the AOS run's. Convergence: the first time after which
+first ``window`` seconds (the robot kind's joint torques along the CPG output: for the biped
+inverse dynamics with the stance rule of :mod:`cpgtool.walking.walks.walking_view`) equals
+the AOS run's. Convergence: the first time after which
 |e1| = |s1 - g_p(phi)| stays under ``convergence_tolerance``.
 """
 
@@ -20,6 +21,7 @@ import pandas as pd
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.runs.comparison_settings import ComparisonSettings
 from cpgtool.runs.convergence import time_to_converge
 from cpgtool.runs.schedule import Schedule
@@ -27,23 +29,16 @@ from cpgtool.runs.simulation import SimulationResult, simulate
 
 
 def torque_norm(result: SimulationResult) -> np.ndarray:
-    """|tau|(t) of the biped's six actuators along the CPG output (N m)."""
-    from cpgtool.robots.biped_model import biped_model
-    from cpgtool.runs.walking_view import walking_view
-
-    if result.schedule.library.kind != "biped":
+    """|tau|(t) of the robot's actuators along the CPG output (N m), from the library's robot
+    kind (``joint_torques``: the biped's inverse dynamics along its walking view)."""
+    torques = kind_hook(result.schedule.library.kind, "joint_torques")
+    if torques is None:
         raise CpgtoolError(
-            "the AS/AOS effort comparison needs a library of biped gaits", field="comparison"
+            "the AS/AOS effort comparison needs a library whose robot kind gives joint torques "
+            "along a run (biped gaits)",
+            field="comparison",
         )
-    view = walking_view(result)
-    tr = result.trajectory
-    bm = biped_model()
-    tau = np.empty((tr.t.size, 6))
-    for s in (1, 2):
-        for x0 in np.unique(view.stance_x[view.stance == s]):
-            idx = np.flatnonzero((view.stance == s) & (view.stance_x == x0))
-            tau[idx] = bm.joint_torques(tr.y[idx], tr.ydot[idx], tr.yddot[idx], s, x0)
-    return np.linalg.norm(tau, axis=1)
+    return np.linalg.norm(torques(result), axis=1)
 
 
 def e1_norm(result: SimulationResult) -> np.ndarray:

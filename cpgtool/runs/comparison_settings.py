@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cpgtool.files.fields import Fields
+from cpgtool.library.robot_kinds import kind_hook
 
 #: The keys of ``[comparison]`` and their ranges (docs/schedule_format.md).
 KEYS = {"window", "match_effort", "convergence_tolerance"}
@@ -25,13 +26,15 @@ class ComparisonSettings:
     def from_fields(
         cls, f: Fields, *, duration: float, library_kind: str, library_name: str
     ) -> ComparisonSettings:
-        """``[comparison]`` checked against its schedule: a library of biped gaits (the effort
-        is the biped's inverse dynamics) and a window inside the run."""
+        """``[comparison]`` checked against its schedule: a library whose robot kind gives
+        joint torques along a run (the effort: for biped gaits the biped's inverse dynamics)
+        and a window inside the run."""
         f.reject_unknown(KEYS)
-        if library_kind != "biped":
+        if kind_hook(library_kind, "joint_torques") is None:
             raise f.error(
-                "the AS/AOS effort comparison needs a library of biped gaits "
-                f"(the schedule's library is {library_name!r})"
+                "the AS/AOS effort comparison needs joint torques along the run, which the "
+                f"schedule's {library_kind} library {library_name!r} does not give (a library of "
+                "biped gaits does)"
             )
         settings = cls(
             window=f.number("window", 10.0, positive=True),

@@ -29,11 +29,11 @@ import numpy as np
 
 from cpgtool.core.blend_check import blend_profile_at, closest_angle
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
 from cpgtool.core.reference_timeline import Segment
+from cpgtool.engine.phase_planner import PhasePlanner
 from cpgtool.engine.switches import STEP_IN, STEP_OUT
 
 #: Simpson points over a blend for its phase advance
@@ -70,7 +70,7 @@ def place_transitions(
     posture: np.ndarray,
     limits: JointLimits,
     path: Path,
-    commands: Sequence[tuple[GaitFamily, tuple[float, float]] | None] | None = None,
+    commands: Sequence[tuple[PhasePlanner, tuple[float, float]] | None] | None = None,
 ) -> list[Segment]:
     """The schedule's segments with each one marked in ``wanted`` replaced by the switch
     into the library's transition at the first planned entry point at or after its start
@@ -216,12 +216,12 @@ def _through_family(
     placed: list[Segment],
     segments: list[Segment],
     plan: tuple[float, float] | None,
-    command: tuple[GaitFamily, tuple[float, float]],
+    command: tuple[PhasePlanner, tuple[float, float]],
     where: str,
 ) -> tuple[list[Segment], tuple[float, float]]:
-    """A commanded member of a gait family, reached from the previous gait by swing blends
-    (:meth:`GaitFamily.next_toward`), each from a lift-off to the touchdown, placed on the
-    planned orbit; and the plan at the end of the last."""
+    """A commanded member of a gait family (any :class:`~cpgtool.engine.phase_planner.
+    PhasePlanner`), reached from the previous gait by its swing blends, each from a lift-off
+    to the touchdown, placed on the planned orbit; and the plan at the end of the last."""
     field = f"segment[{i}].motion"
     family, target = command
     prev = placed[-1] if placed else None

@@ -38,13 +38,13 @@ import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
-from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.files.fields import Fields
 from cpgtool.files.input_files import file_sha256, read_toml, resolved
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.library.store import MotionLibrary
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.runs.comparison_settings import ComparisonSettings
@@ -382,27 +382,26 @@ def _segments_of(
 
 
 def _commanded_gait(seg: Fields, library: MotionLibrary, path: Path, commands: list) -> Segment:
-    """``motion = {step_length = L, step_time = T}`` (and optionally ``family``): the member of
-    the library's gait family at (L, T), reached from the previous gait by swing blends."""
-    table = seg.subtable("motion")
-    table.reject_unknown({"step_length", "step_time", "family"})
+    """``motion = {...}``: a motion the library's robot kind plans from a command (for a
+    biped's gait family ``{step_length = L, step_time = T}``: the member at (L, T), reached
+    from the previous gait by swing blends), through its ``commanded_motion`` hook
+    (:mod:`cpgtool.library.robot_kinds`)."""
+    commanded = kind_hook(library.kind, "commanded_motion")
+    if commanded is None:
+        raise seg.error(
+            f"a {library.kind} library plans no motion from a table: name one of its motions",
+            "motion",
+        )
     for key in ("period", "blend", "align", "transition"):
         if seg.has(key):
             raise seg.error(
-                f"a commanded gait is reached by the family's swing blends: it takes no {key}",
+                f"a commanded motion (a gait family's member) is reached by its planner's swing "
+                f"blends: it takes no {key}",
                 key,
             )
-    L = table.number("step_length", positive=True)
-    T = table.number("step_time", positive=True)
-    try:
-        family = GaitFamily.from_library(
-            library, table.string("family") if table.has("family") else None
-        )
-        family.require_inside(L, T)
-    except CpgtoolError as err:
-        raise seg.error(err.message, "motion") from None
-    commands.append((family, (L, T)))
-    return Segment(seg.number("start", minimum=0.0), family.gait(L, T))
+    planner, command, motion = commanded(seg.subtable("motion"), library)
+    commands.append((planner, command))
+    return Segment(seg.number("start", minimum=0.0), motion)
 
 
 def _initial_state_of(

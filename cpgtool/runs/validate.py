@@ -13,7 +13,7 @@ from cpgtool.core.blend_check import check_blend, shortest_blend
 from cpgtool.core.conditions import acceleration_minimum_period, check_acceleration, check_motion
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.oscillator import uses_relaxed_psi, variant_for
-from cpgtool.library.biped_transition_check import stored_transition_report, transition_failures
+from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.library.store import MotionLibrary
 from cpgtool.runs.schedule import Schedule
 
@@ -277,59 +277,13 @@ def validate(
         if schedule is not None
         else (pd.DataFrame())
     )
-    transitions = (
-        pd.DataFrame(_transition_rows(schedule, progress))
-        if schedule is not None
-        else pd.DataFrame()
-    )
+    # the transitions a schedule plays, checked by the library's robot kind (a biped: balance,
+    # feet and torques on a fine grid: cpgtool.walking.hooks.transition_rows)
+    check = kind_hook(library.kind, "transition_rows") if schedule is not None else None
+    transitions = pd.DataFrame(check(schedule, progress) if check else [])
     return ValidationReport(
         pd.DataFrame(rows), pd.DataFrame(gains_rows), relaxed, blends, library.limits, transitions
     )
-
-
-def _transition_rows(
-    schedule: Schedule, progress: Callable[[str], None] | None = None
-) -> list[dict]:
-    """Every change of gait through a transition, checked again on a fine grid for balance
-    (both zero moment points, in double support in both feet's frames), feet sliding or
-    sinking, swing clearance, torques and accelerations against the gaits
-    (:func:`cpgtool.library.biped_transition_check.stored_transition_report`)."""
-    motions = {m.name: m for m in schedule.library}
-    reports: dict[str, dict[str, float]] = {}  # a transition played twice is checked once
-    rows = []
-    for i, seg in enumerate(schedule.segments):
-        window = seg.motion.transition
-        if window is None or not window.stances:
-            continue
-        if seg.motion.name not in reports:
-            if progress:
-                progress(f"checking the transition of segment {i} ({seg.motion.name})")
-            reports[seg.motion.name] = stored_transition_report(motions, seg.motion)
-        report = reports[seg.motion.name]
-        failures = transition_failures(report)
-        rows.append(
-            {
-                "segment": i,
-                "transition": seg.motion.name,
-                "source": window.source,
-                "target": window.target,
-                "start": seg.start,
-                "window": window.window,
-                "zmp_margin": min(
-                    report["zmp_min_margin_m"],
-                    report["zmp_double_support_other_frame_min_margin_m"],
-                ),
-                "clearance": report["swing_foot_mid_swing_clearance_m"],
-                "torque_ratio": report["torque_peak_ratio"],
-                "acceleration_ratio": report["acceleration_peak_ratio"],
-                "ok": not failures,
-                "verdict": "ok"
-                if not failures
-                else "; ".join(failures) + " (rebuild it with more steps, or through an "
-                "intermediate gait)",
-            }
-        )
-    return rows
 
 
 def _blend_rows(

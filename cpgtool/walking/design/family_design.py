@@ -1,5 +1,5 @@
 """``[family]`` of a biped recipe: the nodes of a gait family solved by continuation, and the
-family checked on a grid twice as dense as its nodes (:mod:`cpgtool.core.gait_family`).
+family checked on a grid twice as dense as its nodes (:mod:`cpgtool.walking.gait_family`).
 
 Each node is the gait NLP of ``docs/biped_gaits.md`` at (L_i, T_j), started from the solved
 neighbour at the next slower tempo (or, for the slowest, the next shorter step): a
@@ -30,12 +30,12 @@ import casadi
 import numpy as np
 
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.core.gait_family import GaitFamily, PlanarLegs, stride_coefficients
 from cpgtool.core.motion import Motion
-from cpgtool.library.biped_gait_check import acceptance_failures, stride_kinematics, verify_gait
-from cpgtool.library.biped_gait_nlp import design_gait
-from cpgtool.library.biped_gaits import GaitDesign
-from cpgtool.robots.biped_model import GEOMETRY
+from cpgtool.walking.design.gait_check import acceptance_failures, stride_kinematics, verify_gait
+from cpgtool.walking.design.gait_nlp import design_gait
+from cpgtool.walking.gait_family import GaitFamily, PlanarLegs, stride_coefficients
+from cpgtool.walking.gaits import GaitDesign
+from cpgtool.walking.model import GEOMETRY
 
 #: what every node and every checked member must keep (the issue's walk-through figures)
 FAMILY_ACCEPTANCE = {

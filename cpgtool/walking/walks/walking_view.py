@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cpgtool.robots.biped_model import GEOMETRY, biped_model
 from cpgtool.runs.simulation import SimulationResult
+from cpgtool.walking.model import GEOMETRY, biped_model
 
 
 @dataclass

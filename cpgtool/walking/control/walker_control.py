@@ -40,14 +40,14 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   ``ankle_margin`` inside the sole (:meth:`WalkerController._hold_ankles`).
 * **Capture point feedback** (``cop_feedback``). The measured instantaneous capture point
   against the reference's, relative to the loaded ankles
-  (:class:`cpgtool.plant.capture_point.CapturePoint`), filtered over CAPTURE_FILTER, moves
+  (:class:`cpgtool.walking.control.capture_point.CapturePoint`), filtered over CAPTURE_FILTER, moves
   each loaded foot's centre of pressure by ``cop_feedback`` times its error
   (:meth:`WalkerController._move_cop`), before the ankles are held to their soles: the
   ankle strategy, acting from the first measured step after a push.
 * **The swinging foot held in the world** (``swing_feedback``). The swinging leg's setpoint
   corrected so that its foot keeps the reference's height above the floor and pitch when
-  the body is tilted or lowered (:class:`cpgtool.plant.swing_foot.SwingFootHold`): no early
-  strike of a low swing after a push.
+  the body is tilted or lowered (:class:`cpgtool.walking.control.swing_foot.SwingFootHold`):
+  no early strike of a low swing after a push.
 * **Step adjustment** (``step_feedback``, off by default: docs/closed_loop.md, item 10).
   A foot the reference has lifted lands
   ``step_feedback`` times the capture point's error further along the floor (held to
@@ -65,13 +65,13 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.engine.compiled import compiled_callables
-from cpgtool.plant.capture_point import CapturePoint
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.smoothstep import smoothstep
-from cpgtool.plant.swing_foot import SwingFootHold
 from cpgtool.robots.kinematics import CasadiKinematics
+from cpgtool.walking.control.capture_point import CapturePoint
+from cpgtool.walking.control.swing_foot import SwingFootHold
 
 #: m: below this distance between the ankles the lever rule fades to an equal split
 LEVER_GAP = 0.05
@@ -134,7 +134,7 @@ class WalkerController:
     The controller reads, per step k, row k of its tables (the reference, the shares, the
     feedforward's two parts, the loads the feet should carry, the stance ankles' inverse
     dynamics and the gains). Without a ``source`` every row is made here from the whole
-    reference; with one (the CPG in the loop, :mod:`cpgtool.closed_loop.online_walker`) the
+    reference; with one (the CPG in the loop, :mod:`cpgtool.walking.closed_loop.online_walker`) the
     source writes row k of ``reference`` and ``shares`` from what the robot measures when
     step k comes, then calls :meth:`fill_row`."""
 

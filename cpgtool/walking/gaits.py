@@ -2,10 +2,10 @@
 margins: :class:`GaitDesign`), the stride's mirror symmetry, the Fourier series it is stored as,
 and the support polygon it must keep its zero moment point in.
 
-The rooms of the gait builder: the seed (:mod:`cpgtool.library.biped_gait_seed`), the NLP
-(:mod:`cpgtool.library.biped_gait_nlp`), the acceptance check of a stored gait
-(:mod:`cpgtool.library.biped_gait_check`) and the standing posture
-(:mod:`cpgtool.library.biped_standing`); ``docs/biped_gaits.md`` states them.
+The rooms of the gait builder: the seed (:mod:`cpgtool.walking.design.gait_seed`), the NLP
+(:mod:`cpgtool.walking.design.gait_nlp`), the acceptance check of a stored gait
+(:mod:`cpgtool.walking.design.gait_check`) and the standing posture
+(:mod:`cpgtool.walking.design.standing`); ``docs/biped_gaits.md`` states them.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cpgtool.core.gait_family import mirror
 from cpgtool.core.motion import Motion
-from cpgtool.robots.biped_model import GEOMETRY
+from cpgtool.walking.gait_family import mirror
+from cpgtool.walking.model import GEOMETRY
 
 DEG = np.pi / 180
 KNEE_FLEXION_NLP = (5.5 * DEG, 99.5 * DEG)  # imposed on the samples, inside KNEE_FLEXION

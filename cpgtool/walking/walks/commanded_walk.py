@@ -16,12 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cpgtool.core.gains import Gains
-from cpgtool.core.gait_family import GaitFamily
 from cpgtool.core.limits import JointLimits
 from cpgtool.core.reference_timeline import Segment
 from cpgtool.engine.online import OnlineCPG
-from cpgtool.robots.biped_model import biped_model
-from cpgtool.runs.walking_view import view_of
+from cpgtool.walking.gait_family import GaitFamily
+from cpgtool.walking.model import biped_model
+from cpgtool.walking.walks.walking_view import view_of
 
 
 @dataclass

@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from cpgtool.core.motion import Motion
-from cpgtool.library.biped_gait_nlp import (
+from cpgtool.walking.design.gait_nlp import (
     OUTPUT,
     lifting,
     sample_bounds,
@@ -41,7 +41,7 @@ from cpgtool.library.biped_gait_nlp import (
     solve_lifted,
     zmp_band,
 )
-from cpgtool.library.biped_gaits import MIRROR_P, GaitDesign, fourier_rows, mirror
+from cpgtool.walking.gaits import MIRROR_P, GaitDesign, fourier_rows, mirror
 
 #: unconstrained samples a step over the free half of the period
 FREE_SAMPLES = 40
@@ -200,7 +200,7 @@ def design_transition(
     solver_options: dict | None = None,
 ) -> TransitionSolution:
     """Solve the transition NLP of the module docstring with IPOPT: the gait NLP's lifted
-    problem (:func:`cpgtool.library.biped_gait_nlp.solve_lifted`) with the boundary
+    problem (:func:`cpgtool.walking.design.gait_nlp.solve_lifted`) with the boundary
     equalities in place of the stride's symmetry and the odd steps' samples mirrored."""
     H, w = design.harmonics, 2 * np.pi / design.period
     samples = transition_samples(design)

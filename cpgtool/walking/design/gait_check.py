@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from cpgtool.core.motion import Motion
-from cpgtool.library.biped_gaits import GaitDesign, support_polygon
-from cpgtool.robots.biped_model import GEOMETRY, LOWER, SPEED_LIMIT, UPPER, biped_model
+from cpgtool.walking.gaits import GaitDesign, support_polygon
+from cpgtool.walking.model import GEOMETRY, LOWER, SPEED_LIMIT, UPPER, biped_model
 
 
 def stride_kinematics(motion: Motion, design: GaitDesign, samples: int = 2000) -> dict:

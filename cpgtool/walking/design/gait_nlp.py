@@ -34,8 +34,9 @@ import casadi as ca
 import numpy as np
 
 from cpgtool.engine.compiled import compile_functions
-from cpgtool.library.biped_gait_seed import seed_coefficients, seed_hip_height
-from cpgtool.library.biped_gaits import (
+from cpgtool.library.solver_progress import interrupts_at_iterations, with_progress
+from cpgtool.walking.design.gait_seed import seed_coefficients, seed_hip_height
+from cpgtool.walking.gaits import (
     KNEE_FLEXION_NLP,
     MIRROR_C,
     MIRROR_P,
@@ -44,8 +45,7 @@ from cpgtool.library.biped_gaits import (
     coefficients_to_motion,
     fourier_rows,
 )
-from cpgtool.library.solver_progress import interrupts_at_iterations, with_progress
-from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, LOWER, SPEED_LIMIT, UPPER, biped_model
+from cpgtool.walking.model import GEOMETRY, GRAVITY, LOWER, SPEED_LIMIT, UPPER, biped_model
 
 #: The outputs of :func:`sample_function`, in order (each one row unless a count is given).
 SAMPLE_OUTPUTS = (

@@ -19,7 +19,6 @@ import mujoco
 import numpy as np
 import pandas as pd
 
-from cpgtool.closed_loop.online_walker import OnlineWalkerReference
 from cpgtool.closed_loop.result import (
     Actuation,
     ClosedLoopResult,
@@ -32,12 +31,18 @@ from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.servo_gains import ServoGains, swing_stable_scale
 from cpgtool.plant.settings import PlantSettings
-from cpgtool.plant.walker_control import TorsoGains, WalkerController, leg_joints, load_shares
-from cpgtool.robots.biped_model import biped_model
 from cpgtool.robots.kinematics import CasadiKinematics, planar_root
 from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.simulation import SimulationResult
-from cpgtool.runs.walking_view import WalkingView, view_of, walking_view
+from cpgtool.walking.closed_loop.online_walker import OnlineWalkerReference
+from cpgtool.walking.control.walker_control import (
+    TorsoGains,
+    WalkerController,
+    leg_joints,
+    load_shares,
+)
+from cpgtool.walking.model import biped_model
+from cpgtool.walking.walks.walking_view import WalkingView, view_of, walking_view
 
 FEET = ("foot1", "foot2")
 #: Below this normal force (N) a foot does not count as on the floor.

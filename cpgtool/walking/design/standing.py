@@ -6,8 +6,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from cpgtool.library.biped_gaits import DEG, KNEE_FLEXION_NLP
-from cpgtool.robots.biped_model import GEOMETRY, LOWER, UPPER, biped_model
+from cpgtool.walking.gaits import DEG, KNEE_FLEXION_NLP
+from cpgtool.walking.model import GEOMETRY, LOWER, UPPER, biped_model
 
 
 def standing_posture(

@@ -9,20 +9,20 @@ import numpy as np
 from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.motion import Motion
 from cpgtool.core.names import name_key
-from cpgtool.library.biped_gait_check import acceptance_failures, verify_gait
-from cpgtool.library.biped_gait_family import FamilyDesign, build_family
-from cpgtool.library.biped_gait_nlp import design_gait
-from cpgtool.library.biped_gaits import GaitDesign
-from cpgtool.library.biped_standing import standing_posture
-from cpgtool.library.biped_transition_check import transition_failures, verify_transition
-from cpgtool.library.biped_transition_nlp import (
+from cpgtool.library.solver_budget import SolverBudget
+from cpgtool.library.store import MotionLibrary
+from cpgtool.walking.design.family_design import FamilyDesign, build_family
+from cpgtool.walking.design.gait_check import acceptance_failures, verify_gait
+from cpgtool.walking.design.gait_nlp import design_gait
+from cpgtool.walking.design.standing import standing_posture
+from cpgtool.walking.design.transition_check import transition_failures, verify_transition
+from cpgtool.walking.design.transition_nlp import (
     TransitionDesign,
     design_transition,
     mirrored_motion,
 )
-from cpgtool.library.solver_budget import SolverBudget
-from cpgtool.library.store import MotionLibrary
-from cpgtool.robots.biped_model import (
+from cpgtool.walking.gaits import GaitDesign
+from cpgtool.walking.model import (
     GEOMETRY,
     biped_limits,
     biped_model,

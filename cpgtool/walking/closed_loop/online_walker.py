@@ -25,11 +25,11 @@ Each tick k the source
    stride before its planned entry (``change_through`` then finds the entry from the
    phase, so it still falls on a step boundary after the phase has moved);
 3. steps the oscillator (RK4, guarded) to y, ydot, yddot at tick k;
-4. applies the stance rule of the walking view (:mod:`cpgtool.runs.walking_view`) to that
+4. applies the stance rule of the walking view (:mod:`cpgtool.walking.walks.walking_view`) to that
    sample: the stance foot and double support from the phase, the stance position chained
    from the previous stance foot; maps it to the URDF's coordinates; and makes the sample's
    load share by the lever rule on its full-inertia zero moment point, ramped where a foot
-   lands or lifts as :func:`cpgtool.plant.walker_control.load_shares` does along a whole
+   lands or lifts as :func:`cpgtool.walking.control.walker_control.load_shares` does along a whole
    reference (the end of a double support is the phase's);
 5. hands row k to the controller (:meth:`WalkerController.fill_row`).
 
@@ -57,10 +57,10 @@ from cpgtool.engine.switches import STEP_IN, STEP_OUT
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.smoothstep import smoothstep
-from cpgtool.plant.walker_control import lever_share, ramped_share
-from cpgtool.robots.biped_model import BipedModel
 from cpgtool.runs.simulation import SimulationResult
-from cpgtool.runs.walking_view import double_support_left, gait_phase
+from cpgtool.walking.control.walker_control import lever_share, ramped_share
+from cpgtool.walking.model import BipedModel
+from cpgtool.walking.walks.walking_view import double_support_left, gait_phase
 
 #: a foot whose measured normal force rises past this fraction of the robot's weight lands
 TOUCHDOWN_FRACTION = 0.1
@@ -173,7 +173,7 @@ def sample_functions(bm: BipedModel) -> dict[int, CFunction | VMFunction]:
 
 
 class OnlineWalkerReference:
-    """The source of a :class:`~cpgtool.plant.walker_control.WalkerController` that steps
+    """The source of a :class:`~cpgtool.walking.control.walker_control.WalkerController` that steps
     the CPG in the loop (see the module docstring). ``reference`` and ``shares`` are the
     controller's tables, written row by row; ``phi``, ``segment``, ``blend_progress`` and
     ``resets`` record the oscillator (the last: (time s, phase shift s) per reset)."""
@@ -429,8 +429,9 @@ class OnlineWalkerReference:
     def _share(
         self, k: int, zmp_ankles, stance: int, ds: bool, left: float, length: float
     ) -> float:
-        """Foot 1's load share at row k (see :func:`cpgtool.plant.walker_control.load_shares`):
-        ``left`` is the time left in the double support, ``length`` its planned length."""
+        """Foot 1's load share at row k (see
+        :func:`cpgtool.walking.control.walker_control.load_shares`): ``left`` is the time left
+        in the double support, ``length`` its planned length."""
         if not ds:
             self._ds_since = math.inf
             return 1.0 if stance == 1 else 0.0

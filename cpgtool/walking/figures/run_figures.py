@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 
 from cpgtool.figures.style import new_figure, save_figure, scale_bar, wrapped
-from cpgtool.robots.biped_model import GEOMETRY
 from cpgtool.runs.simulation import TRANSITION_TAIL, SimulationResult, transition_rows
-from cpgtool.runs.walking_view import WalkingView, walking_view
+from cpgtool.walking.model import GEOMETRY
+from cpgtool.walking.walks.walking_view import WalkingView, walking_view
 
 LABELS = ("theta1", "theta2", "theta3", "theta4", "theta5", "theta0")
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpgtool.core.gait_family import stride_coefficients, two_link
 from cpgtool.core.motion import Motion
-from cpgtool.library.biped_gaits import GaitDesign, mirror
-from cpgtool.robots.biped_model import GEOMETRY, GRAVITY, LOWER, UPPER
+from cpgtool.walking.gait_family import stride_coefficients, two_link
+from cpgtool.walking.gaits import GaitDesign, mirror
+from cpgtool.walking.model import GEOMETRY, GRAVITY, LOWER, UPPER
 
 
 # -- the paper's construction, used as the seed -------------------------------------------------

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from cpgtool.core.motion import Motion
-from cpgtool.library.biped_gaits import MIRROR_P, GaitDesign, mirror
-from cpgtool.library.biped_transition_nlp import TransitionDesign, mirrored_motion
-from cpgtool.robots.biped_model import GEOMETRY, LOWER, SPEED_LIMIT, UPPER, biped_model
+from cpgtool.walking.design.transition_nlp import TransitionDesign, mirrored_motion
+from cpgtool.walking.gaits import MIRROR_P, GaitDesign, mirror
+from cpgtool.walking.model import GEOMETRY, LOWER, SPEED_LIMIT, UPPER, biped_model
 
 #: what a transition must keep to enter a library (the zero moment point, sliding, sinking
 #: and clearance figures of the walking acceptance; torques and accelerations against the
