@@ -245,3 +245,73 @@ def test_the_documented_results_are_what_the_runs_give(results):
     ]
     missing = [f for f in fragments if f not in text]
     assert not missing, missing
+
+
+def _intervals(text) -> list[tuple[str, str]]:
+    """The ``a-b`` intervals of a zmp_margins.csv cell (empty: none)."""
+    if not isinstance(text, str) or not text:
+        return []
+    return [tuple(part.strip().split("-")) for part in text.split(";")]
+
+
+def _transition_table(validation: str) -> pd.DataFrame:
+    """The transitions table `validate` printed into validation.txt (one row per change)."""
+    lines = validation.splitlines()
+    start = next(i for i, line in enumerate(lines) if "ZMP margin (cm)" in line)
+    rows = []
+    for line in lines[start + 1 :]:
+        cells = line.split()
+        if len(cells) != 10 or not cells[0].isdigit():
+            break
+        rows.append(cells)
+    cols = ["segment", "from", "to", "at", "window", "zmp", "clearance", "torque", "qdd", "ok"]
+    table = pd.DataFrame(rows, columns=cols)
+    return table.astype({c: float for c in cols[3:9]})
+
+
+def walking_fragments(out: Path) -> list[str]:
+    """docs/results.md's Table IV numbers, formatted from a reproduce's files."""
+    instant = pd.read_csv(out / "biped_walk_instant" / "zmp_margins.csv")
+    offsets = pd.read_csv(out / "biped_walk_instant" / "summary.csv")
+    visits = offsets.loc[offsets["motion"] == "walk_L50_T2", "final_phi_minus_t"]
+    worst = instant.loc[instant["min_margin_m"].idxmin()]
+    cells = [_intervals(c) for c in instant["intervals_outside"]]
+    first_ms = [1e3 * (float(b) - float(a)) for a, b in (c[0] for c in cells if c)]
+    later = [f"{a}-{b} s" for c in cells for a, b in c[1:]]
+    walk = pd.read_csv(out / "biped_walk" / "zmp_margins.csv")
+    steps = walk["motion"].str.contains("_to_")
+    after = walk["start"].shift(-1)
+    windows = (after - walk["start"])[steps]
+    starts = [f"{s:g}" for s in walk.loc[steps, "start"]]
+    both = walk.loc[steps, ["transition_min_margin_m", "transition_min_full_margin_m"]]
+    checked = _transition_table((out / "biped_walk" / "validation.txt").read_text())
+    tracking = pd.read_csv(out / "biped_walk" / "summary.csv")["final_tracking_error_rad"]
+    return [
+        f"({visits.iloc[0]:.2g} s and {visits.iloc[1]:.2g} s for the two visits of walk_L50_T2",
+        f"with at least {100 * instant['min_margin_after_blend_and_one_second_m'].min():.2f} cm "
+        "margin",
+        f"jumps out for {min(first_ms):.0f} to {max(first_ms):.0f} ms",
+        f"(smallest margin {worst['min_margin_m']:.2f} m at t = {worst['start']:.1f} s, the "
+        f"switch from {instant['motion'].shift(1)[worst.name]} back to {worst['motion']})",
+        f"inside two transitions ({', '.join(later[:-1])} and {later[-1]})",
+        f"({', '.join(starts[:-1])} and {starts[-1]} s: at most one step later) and lasts one "
+        f"step ({windows.min():g}-{windows.max():g} s)",
+        f">= {100 * both.to_numpy().min():.2f} cm in every transition step",
+        f"on 2000 samples a step, in double support also in the rear foot's frame, >= "
+        f"{checked['zmp'].min():.2f} cm",
+        f"no sole deeper than {-1e3 * walk['transition_lowest_sole_point_m'].min():.2f} mm",
+        f"no standing foot slides more than {1e3 * walk['transition_foot_slide_m'].max():.2f} mm",
+        f"the swing foot clears {checked['clearance'].min():.2f} cm at mid-swing, the peak joint "
+        f"torque (RNEA) is {checked['torque'].min():.2f}-{checked['torque'].max():.2f} x and the "
+        f"peak |yddot| {checked['qdd'].min():.2f}-{checked['qdd'].max():.2f} x the gaits'",
+        f"(tracking error <= {tracking.max():.1e} rad)".replace("e-0", "e-"),
+    ]
+
+
+def test_the_documented_walking_results_are_what_the_runs_give(results):
+    """docs/results.md's Table IV paragraphs (both walking runs: the ZMP's margins and
+    excursions, the transitions' places, windows, margins, feet, torques and accelerations,
+    the tracking error) formatted from the reproduced files and found in the page."""
+    text = " ".join((ROOT / "docs" / "results.md").read_text().split())
+    missing = [f for f in walking_fragments(results[0]) if f not in text]
+    assert not missing, missing
