@@ -161,3 +161,42 @@ def test_casadi_kinematics_agree_with_pinocchio_on_random_trees(seed):
                 pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED),
                 atol=1e-9,
             )
+
+
+def _models_for_dynamics():
+    from cpgtool.walking.control.walker_control import body_and_limbs
+    from cpgtool.walking.model import biped_model
+
+    biped = biped_model().model
+    yield "iiwa14", load_model("iiwa14")
+    yield "biped7", biped
+    for name, part in zip(("body", "limbs"), body_and_limbs(biped, "root_pitch"), strict=True):
+        yield f"biped7 {name}", part
+    for seed in (0, 1, 2):
+        yield f"random tree {seed}", random_chain(seed)
+
+
+@pytest.mark.parametrize("name", [n for n, _ in _models_for_dynamics()])
+def test_casadi_inverse_dynamics_and_centre_of_mass_agree_with_pinocchio(name):
+    """The generated controller code's dynamics (cpgtool.robots.dynamics: Newton-Euler of each
+    body projected by its Jacobians, accelerations by automatic differentiation) against
+    pinocchio's RNEA and centre of mass, an independent recursion, at random states: 1e-9."""
+    import casadi as ca
+
+    from cpgtool.robots.dynamics import CasadiDynamics
+
+    model = dict(_models_for_dynamics())[name]
+    dyn = CasadiDynamics(model)
+    q, v, a = (ca.SX.sym(s, n) for s, n in (("q", model.nq), ("v", model.nv), ("a", model.nv)))
+    f = ca.Function("f", [q, v, a], [dyn.inverse_dynamics(q, v, a), dyn.center_of_mass(q)])
+    data = model.createData()
+    rng = np.random.default_rng(7)
+    for _ in range(30):
+        qs, vs, as_ = (
+            rng.uniform(-2, 2, model.nq),
+            rng.normal(size=model.nv),
+            rng.normal(size=model.nv),
+        )
+        tau, com = (np.asarray(x).ravel() for x in f(qs, vs, as_))
+        np.testing.assert_allclose(tau, pin.rnea(model, data, qs, vs, as_), atol=1e-9, rtol=0)
+        np.testing.assert_allclose(com, pin.centerOfMass(model, data, qs), atol=1e-9, rtol=0)

@@ -57,6 +57,7 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -69,6 +70,7 @@ from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.smoothstep import smoothstep
+from cpgtool.robots.dynamics import CasadiDynamics
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.walking.control.capture_point import CapturePoint
 from cpgtool.walking.control.swing_foot import SwingFootHold
@@ -228,9 +230,12 @@ class WalkerController:
         self._row_splits: list = []
         if source is None:
             self.fill(slice(None))
-        else:  # one row a step: the splits compiled, called on fixed buffers
-            splits = [split for _, _, split in self._parts_of]
-            self._row_splits = compiled_callables("walker_ground_wrench_split", splits)
+        else:  # one row a step: inverse dynamics and split compiled, on fixed buffers
+            rows = [
+                _row_function(part, split, self._ankle_dofs, i)
+                for i, (part, _, split) in enumerate(self._parts_of)
+            ]
+            self._row_splits = compiled_callables("walker_feedforward_row", rows)
 
     @property
     def feedforward(self) -> np.ndarray:
@@ -241,15 +246,13 @@ class WalkerController:
         """:meth:`fill` for row k alone, on the compiled splits (a source's step)."""
         ref = self.reference
         q, qd, qdd = ref.q[k], ref.qd[k], ref.qdd[k]
-        for p, ((part, data, _), fn) in enumerate(
-            zip(self._parts_of, self._row_splits, strict=True)
-        ):
-            tau = pin.rnea(part, data, q, qd, qdd)
-            fn.inputs[0][:], fn.inputs[1][:], fn.inputs[2][:] = q, tau, self.shares[k]
+        for p, fn in enumerate(self._row_splits):
+            fn.inputs[0][:], fn.inputs[1][:], fn.inputs[2][:] = q, qd, qdd
+            fn.inputs[3][:] = self.shares[k]
             fn()
             self.parts[k, :, p] = fn.outputs[0]
-            self._part_loads[k, p] = fn.outputs[1][1::3].sum()
-            self._rnea_ankles[k, :, p] = tau[self._ankle_dofs]
+            self._part_loads[k, p] = fn.outputs[1][0]
+            self._rnea_ankles[k, :, p] = fn.outputs[2]
         self._set_gains(k)
 
     def fill(self, rows) -> None:
@@ -404,6 +407,23 @@ class WalkerController:
         return tau * self.load_ratio
 
 
+def _row_function(part: pin.Model, split: ca.Function, ankle_dofs, index: int) -> ca.Function:
+    """(q, qd, qdd, shares) -> (joint feedforward, the feet's total normal force, the ankles'
+    generalised forces) of one part at one row: its inverse dynamics
+    (:class:`~cpgtool.robots.dynamics.CasadiDynamics`) through the ground-wrench split, what
+    :meth:`WalkerController.fill` computes for a whole reference with pinocchio's RNEA."""
+    q = ca.SX.sym("q", part.nq)
+    qd = ca.SX.sym("qd", part.nv)
+    qdd = ca.SX.sym("qdd", part.nv)
+    shares = ca.SX.sym("shares", split.size1_in(2))
+    tau = CasadiDynamics(part).inverse_dynamics(q, qd, qdd)
+    joints, wrench = split(q, tau, shares)
+    load = ca.sum1(wrench[1::3])
+    return ca.Function(
+        f"feedforward_row_{index}", [q, qd, qdd, shares], [joints, load, tau[list(ankle_dofs)]]
+    )
+
+
 def _split_feedforward(model, data, split, q, qd, qdd, shares):
     """The joints' feedforward (N, joints), the feet's ground wrenches (N, feet, 3) and the
     generalised forces of RNEA (N, nv) of one part along samples of the reference."""
@@ -462,68 +482,121 @@ class MassEstimate:
     the forces read at step k are those of the step before the state read then."""
 
     def __init__(self, parts: list[pin.Model], feet, n_root: int, dt: float):
-        self._parts = [(m, m.createData()) for m in parts]
-        self._model, self._data = parts[0], parts[0].createData()
-        self._feet = [parts[0].getFrameId(f) for f in feet]
         self._n_root = n_root
         self._dt = dt
         self._forget = 1.0 - dt / MASS_MEMORY
-        self._weight = np.ones(self._n_root)
-        self._weight[-1] = 1.0 / MOMENT_ARM  # the pitch row is a moment
+        weights = np.ones(n_root)
+        weights[-1] = 1.0 / MOMENT_ARM  # the pitch row is a moment
         g = float(np.linalg.norm(parts[0].gravity.linear))
         weight = g * sum(sum(i.mass for i in m.inertias) for m in parts)
         diff = np.array([[1.0, -1.0], [-1.0, 1.0]])
         self._prior = MASS_PRIOR_SAMPLES * weight**2 * (diff + 1e-6 * np.eye(2))
+        forget = 1.0 - dt / MASS_MEMORY
+        # compiled once per model (the cache's key is the generated code)
+        (self._step,) = compiled_callables(
+            "walker_mass_estimate",
+            [_mass_step_function(parts, feet, n_root, dt, forget, weights, self._prior)],
+        )
         self.reset()
 
     def reset(self) -> None:
         self.scale = np.ones(2)
-        self._info = self._prior.copy()
-        self._vector = self._prior @ self.scale
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        step = self._step
+        step.inputs[4][:] = self._prior.ravel(order="F")  # the information, column-major
+        step.inputs[5][:] = self._prior @ self.scale
+        self._started = False
 
     def weight_ratio(self, weights: np.ndarray) -> float:
         return float(self.scale @ weights / weights.sum())
 
-    def _root_force(self, q: np.ndarray, feet: np.ndarray) -> np.ndarray:
-        """The root's generalised forces from the feet's ground forces (f_x, f_z) at their
-        centres of pressure x on the floor: J^T of that floor point, from the foot frame's
-        Jacobian (LOCAL_WORLD_ALIGNED rows v_x, v_z, w_y) moved by w_y x (p - o)."""
-        m, d = self._model, self._data
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        out = np.zeros(self._n_root)
-        for i, f in enumerate(self._feet):
-            fx, fz, x = feet[i]
-            if not (fz > 1e-9 and np.isfinite(x)):  # no force, no centre of pressure
-                continue
-            J = pin.getFrameJacobian(m, d, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            ox, oz = d.oMf[f].translation[[0, 2]]
-            r = self._n_root
-            out += (J[0, :r] - oz * J[4, :r]) * fx + (J[2, :r] - (x - ox) * J[4, :r]) * fz
-        return out
-
     def update(self, seen: Measured) -> None:
-        q, v = seen.qpos, seen.qvel
-        previous, self._previous = self._previous, (q.copy(), v.copy())
-        if previous is None:
-            return
-        q0, v0 = previous
-        a = (v - v0) / self._dt
-        X = np.stack([pin.rnea(m, d, q0, v0, a)[: self._n_root] for m, d in self._parts], axis=-1)
-        # the forces read with this state are those of the step that started at q0
-        y = self._root_force(q0, seen.feet) * self._weight
-        X = X * self._weight[:, None]
-        keep = 1.0 - self._forget
-        self._info = self._forget * self._info + X.T @ X + keep * self._prior
-        self._vector = self._forget * self._vector + X.T @ y + keep * self._prior @ np.ones(2)
-        (r00, r01), (r10, r11) = self._info
-        b0, b1 = self._vector
-        det = r00 * r11 - r01 * r10  # > 0: the prior keeps the information positive definite
-        estimate = ((r11 * b0 - r01 * b1) / det, (r00 * b1 - r10 * b0) / det)
-        if all(np.isfinite(estimate)):
-            lo, hi = MASS_SCALE_RANGE
-            self.scale = np.array([min(max(e, lo), hi) for e in estimate])
+        """One step of the least squares from the measured state and the feet's forces (the
+        generated step of :func:`_mass_step_function`); the information and the vector live
+        in its input buffers, the previous state too."""
+        step = self._step
+        if self._started:
+            step.inputs[2][:] = seen.qvel
+            # the forces read with this state are those of the step that started at the
+            # previous one; a foot without force (or without a centre of pressure) gives the
+            # root nothing
+            feet = step.inputs[3].reshape(3, -1, order="F")
+            for i, (fx, fz, x) in enumerate(seen.feet):
+                on = fz > 1e-9 and math.isfinite(x)
+                feet[:, i] = (fx, fz, x) if on else (0.0, 0.0, 0.0)
+            step()
+            step.inputs[4][:], step.inputs[5][:] = step.outputs[0], step.outputs[1]
+            e0, e1 = step.outputs[2]
+            if math.isfinite(e0) and math.isfinite(e1):
+                lo, hi = MASS_SCALE_RANGE
+                self.scale = np.array([min(max(e0, lo), hi), min(max(e1, lo), hi)])
+        self._started = True
+        step.inputs[0][:], step.inputs[1][:] = seen.qpos, seen.qvel
+
+
+def _mass_step_function(
+    parts: list[pin.Model],
+    feet,
+    n_root: int,
+    dt: float,
+    forget: float,
+    weights: np.ndarray,
+    prior: np.ndarray,
+) -> ca.Function:
+    """(q0, v0, v, feet, info, vector) -> (info, vector, estimate): one step of the mass
+    estimate's forgetting least squares. The regressors X are the root rows of each part's
+    inverse dynamics at (q0, v0, (v - v0) / dt) and the target y the root's generalised
+    forces from the feet's ground forces (:func:`_mass_rows_function`), both rows weighted;
+    info = forget info + X^T X + (1 - forget) prior, vector likewise with X^T y and the prior
+    at the model's masses, and the estimate their 2 x 2 solution (Cramer's rule: the prior
+    keeps the information positive definite)."""
+    model = parts[0]
+    q0 = ca.SX.sym("q0", model.nq)
+    v0 = ca.SX.sym("v0", model.nv)
+    v = ca.SX.sym("v", model.nv)
+    forces = ca.SX.sym("feet", 3, len(feet))
+    info = ca.SX.sym("info", 2, 2)
+    vector = ca.SX.sym("vector", 2)
+    X, y = _mass_rows_function(parts, feet, n_root)(q0, v0, (v - v0) / dt, forces)
+    W = ca.DM(weights)
+    X = X * ca.repmat(W, 1, 2)
+    y = y * W
+    keep = 1.0 - forget
+    P = ca.DM(prior)
+    info_new = forget * info + X.T @ X + keep * P
+    vector_new = forget * vector + X.T @ y + keep * (P @ ca.DM.ones(2))
+    r00, r01, r10, r11 = info_new[0, 0], info_new[0, 1], info_new[1, 0], info_new[1, 1]
+    b0, b1 = vector_new[0], vector_new[1]
+    det = r00 * r11 - r01 * r10
+    estimate = ca.vertcat((r11 * b0 - r01 * b1) / det, (r00 * b1 - r10 * b0) / det)
+    return ca.Function(
+        "walker_mass_estimate",
+        [q0, v0, v, forces, info, vector],
+        [info_new, vector_new, estimate],
+    )
+
+
+def _mass_rows_function(parts: list[pin.Model], feet, n_root: int) -> ca.Function:
+    """(q0, v0, a, feet) -> (X, y): the root rows of each part's inverse dynamics at (q0, v0,
+    a) (n_root x parts), and the root's generalised forces from the feet's ground forces
+    (f_x, f_z) at their centres of pressure x on the floor (3 x feet): J^T of that floor
+    point, from each foot frame's Jacobian (LOCAL_WORLD_ALIGNED rows v_x, v_z, w_y) moved by
+    w_y x (p - o). Generated once per model (:class:`~cpgtool.robots.dynamics.CasadiDynamics`,
+    held to pinocchio's RNEA by a test)."""
+    model = parts[0]
+    q = ca.SX.sym("q", model.nq)
+    v = ca.SX.sym("v", model.nv)
+    a = ca.SX.sym("a", model.nv)
+    forces = ca.SX.sym("feet", 3, len(feet))
+    X = ca.horzcat(*[CasadiDynamics(m).inverse_dynamics(q, v, a)[:n_root] for m in parts])
+    kin = CasadiKinematics(model)
+    y = ca.SX.zeros(n_root)
+    for i, foot in enumerate(feet):
+        J = kin.jacobian(q, foot)
+        _, o = kin.placement(q, foot)
+        fx, fz, x = forces[0, i], forces[1, i], forces[2, i]
+        y += (J[0, :n_root].T - o[2] * J[4, :n_root].T) * fx
+        y += (J[2, :n_root].T - (x - o[0]) * J[4, :n_root].T) * fz
+    return ca.Function("walker_mass_rows", [q, v, a, forces], [X, y])
 
 
 def leg_joints(model: pin.Model, plant: Plant) -> list[list[int]]:
