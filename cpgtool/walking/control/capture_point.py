@@ -68,6 +68,8 @@ def _relative(dyn: CasadiDynamics, feet, g: float, shares, q, v):
     """Symbolic (xi, omega) of the model at (q, v), relative to the share-weighted ankles."""
     com = dyn.center_of_mass(q)
     vcom = ca.jacobian(com, q) @ v
-    ankle = sum(shares[i] * dyn.kinematics.placement(q, f)[1] for i, f in enumerate(feet))
+    ankle = ca.SX.zeros(3)
+    for i, f in enumerate(feet):
+        ankle += shares[i] * dyn.kinematics.placement(q, f)[1]
     omega = ca.sqrt(g / ca.fmax(com[2] - ankle[2], MIN_HEIGHT))
     return com[0] - ankle[0] + vcom[0] / omega, omega
