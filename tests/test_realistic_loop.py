@@ -337,3 +337,64 @@ def test_robustness_of_a_folder_that_is_not_a_run_writes_nothing(tmp_path):
     assert result.exit_code == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert list(folder.iterdir()) == []
+
+
+def test_the_compiled_mass_estimate_step_is_pinocchio_s_least_squares():
+    """The walker's mass estimate as one generated call per tick against the same least
+    squares written with pinocchio (RNEA of the body and limb parts, the foot frames'
+    Jacobians and placements) at random states and foot forces, one foot unloaded (its
+    centre of pressure NaN): the information, the vector and the estimate agree to 1e-9
+    (relative), so the fast loop is the loop it replaced."""
+    from cpgtool.plant.measurement import Measured
+    from cpgtool.walking.control import walker_control as wc
+    from cpgtool.walking.model import biped_model
+
+    model = biped_model().model
+    parts = wc.body_and_limbs(model, "root_pitch")
+    feet, n_root, dt = ("foot1", "foot2"), 3, 1e-3
+    est = wc.MassEstimate(parts, feet, n_root, dt)
+    weights = np.array([1.0, 1.0, 1.0 / wc.MOMENT_ARM])
+    forget = 1.0 - dt / wc.MASS_MEMORY
+    info, vector = est._prior.copy(), est._prior @ np.ones(2)
+    data = model.createData()
+    rng = np.random.default_rng(5)
+    q0, v0 = None, None
+    for k in range(40):
+        q = rng.uniform(-0.5, 0.5, model.nq)
+        v = rng.normal(size=model.nv)
+        forces = np.array(
+            [
+                [rng.normal(50), rng.uniform(100, 400), rng.uniform(-0.1, 0.2)],
+                [0.0, 0.0, np.nan]
+                if k % 3 == 0
+                else [rng.normal(30), rng.uniform(50, 300), rng.uniform(0.2, 0.6)],
+            ]
+        )
+        est.update(Measured(qpos=q, qvel=v, feet=forces))
+        if q0 is not None:
+            a = (v - v0) / dt
+            X = np.stack([pin.rnea(m, m.createData(), q0, v0, a)[:n_root] for m in parts], -1)
+            pin.computeJointJacobians(model, data, q0)
+            pin.updateFramePlacements(model, data)
+            y = np.zeros(n_root)
+            for i, f in enumerate(feet):
+                fx, fz, x = forces[i]
+                if not (fz > 1e-9 and np.isfinite(x)):
+                    continue
+                fid = model.getFrameId(f)
+                J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+                ox, oz = data.oMf[fid].translation[[0, 2]]
+                y += (J[0, :n_root] - oz * J[4, :n_root]) * fx
+                y += (J[2, :n_root] - (x - ox) * J[4, :n_root]) * fz
+            X, y = X * weights[:, None], y * weights
+            info = forget * info + X.T @ X + (1 - forget) * est._prior
+            vector = forget * vector + X.T @ y + (1 - forget) * est._prior @ np.ones(2)
+            estimate = np.linalg.solve(info, vector)
+            np.testing.assert_allclose(
+                est._step.outputs[0].reshape(2, 2, order="F"), info, rtol=1e-9
+            )
+            np.testing.assert_allclose(est._step.outputs[1], vector, rtol=1e-9)
+            np.testing.assert_allclose(est._step.outputs[2], estimate, rtol=1e-9)
+            lo, hi = wc.MASS_SCALE_RANGE
+            np.testing.assert_allclose(est.scale, np.clip(estimate, lo, hi), rtol=1e-9)
+        q0, v0 = q, v
