@@ -398,3 +398,38 @@ def test_the_compiled_mass_estimate_step_is_pinocchio_s_least_squares():
             lo, hi = wc.MASS_SCALE_RANGE
             np.testing.assert_allclose(est.scale, np.clip(estimate, lo, hi), rtol=1e-9)
         q0, v0 = q, v
+
+
+def test_the_compiled_arm_load_step_is_pinocchio_s_least_squares():
+    """The arm's load estimate as one generated call against the same recursive least
+    squares with pinocchio (RNEA, the URDF's losses, the tool frame's Jacobian and classical
+    acceleration) at random states of the iiwa: 1e-9 (relative)."""
+    from cpgtool.plant import arm_control as ac
+    from cpgtool.robots.shipped import load_model
+
+    model = load_model("iiwa14")
+    data = model.createData()
+    dt, tool = 1e-3, "flange"
+    (step,) = ac.compiled_callables("arm_load_estimate", [ac._load_step_function(model, tool, dt)])
+    fid = model.getFrameId(tool)
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        q0, qd0, qd = rng.uniform(-2, 2, 7), rng.normal(size=7), rng.normal(size=7)
+        applied, load = rng.normal(scale=20, size=7), np.array([rng.uniform(0, 3), 0.1])
+        info = np.array([[50.0, 3.0], [3.0, 80.0]])
+        qdd = (qd - qd0) / dt
+        model_tau = pin.rnea(model, data, q0, qd0, qdd) + ac.joint_loss_torques(model, qd0)
+        pin.forwardKinematics(model, data, q0, qd0, qdd)
+        pin.computeJointJacobians(model, data, q0)
+        pin.updateFramePlacements(model, data)
+        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        J = pin.getFrameJacobian(model, data, fid, frame)[:3]
+        a = pin.getFrameClassicalAcceleration(model, data, fid, frame).linear
+        X = np.stack([J.T @ (a - model.gravity.linear), model_tau], axis=-1)
+        R = (1.0 - dt / ac.LOAD_MEMORY) * info + X.T @ X
+        expected = load + np.linalg.solve(R, X.T @ (applied - model_tau - X @ load))
+        for i, value in enumerate((q0, qd0, qd, applied, info.ravel(order="F"), load)):
+            step.inputs[i][:] = value
+        step()
+        np.testing.assert_allclose(step.outputs[0].reshape(2, 2, order="F"), R, rtol=1e-9)
+        np.testing.assert_allclose(step.outputs[1], expected, rtol=1e-9)

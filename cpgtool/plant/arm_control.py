@@ -28,12 +28,15 @@ from __future__ import annotations
 
 from collections import deque
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from cpgtool.engine.compiled import compiled_callables
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
+from cpgtool.robots.dynamics import CasadiDynamics
 
 
 def inverse_dynamics(
@@ -101,6 +104,9 @@ class ComputedTorque:
             self._per_load = np.stack([np.array(per_mass), rnea], axis=-1)  # (N, nv, 2)
             #: (J^T J)_jj / M_jj: what a unit mass at the tool adds to each joint's inertia
             self._unit_mass_inertia = np.array(share)
+            (self._step,) = compiled_callables(
+                "arm_load_estimate", [_load_step_function(model, tool, self._dt)]
+            )
         self.initial_state(0)
 
     def gain_factor(self, k: int) -> np.ndarray:
@@ -108,7 +114,8 @@ class ComputedTorque:
         GAIN_FACTOR_RANGE: (1 + s) + m (J^T J)_jj / M_jj."""
         mass, scale = max(self.load[0], 0.0), self.load[1]
         factor = 1.0 + scale + mass * self._unit_mass_inertia[k]
-        return np.clip(factor, *GAIN_FACTOR_RANGE)
+        lo, hi = GAIN_FACTOR_RANGE
+        return np.minimum(np.maximum(factor, lo), hi)  # np.clip's numbers, a tenth of its cost
 
     def _tool_kinematics(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
         """The tool frame's translation Jacobian J (3, nv) and acceleration (world axes)."""
@@ -144,26 +151,52 @@ class ComputedTorque:
             kp, kd = p.kp * factor, p.kd * factor
         p.drive(ctrl, ref.q[k], ref.qd[k], tau, q, qd, kp, kd)
         if self._tool is not None:
-            self._applied.append(np.clip(ctrl, -p.effort_limit, p.effort_limit))
+            self._applied.append(np.minimum(np.maximum(ctrl, -p.effort_limit), p.effort_limit))
 
     def _estimate(self, q: np.ndarray, qd: np.ndarray) -> None:
         """One recursive least-squares update from the step between the last two measured
-        samples (each joint's residual an equation)."""
+        samples (each joint's residual an equation): one generated call
+        (:func:`_load_step_function`)."""
         if self._previous is not None and len(self._applied) == self._delay + 1:
             q0, qd0 = self._previous
-            dt = self._dt
-            qdd = (qd - qd0) / dt
-            m, d = self._model, self._data
-            model_tau = pin.rnea(m, d, q0, qd0, qdd) + joint_loss_torques(m, qd0)
-            residual = self._applied[0] - model_tau
-            X = np.empty((model_tau.size, 2))
-            X[:, 0], X[:, 1] = self._tool_torque(q0, qd0, qdd), model_tau
-            # information form (two unknowns): R <- forget R + X^T X,
-            # load <- load + R^-1 X^T (residual - X load)
-            R = (1.0 - dt / LOAD_MEMORY) * self._info + X.T @ X
-            g = X.T @ (residual - X @ self.load)
-            det = R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0]
-            self.load[0] += (R[1, 1] * g[0] - R[0, 1] * g[1]) / det
-            self.load[1] += (R[0, 0] * g[1] - R[1, 0] * g[0]) / det
-            self._info = R
+            step = self._step
+            step.inputs[0][:], step.inputs[1][:], step.inputs[2][:] = q0, qd0, qd
+            step.inputs[3][:] = self._applied[0]
+            step.inputs[4][:] = self._info.ravel(order="F")
+            step.inputs[5][:] = self.load
+            step()
+            self._info = step.outputs[0].reshape(2, 2, order="F").copy()
+            self.load = step.outputs[1].copy()
         self._previous = (q.copy(), qd.copy())
+
+
+def _load_step_function(model: pin.Model, tool: str, dt: float) -> ca.Function:
+    """(q0, qd0, qd, applied, info, load) -> (info, load): one step of the arm's load estimate.
+    The model's torque at (q0, qd0, qdd = (qd - qd0) / dt) is its inverse dynamics plus the
+    joints' losses; the residual of the torque applied then, against two regressors: a unit
+    point mass at the tool, J^T (a_tool - g) (the tool point's classical acceleration), and
+    the model's torque itself (an inertia scale). Information form: R = forget info + X^T X,
+    load + R^-1 X^T (residual - X load) (Cramer's rule)."""
+    dyn = CasadiDynamics(model)
+    kin = dyn.kinematics
+    q0 = ca.SX.sym("q0", model.nq)
+    qd0 = ca.SX.sym("qd0", model.nv)
+    qd = ca.SX.sym("qd", model.nv)
+    applied = ca.SX.sym("applied", model.nv)
+    info = ca.SX.sym("info", 2, 2)
+    load = ca.SX.sym("load", 2)
+    qdd = (qd - qd0) / dt
+    damping, friction = np.asarray(model.damping), np.asarray(model.friction)
+    losses = ca.DM(damping) * qd0 + ca.DM(friction) * ca.tanh(qd0 / FRICTION_SPEED)
+    model_tau = dyn.inverse_dynamics(q0, qd0, qdd) + losses
+    _, p = kin.placement(q0, tool)
+    J = ca.jacobian(p, q0)
+    acc = J @ qdd + ca.jacobian(J @ qd0, q0) @ qd0
+    X = ca.horzcat(J.T @ (acc - ca.DM(np.array(model.gravity.linear))), model_tau)
+    R = (1.0 - dt / LOAD_MEMORY) * info + X.T @ X
+    g = X.T @ (applied - model_tau - X @ load)
+    det = R[0, 0] * R[1, 1] - R[0, 1] * R[1, 0]
+    new_load = (
+        load + ca.vertcat(R[1, 1] * g[0] - R[0, 1] * g[1], R[0, 0] * g[1] - R[1, 0] * g[0]) / det
+    )
+    return ca.Function("arm_load_estimate", [q0, qd0, qd, applied, info, load], [R, new_load])
