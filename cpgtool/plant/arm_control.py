@@ -105,7 +105,8 @@ class ComputedTorque:
             #: (J^T J)_jj / M_jj: what a unit mass at the tool adds to each joint's inertia
             self._unit_mass_inertia = np.array(share)
             (self._step,) = compiled_callables(
-                "arm_load_estimate", [_load_step_function(model, tool, self._dt)]
+                "arm_load_estimate",
+                [_load_step_function(model, model.frames[self._tool].name, self._dt)],
             )
         self.initial_state(0)
 
