@@ -108,6 +108,28 @@ def end_to_end(run: Path, cpg: str | None = None) -> float:
     return time.perf_counter() - t0
 
 
+def mujoco_alone(run: Path, cpg: str | None = None) -> tuple[float, float]:
+    """(wall, simulated): MuJoCo stepping the realistic run's plant, its contacts included,
+    with the commands the realistic loop sent replayed (no controller, no Python per step
+    but the command's copy): what the physics alone costs."""
+    from cpgtool.closed_loop.run import closed_loop
+
+    module, setup = prepare(run, cpg=cpg)
+    ro = closed_loop(run, prepared=(module, setup)).rollout
+    plant = setup.plant
+    m, d = plant.model, mujoco.MjData(plant.model)
+    assert plant.explicit, "the realistic loop's servo is explicit: its commands are torques"
+    commands = np.ascontiguousarray(ro.demand)  # explicit: the command is the torque
+    d.qpos[:], d.qvel[:] = ro.qpos[0], ro.qvel[0]
+    mujoco.mj_forward(m, d)
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for u in commands:
+        d.ctrl[:] = u
+        step(m, d)
+    return time.perf_counter() - t0, (len(commands) - 1) * plant.timestep
+
+
 def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -165,6 +187,19 @@ def main():
                     simulated,
                     whole,
                     simulated / whole,
+                    0.0,
+                    0.0,
+                )
+            )
+            physics, span = min(mujoco_alone(run) for _ in range(3))
+            rows.append(
+                (
+                    name,
+                    "MuJoCo alone: the same plant and contacts, the realistic loop's commands "
+                    "replayed (no controller)",
+                    span,
+                    physics,
+                    span / physics,
                     0.0,
                     0.0,
                 )
