@@ -227,14 +227,18 @@ class WalkerController:
             self._swing = np.asarray(swing_scale)
             self._gains = (np.zeros((N, n_joints)), np.zeros((N, n_joints)))
         self.source = source
-        self._row_splits: list = []
+        # one row of each part (inverse dynamics through the split) as generated code: a
+        # block of ROW_BLOCK rows at a time for the whole reference, one row a step for a
+        # source's (the CPG in the loop's)
+        rows = [
+            _row_function(part, split, self._ankle_dofs, i)
+            for i, (part, _, split) in enumerate(self._parts_of)
+        ]
         if source is None:
-            self.fill(slice(None))
-        else:  # one row a step: inverse dynamics and split compiled, on fixed buffers
-            rows = [
-                _row_function(part, split, self._ankle_dofs, i)
-                for i, (part, _, split) in enumerate(self._parts_of)
-            ]
+            blocks = [fn.map(ROW_BLOCK, "serial") for fn in rows]
+            self._row_blocks = compiled_callables("walker_feedforward_block", blocks)
+            self.fill(np.arange(N))
+        else:
             self._row_splits = compiled_callables("walker_feedforward_row", rows)
 
     @property
@@ -255,17 +259,21 @@ class WalkerController:
             self._rnea_ankles[k, :, p] = fn.outputs[2]
         self._set_gains(k)
 
-    def fill(self, rows) -> None:
-        """Make the tables' ``rows`` (a slice or an index array) from the same rows of the
-        reference and the shares."""
+    def fill(self, rows: np.ndarray) -> None:
+        """Make the tables' ``rows`` (indices) from the same rows of the reference and the
+        shares, ROW_BLOCK rows a generated call (the last block padded with its last row)."""
         ref = self.reference
-        q, qd, qdd = ref.q[rows], ref.qd[rows], ref.qdd[rows]
-        shares = self.shares[rows]
-        for p, (part, data, split) in enumerate(self._parts_of):
-            ff, wrench, tau = _split_feedforward(part, data, split, q, qd, qdd, shares)
-            self.parts[rows, :, p] = ff
-            self._part_loads[rows, p] = wrench[:, :, 1].sum(axis=1)
-            self._rnea_ankles[rows, :, p] = tau[:, self._ankle_dofs]
+        for start in range(0, rows.size, ROW_BLOCK):
+            block = rows[start : start + ROW_BLOCK]
+            taken = np.pad(block, (0, ROW_BLOCK - block.size), mode="edge")
+            for p, fn in enumerate(self._row_blocks):
+                for i, table in enumerate((ref.q, ref.qd, ref.qdd, self.shares)):
+                    fn.inputs[i][:] = table[taken].ravel()  # column-major (n, ROW_BLOCK)
+                fn()
+                n = block.size
+                self.parts[block, :, p] = fn.outputs[0].reshape(ROW_BLOCK, -1)[:n]
+                self._part_loads[block, p] = fn.outputs[1][:n]
+                self._rnea_ankles[block, :, p] = fn.outputs[2].reshape(ROW_BLOCK, -1)[:n]
         self._set_gains(rows)
 
     def _set_gains(self, rows) -> None:
@@ -424,15 +432,8 @@ def _row_function(part: pin.Model, split: ca.Function, ankle_dofs, index: int) -
     )
 
 
-def _split_feedforward(model, data, split, q, qd, qdd, shares):
-    """The joints' feedforward (N, joints), the feet's ground wrenches (N, feet, 3) and the
-    generalised forces of RNEA (N, nv) of one part along samples of the reference."""
-    N = q.shape[0]
-    tau = np.empty((N, model.nv))
-    for k in range(N):
-        tau[k] = pin.rnea(model, data, q[k], qd[k], qdd[k])
-    joints, wrench = split.map(N)(q.T, tau.T, shares.T)
-    return np.asarray(joints).T, np.asarray(wrench).T.reshape(N, -1, 3), tau
+#: rows of the reference per generated call when the feedforward is made for a whole run
+ROW_BLOCK = 512
 
 
 #: m: the most the capture point's error moves a swinging foot along the floor
