@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.engine.compiled import compiled_callables
+from cpgtool.engine.compiled import CFunction, VMFunction, compiled_callables
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.reference import JointReference
@@ -104,10 +104,9 @@ class ComputedTorque:
             self._per_load = np.stack([np.array(per_mass), rnea], axis=-1)  # (N, nv, 2)
             #: (J^T J)_jj / M_jj: what a unit mass at the tool adds to each joint's inertia
             self._unit_mass_inertia = np.array(share)
-            (self._step,) = compiled_callables(
-                "arm_load_estimate",
-                [_load_step_function(model, model.frames[self._tool].name, self._dt)],
-            )
+        #: the load estimate's step, generated and compiled at its first use (in the loop:
+        #: a run refused up front compiles nothing)
+        self._step: CFunction | VMFunction | None = None
         self.initial_state(0)
 
     def gain_factor(self, k: int) -> np.ndarray:
@@ -160,6 +159,12 @@ class ComputedTorque:
         (:func:`_load_step_function`)."""
         if self._previous is not None and len(self._applied) == self._delay + 1:
             q0, qd0 = self._previous
+            if self._step is None:
+                model = self._model
+                name = model.frames[self._tool].name
+                (self._step,) = compiled_callables(
+                    "arm_load_estimate", [_load_step_function(model, name, self._dt)]
+                )
             step = self._step
             step.inputs[0][:], step.inputs[1][:], step.inputs[2][:] = q0, qd0, qd
             step.inputs[3][:] = self._applied[0]
