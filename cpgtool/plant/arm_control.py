@@ -127,11 +127,6 @@ class ComputedTorque:
         a = pin.getFrameClassicalAcceleration(m, d, self._tool, frame).linear
         return pin.getFrameJacobian(m, d, self._tool, frame)[:3], a
 
-    def _tool_torque(self, q, qd, qdd) -> np.ndarray:
-        """J^T (a_tool - g) for a unit point mass at the tool frame."""
-        J, a = self._tool_kinematics(q, qd, qdd)
-        return J.T @ (a - self._model.gravity.linear)
-
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         self.load = np.zeros(2)  # (kg at the tool, inertia scale - 1): none until measured
         self._info = np.eye(2) / LOAD_PRIOR  # the estimate's information matrix, P^-1

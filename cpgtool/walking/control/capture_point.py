@@ -34,8 +34,9 @@ class CapturePoint:
         v = ca.SX.sym("v", model.nv)
         q_ref = ca.SX.sym("q_ref", model.nq)
         v_ref = ca.SX.sym("v_ref", model.nv)
-        xi, omega = _relative(CasadiDynamics(model), feet, g, shares, q, v)
-        xi_ref, _ = _relative(CasadiDynamics(model), feet, g, shares, q_ref, v_ref)
+        dyn = CasadiDynamics(model)
+        xi, omega = _relative(dyn, feet, g, shares, q, v)
+        xi_ref, _ = _relative(dyn, feet, g, shares, q_ref, v_ref)
         self._relative, self._error = compiled_callables(
             "capture_point",
             [

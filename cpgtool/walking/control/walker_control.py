@@ -165,8 +165,8 @@ class WalkerController:
         N, n_joints = reference.t.size, len(plant.actuated)
         # the feedforward in two parts, the body's and the limbs' (linear in the inertias)
         part_models = body_and_limbs(model, plant.root[-1])
-        self._parts_of = [
-            (part, part.createData(), self._split_function(part, foot_half_length, p))
+        parts_of = [
+            (part, self._split_function(part, foot_half_length, p))
             for p, part in enumerate(part_models)
         ]
         self.parts = np.zeros((N, n_joints, 2))
@@ -232,7 +232,7 @@ class WalkerController:
         # source's (the CPG in the loop's)
         rows = [
             _row_function(part, split, self._ankle_dofs, i)
-            for i, (part, _, split) in enumerate(self._parts_of)
+            for i, (part, split) in enumerate(parts_of)
         ]
         if source is None:
             blocks = [fn.map(ROW_BLOCK, "serial") for fn in rows]
