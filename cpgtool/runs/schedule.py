@@ -389,7 +389,8 @@ def _commanded_gait(seg: Fields, library: MotionLibrary, path: Path, commands: l
     commanded = kind_hook(library.kind, "commanded_motion")
     if commanded is None:
         raise seg.error(
-            f"a {library.kind} library plans no motion from a table: name one of its motions",
+            f"library {library.name!r} ({library.kind}) plans no motion from a table: name one "
+            "of its motions",
             "motion",
         )
     for key in ("period", "blend", "align", "transition"):
