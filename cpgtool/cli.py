@@ -427,6 +427,136 @@ def sweep(
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
+def _stream_settings(**options):
+    """The StreamSettings of the ``stream`` and ``simulated-robot`` options (None: default)."""
+    from cpgtool.live.stream import StreamSettings
+
+    joints = options.pop("joints", None)
+    if joints is not None:
+        options["joints"] = tuple(j.strip() for j in joints.split(","))
+        if any(not j for j in options["joints"]):
+            raise CpgtoolError(f"an empty joint name in {joints!r}", field="joints")
+    return StreamSettings(**{k: v for k, v in options.items() if v is not None})
+
+
+_CONTROLLER = typer.Option(help="the ros2_control controller's name (its topics' namespace)")
+_INTERFACE = typer.Option(
+    help="trajectory (joint_trajectory_controller), position or velocity (forward command)"
+)
+_JOINTS = typer.Option(help="the controller's joints in its order, comma-separated")
+_DOMAIN = typer.Option(help="DDS domain (default ROS_DOMAIN_ID, else 0)")
+
+
+@app.command("stream")
+def stream_cmd(
+    ctx: typer.Context,
+    schedule: Annotated[Path, typer.Option(help="schedule TOML (library, gains, switches)")],
+    controller: Annotated[str | None, _CONTROLLER] = None,
+    interface: Annotated[str | None, _INTERFACE] = None,
+    joints: Annotated[str | None, _JOINTS] = None,
+    rate: Annotated[float | None, typer.Option(help="control rate, Hz (1000)")] = None,
+    duration: Annotated[float | None, typer.Option(help="s (default: the schedule's)")] = None,
+    domain: Annotated[int | None, _DOMAIN] = None,
+    joint_states: Annotated[str | None, typer.Option(help="topic (/joint_states)")] = None,
+    command_topic: Annotated[str | None, typer.Option(help="topic (/cpgtool/command)")] = None,
+    status_topic: Annotated[str | None, typer.Option(help="topic (/cpgtool/status)")] = None,
+    feedback: Annotated[
+        bool, typer.Option(help="start from and watch the robot's joint states")
+    ] = True,
+    start_timeout: Annotated[float | None, typer.Option(help="s to wait for them (5)")] = None,
+    feedback_timeout: Annotated[
+        float | None, typer.Option(help="s: older joint states are a loss (0.1)")
+    ] = None,
+    on_loss: Annotated[
+        str | None, typer.Option(help="posture to blend to on a loss (default: hold)")
+    ] = None,
+    stop_blend: Annotated[float | None, typer.Option(help="s, of a stop (1)")] = None,
+    resync_error: Annotated[
+        float | None, typer.Option(help="rad off the reference that resyncs (0.2)")
+    ] = None,
+    phase_gain: Annotated[
+        float | None, typer.Option(help="1/s: the phase follows the robot (0: off)")
+    ] = None,
+):
+    """Stream the CPG live to a ros2_control controller over DDS (ROS 2's wire protocol, no
+    ROS 2 install), hearing the robot's joint states and commands on a topic
+    (docs/ros2_live.md).
+
+    Exit status 0 when it ran to its end (or a quit command), 1 when it stopped on a lost
+    feedback or an overrun, 130 on Ctrl-C (after blending to a hold).
+    Example: cpgtool stream --schedule experiments/iiwa_rehab.toml --controller arm_controller"""
+    from cpgtool.live.stream import stream
+    from cpgtool.runs.schedule import Schedule
+
+    settings = _stream_settings(
+        controller=controller,
+        interface=interface,
+        joints=joints,
+        rate=rate,
+        duration=duration,
+        domain=domain,
+        joint_states=joint_states,
+        command_topic=command_topic,
+        status_topic=status_topic,
+        feedback=feedback,
+        start_timeout=start_timeout,
+        feedback_timeout=feedback_timeout,
+        on_loss=on_loss,
+        stop_blend=stop_blend,
+        resync_error=resync_error,
+        phase_gain=phase_gain,
+    )
+    progress = _progress(ctx)
+    report = stream(Schedule.load(schedule), settings, say=progress)
+    for line in report.lines():
+        typer.echo(printable(line))
+    if report.ended == "interrupted":
+        raise typer.Exit(EXIT_INTERRUPTED)
+    raise typer.Exit(EXIT_OK if report.ok else EXIT_CHECK_FAILED)
+
+
+@app.command("simulated-robot")
+def simulated_robot_cmd(
+    ctx: typer.Context,
+    schedule: Annotated[Path, typer.Option(help="schedule TOML (its library's arm, [plant])")],
+    controller: Annotated[str | None, _CONTROLLER] = None,
+    interface: Annotated[str | None, _INTERFACE] = None,
+    joints: Annotated[str | None, _JOINTS] = None,
+    duration: Annotated[float | None, typer.Option(help="s (default: the schedule's)")] = None,
+    domain: Annotated[int | None, _DOMAIN] = None,
+    joint_states: Annotated[str | None, typer.Option(help="topic (/joint_states)")] = None,
+    silent_after: Annotated[
+        float | None, typer.Option(help="s: stop publishing joint states (a broken link)")
+    ] = None,
+):
+    """An arm in MuJoCo on ROS 2 topics, in real time: takes a controller's commands, tracks
+    them (computed torque, the schedule's [plant]) and publishes /joint_states; a stand-in
+    for the robot when trying `cpgtool stream`.
+
+    Example: cpgtool simulated-robot --schedule experiments/iiwa_rehab.toml"""
+    from cpgtool.live.simulated_robot import simulated_robot
+    from cpgtool.runs.schedule import Schedule
+
+    if silent_after is not None and not silent_after >= 0:
+        raise CpgtoolError(f"must be >= 0 s, got {silent_after!r}", field="silent_after")
+    settings = _stream_settings(
+        controller=controller,
+        interface=interface,
+        joints=joints,
+        domain=domain,
+        joint_states=joint_states,
+    )
+    report = simulated_robot(
+        Schedule.load(schedule),
+        settings,
+        duration=duration,
+        silent_after=silent_after,
+        say=_progress(ctx),
+    )
+    for line in report.lines():
+        typer.echo(printable(line))
+
+
 #: options of ``cpgtool`` itself that may also be given after the command
 GLOBAL_FLAGS = ("--quiet", "-q", "--force")
 
@@ -451,6 +581,7 @@ PACKAGE_OF = {
     "pyarrow": "pyarrow",
     "distributed": "distributed",
     "dask": "distributed",
+    "cyclonedds": "cyclonedds",
 }
 #: The extra each command's packages are in (the base install runs ``export c``).
 EXTRA_OF = {
@@ -464,6 +595,8 @@ EXTRA_OF = {
     "robustness": "plant",
     "sweep": "sweep",
     "reproduce": "all",
+    "stream": "ros2",
+    "simulated-robot": "ros2",
 }
 
 
