@@ -20,8 +20,9 @@ _COUNTER = itertools.count()
 
 
 def private_domain() -> int:
-    """A domain id for one test: from the process id and a counter, within ROS 2's 0-232."""
-    return 1 + (os.getpid() * 7 + next(_COUNTER)) % 230
+    """A domain id for one test, from the process id and a counter: in 100-199, clear of the
+    examples' (42) and the benchmark's (230); ROS 2's ids go to 232."""
+    return 100 + (os.getpid() * 7 + next(_COUNTER)) % 100
 
 
 def use_loopback(monkeypatch) -> None:

@@ -3,6 +3,7 @@ and prints what it claims (issue 41)."""
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -10,6 +11,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from tests.ros2_graph import LOOPBACK
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SCRIPTS = sorted(EXAMPLES.glob("[0-9][0-9]_*.py"))
@@ -21,6 +24,9 @@ CLAIMS = {
     "04_walking_on_command.py": r"playing walk_L0\.3_T2\.5 at the end",
     "05_exported_c_in_a_loop.py": r"C and Python agree to \d\.\de-1[4-9] rad",
     "06_sweep.py": r"20 runs; every one strictly inside the bounds: True",
+    "07_stream_to_ros2.py": r"refused: switch vertical_circle_center blend=2: blend: .*the "
+    r"shortest blend that works is 3\.\d+ s\nok: switch vertical_circle_center blend=4\n"
+    r"(.|\n)*flange within 0\.\d+ mm of the reference",
 }
 
 
@@ -39,7 +45,9 @@ def test_example_runs_and_shows_what_it_says(script, tmp_path):
     args = [sys.executable, str(script)]
     if "[FOLDER]" in script.read_text():
         args.append(str(tmp_path))
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    # DDS on loopback with unicast discovery (a CI machine may have no multicast)
+    env = dict(os.environ, CYCLONEDDS_URI=LOOPBACK)
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert re.search(CLAIMS[script.name], proc.stdout), proc.stdout
 

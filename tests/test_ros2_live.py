@@ -417,3 +417,47 @@ def test_stream_plays_the_schedule_as_online_cpg(monkeypatch):
     assert live.at_rest and np.abs(live._yd).max() < 1e-3, (said, live._yd, live.cpg.t)
     live.close()
     bus.close()
+
+
+@pytest.mark.slow
+def test_position_interface_and_ctrl_c(monkeypatch):
+    """A forward position controller's commands (Float64MultiArray, the controller's joint
+    order reversed) close the loop too; Ctrl-C blends the stream to rest, the command exits
+    130, and the last command is a position at rest inside the bounds."""
+    import signal
+
+    use_loopback(monkeypatch)
+    domain = private_domain()
+    sched = Schedule.load(IIWA)
+    joints = ",".join(reversed(sched.library.joint_names))
+    common = ["--domain", domain, "--interface", "position", "--joints", joints]
+    robot = cpgtool_process(
+        "--quiet", "simulated-robot", "--schedule", IIWA, "--duration", 12, *common
+    )
+    bus = DdsBus(domain)
+    from cpgtool.live.ros2_messages import Float64MultiArray
+
+    raw, stop = [], threading.Event()
+    t = threading.Thread(
+        target=_collect,
+        args=(bus, "/joint_trajectory_controller/commands", Float64MultiArray, raw, stop),
+    )
+    t.start()
+    streamer = cpgtool_process("stream", "--schedule", IIWA, "--stop-blend", 6, *common)
+    try:
+        time.sleep(6.0)
+        streamer.send_signal(signal.SIGINT)
+        out, err = streamer.communicate(timeout=60)
+    finally:
+        stop.set()
+        t.join()
+    lines = _robot_lines(robot)
+    bus.close()
+    assert streamer.returncode == 130, err
+    assert "interrupted: blending to a hold over 6 s" in err
+    assert "stream: interrupted" in out
+    q = np.array([cdr_codec.read_float64_multi_array(b) for b in raw])[:, ::-1]
+    lim = sched.library.limits
+    assert np.all(q > lim.lower) and np.all(q < lim.upper)
+    assert np.ptp(q[-100:], axis=0).max() < 2e-4  # at rest: under 1e-3 rad/s for 0.1 s
+    assert _flange_mm(lines) < 2.0, "\n".join(lines)

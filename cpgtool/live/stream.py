@@ -336,8 +336,16 @@ class CpgStream:
             state=schedule.x0,
             harmonics=lib.max_harmonics,
         )
-        # the library's motions checked at their nominal periods ahead (milliseconds each)
-        self.cpg.precheck([(first.motion, first.period, m, None) for m in lib])
+        # ahead (milliseconds each, so no tick waits for one): the library's motions at
+        # their nominal periods, and the schedule's switches with their blends
+        for m in lib:
+            try:
+                self.cpg.precheck([(first.motion, first.period, m, None)])
+            except CpgtoolError:
+                pass  # a command for it is refused when it comes, in one line
+        for a, b in zip(schedule.segments, schedule.segments[1:], strict=False):
+            if not b.align and b.switch is None:
+                self.cpg.precheck([(a.motion, a.period, b.motion, b.period)], b.blend)
         self.pending = list(schedule.segments[1:])
         self.stopped = False
         self.resumed_motion: tuple[Motion, float | None] = (first.motion, first.period)
@@ -646,6 +654,8 @@ def _loop(live: CpgStream, s: StreamSettings, total: float, interrupted) -> Stre
             live.say(f"{why}: blending to a hold over {blend:g} s")
         return live.cpg.t + blend + MAX_SETTLE
 
+    if fb is not None:
+        fb.longest_gap_ns = 0  # the gaps while ticking (not the start-up's)
     clock.start()
     while True:
         try:
