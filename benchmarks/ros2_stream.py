@@ -63,12 +63,12 @@ def subscriber(seconds: float, out: str) -> None:
     while time.monotonic() < end and (last is None or time.monotonic() - last < 2.0):
         waitset.wait(100_000_000)  # ns
         now = time.time_ns()
-        last = time.monotonic() if raw else None
         for data, info in ddspy_take(reader._ref, mask, 1000):
             if info.valid_data:
                 raw.append(bytes(data))
                 sent.append(info.source_timestamp)
                 got.append(now)
+                last = time.monotonic()  # the stream ends: 2 s without a message
     decoded = [ts.deserialize_cdr(b, "trajectory_msgs/msg/JointTrajectory") for b in raw]
     positions = np.array([m.points[0].positions for m in decoded]) if decoded else np.zeros(0)
     np.savez(out, sent=np.array(sent), got=np.array(got), positions=positions)

@@ -427,6 +427,19 @@ def sweep(
         raise typer.Exit(EXIT_CHECK_FAILED)
 
 
+def _live_lines(ctx: typer.Context) -> Callable[[str], None]:
+    """A live loop's messages on stderr (unless ``--quiet``). Unlike :func:`_progress` it
+    never raises the interrupt: the loop handles Ctrl-C itself, blending to rest."""
+    _progress(ctx)  # the compile messages of the model, as for every command
+    quiet = (ctx.obj or {}).get("quiet")
+
+    def say(message: str) -> None:
+        if not quiet:
+            typer.echo(printable(message), err=True)
+
+    return say
+
+
 def _stream_settings(**options):
     """The StreamSettings of the ``stream`` and ``simulated-robot`` options (None: default)."""
     from cpgtool.live.stream import StreamSettings
@@ -506,8 +519,7 @@ def stream_cmd(
         resync_error=resync_error,
         phase_gain=phase_gain,
     )
-    progress = _progress(ctx)
-    report = stream(Schedule.load(schedule), settings, say=progress)
+    report = stream(Schedule.load(schedule), settings, say=_live_lines(ctx))
     for line in report.lines():
         typer.echo(printable(line))
     if report.ended == "interrupted":
@@ -551,7 +563,7 @@ def simulated_robot_cmd(
         settings,
         duration=duration,
         silent_after=silent_after,
-        say=_progress(ctx),
+        say=_live_lines(ctx),
     )
     for line in report.lines():
         typer.echo(printable(line))

@@ -75,6 +75,7 @@ class _Commands:
         self._dt = dt
         self.heard = 0
         self.ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._history: list[np.ndarray] = []  # the last two position commands
         self.lead = dt  # s: the newest point's time_from_start (a tick for a command array)
         self.at = 0  # monotonic ns of the newest command
 
@@ -106,15 +107,18 @@ class _Commands:
                 q, qd, qdd = (np.asarray(v)[at] if v.size else np.zeros(n) for v in point)
                 self.ref = (q, qd, qdd)
                 return
-            data = cdr_codec.read_float64_multi_array(samples[-1])
+            arrays = [cdr_codec.read_float64_multi_array(b) for b in samples[-2:]]
         except (cdr_codec.CdrError, UnicodeDecodeError, IndexError):
             return  # a malformed message: ignored, as a controller would
-        if data.size != n:
+        if any(a.size != n for a in arrays):
             return
-        value = data[self.order]
+        value = arrays[-1][self.order]
         if self.interface == "position":
-            prev = self.ref[0] if self.ref is not None else value
-            self.ref = (value, (value - prev) / self._dt, np.zeros(n))
+            # the rate between consecutive commands (one a tick) for the feedforward; no
+            # acceleration (a second difference of commands sent with jitter is noise)
+            h = self._history = (self._history + [a[self.order] for a in arrays])[-2:]
+            qd = (h[-1] - h[-2]) / self._dt if len(h) > 1 else np.zeros(n)
+            self.ref = (value, qd, np.zeros(n))
         elif self.ref is not None:
             self.ref = (self.ref[0] + self._dt * value, value, np.zeros(n))
 

@@ -224,8 +224,10 @@ def joint_map(library: MotionLibrary, joints: tuple[str, ...] | None) -> JointMa
 class JointFeedback:
     """The newest joint states, in the controller's joint order, and how old they are."""
 
-    def __init__(self, bus: DdsBus, topic: str, names: tuple[str, ...]):
+    def __init__(self, bus: DdsBus, topic: str, names: tuple[str, ...], say=print):
         self._reader = bus.reader(topic, JointState, SENSOR_QOS)
+        self.say = say
+        self.bad = 0  # states dropped while running
         self.names = names
         self._index: tuple[tuple[str, ...], np.ndarray] | None = None
         self.q = np.zeros(len(names))
@@ -234,8 +236,22 @@ class JointFeedback:
         self.last: int | None = None  # monotonic ns of the newest
         self.longest_gap_ns = 0
 
-    def poll(self) -> bool:
-        """Take what arrived; True when a new state was heard."""
+    def poll(self, strict: bool = True) -> bool:
+        """Take what arrived; True when a new state was heard. A state that is not one (the
+        robot's joints missing, sizes that disagree, bytes that do not decode) is an error
+        (``strict``, at the start) or is dropped, counted and said once (while running: the
+        states that stop coming are a loss, and the stream stops safely)."""
+        try:
+            return self._poll()
+        except CpgtoolError as err:
+            if strict:
+                raise
+            self.bad += 1
+            if self.bad == 1:
+                self.say(f"dropping joint states that are not this robot's: {err.one_line()}")
+            return False
+
+    def _poll(self) -> bool:
         samples = take_raw(self._reader, 64)
         if not samples:
             return False
@@ -325,7 +341,9 @@ class CpgStream:
         self.status = bus.writer(settings.status_topic, String, COMMAND_QOS)
         self.commands = bus.reader(settings.command_topic, String, COMMAND_QOS)
         self.feedback = (
-            JointFeedback(bus, settings.joint_states, self.map.names) if settings.feedback else None
+            JointFeedback(bus, settings.joint_states, self.map.names, say)
+            if settings.feedback
+            else None
         )
         first = schedule.segments[0]
         self.cpg = OnlineCPG(
@@ -344,7 +362,7 @@ class CpgStream:
             except CpgtoolError:
                 pass  # a command for it is refused when it comes, in one line
         for a, b in zip(schedule.segments, schedule.segments[1:], strict=False):
-            if not b.align and b.switch is None:
+            if not (b.align or b.tempo_with_shape) and b.switch is None:
                 self.cpg.precheck([(a.motion, a.period, b.motion, b.period)], b.blend)
         self.pending = list(schedule.segments[1:])
         self.stopped = False
@@ -547,10 +565,14 @@ class CpgStream:
                 and cpg.t - self.last_resync >= RESYNC_HOLD
                 and cpg.t > 0
             ):
-                self.start_from_robot()
                 self.last_resync = cpg.t
-                self.resyncs += 1
-                self.say(f"resynced to the robot at {cpg.t:.3f} s")
+                try:
+                    self.start_from_robot()
+                except CpgtoolError as err:  # the robot outside the bounds or speed limits
+                    self.say(f"cannot resync at {cpg.t:.3f} s: {err.one_line()}")
+                else:
+                    self.resyncs += 1
+                    self.say(f"resynced to the robot at {cpg.t:.3f} s")
             elif s.phase_gain > 0 and cpg.period is not None and not cpg.in_blend:
                 j = int(np.argmax((cpg.motion.a**2).sum(axis=1)))  # the joint of largest motion
                 target = cpg.nearest_phase(j, y[j], yd[j], 0.25 * cpg.period)
@@ -661,7 +683,7 @@ def _loop(live: CpgStream, s: StreamSettings, total: float, interrupted) -> Stre
         try:
             steps = clock.wait()
             if fb is not None:
-                fb.poll()
+                fb.poll(strict=False)
             live.handle_commands()
             if live.quit and finish_at is None:
                 finish_at = finish("quit")
