@@ -159,7 +159,8 @@ def test_shell_completion_completes_commands_and_options():
         }
         return subprocess.run([exe], env=env, capture_output=True, text=True).stdout.split()
 
-    assert complete("cpgtool sim") == ["simulate"]
+    assert complete("cpgtool sim") == ["simulate", "simulated-robot"]
+    assert complete("cpgtool str") == ["stream"]
     assert complete("cpgtool export ") == ["ros2", "c"]
     assert "--schedule" in complete("cpgtool simulate --sch")
     code, out, _ = invoke("--help")

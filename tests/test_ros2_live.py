@@ -407,8 +407,9 @@ def test_stream_plays_the_schedule_as_online_cpg(monkeypatch):
     names, point, _ = cdr_codec.read_joint_trajectory(got[-1])
     assert list(names) == sched.library.joint_names and np.array_equal(point[0], y)
     live.stop(None, 6.0)
+    live._stop[2].result()  # the stop's check, done in its thread: the switch falls next tick
     lim = sched.library.limits
-    for _ in range(12000):
+    for _ in range(36_000):  # its blend, then up to MAX_SETTLE
         live.advance(dt)
         assert np.all(live._y > lim.lower) and np.all(live._y < lim.upper)
         assert np.all(np.abs(live._yd) < lim.velocity)
