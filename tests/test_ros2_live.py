@@ -533,3 +533,50 @@ def test_joint_states_of_another_robot_are_refused_at_the_start(monkeypatch):
     assert f"joint_states: the joint states lack joint '{names[6]}'" in r.stderr
     assert take_raw(heard) == []
     bus.close()
+
+
+def test_hostile_bytes_and_commands():
+    """Whatever arrives on a topic: random bytes (and valid messages cut short or with a byte
+    changed) decode or raise CdrError / UnicodeDecodeError, never another exception; any text
+    on the command topic parses or is refused with a one-line CpgtoolError."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    good = [
+        cdr_codec.joint_state(["a", "bb"], [1.0, 2.0], [0.0, 0.5], [], (1, 2)),
+        cdr_codec.joint_trajectory(["a"], [1.0], [2.0], [3.0], 0.001),
+        cdr_codec.float64_multi_array([1.0, 2.0, 3.0], "position"),
+        cdr_codec.string("switch a"),
+    ]
+    readers = (
+        cdr_codec.read_joint_state,
+        cdr_codec.read_joint_trajectory,
+        cdr_codec.read_float64_multi_array,
+        cdr_codec.read_string,
+    )
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.binary(max_size=200), st.integers(0, 3), st.integers(0, 400), st.integers(0, 255))
+    def bytes_case(noise, which, cut, value):
+        base = good[which]
+        cut = cut % (len(base) + 1)
+        mutated = bytearray(base)
+        if mutated:
+            mutated[cut % len(mutated)] = value
+        for data in (noise, b"\x00\x01\x00\x00" + noise, base[:cut], bytes(mutated)):
+            for read in readers:
+                try:
+                    read(data)
+                except (cdr_codec.CdrError, UnicodeDecodeError):
+                    pass
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.text(max_size=120))
+    def command_case(text):
+        try:
+            parse_command(text)
+        except CpgtoolError as err:
+            assert "\n" not in err.one_line()
+
+    bytes_case()
+    command_case()
