@@ -490,6 +490,10 @@ def stream_cmd(
     phase_gain: Annotated[
         float | None, typer.Option(help="1/s: the phase follows the robot (0: off)")
     ] = None,
+    record: Annotated[
+        Path | None,
+        typer.Option(help="write what was published and heard into this folder at the end"),
+    ] = None,
 ):
     """Stream the CPG live to a ros2_control controller over DDS (ROS 2's wire protocol, no
     ROS 2 install), hearing the robot's joint states and commands on a topic
@@ -519,9 +523,11 @@ def stream_cmd(
         resync_error=resync_error,
         phase_gain=phase_gain,
     )
-    report = stream(Schedule.load(schedule), settings, say=_live_lines(ctx))
+    report = stream(Schedule.load(schedule), settings, say=_live_lines(ctx), record=record)
     for line in report.lines():
         typer.echo(printable(line))
+    for p in report.written:
+        _say(ctx, f"wrote {p}")
     if report.ended == "interrupted":
         raise typer.Exit(EXIT_INTERRUPTED)
     raise typer.Exit(EXIT_OK if report.ok else EXIT_CHECK_FAILED)

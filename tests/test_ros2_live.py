@@ -4,8 +4,10 @@ process of its own."""
 
 from __future__ import annotations
 
+import json
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -178,12 +180,15 @@ def test_refused_before_anything_is_published(monkeypatch):
         (["--controller", "arm controller"], "controller", "not a ROS 2 topic name"),
         (["--on-loss", "horizontal_circle"], "on_loss", "not a posture"),
         (["--start-timeout", "0.2"], "joint_states", "no joint states on /joint_states"),
+        (["--record", "cpgtool"], "", "was not made by cpgtool"),
+        (["--record", "r", "--duration", "3000"], "record", "records at most 2,000,000 ticks"),
     ]
     for extra, field, text in cases:
         r = invoke("--quiet", "stream", "--schedule", IIWA, "--domain", domain, *extra)
         assert r.exit_code == 2, (extra, r.stderr)
         line = r.stderr.strip()
         assert "\n" not in line and f"{field}:" in line and text in line, (extra, line)
+        assert not (Path.cwd() / "r").exists()
         assert "Traceback" not in r.stderr
     monkeypatch.setattr(stream_module, "WRITE_SECONDS", 1e-3)  # a machine 25x slower
     with pytest.raises(CpgtoolError, match="at most .* Hz on this machine") as err:
@@ -311,7 +316,7 @@ def test_closed_loop_over_dds_tracks_and_obeys_commands(monkeypatch):
 
 
 @pytest.mark.slow
-def test_feedback_loss_stops_safely(monkeypatch):
+def test_feedback_loss_stops_safely(monkeypatch, tmp_path):
     """The robot's joint states stop at 3 s: the stream notices within its timeout, stops to a
     hold within the bounds and speed limits, publishes it to rest, and its command exits 1."""
     use_loopback(monkeypatch)
@@ -336,8 +341,11 @@ def test_feedback_loss_stops_safely(monkeypatch):
         args=(bus, "/joint_trajectory_controller/joint_trajectory", JointTrajectory, points, stop),
     )
     t.start()
+    record = tmp_path / "record"
     try:
-        r = invoke("stream", "--schedule", IIWA, "--domain", domain, "--duration", 5)
+        r = invoke(
+            "stream", "--schedule", IIWA, "--domain", domain, "--duration", 5, "--record", record
+        )
         time.sleep(0.3)
     finally:
         stop.set()
@@ -352,6 +360,19 @@ def test_feedback_loss_stops_safely(monkeypatch):
     q = np.array([p.points[0].positions for p in points])
     qd = np.array([p.points[0].velocities for p in points])
     assert np.all(q > lim.lower) and np.all(q < lim.upper) and np.all(np.abs(qd) < lim.velocity)
+    # the record: every published tick, the measured joints until the loss, the events
+    import pandas as pd
+
+    rows = pd.read_csv(record / "stream.csv")
+    assert len(rows) == len(points) and f"wrote {record / 'stream.csv'}" in r.stdout
+    name = sched.library.joint_names[0]
+    assert np.allclose(rows[name].to_numpy(), q[:, 0], rtol=1e-9, atol=0)  # %.10g
+    lost = rows["feedback_age_ms"] > 100
+    assert lost.any() and rows.loc[~lost, f"{name}_measured"].notna().all()
+    events = pd.read_csv(record / "events.csv")["event"].tolist()
+    assert any(e.startswith("feedback lost") for e in events) and events[-1] == "end: feedback lost"
+    prov = json.loads((record / "provenance.json").read_text())
+    assert prov["report"]["ended"] == "feedback lost" and prov["inputs_sha256"]
     # noticed within the timeout (0.1 s) and a few ticks
     gap_ms = float(r.stderr.split("no joint states for ")[1].split(" ms")[0])
     assert 100 <= gap_ms < 120

@@ -39,6 +39,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import cast
 
 import numpy as np
@@ -54,6 +55,7 @@ from cpgtool.live import cdr_codec
 from cpgtool.live.dds_bus import COMMAND_QOS, SENSOR_QOS, DdsBus, ros_topic, take_raw, write_raw
 from cpgtool.live.live_commands import LiveCommand, parse_command
 from cpgtool.live.ros2_messages import Float64MultiArray, JointState, JointTrajectory, String
+from cpgtool.live.stream_record import StreamRecord, stream_provenance
 from cpgtool.live.tick_clock import TickClock, TickStats, steady_heap
 from cpgtool.runs.schedule import Schedule
 
@@ -161,6 +163,7 @@ class StreamReport:
     accepted: list[str] = field(default_factory=list)
     refused: list[str] = field(default_factory=list)
     rate: float = 1000.0
+    written: list[Path] = field(default_factory=list)  # the record's files (--record)
 
     @property
     def ok(self) -> bool:
@@ -384,6 +387,19 @@ class CpgStream:
         #: commands in order of arrival: (text, command, its check running in _checker)
         self._queue: deque[tuple[str, LiveCommand, Future | None]] = deque()
         self._checker = ThreadPoolExecutor(1, thread_name_prefix="cpgtool-check")
+        #: the stream's record (stream() sets it with --record) and the time its events see
+        self.recorder: StreamRecord | None = None
+        self.time_of_events: list[float] = [0.0]
+
+    def record_tick(self, late_us: float) -> None:
+        assert self.recorder is not None
+        fb = self.feedback
+        seen = None if fb is None else self.measured()
+        age = None if fb is None else fb.age()
+        t = self.time_of_events[0] = self.cpg.t
+        self.recorder.tick(
+            t, late_us, self.cpg.motion.name, self._y, self._yd, self._ydd, seen, age
+        )
 
     # -- feedback ----------------------------------------------------------------------------
     def measured(self) -> tuple[np.ndarray, np.ndarray]:
@@ -590,19 +606,34 @@ def stream(
     bus: DdsBus | None = None,
     say: Callable[[str], None] = lambda line: None,
     interrupted: Callable[[], bool] = lambda: False,
+    record: str | Path | None = None,
 ) -> StreamReport:
-    """Stream ``schedule`` live (see the module docstring); returns what it did. Refusals of
-    the settings, the joints and the rate come before anything is published."""
+    """Stream ``schedule`` live (see the module docstring); returns what it did, and with
+    ``record`` writes it into that folder when it ends (:mod:`cpgtool.live.stream_record`).
+    Refusals of the settings, the joints, the record's folder and the rate come before
+    anything is published."""
     lib = schedule.library
     settings = (settings or StreamSettings()).checked(lib)
     if settings.stop_blend is None:
         longest = max(seg.blend for seg in schedule.segments)
         settings = replace(settings, stop_blend=longest if longest > 0 else STOP_BLEND)
     total = schedule.duration if settings.duration is None else settings.duration
+    recorder = None
+    if record is not None:
+        ticks = int((total + float(settings.stop_blend or 0.0) + MAX_SETTLE) * settings.rate) + 2
+        recorder = StreamRecord(record, list(lib.joint_names), ticks)
     own_bus = bus is None
     bus = DdsBus(settings.domain) if bus is None else bus
+    clock: list[float] = [0.0]  # the oscillator's time, for the record's events
+
+    def said(line: str) -> None:
+        if recorder is not None:
+            recorder.event(clock[0], line)
+        say(line)
+
     try:
-        live = CpgStream(schedule, settings, bus, say)
+        live = CpgStream(schedule, settings, bus, said)
+        live.recorder, live.time_of_events = recorder, clock
         _require_rate(live, settings.rate)
         fb = live.feedback
         if fb is not None:
@@ -623,10 +654,14 @@ def stream(
         sys.setswitchinterval(SWITCH_INTERVAL)  # the checking thread yields the GIL soon
         try:
             with steady_heap():
-                return _loop(live, settings, total, interrupted)
+                report = _loop(live, settings, total, interrupted)
         finally:
             sys.setswitchinterval(switching)
             live.close()
+        if recorder is not None:
+            recorder.event(live.cpg.t, f"end: {report.ended}")
+            report.written = recorder.write(stream_provenance(schedule, settings, report))
+        return report
     finally:
         if own_bus:
             bus.close()
@@ -703,6 +738,8 @@ def _loop(live: CpgStream, s: StreamSettings, total: float, interrupted) -> Stre
                     live.say("feedback back: send start to resume")
                 was_stale = old
             live.advance(steps * dt)
+            if live.recorder is not None:
+                live.record_tick(clock.late_us)
             clock.done()
             if finish_at is None and (clock.elapsed() >= total - 0.5 * dt or interrupted()):
                 finish_at = finish("done" if not interrupted() else "interrupted")

@@ -74,6 +74,7 @@ class TickClock:
         self._jitter = np.zeros(n)
         self._cpu = np.zeros(n)
         self.ticks = self.overruns = self.skipped = 0
+        self.late_us = 0.0
         self._k = 0  # the index of the deadline last waited for
         self.t0 = 0
         self._cpu0 = 0
@@ -104,7 +105,8 @@ class TickClock:
             pass
         acted = time.monotonic_ns()
         i = self.ticks % self._jitter.size
-        self._jitter[i] = (acted - target) * 1e-3
+        self.late_us = (acted - target) * 1e-3  # this tick's
+        self._jitter[i] = self.late_us
         steps, self._k = k - self._k, k
         self._cpu0 = time.thread_time_ns()
         return steps
