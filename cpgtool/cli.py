@@ -555,8 +555,6 @@ def simulated_robot_cmd(
     from cpgtool.live.simulated_robot import simulated_robot
     from cpgtool.runs.schedule import Schedule
 
-    if silent_after is not None and not silent_after >= 0:
-        raise CpgtoolError(f"must be >= 0 s, got {silent_after!r}", field="silent_after")
     settings = _stream_settings(
         controller=controller,
         interface=interface,

@@ -29,7 +29,7 @@ from cpgtool.library.robot_kinds import kind_hook
 from cpgtool.live import cdr_codec
 from cpgtool.live.dds_bus import SENSOR_QOS, WRITER_QOS, DdsBus, take_raw, write_raw
 from cpgtool.live.ros2_messages import Float64MultiArray, JointState, JointTrajectory
-from cpgtool.live.stream import INTERFACES, StreamSettings
+from cpgtool.live.stream import StreamSettings
 from cpgtool.live.tick_clock import TickClock, TickStats, steady_heap
 from cpgtool.plant.arm_control import joint_loss_torques
 from cpgtool.plant.measurement import Sensors
@@ -136,6 +136,10 @@ def simulated_robot(
     """Run the schedule's robot on DDS for ``duration`` s (the schedule's by default)."""
     lib = schedule.library
     settings = (settings or StreamSettings()).checked(lib)
+    for key, value in (("duration", duration), ("silent_after", silent_after)):
+        lo = 0.0 if key == "silent_after" else 1e-3
+        if value is not None and not (lo <= value <= 1e6):
+            raise CpgtoolError(f"must be in [{lo:g}, 1e6] s, got {value!r}", field=key)
     if kind_hook(lib.kind, "closed_loop") is not None:
         raise CpgtoolError(
             f"the simulated robot is a fixed-base arm; {lib.name} is a {lib.kind}",
@@ -191,11 +195,11 @@ def simulated_robot(
         worst = torque = worst_at = 0.0
         hold = (q0, np.zeros(n), np.zeros(n))
         say(f"simulated {lib.robot} on {settings.topic}, joint states on {settings.joint_states}")
-        heap = steady_heap()
-        heap.__enter__()
+        heap = steady_heap()  # entered in the try below, left in its finally
         clock.start()
         t0_ns = time.time_ns()  # the stamps: the wall clock, as ROS 2 stamps joint states
         try:
+            heap.__enter__()
             while clock.elapsed() < total - 0.5 * dt and not interrupted():
                 steps = clock.wait()
                 commands.poll()
@@ -251,6 +255,3 @@ def _tool_distance(model, data, tool: int, q: np.ndarray, q_ref: np.ndarray) -> 
     p = data.oMf[tool].translation.copy()
     pin.framesForwardKinematics(model, data, q_ref)
     return float(np.linalg.norm(p - data.oMf[tool].translation))
-
-
-__all__ = ["INTERFACES", "RobotReport", "simulated_robot"]

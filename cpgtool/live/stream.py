@@ -227,7 +227,13 @@ def joint_map(library: MotionLibrary, joints: tuple[str, ...] | None) -> JointMa
 class JointFeedback:
     """The newest joint states, in the controller's joint order, and how old they are."""
 
-    def __init__(self, bus: DdsBus, topic: str, names: tuple[str, ...], say=print):
+    def __init__(
+        self,
+        bus: DdsBus,
+        topic: str,
+        names: tuple[str, ...],
+        say: Callable[[str], None] = lambda line: None,
+    ):
         self._reader = bus.reader(topic, JointState, SENSOR_QOS)
         self.say = say
         self.bad = 0  # states dropped while running

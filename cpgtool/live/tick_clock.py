@@ -36,8 +36,9 @@ def steady_heap() -> Iterator[None]:
 
 #: s: sleep until this long before a deadline, then spin
 SPIN = 2e-4
-#: the most ticks whose timings are kept for the report's percentiles (the newest)
-KEPT_TICKS = 10_000_000
+#: the most ticks whose timings are kept for the report's percentiles (the newest: 33 minutes
+#: at 1 kHz, 32 MB)
+KEPT_TICKS = 2_000_000
 
 
 @dataclass(frozen=True)
