@@ -38,7 +38,15 @@ def test_every_example_has_a_claim_and_a_row_in_the_examples_readme():
         assert len(script.read_text().splitlines()) <= 90  # a few dozen lines
 
 
-@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+#: examples that run against the clock with another process (see the `realtime` marker)
+REALTIME = {"07_stream_to_ros2.py"}
+
+
+@pytest.mark.parametrize(
+    "script",
+    [pytest.param(p, marks=pytest.mark.realtime) if p.name in REALTIME else p for p in SCRIPTS],
+    ids=lambda p: p.stem,
+)
 def test_example_runs_and_shows_what_it_says(script, tmp_path):
     if script.name.startswith("05") and not (shutil.which("cc") or shutil.which("gcc")):
         pytest.skip("no C compiler")

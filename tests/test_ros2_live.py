@@ -237,6 +237,7 @@ def _flange_mm(lines: list[str]) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_closed_loop_over_dds_tracks_and_obeys_commands(monkeypatch):
     """The iiwa in MuJoCo as a process of its own (``cpgtool simulated-robot``) and the stream
     here: the robot tracks Table II's first circle from its own start with the flange within
@@ -316,6 +317,7 @@ def test_closed_loop_over_dds_tracks_and_obeys_commands(monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_feedback_loss_stops_safely(monkeypatch, tmp_path):
     """The robot's joint states stop at 3 s: the stream notices within its timeout, stops to a
     hold within the bounds and speed limits, publishes it to rest, and its command exits 1."""
@@ -442,6 +444,7 @@ def test_stream_plays_the_schedule_as_online_cpg(monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_position_interface_and_ctrl_c(monkeypatch):
     """A forward position controller's commands (Float64MultiArray, the controller's joint
     order reversed) close the loop too; Ctrl-C blends the stream to rest, the command exits
