@@ -217,6 +217,14 @@ def _collect(bus: DdsBus, topic: str, kind, out: list, stop: threading.Event):
     out.extend(take_raw(reader, 1000))
 
 
+def _collecting(bus: DdsBus, stop: threading.Event, topic: str, kind) -> tuple[list, object]:
+    """A :func:`_collect` subscriber started in a thread: (its list, the thread)."""
+    out: list = []
+    thread = threading.Thread(target=_collect, args=(bus, topic, kind, out, stop))
+    thread.start()
+    return out, thread
+
+
 def _decoded(raw: list[bytes], kind) -> list:
     ts = get_typestore(Stores.ROS2_JAZZY)
     name = "std_msgs/msg/String"
@@ -251,22 +259,12 @@ def test_closed_loop_over_dds_tracks_and_obeys_commands(monkeypatch):
         "--quiet", "simulated-robot", "--schedule", IIWA, "--domain", domain, "--duration", 16
     )
     bus = DdsBus(domain)
-    points, status, stop = [], [], threading.Event()
-    threads = [
-        threading.Thread(
-            target=_collect,
-            args=(
-                bus,
-                "/joint_trajectory_controller/joint_trajectory",
-                JointTrajectory,
-                points,
-                stop,
-            ),
-        ),
-        threading.Thread(target=_collect, args=(bus, "/cpgtool/status", String, status, stop)),
-    ]
-    for t in threads:
-        t.start()
+    stop = threading.Event()
+    points, t1 = _collecting(
+        bus, stop, "/joint_trajectory_controller/joint_trajectory", JointTrajectory
+    )
+    status, t2 = _collecting(bus, stop, "/cpgtool/status", String)
+    threads = [t1, t2]
     commands = bus.writer("/cpgtool/command", String)
     sent = []
 
@@ -337,12 +335,10 @@ def test_feedback_loss_stops_safely(monkeypatch, tmp_path):
         3,
     )
     bus = DdsBus(domain)
-    points, stop = [], threading.Event()
-    t = threading.Thread(
-        target=_collect,
-        args=(bus, "/joint_trajectory_controller/joint_trajectory", JointTrajectory, points, stop),
+    stop = threading.Event()
+    points, t = _collecting(
+        bus, stop, "/joint_trajectory_controller/joint_trajectory", JointTrajectory
     )
-    t.start()
     record = tmp_path / "record"
     try:
         r = invoke(
@@ -462,12 +458,8 @@ def test_position_interface_and_ctrl_c(monkeypatch):
     bus = DdsBus(domain)
     from cpgtool.live.ros2_messages import Float64MultiArray
 
-    raw, stop = [], threading.Event()
-    t = threading.Thread(
-        target=_collect,
-        args=(bus, "/joint_trajectory_controller/commands", Float64MultiArray, raw, stop),
-    )
-    t.start()
+    stop = threading.Event()
+    raw, t = _collecting(bus, stop, "/joint_trajectory_controller/commands", Float64MultiArray)
     streamer = cpgtool_process("stream", "--schedule", IIWA, "--stop-blend", 6, *common)
     try:
         time.sleep(6.0)

@@ -17,13 +17,11 @@ from cpgtool.closed_loop.result import (
     windows_of,
 )
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.plant.arm_control import ComputedTorque
-from cpgtool.plant.mujoco_model import Plant, fixed_base_plant
+from cpgtool.plant.arm_control import ComputedTorque, arm_plant
+from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.rollout import Rollout
-from cpgtool.plant.servo_gains import ServoGains
 from cpgtool.plant.settings import PlantSettings
 from cpgtool.robots.kinematics import CasadiKinematics
-from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.simulation import SimulationResult
 
 KIND = "arm"
@@ -60,20 +58,8 @@ def setup(result: SimulationResult, settings: PlantSettings) -> ArmSetup:
         )
     frame = str(lib.metadata.get("frame", model.frames[-1].name))
     clock = ControllerClock.of(result, settings.timestep)
-    g = ServoGains.from_settings(
-        settings, model, clock.reference.q[0], np.arange(model.nv), clock.reference.q
-    )
-    plant = fixed_base_plant(
-        urdf_path(lib.urdf()),
-        g.kp,
-        g.kd,
-        frames=(frame,),
-        timestep=settings.timestep,
-        joints=tuple(names),
-        held=lib.metadata.get("held_joints"),
-        servo=settings.servo,
-        unmodelled=settings.unmodelled(),
-    )
+    ref = clock.reference
+    plant = arm_plant(lib, model, settings, frame, ref.q[0], ref.q)
     controller = ComputedTorque(
         plant,
         model,

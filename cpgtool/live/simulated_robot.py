@@ -31,11 +31,8 @@ from cpgtool.live.dds_bus import SENSOR_QOS, WRITER_QOS, DdsBus, take_raw, write
 from cpgtool.live.ros2_messages import Float64MultiArray, JointState, JointTrajectory
 from cpgtool.live.stream import StreamSettings
 from cpgtool.live.tick_clock import TickClock, TickStats, steady_heap
-from cpgtool.plant.arm_control import joint_loss_torques
+from cpgtool.plant.arm_control import arm_plant, joint_loss_torques
 from cpgtool.plant.measurement import Sensors
-from cpgtool.plant.mujoco_model import fixed_base_plant
-from cpgtool.plant.servo_gains import ServoGains
-from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.schedule import Schedule
 
 
@@ -165,18 +162,7 @@ def simulated_robot(
     # the servo held stable at its delay over every motion's postures (as closed-loop holds
     # it over the run's): 50 samples a cycle of each
     postures = np.vstack([_cycle(motion) for motion in lib])
-    g = ServoGains.from_settings(ps, model, q0, np.arange(model.nv), postures)
-    plant = fixed_base_plant(
-        urdf_path(lib.urdf()),
-        g.kp,
-        g.kd,
-        frames=(frame,),
-        timestep=ps.timestep,
-        joints=names,
-        held=lib.metadata.get("held_joints"),
-        servo=ps.servo,
-        unmodelled=ps.unmodelled(),
-    )
+    plant = arm_plant(lib, model, ps, frame, q0, postures)
     dt = plant.timestep
     total = schedule.duration if duration is None else float(duration)
     own_bus = bus is None

@@ -34,9 +34,32 @@ import pinocchio as pin
 
 from cpgtool.engine.compiled import CFunction, VMFunction, compiled_callables
 from cpgtool.plant.measurement import Measured
-from cpgtool.plant.mujoco_model import Plant
+from cpgtool.plant.mujoco_model import Plant, fixed_base_plant
 from cpgtool.plant.reference import JointReference
+from cpgtool.plant.servo_gains import ServoGains
+from cpgtool.plant.settings import PlantSettings
 from cpgtool.robots.dynamics import CasadiDynamics
+from cpgtool.robots.shipped import urdf_path
+
+
+def arm_plant(
+    library, model: pin.Model, settings: PlantSettings, frame: str, q0, postures
+) -> Plant:
+    """The MuJoCo plant of a library's arm (its URDF, the library's joints actuated, its held
+    joints held) with the ``[plant]`` settings' servo, its gains from the settings or the
+    bandwidth rule at q0, held stable at the delay over ``postures``; ``frame`` is the tool."""
+    g = ServoGains.from_settings(settings, model, q0, np.arange(model.nv), postures)
+    return fixed_base_plant(
+        urdf_path(library.urdf()),
+        g.kp,
+        g.kd,
+        frames=(frame,),
+        timestep=settings.timestep,
+        joints=tuple(model.names[1:]),
+        held=library.metadata.get("held_joints"),
+        servo=settings.servo,
+        unmodelled=settings.unmodelled(),
+    )
 
 
 def inverse_dynamics(
