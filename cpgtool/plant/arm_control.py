@@ -87,11 +87,12 @@ GAIN_FACTOR_RANGE = (0.5, 10.0)
 FRICTION_SPEED = 0.01
 
 
-def joint_loss_torques(model: pin.Model, qd: np.ndarray) -> np.ndarray:
+def joint_loss_torques(model: pin.Model, qd, tanh=np.tanh, constant=np.asarray):
     """The URDF's joint damping and Coulomb friction (``<dynamics>``, pinocchio's
-    ``damping`` and ``friction``) at joint rates qd (N, nv): d qd + f tanh(qd / 0.01)."""
-    damping, friction = np.asarray(model.damping), np.asarray(model.friction)
-    return damping * qd + friction * np.tanh(qd / FRICTION_SPEED)
+    ``damping`` and ``friction``) at joint rates qd (N, nv): d qd + f tanh(qd / 0.01); with
+    ``tanh=ca.tanh`` and ``constant=ca.DM`` the same of a CasADi column qd."""
+    damping, friction = constant(np.asarray(model.damping)), constant(np.asarray(model.friction))
+    return damping * qd + friction * tanh(qd / FRICTION_SPEED)
 
 
 class ComputedTorque:
@@ -210,8 +211,7 @@ def _load_step_function(model: pin.Model, tool: str, dt: float) -> ca.Function:
     info = ca.SX.sym("info", 2, 2)
     load = ca.SX.sym("load", 2)
     qdd = (qd - qd0) / dt
-    damping, friction = np.asarray(model.damping), np.asarray(model.friction)
-    losses = ca.DM(damping) * qd0 + ca.DM(friction) * ca.tanh(qd0 / FRICTION_SPEED)
+    losses = joint_loss_torques(model, qd0, ca.tanh, ca.DM)
     model_tau = dyn.inverse_dynamics(q0, qd0, qdd) + losses
     _, p = kin.placement(q0, tool)
     J = ca.jacobian(p, q0)
