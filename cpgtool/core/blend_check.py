@@ -10,7 +10,8 @@ nominal rate
 F' the derivative in the cycle angle theta. A convex blend of two motions inside the bounds
 stays inside them, but f' carries the blend's own term w' (F_B - F_A) / tau, so its speed,
 and condition (16), are not automatic. The check covers every blend
-progress sigma in [0, 1] and every cycle angle (the phase may drift with gamma > 0), on a grid.
+progress sigma in [0, 1] and every cycle angle (the phase may drift with gamma > 0), on a grid
+in sigma refined where the margins are narrow (:func:`blend_progress_samples`).
 """
 
 from __future__ import annotations
@@ -39,6 +40,19 @@ from cpgtool.core.oscillator import (
 
 SIGMA_SAMPLES = 65
 ANGLE_SAMPLES = 256
+
+#: Blend progresses 2^-k and 1 - 2^-k (k = 7 .. END_OCTAVES + 6) added to the uniform grid:
+#: a motion close to a bound at an end of the blend has a narrow window there. Leaving a
+#: posture 1e-6 rad inside a bound, the distance grows like sigma^3 while the blend's rate
+#: grows like sigma^2, and condition (16) broke for sigma in about [1.2e-3, 2e-3] only
+#: (issue 45's online case: a uniform grid of 65 saw none of it).
+END_OCTAVES = 40
+
+#: Rounds of refinement: each halves the intervals of the grid where a margin at an end is
+#: smaller than its change across the interval (a dip below 0 in between is possible).
+REFINE_ROUNDS = 12
+#: At most this many halvings a round, the narrowest margins first.
+REFINE_POINTS = 32
 
 
 @functools.lru_cache(maxsize=1)
@@ -145,13 +159,46 @@ def blended_acceleration(
     return np.abs(fpp) / a_max, np.abs((fp - middle) / half)
 
 
-def check_blend(blend: Blend, limits: JointLimits, a_max=None) -> BlendCheck:
-    sigma = np.linspace(0.0, 1.0, SIGMA_SAMPLES)
-    theta = np.arange(ANGLE_SAMPLES) * 2 * np.pi / ANGLE_SAMPLES
+def _margins(blend: Blend, limits: JointLimits, sigma: np.ndarray, theta: np.ndarray):
+    """Condition (16) margins (len(sigma) * len(theta), n), the speed margins, and per sigma
+    the least of both (scaled: the speed margin by dv) over angles and joints."""
     f, df = blended_target(blend, sigma, theta)
     m = condition16_margin(f, df, limits)
-    k, j = np.unravel_index(int(np.argmin(m)), m.shape)
     speed = limits.velocity - np.abs(df)
+    least = np.minimum(m, speed / limits.velocity).reshape(sigma.size, -1).min(axis=1)
+    return m, speed, least
+
+
+def blend_progress_samples(blend: Blend, limits: JointLimits, theta: np.ndarray) -> np.ndarray:
+    """The blend progresses the check evaluates: the uniform grid of SIGMA_SAMPLES, octaves
+    towards both ends (END_OCTAVES), and up to REFINE_ROUNDS rounds of halving the intervals
+    where the least margin at both ends is positive but smaller than its change across the
+    interval (at most REFINE_POINTS a round, the smallest margins first); a negative margin
+    anywhere ends the refinement (the blend breaks)."""
+    octaves = 2.0 ** -np.arange(7, END_OCTAVES + 7)
+    sigma = np.unique(np.concatenate([np.linspace(0.0, 1.0, SIGMA_SAMPLES), octaves, 1 - octaves]))
+    least = _margins(blend, limits, sigma, theta)[2]
+    for _ in range(REFINE_ROUNDS):
+        if least.min() < 0:  # it breaks: no need to look closer
+            break
+        low = np.minimum(least[:-1], least[1:])
+        narrow = np.flatnonzero((low < np.abs(np.diff(least))) & (np.diff(sigma) > 1e-15))
+        if narrow.size == 0:
+            break
+        narrow = narrow[np.argsort(low[narrow], kind="stable")[:REFINE_POINTS]]
+        middle = 0.5 * (sigma[:-1] + sigma[1:])[narrow]
+        sigma = np.concatenate([sigma, middle])
+        least = np.concatenate([least, _margins(blend, limits, middle, theta)[2]])
+        order = np.argsort(sigma, kind="stable")
+        sigma, least = sigma[order], least[order]
+    return sigma
+
+
+def check_blend(blend: Blend, limits: JointLimits, a_max=None) -> BlendCheck:
+    theta = np.arange(ANGLE_SAMPLES) * 2 * np.pi / ANGLE_SAMPLES
+    sigma = blend_progress_samples(blend, limits, theta)
+    m, speed, _ = _margins(blend, limits, sigma, theta)
+    k, j = np.unravel_index(int(np.argmin(m)), m.shape)
     shares = (
         (np.nan, np.nan)
         if a_max is None

@@ -289,6 +289,32 @@ class Blend:
 #: The largest float64 below 1: the clamp of u in eq. (11) (see OscillatorModel).
 U_MAX = float(np.nextafter(1.0, 0.0))
 
+#: |u| up to which eq. (11)'s psi is atanh(u) exactly; beyond, :func:`continued_atanh`.
+#: Condition (16) with margin m gives |u| <= 1 - m / (1 - r^2) <= 1 - m on the whole state
+#: space, so every motion with m >= 1e-6 never leaves the exact part.
+U_CONTINUED = 1.0 - 1e-6
+
+
+def continued_atanh(u):
+    """atanh(u) for |u| <= U_CONTINUED, continued beyond by a bounded C1 tail:
+
+        psi = atanh(u_c) + sign(u) k delta x / (1 + x),  x = (|u| - U_CONTINUED) / delta,
+
+    with u_c = u clipped to +-U_CONTINUED, k = 1 / (1 - U_CONTINUED^2) (atanh's slope there)
+    and delta = 1 - U_CONTINUED, so the tail adds at most k delta ~ 0.5. atanh clamped at
+    nextafter(1, 0) instead is continuous but its slope, 1 / (1 - u^2), grows without bound
+    on the way: where a blend or a resync takes |u| through 1 (condition (16) broken) the
+    rate of s2 reached 1e9 /s and beyond, and the substeps, each moving s2 by at most
+    MAX_MOVE_S2 at its starting rate, shrank as fast as they approached the clamp and never
+    reached it (issue 45's online case). With the tail the rate of psi is at most
+    |du/dt| / (1 - U_CONTINUED^2). In the exact part the tail is exactly 0 (not a rounding)."""
+    a = ca.fabs(u)
+    delta = 1.0 - U_CONTINUED
+    slope = 1.0 / (1.0 - U_CONTINUED**2)
+    x = ca.fmax(a - U_CONTINUED, 0) / delta
+    clipped = ca.fmin(ca.fmax(u, -U_CONTINUED), U_CONTINUED)
+    return ca.atanh(clipped) + ca.sign(u) * (slope * delta) * x / (1 + x)
+
 
 def output_map(s1, s2, par):
     """y, ydot and the distance of y to its nearer bound, in float64 without cancellation.
@@ -503,9 +529,10 @@ class OscillatorModel:
                 psi = ca.atanh(tanh_psi)
             elif variant == "eq11":
                 # eq. (11) is defined for |u| < 1, which condition (16) gives on the whole
-                # state space; the clamp only continues psi where rounding puts |u| on 1.
+                # state space; beyond 1 - 1e-6 psi is continued (continued_atanh), and the
+                # damping's tanh(psi) is u clamped where rounding puts |u| on 1
                 tanh_psi = ca.fmin(ca.fmax(u, -U_MAX), U_MAX)
-                psi = ca.atanh(tanh_psi)
+                psi = continued_atanh(u)
             else:
                 tanh_psi = sat_p(u, par["p"])
                 psi = relaxed_psi(u, par["p"])

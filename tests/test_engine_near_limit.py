@@ -1,0 +1,94 @@
+"""Issue 45: the engine near the machine's limit. The guarantee's online hole (a blend that
+broke condition (16) in a narrow window the check did not see, and a stepper that could not
+get through it), ..."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from engine_limit_case import (
+    BROKEN_BLEND,
+    LIMITS,
+    M1,
+    M2,
+    online_case,
+    run_online_case,
+)
+
+import cpgtool.engine.online as online
+from cpgtool import CpgtoolError
+from cpgtool.core.blend_check import _margins, check_blend, shortest_blend
+from cpgtool.core.oscillator import U_CONTINUED, Blend, continued_atanh
+
+THETA = np.arange(256) * 2 * np.pi / 256
+
+
+def dense_least_margin(blend: Blend) -> float:
+    """The least condition (16) and scaled speed margin over 42,000 blend progresses, dense
+    towards both ends (geometric from 1e-12) and uniform in between: the check's truth."""
+    sigma = np.unique(
+        np.concatenate(
+            [
+                np.geomspace(1e-12, 1, 20000),
+                1 - np.geomspace(1e-12, 1, 2000),
+                np.linspace(0, 1, 20001),
+            ]
+        )
+    )
+    return min(_margins(blend, LIMITS, s, THETA)[2].min() for s in np.array_split(sigma, 40))
+
+
+def test_blend_check_sees_the_narrow_window_out_of_a_posture_near_a_bound():
+    broken = Blend(M2, None, M1, M1.period(None), BROKEN_BLEND, 0.0, None)
+    assert dense_least_margin(broken) < 0
+    report = check_blend(broken, LIMITS)
+    assert not report.ok(False) and report.condition16_margin < 0 and report.sigma < 0.02
+    shortest = shortest_blend(broken, LIMITS, False)
+    assert shortest is not None and shortest > BROKEN_BLEND
+    for tau, holds in ((shortest, True), (shortest / 1.02, False)):
+        blend = Blend(M2, None, M1, M1.period(None), tau, 0.0, None)
+        assert check_blend(blend, LIMITS).ok(False) is holds
+        assert bool(dense_least_margin(blend) >= 0) is holds, tau
+
+
+def test_switch_refuses_the_broken_blend_and_runs_the_shortest_to_the_end():
+    cpg, switches = online_case()
+    with pytest.raises(CpgtoolError, match="condition \\(16\\).*shortest blend that works is"):
+        run_online_case(cpg, switches)
+    shortest = shortest_blend(
+        Blend(M2, None, M1, M1.period(None), BROKEN_BLEND, 0.0, None), LIMITS, False
+    )
+    cpg, switches = online_case(last_blend=shortest)
+    assert run_online_case(cpg, switches) > 0
+
+
+def test_the_stepper_gets_through_a_blend_that_breaks_condition_16(monkeypatch):
+    """With the check bypassed the blend takes |u| through 1 on q3; psi's continuation keeps
+    the rate of s2 finite and the stepper runs to the end, strictly inside the bounds (before,
+    its substeps shrank towards the clamp of u and the step failed after 2000)."""
+    monkeypatch.setattr(online, "require_blend_playable", lambda *args, **kwargs: None)
+    cpg, switches = online_case()
+    assert run_online_case(cpg, switches) > 0
+    assert cpg.stats["substeps"] > 0  # the stiff part was taken by the substeps
+
+
+def test_continued_atanh_is_atanh_in_the_exact_part_and_c1_bounded_beyond():
+    u = ca.SX.sym("u")
+    psi = continued_atanh(u)
+    value = ca.Function("psi", [u], [psi, ca.jacobian(psi, u)])
+    plain = ca.Function("atanh", [u], [ca.atanh(u)])
+    inside = np.concatenate(
+        [np.linspace(-U_CONTINUED, U_CONTINUED, 2001), [U_CONTINUED, -U_CONTINUED, 0.0]]
+    )
+    got = np.asarray(value(ca.DM(inside).T)[0]).ravel()
+    want = np.asarray(plain(ca.DM(inside).T)).ravel()
+    assert np.array_equal(got, want)  # bit for bit, not to a tolerance
+    for side in (1.0, -1.0):
+        edge = side * U_CONTINUED
+        below, slope_below = (float(v) for v in value(edge))
+        above, slope_above = (float(v) for v in value(edge + side * 1e-15))
+        assert abs(above - below) < 1e-8 and abs(slope_above / slope_below - 1) < 1e-6
+    beyond = np.asarray(value(ca.DM(np.linspace(1.0, 1e6, 1001)).T)[0]).ravel()
+    assert np.all(np.isfinite(beyond)) and np.all(np.diff(beyond) >= 0)
+    assert beyond.max() < np.arctanh(U_CONTINUED) + 1 / (1 + U_CONTINUED)
