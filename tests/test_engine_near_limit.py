@@ -1,6 +1,7 @@
 """Issue 45: the engine near the machine's limit. The guarantee's online hole (a blend that
 broke condition (16) in a narrow window the check did not see, and a stepper that could not
-get through it), ..."""
+get through it); a segment in one compiled call (Dormand-Prince 5(4) with dense output, the
+guarded stepper where it is stiff) against CVODES."""
 
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ from engine_limit_case import (
     online_case,
     run_online_case,
 )
+from hostile_cases import draw_case, run_offline
+from synthetic import IIWA_GAINS, IIWA_LIMITS, table2_like_segments
 
 import cpgtool.engine.online as online
-from cpgtool import CpgtoolError
+from cpgtool import CpgtoolError, Integrator, state_from_robot
 from cpgtool.core.blend_check import _margins, check_blend, shortest_blend
 from cpgtool.core.oscillator import U_CONTINUED, Blend, continued_atanh
 
@@ -92,3 +95,55 @@ def test_continued_atanh_is_atanh_in_the_exact_part_and_c1_bounded_beyond():
     beyond = np.asarray(value(ca.DM(np.linspace(1.0, 1e6, 1001)).T)[0]).ravel()
     assert np.all(np.isfinite(beyond)) and np.all(np.diff(beyond) >= 0)
     assert beyond.max() < np.arctanh(U_CONTINUED) + 1 / (1 + U_CONTINUED)
+
+
+@pytest.fixture(scope="module")
+def table2():
+    segs = table2_like_segments()
+    x0 = state_from_robot(np.zeros(7), np.zeros(7), IIWA_LIMITS)
+    integ = Integrator(IIWA_LIMITS, IIWA_GAINS, max(s.motion.n_harmonics for s in segs))
+    t = np.linspace(0.0, 120.0, 12001)
+    reference = integ.run(segs, x0, t, rtol=1e-13, atol=1e-13)
+    return integ, segs, x0, t, reference
+
+
+def test_dopri5_runs_table2_to_its_tolerance_against_cvodes(table2):
+    integ, segs, x0, t, reference = table2
+    for tol, bound in ((1e-6, 2.6e-6), (1e-10, 2e-9)):
+        run = integ.run(segs, x0, t, method="dopri5", rtol=tol, atol=tol)
+        assert np.abs(run.y - reference.y).max() <= bound, tol
+        assert np.abs(run.ydot - reference.ydot).max() <= 10 * bound, tol
+    assert run.stats["steps"] > 0 and run.stats.get("rk4_rejected", 0) == 0
+
+
+def test_dopri5_output_grid_does_not_change_the_solution(table2):
+    """The steps do not depend on where outputs are asked (only on the segments' ends): the
+    states at common times are bit-identical from a 100 Hz and a 1 kHz grid."""
+    integ, segs, x0, _, _ = table2
+    fine = np.arange(120001) * 1e-3
+    coarse = integ.run(segs, x0, fine[::10], method="dopri5", rtol=1e-8, atol=1e-8)
+    dense = integ.run(segs, x0, fine, method="dopri5", rtol=1e-8, atol=1e-8)
+    assert np.array_equal(dense.x[::10], coarse.x)
+
+
+def test_dopri5_hands_a_stiff_stretch_next_to_a_bound_to_the_guarded_stepper(table2):
+    integ, segs, _, _, _ = table2
+    y0 = np.asarray(IIWA_LIMITS.upper) - 1e-9
+    x0 = state_from_robot(y0, 0.9 * np.asarray(IIWA_LIMITS.velocity), IIWA_LIMITS)
+    t = np.linspace(0.0, 5.0, 501)
+    run = integ.run(segs, x0, t, method="dopri5", rtol=1e-8, atol=1e-8)
+    reference = integ.run(segs, x0, t, rtol=1e-12, atol=1e-12)
+    assert run.stats["guarded_stretches"] >= 1
+    assert np.all(run.y < np.asarray(IIWA_LIMITS.upper)) and np.all(run.bound_distance > 0)
+    assert np.abs(run.y - reference.y).max() < 1e-5
+
+
+@pytest.mark.parametrize("first", [0, 40])
+def test_dopri5_on_hostile_cases_never_emits_nan_or_a_bound(first):
+    outcomes = [run_offline(draw_case(seed), "dopri5") for seed in range(first, first + 40)]
+    bad = [
+        (seed, o)
+        for seed, o in zip(range(first, first + 40), outcomes, strict=True)
+        if o[0] not in ("ok", "refused")
+    ]
+    assert not bad, bad

@@ -151,6 +151,35 @@ def test_single_engine_sweep_rows_match_the_batched_ones(tmp_path, grid):
         np.testing.assert_allclose(a[f"converge_time_s_{i}"], b[f"converge_time_s_{i}"], atol=0.02)
 
 
+def test_adaptive_engine_rows_match_the_single_run_engine(tmp_path, grid):
+    """The compiled Dormand-Prince engine at its default tolerance 1e-6 gives the rows of
+    CVODES at the schedule's 1e-10 to the sweep's stated tolerances, and has keys of its
+    own (a journal of CVODES rows is not taken for its rows)."""
+    single = tmp_path / "single.toml"
+    single.write_text('engine = "single"\n' + GRID)
+    adaptive = tmp_path / "adaptive.toml"
+    adaptive.write_text('engine = "adaptive"\n' + GRID)
+    a = run_sweep(SCHEDULE, single, tmp_path / "a", workers=1)
+    b = run_sweep(SCHEDULE, adaptive, tmp_path / "b", workers=2)
+    assert list(a.columns) == list(b.columns)
+    assert (b["method"] == "dopri5").all() and (b["dopri5_steps"] > 0).all()
+    assert not set(a["key"]) & set(b["key"])
+    for column, tol in (
+        ("closest_bound_distance_rad", 1e-5),
+        ("speed_margin_rad_s", 1e-5),
+        ("peak_acceleration_rad_s2", 1e-3),
+        ("final_phi_minus_t", 1e-4),
+    ):
+        np.testing.assert_allclose(a[column], b[column], atol=tol, err_msg=column)
+    for i in range(5):
+        np.testing.assert_allclose(a[f"converge_time_s_{i}"], b[f"converge_time_s_{i}"], atol=0.02)
+    batched_tolerance = tmp_path / "bad.toml"
+    batched_tolerance.write_text("tolerance = 1e-8\n" + GRID)
+    with pytest.raises(CpgtoolError, match="only the adaptive engine") as err:
+        plan_sweep(SCHEDULE, batched_tolerance)
+    assert err.value.field == "tolerance"
+
+
 def test_per_joint_gains_of_the_schedule_are_swept_per_joint(tmp_path):
     """A schedule with per-joint gains, swept over gamma only, keeps every joint's gains (the
     sweep once kept joint 0's value for all): rows agree with the single-run engine given the

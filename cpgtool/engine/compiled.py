@@ -88,10 +88,12 @@ def compile_functions(
     functions: list[ca.Function],
     jacobians: tuple[str, ...] = (),
     rarely_run: tuple[str, ...] = (),
+    written_units: tuple[str, ...] = (),
 ) -> Path | None:
     """Generate C for ``functions`` (plus the Jacobians of those named) and build a shared
     library in the cache; return its path, or None (with a warning) where no compiler is
-    available or the library cannot be built or loaded.
+    available or the library cannot be built or loaded. ``written_units``: C sources written
+    by hand that call the generated functions (a driver), compiled into the same library.
 
     The cache keeps ``<name>_<key>.c``, ``.h``, ``.so`` and ``.sha256`` (the digest of the
     ``.so``) side by side; the key hashes the generated source, the compiler command and the
@@ -106,6 +108,11 @@ def compile_functions(
         tmp_dir = Path(tmp)
         units = _generated_units(tmp_dir, name, functions, jacobians)
         slow = {u for u, fn in zip(units, functions, strict=True) if fn.name() in rarely_run}
+        for i, text in enumerate(written_units):
+            unit = tmp_dir / f"{name}_written_{i}.c"
+            unit.write_text(text)
+            unit.with_suffix(".h").write_text("")
+            units.append(unit)
         code = b"".join(u.read_bytes() for u in units)
         key = hashlib.sha256(
             code

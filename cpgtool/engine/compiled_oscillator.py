@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from cpgtool.core.oscillator import STATE_LIMIT, OscillatorModel, oscillator_model, sech2
+from cpgtool.engine.adaptive_run import AdaptiveRun, driver_source
 from cpgtool.engine.compiled import CFunction, VMFunction, compile_functions
 
 #: Absolute local error (in s1, s2 and phi) a guarded step may commit. An ordinary RK4 step
@@ -260,15 +261,19 @@ class CompiledOscillator:
                 ["yddot"],
             )
             functions.append(self._acc_fn)
+        self._run_name = f"{tag}_dopri5"
         self.library = compile_functions(
             tag,
             functions,
             jacobians=(dae.name(),),
             rarely_run=(ros.name(),),  # the guard's fallback substep
+            written_units=(driver_source(rhs.name(), self._run_name),),
         )
         self.compiled = self.library is not None
         self.dae = ca.external(dae.name(), str(self.library)) if self.compiled else dae
         self._outputs = outputs
+        self._tag = tag
+        self._subsets: dict[tuple[str, ...], CFunction | VMFunction] = {}
         self._chunk = CFunction(self.library, chunk) if self.library is not None else None
         self._step_fn, self._ros_fn, self._rhs_fn = step, ros, rhs
 
@@ -303,22 +308,59 @@ class CompiledOscillator:
             return X, stats
         return None, stats
 
-    def outputs(self, X: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Model outputs (rows of OUTPUT_NAMES stacked) at the states X (N, 2n+1): (N, m)."""
+    def output_slices(self, names: tuple[str, ...] | None = None) -> dict[str, slice]:
+        """Where each output is in the rows :meth:`outputs` returns: all of OUTPUT_NAMES, or
+        ``names`` only, in that order."""
+        full = self.model.output_slices()
+        if names is None:
+            return full
+        out, i = {}, 0
+        for name in names:
+            size = full[name].stop - full[name].start
+            out[name] = slice(i, i + size)
+            i += size
+        return out
+
+    def _subset_chunk(self, names: tuple[str, ...]) -> CFunction | VMFunction:
+        """The chunked output map of ``names`` only, compiled on first use (a sweep needs five
+        of the thirteen outputs, and the others, V's and W's rates, cost most)."""
+        chunk = self._subsets.get(names)
+        if chunk is None:
+            full = self.model.output_slices()
+            x, p = self.model.x, self.model.p
+            out = self.model.outputs(x, p)
+            rows = ca.vertcat(*(out[full[k].start : full[k].stop] for k in names))
+            tag = f"{self._tag}_out_{'_'.join(names)}"
+            one = ca.Function(f"{tag}1", [x, p], [rows], ["x", "p"], ["out"])
+            mapped = one.map(tag, "serial", OUTPUT_CHUNK, [1], [])
+            library = compile_functions(tag, [mapped])
+            chunk = CFunction(library, mapped) if library is not None else VMFunction(mapped)
+            self._subsets[names] = chunk
+        return chunk
+
+    def outputs(
+        self, X: np.ndarray, p: np.ndarray, names: tuple[str, ...] | None = None
+    ) -> np.ndarray:
+        """Model outputs at the states X (N, 2n+1): (N, m), the rows of :meth:`output_slices`
+        (all of OUTPUT_NAMES stacked, or ``names`` only)."""
         X = np.asarray(X, dtype=float)
-        if self._chunk is None:
+        if names is not None:
+            chunk: CFunction | VMFunction | None = self._subset_chunk(tuple(names))
+        elif self._chunk is None:
             return np.asarray(self._outputs(X.T, p)).T
+        else:
+            chunk = self._chunk
         nx, N = X.shape[1], X.shape[0]
-        m = self._chunk.outputs[0].size // OUTPUT_CHUNK
+        m = chunk.outputs[0].size // OUTPUT_CHUNK
         res = np.empty((N, m))
-        xin, pin, out = self._chunk.inputs[0], self._chunk.inputs[1], self._chunk.outputs[0]
+        xin, pin, out = chunk.inputs[0], chunk.inputs[1], chunk.outputs[0]
         pin[:] = p
         for i in range(0, N, OUTPUT_CHUNK):
             k = min(OUTPUT_CHUNK, N - i)
             xin[: k * nx] = X[i : i + k].ravel()
             if k < OUTPUT_CHUNK:
                 xin[k * nx :] = np.tile(X[i + k - 1], OUTPUT_CHUNK - k)
-            self._chunk()
+            chunk()
             res[i : i + k] = out.reshape(OUTPUT_CHUNK, m)[:k]
         return res
 
@@ -326,6 +368,13 @@ class CompiledOscillator:
         """A fresh callable (x, p) -> yddot for the bounded-acceleration variant, else None
         (eq. 8's yddot is dv sech^2(s2) s2dot of the rate a stepper keeps)."""
         return None if self._acc_fn is None else self._callable(self._acc_fn)
+
+    def adaptive_run(self) -> AdaptiveRun | None:
+        """A fresh Dormand-Prince driver of this model (its own work buffers), or None where
+        the model runs in CasADi's virtual machine (no compiler)."""
+        if self.library is None:
+            return None
+        return AdaptiveRun(self.library, self._rhs_fn, self._run_name, self.model.n)
 
     def _callable(self, fn: ca.Function) -> CFunction | VMFunction:
         return CFunction(self.library, fn) if self.library is not None else VMFunction(fn)

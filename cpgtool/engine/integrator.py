@@ -29,8 +29,15 @@ from cpgtool.core.errors import CpgtoolError
 from cpgtool.core.gains import Gains
 from cpgtool.core.initial_state import checked_state
 from cpgtool.core.limits import JointLimits
-from cpgtool.core.oscillator import Blend, harmonics_bucket, uses_relaxed_psi, variant_for
+from cpgtool.core.oscillator import (
+    OUTPUT_NAMES,
+    Blend,
+    harmonics_bucket,
+    uses_relaxed_psi,
+    variant_for,
+)
 from cpgtool.core.reference_timeline import ReferenceTimeline, Segment
+from cpgtool.engine import adaptive_run
 from cpgtool.engine.compiled_oscillator import (
     STEP_TOLERANCE,
     CompiledOscillator,
@@ -38,6 +45,19 @@ from cpgtool.engine.compiled_oscillator import (
 )
 from cpgtool.engine.guarded_stepper import GuardedStepper
 from cpgtool.engine.switches import Entry, leave_blend, switch_of
+
+#: the integration methods of Integrator.run
+METHODS = ("cvodes", "rk4", "dopri5")
+
+#: The shortest Dormand-Prince step (s): below it the oscillator is stiff where it is (an
+#: explicit step that short costs more than the guarded stepper's RK4 at 1 kHz a hundred
+#: times over), and the guarded stepper takes the stretch.
+DOPRI_MIN_STEP = 1e-5
+#: How far the guarded stepper goes (s, at most to the next output time) before
+#: Dormand-Prince tries again.
+DOPRI_GUARDED_SPAN = 0.01
+#: Steps in one compiled call before the run's time budget is checked.
+DOPRI_STEPS_A_CALL = 200_000
 
 
 @dataclass
@@ -193,6 +213,7 @@ class Integrator:
         self.limits = limits
         self.gains = gains.for_joints(limits.n)
         self.gains.check(bounded=bounded)
+        self.bounded = bool(bounded)
         self.variant = variant_for(self.gains, bounded=bounded)
         self.harmonics = harmonics_bucket(harmonics)
         self.engine: CompiledOscillator = compiled_oscillator(
@@ -200,6 +221,24 @@ class Integrator:
         )
         self.model = self.engine.model
         self._blend_engine: CompiledOscillator | None = None
+        #: (id(motion), period) -> (motion, packed parameters): checked and packed once
+        self._packed: dict[tuple, tuple] = {}
+        #: (id(motion), period) -> motion, checked playable (shared by with_gains)
+        self._playable: dict[tuple, object] = {}
+
+    def with_gains(self, gains: Gains) -> Integrator:
+        """An Integrator of the same limits and shape with other gains; where the variant and
+        the acceleration limit are the same it shares the motions already checked playable
+        (the check does not depend on B, K, D and gamma): a sweep checks each motion once."""
+        other = Integrator(self.limits, gains, self.harmonics, bounded=self.bounded)
+        same_limit = np.array_equal(
+            np.asarray(other.gains.a_max if other.gains.a_max is not None else np.nan),
+            np.asarray(self.gains.a_max if self.gains.a_max is not None else np.nan),
+            equal_nan=True,
+        )
+        if other.variant == self.variant and same_limit:
+            other._playable = self._playable
+        return other
 
     @property
     def blend_engine(self) -> CompiledOscillator:
@@ -212,8 +251,13 @@ class Integrator:
 
     # -- the SwitchContext of cpgtool.engine.switches ---------------------------------------
     def parameters(self, segment: Segment, index: int = 0) -> np.ndarray:
-        """The plain model's parameters of a segment, its motion checked playable first."""
-        if self.model.bounded:
+        """The plain model's parameters of a segment, its motion checked playable first
+        (once per motion and period: an Integrator is built once and run many times)."""
+        key = (id(segment.motion), segment.period)
+        known = self._packed.get(key)
+        if known is not None and known[0] is segment.motion:
+            return known[1]
+        if self.model.bounded and self._playable.get(key) is not segment.motion:
             require_playable(
                 segment.motion,
                 self.limits,
@@ -222,7 +266,11 @@ class Integrator:
                 field=f"segment[{index}]",
                 a_max=self.gains.a_max,
             )
-        return self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
+            self._playable[key] = segment.motion  # held: its id stays its own
+        packed = self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
+        packed.flags.writeable = False  # shared by every run that plays this motion
+        self._packed[key] = (segment.motion, packed)
+        return packed
 
     def blend_parameters(self, blend: Blend) -> np.ndarray:
         return self.blend_engine.model.layout.pack_blend(blend, self.limits, self.gains)
@@ -247,7 +295,10 @@ class Integrator:
         atol: float = 1e-10,
         dt: float = 1e-3,
         budget: TimeBudget | None = None,
+        outputs: tuple[str, ...] | None = None,
     ) -> Trajectory:
+        """The run through ``segments`` from ``x0``, sampled on ``t_grid``; ``outputs``: the
+        names of OUTPUT_NAMES to compute (default all; ``traj.outputs`` then holds those)."""
         t_grid = np.asarray(t_grid, dtype=float)
         if t_grid.ndim != 1 or t_grid.size < 1 or np.any(np.diff(t_grid) <= 0):
             raise CpgtoolError("the output grid must be strictly increasing", field="t")
@@ -261,14 +312,23 @@ class Integrator:
             )
         if self.model.bounded:
             x0 = checked_state(x0, self.model.n)
-        if method not in ("cvodes", "rk4"):
-            raise CpgtoolError(f"unknown method {method!r} (cvodes or rk4)", field="method")
+        if method not in METHODS:
+            raise CpgtoolError(f"unknown method {method!r} ({', '.join(METHODS)})", field="method")
         params = [self.parameters(s, i) for i, s in enumerate(segs)]
         packed = _PackedRun(self, segs, params)  # a switch reads them, not packs them again
         seg_of = timeline.index_at(t_grid)
         X = np.empty((t_grid.size, x0.size))
         sigma = np.full(t_grid.size, np.nan)
-        slices = self.model.output_slices()
+        if outputs is not None:
+            outputs = tuple(outputs)
+            unknown = sorted(set(outputs) - set(OUTPUT_NAMES))
+            if unknown or not outputs or len(set(outputs)) != len(outputs):
+                raise CpgtoolError(
+                    f"outputs: {unknown or list(outputs)} are not distinct names of "
+                    f"{', '.join(OUTPUT_NAMES)}",
+                    field="outputs",
+                )
+        slices = self.engine.output_slices(outputs)
         res = np.empty((t_grid.size, max(s.stop for s in slices.values())))
         stats: dict[str, float] = {"steps": 0, "rhs_evaluations": 0}
         blends = []
@@ -297,6 +357,10 @@ class Integrator:
             try:
                 if method == "cvodes":
                     xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i, budget)
+                elif method == "dopri5":
+                    xs = self._dopri5(
+                        engine, state, t, stop_times, p, rtol, atol, dt, stats, budget
+                    )
                 else:
                     xs = self._rk4(engine, state, t, stop_times, p, dt, stats, budget)
             except CpgtoolError as err:
@@ -311,7 +375,7 @@ class Integrator:
                     field=f"segment[{i}]",
                 )
             if idx.size:
-                res[idx] = engine.outputs(xs[: idx.size], p)
+                res[idx] = engine.outputs(xs[: idx.size], p, outputs)
             if entry.blended:
                 sigma[idx] = xs[: idx.size, -1]
                 xs = leave_blend(xs)  # leave the blend on the new motion's phase
@@ -373,6 +437,61 @@ class Integrator:
             xs[k] = stepper.x
             t = times[k]
         _add_counts(stats, stepper.stats)
+        return xs
+
+    def _dopri5(self, engine, x, t0, times, p, rtol, atol, dt, stats, budget=None) -> np.ndarray:
+        """Dormand-Prince 5(4) in one compiled call per stretch (adaptive_run); where its step
+        falls below DOPRI_MIN_STEP (stiff: next to a bound), the guarded stepper in steps of at
+        most dt up to the next output time or DOPRI_GUARDED_SPAN on, then Dormand-Prince
+        again. Without a compiler, CVODES."""
+        run = engine.adaptive_run()
+        if run is None:
+            return self._cvodes(engine, x, t0, times, p, rtol, atol, stats, -1, budget)
+        xs = np.empty((times.size, x.size))
+        k = 0
+        if times[0] <= t0:
+            xs[0] = x
+            k = 1
+        x = np.array(x, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        times = np.ascontiguousarray(times, dtype=float)
+        t, h, stepper = t0, 0.0, None
+        while k < times.size:
+            if budget is not None:
+                budget.check(t)
+            status, t, written, h = run.integrate(
+                x,
+                p,
+                t,
+                times[k:],
+                xs[k:],
+                rtol=rtol,
+                atol=atol,
+                h_min=DOPRI_MIN_STEP,
+                max_steps=DOPRI_STEPS_A_CALL,
+                h=h,
+            )
+            k += written
+            if status == adaptive_run.DONE or status == adaptive_run.MAX_STEPS:
+                continue
+            # stiff (or a right-hand side that reported an error): the guarded stepper
+            if stepper is None:
+                stepper = GuardedStepper(engine)
+                stepper.set_parameters(p)
+            stepper.set_state(x)
+            until = min(float(times[k]), t + DOPRI_GUARDED_SPAN)
+            m = max(1, math.ceil((until - t) / dt - 1e-9))
+            for _ in range(m):
+                stepper.advance((until - t) / m)
+            x[:] = stepper.x
+            stats["guarded_stretches"] = stats.get("guarded_stretches", 0) + 1
+            if until == times[k]:
+                xs[k] = x
+                k += 1
+            t, h = until, 0.0
+        _add_counts(stats, run.counts)
+        if stepper is not None:
+            _add_counts(stats, stepper.stats)
         return xs
 
     def _rk4(self, engine, x, t0, times, p, dt, stats, budget=None) -> np.ndarray:

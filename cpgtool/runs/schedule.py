@@ -5,7 +5,7 @@ TOML format (paths relative to the schedule file; see ``docs/schedule_format.md`
     library = "../libraries/iiwa.h5"
     duration = 120.0                # s
     sample_rate = 100.0             # Hz, output grid
-    method = "cvodes"               # or "rk4" (fixed step, dt = 1 / step_rate)
+    method = "cvodes"               # or "rk4" (fixed step, dt = 1 / step_rate), or "dopri5"
     [cpg]
     B = 15.0                        # a number, or one per joint
     K = 10.0
@@ -42,6 +42,7 @@ from cpgtool.core.initial_state import state_from_robot
 from cpgtool.core.motion import Motion
 from cpgtool.core.oscillator import Blend
 from cpgtool.core.reference_timeline import Segment
+from cpgtool.engine.integrator import METHODS
 from cpgtool.files.fields import Fields
 from cpgtool.files.input_files import file_sha256, read_toml, resolved
 from cpgtool.library.robot_kinds import kind_hook
@@ -222,8 +223,8 @@ class Schedule:
             )
         step_rate = f.number("step_rate", 1000.0, positive=True, maximum=MAX_STEP_RATE)
         method = f.string("method", "cvodes")
-        if method not in ("cvodes", "rk4"):
-            raise f.error(f"unknown method {method!r} (cvodes or rk4)", "method")
+        if method not in METHODS:
+            raise f.error(f"unknown method {method!r} ({', '.join(METHODS)})", "method")
         return cls(
             library=library,
             gains=gains,

@@ -181,6 +181,7 @@ def run_schedule_batch(sched: Schedule, settings, specs: list[dict]) -> list[dic
             "rk4_steps": int((t.size - 1) * steps),
             "batch_columns": settings.batch,
             "cvodes_steps": 0,
+            "dopri5_steps": 0,
         }
         for i, start in enumerate(timeline.starts):
             idx = np.flatnonzero(seg_of == i)

@@ -16,6 +16,9 @@ from cpgtool.runs.schedule import Schedule
 from cpgtool.runs.sweep_batch import gain_cells, run_batch, scaled_timeline, spec_gains
 from cpgtool.runs.sweep_plan import SweepPlan, SweepSettings
 
+#: The outputs a metrics row reads (the others, V's and W's rates above all, cost most).
+ROW_OUTPUTS = ("y", "ydot", "yddot", "bound_distance", "f")
+
 
 def batches_of(specs: list[dict], size: int) -> list[list[dict]]:
     groups: dict[str, list[dict]] = {}
@@ -28,9 +31,12 @@ def batches_of(specs: list[dict], size: int) -> list[list[dict]]:
 
 
 def run_specs(schedule_path: str, settings: SweepSettings, specs: list[dict]) -> list[dict]:
-    """One unit of work: a batch (``engine = "batched"``) or single adaptive runs."""
+    """One unit of work: a batch (``engine = "batched"``), or runs one after the other on
+    CVODES (``"single"``) or the compiled Dormand-Prince engine (``"adaptive"``)."""
     if settings.engine == "single":
         return [run_single(schedule_path, settings, spec) for spec in specs]
+    if settings.engine == "adaptive":
+        return run_adaptive(schedule_path, settings, specs)
     return run_batch(schedule_path, settings, specs)
 
 
@@ -103,20 +109,42 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
 
     sched = Schedule.load(schedule_path)
     lib = sched.library
-    lim = lib.limits
-    g = spec_gains(spec, lim.n)
+    integ = Integrator(lib.limits, spec_gains(spec, lib.limits.n), lib.max_harmonics)
+    return _row(sched, integ, settings, spec, "cvodes", sched.rtol, sched.atol)
+
+
+def run_adaptive(schedule_path: str, settings: SweepSettings, specs: list[dict]) -> list[dict]:
+    """Metrics rows of runs one after the other on the compiled Dormand-Prince engine at the
+    grid's tolerance: the schedule loaded once, each motion checked playable once."""
+    from cpgtool.engine.integrator import Integrator
+
+    sched = Schedule.load(schedule_path)
+    lib = sched.library
+    base = Integrator(lib.limits, sched.gains, lib.max_harmonics)
+    tol = settings.tolerance
+    rows = []
+    for spec in specs:
+        integ = base.with_gains(spec_gains(spec, lib.limits.n))
+        rows.append(_row(sched, integ, settings, spec, "dopri5", tol, tol))
+    return rows
+
+
+def _row(sched, integ, settings, spec, method: str, rtol: float, atol: float) -> dict:
+    """One run's metrics row: on ``integ`` (its gains the spec's) by ``method``."""
+    lim = sched.library.limits
     x0 = (
         state_from_robot(spec["y0"], spec["ydot0"], lim, a_max=sched.gains.a_max)
         if "y0" in spec
         else sched.x0
     )
-    integ = Integrator(lim, g, lib.max_harmonics)
     tr = integ.run(
         scaled_timeline(sched, spec["period_scale"]),
         x0,
         sched.times,
-        rtol=sched.rtol,
-        atol=sched.atol,
+        method=method,
+        rtol=rtol,
+        atol=atol,
+        outputs=ROW_OUTPUTS,
     )
     err = np.abs(tr.y - tr.f).max(axis=1)
     row = {
@@ -132,11 +160,12 @@ def run_single(schedule_path: str, settings: SweepSettings, spec: dict) -> dict:
         "speed_margin_rad_s": float((lim.velocity - np.abs(tr.ydot)).min()),
         "peak_acceleration_rad_s2": float(np.abs(tr.yddot).max()),
         "final_phi_minus_t": float(tr.phi[-1] - tr.t[-1]),
-        "method": "cvodes",
+        "method": method,
         "dt": np.nan,
         "rk4_steps": 0,
         "batch_columns": 1,
-        "cvodes_steps": int(tr.stats["steps"]),
+        "cvodes_steps": int(tr.stats["steps"]) if method == "cvodes" else 0,
+        "dopri5_steps": int(tr.stats["steps"]) if method == "dopri5" else 0,
     }
     tol = settings.convergence_tolerance
     for i, seg in enumerate(tr.segments):

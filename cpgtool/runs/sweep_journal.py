@@ -38,6 +38,7 @@ COLUMNS = (
     "rk4_steps",
     "batch_columns",
     "cvodes_steps",
+    "dopri5_steps",
 )
 
 

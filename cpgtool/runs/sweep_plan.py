@@ -44,7 +44,14 @@ GRID_KEYS = {
     "convergence_tolerance",
     "parameters",
     "engine",
+    "tolerance",
 }
+#: The sweep engines: batches of fixed-step RK4 columns, each run on CVODES at the schedule's
+#: tolerances, or each run on the compiled Dormand-Prince engine at the grid's tolerance.
+ENGINES = ("batched", "single", "adaptive")
+#: Measured cost of one second of schedule of one adaptive (Dormand-Prince, tolerance 1e-6)
+#: run with its outputs (core-seconds, iiwa).
+ADAPTIVE_SECOND_SECONDS = 2.0e-4
 
 
 @dataclass
@@ -58,6 +65,8 @@ class SweepSettings:
     dt: float = 0.005
     convergence_tolerance: float = 1e-3
     engine: str = "batched"
+    #: rtol = atol of the adaptive engine
+    tolerance: float = 1e-6
 
 
 @dataclass
@@ -124,6 +133,8 @@ def estimated_seconds(runs: int, sched: Schedule, settings: SweepSettings, worke
     """A rough wall time of ``runs`` runs on ``workers`` processes, from measured costs."""
     if settings.engine == "batched":
         per_run = sched.duration / settings.dt * BATCHED_STEP_SECONDS * sched.library.limits.n / 7
+    elif settings.engine == "adaptive":
+        per_run = sched.duration * ADAPTIVE_SECOND_SECONDS
     else:
         per_run = sched.duration * SINGLE_SECOND_SECONDS
     return runs * per_run / max(workers, 1)
@@ -165,9 +176,12 @@ def plan_sweep(
             "convergence_tolerance", sched.convergence_tolerance, positive=True, maximum=1.0
         ),
         engine=f.string("engine", "batched"),
+        tolerance=f.number("tolerance", 1e-6, minimum=1e-12, maximum=1e-3),
     )
-    if s.engine not in ("batched", "single"):
-        raise f.error(f"engine is batched or single, got {s.engine!r}", "engine")
+    if s.engine not in ENGINES:
+        raise f.error(f"engine is {', '.join(ENGINES)}, got {s.engine!r}", "engine")
+    if f.has("tolerance") and s.engine != "adaptive":
+        raise f.error('only the adaptive engine has a tolerance (engine = "adaptive")', "tolerance")
     for i, seg in enumerate(sched.segments):
         ends = seg.blend_end * sched.sample_rate
         if s.engine == "batched" and seg.blend > 0 and abs(ends - round(ends)) > 1e-6:
@@ -228,6 +242,7 @@ def plan_sweep(
     lim = sched.library.limits
     specs = []
     relaxed_by_variant: dict[str, bool] = {}
+    checked_cells: set[tuple] = set()
     for point in points:  # every cell checked before the first run
         spec = {**base, **point}
         if not (np.isfinite(spec["period_scale"]) and spec["period_scale"] > 0):
@@ -255,16 +270,26 @@ def plan_sweep(
         variant = variant_for(gains)
         if variant not in relaxed_by_variant:
             relaxed_by_variant[variant] = uses_relaxed_psi(variant)
+        a_max = gains.for_joints(lim.n).a_max
+        # the check depends on the motion, its period, the variant's psi and a_max only: a
+        # sweep over gains checks each of them once, not once a cell
+        cell = (
+            spec["period_scale"],
+            relaxed_by_variant[variant],
+            None if a_max is None else tuple(np.asarray(a_max, dtype=float).ravel()),
+        )
         try:  # the periods the cell plays: a timeline that refuses the scale, or a motion
-            for i, seg in enumerate(scaled_timeline(sched, spec["period_scale"]).segments):
-                require_playable(
-                    seg.motion,
-                    lim,
-                    seg.period,
-                    relaxed=relaxed_by_variant[variant],
-                    field=f"segment[{i}]",
-                    a_max=gains.for_joints(lim.n).a_max,
-                )
+            if cell not in checked_cells:
+                for i, seg in enumerate(scaled_timeline(sched, spec["period_scale"]).segments):
+                    require_playable(
+                        seg.motion,
+                        lim,
+                        seg.period,
+                        relaxed=relaxed_by_variant[variant],
+                        field=f"segment[{i}]",
+                        a_max=a_max,
+                    )
+                checked_cells.add(cell)
         except CpgtoolError as err:
             raise CpgtoolError(
                 f"{err.message} (grid point {point})",
@@ -299,6 +324,13 @@ def plan_sweep(
                     "inputs": inputs,
                     "dt": s.dt,
                     "tol": s.convergence_tolerance,
+                    # the batched and single engines agree to the stated tolerances and
+                    # share their keys (as before the adaptive engine); its rows are its own
+                    **(
+                        {"engine": s.engine, "tolerance": s.tolerance}
+                        if s.engine == "adaptive"
+                        else {}
+                    ),
                     **{k: v for k, v in run.items() if k != "run"},
                 }
             ).encode()
