@@ -2,8 +2,10 @@
 
 A 7-joint motion set with the iiwa limits and gains runs for 120 s through 5 segments, sampled
 at 100 Hz. Rows: the compiled CVODES engine, the online RK4 stepper at 1 kHz (offline loop),
-and a naive SciPy solve_ivp (DOP853) on a NumPy right-hand side, at tolerances chosen so its
-error against the tight reference is no larger than the engine's. Plus the cost of one
+the compiled Dormand-Prince engine (one C call a segment), and a naive SciPy solve_ivp
+(DOP853) on a NumPy right-hand side, at tolerances chosen so its error against the tight
+reference is no larger than the engine's. Each row is a whole ``Integrator.run``: the outputs
+on the grid included. Plus the cost of one
 ``OnlineCPG.step`` from Python, and its per-call cost (median and worst) from a start just
 inside a bound, where the guard takes RODAS3 substeps. Times are the best of several repeats,
 after compilation.
@@ -76,6 +78,11 @@ def main():
         rows.append((f"cpgtool CVODES rtol={tol:g}", dt_, err(tr.x), tr.stats["steps"]))
     dt_, tr = best_of(lambda: integ.run(segs, x0, t, method="rk4", dt=1e-3), 3)
     rows.append(("cpgtool RK4 dt=1ms", dt_, err(tr.x), tr.stats["steps"]))
+    for tol in (1e-6, 1e-8):
+        dt_, tr = best_of(
+            lambda tol=tol: integ.run(segs, x0, t, method="dopri5", rtol=tol, atol=tol), 5
+        )
+        rows.append((f"cpgtool dopri5 rtol={tol:g}", dt_, err(tr.x), tr.stats["steps"]))
     baseline = {}
     for label, target in (("1e-8", rows[0][2]), ("1e-10", rows[1][2])):
         for tol in (1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):

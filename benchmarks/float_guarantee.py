@@ -45,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from hostile_cases import OUTCOMES, draw_case, run_batched, run_offline, run_online  # noqa: E402
 
+from cpgtool.core.oscillator import harmonics_bucket, variant_for  # noqa: E402
 from cpgtool.files.atomic_files import write_text  # noqa: E402
 
 ONLINE_EVERY = 20
@@ -61,6 +62,7 @@ def code_fingerprint() -> str:
         [
             *(ROOT / "cpgtool" / "core").rglob("*.py"),
             *(ROOT / "cpgtool" / "engine").rglob("*.py"),
+            *(ROOT / "cpgtool" / "engine").rglob("*.c"),
             ROOT / "tests" / "hostile_cases.py",
         ]
     )
@@ -72,7 +74,7 @@ def code_fingerprint() -> str:
 class Ledger:
     """Finished chunks, one JSON line each, after a header line with the code fingerprint."""
 
-    def __init__(self, path: Path, accel: bool = False):
+    def __init__(self, path: Path, accel: bool = False, dopri5: bool = False):
         self.path, self.fingerprint = path, code_fingerprint()
         self.chunks: dict[tuple[int, int], list] = {}
         header = {
@@ -80,6 +82,7 @@ class Ledger:
             "fingerprint": self.fingerprint,
             "online_every": ONLINE_EVERY,
             **({"variant": "accel"} if accel else {}),
+            **({"paths": "dopri5"} if dopri5 else {}),
         }
         if not path.exists() or path.stat().st_size == 0:
             write_text(path, json.dumps(header) + "\n")
@@ -112,11 +115,31 @@ class Ledger:
             os.fsync(f.fileno())
 
 
-def run_chunk(seeds: list[int], accel: bool = False) -> list[tuple[int, str, str, str, float]]:
+#: (joints, harmonics, variant) whose models this process has compiled or loaded
+_warm_shapes: set[tuple[int, int, str]] = set()
+
+
+def run_chunk(
+    seeds: list[int], accel: bool = False, dopri5: bool = False
+) -> list[tuple[int, str, str, str, float]]:
     warnings.simplefilter("ignore")
     rows = []
     for seed in seeds:
         case = draw_case(seed, accel)
+        if dopri5:  # the compiled Dormand-Prince engine, and RK4 on the same case for its time
+            shape = (
+                case.limits.n,
+                harmonics_bucket(max(sg.motion.n_harmonics for sg in case.segments)),
+                variant_for(case.gains.for_joints(case.limits.n)),
+            )
+            if shape not in _warm_shapes:  # compile (or load) its models, untimed
+                run_offline(case, "dopri5")
+                _warm_shapes.add(shape)
+            for method, path in (("dopri5", "dopri5"), ("rk4", "rk4*")):
+                t0 = time.perf_counter()
+                outcome, detail = run_offline(case, method)
+                rows.append((seed, path, outcome, detail[:200], time.perf_counter() - t0))
+            continue
         t0 = time.perf_counter()
         outcome, detail = run_offline(case)
         rows.append((seed, case.method, outcome, detail[:200], time.perf_counter() - t0))
@@ -139,7 +162,9 @@ def _ignore_interrupt() -> None:
 
 
 def table(counts, times, examples, failed) -> str:
-    paths = ("cvodes", "rk4", "batched", "online", "online*")
+    paths = [
+        p for p in ("cvodes", "rk4", "batched", "online", "online*", "dopri5", "rk4*") if counts[p]
+    ]
     head = f"{'path':<9}" + "".join(f"{o:>14}" for o in OUTCOMES) + f"{'mean s/case':>13}"
     lines = [head, "-" * len(head)]
     for p in paths:
@@ -162,6 +187,11 @@ def main():
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--ledger", type=Path, help="JSON-lines file of finished chunks (resume)")
     ap.add_argument("--accel", action="store_true", help="the bounded-acceleration model")
+    ap.add_argument(
+        "--dopri5",
+        action="store_true",
+        help="every case on the compiled Dormand-Prince engine, and on RK4 for its time",
+    )
     args = ap.parse_args()
     if args.cases < 1 or args.first < 0 or args.workers < 1:
         raise SystemExit("cases and workers must be >= 1, --first >= 0")
@@ -169,9 +199,10 @@ def main():
     stop_seed = args.first + args.cases
     edges = [args.first, *range((args.first // CHUNK + 1) * CHUNK, stop_seed, CHUNK), stop_seed]
     chunks = [list(range(a, b)) for a, b in itertools.pairwise(edges)]
-    ledger = Ledger(args.ledger, args.accel) if args.ledger else None
+    ledger = Ledger(args.ledger, args.accel, args.dopri5) if args.ledger else None
     counts = collections.defaultdict(collections.Counter)
     times = collections.Counter()
+    case_times: dict[tuple[int, str], float] = {}
     examples, failed = collections.defaultdict(list), collections.defaultdict(list)
     finished = set()
     done, start = 0, time.perf_counter()
@@ -180,6 +211,8 @@ def main():
         for seed, path, outcome, detail, sec in rows:
             counts[path][outcome] += 1
             times[path] += sec
+            if outcome == "ok":
+                case_times[seed, path] = sec
             if outcome not in ("ok", "refused"):
                 failed[path, outcome].append(seed)
                 if len(examples[path, outcome]) < 3:
@@ -201,7 +234,7 @@ def main():
     try:
         with Progress() as progress:
             task = progress.add_task("hostile cases", total=args.cases, completed=done)
-            futures = {pool.submit(run_chunk, chunks[i], args.accel): i for i in todo}
+            futures = {pool.submit(run_chunk, chunks[i], args.accel, args.dopri5): i for i in todo}
             for fut in as_completed(futures):
                 i = futures[fut]
                 rows = fut.result()
@@ -228,6 +261,20 @@ def main():
     if ledger is not None:
         print(f"ledger {args.ledger}: code fingerprint {ledger.fingerprint[:12]}")
     print(table(counts, times, examples, failed))
+    if args.dopri5:
+        ratios = sorted(
+            (case_times[seed, "dopri5"] / case_times[seed, "rk4*"], seed)
+            for seed, path in case_times
+            if path == "dopri5" and (seed, "rk4*") in case_times
+        )
+        if ratios:
+            over = sum(r > 10 for r, _ in ratios)
+            print(
+                f"dopri5 time / RK4 time on the same case ({len(ratios)} cases both ran): "
+                f"median {ratios[len(ratios) // 2][0]:.3g}, largest {ratios[-1][0]:.3g} "
+                f"(seed {ratios[-1][1]}), {over} cases over 10x; largest dopri5 time "
+                f"{max(case_times[s, 'dopri5'] for _, s in ratios):.2f} s"
+            )
 
 
 if __name__ == "__main__":
