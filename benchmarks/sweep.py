@@ -2,8 +2,10 @@
 random initial states, printed as a table (run: python benchmarks/sweep.py [RUNS]).
 
 Rows: the serial single-run engine (CVODES, one run after the other, on a subset and scaled),
-the batched RK4 integrator in local processes (all cores), and the same batches on a Dask
-LocalCluster on the loopback interface.
+the batched RK4 integrator in local processes (all cores), single CVODES runs and the adaptive
+engine (compiled Dormand-Prince, tolerance 1e-6) in local processes, and the batches on a Dask
+LocalCluster on the loopback interface. Each row is a whole ``run_sweep``: planning, the runs,
+the table and the figure.
 """
 
 from __future__ import annotations
@@ -71,6 +73,21 @@ def main():
         run_sweep(SCHEDULE, grid_file(tmp, runs, "single"), tmp / "single", workers=cores)
         single = time.perf_counter() - t0
         rows.append((f"single-run CVODES, {cores} local processes", single, runs / single))
+        warm_adaptive = tmp / "warm_adaptive"
+        warm_adaptive.mkdir()
+        run_sweep(  # compile the adaptive engine's row outputs
+            SCHEDULE, grid_file(warm_adaptive, 2, "adaptive"), warm_adaptive / "out", workers=1
+        )
+        t0 = time.perf_counter()
+        run_sweep(SCHEDULE, grid_file(tmp, runs, "adaptive"), tmp / "adaptive", workers=cores)
+        adaptive = time.perf_counter() - t0
+        rows.append(
+            (
+                f"adaptive (compiled dopri5, 1e-6), {cores} local processes",
+                adaptive,
+                runs / adaptive,
+            )
+        )
         from distributed import LocalCluster
 
         with LocalCluster(

@@ -93,7 +93,40 @@ def _generated_model(model_plain, model_blend) -> tuple[str, dict[str, ca.Functi
     )
     for f in funcs.values():
         gen.add(f)
-    return gen.dump(), funcs
+    return _rarely_run_marked(
+        gen.dump(), [f.name() for k, f in funcs.items() if "rodas3" in k]
+    ), funcs
+
+
+#: What marks the bodies of the functions that run only next to a bound (the RODAS3 substeps,
+#: 60 % of the generated code): GCC compiles them without optimisation, as the cache does
+#: (RARELY_RUN_FLAGS: the same bits, a quarter of the compile time); other compilers as the rest.
+RARELY_RUN_MARK = (
+    "#if defined(__GNUC__) && !defined(__clang__)\n"
+    '#define CPG_RARELY_RUN __attribute__((cold, optimize("O0")))\n'
+    "#else\n#define CPG_RARELY_RUN\n#endif\n"
+)
+
+
+def _rarely_run_marked(code: str, names: list[str]) -> str:
+    """The generated code with CPG_RARELY_RUN before the bodies of the functions ``names``
+    (each exported wrapper calls its body casadi_fK: found from the wrapper)."""
+    bodies = []
+    for name in names:
+        found = re.search(
+            rf"int {re.escape(name)}\(const casadi_real\*\* arg[^)]*\)\s*\{{\s*"
+            r"return (casadi_f\d+)\(",
+            code,
+        )
+        if found is None:
+            raise RuntimeError(f"the generated code has no wrapper of {name}")
+        bodies.append(found.group(1))
+    for body in bodies:
+        head = f"\nstatic int {body}(const casadi_real** arg"
+        if code.count(head) != 1:
+            raise RuntimeError(f"the generated code does not define {body} once")
+        code = code.replace(head, f"\nCPG_RARELY_RUN static int {body}(const casadi_real** arg")
+    return RARELY_RUN_MARK + code
 
 
 def _motions(library: MotionLibrary, names: list[str] | None) -> list[Motion]:
