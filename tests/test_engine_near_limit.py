@@ -147,3 +147,20 @@ def test_dopri5_on_hostile_cases_never_emits_nan_or_a_bound(first):
         if o[0] not in ("ok", "refused")
     ]
     assert not bad, bad
+
+
+def test_outputs_over_threads_are_the_rows_of_one_thread(table2, monkeypatch):
+    """The output map split over threads gives bit-identical rows (each state alone)."""
+    integ, segs, x0, t, reference = table2
+    p = integ.parameters(segs[0])
+    X = np.repeat(reference.x, 2, axis=0)[:20001]
+    monkeypatch.setenv("CPGTOOL_THREADS", "1")
+    one = integ.engine.outputs(X, p)
+    subset = integ.engine.outputs(X, p, ("ydot", "y"))
+    monkeypatch.setenv("CPGTOOL_THREADS", "3")
+    assert np.array_equal(integ.engine.outputs(X, p), one)
+    several = integ.engine.outputs(X, p, ("ydot", "y"))
+    assert np.array_equal(several, subset)
+    sl = integ.engine.output_slices()
+    assert np.array_equal(several[:, :7], one[:, sl["ydot"]])
+    assert np.array_equal(several[:, 7:], one[:, sl["y"]])

@@ -12,6 +12,10 @@ be accepted (NaN compares false). Steps keep |s1|, |s2| <= :data:`STATE_LIMIT`.
 from __future__ import annotations
 
 import functools
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -220,6 +224,26 @@ def rosenbrock_step_function(model: OscillatorModel, name: str = "rodas3_step") 
 
 OUTPUT_CHUNK = 256
 
+#: States per thread below which the outputs are not split over threads.
+PARALLEL_ROWS = 2048
+
+
+def output_threads() -> int:
+    """Threads the output maps of many states use: ``$CPGTOOL_THREADS``, else the processors
+    this process may run on (a sweep's worker processes set 1)."""
+    setting = os.environ.get("CPGTOOL_THREADS", "")
+    if setting.isdigit() and int(setting) >= 1:
+        return int(setting)
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@functools.lru_cache(maxsize=4)
+def _output_pool(threads: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(threads, thread_name_prefix="cpgtool-outputs")
+
 
 class CompiledOscillator:
     """CVODES-ready DAE, an RK4 stepper and the outputs of one model, compiled where possible."""
@@ -273,8 +297,9 @@ class CompiledOscillator:
         self.dae = ca.external(dae.name(), str(self.library)) if self.compiled else dae
         self._outputs = outputs
         self._tag = tag
-        self._subsets: dict[tuple[str, ...], CFunction | VMFunction] = {}
-        self._chunk = CFunction(self.library, chunk) if self.library is not None else None
+        self._subsets: dict[tuple[str, ...], tuple[Path | None, ca.Function]] = {}
+        self._chunk_fn = chunk
+        self._per_thread = threading.local()
         self._step_fn, self._ros_fn, self._rhs_fn = step, ros, rhs
 
     def cvodes(
@@ -321,11 +346,14 @@ class CompiledOscillator:
             i += size
         return out
 
-    def _subset_chunk(self, names: tuple[str, ...]) -> CFunction | VMFunction:
-        """The chunked output map of ``names`` only, compiled on first use (a sweep needs five
-        of the thirteen outputs, and the others, V's and W's rates, cost most)."""
-        chunk = self._subsets.get(names)
-        if chunk is None:
+    def _output_map(self, names: tuple[str, ...] | None) -> tuple[Path | None, ca.Function]:
+        """The chunked output map (OUTPUT_CHUNK states a call) of every output, or of
+        ``names`` only, compiled on first use (a sweep needs five of the thirteen outputs,
+        and the others, V's and W's rates, cost most); with its library (None: the VM)."""
+        if names is None:
+            return self.library, self._chunk_fn
+        found = self._subsets.get(names)
+        if found is None:
             full = self.model.output_slices()
             x, p = self.model.x, self.model.p
             out = self.model.outputs(x, p)
@@ -333,36 +361,60 @@ class CompiledOscillator:
             tag = f"{self._tag}_out_{'_'.join(names)}"
             one = ca.Function(f"{tag}1", [x, p], [rows], ["x", "p"], ["out"])
             mapped = one.map(tag, "serial", OUTPUT_CHUNK, [1], [])
-            library = compile_functions(tag, [mapped])
-            chunk = CFunction(library, mapped) if library is not None else VMFunction(mapped)
-            self._subsets[names] = chunk
+            found = (compile_functions(tag, [mapped]), mapped)
+            self._subsets[names] = found
+        return found
+
+    def _output_callable(self, names: tuple[str, ...] | None) -> CFunction | VMFunction:
+        """This thread's own callable of the output map (its own buffers)."""
+        mine = self._per_thread.__dict__.setdefault("maps", {})
+        chunk = mine.get(names)
+        if chunk is None:
+            library, fn = self._output_map(names)
+            chunk = CFunction(library, fn) if library is not None else VMFunction(fn)
+            mine[names] = chunk
         return chunk
 
     def outputs(
         self, X: np.ndarray, p: np.ndarray, names: tuple[str, ...] | None = None
     ) -> np.ndarray:
         """Model outputs at the states X (N, 2n+1): (N, m), the rows of :meth:`output_slices`
-        (all of OUTPUT_NAMES stacked, or ``names`` only)."""
+        (all of OUTPUT_NAMES stacked, or ``names`` only). Many states are split over
+        :func:`output_threads` threads (the generated code runs without the GIL); the rows
+        are the same whatever the split (each state is evaluated alone)."""
         X = np.asarray(X, dtype=float)
-        if names is not None:
-            chunk: CFunction | VMFunction | None = self._subset_chunk(tuple(names))
-        elif self._chunk is None:
+        names = None if names is None else tuple(names)
+        if names is None and self.library is None:
             return np.asarray(self._outputs(X.T, p)).T
-        else:
-            chunk = self._chunk
-        nx, N = X.shape[1], X.shape[0]
-        m = chunk.outputs[0].size // OUTPUT_CHUNK
+        N = X.shape[0]
+        m = self._output_map(names)[1].numel_out(0) // OUTPUT_CHUNK
         res = np.empty((N, m))
+        threads = output_threads()
+        if threads < 2 or N < 2 * PARALLEL_ROWS:
+            self._outputs_into(res, X, p, names, 0, N)
+            return res
+        edges = np.linspace(0, N, min(threads, N // PARALLEL_ROWS) + 1).astype(int)
+        pool = _output_pool(threads)
+        jobs = [
+            pool.submit(self._outputs_into, res, X, p, names, int(a), int(b))
+            for a, b in zip(edges[:-1], edges[1:], strict=True)
+        ]
+        for job in jobs:
+            job.result()
+        return res
+
+    def _outputs_into(self, res, X, p, names, first: int, stop: int) -> None:
+        chunk = self._output_callable(names)
+        nx, m = X.shape[1], res.shape[1]
         xin, pin, out = chunk.inputs[0], chunk.inputs[1], chunk.outputs[0]
         pin[:] = p
-        for i in range(0, N, OUTPUT_CHUNK):
-            k = min(OUTPUT_CHUNK, N - i)
+        for i in range(first, stop, OUTPUT_CHUNK):
+            k = min(OUTPUT_CHUNK, stop - i)
             xin[: k * nx] = X[i : i + k].ravel()
             if k < OUTPUT_CHUNK:
                 xin[k * nx :] = np.tile(X[i + k - 1], OUTPUT_CHUNK - k)
             chunk()
             res[i : i + k] = out.reshape(OUTPUT_CHUNK, m)[:k]
-        return res
 
     def acceleration_function(self) -> CFunction | VMFunction | None:
         """A fresh callable (x, p) -> yddot for the bounded-acceleration variant, else None

@@ -90,9 +90,12 @@ def execute_calls(function, args: list[tuple], scheduler, workers):
 
 def _end_with_parent() -> None:
     """In a worker: receive SIGTERM when the parent process dies (Linux), so that a killed
-    sweep leaves no orphan computing; Ctrl-C is the parent's to handle."""
+    sweep leaves no orphan computing; Ctrl-C is the parent's to handle. The workers already
+    take every core: each computes its outputs in one thread (CPGTOOL_THREADS)."""
+    import os
     import signal
 
+    os.environ["CPGTOOL_THREADS"] = "1"
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         import ctypes
