@@ -5,12 +5,15 @@ of segments: start time, motion, period, blend time). The state (s1, s2) is cont
 a switch. An instantaneous switch changes only the desired motion; a blended one integrates
 the blend window with the blended model (state (s1, s2, phi, sigma), ``docs/oscillator.md``),
 entering it with the phase mapped so the target does not move and leaving it on the new
-motion's phase. Two methods:
+motion's phase. Three methods:
 
 - ``"cvodes"`` (default): CVODES (BDF, Newton with the generated Jacobian) on the compiled
   right-hand side, with dense output on the requested grid;
 - ``"rk4"``: the fixed-step classical Runge-Kutta stepper an online controller runs
-  (:class:`cpgtool.engine.online.OnlineCPG` takes the same steps).
+  (:class:`cpgtool.engine.online.OnlineCPG` takes the same steps);
+- ``"dopri5"``: Dormand-Prince 5(4) in one compiled call a segment, states on the grid by its
+  continuous extension, stiff stretches by the guarded stepper
+  (:mod:`cpgtool.engine.adaptive_run`).
 """
 
 from __future__ import annotations
