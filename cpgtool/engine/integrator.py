@@ -52,13 +52,17 @@ from cpgtool.engine.switches import Entry, leave_blend, switch_of
 #: the integration methods of Integrator.run
 METHODS = ("cvodes", "rk4", "dopri5")
 
-#: The shortest Dormand-Prince step (s): below it the oscillator is stiff where it is (an
-#: explicit step that short costs more than the guarded stepper's RK4 at 1 kHz a hundred
-#: times over), and the guarded stepper takes the stretch.
-DOPRI_MIN_STEP = 1e-5
-#: How far the guarded stepper goes (s, at most to the next output time) before
-#: Dormand-Prince tries again.
+#: The shortest Dormand-Prince step, as a fraction of the run's dt (the guarded stepper's
+#: step): below it the oscillator is stiff where it is, and six evaluations a step cost more
+#: than ten times what the guarded stepper's RK4 step of dt would (a hostile case with
+#: D = 1.4e4 held Dormand-Prince at 1.5e-5 s for 3 million steps, 33 times RK4's time), so
+#: the guarded stepper takes the stretch.
+DOPRI_MIN_STEP_FRACTION = 1 / 8
+#: How far the guarded stepper goes first (s, at most to the next output time) before
+#: Dormand-Prince tries again; doubled each time Dormand-Prince gives up again at once, up
+#: to DOPRI_GUARDED_SPAN_MAX (an oscillator stiff everywhere is not retried every 10 ms).
 DOPRI_GUARDED_SPAN = 0.01
+DOPRI_GUARDED_SPAN_MAX = 1.0
 #: Steps in one compiled call before the run's time budget is checked.
 DOPRI_STEPS_A_CALL = 200_000
 
@@ -444,9 +448,10 @@ class Integrator:
 
     def _dopri5(self, engine, x, t0, times, p, rtol, atol, dt, stats, budget=None) -> np.ndarray:
         """Dormand-Prince 5(4) in one compiled call per stretch (adaptive_run); where its step
-        falls below DOPRI_MIN_STEP (stiff: next to a bound), the guarded stepper in steps of at
-        most dt up to the next output time or DOPRI_GUARDED_SPAN on, then Dormand-Prince
-        again. Without a compiler, CVODES."""
+        falls below DOPRI_MIN_STEP_FRACTION dt (stiff: next to a bound, or damping too strong
+        for an explicit method), the guarded stepper in steps of at most dt up to the next
+        output time or a span on (DOPRI_GUARDED_SPAN, doubling while Dormand-Prince gives up
+        at once), then Dormand-Prince again. Without a compiler, CVODES."""
         run = engine.adaptive_run()
         if run is None:
             return self._cvodes(engine, x, t0, times, p, rtol, atol, stats, -1, budget)
@@ -459,9 +464,11 @@ class Integrator:
         p = np.ascontiguousarray(p, dtype=float)
         times = np.ascontiguousarray(times, dtype=float)
         t, h, stepper = t0, 0.0, None
+        h_min, span = DOPRI_MIN_STEP_FRACTION * dt, DOPRI_GUARDED_SPAN
         while k < times.size:
             if budget is not None:
                 budget.check(t)
+            started = t
             status, t, written, h = run.integrate(
                 x,
                 p,
@@ -470,19 +477,23 @@ class Integrator:
                 xs[k:],
                 rtol=rtol,
                 atol=atol,
-                h_min=DOPRI_MIN_STEP,
+                h_min=h_min,
                 max_steps=DOPRI_STEPS_A_CALL,
                 h=h,
             )
             k += written
             if status == adaptive_run.DONE or status == adaptive_run.MAX_STEPS:
                 continue
+            if t > started:  # it went some way: try it again soon
+                span = DOPRI_GUARDED_SPAN
+            else:
+                span = min(2 * span, DOPRI_GUARDED_SPAN_MAX)
             # stiff (or a right-hand side that reported an error): the guarded stepper
             if stepper is None:
                 stepper = GuardedStepper(engine)
                 stepper.set_parameters(p)
             stepper.set_state(x)
-            until = min(float(times[k]), t + DOPRI_GUARDED_SPAN)
+            until = min(float(times[k]), t + span)
             m = max(1, math.ceil((until - t) / dt - 1e-9))
             for _ in range(m):
                 stepper.advance((until - t) / m)
