@@ -147,6 +147,7 @@ def _row(sched, integ, settings, spec, method: str, rtol: float, atol: float) ->
         method=method,
         rtol=rtol,
         atol=atol,
+        dt=1.0 / sched.step_rate,  # dopri5's guarded stretches step as the schedule says
         outputs=ROW_OUTPUTS,
     )
     err = np.abs(tr.y - tr.f).max(axis=1)
