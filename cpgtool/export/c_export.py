@@ -99,11 +99,12 @@ def _generated_model(model_plain, model_blend) -> tuple[str, dict[str, ca.Functi
 
 
 #: What marks the bodies of the functions that run only next to a bound (the RODAS3 substeps,
-#: 60 % of the generated code): GCC compiles them without optimisation, as the cache does
-#: (RARELY_RUN_FLAGS: the same bits, a quarter of the compile time); other compilers as the rest.
+#: 60 % of the generated code): GCC compiles them at -O1 whatever the file's level (measured
+#: on the iiwa export: cpg.c compiles in 7.1 s instead of 10.4 s at -O2, and a step next to a
+#: bound costs the same, 2.8 us; at -O0 5.1 s but 3.4 us). No flag changes IEEE arithmetic.
 RARELY_RUN_MARK = (
     "#if defined(__GNUC__) && !defined(__clang__)\n"
-    '#define CPG_RARELY_RUN __attribute__((cold, optimize("O0")))\n'
+    '#define CPG_RARELY_RUN __attribute__((cold, optimize("O1")))\n'
     "#else\n#define CPG_RARELY_RUN\n#endif\n"
 )
 
