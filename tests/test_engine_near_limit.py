@@ -164,3 +164,28 @@ def test_outputs_over_threads_are_the_rows_of_one_thread(table2, monkeypatch):
     sl = integ.engine.output_slices()
     assert np.array_equal(several[:, :7], one[:, sl["ydot"]])
     assert np.array_equal(several[:, 7:], one[:, sl["y"]])
+
+
+def test_outputs_over_threads_in_a_forked_child(table2, monkeypatch):
+    """A child forked after the parent used its output threads gets threads of its own (the
+    inherited pool has none: work given to it would wait forever)."""
+    import multiprocessing
+
+    integ, segs, _, _, reference = table2
+    p = integ.parameters(segs[0])
+    X = np.repeat(reference.x, 2, axis=0)[:20001]
+    monkeypatch.setenv("CPGTOOL_THREADS", "2")
+    expected = integ.engine.outputs(X, p)  # the parent's pool exists now
+    _FORKED_CASE[:] = [integ.engine, X, p]  # the child inherits them
+    context = multiprocessing.get_context("fork")
+    with context.Pool(1) as pool:
+        got = pool.apply_async(_forked_outputs).get(timeout=120)
+    assert np.array_equal(got, expected)
+
+
+_FORKED_CASE: list = []
+
+
+def _forked_outputs():
+    engine, X, p = _FORKED_CASE
+    return engine.outputs(X, p)

@@ -240,9 +240,18 @@ def output_threads() -> int:
         return os.cpu_count() or 1
 
 
-@functools.lru_cache(maxsize=4)
+_pools: dict[tuple[int, int], ThreadPoolExecutor] = {}
+
+
 def _output_pool(threads: int) -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(threads, thread_name_prefix="cpgtool-outputs")
+    """This process's pool of ``threads`` threads. Keyed by the process id too: a forked
+    child (a sweep's or benchmark's worker) inherits the parent's pool object without its
+    threads, and work submitted to it would wait forever."""
+    key = (os.getpid(), threads)
+    pool = _pools.get(key)
+    if pool is None:
+        pool = _pools[key] = ThreadPoolExecutor(threads, thread_name_prefix="cpgtool-outputs")
+    return pool
 
 
 class CompiledOscillator:
