@@ -63,6 +63,8 @@ DOPRI_MIN_STEP_FRACTION = 1 / 8
 #: to DOPRI_GUARDED_SPAN_MAX (an oscillator stiff everywhere is not retried every 10 ms).
 DOPRI_GUARDED_SPAN = 0.01
 DOPRI_GUARDED_SPAN_MAX = 1.0
+#: (motion, period) pairs an Integrator keeps checked and packed (then it starts afresh).
+KEPT_MOTIONS = 1024
 #: Steps in one compiled call before the run's time budget is checked.
 DOPRI_STEPS_A_CALL = 200_000
 
@@ -273,9 +275,13 @@ class Integrator:
                 field=f"segment[{index}]",
                 a_max=self.gains.a_max,
             )
+            if len(self._playable) >= KEPT_MOTIONS:  # a long-lived Integrator fed new motions
+                self._playable.clear()
             self._playable[key] = segment.motion  # held: its id stays its own
         packed = self.model.layout.pack(segment.motion, segment.period, self.limits, self.gains)
         packed.flags.writeable = False  # shared by every run that plays this motion
+        if len(self._packed) >= KEPT_MOTIONS:
+            self._packed.clear()
         self._packed[key] = (segment.motion, packed)
         return packed
 
