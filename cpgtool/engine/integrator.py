@@ -372,7 +372,7 @@ class Integrator:
                     xs = self._cvodes(engine, state, t, stop_times, p, rtol, atol, stats, i, budget)
                 elif method == "dopri5":
                     xs = self._dopri5(
-                        engine, state, t, stop_times, p, rtol, atol, dt, stats, budget
+                        engine, state, t, stop_times, p, rtol, atol, dt, stats, i, budget
                     )
                 else:
                     xs = self._rk4(engine, state, t, stop_times, p, dt, stats, budget)
@@ -452,7 +452,9 @@ class Integrator:
         _add_counts(stats, stepper.stats)
         return xs
 
-    def _dopri5(self, engine, x, t0, times, p, rtol, atol, dt, stats, budget=None) -> np.ndarray:
+    def _dopri5(
+        self, engine, x, t0, times, p, rtol, atol, dt, stats, index, budget=None
+    ) -> np.ndarray:
         """Dormand-Prince 5(4) in one compiled call per stretch (adaptive_run); where its step
         falls below DOPRI_MIN_STEP_FRACTION dt (stiff: next to a bound, or damping too strong
         for an explicit method), the guarded stepper in steps of at most dt up to the next
@@ -460,7 +462,7 @@ class Integrator:
         at once), then Dormand-Prince again. Without a compiler, CVODES."""
         run = engine.adaptive_run()
         if run is None:
-            return self._cvodes(engine, x, t0, times, p, rtol, atol, stats, -1, budget)
+            return self._cvodes(engine, x, t0, times, p, rtol, atol, stats, index, budget)
         xs = np.empty((times.size, x.size))
         k = 0
         if times[0] <= t0:
