@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import re
+import threading
 
 from cyclonedds._clayer import ddspy_take, ddspy_write
 from cyclonedds.core import InstanceState, Policy, Qos, SampleState, ViewState
@@ -82,6 +83,12 @@ def domain_id(value: int | None = None) -> int:
     return value
 
 
+#: One topic created at a time in a process: two participants of one process (a stream and a
+#: subscriber in a thread, as the tests run them) creating the same topic and type at once
+#: failed once in Cyclone DDS's binding ("Non specific error ... initialisation of a Topic").
+_TOPIC_CREATION = threading.Lock()
+
+
 class DdsBus:
     """A DDS participant with the ROS 2 topics of one program: writers and readers by ROS 2
     topic name, each with its message type and quality of service."""
@@ -93,9 +100,10 @@ class DdsBus:
 
     def _topic(self, name: str, kind: type) -> Topic:
         dds = dds_topic(name)
-        topic = self._topics.get(dds)
-        if topic is None:
-            topic = self._topics[dds] = Topic(self.participant, dds, kind)
+        with _TOPIC_CREATION:
+            topic = self._topics.get(dds)
+            if topic is None:
+                topic = self._topics[dds] = Topic(self.participant, dds, kind)
         return topic
 
     def writer(self, name: str, kind: type, qos: Qos = WRITER_QOS) -> DataWriter:
