@@ -169,15 +169,22 @@ def _margins(blend: Blend, limits: JointLimits, sigma: np.ndarray, theta: np.nda
     return m, speed, least
 
 
-def blend_progress_samples(blend: Blend, limits: JointLimits, theta: np.ndarray) -> np.ndarray:
-    """The blend progresses the check evaluates: the uniform grid of SIGMA_SAMPLES, octaves
+def blend_progress_samples(
+    blend: Blend, limits: JointLimits, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The blend progresses the check evaluates, with their margins (as :func:`_margins`,
+    sigma-major, each sample evaluated once): the uniform grid of SIGMA_SAMPLES, octaves
     towards both ends (END_OCTAVES), and up to REFINE_ROUNDS rounds of halving the intervals
     where the least margin at both ends is positive but smaller than its change across the
     interval (at most REFINE_POINTS a round, the smallest margins first); a negative margin
     anywhere ends the refinement (the blend breaks)."""
     octaves = 2.0 ** -np.arange(7, END_OCTAVES + 7)
     sigma = np.unique(np.concatenate([np.linspace(0.0, 1.0, SIGMA_SAMPLES), octaves, 1 - octaves]))
-    least = _margins(blend, limits, sigma, theta)[2]
+    m, speed, least = _margins(blend, limits, sigma, theta)
+    ms, speeds = (
+        [m.reshape(sigma.size, theta.size, -1)],
+        [speed.reshape(sigma.size, theta.size, -1)],
+    )
     for _ in range(REFINE_ROUNDS):
         if least.min() < 0:  # it breaks: no need to look closer
             break
@@ -187,17 +194,21 @@ def blend_progress_samples(blend: Blend, limits: JointLimits, theta: np.ndarray)
             break
         narrow = narrow[np.argsort(low[narrow], kind="stable")[:REFINE_POINTS]]
         middle = 0.5 * (sigma[:-1] + sigma[1:])[narrow]
+        m, speed, extra = _margins(blend, limits, middle, theta)
+        ms.append(m.reshape(middle.size, theta.size, -1))
+        speeds.append(speed.reshape(middle.size, theta.size, -1))
         sigma = np.concatenate([sigma, middle])
-        least = np.concatenate([least, _margins(blend, limits, middle, theta)[2]])
+        least = np.concatenate([least, extra])
         order = np.argsort(sigma, kind="stable")
         sigma, least = sigma[order], least[order]
-    return sigma
+        ms, speeds = [np.concatenate(ms)[order]], [np.concatenate(speeds)[order]]
+    n = ms[0].shape[-1]
+    return sigma, ms[0].reshape(-1, n), speeds[0].reshape(-1, n)
 
 
 def check_blend(blend: Blend, limits: JointLimits, a_max=None) -> BlendCheck:
     theta = np.arange(ANGLE_SAMPLES) * 2 * np.pi / ANGLE_SAMPLES
-    sigma = blend_progress_samples(blend, limits, theta)
-    m, speed, _ = _margins(blend, limits, sigma, theta)
+    sigma, m, speed = blend_progress_samples(blend, limits, theta)
     k, j = np.unravel_index(int(np.argmin(m)), m.shape)
     shares = (
         (np.nan, np.nan)

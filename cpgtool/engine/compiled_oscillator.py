@@ -398,8 +398,8 @@ class CompiledOscillator:
         N = X.shape[0]
         m = self._output_map(names)[1].numel_out(0) // OUTPUT_CHUNK
         res = np.empty((N, m))
-        threads = output_threads()
-        if threads < 2 or N < 2 * PARALLEL_ROWS:
+        threads = 1 if N < 2 * PARALLEL_ROWS else output_threads()  # no syscall for a few
+        if threads < 2:
             self._outputs_into(res, X, p, names, 0, N)
             return res
         edges = np.linspace(0, N, min(threads, N // PARALLEL_ROWS) + 1).astype(int)
