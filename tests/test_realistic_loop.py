@@ -410,7 +410,9 @@ def test_the_compiled_arm_load_step_is_pinocchio_s_least_squares():
     model = load_model("iiwa14")
     data = model.createData()
     dt, tool = 1e-3, "flange"
-    (step,) = ac.compiled_callables("arm_load_estimate", [ac._load_step_function(model, tool, dt)])
+    from cpgtool.engine.compiled import compiled_callables
+
+    (step,) = compiled_callables("arm_load_estimate", [ac._load_step_function(model, tool, dt)])
     fid = model.getFrameId(tool)
     rng = np.random.default_rng(11)
     for _ in range(20):

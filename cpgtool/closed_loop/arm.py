@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 import pandas as pd
 
@@ -17,6 +18,7 @@ from cpgtool.closed_loop.result import (
     windows_of,
 )
 from cpgtool.core.errors import CpgtoolError
+from cpgtool.engine.row_map import RowMap
 from cpgtool.plant.arm_control import ComputedTorque, arm_plant
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.rollout import Rollout
@@ -90,15 +92,25 @@ def _require_executable(controller: ComputedTorque, plant: Plant, t: np.ndarray)
         )
 
 
+def _flange_error_function(model, frame: str) -> ca.Function:
+    """(q, q_ref) -> the distance between the frame's positions at the two (pinocchio's
+    forward kinematics in CasADi, held to pinocchio to 1e-9)."""
+    kin = CasadiKinematics(model)
+    q, q_ref = ca.SX.sym("q", model.nq), ca.SX.sym("q_ref", model.nq)
+    gap = kin.placement(q, frame)[1] - kin.placement(q_ref, frame)[1]
+    return ca.Function("flange_error", [q, q_ref], [ca.norm_2(gap)])
+
+
 def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopResult:
     """The table, summary and verdict of a rollout asked to cover steps ``planned``."""
     n, rows = ro.t.size, ro.rows
     ref = s.clock.reference
-    fk, _ = CasadiKinematics(s.model).functions(s.frame)
     q_sim = ro.qpos[:, s.plant.qpos_index]
-    p_sim = np.asarray(fk.map(n)(q_sim.T)[0]).T if n else np.empty((0, 3))
-    p_ref = np.asarray(fk.map(n)(ref.q[rows].T)[0]).T if n else np.empty((0, 3))
-    flange = np.linalg.norm(p_sim - p_ref, axis=1)
+    flange = np.zeros(0)
+    if n:
+        fk = RowMap("arm_flange_error", _flange_error_function(s.model, s.frame))
+        (flange,) = fk.along(q_sim, ref.q[rows])
+        flange = flange[:, 0]
     act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, q_sim - ref.q[rows])
     names = act.names
     table = pd.DataFrame(

@@ -89,11 +89,16 @@ def compile_functions(
     jacobians: tuple[str, ...] = (),
     rarely_run: tuple[str, ...] = (),
     written_units: tuple[str, ...] = (),
+    include_dirs: tuple[str, ...] = (),
+    announced: bool = True,
 ) -> Path | None:
     """Generate C for ``functions`` (plus the Jacobians of those named) and build a shared
     library in the cache; return its path, or None (with a warning) where no compiler is
     available or the library cannot be built or loaded. ``written_units``: C sources written
-    by hand that call the generated functions (a driver), compiled into the same library.
+    by hand that call the generated functions (a driver), compiled into the same library;
+    ``include_dirs``: where their headers are (``-I``; the paths are part of the cache key).
+    ``announced=False`` compiles without a word to :data:`compile_progress` (code that
+    compiles in a fraction of a second, before a command's up-front checks).
 
     The cache keeps ``<name>_<key>.c``, ``.h``, ``.so`` and ``.sha256`` (the digest of the
     ``.so``) side by side; the key hashes the generated source, the compiler command and the
@@ -116,21 +121,21 @@ def compile_functions(
         code = b"".join(u.read_bytes() for u in units)
         key = hashlib.sha256(
             code
-            + " ".join((cc, *CFLAGS, getattr(ca, "__version__", "?"))).encode()
+            + " ".join((cc, *CFLAGS, getattr(ca, "__version__", "?"), *include_dirs)).encode()
             + " ".join(f"{u.name}:{' '.join(RARELY_RUN_FLAGS)}" for u in sorted(slow)).encode()
         )
         target = cache_dir() / f"{name}_{key.hexdigest()[:20]}.so"
         if _cached(target):
             return target
         out = tmp_dir / "out.so"
-        announce = compile_progress.get()
+        announce = compile_progress.get() if announced else None
         if announce is not None:
             announce(
                 f"  compiling {name} ({len(code) // 1024} kB of C in {len(units)} units, first "
                 f"use of this model; cached in {target.parent}) ..."
             )
         started = time.perf_counter()
-        failure = _build(cc, units, out, slow)
+        failure = _build(cc, units, out, slow, tuple(f"-I{d}" for d in include_dirs))
         if announce is not None and failure is None:
             announce(f"  compiled {name} in {time.perf_counter() - started:.1f} s")
         if failure is not None:
@@ -173,11 +178,13 @@ def _generated_units(
     return units
 
 
-def _build(cc: str, units: list[Path], out: Path, slow: set[Path]) -> str | None:
+def _build(
+    cc: str, units: list[Path], out: Path, slow: set[Path], includes: tuple[str, ...] = ()
+) -> str | None:
     """Compile the units into objects, as many at once as there are processors (the largest
     first; those in ``slow`` without optimisation), and link them into the shared library
     ``out``; the compiler's message where that fails."""
-    flags = [f for f in CFLAGS if f != "-shared"]
+    flags = [*(f for f in CFLAGS if f != "-shared"), *includes]
     rare = [*(f for f in flags if not f.startswith("-O")), *RARELY_RUN_FLAGS]
     workers = max(1, min(len(units), os.cpu_count() or 1))
     pending = sorted(units, key=lambda u: (u not in slow, u.stat().st_size), reverse=True)
@@ -224,11 +231,13 @@ def _build(cc: str, units: list[Path], out: Path, slow: set[Path]) -> str | None
     return None if link.returncode == 0 else link.stderr.strip()
 
 
-def compiled_callables(name: str, functions: list[ca.Function]) -> list[CFunction | VMFunction]:
+def compiled_callables(
+    name: str, functions: list[ca.Function], announced: bool = True
+) -> list[CFunction | VMFunction]:
     """``functions`` compiled together (:func:`compile_functions`) and each wrapped for calls
     on fixed buffers; on CasADi's virtual machine where no library can be built (the same
     calling convention, the same numbers)."""
-    library = compile_functions(name, functions)
+    library = compile_functions(name, functions, announced=announced)
     return [CFunction(library, f) if library is not None else VMFunction(f) for f in functions]
 
 

@@ -26,15 +26,15 @@ with."""
 
 from __future__ import annotations
 
-from collections import deque
-
 import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.engine.compiled import CFunction, VMFunction, compiled_callables
+from cpgtool.engine.row_map import RowMap
+from cpgtool.plant.controller_tick import TICK_NAME, ControllerTick
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant, fixed_base_plant
+from cpgtool.plant.native_rollout import TickCall
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.servo_gains import ServoGains
 from cpgtool.plant.settings import PlantSettings
@@ -62,17 +62,6 @@ def arm_plant(
     )
 
 
-def inverse_dynamics(
-    model: pin.Model, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
-) -> np.ndarray:
-    """RNEA along samples (N, nv): the joint torques that produce qdd at (q, qd)."""
-    data = model.createData()
-    out = np.empty_like(q)
-    for k in range(q.shape[0]):
-        out[k] = pin.rnea(model, data, q[k], qd[k], qdd[k])
-    return out
-
-
 #: s: how long the load estimate remembers (the forgetting factor of its least squares)
 LOAD_MEMORY = 2.0
 #: the initial covariance of the load estimate (kg^2 and scale^2)
@@ -95,9 +84,29 @@ def joint_loss_torques(model: pin.Model, qd, tanh=np.tanh, constant=np.asarray):
     return damping * qd + friction * tanh(qd / FRICTION_SPEED)
 
 
+def gain_factor(load, unit_mass_inertia, fmax=np.maximum, fmin=np.minimum):
+    """Per joint, the inertia with the load estimate (mass at the tool, inertia scale - 1)
+    over the model's, in GAIN_FACTOR_RANGE: (1 + s) + max(m, 0) (J^T J)_jj / M_jj; with
+    ``fmax=ca.fmax`` and ``fmin=ca.fmin`` the same of CasADi symbols."""
+    mass, scale = fmax(load[0], 0.0), load[1]
+    factor = 1.0 + scale + mass * unit_mass_inertia
+    lo, hi = GAIN_FACTOR_RANGE
+    return fmin(fmax(factor, lo), hi)
+
+
 class ComputedTorque:
     """tau = RNEA(q_ref, qd_ref, qdd_ref) + losses(qd_ref) + kp (q_ref - q) + kd (qd_ref - qd),
-    clipped to the effort limits by the plant's actuators."""
+    clipped to the effort limits by the plant's actuators.
+
+    Its step is one generated function (:meth:`_tick_function`, a
+    :class:`~cpgtool.plant.controller_tick.ControllerTick`): the load estimate's update, the
+    feedforward with the estimate, the gains that follow it, the servo's command and the
+    delay line of the applied torques the estimate pairs with its samples. Along the
+    reference, computed ahead in generated code a block of rows a call
+    (:class:`~cpgtool.engine.row_map.RowMap`): the feedforward and, with a tool, each
+    load's feedforward per unit estimate and a unit point mass's share of each joint's
+    inertia. The closed loop runs the step in compiled blocks
+    (:mod:`cpgtool.plant.native_rollout`); ``apply`` calls it once."""
 
     def __init__(
         self,
@@ -110,89 +119,124 @@ class ComputedTorque:
     ):
         self.plant = plant
         self.reference = reference
-        rnea = inverse_dynamics(model, reference.q, reference.qd, reference.qdd)
-        self.feedforward = rnea + joint_loss_torques(model, reference.qd)
-        self._model, self._data = model, model.createData()
-        self._tool = model.getFrameId(tool) if tool and plant.explicit else None
+        self._model = model
+        self._tool = tool if tool and plant.explicit else None
         self._delay = delay_steps
         self._dt = plant.timestep
+        rows = RowMap("arm_reference_rows", _reference_row_function(model, self._tool)).along(
+            reference.q, reference.qd, reference.qdd
+        )
+        self.feedforward = rows[0]
+        table = [reference.q, reference.qd, self.feedforward]
         if self._tool is not None:
-            # along the reference, per unit estimate: each load's feedforward, and a unit
-            # point mass's share of each joint's inertia (the gains' load factor)
-            per_mass, share = [], []
-            g = model.gravity.linear
-            for q, v, a in zip(reference.q, reference.qd, reference.qdd, strict=True):
-                J, acc = self._tool_kinematics(q, v, a)
-                per_mass.append(J.T @ (acc - g))
-                share.append(np.einsum("ij,ij->j", J, J) / np.diag(pin.crba(model, self._data, q)))
-            self._per_load = np.stack([np.array(per_mass), rnea], axis=-1)  # (N, nv, 2)
+            #: per unit estimate, each load's feedforward (N, nv, 2): a unit point mass at
+            #: the tool, J^T (a_tool - g), and the model's own inverse dynamics
+            self._per_load = np.stack([rows[1], rows[3]], axis=-1)
             #: (J^T J)_jj / M_jj: what a unit mass at the tool adds to each joint's inertia
-            self._unit_mass_inertia = np.array(share)
-        #: the load estimate's step, generated and compiled at its first use (in the loop:
-        #: a run refused up front compiles nothing)
-        self._step: CFunction | VMFunction | None = None
+            self._unit_mass_inertia = rows[2]
+            table += [self._per_load[..., 0], self._per_load[..., 1], self._unit_mass_inertia]
+        self._tick = ControllerTick(
+            "arm_computed_torque",
+            self._tick_function(),
+            np.hstack(table),
+            np.zeros(self._state_size),
+        )
+        #: the step's compiled form, built at its first use (in the loop: a run refused up
+        #: front compiles nothing)
+        self._call: TickCall | None = None
         self.initial_state(0)
 
-    def gain_factor(self, k: int) -> np.ndarray:
-        """Per joint, the inertia with the load estimate over the model's at sample k, in
-        GAIN_FACTOR_RANGE: (1 + s) + m (J^T J)_jj / M_jj."""
-        mass, scale = max(self.load[0], 0.0), self.load[1]
-        factor = 1.0 + scale + mass * self._unit_mass_inertia[k]
-        lo, hi = GAIN_FACTOR_RANGE
-        return np.minimum(np.maximum(factor, lo), hi)  # np.clip's numbers, a tenth of its cost
+    @property
+    def _state_size(self) -> int:
+        """load (2), information (4), previous q and qd, the applied torques' line, steps."""
+        nv = self._model.nv
+        return 0 if self._tool is None else 6 + 2 * nv + (self._delay + 1) * nv + 1
 
-    def _tool_kinematics(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
-        """The tool frame's translation Jacobian J (3, nv) and acceleration (world axes)."""
-        m, d = self._model, self._data
-        pin.forwardKinematics(m, d, q, qd, qdd)
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
-        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        a = pin.getFrameClassicalAcceleration(m, d, self._tool, frame).linear
-        return pin.getFrameJacobian(m, d, self._tool, frame)[:3], a
+    @property
+    def tick_call(self) -> TickCall:
+        if self._call is None:
+            self._call = TickCall(self._tick)
+        return self._call
+
+    @property
+    def load(self) -> np.ndarray:
+        """The load estimate (kg at the tool, inertia scale - 1), a view of the step's state."""
+        return self._tick.state[:2] if self._tool is not None else np.zeros(2)
+
+    def gain_factor(self, k: int) -> np.ndarray:
+        """Per joint, the inertia with the load estimate over the model's at sample k."""
+        return gain_factor(self.load, self._unit_mass_inertia[k])
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        self.load = np.zeros(2)  # (kg at the tool, inertia scale - 1): none until measured
-        self._info = np.eye(2) / LOAD_PRIOR  # the estimate's information matrix, P^-1
-        self._applied: deque[np.ndarray] = deque(maxlen=self._delay + 1)
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        """No load measured yet (the estimate 0, its information the prior's), nothing
+        applied."""
+        state = self._tick.state
+        state[:] = 0.0
+        if self._tool is not None:
+            state[2:6] = (np.eye(2) / LOAD_PRIOR).ravel(order="F")
         return self.plant.full_state(self.reference.q[k], self.reference.qd[k])
 
     def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
-        p, ref = self.plant, self.reference
-        q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
-        tau = self.feedforward[k]
-        kp = kd = None  # the plant's
-        if self._tool is not None:
-            self._estimate(q, qd)
-            tau = tau + self._per_load[k] @ self.load
-            factor = self.gain_factor(k)
-            kp, kd = p.kp * factor, p.kd * factor
-        p.drive(ctrl, ref.q[k], ref.qd[k], tau, q, qd, kp, kd)
-        if self._tool is not None:
-            self._applied.append(np.minimum(np.maximum(ctrl, -p.effort_limit), p.effort_limit))
+        self.tick_call(k, seen.qpos, seen.qvel, seen.feet, ctrl)
 
-    def _estimate(self, q: np.ndarray, qd: np.ndarray) -> None:
-        """One recursive least-squares update from the step between the last two measured
-        samples (each joint's residual an equation): one generated call
-        (:func:`_load_step_function`)."""
-        if self._previous is not None and len(self._applied) == self._delay + 1:
-            q0, qd0 = self._previous
-            if self._step is None:
-                model = self._model
-                name = model.frames[self._tool].name
-                (self._step,) = compiled_callables(
-                    "arm_load_estimate", [_load_step_function(model, name, self._dt)]
-                )
-            step = self._step
-            step.inputs[0][:], step.inputs[1][:], step.inputs[2][:] = q0, qd0, qd
-            step.inputs[3][:] = self._applied[0]
-            step.inputs[4][:] = self._info.ravel(order="F")
-            step.inputs[5][:] = self.load
-            step()
-            self._info = step.outputs[0].reshape(2, 2, order="F").copy()
-            self.load = step.outputs[1].copy()
-        self._previous = (q.copy(), qd.copy())
+    def _tick_function(self) -> ca.Function:
+        """(qpos, qvel, feet, row, state) -> (ctrl, state): one step (the class docstring)."""
+        p, model, nv, D = self.plant, self._model, self._model.nv, self._delay
+        qpos = ca.SX.sym("qpos", p.model.nq)
+        qvel = ca.SX.sym("qvel", p.model.nv)
+        feet = ca.SX.sym("feet", 3 * len(p.feet))
+        row = ca.SX.sym("row", (3 + (3 if self._tool else 0)) * nv)
+        state = ca.SX.sym("state", self._state_size)
+        q, qd = qpos[list(p.qpos_index)], qvel[list(p.dof_index)]
+        q_ref, qd_ref, tau = row[:nv], row[nv : 2 * nv], row[2 * nv : 3 * nv]
+        kp, kd = ca.DM(p.kp), ca.DM(p.kd)
+        next_state = state
+        if self._tool is not None:
+            load, info = state[:2], ca.reshape(state[2:6], 2, 2)
+            q0, qd0 = state[6 : 6 + nv], state[6 + nv : 6 + 2 * nv]
+            line = state[6 + 2 * nv : 6 + 2 * nv + (D + 1) * nv]
+            steps = state[-1]
+            # the estimate once the sample before and the torque applied then are at hand
+            step = _load_step_function(model, self._tool, self._dt)
+            new_info, new_load = step(q0, qd0, qd, line[:nv], info, load)
+            ready = steps >= D + 1
+            load = ca.if_else(ready, new_load, load)
+            info = ca.if_else(ready, new_info, info)
+            per_mass, per_scale = row[3 * nv : 4 * nv], row[4 * nv : 5 * nv]
+            tau = tau + (per_mass * load[0] + per_scale * load[1])
+            factor = gain_factor(load, row[5 * nv : 6 * nv], ca.fmax, ca.fmin)
+            kp, kd = kp * factor, kd * factor
+        if p.explicit:
+            ctrl = tau + kp * (q_ref - q) + kd * (qd_ref - qd)
+        else:
+            ctrl = q_ref + (tau + kd * qd_ref) / kp
+        if self._tool is not None:
+            effort = ca.DM(p.effort_limit)
+            applied = ca.fmin(ca.fmax(ctrl, -effort), effort)
+            next_state = ca.vertcat(load, ca.vec(info), q, qd, line[nv:], applied, steps + 1)
+        return ca.Function(TICK_NAME, [qpos, qvel, feet, row, state], [ctrl, next_state])
+
+
+def _reference_row_function(model: pin.Model, tool: str | None) -> ca.Function:
+    """(q, qd, qdd) -> the feedforward (inverse dynamics and the joints' losses) and, with a
+    tool, J^T (a_tool - g) of a unit point mass there, (J^T J)_jj / M_jj and the inverse
+    dynamics alone (the load estimate's inertia scale acts on it)."""
+    dyn = CasadiDynamics(model)
+    q = ca.SX.sym("q", model.nq)
+    qd = ca.SX.sym("qd", model.nv)
+    qdd = ca.SX.sym("qdd", model.nv)
+    losses = joint_loss_torques(model, qd, ca.tanh, ca.DM)
+    rnea = dyn.inverse_dynamics(q, qd, qdd)
+    out = [rnea + losses]
+    if tool is not None:
+        _, point = dyn.kinematics.placement(q, tool)
+        J = ca.jacobian(point, q)
+        acc = J @ qdd + ca.jacobian(J @ qd, q) @ qd
+        per_mass = J.T @ (acc - ca.DM(np.array(model.gravity.linear)))
+        mass_matrix = ca.jacobian(rnea, qdd)  # inverse dynamics is affine in qdd
+        share = ca.sum1(J * J).T / ca.diag(mass_matrix)
+        out += [per_mass, share, rnea]
+    return ca.Function("arm_reference_row", [q, qd, qdd], out)
 
 
 def _load_step_function(model: pin.Model, tool: str, dt: float) -> ca.Function:

@@ -23,10 +23,13 @@ import numpy as np
 
 from cpgtool.plant.measurement import Measured, SensorModel, Sensors
 from cpgtool.plant.mujoco_model import Plant
+from cpgtool.plant.native_rollout import FAILURES, TICK_FAILED, NativeSteps
 from cpgtool.plant.settings import Push
 
 #: The true state, at once.
 IDEAL_SENSORS = SensorModel()
+#: the most control steps of one compiled call (a Ctrl-C is heard between calls)
+NATIVE_BLOCK = 2000
 
 
 class Controller(Protocol):
@@ -79,10 +82,16 @@ def run_plant(
     start: int = 0,
     sensors: SensorModel = IDEAL_SENSORS,
     pushes: tuple[Push, ...] = (),
+    native: bool = True,
 ) -> Rollout:
     """Step ``controller.plant`` n_steps times (one control step each) from the controller's
     step ``start``, where the plant starts on the reference, measured by ``sensors`` and
-    pushed by ``pushes`` (their times on the controller's clock)."""
+    pushed by ``pushes`` (their times on the controller's clock).
+
+    A controller whose step is a compiled :class:`~cpgtool.plant.controller_tick.
+    ControllerTick` (its ``tick_call``) and that needs no failure checks in Python runs in
+    compiled blocks (:mod:`cpgtool.plant.native_rollout`), unless ``native=False``: the same
+    steps, the same numbers, no Python between them."""
     plant = controller.plant
     m = plant.model
     d = mujoco.MjData(m)
@@ -116,34 +125,54 @@ def run_plant(
     ]
     failure, when, done, interrupted = None, None, 0, False
     report_every = max(1, n_steps // 200)
+    call = getattr(controller, "tick_call", None)
+    native = None
+    if native and call is not None and call.native and not checks:
+        native = NativeSteps(call, plant, sensors, start, n_steps, push_force)
+        native.start(d, now)
     step, post = mujoco.mj_step, mujoco.mj_rnePostConstraint
     try:
-        for k in range(n_steps):
-            Q[k], V[k] = d.qpos, d.qvel
-            controller.apply(start + k, sense.read(d.qpos, d.qvel, now), d.ctrl)
-            U[k] = d.ctrl
-            if push_force is not None:
-                d.xfrc_applied[plant.push_body, 0] = push_force[k]
-            step(m, d)
-            F[k] = d.actuator_force
-            if feet.size:
-                post(m, d)
-                now = foot_forces(d.cfrc_ext[feet], d.subtree_com[root], FT[k])
-            done = k + 1
-            bad = [what for w, what in warnings if w.number]
-            if bad:
-                failure = f"the simulation diverged (non-finite {bad[0]})"
-                when = (start + k) * dt
-                break
-            for check in checks:
-                cause = check(start + k, d)
-                if cause:
-                    failure, when = cause, (start + k + 1) * dt
+        if native is not None:
+            # blocks of the progress's interval, so it is said at the steps Python says it
+            block = min(report_every, NATIVE_BLOCK)
+            for a in range(0, n_steps, block):
+                steps, code = native.run(d, a, min(block, n_steps - a), Q, V, U, F, FT, now)
+                done = a + steps
+                if code == TICK_FAILED:
+                    raise FloatingPointError("generated function reported an error")
+                if code:
+                    failure = f"the simulation diverged (non-finite {FAILURES[code]})"
+                    when = (start + done - 1) * dt
                     break
-            if failure:
-                break
-            if progress and k % report_every == 0:
-                progress(k, n_steps)
+                if progress and a % report_every < block:
+                    progress(a, n_steps)
+        else:
+            for k in range(n_steps):
+                Q[k], V[k] = d.qpos, d.qvel
+                controller.apply(start + k, sense.read(d.qpos, d.qvel, now), d.ctrl)
+                U[k] = d.ctrl
+                if push_force is not None:
+                    d.xfrc_applied[plant.push_body, 0] = push_force[k]
+                step(m, d)
+                F[k] = d.actuator_force
+                if feet.size:
+                    post(m, d)
+                    now = foot_forces(d.cfrc_ext[feet], d.subtree_com[root], FT[k])
+                done = k + 1
+                bad = [what for w, what in warnings if w.number]
+                if bad:
+                    failure = f"the simulation diverged (non-finite {bad[0]})"
+                    when = (start + k) * dt
+                    break
+                for check in checks:
+                    cause = check(start + k, d)
+                    if cause:
+                        failure, when = cause, (start + k + 1) * dt
+                        break
+                if failure:
+                    break
+                if progress and k % report_every == 0:
+                    progress(k, n_steps)
     except KeyboardInterrupt:
         interrupted = True
     Q, V, F, U, FT = Q[:done], V[:done], F[:done], U[:done], FT[:done]

@@ -1,0 +1,138 @@
+"""The closed loop's compiled blocks (cpgtool.plant.native_rollout) against the same steps
+stepped from Python, and the arm's generated reference rows against pinocchio."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cpgtool.closed_loop.run import closed_loop, prepare
+from cpgtool.plant.rollout import run_plant
+from cpgtool.plant.settings import Push
+
+
+@pytest.fixture(scope="module")
+def arm_run(tmp_path_factory):
+    from schedules import schedule_text, write_schedule
+    from test_closed_loop import LIBS
+
+    from cpgtool.runs.simulate_file import simulate_file
+
+    folder = tmp_path_factory.mktemp("native_arm")
+    text = schedule_text(
+        LIBS / "iiwa.h5", 8.0, "vertical_circle_center", [(0.0, "horizontal_circle", None)]
+    )
+    sched = write_schedule(folder, "arm", text)
+    simulate_file(sched, folder / "run")
+    return folder / "run"
+
+
+CASES = {
+    "the default realistic loop": {},
+    "3 ms of delay, encoder noise on angles and rates": dict(
+        delay=0.003, joint_noise=0.001, joint_rate_noise=0.01, noise_seed=7
+    ),
+    "angle noise alone, a 2 kg payload, masses +20 %": dict(
+        joint_noise=0.0005, payload=2.0, mass_scale=1.2
+    ),
+    "a push on the tool, no load estimate": dict(
+        push=(Push(2.0, 15.0, 0.05),), load_estimation=False
+    ),
+    "the ideal loop (implicit servo)": dict(servo="implicit", delay=0.0),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_compiled_blocks_are_the_steps_python_takes(arm_run, case):
+    """Every recorded sample (state, applied and asked torques) of the compiled rollout
+    equals the Python loop's over the same controller tick, delay line, noise and pushes: to
+    1e-12 (the same arithmetic; the order of a few sums may differ), and the load estimate
+    it ends with too."""
+    base = prepare(arm_run)[1].settings
+    settings = dataclasses.replace(base, **CASES[case])
+    runs = {}
+    for native in (True, False):
+        _, setup = prepare(arm_run, settings=settings)
+        ctrl = setup.controller
+        assert ctrl.tick_call.native  # the compiled blocks exist here
+        runs[native] = (
+            run_plant(
+                ctrl,
+                ctrl.reference.t.size,
+                sensors=settings.sensors(),
+                pushes=settings.push,
+                native=native,
+            ),
+            ctrl.load.copy(),
+        )
+    (fast, load_fast), (slow, load_slow) = runs[True], runs[False]
+    assert fast.t.size == slow.t.size == setup.controller.reference.t.size
+    for name in ("qpos", "qvel", "force", "demand"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9)
+        assert np.abs(getattr(fast, name) - getattr(slow, name)).max() <= 1e-12 * max(
+            1.0, np.abs(getattr(slow, name)).max()
+        )
+    np.testing.assert_allclose(load_fast, load_slow, rtol=0, atol=1e-12)
+    if settings.load_estimation and settings.servo == "explicit" and settings.payload:
+        assert load_fast[0] > 1.0  # the estimate has moved: the test compares a live loop
+
+
+def test_the_arm_reference_rows_are_pinocchio_s(arm_run):
+    """The feedforward computed ahead in generated code (inverse dynamics and the URDF's
+    losses), a unit tool mass's torque J^T (a - g) and its share of each joint's inertia
+    (J^T J)_jj / M_jj, against pinocchio's RNEA, frame Jacobian, classical acceleration and
+    CRBA at every 97th sample: 1e-9."""
+    from cpgtool.plant.arm_control import joint_loss_torques
+
+    _, setup = prepare(arm_run)
+    ctrl, model = setup.controller, setup.model
+    data = model.createData()
+    ref = ctrl.reference
+    tool = model.getFrameId(setup.frame)
+    world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    for k in range(0, ref.t.size, 97):
+        q, v, a = ref.q[k], ref.qd[k], ref.qdd[k]
+        rnea = pin.rnea(model, data, q, v, a)
+        losses = joint_loss_torques(model, v[None, :])[0]
+        np.testing.assert_allclose(ctrl.feedforward[k], rnea + losses, rtol=0, atol=1e-9)
+        pin.forwardKinematics(model, data, q, v, a)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(model, data, tool, world)[:3]
+        acc = pin.getFrameClassicalAcceleration(model, data, tool, world).linear
+        per_mass = J.T @ (acc - model.gravity.linear)
+        np.testing.assert_allclose(ctrl._per_load[k, :, 0], per_mass, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ctrl._per_load[k, :, 1], rnea, rtol=0, atol=1e-9)
+        M = pin.crba(model, data, q)
+        share = np.einsum("ij,ij->j", J, J) / np.diag(M)
+        np.testing.assert_allclose(ctrl._unit_mass_inertia[k], share, rtol=1e-9, atol=1e-12)
+
+
+def test_a_compiled_run_stops_cleanly_where_the_simulation_diverges(arm_run):
+    """A command that is not finite (a NaN in the reference's row at 4 s): the compiled
+    rollout ends at the step MuJoCo warns of, with the cause and its time, as the Python
+    loop does."""
+    out = {}
+    for native in (True, False):
+        _, setup = prepare(arm_run)
+        ctrl = setup.controller
+        ctrl._tick.table[4000, 0] = np.nan
+        out[native] = run_plant(ctrl, ctrl.reference.t.size, native=native)
+    fast, slow = out[True], out[False]
+    assert fast.failure == "the simulation diverged (non-finite actuator command)"
+    assert fast.failure_time == pytest.approx(4.0)
+    assert (fast.failure, fast.failure_time, fast.t.size) == (
+        slow.failure,
+        slow.failure_time,
+        slow.t.size,
+    )
+
+
+def test_the_closed_loop_says_its_progress_from_the_compiled_blocks(arm_run):
+    lines = []
+    res = closed_loop(arm_run, progress=lines.append)
+    said = [ln for ln in lines if "s simulated" in ln]
+    assert res.rollout.completed and len(said) >= 5
