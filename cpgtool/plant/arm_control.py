@@ -139,6 +139,7 @@ class ComputedTorque:
             "arm_computed_torque",
             self._tick_function(),
             np.hstack(table),
+            np.concatenate([plant.kp, plant.kd]),
             np.zeros(self._state_size),
         )
         #: the step's compiled form, built at its first use (in the loop: a run refused up
@@ -180,16 +181,18 @@ class ComputedTorque:
         self.tick_call(k, seen.qpos, seen.qvel, seen.feet, ctrl)
 
     def _tick_function(self) -> ca.Function:
-        """(qpos, qvel, feet, row, state) -> (ctrl, state): one step (the class docstring)."""
+        """(qpos, qvel, feet, row, gains, state) -> (ctrl, state): one step (the class
+        docstring)."""
         p, model, nv, D = self.plant, self._model, self._model.nv, self._delay
         qpos = ca.SX.sym("qpos", p.model.nq)
         qvel = ca.SX.sym("qvel", p.model.nv)
         feet = ca.SX.sym("feet", 3 * len(p.feet))
         row = ca.SX.sym("row", (3 + (3 if self._tool else 0)) * nv)
+        gains = ca.SX.sym("gains", 2 * nv)  # the servo's kp, kd: the run's, not the code's
         state = ca.SX.sym("state", self._state_size)
         q, qd = qpos[list(p.qpos_index)], qvel[list(p.dof_index)]
         q_ref, qd_ref, tau = row[:nv], row[nv : 2 * nv], row[2 * nv : 3 * nv]
-        kp, kd = ca.DM(p.kp), ca.DM(p.kd)
+        kp, kd = gains[:nv], gains[nv:]
         next_state = state
         if self._tool is not None:
             load, info = state[:2], ca.reshape(state[2:6], 2, 2)
@@ -214,7 +217,7 @@ class ComputedTorque:
             effort = ca.DM(p.effort_limit)
             applied = ca.fmin(ca.fmax(ctrl, -effort), effort)
             next_state = ca.vertcat(load, ca.vec(info), q, qd, line[nv:], applied, steps + 1)
-        return ca.Function(TICK_NAME, [qpos, qvel, feet, row, state], [ctrl, next_state])
+        return ca.Function(TICK_NAME, [qpos, qvel, feet, row, gains, state], [ctrl, next_state])
 
 
 def _reference_row_function(model: pin.Model, tool: str | None) -> ca.Function:

@@ -10,7 +10,8 @@
  *   the sample (qpos, qvel, the feet's forces of the step before) enters the delay line;
  *   the controller reads the sample `delay` steps old, plus the step's noise on the actuated
  *   joints' angles and rates (drawn beforehand in NumPy, in the order Sensors draws it);
- *   the tick writes the actuator commands into d->ctrl and the next controller state;
+ *   the tick (with the run's parameters) writes the actuator commands into d->ctrl and the
+ *   next controller state;
  *   the push's force acts on the push body along x; mj_step; the applied actuator forces
  *   and, for feet, each foot's ground force x, z and centre of pressure x are recorded;
  *   MuJoCo's warnings of a non-finite state or command end the block with a failure code.
@@ -40,7 +41,8 @@ static void foot_forces(const mjData* d, long nfeet, const int* foot_body, const
 }
 
 long NATIVE_RUN(const mjModel* m, mjData* d, mj_function step, mj_function post, long first,
-                long count, const double* table, long width, double* state, double* state_next,
+                long count, const double* table, long width, const double* parameters,
+                double* state, double* state_next,
                 long nstate, double* line, long delay, const double* noise_q,
                 const double* noise_v, const int* qidx, const int* vidx, long na,
                 const double* push, int push_body, long nfeet, const int* foot_body,
@@ -61,7 +63,8 @@ long NATIVE_RUN(const mjModel* m, mjData* d, mj_function step, mj_function post,
       for (long i = 0; i < na; i++) seen[nq + vidx[i]] += noise_v[j * na + i];
     memcpy(Q + j * nq, d->qpos, nq * sizeof(double));
     memcpy(V + j * nv, d->qvel, nv * sizeof(double));
-    const double* arg[5] = {seen, seen + nq, seen + nq + nv, table + j * width, state};
+    const double* arg[6] = {seen,  seen + nq, seen + nq + nv, table + j * width,
+                            parameters, state};
     double* res[2] = {d->ctrl, state_next};
     if (NATIVE_TICK(arg, res, iw, w, 0)) {
       *failure = TICK_FAILED;

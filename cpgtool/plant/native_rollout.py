@@ -99,7 +99,8 @@ class TickCall:
         fn.inputs[0][:], fn.inputs[1][:] = qpos, qvel
         fn.inputs[2][:] = np.ravel(feet)
         fn.inputs[3][:] = self.tick.table[k]
-        fn.inputs[4][:] = self.tick.state
+        fn.inputs[4][:] = self.tick.parameters
+        fn.inputs[5][:] = self.tick.state
         fn()
         ctrl[:] = fn.outputs[0]
         self.tick.state[:] = fn.outputs[1]
@@ -166,6 +167,7 @@ class NativeSteps:
             ctypes.c_long(count),
             ctypes.c_void_p(self._table.ctypes.data),
             ctypes.c_long(self._table.shape[1]),
+            ctypes.c_void_p(tick.parameters.ctypes.data),
             ctypes.c_void_p(tick.state.ctypes.data),
             ctypes.c_void_p(self._state_next.ctypes.data),
             ctypes.c_long(tick.state.size),
