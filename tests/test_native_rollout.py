@@ -30,6 +30,15 @@ def arm_run(tmp_path_factory):
     return folder / "run"
 
 
+def _counted(apply):
+    def counted(*args):
+        counted.calls += 1
+        return apply(*args)
+
+    counted.calls = 0
+    return counted
+
+
 CASES = {
     "the default realistic loop": {},
     "3 ms of delay, encoder noise on angles and rates": dict(
@@ -58,6 +67,7 @@ def test_the_compiled_blocks_are_the_steps_python_takes(arm_run, case):
         _, setup = prepare(arm_run, settings=settings)
         ctrl = setup.controller
         assert ctrl.tick_call.native  # the compiled blocks exist here
+        ctrl.apply = _counted(ctrl.apply)
         runs[native] = (
             run_plant(
                 ctrl,
@@ -68,6 +78,8 @@ def test_the_compiled_blocks_are_the_steps_python_takes(arm_run, case):
             ),
             ctrl.load.copy(),
         )
+        # the compiled rollout never steps the controller from Python, the other every step
+        assert ctrl.apply.calls == (0 if native else ctrl.reference.t.size)
     (fast, load_fast), (slow, load_slow) = runs[True], runs[False]
     assert fast.t.size == slow.t.size == setup.controller.reference.t.size
     for name in ("qpos", "qvel", "force", "demand"):

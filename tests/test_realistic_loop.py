@@ -219,7 +219,7 @@ def test_the_walker_tells_a_heavier_torso_from_heavier_legs(walk_run):  # noqa: 
         module, setup = prepare(walk_run, settings=dataclasses.replace(base, **changes))
         res = closed_loop(walk_run, prepared=(module, setup))
         assert res.holds, (changes, res.verdict)
-        np.testing.assert_allclose(setup.controller.masses.scale, expected, rtol=tol)
+        np.testing.assert_allclose(setup.controller.mass_scale, expected, rtol=tol)
 
 
 def test_a_forward_push_moves_the_standing_robot_forward_and_it_stands(standing):

@@ -160,6 +160,11 @@ class ComputedTorque:
         return self._call
 
     @property
+    def native_tick(self) -> TickCall:
+        """The whole step is the tick: the closed loop may run it in compiled blocks."""
+        return self.tick_call
+
+    @property
     def load(self) -> np.ndarray:
         """The load estimate (kg at the tool, inertia scale - 1), a view of the step's state."""
         return self._tick.state[:2] if self._tool is not None else np.zeros(2)

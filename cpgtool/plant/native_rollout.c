@@ -13,7 +13,8 @@
  *   the tick (with the run's parameters) writes the actuator commands into d->ctrl and the
  *   next controller state;
  *   the push's force acts on the push body along x; mj_step; the applied actuator forces
- *   and, for feet, each foot's ground force x, z and centre of pressure x are recorded;
+ *   and, for feet, each foot's ground force x, z and centre of pressure x are recorded, and
+ *   the number of contacts with the deepest one's distance (the failure checks read them);
  *   MuJoCo's warnings of a non-finite state or command end the block with a failure code.
  */
 #include <math.h>
@@ -26,7 +27,30 @@ int NATIVE_TICK(const double** arg, double** res, long long* iw, double* w, int 
 typedef void (*mj_function)(const mjModel*, mjData*);
 
 /* failure codes, in the order rollout.py names them */
-enum { NATIVE_OK = 0, BAD_QACC = 1, BAD_QVEL = 2, BAD_QPOS = 3, BAD_CTRL = 4, TICK_FAILED = 5 };
+enum {
+  NATIVE_OK = 0,
+  BAD_QACC = 1,
+  BAD_QVEL = 2,
+  BAD_QPOS = 3,
+  BAD_CTRL = 4,
+  TICK_FAILED = 5,
+  WATCHED = 6 /* a failure check may have failed at the last step: Python's checks say */
+};
+
+/* what the failure checks watch (cpgtool.plant.rollout's FailureCheck.watch): coordinates of
+ * qpos kept inside per-step bounds, the deepest contact, the steps without one */
+typedef struct {
+  long n;               /* watched coordinates */
+  const int* index;     /* their qpos addresses */
+  const double* lower;  /* (steps, n) */
+  const double* upper;  /* (steps, n) */
+  double depth;         /* the deepest contact allowed (INFINITY: not watched) */
+  long flight;          /* the most steps without a contact (-1: not watched) */
+  long* airborne;       /* the steps without a contact so far */
+} Watch;
+
+/* near enough to a check's threshold that its own arithmetic must decide */
+#define WATCH_SLACK 1e-9
 
 static void foot_forces(const mjData* d, long nfeet, const int* foot_body, const int* foot_root,
                         double* out) {
@@ -47,7 +71,8 @@ long NATIVE_RUN(const mjModel* m, mjData* d, mj_function step, mj_function post,
                 const double* noise_v, const int* qidx, const int* vidx, long na,
                 const double* push, int push_body, long nfeet, const int* foot_body,
                 const int* foot_root, double* feet_now, double* Q, double* V, double* U,
-                double* F, double* FT, long long* iw, double* w, int* failure) {
+                double* F, double* FT, double* CT, const Watch* watch, long long* iw,
+                double* w, int* failure) {
   const long nq = m->nq, nv = m->nv, nu = m->nu, sample = nq + nv + 3 * nfeet;
   double* seen = line + (delay + 1) * sample; /* scratch after the line */
   *failure = NATIVE_OK;
@@ -80,10 +105,30 @@ long NATIVE_RUN(const mjModel* m, mjData* d, mj_function step, mj_function post,
       foot_forces(d, nfeet, foot_body, foot_root, FT + j * 3 * nfeet);
       memcpy(feet_now, FT + j * 3 * nfeet, 3 * nfeet * sizeof(double));
     }
+    double deepest = INFINITY;
+    for (int c = 0; c < d->ncon; c++)
+      if (d->contact[c].dist < deepest) deepest = d->contact[c].dist;
+    CT[2 * j] = d->ncon;
+    CT[2 * j + 1] = deepest;
+    int watched = 0;
+    for (long i = 0; i < watch->n; i++) {
+      double q = d->qpos[watch->index[i]];
+      if (!(q >= watch->lower[j * watch->n + i] + WATCH_SLACK &&
+            q <= watch->upper[j * watch->n + i] - WATCH_SLACK))
+        watched = 1;
+    }
+    if (d->ncon == 0) {
+      *watch->airborne += 1;
+      if (watch->flight >= 0 && *watch->airborne > watch->flight) watched = 1;
+    } else {
+      *watch->airborne = 0;
+      if (deepest < -watch->depth + WATCH_SLACK) watched = 1;
+    }
     if (d->warning[mjWARN_BADQACC].number) *failure = BAD_QACC;
     else if (d->warning[mjWARN_BADQVEL].number) *failure = BAD_QVEL;
     else if (d->warning[mjWARN_BADQPOS].number) *failure = BAD_QPOS;
     else if (d->warning[mjWARN_BADCTRL].number) *failure = BAD_CTRL;
+    if (!*failure && watched) *failure = WATCHED;
     if (*failure) return j + 1 - first;
   }
   return count;

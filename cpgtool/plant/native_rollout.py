@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -30,9 +31,37 @@ from cpgtool.plant.measurement import SensorModel
 
 SOURCE = Path(__file__).resolve().parent / "native_rollout.c"
 RUN_NAME = "cpgtool_native_run"
-#: what a block ended on (native_rollout.c's enum): MuJoCo's warning, or the tick's error
+#: what a block ended on (native_rollout.c's enum): MuJoCo's warning, the tick's error, or
+#: a failure check's watch
 FAILURES = {1: "acceleration", 2: "velocity", 3: "position", 4: "actuator command"}
-TICK_FAILED = 5
+TICK_FAILED, WATCHED = 5, 6
+
+
+@dataclass(frozen=True)
+class Watched:
+    """What a failure check watches, so a compiled block stops at the step it may fail at
+    (its own ``scan`` then says whether it did): qpos coordinates ``index`` inside per-step
+    bounds ``lower``, ``upper`` ((steps, len(index)), on the controller's clock), the
+    deepest contact ``depth`` m into the floor, at most ``flight`` steps without a contact
+    (-1: not watched)."""
+
+    index: tuple[int, ...] = ()
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    depth: float = float("inf")
+    flight: int = -1
+
+
+class _Watch(ctypes.Structure):
+    _fields_ = [
+        ("n", ctypes.c_long),
+        ("index", ctypes.c_void_p),
+        ("lower", ctypes.c_void_p),
+        ("upper", ctypes.c_void_p),
+        ("depth", ctypes.c_double),
+        ("flight", ctypes.c_long),
+        ("airborne", ctypes.c_void_p),
+    ]
 
 
 @functools.cache
@@ -122,6 +151,7 @@ class NativeSteps:
         start: int,
         n_steps: int,
         push_force: np.ndarray | None,
+        watched: tuple[Watched, ...] = (),
     ):
         assert call.native and call.library is not None
         native = _mujoco_native()
@@ -146,17 +176,44 @@ class NativeSteps:
         self._noise_q, self._noise_v = _drawn_noise(sensors, n_steps, self._qidx.size)
         self._push = None if push_force is None else np.ascontiguousarray(push_force)
         self._failure = ctypes.c_int()
+        self._watch = self._watched(watched, start, n_steps)
+
+    def _watched(self, watched: tuple[Watched, ...], start: int, n_steps: int) -> _Watch:
+        """The checks' watches as one: their coordinates side by side from step ``start``,
+        the smallest depth and flight."""
+        index = [i for w in watched for i in w.index]
+        rows = slice(start, start + n_steps)
+        empty = np.zeros((n_steps, 0))
+        self._index = np.array(index, dtype=np.int32)
+        self._lower = np.ascontiguousarray(
+            np.hstack([empty, *(w.lower[rows] for w in watched if w.index)])
+        )
+        self._upper = np.ascontiguousarray(
+            np.hstack([empty, *(w.upper[rows] for w in watched if w.index)])
+        )
+        flights = [w.flight for w in watched if w.flight >= 0]
+        self._airborne = np.zeros(1, dtype=np.int64)
+        return _Watch(
+            len(index),
+            self._index.ctypes.data,
+            self._lower.ctypes.data,
+            self._upper.ctypes.data,
+            min((w.depth for w in watched), default=float("inf")),
+            min(flights, default=-1),
+            self._airborne.ctypes.data,
+        )
 
     def start(self, d: mujoco.MjData, feet_now: np.ndarray) -> None:
         """Before the first step (as Sensors.start): the line holds the state at the start."""
         first = np.concatenate([d.qpos, d.qvel, feet_now.ravel()])
         self._line[: self._delay + 1] = first
 
-    def run(self, d, first: int, count: int, Q, V, U, F, FT, feet_now) -> tuple[int, int]:
-        """Steps first .. first + count - 1 of the rollout into the records; (steps done,
-        failure code: 0, a key of FAILURES or TICK_FAILED)."""
+    def run(self, d, first: int, count: int, Q, V, U, F, FT, CT, feet_now) -> tuple[int, int]:
+        """Steps first .. first + count - 1 of the rollout into the records (CT: per step
+        the contacts' count and the deepest one's distance); (steps done, failure code: 0, a
+        key of FAILURES or TICK_FAILED)."""
         m, tick = self.plant.model, self.tick
-        for a in (Q, V, U, F, FT, feet_now, tick.state):
+        for a in (Q, V, U, F, FT, CT, feet_now, tick.state):
             assert a.flags.c_contiguous and a.dtype == np.float64
         done = self._run(
             ctypes.c_void_p(m._address),
@@ -189,6 +246,8 @@ class NativeSteps:
             ctypes.c_void_p(U.ctypes.data),
             ctypes.c_void_p(F.ctypes.data),
             ctypes.c_void_p(FT.ctypes.data),
+            ctypes.c_void_p(CT.ctypes.data),
+            ctypes.byref(self._watch),
             ctypes.c_void_p(self._iw.ctypes.data),
             ctypes.c_void_p(self._w.ctypes.data),
             ctypes.byref(self._failure),

@@ -23,7 +23,7 @@ import numpy as np
 
 from cpgtool.plant.measurement import Measured, SensorModel, Sensors
 from cpgtool.plant.mujoco_model import Plant
-from cpgtool.plant.native_rollout import FAILURES, TICK_FAILED, NativeSteps
+from cpgtool.plant.native_rollout import FAILURES, TICK_FAILED, WATCHED, NativeSteps, Watched
 from cpgtool.plant.settings import Push
 
 #: The true state, at once.
@@ -46,6 +46,16 @@ class Controller(Protocol):
 class FailureCheck(Protocol):
     def __call__(self, k: int, data: mujoco.MjData) -> str | None:
         """A one-line cause if the robot failed at step k, else None."""
+
+    def scan(self, k: int, qpos: np.ndarray, contacts: np.ndarray) -> tuple[int, str] | None:
+        """The same over the steps k, k + 1, ... of a compiled block at once, from the state
+        after each (qpos, (steps, nq)) and its contacts ((steps, 2): how many, the deepest
+        one's distance): (the first failing step's offset, its cause), or None. A check
+        without it, or without :meth:`watch`, keeps its rollout in Python."""
+
+    def watch(self) -> Watched:
+        """What the compiled blocks watch for this check (they stop at a step where it may
+        have failed, and :meth:`scan` says)."""
 
 
 @dataclass
@@ -89,9 +99,10 @@ def run_plant(
     pushed by ``pushes`` (their times on the controller's clock).
 
     A controller whose step is a compiled :class:`~cpgtool.plant.controller_tick.
-    ControllerTick` (its ``tick_call``) and that needs no failure checks in Python runs in
-    compiled blocks (:mod:`cpgtool.plant.native_rollout`), unless ``native=False``: the same
-    steps, the same numbers, no Python between them."""
+    ControllerTick` (its ``tick_call``) runs in
+    compiled blocks (:mod:`cpgtool.plant.native_rollout`) where every check can ``scan`` a
+    block, unless ``native=False``: the same steps, the same numbers, no Python between
+    them."""
     plant = controller.plant
     m = plant.model
     d = mujoco.MjData(m)
@@ -125,27 +136,42 @@ def run_plant(
     ]
     failure, when, done, interrupted = None, None, 0, False
     report_every = max(1, n_steps // 200)
-    call = getattr(controller, "tick_call", None)
-    native = None
-    if native and call is not None and call.native and not checks:
-        native = NativeSteps(call, plant, sensors, start, n_steps, push_force)
-        native.start(d, now)
+    call = getattr(controller, "native_tick", None)
+    blocks = None
+    scanned = all(hasattr(c, "scan") and hasattr(c, "watch") for c in checks)
+    if native and call is not None and call.native and scanned:
+        watched = tuple(c.watch() for c in checks)
+        blocks = NativeSteps(call, plant, sensors, start, n_steps, push_force, watched)
+        blocks.start(d, now)
+        CT = np.empty((n_steps, 2))
     step, post = mujoco.mj_step, mujoco.mj_rnePostConstraint
     try:
-        if native is not None:
+        if blocks is not None:
             # blocks of the progress's interval, so it is said at the steps Python says it
             block = min(report_every, NATIVE_BLOCK)
-            for a in range(0, n_steps, block):
-                steps, code = native.run(d, a, min(block, n_steps - a), Q, V, U, F, FT, now)
+            a = 0
+            while a < n_steps:
+                count = min((a // block + 1) * block, n_steps) - a
+                steps, code = blocks.run(d, a, count, Q, V, U, F, FT, CT, now)
                 done = a + steps
                 if code == TICK_FAILED:
                     raise FloatingPointError("generated function reported an error")
-                if code:
+                after = np.vstack([Q[a + 1 : done], d.qpos[None, :]])
+                found = [c.scan(start + a, after, CT[a:done]) for c in checks]
+                diverged = code not in (0, WATCHED)
+                found = [f for f in found if f is not None and (f[0] < steps - 1 or not diverged)]
+                if found:  # the first step a check fails at (the first check at a tie)
+                    offset, cause = min(found, key=lambda f: f[0])
+                    done = a + offset + 1
+                    failure, when = cause, (start + done) * dt
+                    break
+                if diverged:
                     failure = f"the simulation diverged (non-finite {FAILURES[code]})"
                     when = (start + done - 1) * dt
                     break
-                if progress and a % report_every < block:
-                    progress(a, n_steps)
+                if progress and (done - 1) // report_every != (a - 1) // report_every:
+                    progress(done - 1, n_steps)  # a step Python would say it at has passed
+                a = done
         else:
             for k in range(n_steps):
                 Q[k], V[k] = d.qpos, d.qvel

@@ -27,6 +27,7 @@ from cpgtool.closed_loop.result import (
     windows_of,
 )
 from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_walker_plant
+from cpgtool.plant.native_rollout import Watched
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.servo_gains import ServoGains, swing_stable_scale
@@ -98,6 +99,28 @@ class FallCheck:
             return f"fell: torso pitch {e:+.3f} rad off the reference"
         return None
 
+    def watch(self) -> Watched:
+        z, pitch = self.z_ref - self.height, self.pitch_ref
+        return Watched(
+            (self.z, self.pitch),
+            np.stack([z, pitch - self.angle], axis=1),
+            np.stack([np.full(z.shape, np.inf), pitch + self.angle], axis=1),
+        )
+
+    def scan(self, k: int, qpos: np.ndarray, contacts: np.ndarray) -> tuple[int, str] | None:
+        """:meth:`__call__` over the states after steps k, k + 1, ... at once."""
+        rows = np.arange(k, k + qpos.shape[0])
+        low = qpos[:, self.z] < self.z_ref[rows] - self.height
+        tilted = np.abs(qpos[:, self.pitch] - self.pitch_ref[rows]) > self.angle
+        bad = np.flatnonzero(low | tilted)
+        if not bad.size:
+            return None
+        i = int(bad[0])
+        z, e = qpos[i, self.z], qpos[i, self.pitch] - self.pitch_ref[k + i]
+        if low[i]:
+            return i, f"fell: hip at {z:.3f} m, {self.z_ref[k + i] - z:.3f} m below the reference"
+        return i, f"fell: torso pitch {e:+.3f} rad off the reference"
+
 
 class FloorCheck:
     """A foot deeper than ``max_penetration`` in the floor, or no contact at all for longer
@@ -116,9 +139,34 @@ class FloorCheck:
                 return f"lost contact: both feet off the floor for {self.airborne - 1} steps"
             return None
         self.airborne = 0
-        deepest = float(d.contact.dist[:n].min())
+        return self._deepest(float(d.contact.dist[:n].min()))
+
+    def _deepest(self, deepest: float) -> str | None:
         if deepest < -self.depth:
             return f"penetration: a foot {-deepest * 1e3:.1f} mm into the floor"
+        return None
+
+    def watch(self) -> Watched:
+        return Watched(depth=self.depth, flight=self.flight_steps)
+
+    def scan(self, k: int, qpos: np.ndarray, contacts: np.ndarray) -> tuple[int, str] | None:
+        """:meth:`__call__` over the steps k, k + 1, ... at once, from each step's contact
+        count and deepest distance (the flight counter carried across blocks)."""
+        count, deepest = contacts[:, 0], contacts[:, 1]
+        if np.all(count > 0):  # the walker's usual block: on the floor throughout
+            self.airborne = 0
+            bad = np.flatnonzero(deepest < -self.depth)
+            return (int(bad[0]), self._deepest(float(deepest[bad[0]]))) if bad.size else None
+        for i in range(count.size):
+            if count[i] == 0:
+                self.airborne += 1
+                if self.airborne > self.flight_steps:
+                    return i, f"lost contact: both feet off the floor for {self.airborne - 1} steps"
+                continue
+            self.airborne = 0
+            cause = self._deepest(float(deepest[i]))
+            if cause:
+                return i, cause
         return None
 
 

@@ -37,13 +37,27 @@ class CapturePoint:
         dyn = CasadiDynamics(model)
         xi, omega = _relative(dyn, feet, g, shares, q, v)
         xi_ref, _ = _relative(dyn, feet, g, shares, q_ref, v_ref)
-        self._relative, self._error = compiled_callables(
-            "capture_point",
-            [
-                ca.Function("capture_point_relative", [shares, q, v], [xi, omega]),
-                ca.Function("capture_point_error", [shares, q_ref, v_ref, q, v], [xi - xi_ref]),
-            ],
-        )
+        self._functions = [
+            ca.Function("capture_point_relative", [shares, q, v], [xi, omega]),
+            ca.Function("capture_point_error", [shares, q_ref, v_ref, q, v], [xi - xi_ref]),
+        ]
+        #: (shares, q_ref, v_ref, q, v) -> the error (a walker's controller tick inlines it)
+        self.error_function = self._functions[1]
+        self._compiled: list | None = None
+
+    @property
+    def _relative(self):
+        return self._callables()[0]
+
+    @property
+    def _error(self):
+        return self._callables()[1]
+
+    def _callables(self) -> list:
+        """The two functions compiled, at the first call from Python."""
+        if self._compiled is None:
+            self._compiled = compiled_callables("capture_point", self._functions)
+        return self._compiled
 
     def relative(self, shares: np.ndarray, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
         """(xi, omega): the capture point's x relative to the share-weighted ankles, at the

@@ -73,18 +73,23 @@ class SwingFootHold:
             raise ValueError("the swing foot hold needs one configuration value per joint")
         #: the reference feet's heights at the last setpoint (m)
         self.heights = np.zeros(len(feet))
-        (self._fn,) = compiled_callables(
-            "walker_swing_foot_hold", [_setpoint_function(model, feet, legs, gain, steps)]
-        )
+        self.gain = gain
+        #: (q_ref, q, shift, gain) -> (setpoint, heights), compiled at its first call (a
+        #: walker's controller tick inlines it instead)
+        self.function = setpoint_function(model, feet, legs, steps)
+        self._fn = None
 
     def setpoint(
         self, q_ref: np.ndarray, q: np.ndarray, shift: np.ndarray | None = None
     ) -> np.ndarray:
         """The setpoint (pinocchio q) for the reference q_ref and the measured q, each foot
         moved ``shift`` (m, world x) further along the floor."""
+        if self._fn is None:
+            (self._fn,) = compiled_callables("walker_swing_foot_hold", [self.function])
         fn = self._fn
         fn.inputs[0][:], fn.inputs[1][:] = q_ref, q
         fn.inputs[2][:] = 0.0 if shift is None else shift
+        fn.inputs[3][:] = self.gain
         fn()
         self.heights = fn.outputs[1]
         return fn.outputs[0].copy()
@@ -101,13 +106,14 @@ def _height_and_pitch(kin: CasadiKinematics, q, foot: str):
     return _x_height_and_pitch(kin, q, foot)[1:]
 
 
-def _setpoint_function(model: pin.Model, feet, legs, gain: float, steps: bool) -> ca.Function:
-    """(q_ref, q, shift) -> (the setpoint, the reference feet's heights), as in the module
-    docstring; without ``steps`` the shift is not used (and costs nothing)."""
+def setpoint_function(model: pin.Model, feet, legs, steps: bool) -> ca.Function:
+    """(q_ref, q, shift, gain) -> (the setpoint, the reference feet's heights), as in the
+    module docstring; without ``steps`` the shift is not used (and costs nothing)."""
     kin = CasadiKinematics(model)
     q_ref = ca.SX.sym("q_ref", model.nq)
     q = ca.SX.sym("q", model.nq)
     shift = ca.SX.sym("shift", len(feet))
+    gain = ca.SX.sym("gain")
     W = ca.DM([1.0, PITCH_WEIGHT])
     out = ca.SX(q_ref)
     heights = []
@@ -141,4 +147,4 @@ def _setpoint_function(model: pin.Model, feet, legs, gain: float, steps: bool) -
             corrected = at[leg]
         out[leg] = ca.fmin(ca.fmax(corrected, lower), upper)
         heights.append(goal[0])
-    return ca.Function("swing_foot_setpoint", [q_ref, q, shift], [out, ca.vertcat(*heights)])
+    return ca.Function("swing_foot_setpoint", [q_ref, q, shift, gain], [out, ca.vertcat(*heights)])

@@ -66,8 +66,10 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.engine.compiled import compiled_callables
+from cpgtool.plant.controller_tick import TICK_NAME, ControllerTick
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
+from cpgtool.plant.native_rollout import TickCall
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.smoothstep import smoothstep
 from cpgtool.robots.dynamics import CasadiDynamics
@@ -175,7 +177,6 @@ class WalkerController:
         self._part_loads = np.zeros((N, 2))
         g = float(np.linalg.norm(model.gravity.linear))
         self._weights = np.array([g * sum(i.mass for i in p.inertias) for p in part_models])
-        self.load_ratio = 1.0
         self._load_gain = plant.timestep / LOAD_TIME_CONSTANT
         # the stance ankles' torques held to what their feet can carry (explicit servo)
         legs = leg_joints(model, plant)
@@ -191,21 +192,17 @@ class WalkerController:
         self._moment_sign = np.array(_moment_signs(model, plant, reference.q[0], self._ankles))
         if plant.explicit and soles is not None and ankle_margin is not None:
             self._ankle_limit = (self._moment_sign, np.array(soles), ankle_margin)
+        #: per foot (heel, toe): how far the sole reaches behind and ahead of the ankle
+        self._soles = np.zeros((len(plant.feet), 2)) if soles is None else np.array(soles)
         self.cop_feedback = cop_feedback
         # the capture point is measured for the ankles' feedback, or (``capture_point``)
         # for the source's (the CPG in the loop's tempo)
-        measured = cop_feedback > 0 or capture_point or step_feedback > 0
-        self._capture = CapturePoint(model, tuple(plant.feet)) if measured else None
-        self.capture_error = 0.0
-        self._lifted = np.zeros(2, dtype=bool)
+        self._measured = cop_feedback > 0 or capture_point or step_feedback > 0
+        self._capture = CapturePoint(model, tuple(plant.feet))
         self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
-        self._swing_hold = None
         self.step_feedback = step_feedback
-        if swing_feedback > 0 or step_feedback > 0:
-            feet = tuple(plant.feet)
-            self._swing_hold = SwingFootHold(
-                model, feet, leg_dofs, swing_feedback, steps=step_feedback > 0
-            )
+        self._swing_feedback = swing_feedback
+        self._swing_hold = SwingFootHold(model, tuple(plant.feet), leg_dofs, swing_feedback)
         self._weight_feedback = weight_feedback
         self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
@@ -234,12 +231,22 @@ class WalkerController:
             _row_function(part, split, self._ankle_dofs, i)
             for i, (part, split) in enumerate(parts_of)
         ]
+        self._tick = ControllerTick(
+            "walker_controller",
+            self._tick_function(),
+            np.zeros((N, self._row_width)),
+            self._parameters(plant, torso),
+            np.zeros(STATE_SIZE + model.nq + model.nv),
+        )
+        #: the step's compiled form, built at its first use
+        self._call: TickCall | None = None
         if source is None:
             blocks = [fn.map(ROW_BLOCK, "serial") for fn in rows]
             self._row_blocks = compiled_callables("walker_feedforward_block", blocks)
             self.fill(np.arange(N))
         else:
             self._row_splits = compiled_callables("walker_feedforward_row", rows)
+        self._reset_state()
 
     @property
     def feedforward(self) -> np.ndarray:
@@ -258,6 +265,7 @@ class WalkerController:
             self._part_loads[k, p] = fn.outputs[1][0]
             self._rnea_ankles[k, :, p] = fn.outputs[2]
         self._set_gains(k)
+        self._pack(k)
 
     def fill(self, rows: np.ndarray) -> None:
         """Make the tables' ``rows`` (indices) from the same rows of the reference and the
@@ -275,6 +283,7 @@ class WalkerController:
                 self._part_loads[block, p] = fn.outputs[1][:n]
                 self._rnea_ankles[block, :, p] = fn.outputs[2].reshape(ROW_BLOCK, -1)[:n]
         self._set_gains(rows)
+        self._pack(rows)
 
     def _set_gains(self, rows) -> None:
         """Each joint's gains at ``rows``: its leg's stance gains in proportion to the foot's
@@ -308,13 +317,48 @@ class WalkerController:
     @property
     def weight_ratio(self) -> float:
         """The estimated weight over the model's."""
-        return self.masses.weight_ratio(self._weights)
+        return float(self.mass_scale @ self._weights / self._weights.sum())
+
+    @property
+    def mass_scale(self) -> np.ndarray:
+        """The estimated scales (s_b, s_l) of the body's and the limbs' masses."""
+        return self._tick.state[0:2]
+
+    @property
+    def load_ratio(self) -> float:
+        """The filtered measured normal force over the expected one."""
+        return float(self._tick.state[_LOAD_RATIO])
+
+    @property
+    def capture_error(self) -> float:
+        """The filtered capture point error (m) of the last step."""
+        return float(self._tick.state[_CAPTURE_ERROR])
+
+    @property
+    def tick_call(self) -> TickCall:
+        if self._call is None:
+            self._call = TickCall(self._tick)
+        return self._call
+
+    @property
+    def native_tick(self) -> TickCall | None:
+        """The tick where it is the whole step: with a source (the CPG in the loop) each
+        step's row is written from Python first, so that loop stays in Python."""
+        return self.tick_call if self.source is None else None
+
+    def _reset_state(self) -> None:
+        """The tick's memory at the start of a rollout: the masses the model's until
+        measured, their information the prior's, no load or capture error, no foot lifted."""
+        state = self._tick.state
+        state[:] = 0.0
+        state[0:2] = 1.0
+        prior = self.masses.prior
+        state[2:6] = prior.ravel(order="F")
+        state[6:8] = prior @ np.ones(2)
+        state[_LOAD_RATIO] = 1.0
 
     def initial_state(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        self.masses.reset()  # a new rollout: the masses are the model's until measured
-        self.load_ratio = 1.0
-        self.capture_error = 0.0
-        self._lifted = np.zeros(2, dtype=bool)
+        self._reset_state()
         if self.source is not None:
             self.source.start(k)  # the reference up to step k, as planned
         return self.reference.q[k].copy(), self.reference.qd[k].copy()
@@ -322,97 +366,167 @@ class WalkerController:
     def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
         if self.source is not None:
             self.source.advance(k, seen)  # row k from what the robot measures
-        ref, p = self.reference, self.plant
-        u = self._torso.kp * (seen.qpos[self._pitch_q] - ref.q[k, self._pitch_q]) + (
-            self._torso.kd * (seen.qvel[self._pitch_v] - ref.qd[k, self._pitch_v])
+            self._pack(k)
+        self.tick_call(k, seen.qpos, seen.qvel, seen.feet, ctrl)
+
+    @property
+    def _row_width(self) -> int:
+        nq, nv, nj = self.reference.q.shape[1], self.reference.qd.shape[1], self._leg.size
+        return nq + nv + 2 + 2 * nj + 2 + 4 + 2 * nj
+
+    def _pack(self, rows) -> None:
+        """The tick's table at ``rows`` from the controller's tables: the reference (q, qd),
+        the shares, the two parts of the feedforward, their loads, the ankles' inverse
+        dynamics and the gains."""
+        ref, table = self.reference, self._tick.table
+        n = 1 if np.isscalar(rows) else len(rows)
+        kp, kd = (
+            (self._gains[0][rows], self._gains[1][rows])
+            if self._gains is not None
+            else (self.plant.kp, self.plant.kd)
         )
-        if self._weight_feedback:
-            self.masses.update(seen)
-            tau = self._load_adapted(k, seen, self.parts[k] @ self.masses.scale)
-        else:
-            tau = self.parts[k].sum(axis=-1)
+        table[rows] = np.hstack(
+            [
+                np.reshape(ref.q[rows], (n, -1)),
+                np.reshape(ref.qd[rows], (n, -1)),
+                np.reshape(self.shares[rows], (n, -1)),
+                np.reshape(self.parts[rows], (n, -1)),
+                np.reshape(self._part_loads[rows], (n, -1)),
+                np.reshape(self._rnea_ankles[rows], (n, -1)),
+                np.broadcast_to(kp, (n, self._leg.size)),
+                np.broadcast_to(kd, (n, self._leg.size)),
+            ]
+        ).reshape(table[rows].shape)
+
+    def _parameters(self, plant: Plant, torso: TorsoGains) -> np.ndarray:
+        """The tick's parameters (:func:`_tick_parameters` names them)."""
+        return np.array(
+            [
+                torso.kp,
+                torso.kd,
+                float(self._weight_feedback),
+                self.cop_feedback,
+                self.step_feedback,
+                self._swing_feedback,
+                float(self._swing_feedback > 0 or self.step_feedback > 0),
+                float(self._ankle_limit is not None),
+                float(self._measured),
+                float(plant.explicit),
+                self._load_gain,
+                self._capture_gain,
+                ANKLE_MARGIN_DEFAULT if self._ankle_limit is None else self._ankle_limit[2],
+            ]
+        )
+
+    def _tick_function(self) -> ca.Function:
+        """(qpos, qvel, feet, row, parameters, state) -> (ctrl, state): one step of the
+        controller (the module docstring, in the order it is listed there), every branch an
+        ``if_else`` on the measured signals or on a parameter."""
+        p, m = self.plant, self.plant.model
+        nq, nv = self.reference.q.shape[1], self.reference.qd.shape[1]
+        nj, nf = self._leg.size, len(p.feet)
+        qpos, qvel = ca.SX.sym("qpos", m.nq), ca.SX.sym("qvel", m.nv)
+        feet = ca.SX.sym("feet", 3 * nf)
+        row = ca.SX.sym("row", self._row_width)
+        par = ca.SX.sym("parameters", 13)
+        state = ca.SX.sym("state", STATE_SIZE + nq + nv)
+        at = iter(np.cumsum([0, nq, nv, 2, 2 * nj, 2, 4, nj, nj]))
+        cut = [int(v) for v in at]
+        q_ref, qd_ref, share, parts, part_loads, rnea_ankles, kp, kd = (
+            row[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)
+        )
+        parts = ca.reshape(parts, 2, nj).T  # row-major (joints, 2)
+        rnea_ankles = ca.reshape(rnea_ankles, 2, nf).T
+        torso_kp, torso_kd, weight_on, cop_fb, step_fb, swing_gain = (par[i] for i in range(6))
+        hold_on, ankle_on, capture_on, explicit, load_gain, capture_gain, margin = (
+            par[i] for i in range(6, 13)
+        )
+        scale, info, vector = state[0:2], ca.reshape(state[2:6], 2, 2), state[6:8]
+        started, load_ratio, capture_error = state[8], state[_LOAD_RATIO], state[_CAPTURE_ERROR]
+        lifted = state[11:13]
+        q0, v0 = state[STATE_SIZE : STATE_SIZE + nq], state[STATE_SIZE + nq :]
+        fz = [feet[3 * i + 1] for i in range(nf)]
+        pq, pv = self._pitch_q, self._pitch_v
+        u = torso_kp * (qpos[pq] - q_ref[pq]) + torso_kd * (qvel[pv] - qd_ref[pv])
+        # the masses: one least-squares step from the previous sample and the feet's forces
+        forces = ca.horzcat(
+            *[
+                ca.if_else(
+                    ca.logic_and(fz[i] > 1e-9, ca.fabs(feet[3 * i + 2]) < ca.inf),
+                    feet[3 * i : 3 * i + 3],
+                    ca.DM.zeros(3),
+                )
+                for i in range(nf)
+            ]
+        )
+        new_info, new_vector, estimate = self.masses.function(q0, v0, qvel, forces, info, vector)
+        update = ca.logic_and(weight_on > 0, started > 0)
+        info = ca.if_else(update, new_info, info)
+        vector = ca.if_else(update, new_vector, vector)
+        finite = ca.logic_and(ca.fabs(estimate[0]) < ca.inf, ca.fabs(estimate[1]) < ca.inf)
+        lo, hi = MASS_SCALE_RANGE
+        scale = ca.if_else(ca.logic_and(update, finite), ca.fmin(ca.fmax(estimate, lo), hi), scale)
+        started = ca.if_else(weight_on > 0, 1.0, started)
+        # the feedforward at the estimated masses, scaled by the measured load
+        tau_fed = parts[:, 0] * scale[0] + parts[:, 1] * scale[1]
+        expected = part_loads[0] * scale[0] + part_loads[1] * scale[1]
+        measured = sum(fz[1:], fz[0])
+        ratio = ca.fmin(ca.fmax(measured / expected, 1 / MAX_LOAD_RATIO), MAX_LOAD_RATIO)
+        adapted = ca.if_else(
+            expected > MIN_LOAD, load_ratio + load_gain * (ratio - load_ratio), load_ratio
+        )
+        load_ratio = ca.if_else(weight_on > 0, adapted, load_ratio)
+        tau = ca.if_else(weight_on > 0, tau_fed * load_ratio, parts[:, 0] + parts[:, 1])
+        # the torso through the loaded hips
         h1, h2 = self._hips
-        a1, a2 = self.shares[k]
-        tau[h1] += a1 * u
-        tau[h2] += a2 * u
-        kp, kd = (None, None) if self._gains is None else (self._gains[0][k], self._gains[1][k])
-        q, qd = seen.qpos[p.qpos_index], seen.qvel[p.dof_index]
-        q_ref, qd_ref = ref.q[k], ref.qd[k]
-        if self._capture is not None:
-            error = self._capture.error(self.shares[k], q_ref, qd_ref, seen.qpos, seen.qvel)
-            self.capture_error += self._capture_gain * (error - self.capture_error)
-            if self.cop_feedback > 0:
-                self._move_cop(k, seen, tau)
-        if self._swing_hold is not None:
-            q_ref = self._swing_hold.setpoint(q_ref, seen.qpos, self._step_shift(k))
-            if self.step_feedback > 0:
-                self._lifted |= self._swing_hold.heights > LIFTED_HEIGHT
-        q_ref, qd_ref = q_ref[p.qpos_index], qd_ref[p.dof_index]
-        if self._ankle_limit is None:
-            p.drive(ctrl, q_ref, qd_ref, tau, q, qd, kp, kd)
-            return
-        total = p.servo_torque(q_ref, qd_ref, tau, q, qd, kp, kd)
-        self._hold_ankles(k, seen, total)
-        ctrl[:] = total
-
-    def _step_shift(self, k: int) -> np.ndarray | None:
-        """Step adjustment: per foot, how far (m, world x) the swinging foot lands further
-        along the floor than the reference's, ``step_feedback`` times the capture point's
-        error (held to MAX_STEP_SHIFT), for a foot the reference has lifted (above
-        LIFTED_HEIGHT) and until it carries its whole share again, faded in proportion to
-        the share it carries (a landed foot takes its load, and its shift fades, over the
-        load share's ramp)."""
-        if self.step_feedback <= 0:
-            return None
-        share = self.shares[k]
-        self._lifted &= share < 1.0
-        shift = min(max(self.step_feedback * self.capture_error, -MAX_STEP_SHIFT), MAX_STEP_SHIFT)
-        return self._lifted * (1.0 - share) * shift
-
-    def _move_cop(self, k: int, seen: Measured, tau: np.ndarray) -> None:
-        """Capture point feedback through the ankles: each loaded foot's centre of
-        pressure moved by ``cop_feedback`` times the capture point's error (held to
-        MAX_COP_SHIFT), the ankle torque sign * shift * F_z (see :meth:`_hold_ankles`)."""
-        shift = min(max(self.cop_feedback * self.capture_error, -MAX_COP_SHIFT), MAX_COP_SHIFT)
-        for i, a, fz in self._loaded_ankles(k, seen):
-            tau[a] += self._moment_sign[i] * shift * fz
-
-    def _loaded_ankles(self, k: int, seen: Measured):
-        """(foot, its ankle's actuator, measured normal force) of each foot measured to carry
-        more than ANKLE_LOAD whose share at row k is at least MIN_ANKLE_SHARE."""
+        tau[h1] = tau[h1] + share[0] * u
+        tau[h2] = tau[h2] + share[1] * u
+        q, qd = qpos[list(p.qpos_index)], qvel[list(p.dof_index)]
+        # the capture point's error, filtered; the loaded feet's centres of pressure moved
+        error = self._capture.error_function(share, q_ref, qd_ref, qpos, qvel)
+        capture_error = ca.if_else(
+            capture_on > 0, capture_error + capture_gain * (error - capture_error), capture_error
+        )
+        loaded = [ca.logic_and(fz[i] > ANKLE_LOAD, share[i] >= MIN_ANKLE_SHARE) for i in range(nf)]
+        shift = ca.fmin(ca.fmax(cop_fb * capture_error, -MAX_COP_SHIFT), MAX_COP_SHIFT)
         for i, a in enumerate(self._ankles):
-            fz = seen.feet[i, 1]
-            if fz > ANKLE_LOAD and self.shares[k, i] >= MIN_ANKLE_SHARE:
-                yield i, a, fz
+            moved = tau[a] + self._moment_sign[i] * shift * fz[i]
+            tau[a] = ca.if_else(ca.logic_and(cop_fb > 0, loaded[i]), moved, tau[a])
+        # the swinging foot held in the world, moved by the step adjustment
+        stepping = step_fb > 0
+        lifted = ca.if_else(stepping, lifted * (share < 1.0), lifted)
+        step = ca.fmin(ca.fmax(step_fb * capture_error, -MAX_STEP_SHIFT), MAX_STEP_SHIFT)
+        step_shift = ca.if_else(stepping, lifted * (1.0 - share) * step, ca.DM.zeros(nf))
+        setpoint, heights = self._swing_hold.function(q_ref, qpos, step_shift, swing_gain)
+        q_set = ca.if_else(hold_on > 0, setpoint, q_ref)
+        raised = ca.fmax(lifted, heights > LIFTED_HEIGHT)
+        lifted = ca.if_else(stepping, raised, lifted)
+        q_set, qd_set = q_set[list(p.qpos_index)], qd_ref[list(p.dof_index)]
+        # the servo: explicit torques with the stance ankles held to their soles, or the
+        # implicit servo's command
+        total = tau + kp * (q_set - q) + kd * (qd_set - qd)
+        ankle_rnea = rnea_ankles[:, 0] * scale[0] + rnea_ankles[:, 1] * scale[1]
+        for i, a in enumerate(self._ankles):
+            heel, toe = self._soles[i]
+            sign = self._moment_sign[i]
+            moment = (ankle_rnea[i] - total[a]) / sign
+            held = ca.fmin(ca.fmax(moment, -(toe - margin) * fz[i]), (heel - margin) * fz[i])
+            total[a] = ca.if_else(
+                ca.logic_and(ankle_on > 0, loaded[i]), ankle_rnea[i] - sign * held, total[a]
+            )
+        ctrl = ca.if_else(explicit > 0, total, q_set + (tau + kd * qd_set) / kp)
+        next_state = ca.vertcat(
+            scale, ca.vec(info), vector, started, load_ratio, capture_error, lifted, qpos, qvel
+        )
+        return ca.Function(TICK_NAME, [qpos, qvel, feet, row, par, state], [ctrl, next_state])
 
-    def _hold_ankles(self, k: int, seen: Measured, total: np.ndarray) -> None:
-        """Clip each loaded foot's ankle torque to the ground moment its measured normal
-        force can carry with the centre of pressure ``ankle_margin`` inside the sole: the
-        moment the ankle torque asks of the ground is (RNEA_ankle - tau_ankle) / s, s the
-        split's sign, and a vertical force F_z at d ahead of the ankle (on the sole's plane)
-        has the moment -d F_z."""
-        assert self._ankle_limit is not None
-        signs, soles, margin = self._ankle_limit
-        rnea = self._rnea_ankles[k] @ self.masses.scale  # (1, 1) without mass feedback
-        for i, a, fz in self._loaded_ankles(k, seen):
-            heel, toe = soles[i]
-            moment = (rnea[i] - total[a]) / signs[i]
-            held = min(max(moment, -(toe - margin) * fz), (heel - margin) * fz)
-            total[a] = rnea[i] - signs[i] * held
 
-    def _load_adapted(self, k: int, seen: Measured, tau: np.ndarray) -> np.ndarray:
-        """tau times the feet's measured normal force over the one the reference gives at
-        the estimated masses, filtered over LOAD_TIME_CONSTANT: where the robot presses on
-        the floor harder or softer than planned (its vertical motion off the plan's), each
-        stance ankle's moment moves with its load, so the centre of pressure stays where the
-        reference puts it. (It alone, with the masses the model's, was the weight feedback
-        of earlier versions: exact only for a uniform mass error.)"""
-        expected = float(self._part_loads[k] @ self.masses.scale)
-        if expected > MIN_LOAD:
-            measured = float(seen.feet[:, 1].sum())  # normal forces: never NaN
-            ratio = min(max(measured / expected, 1 / MAX_LOAD_RATIO), MAX_LOAD_RATIO)
-            self.load_ratio += self._load_gain * (ratio - self.load_ratio)
-        return tau * self.load_ratio
+#: the tick's memory: scale (2), information (4), vector (2), started, load ratio, capture
+#: error, lifted (2); then the previous sample's qpos and qvel
+STATE_SIZE = 13
+_LOAD_RATIO, _CAPTURE_ERROR = 9, 10
+#: m: the ankle margin the tick's code carries where the ankle limit is off (unused there)
+ANKLE_MARGIN_DEFAULT = 0.01
 
 
 def _row_function(part: pin.Model, split: ca.Function, ankle_dofs, index: int) -> ca.Function:
@@ -493,18 +607,31 @@ class MassEstimate:
         diff = np.array([[1.0, -1.0], [-1.0, 1.0]])
         self._prior = MASS_PRIOR_SAMPLES * weight**2 * (diff + 1e-6 * np.eye(2))
         forget = 1.0 - dt / MASS_MEMORY
-        # compiled once per model (the cache's key is the generated code)
-        (self._step,) = compiled_callables(
-            "walker_mass_estimate",
-            [_mass_step_function(parts, feet, n_root, dt, forget, weights, self._prior)],
-        )
+        #: (q0, v0, v, feet, info, vector) -> (info, vector, estimate): compiled at the first
+        #: update from Python (a walker's controller tick inlines it instead)
+        self.function = _mass_step_function(parts, feet, n_root, dt, forget, weights, self._prior)
+        self._compiled = None
         self.reset()
+
+    @property
+    def prior(self) -> np.ndarray:
+        """The information the estimate starts from (2 x 2), at the model's masses."""
+        return self._prior
+
+    @property
+    def _step(self):
+        if self._compiled is None:  # compiled once per model (the key is the code)
+            (self._compiled,) = compiled_callables("walker_mass_estimate", [self.function])
+            self._compiled.inputs[4][:] = self._info
+            self._compiled.inputs[5][:] = self._vector
+        return self._compiled
 
     def reset(self) -> None:
         self.scale = np.ones(2)
-        step = self._step
-        step.inputs[4][:] = self._prior.ravel(order="F")  # the information, column-major
-        step.inputs[5][:] = self._prior @ self.scale
+        self._info = self._prior.ravel(order="F")  # the information, column-major
+        self._vector = self._prior @ self.scale
+        if self._compiled is not None:
+            self._compiled.inputs[4][:], self._compiled.inputs[5][:] = self._info, self._vector
         self._started = False
 
     def weight_ratio(self, weights: np.ndarray) -> float:
