@@ -22,6 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.limits import JointLimits
+from cpgtool.engine.row_map import ROW_BLOCK, RowMap
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.robots.shipped import load_model
 
@@ -245,10 +246,32 @@ class BipedModel:
         return self._frames[stance](q, x0)
 
     # -- numeric, along arrays of samples (N, 6) ------------------------------------------
+    def _along(self, name: str, fn: ca.Function, *tables) -> list[np.ndarray] | None:
+        """``fn`` along the rows of ``tables`` (x0: a number or one per row) in generated
+        code, a block of rows a call (:class:`~cpgtool.engine.row_map.RowMap`, compiled once
+        per function), for long trajectories (a closed loop's 1 kHz reference); None for a
+        few rows (CasADi's virtual machine is quicker there than a call's setup)."""
+        n = np.shape(tables[0])[0]
+        if n < 4 * ROW_BLOCK:
+            return None
+        maps = self.__dict__.setdefault("_row_maps", {})
+        if name not in maps:
+            maps[name] = RowMap(f"biped_{name}", fn)
+        columns = [
+            np.broadcast_to(np.reshape(np.asarray(t, float), (n, -1)), (n, fn.numel_in(i)))
+            for i, t in enumerate(tables)
+        ]
+        return maps[name].along(*columns)
+
     def _terms(self, q, qd, qdd, stance, x0) -> np.ndarray:
         """(3, N): num, spin and den of :meth:`zmp_terms_expression` along samples (x0 one
         number, or one per sample)."""
-        return np.asarray(self._zmp_terms[stance](q.T, qd.T, qdd.T, _row(x0)))
+        fn = self._zmp_terms[stance]
+        x = np.broadcast_to(np.asarray(x0, float).reshape(-1), (len(q),)) if np.ndim(q) == 2 else x0
+        rows = self._along(f"zmp_terms_{stance}", fn, q, qd, qdd, x) if np.ndim(q) == 2 else None
+        if rows is not None:
+            return rows[0].T
+        return np.asarray(fn(q.T, qd.T, qdd.T, _row(x0)))
 
     def zmp_point_mass(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:
         return self.zmps(q, qd, qdd, stance, x0)[0]
@@ -268,16 +291,24 @@ class BipedModel:
         stance foot's frame (see :meth:`foot_motion_expression`)."""
         q, qd, qdd = (np.atleast_2d(a) for a in (q, qd, qdd))
         n = q.shape[0]
-        res = np.asarray(self._foot_motion[stance].map(n)(q.T, qd.T, qdd.T, x0))
+        fn = self._foot_motion[stance]
+        rows = self._along(f"foot_motion_{stance}", fn, q, qd, qdd, np.full(n, float(x0)))
+        if rows is not None:  # (N, 9): each sample's 3 x 3 column by column
+            return rows[0].reshape(n, 3, 3).transpose(0, 2, 1)
+        res = np.asarray(fn.map(n)(q.T, qd.T, qdd.T, x0))
         return res.reshape(3, n, 3).transpose(1, 0, 2)
 
     def frames(self, q, stance, x0=0.0) -> dict[str, np.ndarray]:
         """Per frame name, an (N, 2) array of (x, z) (x0 one number, or one per sample)."""
         q = np.atleast_2d(q)
         f = self._frames[stance]
-        res = np.asarray((f if q.shape[0] == 1 else f.map(q.shape[0]))(q.T, _row(x0)))
+        n = q.shape[0]
+        rows = self._along(f"frames_{stance}", f, q, np.broadcast_to(np.asarray(x0, float), (n,)))
+        if rows is not None:  # (N, 2 x frames): each frame's (x, z)
+            return {name: rows[0][:, 2 * i : 2 * i + 2] for i, name in enumerate(self.frame_names)}
+        res = np.asarray((f if n == 1 else f.map(n))(q.T, _row(x0)))
         k = len(self.frame_names)
-        return {n: res[:, i::k].T for i, n in enumerate(self.frame_names)}
+        return {name: res[:, i::k].T for i, name in enumerate(self.frame_names)}
 
     def pinocchio_state(self, q, qd, qdd, stance, x0=0.0):
         qp, vp, ap = (np.asarray(v).ravel() for v in self._map[stance](q, qd, qdd, x0))
@@ -292,11 +323,13 @@ class BipedModel:
         for s in (1, 2):
             rows = np.flatnonzero(stance == s)
             if rows.size:
-                res = self._map[s].map(rows.size)(
-                    q[rows].T, qd[rows].T, qdd[rows].T, stance_x[rows][None, :]
-                )
+                args = (q[rows], qd[rows], qdd[rows], stance_x[rows])
+                res = self._along(f"pinocchio_state_{s}", self._map[s], *args)
+                if res is None:
+                    mapped = self._map[s].map(rows.size)(*(a.T for a in args[:3]), args[3][None, :])
+                    res = [np.asarray(r).T for r in mapped]
                 for o, r in zip(out, res, strict=True):
-                    o[rows] = np.asarray(r).T
+                    o[rows] = r
         return tuple(out)
 
     def zmp_centroidal(self, q, qd, qdd, stance, x0=0.0) -> np.ndarray:

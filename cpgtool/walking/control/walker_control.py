@@ -365,8 +365,7 @@ class WalkerController:
 
     def apply(self, k: int, seen: Measured, ctrl: np.ndarray) -> None:
         if self.source is not None:
-            self.source.advance(k, seen)  # row k from what the robot measures
-            self._pack(k)
+            self.source.advance(k, seen)  # row k from what the robot measures (fill_row)
         self.tick_call(k, seen.qpos, seen.qvel, seen.feet, ctrl)
 
     @property
@@ -375,28 +374,43 @@ class WalkerController:
         return nq + nv + 2 + 2 * nj + 2 + 4 + 2 * nj
 
     def _pack(self, rows) -> None:
-        """The tick's table at ``rows`` from the controller's tables: the reference (q, qd),
-        the shares, the two parts of the feedforward, their loads, the ankles' inverse
-        dynamics and the gains."""
+        """The tick's table at ``rows`` (indices, or one step) from the controller's tables:
+        the reference (q, qd), the shares, the two parts of the feedforward, their loads,
+        the ankles' inverse dynamics and the gains."""
         ref, table = self.reference, self._tick.table
-        n = 1 if np.isscalar(rows) else len(rows)
         kp, kd = (
             (self._gains[0][rows], self._gains[1][rows])
             if self._gains is not None
             else (self.plant.kp, self.plant.kd)
         )
-        table[rows] = np.hstack(
-            [
-                np.reshape(ref.q[rows], (n, -1)),
-                np.reshape(ref.qd[rows], (n, -1)),
-                np.reshape(self.shares[rows], (n, -1)),
-                np.reshape(self.parts[rows], (n, -1)),
-                np.reshape(self._part_loads[rows], (n, -1)),
-                np.reshape(self._rnea_ankles[rows], (n, -1)),
-                np.broadcast_to(kp, (n, self._leg.size)),
-                np.broadcast_to(kd, (n, self._leg.size)),
-            ]
-        ).reshape(table[rows].shape)
+        parts = (ref.q, ref.qd, self.shares, self.parts, self._part_loads, self._rnea_ankles)
+        one = np.isscalar(rows) or np.ndim(rows) == 0
+        for part, (a, b) in zip((*parts, kp, kd), self._pack_columns, strict=True):
+            if part is kp or part is kd:
+                table[rows, a:b] = part
+            elif one:
+                table[rows, a:b] = part[rows].ravel()
+            else:
+                table[rows, a:b] = part[rows].reshape(len(rows), b - a)
+
+    @property
+    def _pack_columns(self) -> list[tuple[int, int]]:
+        """The table's columns of each of _pack's parts."""
+        if not hasattr(self, "_columns"):
+            widths = [
+                int(np.prod(a.shape[1:]))
+                for a in (
+                    self.reference.q,
+                    self.reference.qd,
+                    self.shares,
+                    self.parts,
+                    self._part_loads,
+                    self._rnea_ankles,
+                )
+            ] + [self._leg.size] * 2
+            ends = np.cumsum([0, *widths])
+            self._columns = [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True)]
+        return self._columns
 
     def _parameters(self, plant: Plant, torso: TorsoGains) -> np.ndarray:
         """The tick's parameters (:func:`_tick_parameters` names them)."""
