@@ -18,7 +18,10 @@ ideal loop's biped falls at 27.3 s). Then the default, realistic loop end to end
 (``cpgtool closed-loop --no-switches`` without writing: explicit servo torques from 1 ms late
 measurements, the walker's weight feedback, ankle limits, capture point feedback and swing
 foot hold, the arm's online load estimate), and for the biped also with the CPG in the loop
-(``--cpg online``). Times are the best of three repeats, the setup (reference, feedforward) reported
+(``--cpg online``). The realistic loop's rollout alone is also timed two ways: in compiled
+blocks (the controller's generated tick with MuJoCo's step, no Python between steps: the
+default) and the same tick stepped from Python each step (the baseline; their states are
+compared). Times are the best of three repeats, the setup (reference, feedforward) reported
 separately.
 """
 
@@ -108,6 +111,35 @@ def end_to_end(run: Path, cpg: str | None = None) -> float:
     return time.perf_counter() - t0
 
 
+def realistic_rollouts(run: Path) -> tuple[float, float, float, float]:
+    """(compiled, Python, simulated s, largest state difference): the default realistic loop's
+    rollout alone (no read, prepare or evaluate), in compiled blocks (the default) and
+    stepped from Python, the same generated controller tick each step (the baseline in the
+    same run: what every closed loop did before the compiled blocks)."""
+    from cpgtool.plant.rollout import run_plant
+
+    module, setup = prepare(run)
+    settings = setup.settings
+    times, finals = {}, {}
+    for native in (True, False):
+        best, ro = float("inf"), None
+        for _ in range(3 if native else 1):
+            setup.controller.initial_state(0)
+            t0 = time.perf_counter()
+            ro = run_plant(
+                setup.controller,
+                setup.controller.reference.t.size,
+                setup.new_checks(),
+                sensors=settings.sensors(),
+                pushes=settings.push,
+                native=native,
+            )
+            best = min(best, time.perf_counter() - t0)
+        times[native], finals[native] = best, ro.qpos
+    gap = float(np.abs(finals[True] - finals[False]).max())
+    return times[True], times[False], (finals[True].shape[0] - 1) * settings.timestep, gap
+
+
 def mujoco_alone(run: Path, cpg: str | None = None) -> tuple[float, float]:
     """(wall, simulated): MuJoCo stepping the realistic run's plant, its contacts included,
     with the commands the realistic loop sent replayed (no controller, no Python per step
@@ -191,6 +223,12 @@ def main():
                     0.0,
                 )
             )
+            fast, slow, span_r, gap_r = realistic_rollouts(run)
+            for label, wall in (
+                ("the realistic loop's rollout alone, compiled blocks (native_rollout.c)", fast),
+                ("the realistic loop's rollout alone, the same tick stepped from Python", slow),
+            ):
+                rows.append((name, label, span_r, wall, span_r / wall, 0.0, gap_r))
             physics, span = min(mujoco_alone(run) for _ in range(3))
             rows.append(
                 (
@@ -222,10 +260,7 @@ def main():
         f"closed loop at 1 kHz, {platform.processor() or platform.machine()}, "
         f"MuJoCo {mujoco.__version__}"
     )
-    print(
-        "| run | rollout | simulated (s) | wall (s) | real-time factor | setup (s) | "
-        "final state gap |"
-    )
+    print("| run | rollout | simulated (s) | wall (s) | real-time factor | setup (s) | state gap |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(

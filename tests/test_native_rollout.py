@@ -148,3 +148,20 @@ def test_the_closed_loop_says_its_progress_from_the_compiled_blocks(arm_run):
     res = closed_loop(arm_run, progress=lines.append)
     said = [ln for ln in lines if "s simulated" in ln]
     assert res.rollout.completed and len(said) >= 5
+
+
+def test_without_a_compiler_the_same_tick_runs_on_casadi_s_virtual_machine(arm_run, monkeypatch):
+    """CPGTOOL_COMPILE=0 (as on a machine without a C compiler): no compiled blocks, the tick
+    on CasADi's virtual machine stepped from Python, and the same states as compiled, over
+    the first 2 s with 3 ms of delay and encoder noise (1e-12 rad)."""
+    base = prepare(arm_run)[1].settings
+    settings = dataclasses.replace(base, delay=0.003, joint_noise=0.001, noise_seed=3)
+    runs = {}
+    for compiled in ("1", "0"):
+        monkeypatch.setenv("CPGTOOL_COMPILE", compiled)
+        _, setup = prepare(arm_run, settings=settings)
+        ctrl = setup.controller
+        assert ctrl.native_tick.native == (compiled == "1")
+        runs[compiled] = run_plant(ctrl, 2001, sensors=settings.sensors())
+    np.testing.assert_allclose(runs["0"].qpos, runs["1"].qpos, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(runs["0"].force, runs["1"].force, rtol=0, atol=1e-9)

@@ -297,7 +297,12 @@ class VMFunction:
         self.outputs = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
 
     def __call__(self) -> None:
-        res = self._fn.call(self.inputs)
+        fn = self._fn
+        args = [  # the buffers are column-major: a matrix input takes its shape back
+            buf if fn.size2_in(i) == 1 else buf.reshape(fn.size_in(i), order="F")
+            for i, buf in enumerate(self.inputs)
+        ]
+        res = fn.call(args)
         for buf, r in zip(self.outputs, res, strict=True):
             buf[:] = np.asarray(r).ravel(order="F")
 
