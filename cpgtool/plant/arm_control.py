@@ -38,7 +38,7 @@ from cpgtool.plant.native_rollout import TickCall
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.servo_gains import ServoGains
 from cpgtool.plant.settings import PlantSettings
-from cpgtool.robots.dynamics import CasadiDynamics
+from cpgtool.robots.dynamics import CasadiDynamics, model_fingerprint
 from cpgtool.robots.shipped import urdf_path
 
 
@@ -123,9 +123,25 @@ class ComputedTorque:
         self._tool = tool if tool and plant.explicit else None
         self._delay = delay_steps
         self._dt = plant.timestep
-        rows = RowMap("arm_reference_rows", _reference_row_function(model, self._tool)).along(
-            reference.q, reference.qd, reference.qdd
+        key = (
+            model_fingerprint(model),
+            self._tool,
+            delay_steps,
+            self._dt,
+            plant.servo,
+            plant.model.nq,
+            plant.model.nv,
+            tuple(plant.qpos_index),
+            tuple(plant.dof_index),
+            np.asarray(plant.effort_limit, dtype=float).tobytes(),
         )
+        if key not in _BUILT:  # once per robot and loop in a process (CasADi's symbolic work)
+            _BUILT[key] = (
+                RowMap("arm_reference_rows", _reference_row_function(model, self._tool)),
+                self._tick_function(),
+            )
+        row_map, tick = _BUILT[key]
+        rows = row_map.along(reference.q, reference.qd, reference.qdd)
         self.feedforward = rows[0]
         table = [reference.q, reference.qd, self.feedforward]
         if self._tool is not None:
@@ -137,7 +153,7 @@ class ComputedTorque:
             table += [self._per_load[..., 0], self._per_load[..., 1], self._unit_mass_inertia]
         self._tick = ControllerTick(
             "arm_computed_torque",
-            self._tick_function(),
+            tick,
             np.hstack(table),
             np.concatenate([plant.kp, plant.kd]),
             np.zeros(self._state_size),
@@ -223,6 +239,11 @@ class ComputedTorque:
             applied = ca.fmin(ca.fmax(ctrl, -effort), effort)
             next_state = ca.vertcat(load, ca.vec(info), q, qd, line[nv:], applied, steps + 1)
         return ca.Function(TICK_NAME, [qpos, qvel, feet, row, gains, state], [ctrl, next_state])
+
+
+#: per robot and loop (the model's fingerprint, the tool, the delay, the step, the servo, the
+#: plant's coordinates and effort limits): the reference rows' compiled map and the tick
+_BUILT: dict[tuple, tuple[RowMap, ca.Function]] = {}
 
 
 def _reference_row_function(model: pin.Model, tool: str | None) -> ca.Function:

@@ -16,11 +16,41 @@ differentiation. Tests hold it to pinocchio's RNEA and centre of mass to 1e-9.
 
 from __future__ import annotations
 
+import hashlib
+
 import casadi as ca
 import numpy as np
 import pinocchio as pin
 
 from cpgtool.robots.kinematics import CasadiKinematics
+
+
+def model_fingerprint(model: pin.Model) -> str:
+    """A digest of what the generated dynamics and kinematics of ``model`` are made from (its
+    joints' names, kinds, axes and placements, the bodies' inertias, the frames, the joints'
+    damping, friction and limits, gravity): two models with one fingerprint generate the same
+    functions, so a process builds them once."""
+    h = hashlib.sha256()
+    for j in range(model.njoints):
+        joint = model.joints[j]
+        h.update(f"{model.names[j]}|{joint.shortname()}|{model.parents[j]}|".encode())
+        h.update(np.asarray(model.jointPlacements[j].homogeneous).tobytes())
+        inertia = model.inertias[j]
+        h.update(np.r_[inertia.mass, inertia.lever, np.ravel(inertia.inertia)].tobytes())
+    for f in model.frames:
+        h.update(f"{f.name}|{f.parentJoint}|{int(f.type)}|".encode())
+        h.update(np.asarray(f.placement.homogeneous).tobytes())
+    for vector in (
+        model.damping,
+        model.friction,
+        model.lowerPositionLimit,
+        model.upperPositionLimit,
+        model.velocityLimit,
+        model.effortLimit,
+        model.gravity.linear,
+    ):
+        h.update(np.asarray(vector, dtype=float).tobytes())
+    return h.hexdigest()
 
 
 class CasadiDynamics:

@@ -26,6 +26,7 @@ from cpgtool.closed_loop.result import (
     verdict_line,
     windows_of,
 )
+from cpgtool.engine.row_map import RowMap
 from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_walker_plant
 from cpgtool.plant.native_rollout import Watched
 from cpgtool.plant.reference import JointReference
@@ -313,7 +314,9 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     n, rows = ro.t.size, ro.rows
     ref = s.reference
     pts = (
-        np.asarray(s.sole_points.map(n)(ro.qpos.T)).T if n else np.empty((0, 3 * len(SOLE_POINTS)))
+        RowMap("walker_sole_points", s.sole_points).along(ro.qpos)[0]
+        if n
+        else np.empty((0, 3 * len(SOLE_POINTS)))
     )
     sole = {name: pts[:, 3 * i : 3 * i + 3] for i, name in enumerate(SOLE_POINTS)}
     fx, fz = ro.feet[..., 0], ro.feet[..., 1]

@@ -68,6 +68,7 @@ class SwingFootHold:
         legs: list[np.ndarray],
         gain: float,
         steps: bool = True,
+        function: ca.Function | None = None,
     ):
         if model.nq != model.nv:
             raise ValueError("the swing foot hold needs one configuration value per joint")
@@ -76,7 +77,7 @@ class SwingFootHold:
         self.gain = gain
         #: (q_ref, q, shift, gain) -> (setpoint, heights), compiled at its first call (a
         #: walker's controller tick inlines it instead)
-        self.function = setpoint_function(model, feet, legs, steps)
+        self.function = function or setpoint_function(model, feet, legs, steps)
         self._fn = None
 
     def setpoint(

@@ -72,7 +72,7 @@ from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.native_rollout import TickCall
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.smoothstep import smoothstep
-from cpgtool.robots.dynamics import CasadiDynamics
+from cpgtool.robots.dynamics import CasadiDynamics, model_fingerprint
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.walking.control.capture_point import CapturePoint
 from cpgtool.walking.control.swing_foot import SwingFootHold
@@ -167,10 +167,6 @@ class WalkerController:
         N, n_joints = reference.t.size, len(plant.actuated)
         # the feedforward in two parts, the body's and the limbs' (linear in the inertias)
         part_models = body_and_limbs(model, plant.root[-1])
-        parts_of = [
-            (part, self._split_function(part, foot_half_length, p))
-            for p, part in enumerate(part_models)
-        ]
         self.parts = np.zeros((N, n_joints, 2))
         # each part's normal force along the reference (N, 2): the load the feet should
         # measure at the estimated masses
@@ -198,13 +194,10 @@ class WalkerController:
         # the capture point is measured for the ankles' feedback, or (``capture_point``)
         # for the source's (the CPG in the loop's tempo)
         self._measured = cop_feedback > 0 or capture_point or step_feedback > 0
-        self._capture = CapturePoint(model, tuple(plant.feet))
         self._capture_gain = plant.timestep / (CAPTURE_FILTER + plant.timestep)
         self.step_feedback = step_feedback
         self._swing_feedback = swing_feedback
-        self._swing_hold = SwingFootHold(model, tuple(plant.feet), leg_dofs, swing_feedback)
         self._weight_feedback = weight_feedback
-        self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
         pitch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, plant.root[-1])
         self._pitch_q, self._pitch_v = int(m.jnt_qposadr[pitch]), int(m.jnt_dofadr[pitch])
         h1, h2 = (leg[-1] for leg in legs)
@@ -224,16 +217,54 @@ class WalkerController:
             self._swing = np.asarray(swing_scale)
             self._gains = (np.zeros((N, n_joints)), np.zeros((N, n_joints)))
         self.source = source
-        # one row of each part (inverse dynamics through the split) as generated code: a
-        # block of ROW_BLOCK rows at a time for the whole reference, one row a step for a
-        # source's (the CPG in the loop's)
-        rows = [
-            _row_function(part, split, self._ankle_dofs, i)
-            for i, (part, split) in enumerate(parts_of)
-        ]
+        key = (
+            model_fingerprint(model),
+            foot_half_length,
+            plant.timestep,
+            plant.actuated,
+            plant.root,
+            tuple(plant.feet),
+            m.nq,
+            m.nv,
+            tuple(plant.qpos_index),
+            tuple(plant.dof_index),
+            self._soles.tobytes(),
+            self._moment_sign.tobytes(),
+        )
+        built = _BUILT.get(key)
+        if built is None:
+            # what depends on the robot alone: built once per process (0.4 s of CasADi's
+            # symbolic work; a robustness study makes a controller per case)
+            self._capture = CapturePoint(model, tuple(plant.feet))
+            self._swing_hold = SwingFootHold(model, tuple(plant.feet), leg_dofs, swing_feedback)
+            self.masses = MassEstimate(part_models, plant.feet, len(plant.root), plant.timestep)
+            splits = [
+                self._split_function(part, foot_half_length, p)
+                for p, part in enumerate(part_models)
+            ]
+            # one row of each part (inverse dynamics through the split) as generated code: a
+            # block of ROW_BLOCK rows at a time for the whole reference, one row a step for a
+            # source's (the CPG in the loop's)
+            rows = [
+                _row_function(part, split, self._ankle_dofs, i)
+                for i, (part, split) in enumerate(zip(part_models, splits, strict=True))
+            ]
+            built = _Built(
+                self._capture,
+                self._swing_hold.function,
+                self.masses,
+                rows,
+                self._tick_function(),
+            )
+            _BUILT[key] = built
+        else:
+            self._capture, self.masses = built.capture, built.masses
+            self._swing_hold = SwingFootHold(
+                model, tuple(plant.feet), leg_dofs, swing_feedback, function=built.swing
+            )
         self._tick = ControllerTick(
             "walker_controller",
-            self._tick_function(),
+            built.tick,
             np.zeros((N, self._row_width)),
             self._parameters(plant, torso),
             np.zeros(STATE_SIZE + model.nq + model.nv),
@@ -241,11 +272,15 @@ class WalkerController:
         #: the step's compiled form, built at its first use
         self._call: TickCall | None = None
         if source is None:
-            blocks = [fn.map(ROW_BLOCK, "serial") for fn in rows]
-            self._row_blocks = compiled_callables("walker_feedforward_block", blocks)
+            if built.blocks is None:
+                blocks = [fn.map(ROW_BLOCK, "serial") for fn in built.rows]
+                built.blocks = compiled_callables("walker_feedforward_block", blocks)
+            self._row_blocks = built.blocks
             self.fill(np.arange(N))
         else:
-            self._row_splits = compiled_callables("walker_feedforward_row", rows)
+            if built.splits is None:
+                built.splits = compiled_callables("walker_feedforward_row", built.rows)
+            self._row_splits = built.splits
         self._reset_state()
 
     @property
@@ -533,6 +568,24 @@ class WalkerController:
             scale, ca.vec(info), vector, started, load_ratio, capture_error, lifted, qpos, qvel
         )
         return ca.Function(TICK_NAME, [qpos, qvel, feet, row, par, state], [ctrl, next_state])
+
+
+@dataclass
+class _Built:
+    """A walker controller's functions for one robot (see :data:`_BUILT`)."""
+
+    capture: CapturePoint
+    swing: ca.Function
+    masses: MassEstimate
+    rows: list
+    tick: ca.Function
+    blocks: list | None = None  # the rows' compiled blocks, once asked for
+    splits: list | None = None  # the rows compiled one at a time, once asked for
+
+
+#: per robot structure (the model's fingerprint, the plant's coordinates, feet and soles), the
+#: controller's generated functions, their compiled forms once made
+_BUILT: dict[tuple, _Built] = {}
 
 
 #: the tick's memory: scale (2), information (4), vector (2), started, load ratio, capture
