@@ -165,3 +165,78 @@ def test_without_a_compiler_the_same_tick_runs_on_casadi_s_virtual_machine(arm_r
         runs[compiled] = run_plant(ctrl, 2001, sensors=settings.sensors())
     np.testing.assert_allclose(runs["0"].qpos, runs["1"].qpos, rtol=0, atol=1e-12)
     np.testing.assert_allclose(runs["0"].force, runs["1"].force, rtol=0, atol=1e-9)
+
+
+WALKER_CASES = {
+    "the default realistic loop": {},
+    "a 20 N s push, 3 ms of delay, encoder noise, masses +10 %": dict(
+        push=(Push(3.0, 20.0, 0.1),), delay=0.003, joint_noise=0.001, mass_scale=1.1
+    ),
+    "the step adjustment, no swing hold, no ankle limit": dict(
+        step_feedback=0.5, swing_feedback=0.0, ankle_limit=False
+    ),
+    "a 150 N s push that fells it": dict(push=(Push(2.0, 150.0, 0.1),)),
+    "the ideal loop": dict(servo="implicit", delay=0.0),
+}
+
+
+@pytest.fixture(scope="module")
+def walker_run(tmp_path_factory):
+    from test_closed_loop import _biped, _run
+
+    return _run(
+        tmp_path_factory.mktemp("native_walk"),
+        "walk",
+        _biped(
+            6.0,
+            """
+[initial]
+motion = "walk_L50_T2"
+phase = 0.0
+[[segment]]
+start = 0.0
+motion = "walk_L50_T2"
+""",
+        ),
+    )
+
+
+@pytest.mark.parametrize("case", list(WALKER_CASES))
+def test_the_walker_s_compiled_blocks_are_the_steps_python_takes(walker_run, case):
+    """The walker's whole controller as one tick in compiled blocks against the same tick
+    stepped from Python, the fall and floor checks watched in the blocks and scanned after
+    them: every sample to 1e-12 (states) and 1e-9 N m (torques), the same failure, at the
+    same step, with the same cause, and the same estimates at the end."""
+    base = prepare(walker_run)[1].settings
+    settings = dataclasses.replace(base, **WALKER_CASES[case])
+    out = {}
+    for native in (True, False):
+        _, setup = prepare(walker_run, settings=settings)
+        ctrl = setup.controller
+        ctrl.apply = _counted(ctrl.apply)
+        ro = run_plant(
+            ctrl,
+            ctrl.reference.t.size,
+            setup.new_checks(),
+            sensors=settings.sensors(),
+            pushes=settings.push,
+            native=native,
+        )
+        assert ctrl.apply.calls == (0 if native else ro.t.size)
+        out[native] = (ro, ctrl.mass_scale.copy(), ctrl.capture_error)
+    (fast, scale_fast, ce_fast), (slow, scale_slow, ce_slow) = out[True], out[False]
+    assert (fast.failure, fast.failure_time, fast.t.size) == (
+        slow.failure,
+        slow.failure_time,
+        slow.t.size,
+    )
+    if "fells" in case:
+        assert fast.failure and fast.failure.startswith("fell")
+    else:
+        assert fast.failure is None
+    np.testing.assert_allclose(fast.qpos, slow.qpos, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.qvel, slow.qvel, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.force, slow.force, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.feet, slow.feet, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(scale_fast, scale_slow, rtol=0, atol=1e-12)
+    assert ce_fast == pytest.approx(ce_slow, abs=1e-12)
