@@ -185,12 +185,14 @@ class NativeSteps:
         rows = slice(start, start + n_steps)
         empty = np.zeros((n_steps, 0))
         self._index = np.array(index, dtype=np.int32)
-        self._lower = np.ascontiguousarray(
-            np.hstack([empty, *(w.lower[rows] for w in watched if w.index)])
-        )
-        self._upper = np.ascontiguousarray(
-            np.hstack([empty, *(w.upper[rows] for w in watched if w.index)])
-        )
+        bounded = [
+            (w.lower, w.upper)
+            for w in watched
+            if w.index and w.lower is not None and w.upper is not None
+        ]
+        assert len(bounded) == sum(1 for w in watched if w.index), "a watch without bounds"
+        self._lower = np.ascontiguousarray(np.hstack([empty, *(lo[rows] for lo, _ in bounded)]))
+        self._upper = np.ascontiguousarray(np.hstack([empty, *(hi[rows] for _, hi in bounded)]))
         flights = [w.flight for w in watched if w.flight >= 0]
         self._airborne = np.zeros(1, dtype=np.int64)
         return _Watch(

@@ -157,13 +157,16 @@ def run_plant(
                 if code == TICK_FAILED:
                     raise FloatingPointError("generated function reported an error")
                 after = np.vstack([Q[a + 1 : done], d.qpos[None, :]])
-                found = [c.scan(start + a, after, CT[a:done]) for c in checks]
                 diverged = code not in (0, WATCHED)
-                found = [f for f in found if f is not None and (f[0] < steps - 1 or not diverged)]
+                found: list[tuple[int, str]] = []
+                for check in checks:
+                    f = check.scan(start + a, after, CT[a:done])
+                    if f is not None and (f[0] < steps - 1 or not diverged):
+                        found.append(f)
                 if found:  # the first step a check fails at (the first check at a tie)
-                    offset, cause = min(found, key=lambda f: f[0])
+                    offset, said = min(found, key=lambda f: f[0])
                     done = a + offset + 1
-                    failure, when = cause, (start + done) * dt
+                    failure, when = said, (start + done) * dt
                     break
                 if diverged:
                     failure = f"the simulation diverged (non-finite {FAILURES[code]})"

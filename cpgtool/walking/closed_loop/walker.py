@@ -157,7 +157,8 @@ class FloorCheck:
         if np.all(count > 0):  # the walker's usual block: on the floor throughout
             self.airborne = 0
             bad = np.flatnonzero(deepest < -self.depth)
-            return (int(bad[0]), self._deepest(float(deepest[bad[0]]))) if bad.size else None
+            cause = self._deepest(float(deepest[bad[0]])) if bad.size else None
+            return (int(bad[0]), cause) if cause else None
         for i in range(count.size):
             if count[i] == 0:
                 self.airborne += 1

@@ -43,7 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 from cpgtool.core.oscillator import smoothstep
-from cpgtool.engine.compiled import compiled_callables
+from cpgtool.engine.compiled import CFunction, VMFunction, compiled_callables
 from cpgtool.robots.kinematics import CasadiKinematics
 
 #: m per rad: the weight of the foot's pitch against its height
@@ -78,7 +78,7 @@ class SwingFootHold:
         #: (q_ref, q, shift, gain) -> (setpoint, heights), compiled at its first call (a
         #: walker's controller tick inlines it instead)
         self.function = function or setpoint_function(model, feet, legs, steps)
-        self._fn = None
+        self._fn: CFunction | VMFunction | None = None
 
     def setpoint(
         self, q_ref: np.ndarray, q: np.ndarray, shift: np.ndarray | None = None
