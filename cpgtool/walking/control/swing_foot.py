@@ -30,7 +30,8 @@ symbolic kinematics, compiled (a planar walker: the foot's pitch is its rotation
 
 Step adjustment: each foot can also be asked to land ``shift`` (m, world x) further along
 the floor (the controller's ``step_feedback`` times the capture point's error, see
-:meth:`cpgtool.walking.control.walker_control.WalkerController._step_shift`): from the corrected
+:meth:`cpgtool.walking.control.walker_control.WalkerController._tick_function`, its step
+shift): from the corrected
 setpoint, two more damped least-squares steps on the foot's (x, z, pitch) rows move it by
 the shift and keep its height and pitch. With no shift the residual, and the step, are
 exactly zero.

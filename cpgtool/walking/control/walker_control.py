@@ -33,16 +33,16 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
   robot uniformly off its model's mass and one whose body alone is (a heavier torso,
   lighter legs) both get their feedforward.
   That feedforward is then scaled by the measured normal force over the one expected at the
-  estimated masses (:meth:`WalkerController._load_adapted`), which keeps each stance foot's
-  centre of pressure where the plan puts it.
+  estimated masses (the tick's load ratio, :meth:`WalkerController._tick_function`), which
+  keeps each stance foot's centre of pressure where the plan puts it.
 * **Ankles held to their soles** (explicit servo). A loaded foot's ankle torque is clipped to
   the ground moment its measured normal force can carry with the centre of pressure
-  ``ankle_margin`` inside the sole (:meth:`WalkerController._hold_ankles`).
+  ``ankle_margin`` inside the sole (the tick's ankle hold).
 * **Capture point feedback** (``cop_feedback``). The measured instantaneous capture point
   against the reference's, relative to the loaded ankles
   (:class:`cpgtool.walking.control.capture_point.CapturePoint`), filtered over CAPTURE_FILTER, moves
   each loaded foot's centre of pressure by ``cop_feedback`` times its error
-  (:meth:`WalkerController._move_cop`), before the ankles are held to their soles: the
+  (the tick's centre of pressure shift), before the ankles are held to their soles: the
   ankle strategy, acting from the first measured step after a push.
 * **The swinging foot held in the world** (``swing_feedback``). The swinging leg's setpoint
   corrected so that its foot keeps the reference's height above the floor and pitch when
@@ -51,7 +51,7 @@ the feet, plus torso-pitch stabilisation through the hips of the loaded legs.
 * **Step adjustment** (``step_feedback``, off by default: docs/closed_loop.md, item 10).
   A foot the reference has lifted lands
   ``step_feedback`` times the capture point's error further along the floor (held to
-  MAX_STEP_SHIFT), through the same hold (:meth:`WalkerController._step_shift`): pushed
+  MAX_STEP_SHIFT), through the same hold (the tick's step shift): pushed
   forward, a longer step.
 """
 
@@ -516,7 +516,13 @@ class WalkerController:
         lo, hi = MASS_SCALE_RANGE
         scale = ca.if_else(ca.logic_and(update, finite), ca.fmin(ca.fmax(estimate, lo), hi), scale)
         started = ca.if_else(weight_on > 0, 1.0, started)
-        # the feedforward at the estimated masses, scaled by the measured load
+        # the feedforward at the estimated masses, times the feet's measured normal force
+        # over the one the reference gives at those masses, filtered over LOAD_TIME_CONSTANT:
+        # where the robot presses on the floor harder or softer than planned (its vertical
+        # motion off the plan's), each stance ankle's moment moves with its load, so the
+        # centre of pressure stays where the reference puts it (alone, at the model's
+        # masses, it was the weight feedback of earlier versions: exact only for a uniform
+        # mass error)
         tau_fed = parts[:, 0] * scale[0] + parts[:, 1] * scale[1]
         expected = part_loads[0] * scale[0] + part_loads[1] * scale[1]
         measured = sum(fz[1:], fz[0])
@@ -531,7 +537,10 @@ class WalkerController:
         tau[h1] = tau[h1] + share[0] * u
         tau[h2] = tau[h2] + share[1] * u
         q, qd = qpos[list(p.qpos_index)], qvel[list(p.dof_index)]
-        # the capture point's error, filtered; the loaded feet's centres of pressure moved
+        # the capture point's error, filtered; each loaded foot (measured to carry more than
+        # ANKLE_LOAD, its share at least MIN_ANKLE_SHARE) has its centre of pressure moved by
+        # cop_feedback times the error (held to MAX_COP_SHIFT): the ankle torque sign * shift
+        # * F_z (the moment sign as in the ankle hold below)
         error = self._capture.error_function(share, q_ref, qd_ref, qpos, qvel)
         capture_error = ca.if_else(
             capture_on > 0, capture_error + capture_gain * (error - capture_error), capture_error
@@ -541,7 +550,12 @@ class WalkerController:
         for i, a in enumerate(self._ankles):
             moved = tau[a] + self._moment_sign[i] * shift * fz[i]
             tau[a] = ca.if_else(ca.logic_and(cop_fb > 0, loaded[i]), moved, tau[a])
-        # the swinging foot held in the world, moved by the step adjustment
+        # the swinging foot held in the world, moved by the step adjustment: per foot, how far
+        # (m, world x) it lands further along the floor than the reference's, step_feedback
+        # times the capture point's error (held to MAX_STEP_SHIFT), for a foot the reference
+        # has lifted (above LIFTED_HEIGHT) until it carries its whole share again, faded in
+        # proportion to the share it carries (a landed foot takes its load, and its shift
+        # fades, over the load share's ramp)
         stepping = step_fb > 0
         lifted = ca.if_else(stepping, lifted * (share < 1.0), lifted)
         step = ca.fmin(ca.fmax(step_fb * capture_error, -MAX_STEP_SHIFT), MAX_STEP_SHIFT)
@@ -551,8 +565,12 @@ class WalkerController:
         raised = ca.fmax(lifted, heights > LIFTED_HEIGHT)
         lifted = ca.if_else(stepping, raised, lifted)
         q_set, qd_set = q_set[list(p.qpos_index)], qd_ref[list(p.dof_index)]
-        # the servo: explicit torques with the stance ankles held to their soles, or the
-        # implicit servo's command
+        # the servo: explicit torques with each loaded foot's ankle torque clipped to the
+        # ground moment its measured normal force can carry with the centre of pressure
+        # ankle_margin inside the sole (the moment the ankle torque asks of the ground is
+        # (RNEA_ankle - tau_ankle) / s, s the split's sign, and a vertical force F_z at d
+        # ahead of the ankle on the sole's plane has the moment -d F_z); or the implicit
+        # servo's command
         total = tau + kp * (q_set - q) + kd * (qd_set - qd)
         ankle_rnea = rnea_ankles[:, 0] * scale[0] + rnea_ankles[:, 1] * scale[1]
         for i, a in enumerate(self._ankles):
