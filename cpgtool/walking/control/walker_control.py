@@ -65,7 +65,8 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from cpgtool.engine.compiled import compiled_callables
+from cpgtool.engine.compiled import CFunction, VMFunction, compiled_callables
+from cpgtool.engine.row_map import RowMap
 from cpgtool.plant.controller_tick import TICK_NAME, ControllerTick
 from cpgtool.plant.measurement import Measured
 from cpgtool.plant.mujoco_model import Plant
@@ -211,11 +212,11 @@ class WalkerController:
         if np.any(leg < 0):
             raise ValueError("every actuated joint of a walker must move one leg")
         self._leg = leg
+        #: per joint, its swing gains over its stance gains, where any is below 1 (the
+        #: implicit servo keeps MuJoCo's own gains)
         self._swing = None
-        self._gains = None
         if plant.explicit and swing_scale is not None and np.any(swing_scale < 1):
-            self._swing = np.asarray(swing_scale)
-            self._gains = (np.zeros((N, n_joints)), np.zeros((N, n_joints)))
+            self._swing = np.asarray(swing_scale, dtype=float)
         self.source = source
         key = (
             model_fingerprint(model),
@@ -242,13 +243,15 @@ class WalkerController:
                 self._split_function(part, foot_half_length, p)
                 for p, part in enumerate(part_models)
             ]
-            # one row of each part (inverse dynamics through the split) as generated code: a
-            # block of ROW_BLOCK rows at a time for the whole reference, one row a step for a
-            # source's (the CPG in the loop's)
-            rows = [
-                _row_function(part, split, self._ankle_dofs, i)
-                for i, (part, split) in enumerate(zip(part_models, splits, strict=True))
-            ]
+            # one row of both parts (inverse dynamics through the split) as generated code: a
+            # block of rows at a time for the whole reference, one row a step for a source's
+            # (the CPG in the loop's)
+            rows = _rows_function(
+                [
+                    _row_function(part, split, self._ankle_dofs, i)
+                    for i, (part, split) in enumerate(zip(part_models, splits, strict=True))
+                ]
+            )
             built = _Built(
                 self._capture,
                 self._swing_hold.function,
@@ -273,14 +276,13 @@ class WalkerController:
         self._call: TickCall | None = None
         if source is None:
             if built.blocks is None:
-                blocks = [fn.map(ROW_BLOCK, "serial") for fn in built.rows]
-                built.blocks = compiled_callables("walker_feedforward_block", blocks)
+                built.blocks = RowMap("walker_feedforward_rows", built.rows)
             self._row_blocks = built.blocks
             self.fill(np.arange(N))
         else:
             if built.splits is None:
-                built.splits = compiled_callables("walker_feedforward_row", built.rows)
-            self._row_splits = built.splits
+                (built.splits,) = compiled_callables("walker_feedforward_row", [built.rows])
+            self._row_split = built.splits
         self._reset_state()
 
     @property
@@ -289,46 +291,27 @@ class WalkerController:
         return self.parts.sum(axis=-1)
 
     def fill_row(self, k: int) -> None:
-        """:meth:`fill` for row k alone, on the compiled splits (a source's step)."""
-        ref = self.reference
-        q, qd, qdd = ref.q[k], ref.qd[k], ref.qdd[k]
-        for p, fn in enumerate(self._row_splits):
-            fn.inputs[0][:], fn.inputs[1][:], fn.inputs[2][:] = q, qd, qdd
-            fn.inputs[3][:] = self.shares[k]
-            fn()
-            self.parts[k, :, p] = fn.outputs[0]
-            self._part_loads[k, p] = fn.outputs[1][0]
-            self._rnea_ankles[k, :, p] = fn.outputs[2]
-        self._set_gains(k)
+        """:meth:`fill` for row k alone, one compiled call (a source's step)."""
+        ref, fn = self.reference, self._row_split
+        fn.inputs[0][:], fn.inputs[1][:], fn.inputs[2][:] = ref.q[k], ref.qd[k], ref.qdd[k]
+        fn.inputs[3][:] = self.shares[k]
+        fn()
+        self.parts[k] = fn.outputs[0].reshape(-1, 2)
+        self._part_loads[k] = fn.outputs[1]
+        self._rnea_ankles[k] = fn.outputs[2].reshape(-1, 2)
         self._pack(k)
 
     def fill(self, rows: np.ndarray) -> None:
         """Make the tables' ``rows`` (indices) from the same rows of the reference and the
-        shares, ROW_BLOCK rows a generated call (the last block padded with its last row)."""
+        shares, a block of rows a generated call."""
         ref = self.reference
-        for start in range(0, rows.size, ROW_BLOCK):
-            block = rows[start : start + ROW_BLOCK]
-            taken = np.pad(block, (0, ROW_BLOCK - block.size), mode="edge")
-            for p, fn in enumerate(self._row_blocks):
-                for i, table in enumerate((ref.q, ref.qd, ref.qdd, self.shares)):
-                    fn.inputs[i][:] = table[taken].ravel()  # column-major (n, ROW_BLOCK)
-                fn()
-                n = block.size
-                self.parts[block, :, p] = fn.outputs[0].reshape(ROW_BLOCK, -1)[:n]
-                self._part_loads[block, p] = fn.outputs[1][:n]
-                self._rnea_ankles[block, :, p] = fn.outputs[2].reshape(ROW_BLOCK, -1)[:n]
-        self._set_gains(rows)
+        joints, loads, ankles = self._row_blocks.along(
+            ref.q[rows], ref.qd[rows], ref.qdd[rows], self.shares[rows]
+        )
+        self.parts[rows] = joints.reshape(rows.size, -1, 2)
+        self._part_loads[rows] = loads
+        self._rnea_ankles[rows] = ankles.reshape(rows.size, -1, 2)
         self._pack(rows)
-
-    def _set_gains(self, rows) -> None:
-        """Each joint's gains at ``rows``: its leg's stance gains in proportion to the foot's
-        share, the swing gains for the rest."""
-        if self._gains is not None:
-            assert self._swing is not None
-            load = self.shares[rows][..., self._leg]
-            scale = load + (1 - load) * self._swing
-            self._gains[0][rows] = self.plant.kp * scale
-            self._gains[1][rows] = self.plant.kd * scale
 
     def _split_function(self, model, half_length, index: int) -> ca.Function:
         """(q, tau, shares) -> (joint torques, the feet's wrenches): the generalised forces
@@ -406,24 +389,17 @@ class WalkerController:
     @property
     def _row_width(self) -> int:
         nq, nv, nj = self.reference.q.shape[1], self.reference.qd.shape[1], self._leg.size
-        return nq + nv + 2 + 2 * nj + 2 + 4 + 2 * nj
+        return nq + nv + 2 + 2 * nj + 2 + 4
 
     def _pack(self, rows) -> None:
         """The tick's table at ``rows`` (indices, or one step) from the controller's tables:
-        the reference (q, qd), the shares, the two parts of the feedforward, their loads,
-        the ankles' inverse dynamics and the gains."""
+        the reference (q, qd), the shares, the two parts of the feedforward, their loads and
+        the ankles' inverse dynamics."""
         ref, table = self.reference, self._tick.table
-        kp, kd = (
-            (self._gains[0][rows], self._gains[1][rows])
-            if self._gains is not None
-            else (self.plant.kp, self.plant.kd)
-        )
         parts = (ref.q, ref.qd, self.shares, self.parts, self._part_loads, self._rnea_ankles)
         one = np.isscalar(rows) or np.ndim(rows) == 0
-        for part, (a, b) in zip((*parts, kp, kd), self._pack_columns, strict=True):
-            if part is kp or part is kd:
-                table[rows, a:b] = part
-            elif one:
+        for part, (a, b) in zip(parts, self._pack_columns, strict=True):
+            if one:
                 table[rows, a:b] = part[rows].ravel()
             else:
                 table[rows, a:b] = part[rows].reshape(len(rows), b - a)
@@ -442,30 +418,35 @@ class WalkerController:
                     self._part_loads,
                     self._rnea_ankles,
                 )
-            ] + [self._leg.size] * 2
+            ]
             ends = np.cumsum([0, *widths])
             self._columns = [(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True)]
         return self._columns
 
     def _parameters(self, plant: Plant, torso: TorsoGains) -> np.ndarray:
-        """The tick's parameters (:func:`_tick_parameters` names them)."""
-        return np.array(
-            [
-                torso.kp,
-                torso.kd,
-                float(self._weight_feedback),
-                self.cop_feedback,
-                self.step_feedback,
-                self._swing_feedback,
-                float(self._swing_feedback > 0 or self.step_feedback > 0),
-                float(self._ankle_limit is not None),
-                float(self._measured),
-                float(plant.explicit),
-                self._load_gain,
-                self._capture_gain,
-                ANKLE_MARGIN_DEFAULT if self._ankle_limit is None else self._ankle_limit[2],
-            ]
-        )
+        """The tick's parameters, in :data:`PARAMETERS`' order, then per joint the servo's
+        kp, kd and the swing gains' scale."""
+        n_joints = self._leg.size
+        values = {
+            "torso_kp": torso.kp,
+            "torso_kd": torso.kd,
+            "weight_feedback": float(self._weight_feedback),
+            "cop_feedback": self.cop_feedback,
+            "step_feedback": self.step_feedback,
+            "swing_feedback": self._swing_feedback,
+            "swing_hold": float(self._swing_feedback > 0 or self.step_feedback > 0),
+            "ankle_limit": float(self._ankle_limit is not None),
+            "capture_point": float(self._measured),
+            "explicit": float(plant.explicit),
+            "load_gain": self._load_gain,
+            "capture_gain": self._capture_gain,
+            "ankle_margin": (
+                ANKLE_MARGIN_DEFAULT if self._ankle_limit is None else self._ankle_limit[2]
+            ),
+            "swing_gains": float(self._swing is not None),
+        }
+        swing = np.ones(n_joints) if self._swing is None else self._swing
+        return np.concatenate([[values[k] for k in PARAMETERS], plant.kp, plant.kd, swing])
 
     def _tick_function(self) -> ca.Function:
         """(qpos, qvel, feet, row, parameters, state) -> (ctrl, state): one step of the
@@ -477,19 +458,40 @@ class WalkerController:
         qpos, qvel = ca.SX.sym("qpos", m.nq), ca.SX.sym("qvel", m.nv)
         feet = ca.SX.sym("feet", 3 * nf)
         row = ca.SX.sym("row", self._row_width)
-        par = ca.SX.sym("parameters", 13)
+        par = ca.SX.sym("parameters", len(PARAMETERS) + 3 * nj)
         state = ca.SX.sym("state", STATE_SIZE + nq + nv)
-        at = iter(np.cumsum([0, nq, nv, 2, 2 * nj, 2, 4, nj, nj]))
+        at = iter(np.cumsum([0, nq, nv, 2, 2 * nj, 2, 4]))
         cut = [int(v) for v in at]
-        q_ref, qd_ref, share, parts, part_loads, rnea_ankles, kp, kd = (
+        q_ref, qd_ref, share, parts, part_loads, rnea_ankles = (
             row[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)
         )
         parts = ca.reshape(parts, 2, nj).T  # row-major (joints, 2)
         rnea_ankles = ca.reshape(rnea_ankles, 2, nf).T
-        torso_kp, torso_kd, weight_on, cop_fb, step_fb, swing_gain = (par[i] for i in range(6))
-        hold_on, ankle_on, capture_on, explicit, load_gain, capture_gain, margin = (
-            par[i] for i in range(6, 13)
+        (
+            torso_kp,
+            torso_kd,
+            weight_on,
+            cop_fb,
+            step_fb,
+            swing_gain,
+            hold_on,
+            ankle_on,
+            capture_on,
+            explicit,
+            load_gain,
+            capture_gain,
+            margin,
+            swing_on,
+        ) = (par[i] for i in range(len(PARAMETERS)))
+        kp0, kd0, swing = (
+            par[len(PARAMETERS) + i * nj : len(PARAMETERS) + (i + 1) * nj] for i in range(3)
         )
+        # each joint's gains: its leg's stance gains in proportion to the foot's share, the
+        # swing gains for the rest
+        load = ca.vertcat(*[share[int(leg)] for leg in self._leg])
+        gain_scale = load + (1 - load) * swing
+        kp = ca.if_else(swing_on > 0, kp0 * gain_scale, kp0)
+        kd = ca.if_else(swing_on > 0, kd0 * gain_scale, kd0)
         scale, info, vector = state[0:2], ca.reshape(state[2:6], 2, 2), state[6:8]
         started, load_ratio, capture_error = state[8], state[_LOAD_RATIO], state[_CAPTURE_ERROR]
         lifted = state[11:13]
@@ -595,16 +597,35 @@ class _Built:
     capture: CapturePoint
     swing: ca.Function
     masses: MassEstimate
-    rows: list
+    rows: ca.Function
     tick: ca.Function
-    blocks: list | None = None  # the rows' compiled blocks, once asked for
-    splits: list | None = None  # the rows compiled one at a time, once asked for
+    blocks: RowMap | None = None  # the rows' compiled blocks, once asked for
+    splits: CFunction | VMFunction | None = None  # the rows compiled one at a time
 
 
 #: per robot structure (the model's fingerprint, the plant's coordinates, feet and soles), the
 #: controller's generated functions, their compiled forms once made
 _BUILT: dict[tuple, _Built] = {}
 
+
+#: the walker tick's parameters (then per joint kp, kd and the swing scale): the torso's
+#: gains, each feedback's factor or switch (0 or 1), the filters' gains, the ankle margin
+PARAMETERS = (
+    "torso_kp",
+    "torso_kd",
+    "weight_feedback",
+    "cop_feedback",
+    "step_feedback",
+    "swing_feedback",
+    "swing_hold",
+    "ankle_limit",
+    "capture_point",
+    "explicit",
+    "load_gain",
+    "capture_gain",
+    "ankle_margin",
+    "swing_gains",
+)
 
 #: the tick's memory: scale (2), information (4), vector (2), started, load ratio, capture
 #: error, lifted (2); then the previous sample's qpos and qvel
@@ -631,8 +652,16 @@ def _row_function(part: pin.Model, split: ca.Function, ankle_dofs, index: int) -
     )
 
 
-#: rows of the reference per generated call when the feedforward is made for a whole run
-ROW_BLOCK = 512
+def _rows_function(rows: list[ca.Function]) -> ca.Function:
+    """The parts' rows (:func:`_row_function`) as one function of (q, qd, qdd, shares): per
+    joint its parts' feedforward, the parts' loads, per ankle its parts' generalised force,
+    each part side by side (row by row: the tables' (joints, parts) layout)."""
+    args = [ca.SX.sym(rows[0].name_in(i), rows[0].sparsity_in(i)) for i in range(4)]
+    out = [fn.call(args) for fn in rows]
+    joints = ca.horzcat(*[o[0] for o in out])
+    ankles = ca.horzcat(*[o[2] for o in out])
+    loads = ca.vertcat(*[o[1] for o in out])
+    return ca.Function("feedforward_rows", args, [ca.vec(joints.T), loads, ca.vec(ankles.T)])
 
 
 #: m: the most the capture point's error moves a swinging foot along the floor
