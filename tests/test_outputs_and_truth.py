@@ -256,6 +256,9 @@ def test_ctrl_c_while_starting_exits_130_in_one_line(ready):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a Ctrl-C the child can hear: a shell's background job inherits SIGINT ignored,
+        # and a program started so keeps ignoring it (as cpgtool does, by design)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     lines = []
     for line in proc.stderr:
