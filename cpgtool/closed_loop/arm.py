@@ -18,11 +18,12 @@ from cpgtool.closed_loop.result import (
     windows_of,
 )
 from cpgtool.core.errors import CpgtoolError
-from cpgtool.engine.row_map import RowMap
+from cpgtool.engine.row_map import row_map
 from cpgtool.plant.arm_control import ComputedTorque, arm_plant
 from cpgtool.plant.mujoco_model import Plant
 from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.settings import PlantSettings
+from cpgtool.robots.dynamics import model_fingerprint
 from cpgtool.robots.kinematics import CasadiKinematics
 from cpgtool.runs.simulation import SimulationResult
 
@@ -108,7 +109,8 @@ def evaluate(s: ArmSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoopRe
     q_sim = ro.qpos[:, s.plant.qpos_index]
     flange = np.zeros(0)
     if n:
-        fk = RowMap("arm_flange_error", _flange_error_function(s.model, s.frame))
+        key = (model_fingerprint(s.model), s.frame)
+        fk = row_map("arm_flange_error", key, lambda: _flange_error_function(s.model, s.frame))
         (flange,) = fk.along(q_sim, ref.q[rows])
         flange = flange[:, 0]
     act = Actuation(ro, s.plant.actuated, s.plant.effort_limit, q_sim - ref.q[rows])

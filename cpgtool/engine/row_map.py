@@ -8,6 +8,8 @@ call per sample."""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
+
 import casadi as ca
 import numpy as np
 
@@ -15,6 +17,18 @@ from cpgtool.engine.compiled import compiled_callables
 
 #: samples per generated call
 ROW_BLOCK = 512
+
+#: the row maps made in this process, by name and what they were made from
+_MADE: dict[tuple, RowMap] = {}
+
+
+def row_map(name: str, key: Hashable, function: Callable[[], ca.Function]) -> RowMap:
+    """The :class:`RowMap` of ``function()`` made once per process for ``key`` (what the
+    function is built from: a model's fingerprint, a frame): a closed loop evaluated case
+    after case builds, generates and loads it once."""
+    if (name, key) not in _MADE:
+        _MADE[name, key] = RowMap(name, function())
+    return _MADE[name, key]
 
 
 class RowMap:

@@ -26,13 +26,14 @@ from cpgtool.closed_loop.result import (
     verdict_line,
     windows_of,
 )
-from cpgtool.engine.row_map import RowMap
+from cpgtool.engine.row_map import row_map
 from cpgtool.plant.mujoco_model import ContactSettings, Plant, planar_walker_plant
 from cpgtool.plant.native_rollout import Watched
 from cpgtool.plant.reference import JointReference
 from cpgtool.plant.rollout import Rollout
 from cpgtool.plant.servo_gains import ServoGains, swing_stable_scale
 from cpgtool.plant.settings import PlantSettings
+from cpgtool.robots.dynamics import model_fingerprint
 from cpgtool.robots.kinematics import CasadiKinematics, planar_root
 from cpgtool.robots.shipped import urdf_path
 from cpgtool.runs.simulation import SimulationResult
@@ -315,7 +316,7 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     n, rows = ro.t.size, ro.rows
     ref = s.reference
     pts = (
-        RowMap("walker_sole_points", s.sole_points).along(ro.qpos)[0]
+        row_map("walker_sole_points", _sole_key(s), lambda: s.sole_points).along(ro.qpos)[0]
         if n
         else np.empty((0, 3 * len(SOLE_POINTS)))
     )
@@ -414,6 +415,11 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     return ClosedLoopResult(
         "walker", s.result, s.settings, ro, table, summary, headline, holds, verdict, extras
     )
+
+
+def _sole_key(s: WalkerSetup) -> tuple:
+    """What the sole points' function is made from: the model and the points."""
+    return (model_fingerprint(biped_model().model), SOLE_POINTS)
 
 
 def _nanmin(a: np.ndarray) -> float:
