@@ -98,11 +98,11 @@ def run_plant(
     step ``start``, where the plant starts on the reference, measured by ``sensors`` and
     pushed by ``pushes`` (their times on the controller's clock).
 
-    A controller whose step is a compiled :class:`~cpgtool.plant.controller_tick.
-    ControllerTick` (its ``tick_call``) runs in
-    compiled blocks (:mod:`cpgtool.plant.native_rollout`) where every check can ``scan`` a
+    A controller whose whole step is a compiled :class:`~cpgtool.plant.controller_tick.
+    ControllerTick` (its ``native_tick``) runs in compiled blocks
+    (:mod:`cpgtool.plant.native_rollout`) where every check can ``watch`` and ``scan`` a
     block, unless ``native=False``: the same steps, the same numbers, no Python between
-    them."""
+    them (Python acts between blocks: the checks' causes, progress, a Ctrl-C)."""
     plant = controller.plant
     m = plant.model
     d = mujoco.MjData(m)
@@ -147,7 +147,8 @@ def run_plant(
     step, post = mujoco.mj_step, mujoco.mj_rnePostConstraint
     try:
         if blocks is not None:
-            # blocks of the progress's interval, so it is said at the steps Python says it
+            # blocks of the progress's interval (at most NATIVE_BLOCK steps), so it is said
+            # at the steps the Python loop says it, and a Ctrl-C is heard between blocks
             block = min(report_every, NATIVE_BLOCK)
             a = 0
             while a < n_steps:
@@ -156,12 +157,12 @@ def run_plant(
                 done = a + steps
                 if code == TICK_FAILED:
                     raise FloatingPointError("generated function reported an error")
-                after = np.vstack([Q[a + 1 : done], d.qpos[None, :]])
+                after = np.vstack([Q[a + 1 : done], d.qpos[None, :]])  # after each step
                 diverged = code not in (0, WATCHED)
                 found: list[tuple[int, str]] = []
                 for check in checks:
                     f = check.scan(start + a, after, CT[a:done])
-                    if f is not None and (f[0] < steps - 1 or not diverged):
+                    if f is not None and (f[0] < steps - 1 or not diverged):  # MuJoCo's first
                         found.append(f)
                 if found:  # the first step a check fails at (the first check at a tie)
                     offset, said = min(found, key=lambda f: f[0])
@@ -174,7 +175,7 @@ def run_plant(
                     break
                 if progress and (done - 1) // report_every != (a - 1) // report_every:
                     progress(done - 1, n_steps)  # a step Python would say it at has passed
-                a = done
+                a = done  # after a watch's early stop its checks did not fail: go on
         else:
             for k in range(n_steps):
                 Q[k], V[k] = d.qpos, d.qvel
