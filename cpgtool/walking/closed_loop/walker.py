@@ -70,6 +70,8 @@ class WalkerSetup:
     #: the written run's reference (URDF coordinates): ``reference`` itself, or with the
     #: CPG in the loop what it would have played unheard (the distance the verdict asks)
     planned: JointReference
+    #: the pinocchio model's fingerprint (what its generated functions are made from)
+    model_key: str = ""
 
     def new_checks(self) -> tuple:
         return (
@@ -280,7 +282,18 @@ def setup(result: SimulationResult, settings: PlantSettings) -> WalkerSetup:
     sole = ca.Function(
         "sole_points", [q], [ca.vertcat(*[kin.placement(q, name)[1] for name in SOLE_POINTS])]
     )
-    return WalkerSetup(result, settings, clock, view, reference, plant, controller, sole, planned)
+    return WalkerSetup(
+        result,
+        settings,
+        clock,
+        view,
+        reference,
+        plant,
+        controller,
+        sole,
+        planned,
+        model_fingerprint(model),
+    )
 
 
 def centre_of_pressure(feet: np.ndarray) -> np.ndarray:
@@ -316,7 +329,9 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     n, rows = ro.t.size, ro.rows
     ref = s.reference
     pts = (
-        row_map("walker_sole_points", _sole_key(s), lambda: s.sole_points).along(ro.qpos)[0]
+        row_map("walker_sole_points", (s.model_key, SOLE_POINTS), lambda: s.sole_points).along(
+            ro.qpos
+        )[0]
         if n
         else np.empty((0, 3 * len(SOLE_POINTS)))
     )
@@ -415,11 +430,6 @@ def evaluate(s: WalkerSetup, ro: Rollout, planned: tuple[int, int]) -> ClosedLoo
     return ClosedLoopResult(
         "walker", s.result, s.settings, ro, table, summary, headline, holds, verdict, extras
     )
-
-
-def _sole_key(s: WalkerSetup) -> tuple:
-    """What the sole points' function is made from: the model and the points."""
-    return (model_fingerprint(biped_model().model), SOLE_POINTS)
 
 
 def _nanmin(a: np.ndarray) -> float:
