@@ -158,9 +158,9 @@ class ComputedTorque:
             np.concatenate([plant.kp, plant.kd]),
             np.zeros(self._state_size),
         )
-        #: the step's compiled form, built at its first use (in the loop: a run refused up
-        #: front compiles nothing)
-        self._call: TickCall | None = None
+        #: the step from Python (compiled at its first use: a run refused up front compiles
+        #: nothing)
+        self.tick_call = TickCall(self._tick)
         self.initial_state(0)
 
     @property
@@ -168,12 +168,6 @@ class ComputedTorque:
         """load (2), information (4), previous q and qd, the applied torques' line, steps."""
         nv = self._model.nv
         return 0 if self._tool is None else 6 + 2 * nv + (self._delay + 1) * nv + 1
-
-    @property
-    def tick_call(self) -> TickCall:
-        if self._call is None:
-            self._call = TickCall(self._tick)
-        return self._call
 
     @property
     def native_tick(self) -> TickCall:

@@ -113,18 +113,30 @@ def tick_library(tick: ControllerTick) -> tuple[Path | None, bool]:
 
 
 class TickCall:
-    """One step of a :class:`ControllerTick` from Python, on fixed buffers."""
+    """One step of a :class:`ControllerTick` from Python, on fixed buffers. The tick is
+    compiled at its first use (a run refused up front compiles nothing)."""
 
     def __init__(self, tick: ControllerTick):
         self.tick = tick
-        self.library, self.native = tick_library(tick)
-        self._fn: CFunction | VMFunction = (
-            CFunction(self.library, tick.function) if self.library else VMFunction(tick.function)
-        )
+
+    @functools.cached_property
+    def _compiled(self) -> tuple[Path | None, bool, CFunction | VMFunction]:
+        library, native = tick_library(self.tick)
+        fn = self.tick.function
+        return library, native, CFunction(library, fn) if library else VMFunction(fn)
+
+    @property
+    def library(self) -> Path | None:
+        return self._compiled[0]
+
+    @property
+    def native(self) -> bool:
+        """Whether the library holds the compiled blocks (:class:`NativeSteps`)."""
+        return self._compiled[1]
 
     def __call__(self, k: int, qpos, qvel, feet, ctrl: np.ndarray) -> None:
         """Step k: write the commands into ``ctrl``, move the tick's state on."""
-        fn = self._fn
+        fn = self._compiled[2]
         fn.inputs[0][:], fn.inputs[1][:] = qpos, qvel
         fn.inputs[2][:] = np.ravel(feet)
         fn.inputs[3][:] = self.tick.table[k]

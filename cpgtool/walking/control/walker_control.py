@@ -272,8 +272,8 @@ class WalkerController:
             self._parameters(plant, torso),
             np.zeros(STATE_SIZE + model.nq + model.nv),
         )
-        #: the step's compiled form, built at its first use
-        self._call: TickCall | None = None
+        #: the step from Python (compiled at its first use)
+        self.tick_call = TickCall(self._tick)
         if source is None:
             if built.blocks is None:
                 built.blocks = RowMap("walker_feedforward_rows", built.rows)
@@ -351,12 +351,6 @@ class WalkerController:
     def capture_error(self) -> float:
         """The filtered capture point error (m) of the last step."""
         return float(self._tick.state[_CAPTURE_ERROR])
-
-    @property
-    def tick_call(self) -> TickCall:
-        if self._call is None:
-            self._call = TickCall(self._tick)
-        return self._call
 
     @property
     def native_tick(self) -> TickCall | None:
