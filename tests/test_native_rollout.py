@@ -39,6 +39,29 @@ def _counted(apply):
     return counted
 
 
+def _both_ways(run, settings):
+    """The run's closed loop under ``settings`` in compiled blocks and stepped from Python:
+    [(rollout, controller) compiled, (rollout, controller) from Python], the compiled one
+    never calling the controller's ``apply``, the other once a step."""
+    out = []
+    for native in (True, False):
+        _, setup = prepare(run, settings=settings)
+        ctrl = setup.controller
+        assert ctrl.tick_call.native  # the compiled blocks exist here
+        ctrl.apply = _counted(ctrl.apply)
+        ro = run_plant(
+            ctrl,
+            ctrl.reference.t.size,
+            setup.new_checks(),
+            sensors=settings.sensors(),
+            pushes=settings.push,
+            native=native,
+        )
+        assert ctrl.apply.calls == (0 if native else ro.t.size)
+        out.append((ro, ctrl))
+    return out
+
+
 CASES = {
     "the default realistic loop": {},
     "3 ms of delay, encoder noise on angles and rates": dict(
@@ -62,26 +85,9 @@ def test_the_compiled_blocks_are_the_steps_python_takes(arm_run, case):
     it ends with too."""
     base = prepare(arm_run)[1].settings
     settings = dataclasses.replace(base, **CASES[case])
-    runs = {}
-    for native in (True, False):
-        _, setup = prepare(arm_run, settings=settings)
-        ctrl = setup.controller
-        assert ctrl.tick_call.native  # the compiled blocks exist here
-        ctrl.apply = _counted(ctrl.apply)
-        runs[native] = (
-            run_plant(
-                ctrl,
-                ctrl.reference.t.size,
-                sensors=settings.sensors(),
-                pushes=settings.push,
-                native=native,
-            ),
-            ctrl.load.copy(),
-        )
-        # the compiled rollout never steps the controller from Python, the other every step
-        assert ctrl.apply.calls == (0 if native else ctrl.reference.t.size)
-    (fast, load_fast), (slow, load_slow) = runs[True], runs[False]
-    assert fast.t.size == slow.t.size == setup.controller.reference.t.size
+    (fast, fast_ctrl), (slow, slow_ctrl) = _both_ways(arm_run, settings)
+    load_fast, load_slow = fast_ctrl.load, slow_ctrl.load
+    assert fast.t.size == slow.t.size == fast_ctrl.reference.t.size
     for name in ("qpos", "qvel", "force", "demand"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9)
         assert np.abs(getattr(fast, name) - getattr(slow, name)).max() <= 1e-12 * max(
@@ -209,22 +215,7 @@ def test_the_walker_s_compiled_blocks_are_the_steps_python_takes(walker_run, cas
     same step, with the same cause, and the same estimates at the end."""
     base = prepare(walker_run)[1].settings
     settings = dataclasses.replace(base, **WALKER_CASES[case])
-    out = {}
-    for native in (True, False):
-        _, setup = prepare(walker_run, settings=settings)
-        ctrl = setup.controller
-        ctrl.apply = _counted(ctrl.apply)
-        ro = run_plant(
-            ctrl,
-            ctrl.reference.t.size,
-            setup.new_checks(),
-            sensors=settings.sensors(),
-            pushes=settings.push,
-            native=native,
-        )
-        assert ctrl.apply.calls == (0 if native else ro.t.size)
-        out[native] = (ro, ctrl.mass_scale.copy(), ctrl.capture_error)
-    (fast, scale_fast, ce_fast), (slow, scale_slow, ce_slow) = out[True], out[False]
+    (fast, fast_ctrl), (slow, slow_ctrl) = _both_ways(walker_run, settings)
     assert (fast.failure, fast.failure_time, fast.t.size) == (
         slow.failure,
         slow.failure_time,
@@ -238,5 +229,5 @@ def test_the_walker_s_compiled_blocks_are_the_steps_python_takes(walker_run, cas
     np.testing.assert_allclose(fast.qvel, slow.qvel, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.force, slow.force, rtol=0, atol=1e-9)
     np.testing.assert_allclose(fast.feet, slow.feet, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(scale_fast, scale_slow, rtol=0, atol=1e-12)
-    assert ce_fast == pytest.approx(ce_slow, abs=1e-12)
+    np.testing.assert_allclose(fast_ctrl.mass_scale, slow_ctrl.mass_scale, rtol=0, atol=1e-12)
+    assert fast_ctrl.capture_error == pytest.approx(slow_ctrl.capture_error, abs=1e-12)
